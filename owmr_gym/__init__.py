@@ -1,0 +1,47 @@
+"""owmr-gym: simulator and benchmark for redundantly actuated omnidirectional
+wheeled mobile robots with powered offset castor wheels.
+
+The plant (:mod:`owmr_gym.kinematics`, :mod:`owmr_gym.dynamics`,
+:mod:`owmr_gym.integrate`) is a set of pure, batch-first functions; the
+Gymnasium environments and the reference controllers all call it.
+"""
+
+from .checks import NumericalError
+from .dynamics import (
+    DISTURBANCES,
+    PLANTS,
+    PlantOutput,
+    forward_dynamics,
+    internal_force,
+    kinetic_energy,
+    make_state,
+    motor_power,
+    split_state,
+    state_derivative,
+)
+from .integrate import control_step, rk4_step, substeps_for
+from .params import RobotParams
+from .simulate import Measurement, Trajectory, simulate
+
+__version__ = "0.1.0"
+
+__all__ = [
+    "DISTURBANCES",
+    "PLANTS",
+    "Measurement",
+    "NumericalError",
+    "PlantOutput",
+    "RobotParams",
+    "Trajectory",
+    "control_step",
+    "forward_dynamics",
+    "internal_force",
+    "kinetic_energy",
+    "make_state",
+    "motor_power",
+    "rk4_step",
+    "simulate",
+    "split_state",
+    "state_derivative",
+    "substeps_for",
+]

@@ -1,0 +1,61 @@
+"""Input validation shared by the plant, the integrator, the envs and the controllers.
+
+Every check raises :class:`ValueError` naming the argument, what it got and what
+is allowed, and never modifies its input. Numerical blow-up inside the plant is
+reported as :class:`NumericalError`.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+
+__all__ = ["NumericalError", "as_array", "check_choice", "check_positive"]
+
+
+class NumericalError(FloatingPointError):
+    """The plant produced a non-finite or exploding value (numerical blow-up)."""
+
+
+def as_array(x: object, name: str, last: int | Sequence[int], *, finite: bool = True) -> np.ndarray:
+    """Return ``x`` as a float array whose trailing shape is ``last``.
+
+    ``last`` is the required size of the last axis (an int) or the required
+    trailing shape (a tuple). Leading axes are batch axes and are free.
+    Raises ``ValueError`` for a wrong shape or (if ``finite``) NaN/inf.
+    """
+    try:
+        a = np.asarray(x, dtype=float)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"{name} must be a numeric array, got {type(x).__name__}") from exc
+    tail = (last,) if isinstance(last, int) else tuple(last)
+    if a.ndim < len(tail) or a.shape[a.ndim - len(tail) :] != tail:
+        want = "(..., " + ", ".join(str(t) for t in tail) + ")"
+        raise ValueError(f"{name} must have shape {want}, got shape {a.shape}")
+    if finite and not np.all(np.isfinite(a)):
+        bad = np.argwhere(~np.isfinite(a))[0].tolist()
+        raise ValueError(
+            f"{name} must be finite (no NaN or inf); found {a[tuple(bad)]} at index {bad}"
+        )
+    return a
+
+
+def check_choice(value: object, name: str, allowed: Sequence[str]) -> str:
+    """Raise ``ValueError`` unless ``value`` is one of ``allowed``."""
+    if value not in allowed:
+        raise ValueError(f"unknown {name} {value!r}; allowed: {', '.join(map(repr, allowed))}")
+    return str(value)
+
+
+def check_positive(value: object, name: str, *, allow_zero: bool = False) -> float:
+    """Return ``value`` as a finite float > 0 (or >= 0), else raise ``ValueError``."""
+    try:
+        v = float(value)  # type: ignore[arg-type]
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"{name} must be a real number, got {value!r}") from exc
+    ok = np.isfinite(v) and (v >= 0.0 if allow_zero else v > 0.0)
+    if not ok:
+        bound = ">= 0" if allow_zero else "> 0"
+        raise ValueError(f"{name} must be finite and {bound}, got {value!r}")
+    return v

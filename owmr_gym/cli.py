@@ -1,0 +1,45 @@
+"""The ``owmr`` command line.
+
+Each subcommand lives in its own module, which exposes ``add_parser(subparsers)``
+that registers the subcommand and sets ``func`` (taking the parsed args and
+returning an exit code). Modules are imported lazily so that ``owmr --help``
+stays fast and optional dependencies load only when used.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+# subcommand name -> module that implements it (imported lazily)
+COMMANDS: dict[str, str] = {
+    "demo": "owmr_gym.demo",
+}
+
+
+class UsageError(Exception):
+    """A user error: printed as one line, exit code 2, no traceback."""
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="owmr", description=__doc__.splitlines()[0])
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    for name, module in COMMANDS.items():
+        importlib.import_module(module).add_parser(sub)
+        assert name in sub.choices, f"{module} did not register {name!r}"
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except (UsageError, ValueError, FileNotFoundError) as exc:
+        print(f"owmr {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

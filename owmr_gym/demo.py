@@ -1,0 +1,90 @@
+"""``owmr demo``: the paper's regulation start under a simple PD law on the full plant.
+
+Prints a short summary, including the energy check K(T) - K(0) = integral of
+the net motor power (which holds on the full plant to integration accuracy).
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+
+from .kinematics import j_pinv
+from .params import RobotParams
+from .scenarios import regulation_start
+from .simulate import Measurement, simulate
+
+
+def pd_law(p: RobotParams, kp: float = 2.5, kd: float = 0.5, g: float = 0.5):
+    """tau = -J^T (kp xi + kd xi') - g zeta' toward xi_r = 0 (the form of eq. 13)."""
+
+    def law(m: Measurement) -> np.ndarray:
+        Jt = np.swapaxes(j_pinv(m.xi, m.zeta, p), -1, -2)
+        return -(Jt @ (kp * m.xi + kd * m.xi_dot)[..., None])[..., 0] - g * m.zeta_dot
+
+    return law
+
+
+def run(duration: float = 60.0, dt: float = 0.01, disturbance: str = "deadzone") -> dict:
+    p = RobotParams()
+    t0 = time.perf_counter()
+    tr = simulate(
+        pd_law(p), regulation_start(p), duration, p, dt=dt, plant="full", disturbance=disturbance
+    )
+    wall = time.perf_counter() - t0
+    err = tr.xi[-1].copy()
+    err[2] = np.arctan2(np.sin(err[2]), np.cos(err[2]))
+    return {
+        "duration_s": duration,
+        "dt_s": dt,
+        "disturbance": disturbance,
+        "final_posture": tr.xi[-1].tolist(),
+        "final_posture_error": float(np.linalg.norm(err)),
+        "peak_linear_speed": float(np.max(np.linalg.norm(tr.xi_dot[:, :2], axis=-1))),
+        "energy_index_integral": float(np.sum(tr.energy_index) * dt),
+        "internal_force_integral": float(np.sum(tr.f_cs_norm) * dt),
+        "internal_force_peak": float(np.max(tr.f_cs_norm)),
+        "kinetic_energy_final": float(tr.kinetic_energy[-1]),
+        "work_total": float(np.sum(tr.work)),
+        "energy_balance_rel": tr.energy_balance(),
+        "wall_s": wall,
+        "real_time_factor": duration / wall,
+    }
+
+
+def main(args: argparse.Namespace) -> int:
+    r = run(args.duration, args.dt, args.disturbance)
+    print("owmr demo: PD law (form of eq. 13, no IFC) from the paper's regulation start")
+    print(f"  plant=full  disturbance={r['disturbance']}  dt={r['dt_s']} s  T={r['duration_s']} s")
+    x, y, th = r["final_posture"]
+    print(
+        f"  final posture           ({x:.4f}, {y:.4f}, {th:.4f})  |error| = "
+        f"{r['final_posture_error']:.4f}"
+    )
+    print(f"  peak linear speed       {r['peak_linear_speed']:.4f} m/s")
+    print(f"  integral tau^T tau dt   {r['energy_index_integral']:.4f}")
+    print(
+        f"  integral ||f_cs|| dt    {r['internal_force_integral']:.4f}   "
+        f"peak {r['internal_force_peak']:.4f}"
+    )
+    print(
+        f"  energy check            K(T) - K(0) - W = {r['energy_balance_rel']:.2e} "
+        "(relative to max K)"
+    )
+    print(
+        f"  wall time               {r['wall_s']:.2f} s  (real-time factor "
+        f"{r['real_time_factor']:.1f})"
+    )
+    return 0
+
+
+def add_parser(sub) -> None:
+    ap = sub.add_parser("demo", help="simulate the paper's regulation start under a PD law")
+    ap.add_argument("--duration", type=float, default=60.0, help="simulated time [s]")
+    ap.add_argument("--dt", type=float, default=0.01, help="control period [s]")
+    ap.add_argument(
+        "--disturbance", default="deadzone", choices=["none", "deadzone", "eq20-literal"]
+    )
+    ap.set_defaults(func=main)

@@ -1,0 +1,126 @@
+"""Fixed-step RK4 integration with a zero-order hold on the torque.
+
+Pure functions of (state, torque, params, dt): no clock, RNG or reward.
+
+Step sizes: the control period ``dt`` [s] is split into ``substeps`` RK4 steps
+of ``h = dt / substeps``. The disturbance tau_d depends only on the commanded
+torque, which is held over the control period, so it is evaluated once per
+control step and the right-hand side is smooth within it.
+
+Step-size guidance (notes, section 6): the castor mode swings at about
+(velocity across the wheel)/d, so free or badly driven motion needs
+h <= 1e-3 s for energy drift below 1e-6 over 10 s, while the paper's closed
+loops are accurate at h = 1e-2 s.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .checks import NumericalError, check_choice, check_positive
+from .dynamics import (
+    DISTURBANCES,
+    PLANTS,
+    _derivative,
+    _tau_d,
+    check_state,
+    check_torque,
+)
+from .params import RobotParams
+
+__all__ = ["substeps_for", "rk4_step", "control_step"]
+
+
+def substeps_for(dt: float, h: float, *, tol: float = 1e-9) -> int:
+    """Number of substeps of size ``h`` in a control period ``dt``.
+
+    Raises ``ValueError`` unless dt / h is a whole number (to relative ``tol``).
+    """
+    dt = check_positive(dt, "dt (control period)")
+    h = check_positive(h, "h (integration step)")
+    k = round(dt / h)
+    if k < 1 or abs(k * h - dt) > tol * dt:
+        raise ValueError(
+            f"the control period dt = {dt} s must be a whole number of integration "
+            f"steps h = {h} s; dt/h = {dt / h:.6g}"
+        )
+    return int(k)
+
+
+def _check_substeps(substeps: object) -> int:
+    if isinstance(substeps, bool) or not isinstance(substeps, int | np.integer) or substeps < 1:
+        raise ValueError(f"substeps must be an integer >= 1, got {substeps!r}")
+    return int(substeps)
+
+
+def _rk4(s, u, p, plant, h):
+    """One RK4 step of size h with net torque u held; also the RK4 quadrature of
+    the net motor power zeta'^T u over the step (the work done on the robot)."""
+    k1, z1 = _derivative(s, u, p, plant)
+    k2, z2 = _derivative(s + 0.5 * h * k1, u, p, plant)
+    k3, z3 = _derivative(s + 0.5 * h * k2, u, p, plant)
+    k4, z4 = _derivative(s + h * k3, u, p, plant)
+    s_new = s + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+    work = (h / 6.0) * np.sum((z1 + 2.0 * z2 + 2.0 * z3 + z4) * u, axis=-1)
+    return s_new, work
+
+
+def rk4_step(s: object, u: object, p: RobotParams, h: float, plant: str = "full") -> np.ndarray:
+    """One classical RK4 step of size ``h`` [s] under the held NET torque ``u`` = tau - tau_d.
+
+    s: (..., 2n+6) state; u: (..., 2n) [N m]. Returns the new state (..., 2n+6).
+    """
+    check_choice(plant, "plant", PLANTS)
+    s = check_state(s, p)
+    u = check_torque(u, p, "u")
+    h = check_positive(h, "h (integration step)")
+    with np.errstate(all="ignore"):
+        out = _rk4(s, u, p, plant, h)[0]
+    _check_blowup(out)
+    return out
+
+
+def control_step(
+    s: object,
+    tau: object,
+    p: RobotParams,
+    dt: float,
+    substeps: int = 1,
+    plant: str = "full",
+    disturbance: str = "none",
+    *,
+    return_work: bool = False,
+) -> np.ndarray | tuple[np.ndarray, np.ndarray]:
+    """Advance the state by one control period ``dt`` [s] with tau held (zero-order hold).
+
+    s: (..., 2n+6); tau: (..., 2n) commanded motor torques [N m]. The period is
+    split into ``substeps`` RK4 steps. With ``return_work`` also returns the
+    work done by the net motor torques over the period, shape (...) [J]
+    (on the full plant it equals the change of kinetic energy).
+
+    Raises ``ValueError`` for bad input (state unchanged: the input is never
+    modified) and :class:`NumericalError` if the result is not finite.
+    """
+    check_choice(plant, "plant", PLANTS)
+    check_choice(disturbance, "disturbance", DISTURBANCES)
+    s = check_state(s, p)
+    tau = check_torque(tau, p)
+    dt = check_positive(dt, "dt (control period)")
+    substeps = _check_substeps(substeps)
+    u = tau - _tau_d(tau, p, disturbance)
+    h = dt / substeps
+    work = np.zeros(s.shape[:-1])
+    with np.errstate(all="ignore"):
+        for _ in range(substeps):
+            s, w = _rk4(s, u, p, plant, h)
+            work = work + w
+    _check_blowup(s)
+    return (s, work) if return_work else s
+
+
+def _check_blowup(s: np.ndarray, limit: float = 1e12) -> None:
+    if not np.all(np.isfinite(s)) or np.max(np.abs(s), initial=0.0) > limit:
+        raise NumericalError(
+            "integration blew up (non-finite or |state| > 1e12); the torque or the "
+            "step is too large for this state: use more substeps"
+        )

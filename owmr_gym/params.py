@@ -1,0 +1,128 @@
+"""Physical parameters of the OWMR with powered offset castor wheels.
+
+All defaults are the paper's (Table I and Section V). Variants are made with
+:func:`dataclasses.replace`, e.g. ``replace(RobotParams(), d=0.02)``; every
+construction is validated, so an invalid variant raises :class:`ValueError`.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from functools import cached_property
+
+import numpy as np
+
+__all__ = ["RobotParams", "default_alpha"]
+
+
+def default_alpha(n: int) -> tuple[float, ...]:
+    """Mount angles alpha_i of ``n`` evenly spaced wheels, numbered clockwise.
+
+    alpha_k = -2 pi k / n wrapped to (-pi, pi]; for n = 3 this is the paper's
+    (0, -2/3 pi, 2/3 pi) (Section II).
+    """
+    out = []
+    for k in range(n):
+        a = -2.0 * math.pi * k / n
+        a = math.atan2(math.sin(a), math.cos(a))  # wrap to (-pi, pi]
+        out.append(a)
+    return tuple(out)
+
+
+@dataclass(frozen=True)
+class RobotParams:
+    """Robot model parameters (SI units).
+
+    The field names are the paper's symbols. Arrays derived from them
+    (``alpha_arr``, ``tau_L``, ``M_C``, ``M_zeta``) are cached properties.
+    """
+
+    r: float = 0.1  #: [m] wheel radius (Table I)
+    d: float = 0.015  #: [m] castor offset O_i F_i (Table I)
+    D: float = 0.2  #: [m] distance C F_i from body centre to steering axis (Table I)
+    m0: float = 60.0  #: [kg] body mass (Table I)
+    I0: float = 0.3  #: [kg m^2] body moment of inertia about C (Table I)
+    I_wb: float = 0.15  #: [kg m^2] wheel inertia about its rolling axis (Table I)
+    I_bw: float = 0.05  #: [kg m^2] wheel + bracket inertia about the steering axis (Table I)
+    n: int = 3  #: [-] number of castor wheels (Section II; n = 4, 6 per Section VI)
+    #: [rad] mount angles alpha_i of the wheels; ``None`` means evenly spaced,
+    #: clockwise from wheel 1 (Section II: 0, -2/3 pi, 2/3 pi for n = 3)
+    alpha: tuple[float, ...] | None = field(default=None)
+    tau_Lr: float = 0.02  #: [N m] dead-zone bound of each rolling motor (Section V, eq. 20)
+    tau_Ls: float = 0.01  #: [N m] dead-zone bound of each steering motor (Section V, eq. 20)
+
+    def __post_init__(self) -> None:
+        if isinstance(self.n, bool) or not isinstance(self.n, int | np.integer):
+            raise ValueError(f"RobotParams.n must be an integer >= 2, got {self.n!r}")
+        if self.n < 2:
+            raise ValueError(
+                f"RobotParams.n must be >= 2 (a redundant OWMR needs at least 2 "
+                f"powered castors, Property 1), got {self.n}"
+            )
+        object.__setattr__(self, "n", int(self.n))
+        for name in ("r", "d", "D", "m0", "I0", "I_wb", "I_bw"):
+            v = getattr(self, name)
+            if not isinstance(v, int | float | np.floating | np.integer) or isinstance(v, bool):
+                raise ValueError(f"RobotParams.{name} must be a real number, got {v!r}")
+            if not math.isfinite(v) or v <= 0.0:
+                raise ValueError(f"RobotParams.{name} must be finite and > 0, got {v!r}")
+            object.__setattr__(self, name, float(v))
+        for name in ("tau_Lr", "tau_Ls"):
+            v = getattr(self, name)
+            if not isinstance(v, int | float | np.floating | np.integer) or isinstance(v, bool):
+                raise ValueError(f"RobotParams.{name} must be a real number, got {v!r}")
+            if not math.isfinite(v) or v < 0.0:
+                raise ValueError(f"RobotParams.{name} must be finite and >= 0, got {v!r}")
+            object.__setattr__(self, name, float(v))
+        if self.d / self.D > 0.5:
+            raise ValueError(
+                f"RobotParams requires d/D <= 1/2 (Property 1, full rank of Jbar), "
+                f"got d/D = {self.d}/{self.D} = {self.d / self.D:.4g}"
+            )
+        if self.alpha is None:
+            object.__setattr__(self, "alpha", default_alpha(self.n))
+        else:
+            try:
+                a = tuple(float(x) for x in self.alpha)
+            except (TypeError, ValueError) as exc:
+                raise ValueError(
+                    f"RobotParams.alpha must be a sequence of n = {self.n} angles [rad], "
+                    f"got {self.alpha!r}"
+                ) from exc
+            if len(a) != self.n:
+                raise ValueError(f"RobotParams.alpha must have n = {self.n} entries, got {len(a)}")
+            if not all(math.isfinite(x) for x in a):
+                raise ValueError(f"RobotParams.alpha must be finite, got {a}")
+            object.__setattr__(self, "alpha", a)
+
+    # ----- derived arrays (cached; the dataclass is frozen) -----
+    @cached_property
+    def alpha_arr(self) -> np.ndarray:
+        """alpha_i as an array, shape (n,) [rad]."""
+        return np.asarray(self.alpha, dtype=float)
+
+    @cached_property
+    def tau_L(self) -> np.ndarray:
+        """Dead-zone bounds (tau_L1r, tau_L1s, ..., tau_Lns), shape (2n,) [N m] (eq. 20)."""
+        return np.tile([self.tau_Lr, self.tau_Ls], self.n)
+
+    @cached_property
+    def M_C(self) -> np.ndarray:
+        """Body mass matrix diag[m0, m0, I0], shape (3, 3) (eq. 6)."""
+        return np.diag([self.m0, self.m0, self.I0])
+
+    @cached_property
+    def M_zeta(self) -> np.ndarray:
+        """Wheel inertia diag[I_wb, I_bw, ...], shape (2n,) as the diagonal (eq. 6)."""
+        return np.tile([self.I_wb, self.I_bw], self.n)
+
+    @property
+    def nq(self) -> int:
+        """Number of joint coordinates, 2n (zeta = (phi_1, eta_1, ..., phi_n, eta_n))."""
+        return 2 * self.n
+
+    @property
+    def state_dim(self) -> int:
+        """Length of the plant state (xi, zeta, xi_dot): 2n + 6."""
+        return 2 * self.n + 6

@@ -1,0 +1,179 @@
+"""Closed-loop simulation: any torque law, from an initial state, for a duration.
+
+This is the one loop the controllers' tests, ``owmr reproduce`` and the
+notebooks use; it calls the same plant functions as the environments.
+
+Timing convention (zero-order hold): at t_k = k dt the law sees a
+:class:`Measurement` of the state and of the interactive force measured just
+before the new torque is applied, f(s_k, tau_{k-1}) (tau_{-1} = 0), returns
+tau_k, which is held over [t_k, t_k + dt). The recorded ``f`` and ``f_cs`` of
+step k are those at the end of the step, f(s_{k+1}, tau_k), i.e. exactly what
+the law measures at step k + 1 (and what the env reports in ``info``).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from .checks import as_array, check_choice, check_positive
+from .dynamics import (
+    DISTURBANCES,
+    PLANTS,
+    _kinetic,
+    check_state,
+    forward_dynamics,
+    split_state,
+)
+from .integrate import _check_substeps, control_step
+from .params import RobotParams
+
+__all__ = ["Measurement", "Trajectory", "simulate"]
+
+
+@dataclass(frozen=True)
+class Measurement:
+    """What a torque law sees at t_k (batch axes ``...`` as the initial state).
+
+    Attributes:
+        t: time t_k [s]; dt: control period [s]
+        state: (..., 2n+6); xi, zeta, xi_dot, zeta_dot: its parts (world frame)
+        f: (..., 3n) interactive force measured before the new torque, f(s_k, tau_{k-1})
+        f_cs: (..., 3n) its corrected internal part (eq. 11)
+        tau_prev: (..., 2n) the torque held over the previous period
+    """
+
+    t: float
+    dt: float
+    state: np.ndarray
+    xi: np.ndarray
+    zeta: np.ndarray
+    xi_dot: np.ndarray
+    zeta_dot: np.ndarray
+    f: np.ndarray
+    f_cs: np.ndarray
+    tau_prev: np.ndarray
+
+
+@dataclass(frozen=True)
+class Trajectory:
+    """Time series of a closed-loop run; T control steps, batch axes ``...``.
+
+    Attributes:
+        t: (T+1,) [s]
+        state: (T+1, ..., 2n+6)
+        tau: (T, ..., 2n) commanded torque held over step k [N m]
+        f, f_cs: (T, ..., 3n) interactive force and corrected internal force at the end of step k
+        energy_index: (T, ...) tau^T tau of step k (eq. 21) [N^2 m^2]
+        kinetic_energy: (T+1, ...) [J]
+        work: (T, ...) net motor work zeta'^T (tau - tau_d) over step k [J] (RK4 quadrature)
+    """
+
+    t: np.ndarray
+    state: np.ndarray
+    tau: np.ndarray
+    f: np.ndarray
+    f_cs: np.ndarray
+    energy_index: np.ndarray
+    kinetic_energy: np.ndarray
+    work: np.ndarray
+    params: RobotParams
+
+    @property
+    def xi(self) -> np.ndarray:
+        """(T+1, ..., 3) posture."""
+        return split_state(self.state, self.params)[0]
+
+    @property
+    def zeta(self) -> np.ndarray:
+        """(T+1, ..., 2n) wheel angles."""
+        return split_state(self.state, self.params)[1]
+
+    @property
+    def xi_dot(self) -> np.ndarray:
+        """(T+1, ..., 3) body velocity."""
+        return split_state(self.state, self.params)[2]
+
+    @property
+    def f_cs_norm(self) -> np.ndarray:
+        """(T, ...) ||f_cs|| at the end of each step."""
+        return np.linalg.norm(self.f_cs, axis=-1)
+
+    def energy_balance(self) -> float:
+        """max over batch of |K(T) - K(0) - sum(work)| / max(K), a conservation check."""
+        dk = self.kinetic_energy[-1] - self.kinetic_energy[0] - self.work.sum(axis=0)
+        scale = np.maximum(np.max(self.kinetic_energy, axis=0), 1e-12)
+        return float(np.max(np.abs(dk) / scale))
+
+
+TorqueLaw = Callable[[Measurement], object]
+
+
+def simulate(
+    law: TorqueLaw,
+    state0: object,
+    duration: float,
+    p: RobotParams | None = None,
+    *,
+    dt: float = 0.01,
+    substeps: int = 1,
+    plant: str = "full",
+    disturbance: str = "none",
+) -> Trajectory:
+    """Run ``law`` in closed loop on ``plant`` from ``state0`` for ``duration`` [s].
+
+    law: callable taking a :class:`Measurement`, returning tau (..., 2n) [N m].
+    state0: (..., 2n+6). ``duration`` must be a whole number of control periods ``dt``.
+    Raises ``ValueError`` for bad input (or a law returning a bad torque) and
+    :class:`~owmr_gym.checks.NumericalError` on blow-up.
+    """
+    p = p or RobotParams()
+    check_choice(plant, "plant", PLANTS)
+    check_choice(disturbance, "disturbance", DISTURBANCES)
+    s = check_state(state0, p, "state0").copy()
+    dt = check_positive(dt, "dt (control period)")
+    duration = check_positive(duration, "duration", allow_zero=True)
+    substeps = _check_substeps(substeps)
+    steps = round(duration / dt)
+    if abs(steps * dt - duration) > 1e-9 * max(duration, dt):
+        raise ValueError(
+            f"duration = {duration} s must be a whole number of control periods dt = {dt} s"
+        )
+    batch = s.shape[:-1]
+    nf = 3 * p.n
+    T = steps
+    states = np.empty((T + 1, *batch, p.state_dim))
+    taus = np.empty((T, *batch, 2 * p.n))
+    fs = np.empty((T, *batch, nf))
+    fcss = np.empty((T, *batch, nf))
+    works = np.empty((T, *batch))
+    states[0] = s
+    tau_prev = np.zeros((*batch, 2 * p.n))
+    out = forward_dynamics(s, tau_prev, p, plant, disturbance)
+    f, f_cs = out.f, out.f_cs
+    for k in range(T):
+        xi, zeta, xi_dot = split_state(s, p)
+        meas = Measurement(
+            t=k * dt, dt=dt, state=s, xi=xi, zeta=zeta, xi_dot=xi_dot,
+            zeta_dot=out.zeta_dot, f=f, f_cs=f_cs, tau_prev=tau_prev,
+        )  # fmt: skip
+        tau = as_array(law(meas), f"torque returned by the law at t = {k * dt:g} s", 2 * p.n)
+        tau = np.broadcast_to(tau, (*batch, 2 * p.n))
+        s, w = control_step(s, tau, p, dt, substeps, plant, disturbance, return_work=True)
+        out = forward_dynamics(s, tau, p, plant, disturbance)
+        f, f_cs = out.f, out.f_cs
+        states[k + 1], taus[k], fs[k], fcss[k], works[k] = s, tau, f, f_cs, w
+        tau_prev = tau
+    return Trajectory(
+        t=np.arange(T + 1) * dt,
+        state=states,
+        tau=taus,
+        f=fs,
+        f_cs=fcss,
+        energy_index=np.sum(taus**2, axis=-1),
+        kinetic_energy=_kinetic(states, p),
+        work=works,
+        params=p,
+    )
