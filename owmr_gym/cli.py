@@ -10,11 +10,19 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import importlib.util
 import sys
 
 # subcommand name -> module that implements it (imported lazily)
+# A module that does not exist yet (work in progress) is skipped; an import
+# error inside an existing module is raised.
 COMMANDS: dict[str, str] = {
     "demo": "owmr_gym.demo",
+    "reproduce": "baselines.reproduce",
+    "evaluate": "agents.evaluate",
+    "train": "agents.train",
+    "compare": "agents.compare",
+    "bench": "owmr_gym.bench",
 }
 
 
@@ -26,6 +34,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="owmr", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     for name, module in COMMANDS.items():
+        if importlib.util.find_spec(module) is None:
+            continue
         importlib.import_module(module).add_parser(sub)
         assert name in sub.choices, f"{module} did not register {name!r}"
     return parser
