@@ -19,7 +19,7 @@ from .dynamics import (
     split_state,
     state_derivative,
 )
-from .integrate import control_step, rk4_step, substeps_for
+from .integrate import StepResult, control_step, plant_step, rk4_step, substeps_for
 from .params import RobotParams
 from .simulate import Measurement, Trajectory, simulate
 
@@ -32,6 +32,7 @@ __all__ = [
     "NumericalError",
     "PlantOutput",
     "RobotParams",
+    "StepResult",
     "Trajectory",
     "control_step",
     "forward_dynamics",
@@ -39,6 +40,7 @@ __all__ = [
     "kinetic_energy",
     "make_state",
     "motor_power",
+    "plant_step",
     "rk4_step",
     "simulate",
     "split_state",

@@ -15,6 +15,8 @@ loops are accurate at h = 1e-2 s.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
 from .checks import NumericalError, check_choice, check_positive
@@ -25,10 +27,11 @@ from .dynamics import (
     _tau_d,
     check_state,
     check_torque,
+    forward_dynamics,
 )
 from .params import RobotParams
 
-__all__ = ["substeps_for", "rk4_step", "control_step"]
+__all__ = ["substeps_for", "rk4_step", "control_step", "StepResult", "plant_step"]
 
 
 def substeps_for(dt: float, h: float, *, tol: float = 1e-9) -> int:
@@ -116,6 +119,47 @@ def control_step(
             work = work + w
     _check_blowup(s)
     return (s, work) if return_work else s
+
+
+@dataclass(frozen=True)
+class StepResult:
+    """Result of one control period (batch axes ``...``).
+
+    Attributes:
+        state: (..., 2n+6) state at the end of the period
+        work: (...) net motor work over the period [J]
+        f: (..., 3n) interactive force at the end of the period under the held torque
+        f_cs: (..., 3n) its corrected internal part (eq. 11)
+        zeta_dot: (..., 2n) wheel rates at the end of the period
+        tau_d: (..., 2n) disturbance torque applied during the period (eq. 20)
+    """
+
+    state: np.ndarray
+    work: np.ndarray
+    f: np.ndarray
+    f_cs: np.ndarray
+    zeta_dot: np.ndarray
+    tau_d: np.ndarray
+
+
+def plant_step(
+    s: object,
+    tau: object,
+    p: RobotParams,
+    dt: float,
+    substeps: int = 1,
+    plant: str = "full",
+    disturbance: str = "none",
+) -> StepResult:
+    """One control period with tau held, plus the forces at its end: the env's step.
+
+    Same arguments and errors as :func:`control_step`. ``f`` is f(s_{k+1}, tau_k),
+    what a force sensor reads at the end of the period (and the next
+    controller input).
+    """
+    s_new, work = control_step(s, tau, p, dt, substeps, plant, disturbance, return_work=True)
+    out = forward_dynamics(s_new, tau, p, plant, disturbance)
+    return StepResult(s_new, work, out.f, out.f_cs, out.zeta_dot, out.tau_d)
 
 
 def _check_blowup(s: np.ndarray, limit: float = 1e12) -> None:

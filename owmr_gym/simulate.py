@@ -27,7 +27,7 @@ from .dynamics import (
     forward_dynamics,
     split_state,
 )
-from .integrate import _check_substeps, control_step
+from .integrate import _check_substeps, plant_step
 from .params import RobotParams
 
 __all__ = ["Measurement", "Trajectory", "simulate"]
@@ -161,10 +161,9 @@ def simulate(
         )  # fmt: skip
         tau = as_array(law(meas), f"torque returned by the law at t = {k * dt:g} s", 2 * p.n)
         tau = np.broadcast_to(tau, (*batch, 2 * p.n))
-        s, w = control_step(s, tau, p, dt, substeps, plant, disturbance, return_work=True)
-        out = forward_dynamics(s, tau, p, plant, disturbance)
-        f, f_cs = out.f, out.f_cs
-        states[k + 1], taus[k], fs[k], fcss[k], works[k] = s, tau, f, f_cs, w
+        out = plant_step(s, tau, p, dt, substeps, plant, disturbance)
+        s, f, f_cs = out.state, out.f, out.f_cs
+        states[k + 1], taus[k], fs[k], fcss[k], works[k] = s, tau, f, f_cs, out.work
         tau_prev = tau
     return Trajectory(
         t=np.arange(T + 1) * dt,
