@@ -1,0 +1,35 @@
+"""Reference controllers of the paper (Section IV) as policies, and the Section V reproduction.
+
+Controller contract (shared with the environments and the RL helpers)::
+
+    ctrl = PDPlus(gains=PDPlusGains(), params=RobotParams(), ifc=None or IFCGains(),
+                  force_source="measured" | "estimated", goal=(0, 0, 0), dt=0.01)
+    ctrl.reset()                       # clears the integrators
+    tau = ctrl(fo, dt)                 # FullObs (or packed array) -> (..., 2n) torques [N m]
+    actions, _ = ctrl.predict(obs, state=None, episode_start=None, deterministic=True)
+    law = ctrl.as_law(reference)       # for owmr_gym.simulate.simulate
+"""
+
+from .base import Controller, check_fullobs, wrap_angle
+from .gains import INTEGRAL_SUBSPACES, IFCGains, InverseDynamicsGains, PDPlusGains
+from .ifc import FORCE_SOURCES, InternalForceFeedback, controllable_projector
+from .inverse_dynamics import InverseDynamics
+from .nullspace import NullSpaceAllocation, allocate
+from .pdplus import PDPlus
+
+__all__ = [
+    "Controller",
+    "PDPlus",
+    "InverseDynamics",
+    "NullSpaceAllocation",
+    "PDPlusGains",
+    "InverseDynamicsGains",
+    "IFCGains",
+    "InternalForceFeedback",
+    "FORCE_SOURCES",
+    "INTEGRAL_SUBSPACES",
+    "allocate",
+    "check_fullobs",
+    "controllable_projector",
+    "wrap_angle",
+]
