@@ -54,6 +54,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from . import backend as _backend
 from .checks import NumericalError, as_array, check_choice
 from .kinematics import _block_diag, _inv3_sym, _jbar, _p_mats, _q_mats, _zeta_dot_and_a
 from .params import RobotParams
@@ -239,10 +240,17 @@ def state_derivative(
     p: RobotParams,
     plant: str = "full",
     disturbance: str = "none",
+    *,
+    backend: str | None = None,
 ) -> np.ndarray:
-    """ds/dt = (xi', zeta', xi'') at state ``s`` (..., 2n+6) under torque ``tau`` (..., 2n)."""
+    """ds/dt = (xi', zeta', xi'') at state ``s`` (..., 2n+6) under torque ``tau`` (..., 2n).
+
+    ``backend``: see :mod:`owmr_gym.backend` (numba kernels or the numpy reference).
+    """
     check_choice(plant, "plant", PLANTS)
     check_choice(disturbance, "disturbance", DISTURBANCES)
+    if _backend.resolve(backend, plant) == "numba":
+        return _backend.evaluate(s, tau, p, disturbance, False)[0]
     s = check_state(s, p)
     tau = check_torque(tau, p)
     u = tau - _tau_d(tau, p, disturbance)
@@ -258,10 +266,19 @@ def forward_dynamics(
     p: RobotParams,
     plant: str = "full",
     disturbance: str = "none",
+    *,
+    backend: str | None = None,
 ) -> PlantOutput:
-    """Accelerations and interactive forces of ``plant`` at (s, tau); see :class:`PlantOutput`."""
+    """Accelerations and interactive forces of ``plant`` at (s, tau); see :class:`PlantOutput`.
+
+    ``backend``: see :mod:`owmr_gym.backend` (numba kernels or the numpy reference).
+    """
     check_choice(plant, "plant", PLANTS)
     check_choice(disturbance, "disturbance", DISTURBANCES)
+    if _backend.resolve(backend, plant) == "numba":
+        ds, zdd, f, f_c, f_cs, tau_d = _backend.evaluate(s, tau, p, disturbance, True)
+        m = 3 + 2 * p.n
+        return PlantOutput(ds[..., m:], ds[..., 3:m], zdd, f, f_c, f_c - f_cs, f_cs, tau_d)
     s = check_state(s, p)
     tau = check_torque(tau, p)
     tau_d = _tau_d(tau, p, disturbance)

@@ -19,6 +19,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from . import backend as _backend
+from .backend import PlantStepper
 from .checks import NumericalError, check_choice, check_positive
 from .dynamics import (
     DISTURBANCES,
@@ -31,7 +33,7 @@ from .dynamics import (
 )
 from .params import RobotParams
 
-__all__ = ["substeps_for", "rk4_step", "control_step", "StepResult", "plant_step"]
+__all__ = ["substeps_for", "rk4_step", "control_step", "StepResult", "plant_step", "PlantStepper"]
 
 
 def substeps_for(dt: float, h: float, *, tol: float = 1e-9) -> int:
@@ -68,12 +70,24 @@ def _rk4(s, u, p, plant, h):
     return s_new, work
 
 
-def rk4_step(s: object, u: object, p: RobotParams, h: float, plant: str = "full") -> np.ndarray:
+def rk4_step(
+    s: object,
+    u: object,
+    p: RobotParams,
+    h: float,
+    plant: str = "full",
+    *,
+    backend: str | None = None,
+) -> np.ndarray:
     """One classical RK4 step of size ``h`` [s] under the held NET torque ``u`` = tau - tau_d.
 
     s: (..., 2n+6) state; u: (..., 2n) [N m]. Returns the new state (..., 2n+6).
+    ``backend``: see :mod:`owmr_gym.backend` (numba kernels or the numpy reference).
     """
     check_choice(plant, "plant", PLANTS)
+    if _backend.resolve(backend, plant) == "numba":
+        h = check_positive(h, "h (integration step)")
+        return _backend.step(s, u, p, h, 1, "none", False, name_tau="u")[0]
     s = check_state(s, p)
     u = check_torque(u, p, "u")
     h = check_positive(h, "h (integration step)")
@@ -93,6 +107,7 @@ def control_step(
     disturbance: str = "none",
     *,
     return_work: bool = False,
+    backend: str | None = None,
 ) -> np.ndarray | tuple[np.ndarray, np.ndarray]:
     """Advance the state by one control period ``dt`` [s] with tau held (zero-order hold).
 
@@ -103,9 +118,16 @@ def control_step(
 
     Raises ``ValueError`` for bad input (state unchanged: the input is never
     modified) and :class:`NumericalError` if the result is not finite.
+    ``backend`` (``None``, ``"auto"``, ``"numpy"``, ``"numba"``): see
+    :mod:`owmr_gym.backend`; the numba kernels agree with the numpy reference to 1e-12.
     """
     check_choice(plant, "plant", PLANTS)
     check_choice(disturbance, "disturbance", DISTURBANCES)
+    if _backend.resolve(backend, plant) == "numba":
+        dt = check_positive(dt, "dt (control period)")
+        substeps = _check_substeps(substeps)
+        s, work = _backend.step(s, tau, p, dt / substeps, substeps, disturbance, False)[:2]
+        return (s, work) if return_work else s
     s = check_state(s, p)
     tau = check_torque(tau, p)
     dt = check_positive(dt, "dt (control period)")
@@ -150,15 +172,27 @@ def plant_step(
     substeps: int = 1,
     plant: str = "full",
     disturbance: str = "none",
+    *,
+    backend: str | None = None,
 ) -> StepResult:
     """One control period with tau held, plus the forces at its end: the env's step.
 
     Same arguments and errors as :func:`control_step`. ``f`` is f(s_{k+1}, tau_k),
     what a force sensor reads at the end of the period (and the next
-    controller input).
+    controller input). For many calls with the same options,
+    :class:`owmr_gym.backend.PlantStepper` (also exported here) skips the
+    per-call option checks.
     """
-    s_new, work = control_step(s, tau, p, dt, substeps, plant, disturbance, return_work=True)
-    out = forward_dynamics(s_new, tau, p, plant, disturbance)
+    check_choice(plant, "plant", PLANTS)
+    check_choice(disturbance, "disturbance", DISTURBANCES)
+    if _backend.resolve(backend, plant) == "numba":
+        dt = check_positive(dt, "dt (control period)")
+        substeps = _check_substeps(substeps)
+        return StepResult(*_backend.step(s, tau, p, dt / substeps, substeps, disturbance, True))
+    s_new, work = control_step(
+        s, tau, p, dt, substeps, plant, disturbance, return_work=True, backend="numpy"
+    )
+    out = forward_dynamics(s_new, tau, p, plant, disturbance, backend="numpy")
     return StepResult(s_new, work, out.f, out.f_cs, out.zeta_dot, out.tau_d)
 
 

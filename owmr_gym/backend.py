@@ -1,0 +1,286 @@
+"""Backend switch between the numpy reference and the numba fast path.
+
+The public plant functions (:func:`owmr_gym.integrate.control_step`,
+:func:`~owmr_gym.integrate.plant_step`, :func:`~owmr_gym.integrate.rk4_step`,
+:func:`owmr_gym.dynamics.forward_dynamics`,
+:func:`~owmr_gym.dynamics.state_derivative`) take a keyword ``backend=``:
+
+``None`` (default)
+    use the module setting (below).
+``"auto"``
+    the numba kernels of :mod:`owmr_gym._jit` when numba imports and
+    ``plant="full"``; the numpy reference otherwise.
+``"numpy"``
+    always the numpy reference (the documentation of the equations).
+``"numba"``
+    the kernels for ``plant="full"``; ``ImportError`` if numba is missing.
+    (The compact plant has no kernel and always runs on numpy.)
+
+The module setting starts from the environment variable ``OWMR_BACKEND``
+(``auto`` if unset), read when this module is first imported, and is changed
+with :func:`set_backend`. Both paths agree to 1e-12 (``tests/test_fast.py``),
+validate their inputs the same way (``ValueError``) and raise
+:class:`~owmr_gym.checks.NumericalError` on blow-up.
+
+numba is imported, and the kernels compiled (or loaded from the on-disk
+cache), only on the first fast call, so ``import owmr_gym`` stays cheap.
+
+For the lowest per-call overhead (an env calling the plant once per step),
+build a :class:`PlantStepper` once: it resolves options, parameters and the
+backend up front and keeps only the finiteness checks per call.
+"""
+
+from __future__ import annotations
+
+import os
+
+import numpy as np
+
+from .checks import NumericalError, check_choice
+
+__all__ = ["BACKENDS", "get_backend", "set_backend", "resolve", "numba_available", "PlantStepper"]
+
+BACKENDS = ("auto", "numpy", "numba")
+_DIST_CODE = {"none": 0, "deadzone": 1, "eq20-literal": 2}
+
+_setting: str = os.environ.get("OWMR_BACKEND", "auto").strip().lower() or "auto"
+_jit = None  # the loaded owmr_gym._jit module, once imported
+_jit_failed: BaseException | None = None
+
+
+def set_backend(name: str) -> None:
+    """Set the module-wide default backend: ``"auto"``, ``"numpy"`` or ``"numba"``."""
+    global _setting
+    check_choice(name, "backend", BACKENDS)
+    if name == "numba":
+        _load(required=True)
+    _setting = name
+
+
+def get_backend() -> str:
+    """The module-wide default backend (``OWMR_BACKEND`` or the last :func:`set_backend`)."""
+    return _setting
+
+
+def numba_available() -> bool:
+    """True if the numba kernels import (this imports numba)."""
+    return _load(required=False) is not None
+
+
+def _load(required: bool):
+    global _jit, _jit_failed
+    if _jit is None and _jit_failed is None:
+        try:
+            from . import _jit as mod
+        except ImportError as exc:  # numba missing or broken
+            _jit_failed = exc
+        else:
+            _jit = mod
+    if _jit is None and required:
+        raise ImportError(
+            "backend 'numba' needs numba (pip install 'owmr-gym[fast]'); "
+            f"importing it failed: {_jit_failed}"
+        )
+    return _jit
+
+
+def resolve(backend: str | None, plant: str) -> str:
+    """The backend that runs: ``"numba"`` or ``"numpy"`` for ``backend`` and ``plant``."""
+    b = _setting if backend is None else backend
+    if b not in BACKENDS:
+        where = "OWMR_BACKEND" if backend is None else "backend"
+        raise ValueError(f"unknown {where} {b!r}; allowed: {', '.join(map(repr, BACKENDS))}")
+    if b == "numpy" or plant != "full":
+        return "numpy"
+    return "numba" if _load(required=(b == "numba")) is not None else "numpy"
+
+
+def _params(p) -> np.ndarray:
+    """Packed parameter vector, cached on the (frozen) RobotParams instance
+    the way functools.cached_property caches (in its __dict__)."""
+    prm = p.__dict__.get("_owmr_jit_prm")
+    if prm is None:
+        prm = _jit.pack_params(p)
+        p.__dict__["_owmr_jit_prm"] = prm
+    return prm
+
+
+def _as_float(x):
+    """x as a float64 ndarray without a copy when it already is one."""
+    if type(x) is np.ndarray and x.dtype == np.float64:
+        return x
+    return None
+
+
+def _prepare(s, tau, p, name_s="state", name_tau="tau"):
+    """(s2d, tau2d, lead) C-contiguous (B, S), (B, 2n) arrays and the batch shape.
+
+    Shapes are checked here; finiteness is checked by the kernels (cheaply).
+    Anything that is not already a float64 ndarray goes through the reference
+    validation (owmr_gym.checks.as_array)."""
+    from .dynamics import check_state, check_torque
+
+    S, nu = p.state_dim, 2 * p.n
+    s_ = _as_float(s)
+    if s_ is None or s_.ndim == 0 or s_.shape[-1] != S:
+        s_ = check_state(s, p, name_s)
+    t_ = _as_float(tau)
+    if t_ is None or t_.ndim == 0 or t_.shape[-1] != nu:
+        t_ = check_torque(tau, p, name_tau)
+    ls, lt = s_.shape[:-1], t_.shape[:-1]
+    if ls != lt:
+        lead = np.broadcast_shapes(ls, lt)
+        s_ = np.broadcast_to(s_, (*lead, S))
+        t_ = np.broadcast_to(t_, (*lead, nu))
+    else:
+        lead = ls
+    return np.ascontiguousarray(s_), np.ascontiguousarray(t_), lead
+
+
+def _raise_bad_input(s, tau, p, name_s="state", name_tau="tau"):
+    from .dynamics import check_state, check_torque
+
+    check_state(s, p, name_s)
+    check_torque(tau, p, name_tau)
+    raise ValueError(f"{name_s} and {name_tau} must be finite (no NaN or inf)")
+
+
+def _raise_status(st, s, tau, p, name_s="state", name_tau="tau"):
+    if st == _jit.BAD_INPUT:
+        _raise_bad_input(s, tau, p, name_s, name_tau)
+    if st == _jit.BLOWUP:
+        raise NumericalError(
+            "integration blew up (non-finite or |state| > 1e12); the torque or the "
+            "step is too large for this state: use more substeps"
+        )
+    what = "xi_ddot" if st == _jit.BAD_ACCEL else "interactive force f"
+    raise NumericalError(
+        f"the plant produced a non-finite {what} (numerical blow-up); "
+        "reduce the step or the torque, or check the state"
+    )
+
+
+def step(s, tau, p, h, substeps, disturbance, forces, name_s="state", name_tau="tau"):
+    """Fast control period(s): (state, work, f, f_cs, zeta_dot, tau_d) with batch shape.
+
+    Called by integrate.control_step / plant_step / rk4_step after they validated
+    the options; ``forces`` False leaves f, f_cs, zeta_dot as None."""
+    s2, t2, lead = _prepare(s, tau, p, name_s, name_tau)
+    prm = _params(p)
+    n = p.n
+    S = p.state_dim
+    dist = _DIST_CODE[disturbance]
+    if s2.ndim == 1:
+        out, st = _jit.step_one(s2, t2, prm, h, substeps, dist, forces)
+        if st:
+            _raise_status(st, s, tau, p, name_s, name_tau)
+    else:
+        B = int(np.prod(lead))
+        out = np.empty((B, S + 10 * n + 1))
+        st, _row = _jit.step_batch(
+            s2.reshape(B, S), t2.reshape(B, 2 * n), prm, h, substeps, dist, forces, out
+        )
+        if st:
+            _raise_status(st, s, tau, p, name_s, name_tau)
+        out = out.reshape((*lead, S + 10 * n + 1))
+    return _split_step(out, S, n, forces)
+
+
+def _split_step(out, S, n, forces):
+    a = S + 3 * n
+    b = a + 3 * n
+    c = b + 2 * n
+    e = c + 2 * n
+    state = out[..., :S]
+    work = out[..., e]
+    tau_d = out[..., c:e]
+    if not forces:
+        return state, work, None, None, None, tau_d
+    return state, work, out[..., S:a], out[..., a:b], out[..., b:c], tau_d
+
+
+def evaluate(s, tau, p, disturbance, forces):
+    """Fast plant evaluation: (ds, zeta_ddot, f, f_c, f_cs, tau_d) with batch shape
+    (forces False: only ds and tau_d, the rest None)."""
+    s2, t2, lead = _prepare(s, tau, p)
+    prm = _params(p)
+    n = p.n
+    S = p.state_dim
+    B = int(np.prod(lead))
+    K = S + 13 * n
+    out = np.empty((B, K))
+    st, _row = _jit.eval_batch(
+        s2.reshape(B, S), t2.reshape(B, 2 * n), prm, _DIST_CODE[disturbance], forces, out
+    )
+    if st:
+        _raise_status(st, s, tau, p)
+    out = out.reshape((*lead, K))
+    a, b, c, e = S + 2 * n, S + 5 * n, S + 8 * n, S + 11 * n
+    ds, tau_d = out[..., :S], out[..., e:]
+    if not forces:
+        return ds, None, None, None, None, tau_d
+    return ds, out[..., S:a], out[..., a:b], out[..., b:c], out[..., c:e], tau_d
+
+
+class PlantStepper:
+    """``plant_step`` with its options bound once: the lowest-overhead entry point.
+
+    ``stepper = PlantStepper(p, dt, substeps, plant, disturbance, backend=None)``;
+    ``stepper(s, tau)`` returns the same :class:`~owmr_gym.integrate.StepResult`
+    as ``plant_step(s, tau, p, dt, substeps, plant, disturbance)`` (same errors:
+    ``ValueError`` for a wrong shape or NaN/inf input, ``NumericalError`` on
+    blow-up). s: (..., 2n+6), tau: (..., 2n) [N m].
+    """
+
+    def __init__(
+        self,
+        p,
+        dt: float,
+        substeps: int = 1,
+        plant: str = "full",
+        disturbance: str = "none",
+        *,
+        backend: str | None = None,
+    ) -> None:
+        from .dynamics import DISTURBANCES, PLANTS
+        from .integrate import StepResult, _check_substeps, check_positive, plant_step
+
+        self._result, self._plant_step = StepResult, plant_step
+
+        check_choice(plant, "plant", PLANTS)
+        check_choice(disturbance, "disturbance", DISTURBANCES)
+        self.p = p
+        self.dt = check_positive(dt, "dt (control period)")
+        self.substeps = _check_substeps(substeps)
+        self.plant = plant
+        self.disturbance = disturbance
+        self.backend = resolve(backend, plant)
+        self._h = self.dt / self.substeps
+        if self.backend == "numba":
+            self._prm = _params(p)
+            self._dist = _DIST_CODE[disturbance]
+
+    def __call__(self, s, tau):
+        if self.backend != "numba":
+            return self._plant_step(
+                s, tau, self.p, self.dt, self.substeps, self.plant, self.disturbance,
+                backend="numpy",
+            )  # fmt: skip
+        if (
+            type(s) is np.ndarray
+            and type(tau) is np.ndarray
+            and s.ndim == 1
+            and tau.ndim == 1
+            and s.dtype == np.float64
+            and tau.dtype == np.float64
+            and s.shape[0] == self.p.state_dim
+            and tau.shape[0] == 2 * self.p.n
+        ):
+            out, st = _jit.step_one(
+                s, tau, self._prm, self._h, self.substeps, self._dist, True
+            )  # non-contiguous 1-D input is fine: numba handles any layout
+            if st:
+                _raise_status(st, s, tau, self.p)
+            return self._result(*_split_step(out, self.p.state_dim, self.p.n, True))
+        res = step(s, tau, self.p, self._h, self.substeps, self.disturbance, True)
+        return self._result(*res)  # same field order
