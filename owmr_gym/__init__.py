@@ -47,3 +47,7 @@ __all__ = [
     "state_derivative",
     "substeps_for",
 ]
+
+# Register the Gymnasium ids owmr_gym/Regulation-v0 and owmr_gym/Tracking-v0
+# (string entry points: no env module is imported here).
+from .envs import _registration as _env_registration  # noqa: F401

@@ -1,0 +1,128 @@
+# ruff: noqa: E501  (Markdown tables)
+"""Shared pieces of the env docstrings (kept in one place so both envs say the same)."""
+
+ACTIONS = """
+    ## Action Space
+
+    ``Box(-1, 1, (2n,), float32)``; n = 3 wheels gives 6. Out-of-range entries are
+    clipped to [-1, 1] and counted in ``info["action_clipped"]``; NaN/inf or a wrong
+    shape raise ``ValueError`` (the state is unchanged). ``action_mode=``:
+
+    | mode | entries | meaning | unit after scaling |
+    |---|---|---|---|
+    | ``"torque"`` (default) | 0..2n-1 | motor torques (tau_1r, tau_1s, ..., tau_nr, tau_ns) = a * torque_limit | N m |
+    | ``"wrench"`` | 0, 1, 2 | body wrench (F_x, F_y, M_z) in the BODY frame = a * wrench_limit, rotated to the world frame and mapped by the min-norm allocation J^T = Jbar (Jbar^T Jbar)^-1 (eq. 4) | N, N, N m |
+    | | 3..2n-1 | null-space command nu: tau += N(s) (nu * null_limit), N an orthonormal basis of Ker(Jbar^T) (``kinematics.null_space_jbar_t``): changes the internal force, not the motion | N m |
+    | ``"residual"`` | 0..2n-1 | tau = tau_ref + a * residual_scale * torque_limit, tau_ref from the reference controller (``controller=``, ``ifc=``) acting on ``info["full_obs"]`` | N m |
+
+    In every mode the applied torque is then clipped to +-torque_limit per motor;
+    ``info["saturation_count"]`` counts the motors that hit their limit this step
+    (in ``"torque"`` mode it equals the number of clipped action entries). Note that
+    the null-space basis is from an SVD: a valid orthonormal basis at every state,
+    but not guaranteed to vary continuously with the state.
+"""
+
+OBS_COMMON = """
+    | idx | observation | frame | unit | bound |
+    |---|---|---|---|---|
+    | 0, 1 | posture error (x - x_r, y - y_r) | body | m | +-max_position_error |
+    | 2, 3 | sin, cos of theta - theta_r | - | - | 1 |
+    | 4, 5 | velocity (x', y') | body | m/s | +-max_speed |
+    | 6 | yaw rate theta' | - | rad/s | +-max_yaw_rate |
+    | 7 .. 6+n | sin eta_i (steering angle relative to the body) | - | - | 1 |
+    | 7+n .. 6+2n | cos eta_i | - | - | 1 |
+    | 7+2n .. 6+4n | wheel rates (phi_1', eta_1', ..., phi_n', eta_n') | - | rad/s | (v+D w)/r, (v+D w)/d + w |
+"""
+
+OBS_FORCE = """
+    With ``observe_force=True`` the 3n entries of the corrected internal force
+    f_cs (eq. 11, at the end of the step; per wheel (f_x, f_y, f_tau) with the
+    planar part rotated into the body frame) are appended [N, N, N m], saturating
+    at +-force_obs_limit like a real sensor. Every entry is clipped to its bound
+    (the safe set below keeps the state itself inside them).
+
+    With ``observation_mode="full"`` the observation is instead the
+    :mod:`owmr_gym.fullobs` layout, shape (15 + 9n,), float64, world frame:
+    xi | zeta | xi' | zeta' | f | tau_prev | xi_r | xi_r' | xi_r'' (f = f(s_k, tau_{k-1})
+    measured before the next torque), so a reference controller's ``predict``
+    works directly on the env.
+"""
+
+REWARD = """
+    ## Rewards
+
+    r = reward_posture + reward_force + reward_energy, evaluated at the end of the step:
+
+    - ``reward_posture`` = -posture_weight * ||(x - x_r, y - y_r, wrap(theta - theta_r))||  (m and rad)
+    - ``reward_force`` = -force_weight * ||f_cs||  (corrected internal force, eq. 11) [N]
+    - ``reward_energy`` = -energy_weight * tau^T tau  (energy index, eq. 21) [N^2 m^2]
+
+    Defaults 1.0, 0.01, 0.1: near the start the posture term dominates; once the
+    posture is reached, internal force and energy decide the return (the paper's
+    question). Each term is in ``info`` under its name.
+"""
+
+INFO = """
+    ## Info
+
+    | key | shape | meaning |
+    |---|---|---|
+    | ``posture_error`` | (3,) | (x - x_r, y - y_r, wrap(theta - theta_r)), world frame [m, m, rad] |
+    | ``f_cs`` | (3n,) | corrected internal force at the end of the step, f_cs(s_{k+1}, tau_k) (eq. 11) |
+    | ``f_cs_norm`` | float | ||f_cs|| |
+    | ``tau`` | (2n,) | torques applied during the step (after clipping) [N m] |
+    | ``energy_index`` | float | tau^T tau of the step (eq. 21) |
+    | ``kinetic_energy`` | float | kinetic energy at the end of the step [J] |
+    | ``saturation_count`` | int | motors at their torque limit this step |
+    | ``action_clipped`` | int | action entries outside [-1, 1] that were clipped |
+    | ``reward_posture``, ``reward_force``, ``reward_energy`` | float | the reward terms |
+    | ``xi``, ``zeta``, ``xi_dot``, ``zeta_dot`` | (3,), (2n,), (3,), (2n,) | full state, world frame |
+    | ``full_obs`` | (15+9n,) | the :mod:`owmr_gym.fullobs` observation (what controllers read) |
+    | ``t`` | float | time [s] |
+    | ``termination_reason`` | str | "" or one of numerical_error, position_error, speed, yaw_rate, state_bound |
+
+    After ``reset`` the same keys are present (tau = 0, rewards 0).
+"""
+
+END = """
+    ## Episode End
+
+    Termination when the state leaves the safe set (checked at the end of every
+    step, ``info["termination_reason"]`` says which bound):
+    ``position_error``: ||(x - x_r, y - y_r)|| > max_position_error (default 10 m);
+    ``speed``: ||(x', y')|| > max_speed (3 m/s); ``yaw_rate``: |theta'| > max_yaw_rate
+    (2 pi rad/s); ``state_bound``: any |state entry| > 1e6; ``numerical_error``: the
+    integration blew up (:class:`owmr_gym.NumericalError`; the state is kept at its
+    last finite value). The speed bounds also bound the castor mode (~v/d), which
+    the default step h = dt/substeps = 5 ms resolves (README, "Environments").
+    Truncation: only by the time limit (``max_episode_steps`` of the registration,
+    a ``gym.make`` argument).
+"""
+
+ARGS = """
+    ## Arguments
+
+    ``gym.make(id, **kwargs)``; an unknown keyword raises ``ValueError`` listing the valid ones.
+
+    | keyword | default | meaning |
+    |---|---|---|
+    | ``params`` | ``RobotParams()`` | physical parameters (Table I) |
+    | ``plant`` | ``"full"`` | ``"full"`` eq. (5) (energy-conserving) or ``"compact"`` eq. (6)-(7) |
+    | ``disturbance`` | ``"deadzone"`` | ``"none"``, ``"deadzone"`` (eq. 20 as a dead zone) or ``"eq20-literal"`` |
+    | ``dt`` | 0.02 | control period [s] (``env.unwrapped.dt``) |
+    | ``substeps`` | 4 | RK4 steps per control period (h = 5 ms) |
+    | ``torque_limit`` | (1.0, 0.5) | [N m]: one number, (rolling, steering), or 2n values |
+    | ``posture_weight``, ``force_weight``, ``energy_weight`` | 1.0, 0.01, 0.1 | reward weights |
+    | ``action_mode`` | ``"torque"`` | ``"torque"``, ``"wrench"``, ``"residual"`` |
+    | ``controller`` | per env | residual mode: ``"pdplus"`` (eq. 13) or ``"inverse_dynamics"`` (eq. 17) |
+    | ``ifc`` | False | residual mode: add the integral internal-force control (eq. 19, paper gains) |
+    | ``controller_kwargs`` | None | more constructor arguments of the controller (gains, force_source) |
+    | ``residual_scale`` | 1.0 | residual range as a fraction of torque_limit |
+    | ``wrench_limit`` | (30, 30, 6) | wrench mode: (F_x, F_y, M_z) at a = 1 [N, N, N m] |
+    | ``null_limit`` | 0.5 | wrench mode: null-space command at nu = 1 [N m] |
+    | ``observation_mode`` | ``"default"`` | ``"default"`` (table above) or ``"full"`` |
+    | ``observe_force`` | False | append f_cs to the default observation |
+    | ``force_obs_limit`` | 500 | f_cs sensor saturation [N, N m] |
+    | ``max_position_error``, ``max_speed``, ``max_yaw_rate`` | 10, 3, 2 pi | safe set [m, m/s, rad/s] |
+    | ``render_mode`` | None | ``"rgb_array"`` or ``"human"`` |
+"""

@@ -1,0 +1,33 @@
+"""Registers the env ids with Gymnasium (imported by ``owmr_gym/__init__.py``).
+
+Lightweight on purpose: entry points are strings, so no env module (and no
+matplotlib, Pillow or baselines) is imported until an env is made.
+"""
+
+from __future__ import annotations
+
+from gymnasium.envs.registration import register, registry
+
+MAX_EPISODE_STEPS = 1000  #: 20 s at the default control period dt = 0.02 s
+
+_IDS = {
+    "owmr_gym/Regulation-v0": ("RegulationEnv", "make_regulation_vec"),
+    "owmr_gym/Tracking-v0": ("TrackingEnv", "make_tracking_vec"),
+}
+
+
+def register_envs() -> None:
+    """Register ``owmr_gym/Regulation-v0`` and ``owmr_gym/Tracking-v0`` (idempotent)."""
+    for env_id, (cls, vec) in _IDS.items():
+        if env_id in registry:
+            continue
+        module = "regulation" if "Regulation" in env_id else "tracking"
+        register(
+            id=env_id,
+            entry_point=f"owmr_gym.envs.{module}:{cls}",
+            vector_entry_point=f"owmr_gym.envs.vector:{vec}",
+            max_episode_steps=MAX_EPISODE_STEPS,
+        )
+
+
+register_envs()

@@ -1,0 +1,146 @@
+"""The single-robot Gymnasium environment shared by Regulation-v0 and Tracking-v0.
+
+The physics, observation, reward and safe set live in :class:`~owmr_gym.envs.core.EnvCore`
+(batched; here with one robot), which the native vector env uses too.
+"""
+
+from __future__ import annotations
+
+from typing import Any, ClassVar
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+from .core import EnvCore, make_config
+
+__all__ = ["OWMREnv", "build_infos"]
+
+_ROW0 = np.array([0])
+
+
+def build_infos(core: EnvCore, out: dict[str, np.ndarray], rows: np.ndarray | None) -> dict:
+    """Batched info dict (arrays with a leading robot axis) for ``rows`` (all if None)."""
+    S = core.S.copy() if rows is None else core.S[rows]  # copies: the core updates in place
+    m = core.m
+    fo = core.full_obs() if rows is None else core.full_obs()[rows]
+    return {
+        "posture_error": out["posture_error"],
+        "f_cs": core.f_cs.copy() if rows is None else core.f_cs[rows],
+        "f_cs_norm": out["f_cs_norm"],
+        "tau": out["tau"],
+        "energy_index": out["energy_index"],
+        "kinetic_energy": core.kinetic(rows),
+        "saturation_count": out["saturation_count"],
+        "action_clipped": out["action_clipped"],
+        "reward_posture": out["reward_posture"],
+        "reward_force": out["reward_force"],
+        "reward_energy": out["reward_energy"],
+        "xi": S[:, :3],
+        "zeta": S[:, 3:m],
+        "xi_dot": S[:, m:],
+        "zeta_dot": core.zd.copy() if rows is None else core.zd[rows],
+        "full_obs": fo,
+        "t": (core.steps if rows is None else core.steps[rows]) * core.cfg.dt,
+        "termination_reason": out["termination_reason"],
+    }
+
+
+class OWMREnv(gym.Env):
+    """Base class; see :class:`~owmr_gym.envs.RegulationEnv` and
+    :class:`~owmr_gym.envs.TrackingEnv` for the documentation."""
+
+    metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array", "human"], "render_fps": 50}
+    _task = "regulation"
+
+    def __init__(self, render_mode: str | None = None, **kwargs: Any) -> None:
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(
+                f"unknown render_mode {render_mode!r}; allowed: None, "
+                + ", ".join(map(repr, self.metadata["render_modes"]))
+            )
+        self._kwargs = dict(kwargs)
+        cfg = make_config(self._task, kwargs)
+        self.cfg = cfg
+        self.params = cfg.params
+        self.dt = cfg.dt  #: control period [s] (as env.unwrapped.dt in Gymnasium's MuJoCo envs)
+        self.render_mode = render_mode
+        self.metadata = {**type(self).metadata, "render_fps": max(1, round(1.0 / cfg.dt))}
+        self._core = EnvCore(cfg, 1)
+        A = self._core.act_dim
+        self.action_space = spaces.Box(-1.0, 1.0, shape=(A,), dtype=np.float32)
+        self.observation_space = spaces.Box(
+            self._core.obs_low, self._core.obs_high, dtype=self._core.obs_dtype
+        )
+        self._act_shape = (A,)
+        self._has_reset = False
+        self._renderer = None
+        self._path: list[tuple[float, float]] = []
+
+    # --------------------------------------------------------------- API
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[np.ndarray, dict[str, Any]]:
+        self._core.check_options(options)  # before touching the RNG or the state
+        super().reset(seed=seed)
+        core = self._core
+        core.reset_rows(_ROW0, [self.np_random], options)
+        out = core.reset_measure()
+        self._has_reset = True
+        self._path = [(float(core.S[0, 0]), float(core.S[0, 1]))]
+        obs, info = self._finish(out)
+        if self.render_mode == "human":
+            self.render()
+        return obs, info
+
+    def step(self, action: object) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
+        if not self._has_reset:
+            raise gym.error.ResetNeeded("call reset() before step()")
+        core = self._core
+        a = core.check_action(action, self._act_shape)[None]
+        out = core.step_rows(a)
+        if self.render_mode is not None:
+            self._path.append((float(core.S[0, 0]), float(core.S[0, 1])))
+        obs, info = self._finish(out)
+        if self.render_mode == "human":
+            self.render()
+        return obs, float(out["reward"][0]), bool(out["terminated"][0]), False, info
+
+    def _finish(self, out: dict[str, np.ndarray]) -> tuple[np.ndarray, dict[str, Any]]:
+        core = self._core
+        info = build_infos(core, out, None)
+        info = {
+            k: (v[0].item() if v.ndim == 1 and k != "termination_reason" else v[0])
+            for k, v in info.items()
+        }
+        info["termination_reason"] = str(info["termination_reason"])
+        obs = out["obs"][0] if out["obs"] is not None else info["full_obs"].copy()
+        return obs, info
+
+    def render(self) -> np.ndarray | None:
+        if self.render_mode is None:
+            gym.logger.warn("render() called without a render_mode; pass render_mode= to make")
+            return None
+        from .rendering import Renderer
+
+        if self._renderer is None:
+            self._renderer = Renderer(self.params, self.cfg.dt, self.render_mode)
+        core = self._core
+        frame = self._renderer.draw(
+            core.S[0], core.f_cs[0], core.refs[0], core.steps[0] * core.cfg.dt, self._path
+        )
+        if self.render_mode == "human":
+            self._renderer.show(frame)
+            return None
+        return frame
+
+    def close(self) -> None:
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+
+    # --------------------------------------------------------------- pickling
+    def __getstate__(self) -> dict[str, Any]:
+        d = dict(self.__dict__)
+        d["_renderer"] = None  # a window or figure does not pickle
+        return d
