@@ -1,0 +1,82 @@
+"""The ``owmr`` command line: the demo runs and reports its energy check; user errors exit
+non-zero with a one-line message, never a traceback."""
+
+from __future__ import annotations
+
+import os
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from owmr_gym import cli
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def test_demo_prints_energy_check(capsys):
+    rc = cli.main(["demo", "--duration", "1"])
+    out = capsys.readouterr().out
+    assert rc == 0
+    assert "owmr demo" in out and "T=1.0 s" in out
+    m = re.search(r"energy check\s+K\(T\) - K\(0\) - W = ([-+0-9.eE]+)", out)
+    assert m, out
+    assert abs(float(m.group(1))) < 1e-6  # full plant: K(T) - K(0) = net motor work
+    assert re.search(r"final posture\s+\(", out)
+
+
+def test_demo_options_are_used(capsys):
+    assert cli.main(["demo", "--duration", "0.5", "--dt", "0.005", "--disturbance", "none"]) == 0
+    out = capsys.readouterr().out
+    assert "disturbance=none" in out and "dt=0.005 s" in out and "T=0.5 s" in out
+
+
+@pytest.mark.parametrize(
+    "argv, msg",
+    [
+        (["demo", "--bogus"], "unrecognized arguments: --bogus"),
+        (["demo", "--duration", "abc"], "invalid float value: 'abc'"),
+        (["demo", "--disturbance", "friction"], "invalid choice: 'friction'"),
+        (["no-such-command"], "invalid choice: 'no-such-command'"),
+        ([], "the following arguments are required: COMMAND"),
+    ],
+)
+def test_bad_usage_exits_nonzero_without_traceback(capsys, argv, msg):
+    with pytest.raises(SystemExit) as exc:
+        cli.main(argv)
+    assert exc.value.code == 2
+    err = capsys.readouterr().err
+    assert msg in err and "Traceback" not in err
+
+
+@pytest.mark.parametrize(
+    "argv, msg",
+    [
+        (["demo", "--duration", "0.015"], "whole number of control periods"),
+        (["demo", "--duration", "-1"], "duration must be finite and >= 0"),
+        (["demo", "--dt", "0"], r"dt \(control period\) must be finite and > 0"),
+        (["demo", "--duration", "nan"], "duration must be finite"),
+    ],
+)
+def test_bad_values_exit_2_with_one_line(capsys, argv, msg):
+    assert cli.main(argv) == 2
+    err = capsys.readouterr().err
+    assert re.search(r"^owmr demo: error: .*" + msg, err, re.M), err
+    assert "Traceback" not in err and len(err.strip().splitlines()) == 1
+
+
+def test_module_entry_point_without_traceback():
+    """The real process: `python -m owmr_gym.cli demo --duration 0.015` exits 2, one line."""
+    env = {**os.environ, "PYTHONPATH": str(REPO) + os.pathsep + os.environ.get("PYTHONPATH", "")}
+    proc = subprocess.run(
+        [sys.executable, "-m", "owmr_gym.cli", "demo", "--duration", "0.015"],
+        capture_output=True,
+        text=True,
+        cwd=REPO,
+        env=env,
+        timeout=120,
+    )
+    assert proc.returncode == 2
+    assert "owmr demo: error:" in proc.stderr and "Traceback" not in proc.stderr
