@@ -28,7 +28,7 @@ def build_infos(core: EnvCore, out: dict[str, np.ndarray], rows: np.ndarray | No
         "posture_error": out["posture_error"],
         "f_cs": core.f_cs.copy() if rows is None else core.f_cs[rows],
         "f_cs_norm": out["f_cs_norm"],
-        "tau": out["tau"],
+        "tau": out["tau"].copy(),
         "energy_index": out["energy_index"],
         "kinetic_energy": core.kinetic(rows),
         "saturation_count": out["saturation_count"],

@@ -70,7 +70,7 @@ class EnvConfig:
     energy_weight: float
     action_mode: str
     controller: str
-    ifc: bool
+    ifc: object  # bool or baselines.IFCGains
     controller_kwargs: dict
     residual_scale: float
     wrench_limit: np.ndarray  # (3,) [N, N, N m]
@@ -199,7 +199,7 @@ def make_config(task: str, kwargs: dict[str, Any]) -> EnvConfig:
         energy_weight=check_positive(k["energy_weight"], "energy_weight", allow_zero=True),
         action_mode=k["action_mode"],
         controller=ctrl,
-        ifc=_bool(k["ifc"], "ifc"),
+        ifc=k["ifc"] if not isinstance(k["ifc"], bool | np.bool_) else bool(k["ifc"]),
         controller_kwargs=dict(ckw),
         residual_scale=check_positive(k["residual_scale"], "residual_scale"),
         wrench_limit=wl,
@@ -224,7 +224,17 @@ def make_controller(cfg: EnvConfig):
         raise ValueError(
             "action_mode='residual' needs the reference controllers (package 'baselines')"
         ) from exc
-    ifc = baselines.IFCGains() if cfg.ifc else None
+    ifc = cfg.ifc
+    if ifc is True:  # the paper's Omega for the task (Section V-A or V-B)
+        ifc = (
+            baselines.IFCGains.regulation()
+            if cfg.task == "regulation"
+            else baselines.IFCGains.tracking()
+        )
+    elif ifc is False:
+        ifc = None
+    elif not isinstance(ifc, baselines.IFCGains):
+        raise ValueError(f"ifc must be True, False or a baselines.IFCGains, got {ifc!r}")
     cls = baselines.PDPlus if cfg.controller == "pdplus" else baselines.InverseDynamics
     return cls(params=cfg.params, ifc=ifc, dt=cfg.dt, **cfg.controller_kwargs)
 
