@@ -160,7 +160,13 @@ def simulate(
             zeta_dot=out.zeta_dot, f=f, f_cs=f_cs, tau_prev=tau_prev,
         )  # fmt: skip
         tau = as_array(law(meas), f"torque returned by the law at t = {k * dt:g} s", 2 * p.n)
-        tau = np.broadcast_to(tau, (*batch, 2 * p.n))
+        try:
+            tau = np.broadcast_to(tau, (*batch, 2 * p.n))
+        except ValueError as exc:
+            raise ValueError(
+                f"torque returned by the law at t = {k * dt:g} s must broadcast to shape "
+                f"{(*batch, 2 * p.n)} (the batch of state0), got shape {tau.shape}"
+            ) from exc
         out = plant_step(s, tau, p, dt, substeps, plant, disturbance)
         s, f, f_cs = out.state, out.f, out.f_cs
         states[k + 1], taus[k], fs[k], fcss[k], works[k] = s, tau, f, f_cs, out.work
