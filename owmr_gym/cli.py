@@ -13,6 +13,8 @@ import importlib
 import importlib.util
 import sys
 
+from .checks import NumericalError
+
 # subcommand name -> module that implements it (imported lazily)
 # A module that does not exist yet (work in progress) is skipped; an import
 # error inside an existing module is raised.
@@ -46,7 +48,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         return int(args.func(args) or 0)
-    except (UsageError, ValueError, FileNotFoundError) as exc:
+    except (UsageError, ValueError, FileNotFoundError, NumericalError) as exc:
         print(f"owmr {args.command}: error: {exc}", file=sys.stderr)
         return 2
 
