@@ -149,6 +149,7 @@ def test_bad_initial_state(params):
         (lambda m: np.full(6, math.nan), "must be finite"),
         (lambda m: np.full(6, math.inf), "must be finite"),
         (lambda m: np.zeros(5), r"must have shape \(\.\.\., 6\)"),
+        (lambda m: np.zeros((2, 6)), r"must broadcast to shape \(6,\) .*got shape \(2, 6\)"),
         (lambda m: "torque", "numeric array"),
     ],
 )
