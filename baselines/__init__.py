@@ -11,7 +11,7 @@ Controller contract (shared with the environments and the RL helpers)::
 """
 
 from .base import Controller, check_fullobs, wrap_angle
-from .gains import INTEGRAL_SUBSPACES, IFCGains, InverseDynamicsGains, PDPlusGains
+from .gains import INTEGRAL_SUBSPACES, TORQUE_SUBSPACES, IFCGains, InverseDynamicsGains, PDPlusGains
 from .ifc import FORCE_SOURCES, InternalForceFeedback, controllable_projector
 from .inverse_dynamics import InverseDynamics
 from .nullspace import NullSpaceAllocation, allocate
@@ -28,6 +28,7 @@ __all__ = [
     "InternalForceFeedback",
     "FORCE_SOURCES",
     "INTEGRAL_SUBSPACES",
+    "TORQUE_SUBSPACES",
     "allocate",
     "check_fullobs",
     "controllable_projector",

@@ -27,6 +27,7 @@ __all__ = [
     "InverseDynamicsGains",
     "IFCGains",
     "INTEGRAL_SUBSPACES",
+    "TORQUE_SUBSPACES",
     "diag_gain",
     "expand_gain",
 ]
@@ -34,6 +35,9 @@ __all__ = [
 #: IFC integral variants: "all" = eq. (19) as printed; "controllable" = anti-windup
 #: projection onto the internal-force directions the null-space torques can reach.
 INTEGRAL_SUBSPACES = ("all", "controllable")
+#: IFC torque variants: "all" = tau_s of eq. (19) as printed; "null" = tau_s projected
+#: onto Ker(Jbar^T), so that the IFC cannot move the body (decoupled from the motion loop).
+TORQUE_SUBSPACES = ("all", "null")
 
 
 def diag_gain(value: object, name: str, size: int | None = None) -> float | tuple[float, ...]:
@@ -130,12 +134,19 @@ class IFCGains:
     integrates only its projection onto the internal-force directions that
     torques in Ker(Jbar^T) can change at the current state (anti-windup; notes,
     section 2: Ker(Q_c^T) has 6 dimensions, such torques only 2n - 3 = 3).
+    ``torque_subspace``: ``"all"`` applies tau_s as eq. (19) prints (it has a
+    component along Jbar, so it also moves the body, and a constant F_cs
+    shifts the PD+ equilibrium); ``"null"`` applies N N^T tau_s, its part in
+    Ker(Jbar^T), which changes the internal force only. With both options
+    ("controllable", "null") the force loop on the controllable subspace is
+    exactly df_cs/dt = -Omega f_cs (checked in the tests).
     ``f_cs_des`` is 0 for the OWMR (Section IV-C) and is not a field.
     """
 
     #: [1/s] Section V-A: diag[10, 10, 2, 10, 10, 2, 10, 10, 2] (per wheel: x, y, torque)
     Omega: float | tuple[float, ...] = (10.0, 10.0, 2.0, 10.0, 10.0, 2.0, 10.0, 10.0, 2.0)
-    integral_subspace: str = field(default="all")
+    integral_subspace: str = field(default="all")  #: "all" (eq. 19) or "controllable"
+    torque_subspace: str = field(default="all")  #: "all" (eq. 19) or "null"
 
     def __post_init__(self) -> None:
         om = diag_gain(self.Omega, "Omega")
@@ -145,6 +156,7 @@ class IFCGains:
             )
         object.__setattr__(self, "Omega", om)
         check_choice(self.integral_subspace, "IFCGains.integral_subspace", INTEGRAL_SUBSPACES)
+        check_choice(self.torque_subspace, "IFCGains.torque_subspace", TORQUE_SUBSPACES)
 
     @classmethod
     def regulation(cls, **kw: object) -> IFCGains:

@@ -23,7 +23,11 @@ Force sources (``force_source``):
 Anti-windup (``IFCGains.integral_subspace``): Ker(Q_c^T) has 3n - 3 = 6
 dimensions but torques in Ker(Jbar^T), the only ones that do not move the body,
 span 2n - 3 = 3, so some internal-force directions cannot be driven to zero and
-an integral on all of them can wind up (notes, section 2). With
+an integral on all of them can wind up (notes, section 2). Moreover tau_s of
+eq. (19) is not in Ker(Jbar^T): Jbar^T P^T Qhat^-T F has a theta component, so
+the IFC also pushes the body and a constant F_cs left by the integral shifts
+the motion equilibrium. ``IFCGains.torque_subspace = "null"`` removes that part.
+With
 ``"controllable"`` the integrand is f_cs projected orthogonally onto
 Im(dF_cs/dtau N), N an orthonormal basis of Ker(Jbar^T), evaluated at the
 current state. That map is obtained by calling the rigid-body plant
@@ -143,4 +147,7 @@ class InternalForceFeedback:
         F_cs = -self.omega * integral  # Eq. (19), f_cs_des = 0
         q = np.linalg.solve(qhat_t(xi, p), F_cs[..., None])  # Qhat^-T F_cs
         tau_s = (pt_matrix(xi, zeta, p) @ q)[..., 0]  # Eq. (19): P^T Qhat^-T F_cs
+        if self.gains.torque_subspace == "null":
+            N = null_space_jbar_t(xi, zeta, p)
+            tau_s = np.einsum("...ij,...kj,...k->...i", N, N, tau_s)  # N N^T tau_s
         return tau_s, integral
