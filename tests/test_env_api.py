@@ -1,0 +1,206 @@
+"""Gymnasium API of owmr_gym/Regulation-v0 and owmr_gym/Tracking-v0: registration,
+both env checkers in every action mode (warnings are errors), bad input, pickling, rendering."""
+
+from __future__ import annotations
+
+import pickle
+import warnings
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import owmr_gym
+
+IDS = ("owmr_gym/Regulation-v0", "owmr_gym/Tracking-v0")
+MODES = ("torque", "wrench", "residual")
+
+
+def test_registered_ids_and_register_envs():
+    gym.register_envs(owmr_gym)
+    for env_id in IDS:
+        spec = gym.spec(env_id)
+        assert spec.max_episode_steps == 1000
+        assert spec.vector_entry_point is not None
+        env = gym.make(env_id)
+        assert env.unwrapped.dt == pytest.approx(0.02)
+        assert env.spec.max_episode_steps == 1000
+        venv = gym.make_vec(env_id, num_envs=2, vectorization_mode="vector_entry_point")
+        assert venv.num_envs == 2 and venv.observation_space.shape[0] == 2
+        assert venv.metadata["autoreset_mode"] == gym.vector.AutoresetMode.NEXT_STEP
+        sync = gym.make_vec(env_id, num_envs=2, vectorization_mode="sync")
+        assert sync.single_observation_space == venv.single_observation_space
+
+
+@pytest.mark.parametrize("env_id", IDS)
+@pytest.mark.parametrize("mode", MODES)
+def test_env_checkers_pass_without_warnings(env_id, mode):
+    from gymnasium.utils.env_checker import check_env
+    from stable_baselines3.common.env_checker import check_env as sb3_check_env
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        env = gym.make(env_id, action_mode=mode, render_mode="rgb_array")
+        check_env(env.unwrapped)
+        sb3_check_env(gym.make(env_id, action_mode=mode, observe_force=True))
+        sb3_check_env(gym.make(env_id, action_mode=mode, observation_mode="full"))
+
+
+@pytest.mark.parametrize("env_id", IDS)
+def test_observation_bounds_are_finite(env_id):
+    for kw in ({}, {"observe_force": True}, {"observation_mode": "full"}):
+        env = gym.make(env_id, **kw)
+        sp = env.observation_space
+        assert np.all(np.isfinite(sp.low)) and np.all(np.isfinite(sp.high))
+        obs, _ = env.reset(seed=0)
+        assert sp.contains(obs)
+
+
+def test_unknown_kwargs_and_bad_values_raise_with_valid_list():
+    with pytest.raises(ValueError, match=r"unknown keyword.*'bogus'.*valid ones:.*torque_limit"):
+        gym.make(IDS[0], bogus=1)
+    with pytest.raises(ValueError, match="reference_kinds"):  # tracking-only keyword
+        gym.make(IDS[0], reference_kinds=("circle",))
+    with pytest.raises(ValueError, match="action_mode"):
+        gym.make(IDS[0], action_mode="velocity")
+    with pytest.raises(ValueError, match="observation_mode"):
+        gym.make(IDS[1], observation_mode="pixels")
+    with pytest.raises(ValueError, match="torque_limit"):
+        gym.make(IDS[0], torque_limit=(1.0, -1.0))
+    with pytest.raises(ValueError, match="torque_limit"):
+        gym.make(IDS[0], torque_limit=(1.0, 1.0, 1.0))
+    with pytest.raises(ValueError, match="dt"):
+        gym.make(IDS[0], dt=0.0)
+    with pytest.raises(ValueError, match="substeps"):
+        gym.make(IDS[0], substeps=0)
+    with (
+        pytest.warns(UserWarning, match="render_mode"),  # gymnasium's own warning first
+        pytest.raises(ValueError, match="render_mode"),
+    ):
+        gym.make(IDS[0], render_mode="ascii")
+    with pytest.raises(ValueError, match="unknown keyword"):
+        gym.make_vec(IDS[1], num_envs=2, vectorization_mode="vector_entry_point", bogus=1)
+
+
+@pytest.mark.parametrize("env_id", IDS)
+def test_unknown_or_bad_reset_options_raise_and_keep_state(env_id):
+    env = gym.make(env_id)
+    env.reset(seed=1)
+    s = env.unwrapped._core.S.copy()
+    with pytest.raises(ValueError, match=r"unknown reset option.*'goal'.*valid ones: scenario"):
+        env.reset(options={"goal": (1, 2, 3)})
+    with pytest.raises(ValueError, match="scenario"):
+        env.reset(options={"scenario": "nope"})
+    with pytest.raises(ValueError, match="'xi'"):
+        env.reset(options={"xi": (1.0, 2.0)})
+    with pytest.raises(ValueError, match="'zeta'"):
+        env.reset(options={"zeta": [np.nan] * 6})
+    np.testing.assert_array_equal(env.unwrapped._core.S, s)
+    if env_id.endswith("Regulation-v0"):
+        with pytest.raises(ValueError, match=r"unknown reset option.*'reference'"):
+            env.reset(options={"reference": None})
+
+
+@pytest.mark.parametrize("mode", MODES)
+def test_bad_actions_raise_and_leave_state_unchanged(mode):
+    env = gym.make(IDS[1], action_mode=mode)
+    env.reset(seed=3)
+    env.step(np.zeros(6, np.float32))
+    core = env.unwrapped._core
+    before = (core.S.copy(), core.f.copy(), core.tau_prev.copy(), core.steps.copy())
+    bad = [
+        np.zeros(5),
+        np.zeros((1, 6)),
+        np.array([0, 0, np.nan, 0, 0, 0]),
+        np.array([0, np.inf, 0, 0, 0, 0]),
+        "abc",
+    ]
+    for a in bad:
+        with pytest.raises(ValueError, match="action"):
+            env.step(a)
+    after = (core.S, core.f, core.tau_prev, core.steps)
+    for x, y in zip(before, after, strict=True):
+        np.testing.assert_array_equal(x, y)
+    # the episode continues exactly as an untouched twin's
+    twin = gym.make(IDS[1], action_mode=mode)
+    twin.reset(seed=3)
+    twin.step(np.zeros(6, np.float32))
+    a = np.full(6, 0.3, np.float32)
+    np.testing.assert_array_equal(env.step(a)[0], twin.step(a)[0])
+
+
+def test_out_of_range_actions_are_clipped_and_counted():
+    env = gym.make(IDS[0], torque_limit=(2.0, 0.5))
+    env.reset(seed=0)
+    a = np.array([1.5, -3.0, 0.5, 1.0, -1.0, 0.2], np.float32)
+    _, _, _, _, info = env.step(a)
+    assert info["action_clipped"] == 2
+    assert info["saturation_count"] == 2
+    np.testing.assert_allclose(info["tau"], np.clip(a, -1, 1) * np.tile([2.0, 0.5], 3))
+    env.reset(seed=0)
+    _, _, _, _, info = env.step(np.clip(a, -1, 1))
+    assert info["action_clipped"] == 0
+
+
+def test_wrench_and_residual_torques_saturate_at_the_limit():
+    env = gym.make(IDS[0], action_mode="wrench", torque_limit=0.2)
+    env.reset(seed=0)
+    _, _, _, _, info = env.step(np.ones(6, np.float32))
+    assert np.all(np.abs(info["tau"]) <= 0.2)
+    assert info["saturation_count"] > 0 and info["action_clipped"] == 0
+
+
+@pytest.mark.parametrize("env_id", IDS)
+def test_pickle_roundtrip_continues_identically(env_id):
+    env = gym.make(env_id, action_mode="residual", ifc=True, render_mode="rgb_array")
+    env.reset(seed=7)
+    rng = np.random.default_rng(0)
+    for _ in range(3):
+        env.step(rng.uniform(-1, 1, 6).astype(np.float32))
+    env.render()
+    clone = pickle.loads(pickle.dumps(env))
+    for _ in range(3):
+        a = rng.uniform(-1, 1, 6).astype(np.float32)
+        o1, r1, *_, i1 = env.step(a)
+        o2, r2, *_, i2 = clone.step(a)
+        np.testing.assert_array_equal(o1, o2)
+        assert r1 == r2
+        np.testing.assert_array_equal(i1["full_obs"], i2["full_obs"])
+    venv = gym.make_vec(env_id, num_envs=2, vectorization_mode="vector_entry_point")
+    venv.reset(seed=0)
+    vclone = pickle.loads(pickle.dumps(venv))
+    a = np.full((2, 6), 0.5, np.float32)
+    np.testing.assert_array_equal(venv.step(a)[0], vclone.step(a)[0])
+
+
+@pytest.mark.parametrize("env_id", IDS)
+def test_render_rgb_array_headless_changes_when_robot_moves(env_id):
+    env = gym.make(env_id, render_mode="rgb_array", observe_force=True)
+    env.reset(seed=2)
+    f0 = env.render()
+    assert isinstance(f0, np.ndarray) and f0.dtype == np.uint8
+    assert f0.ndim == 3 and f0.shape[2] == 3 and f0.shape[0] > 100
+    assert len(np.unique(f0.reshape(-1, 3), axis=0)) > 3  # something is drawn
+    for _ in range(40):
+        env.step(np.array([1, 0.3, 1, 0.3, 1, 0.3], np.float32))
+    f1 = env.render()
+    assert f1.shape == f0.shape
+    assert np.count_nonzero(np.any(f1 != f0, axis=-1)) > 50
+    np.testing.assert_array_equal(env.render(), f1)  # rendering does not change the state
+    env.close()
+    venv = gym.make_vec(env_id, num_envs=2, render_mode="rgb_array")
+    venv.reset(seed=0)
+    assert venv.render().shape == f0.shape
+
+
+def test_human_mode_headless_is_silent(monkeypatch):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        env = gym.make(IDS[0], render_mode="human")
+        env.reset(seed=0)
+        assert env.render() is None
+        env.step(np.zeros(6, np.float32))
+        env.close()
