@@ -54,6 +54,22 @@ def test_energy_conserved_free_rolling(params):
     assert _energy_drift(params, h=1e-3) < 1e-6
 
 
+@pytest.mark.parametrize("n", [4, 6])
+def test_energy_conserved_more_wheels(n):
+    """n = 4, 6 go through the same code: zero torque, misaligned castors, 2 s at h = 1e-3 s."""
+    p = RobotParams(n=n)
+    eta = np.linspace(-1.0, 1.2, n)
+    zeta = np.stack([np.zeros(n), eta], -1).ravel()
+    s = make_state([0.0, 0.0, 0.3], zeta, [0.5, -0.2, 0.3], p)
+    k0 = kinetic_energy(s, p)
+    drift = 0.0
+    for _ in range(20):
+        s = control_step(s, np.zeros(2 * n), p, 0.1, 100)
+        drift = max(drift, abs(kinetic_energy(s, p) - k0) / k0)
+    assert drift < 1e-6
+    assert np.max(np.abs(s[3 : 3 + 2 * n][1::2] - eta)) > 0.1  # the castors did swing
+
+
 def test_energy_drift_needs_the_fine_step(params):
     """Records notes section 6: the castor mode makes h = 1e-2 s drift far more (7.6e-3 in the
     notes), so the 1e-3 s step above is needed for free motion, not a formality."""
@@ -157,6 +173,19 @@ def test_control_step_is_substeps_of_rk4(params, rng):
     np.testing.assert_allclose(
         control_step(s, tau, p, 0.01, 5, disturbance="deadzone"), x, rtol=1e-13, atol=1e-13
     )
+
+
+def test_valid_call_leaves_input_alone(params, rng):
+    s = random_states(rng, params, 4)
+    tau = rng.uniform(-1, 1, (4, 6))
+    keep_s, keep_t = s.copy(), tau.copy()
+    out = control_step(s, tau, params, 0.01, 2, disturbance="deadzone")
+    res = plant_step(s, tau, params, 0.01, 2, disturbance="deadzone")
+    np.testing.assert_array_equal(s, keep_s)
+    np.testing.assert_array_equal(tau, keep_t)
+    out[...] = 0.0
+    res.state[...] = 0.0
+    np.testing.assert_array_equal(s, keep_s)  # the result does not alias the input
 
 
 def test_plant_step_reports_end_of_period_forces(params, rng):
