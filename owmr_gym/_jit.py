@@ -16,7 +16,8 @@ as an integer status (``OK``, ``BAD_INPUT``, ``BLOWUP``, ``BAD_ACCEL``,
 
 Layouts (one robot, n wheels, S = 2n + 6):
 
-- ``prm`` (7 + 3n,): r, d, D, m0, I0, I_wb, I_bw, alpha_1..alpha_n, tau_L (2n)
+- ``prm`` (7 + 5n,): r, d, D, m0, I0, I_wb, I_bw, alpha_1..alpha_n, tau_L (2n),
+  cos alpha_i (n), sin alpha_i (n)
 - ``dist``: 0 "none", 1 "deadzone", 2 "eq20-literal"
 - step output row (S + 10n + 1,): state (S) | f (3n) | f_cs (3n) |
   zeta' (2n) | tau_d (2n) | work (1)
@@ -30,7 +31,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
+from numba import njit, prange
 
 OK, BAD_INPUT, BLOWUP, BAD_ACCEL, BAD_FORCE = 0, 1, 2, 3, 4
 BLOWUP_LIMIT = 1e12  # |state| above this is a blow-up (as integrate._check_blowup)
@@ -41,7 +42,9 @@ _opts = {"cache": True, "nogil": True, "error_model": "numpy"}
 def pack_params(p) -> np.ndarray:
     """``prm`` vector of a RobotParams (see the module docstring)."""
     head = [p.r, p.d, p.D, p.m0, p.I0, p.I_wb, p.I_bw]
-    return np.ascontiguousarray(np.concatenate([head, p.alpha_arr, p.tau_L]), dtype=np.float64)
+    a = p.alpha_arr
+    parts = [head, a, p.tau_L, np.cos(a), np.sin(a)]
+    return np.ascontiguousarray(np.concatenate(parts), dtype=np.float64)
 
 
 # --------------------------------------------------------------------------- #
@@ -73,9 +76,15 @@ def _accel(s, u, prm, n, ds, wk):
     """
     r, d, D = prm[0], prm[1], prm[2]
     I_wb, I_bw = prm[5], prm[6]
+    ir = 1.0 / r  # reciprocals: multiplications are cheaper than divisions
+    id_ = 1.0 / d
+    Dr = D / r
+    Dd = D / d
     m = 3 + 2 * n
     theta = s[2]
     xd, yd, td = s[m], s[m + 1], s[m + 2]
+    ct = math.cos(theta)
+    st = math.sin(theta)
     M00 = 0.0
     M01 = 0.0
     M02 = 0.0
@@ -87,19 +96,24 @@ def _accel(s, u, prm, n, ds, wk):
     r2 = 0.0
     for i in range(n):
         eta = s[4 + 2 * i]
-        b = prm[7 + i] + eta + theta
-        cb = math.cos(b)
-        sb = math.sin(b)
         ce = math.cos(eta)
         se = math.sin(eta)
+        # cos/sin of beta_i = alpha_i + eta_i + theta by the addition formulas
+        # (cos/sin alpha_i are in prm): 2n + 2 trig calls instead of 4n
+        ca = prm[7 + 3 * n + i]
+        sa = prm[7 + 4 * n + i]
+        cat = ca * ct - sa * st
+        sat = sa * ct + ca * st
+        cb = cat * ce - sat * se
+        sb = sat * ce + cat * se
         # eq. (3) and its time derivative (kinematics._zeta_dot_and_a)
         u_par = cb * xd + sb * yd
         u_perp = sb * xd - cb * yd
-        phi_d = -(u_par + D * se * td) / r
-        beta_d = (u_perp - D * ce * td) / d
+        phi_d = -(u_par + D * se * td) * ir
+        beta_d = (u_perp - D * ce * td) * id_
         eta_d = beta_d - td
-        a_phi = (u_perp * beta_d - D * ce * eta_d * td) / r
-        a_eta = (u_par * beta_d + D * se * eta_d * td) / d
+        a_phi = (u_perp * beta_d - D * ce * eta_d * td) * ir
+        a_eta = (u_par * beta_d + D * se * eta_d * td) * id_
         ds[3 + 2 * i] = phi_d
         ds[4 + 2 * i] = eta_d
         wk[i, 0] = cb
@@ -107,12 +121,12 @@ def _accel(s, u, prm, n, ds, wk):
         wk[i, 2] = a_phi
         wk[i, 3] = a_eta
         # rows j_phi, j_beta = j_eta + e_3 of Jbar
-        p0 = -cb / r
-        p1 = -sb / r
-        p2 = -D / r * se
-        b0 = sb / d
-        b1 = -cb / d
-        b2 = -D / d * ce
+        p0 = -cb * ir
+        p1 = -sb * ir
+        p2 = -Dr * se
+        b0 = sb * id_
+        b1 = -cb * id_
+        b2 = -Dd * ce
         M00 += I_wb * (p0 * p0) + I_bw * (b0 * b0)
         M01 += I_wb * (p0 * p1) + I_bw * (b0 * b1)
         M02 += I_wb * (p0 * p2) + I_bw * (b0 * b2)
@@ -121,10 +135,10 @@ def _accel(s, u, prm, n, ds, wk):
         M22 += I_wb * (p2 * p2) + I_bw * (b2 * b2)
         cr = u[2 * i] - I_wb * a_phi
         us = u[2 * i + 1]
-        ca = I_bw * a_eta
-        r0 += p0 * cr + b0 * us - b0 * ca
-        r1 += p1 * cr + b1 * us - b1 * ca
-        r2 += p2 * cr + (b2 - 1.0) * us - b2 * ca
+        ia = I_bw * a_eta
+        r0 += p0 * cr + b0 * us - b0 * ia
+        r1 += p1 * cr + b1 * us - b1 * ia
+        r2 += p2 * cr + (b2 - 1.0) * us - b2 * ia
     M00 += prm[3]
     M11 += prm[3]
     M22 += prm[4]
@@ -135,13 +149,13 @@ def _accel(s, u, prm, n, ds, wk):
     c11 = M00 * M22 - M02 * M02
     c12 = M01 * M02 - M00 * M12
     c22 = M00 * M11 - M01 * M01
-    det = M00 * c00 + M01 * c01 + M02 * c02
+    idet = 1.0 / (M00 * c00 + M01 * c01 + M02 * c02)
     ds[0] = xd
     ds[1] = yd
     ds[2] = td
-    ds[m] = (c00 / det) * r0 + (c01 / det) * r1 + (c02 / det) * r2
-    ds[m + 1] = (c01 / det) * r0 + (c11 / det) * r1 + (c12 / det) * r2
-    ds[m + 2] = (c02 / det) * r0 + (c12 / det) * r1 + (c22 / det) * r2
+    ds[m] = (c00 * r0 + c01 * r1 + c02 * r2) * idet
+    ds[m + 1] = (c01 * r0 + c11 * r1 + c12 * r2) * idet
+    ds[m + 2] = (c02 * r0 + c12 * r1 + c22 * r2) * idet
 
 
 @njit(**_opts)
@@ -345,3 +359,16 @@ def eval_batch(s, tau, prm, dist, want_forces, out):
             if not ok:
                 return BAD_FORCE, b
     return OK, -1
+
+
+@njit(parallel=True, cache=True, nogil=True, error_model="numpy")
+def step_batch_parallel(s0, tau, prm, h, substeps, dist, forces, out, status):
+    """step_batch over numba threads (prange); every robot is computed and its
+    status written to ``status`` (B,). The result of each robot is the same as
+    in step_batch (the robots are independent)."""
+    B, S = s0.shape
+    n = (S - 6) // 2
+    for b in prange(B):
+        sc = np.empty((7, max(S, 3 * n)))
+        wk = np.empty((n, 6))
+        status[b] = _step1(s0[b], tau[b], prm, h, substeps, dist, forces, out[b], sc, wk)

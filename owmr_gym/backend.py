@@ -22,6 +22,9 @@ with :func:`set_backend`. Both paths agree to 1e-12 (``tests/test_fast.py``),
 validate their inputs the same way (``ValueError``) and raise
 :class:`~owmr_gym.checks.NumericalError` on blow-up.
 
+Batches can also run on numba's threads: :func:`set_parallel` or
+``OWMR_PARALLEL=1`` (default off).
+
 numba is imported, and the kernels compiled (or loaded from the on-disk
 cache), only on the first fast call, so ``import owmr_gym`` stays cheap.
 
@@ -32,18 +35,30 @@ backend up front and keeps only the finiteness checks per call.
 
 from __future__ import annotations
 
+import math
 import os
 
 import numpy as np
 
 from .checks import NumericalError, check_choice
 
-__all__ = ["BACKENDS", "get_backend", "set_backend", "resolve", "numba_available", "PlantStepper"]
+__all__ = [
+    "BACKENDS",
+    "get_backend",
+    "set_backend",
+    "get_parallel",
+    "set_parallel",
+    "resolve",
+    "numba_available",
+    "PlantStepper",
+]
 
 BACKENDS = ("auto", "numpy", "numba")
 _DIST_CODE = {"none": 0, "deadzone": 1, "eq20-literal": 2}
 
 _setting: str = os.environ.get("OWMR_BACKEND", "auto").strip().lower() or "auto"
+_parallel: bool = os.environ.get("OWMR_PARALLEL", "0").strip().lower() in ("1", "true", "yes", "on")
+PARALLEL_MIN_BATCH = 256  # below this, threads cost more than they save
 _jit = None  # the loaded owmr_gym._jit module, once imported
 _jit_failed: BaseException | None = None
 
@@ -55,6 +70,23 @@ def set_backend(name: str) -> None:
     if name == "numba":
         _load(required=True)
     _setting = name
+
+
+def set_parallel(enabled: bool) -> None:
+    """Run batches of >= PARALLEL_MIN_BATCH robots on numba's threads (default off,
+    or ``OWMR_PARALLEL=1``). Off by default: on a small shared machine the RL
+    learner needs the other cores, and the serial kernel is already far from
+    the bottleneck. Results are identical either way (robots are independent);
+    the thread count is numba's (``NUMBA_NUM_THREADS``, numba.set_num_threads)."""
+    global _parallel
+    if not isinstance(enabled, bool):
+        raise ValueError(f"set_parallel expects True or False, got {enabled!r}")
+    _parallel = enabled
+
+
+def get_parallel() -> bool:
+    """Whether batches run on numba's threads (see :func:`set_parallel`)."""
+    return _parallel
 
 
 def get_backend() -> str:
@@ -95,13 +127,17 @@ def resolve(backend: str | None, plant: str) -> str:
     return "numba" if _load(required=(b == "numba")) is not None else "numpy"
 
 
+_PRM_KEY = "_owmr_jit_prm"
+_F64 = np.dtype(np.float64)
+
+
 def _params(p) -> np.ndarray:
     """Packed parameter vector, cached on the (frozen) RobotParams instance
     the way functools.cached_property caches (in its __dict__)."""
-    prm = p.__dict__.get("_owmr_jit_prm")
+    prm = p.__dict__.get(_PRM_KEY)
     if prm is None:
         prm = _jit.pack_params(p)
-        p.__dict__["_owmr_jit_prm"] = prm
+        p.__dict__[_PRM_KEY] = prm
     return prm
 
 
@@ -160,28 +196,71 @@ def _raise_status(st, s, tau, p, name_s="state", name_tau="tau"):
     )
 
 
-def step(s, tau, p, h, substeps, disturbance, forces, name_s="state", name_tau="tau"):
-    """Fast control period(s): (state, work, f, f_cs, zeta_dot, tau_d) with batch shape.
+def _period(dt, substeps, dt_name):
+    """(h, substeps) after cheap checks; the reference checkers give the messages."""
+    if not (type(dt) is float and 0.0 < dt < math.inf):
+        from .checks import check_positive
 
-    Called by integrate.control_step / plant_step / rk4_step after they validated
-    the options; ``forces`` False leaves f, f_cs, zeta_dot as None."""
-    s2, t2, lead = _prepare(s, tau, p, name_s, name_tau)
-    prm = _params(p)
+        dt = check_positive(dt, dt_name)
+    if not (type(substeps) is int and substeps >= 1):
+        from .integrate import _check_substeps
+
+        substeps = _check_substeps(substeps)
+    return dt / substeps, substeps
+
+
+def step(
+    s, tau, p, dt, substeps, disturbance, forces, *, name_tau="tau", dt_name="dt (control period)"
+):
+    """Fast control period: (state, work, f, f_cs, zeta_dot, tau_d) with batch shape.
+
+    Validates dt, substeps, shapes and finiteness (``ValueError``) and raises
+    ``NumericalError`` on blow-up, like the reference. Called by
+    integrate.control_step / plant_step / rk4_step after the option checks;
+    ``forces`` False leaves f, f_cs, zeta_dot as None."""
+    h, substeps = _period(dt, substeps, dt_name)
+    prm = p.__dict__.get(_PRM_KEY)
+    if prm is None:
+        prm = _params(p)
     n = p.n
-    S = p.state_dim
+    S = 2 * n + 6
     dist = _DIST_CODE[disturbance]
+    if (
+        type(s) is np.ndarray
+        and type(tau) is np.ndarray
+        and s.ndim == 1
+        and tau.ndim == 1
+        and s.dtype == _F64
+        and tau.dtype == _F64
+        and s.shape[0] == S
+        and tau.shape[0] == 2 * n
+    ):  # one robot, the common case of an env: no reshaping at all
+        out, st = _jit.step_one(s, tau, prm, h, substeps, dist, forces)
+        if st:
+            _raise_status(st, s, tau, p, "state", name_tau)
+        return _split_step(out, S, n, forces)
+    s2, t2, lead = _prepare(s, tau, p, "state", name_tau)
     if s2.ndim == 1:
         out, st = _jit.step_one(s2, t2, prm, h, substeps, dist, forces)
         if st:
-            _raise_status(st, s, tau, p, name_s, name_tau)
+            _raise_status(st, s, tau, p, "state", name_tau)
     else:
-        B = int(np.prod(lead))
+        B = math.prod(lead)
         out = np.empty((B, S + 10 * n + 1))
-        st, _row = _jit.step_batch(
-            s2.reshape(B, S), t2.reshape(B, 2 * n), prm, h, substeps, dist, forces, out
-        )
+        if _parallel and B >= PARALLEL_MIN_BATCH:
+            status = np.zeros(B, dtype=np.int64)
+            _jit.step_batch_parallel(
+                s2.reshape(B, S), t2.reshape(B, 2 * n), prm, h, substeps, dist, forces, out,
+                status,
+            )  # fmt: skip
+            bad = np.flatnonzero(status)
+            st = int(status[bad[0]]) if bad.size else 0
+        else:
+            st, _row = _jit.step_batch(
+                s2.reshape(B, S), t2.reshape(B, 2 * n), prm, h, substeps, dist, forces, out
+            )
         if st:
-            _raise_status(st, s, tau, p, name_s, name_tau)
+            _raise_status(st, s, tau, p, "state", name_tau)
         out = out.reshape((*lead, S + 10 * n + 1))
     return _split_step(out, S, n, forces)
 
@@ -206,7 +285,7 @@ def evaluate(s, tau, p, disturbance, forces):
     prm = _params(p)
     n = p.n
     S = p.state_dim
-    B = int(np.prod(lead))
+    B = math.prod(lead)
     K = S + 13 * n
     out = np.empty((B, K))
     st, _row = _jit.eval_batch(
@@ -255,10 +334,8 @@ class PlantStepper:
         self.plant = plant
         self.disturbance = disturbance
         self.backend = resolve(backend, plant)
-        self._h = self.dt / self.substeps
         if self.backend == "numba":
-            self._prm = _params(p)
-            self._dist = _DIST_CODE[disturbance]
+            _params(p)
 
     def __call__(self, s, tau):
         if self.backend != "numba":
@@ -266,21 +343,4 @@ class PlantStepper:
                 s, tau, self.p, self.dt, self.substeps, self.plant, self.disturbance,
                 backend="numpy",
             )  # fmt: skip
-        if (
-            type(s) is np.ndarray
-            and type(tau) is np.ndarray
-            and s.ndim == 1
-            and tau.ndim == 1
-            and s.dtype == np.float64
-            and tau.dtype == np.float64
-            and s.shape[0] == self.p.state_dim
-            and tau.shape[0] == 2 * self.p.n
-        ):
-            out, st = _jit.step_one(
-                s, tau, self._prm, self._h, self.substeps, self._dist, True
-            )  # non-contiguous 1-D input is fine: numba handles any layout
-            if st:
-                _raise_status(st, s, tau, self.p)
-            return self._result(*_split_step(out, self.p.state_dim, self.p.n, True))
-        res = step(s, tau, self.p, self._h, self.substeps, self.disturbance, True)
-        return self._result(*res)  # same field order
+        return self._result(*step(s, tau, self.p, self.dt, self.substeps, self.disturbance, True))

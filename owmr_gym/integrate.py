@@ -86,8 +86,9 @@ def rk4_step(
     """
     check_choice(plant, "plant", PLANTS)
     if _backend.resolve(backend, plant) == "numba":
-        h = check_positive(h, "h (integration step)")
-        return _backend.step(s, u, p, h, 1, "none", False, name_tau="u")[0]
+        return _backend.step(
+            s, u, p, h, 1, "none", False, name_tau="u", dt_name="h (integration step)"
+        )[0]
     s = check_state(s, p)
     u = check_torque(u, p, "u")
     h = check_positive(h, "h (integration step)")
@@ -124,9 +125,7 @@ def control_step(
     check_choice(plant, "plant", PLANTS)
     check_choice(disturbance, "disturbance", DISTURBANCES)
     if _backend.resolve(backend, plant) == "numba":
-        dt = check_positive(dt, "dt (control period)")
-        substeps = _check_substeps(substeps)
-        s, work = _backend.step(s, tau, p, dt / substeps, substeps, disturbance, False)[:2]
+        s, work = _backend.step(s, tau, p, dt, substeps, disturbance, False)[:2]
         return (s, work) if return_work else s
     s = check_state(s, p)
     tau = check_torque(tau, p)
@@ -186,9 +185,7 @@ def plant_step(
     check_choice(plant, "plant", PLANTS)
     check_choice(disturbance, "disturbance", DISTURBANCES)
     if _backend.resolve(backend, plant) == "numba":
-        dt = check_positive(dt, "dt (control period)")
-        substeps = _check_substeps(substeps)
-        return StepResult(*_backend.step(s, tau, p, dt / substeps, substeps, disturbance, True))
+        return StepResult(*_backend.step(s, tau, p, dt, substeps, disturbance, True))
     s_new, work = control_step(
         s, tau, p, dt, substeps, plant, disturbance, return_work=True, backend="numpy"
     )

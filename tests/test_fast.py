@@ -358,3 +358,28 @@ def test_params_cache_is_per_instance():
             plant_step(s, tau, pp, 0.01, 2, backend="numpy").state,
         )
     assert p == RobotParams()  # the cache does not change equality
+
+
+def test_parallel_batches_equal_serial():
+    """With set_parallel(True) big batches run on numba threads with identical results,
+    and a blow-up in one row is still reported."""
+    p = RobotParams()
+    B = bk.PARALLEL_MIN_BATCH + 3
+    s, tau = random_inputs(p, (B,), seed=21)
+    serial = plant_step(s, tau, p, 0.01, 2, "full", "deadzone", backend="numba")
+    old = bk.get_parallel()
+    try:
+        bk.set_parallel(True)
+        par = plant_step(s, tau, p, 0.01, 2, "full", "deadzone", backend="numba")
+        for name in STEP_FIELDS:
+            np.testing.assert_array_equal(getattr(par, name), getattr(serial, name), name)
+        s[B - 2, -3:] = (2.0, -1.0, 3.0)
+        with pytest.raises(NumericalError):
+            plant_step(s, np.full_like(tau, 50.0), p, 1.0, 1, backend="numba")
+        s[B - 1, 0] = np.nan
+        with pytest.raises(ValueError, match="state must be finite"):
+            plant_step(s, tau, p, 0.01, 1, backend="numba")
+        with pytest.raises(ValueError, match="True or False"):
+            bk.set_parallel("yes")
+    finally:
+        bk.set_parallel(old)
