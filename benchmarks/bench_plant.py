@@ -15,7 +15,7 @@ import sys
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
-from owmr_gym import bench  # noqa: E402
+from owmr_gym import bench
 
 if __name__ == "__main__":
     parser = argparse.ArgumentParser(prog="bench_plant.py", description=bench.__doc__)
