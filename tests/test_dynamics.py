@@ -238,10 +238,10 @@ def test_compact_does_not_conserve_energy(params):
     p = params
     s = _notes_start(p)
     zero = np.zeros(6)
-    # instantaneous: dK/dt != zeta'^T tau (= 0) on the compact plant, = 0 on the full plant
+    # instantaneous: dK/dt = zeta'^T tau = 0 on the full plant; about -66 W on the compact one
     for plant, expect_zero in (("full", True), ("compact", False)):
         ds = state_derivative(s, zero, p, plant)
-        dK = _along(lambda x: kinetic_energy(x, p), s, ds, 1e-8)
+        dK = _along(lambda x: kinetic_energy(x, p), s, ds, 1e-7)
         assert (abs(dK) < 1e-5) == expect_zero, (plant, dK)
     # over 1 s (RK4, h = 1e-3 s)
     k0 = kinetic_energy(s, p)
