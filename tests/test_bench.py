@@ -1,0 +1,119 @@
+"""The benchmark harness (owmr bench) runs on a tiny size and prints its table.
+
+No timing is asserted anywhere: only that every measurement is produced, that
+ratios are what they claim to be (value / Pendulum-v1 rate), that unbuilt parts
+are reported as n/a instead of failing, and that bad options are clean errors.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+
+import pytest
+
+from owmr_gym import bench, cli
+
+TINY = [
+    "--quick", "--repeats", "2", "--min-time", "0.001", "--sizes", "1,3",
+    "--vec-envs", "4", "--mem-envs", "4", "--accuracy-seconds", "0.04",
+]  # fmt: skip
+
+
+def _args(extra):
+    parser = argparse.ArgumentParser()
+    bench._build(parser)
+    return parser.parse_args(TINY + extra)
+
+
+def test_cli_prints_markdown_table(capsys):
+    code = cli.main(["bench", *TINY, "--skip", "ppo,memory,reproduce"])
+    out = capsys.readouterr().out
+    assert code == 0
+    lines = [ln for ln in out.splitlines() if ln.startswith("|")]
+    assert lines[0].startswith("| measurement | configuration | value | ratio to Pendulum-v1")
+    assert lines[1].count("---") == 5
+    body = "\n".join(lines[2:])
+    for name in ("Pendulum-v1 (anchor)", "plant evaluation", "RK4 control step", "accuracy"):
+        assert name in body
+    for cfg in ("numpy, B=1", "numpy, B=3", "numba, B=1", "numba, B=3"):
+        assert cfg in body
+    assert all(ln.count("|") == 6 for ln in lines)  # no cell broke the table
+
+
+def test_rows_ratios_and_values_are_consistent():
+    pend, rows = bench.run(_args(["--skip", "ppo,memory,reproduce"]))
+    assert pend > 0 and rows[0].ratio == 1.0
+    plant = [r for r in rows if r.name.startswith(("plant evaluation", "RK4 control step"))]
+    assert len(plant) == 2 * 2 + 2 * (2 + 1)  # 2 backends x (sizes | sizes + stepper)
+    for r in plant:
+        assert r.value > 0 and math.isclose(r.ratio, r.value / pend, rel_tol=1e-12)
+    acc = [r for r in rows if r.name.startswith("accuracy")]
+    assert len(acc) == 3
+    for r in acc:  # tiny horizon, so tiny errors: a real computation, not a placeholder
+        assert 0.0 <= r.value < 1e-6
+
+
+def test_missing_parts_are_reported_not_raised(monkeypatch, capsys):
+    monkeypatch.setattr(bench, "_env_available", lambda env_id=bench.ENV_ID: False)
+    import importlib.util
+
+    real = importlib.util.find_spec
+    monkeypatch.setattr(
+        importlib.util,
+        "find_spec",
+        lambda name, *a: None if name == "baselines.reproduce" else real(name, *a),
+    )
+    _, rows = bench.run(_args(["--skip", "plant,accuracy"]))
+    na = {r.name for r in rows if r.value is None}
+    assert {"single env (gym.make)", "native vector env", "vector env peak memory"} <= na
+    assert {"PPO fps", "owmr reproduce"} <= na
+    text = bench.table(rows)
+    assert text.count(bench.NA) == len([r for r in rows if r.value is None])
+
+
+@pytest.mark.skipif(not bench._env_available(), reason="envs not built")
+def test_env_rows_and_memory_probe_run():
+    _, rows = bench.run(_args(["--skip", "plant,ppo,reproduce,accuracy"]))
+    by = {r.name: r for r in rows}
+    assert by["single env (gym.make)"].value > 0
+    rtf = by["real-time factor"]
+    assert rtf.value is not None and rtf.value > 0
+    assert math.isclose(rtf.value, by["single env (gym.make)"].value * _env_dt(), rel_tol=0.5)
+    vec = by["native vector env"]
+    assert vec.value is not None or "n/a" in vec.note
+    mem = by["vector env peak memory"]
+    assert mem.value is not None and mem.value >= 0, mem.note
+
+
+def _env_dt():
+    import gymnasium as gym
+
+    env = gym.make(bench.ENV_ID)
+    dt = bench._env_dt(env)
+    env.close()
+    return dt
+
+
+@pytest.mark.skipif(not bench._env_available(), reason="envs not built")
+def test_ppo_rows_run_with_a_tiny_budget():
+    pytest.importorskip("stable_baselines3")
+    rows = bench.ppo_rows([1], n_steps=64, total=64)
+    (r,) = rows
+    assert r.value > 0 and r.ratio > 0
+    assert "Pendulum-v1" in r.note and "env.step" in r.note
+
+
+@pytest.mark.parametrize(
+    "extra",
+    [["--sizes", "0"], ["--sizes", "a"], ["--backends", "cuda"], ["--skip", "everything"]],
+)
+def test_bad_options_exit_2(extra, capsys):
+    assert cli.main(["bench", *TINY, *extra]) == 2
+    assert "owmr bench: error" in capsys.readouterr().err
+
+
+def test_median_rate_counts_units():
+    calls = []
+    rate = bench.median_rate(lambda: calls.append(1), units=7, repeats=3, min_time=1e-4)
+    assert rate > 0 and len(calls) >= 1 + 3  # warm-up plus three timed repeats
