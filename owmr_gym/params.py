@@ -46,8 +46,9 @@ class RobotParams:
     I_wb: float = 0.15  #: [kg m^2] wheel inertia about its rolling axis (Table I)
     I_bw: float = 0.05  #: [kg m^2] wheel + bracket inertia about the steering axis (Table I)
     n: int = 3  #: [-] number of castor wheels (Section II; n = 4, 6 per Section VI)
-    #: [rad] mount angles alpha_i of the wheels; ``None`` means evenly spaced,
-    #: clockwise from wheel 1 (Section II: 0, -2/3 pi, 2/3 pi for n = 3)
+    #: [rad] mount angles alpha_i of the wheels; ``None`` (default) means evenly
+    #: spaced, clockwise from wheel 1 (Section II: 0, -2/3 pi, 2/3 pi for n = 3), so
+    #: ``replace(p, n=4)`` gives four evenly spaced wheels. See ``mount_angles``.
     alpha: tuple[float, ...] | None = field(default=None)
     tau_Lr: float = 0.02  #: [N m] dead-zone bound of each rolling motor (Section V, eq. 20)
     tau_Ls: float = 0.01  #: [N m] dead-zone bound of each steering motor (Section V, eq. 20)
@@ -80,9 +81,7 @@ class RobotParams:
                 f"RobotParams requires d/D <= 1/2 (Property 1, full rank of Jbar), "
                 f"got d/D = {self.d}/{self.D} = {self.d / self.D:.4g}"
             )
-        if self.alpha is None:
-            object.__setattr__(self, "alpha", default_alpha(self.n))
-        else:
+        if self.alpha is not None:  # None stays None: evenly spaced for whatever n is
             try:
                 a = tuple(float(x) for x in self.alpha)
             except (TypeError, ValueError) as exc:
@@ -97,10 +96,15 @@ class RobotParams:
             object.__setattr__(self, "alpha", a)
 
     # ----- derived arrays (cached; the dataclass is frozen) -----
+    @property
+    def mount_angles(self) -> tuple[float, ...]:
+        """The resolved alpha_i, (n,) [rad]: ``alpha``, or evenly spaced if it is None."""
+        return self.alpha if self.alpha is not None else default_alpha(self.n)
+
     @cached_property
     def alpha_arr(self) -> np.ndarray:
         """alpha_i as an array, shape (n,) [rad]."""
-        return np.asarray(self.alpha, dtype=float)
+        return np.asarray(self.mount_angles, dtype=float)
 
     @cached_property
     def tau_L(self) -> np.ndarray:

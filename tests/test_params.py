@@ -25,19 +25,19 @@ def test_table_one_defaults():
 
 def test_paper_alpha_for_three_wheels():
     np.testing.assert_allclose(
-        RobotParams().alpha, (0.0, -2 * math.pi / 3, 2 * math.pi / 3), atol=1e-15
+        RobotParams().mount_angles, (0.0, -2 * math.pi / 3, 2 * math.pi / 3), atol=1e-15
     )
 
 
 @pytest.mark.parametrize("n", [2, 3, 4, 5, 6, 8])
 def test_alpha_evenly_spaced_clockwise(n):
-    a = np.asarray(RobotParams(n=n).alpha)
+    a = np.asarray(RobotParams(n=n).alpha_arr)
     assert a.shape == (n,) and a[0] == 0.0
     assert np.all(a > -math.pi - 1e-12) and np.all(a <= math.pi + 1e-12)
     # consecutive wheels are 2 pi / n apart, numbered clockwise (decreasing angle)
     step = np.exp(1j * np.diff(np.append(a, a[0])))
     np.testing.assert_allclose(step, np.exp(-2j * math.pi / n), atol=1e-12)
-    assert default_alpha(n) == RobotParams(n=n).alpha
+    assert default_alpha(n) == RobotParams(n=n).mount_angles
 
 
 def test_frozen_and_replace_is_validated():
@@ -50,12 +50,12 @@ def test_frozen_and_replace_is_validated():
         dataclasses.replace(p, d=0.11)
     with pytest.raises(ValueError, match=r"RobotParams\.m0"):
         dataclasses.replace(p, m0=-1.0)
-    # alpha is stored resolved, so changing n needs alpha=None (evenly spaced) or a new alpha;
-    # forgetting it is a clear error, not a silent mismatch
+    # alpha=None (the default) means evenly spaced for whatever n is, so changing n
+    # with replace gives evenly spaced wheels; an explicit alpha must match n
+    q4 = dataclasses.replace(p, n=4)
+    assert q4.alpha is None and q4.mount_angles == default_alpha(4) and q4.tau_L.shape == (8,)
     with pytest.raises(ValueError, match=r"alpha must have n = 4 entries, got 3"):
-        dataclasses.replace(p, n=4)
-    q4 = dataclasses.replace(p, n=4, alpha=None)
-    assert q4.alpha == default_alpha(4) and q4.tau_L.shape == (8,)
+        dataclasses.replace(RobotParams(alpha=default_alpha(3)), n=4)
 
 
 def test_explicit_alpha_and_ints_are_converted():
