@@ -1,0 +1,353 @@
+"""One evaluation for every policy, and the ``owmr evaluate`` command.
+
+:func:`evaluate` runs a policy (reference controller, trained agent, or any
+:class:`~agents.policies.Policy`) for ``episodes`` episodes of the task's env,
+episode i starting from ``env.reset(seed=seed + i)`` (so every policy sees the
+same initial states and references; the stable-baselines3 ``evaluate_policy``
+protocol: deterministic actions, one fresh reset per episode, undiscounted
+return of the env's own reward). The env configuration (plant, disturbance,
+dt, reward weights, time limit) comes from ``env_kwargs`` and is the same for
+every policy; only a policy's interface keywords (its action mode, a residual
+agent's reference controller) are added.
+
+Per-episode metrics (time integrals are sums over control steps times dt, all
+quantities as the env reports them in ``info``):
+
+| key | meaning | unit |
+|---|---|---|
+| ``return`` | sum of rewards | - |
+| ``posture_error_rms`` | sqrt(mean_k ||e_k||^2), e = (x-x_r, y-y_r, wrap(theta-theta_r)) at the end of step k | m, rad |
+| ``posture_error_final`` | ||e|| at the last step | m, rad |
+| ``energy_index`` | sum_k tau_k^T tau_k dt, the time integral of eq. (21) | N^2 m^2 s |
+| ``internal_force_integral`` | sum_k ||f_cs,k|| dt | N s |
+| ``internal_force_peak`` | max_k ||f_cs,k|| | N |
+| ``saturation`` | fraction of motor-steps whose commanded torque hit the limit | - |
+| ``failures`` | 1 if the episode terminated (left the safe set / blew up), else 0 | - |
+
+The summary holds the mean of each over episodes (so ``failures`` is the failure
+rate) with a 95% Student-t interval for the mean.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from .policies import (
+    ENV_IDS,
+    INTERFACE_KEYS,
+    POLICY_NAMES,
+    Policy,
+    check_task,
+    resolve_policy,
+)
+
+__all__ = [
+    "METRICS",
+    "SCENARIOS",
+    "EvalResult",
+    "make_env",
+    "evaluate",
+    "summarize",
+    "add_parser",
+]
+
+METRICS = (
+    "return",
+    "posture_error_rms",
+    "posture_error_final",
+    "energy_index",
+    "internal_force_integral",
+    "internal_force_peak",
+    "saturation",
+    "failures",
+)
+#: extra per-episode keys: the reward terms summed over the episode, and the length
+EXTRA = ("return_posture", "return_force", "return_energy", "length")
+SCENARIOS = ("random", "paper")
+
+
+@dataclass
+class EvalResult:
+    """Output of :func:`evaluate`.
+
+    Attributes:
+        policy, task, env_id, seed, scenario: what was run.
+        env_kwargs: the full env keyword arguments used (base + the policy's interface).
+        episodes: one dict per episode: METRICS + EXTRA + seed, termination_reason.
+        summary: mean over episodes of each metric; ci95: (low, high) of the mean.
+        traces: with ``record=True``, per episode a dict of arrays over steps:
+            t (T,), energy_index (T,), f_cs_norm (T,), posture_error_norm (T,),
+            tau (T, 2n), xi (T, 3) (world frame, end of each step).
+    """
+
+    policy: str
+    task: str
+    env_id: str
+    seed: int
+    scenario: str
+    env_kwargs: dict[str, Any]
+    episodes: list[dict[str, Any]]
+    summary: dict[str, float]
+    ci95: dict[str, tuple[float, float]]
+    traces: list[dict[str, np.ndarray]] = field(default_factory=list)
+
+    def to_json(self) -> dict[str, Any]:
+        """A JSON-ready dict (NaN -> null)."""
+
+        def clean(v: Any) -> Any:
+            if isinstance(v, float | np.floating):
+                return float(v) if math.isfinite(v) else None
+            if isinstance(v, np.integer):
+                return int(v)
+            if isinstance(v, dict):
+                return {k: clean(x) for k, x in v.items()}
+            if isinstance(v, list | tuple):
+                return [clean(x) for x in v]
+            return v
+
+        kw = {k: (v if isinstance(v, bool | int | float | str) else repr(v))
+              for k, v in self.env_kwargs.items()}  # fmt: skip
+        return clean(
+            {
+                "policy": self.policy,
+                "task": self.task,
+                "env_id": self.env_id,
+                "seed": self.seed,
+                "scenario": self.scenario,
+                "n_episodes": len(self.episodes),
+                "env_kwargs": kw,
+                "summary": self.summary,
+                "ci95": {k: list(v) for k, v in self.ci95.items()},
+                "episodes": self.episodes,
+            }
+        )
+
+
+def make_env(task: str, env_kwargs: dict[str, Any] | None = None):
+    """``gym.make`` the task's env; ``env_kwargs`` may hold ``max_episode_steps``."""
+    import gymnasium as gym
+
+    import owmr_gym  # noqa: F401  (registers the ids)
+
+    kw = dict(env_kwargs or {})
+    mes = kw.pop("max_episode_steps", None)
+    if mes is not None:
+        if not isinstance(mes, int | np.integer) or isinstance(mes, bool) or mes < 1:
+            raise ValueError(f"max_episode_steps must be a positive integer, got {mes!r}")
+        return gym.make(ENV_IDS[check_task(task)], max_episode_steps=int(mes), **kw)
+    return gym.make(ENV_IDS[check_task(task)], **kw)
+
+
+def _interval(x: np.ndarray) -> tuple[float, float, float]:
+    """(mean, low, high): 95% Student-t interval for the mean (NaN bounds for one sample)."""
+    from scipy import stats
+
+    m = float(np.mean(x))
+    if len(x) < 2:
+        return m, math.nan, math.nan
+    se = float(np.std(x, ddof=1)) / math.sqrt(len(x))
+    h = float(stats.t.ppf(0.975, len(x) - 1)) * se
+    return m, m - h, m + h
+
+
+def summarize(episodes: list[dict[str, Any]]) -> tuple[dict[str, float], dict[str, tuple]]:
+    """Mean and 95% interval of every metric (and the EXTRA keys) over ``episodes``."""
+    summary, ci = {}, {}
+    for k in METRICS + EXTRA:
+        x = np.array([float(e[k]) for e in episodes])
+        m, lo, hi = _interval(x)
+        summary[k], ci[k] = m, (lo, hi)
+    return summary, ci
+
+
+def _merge_kwargs(base: dict[str, Any], policy: Policy) -> dict[str, Any]:
+    kw = dict(base)
+    for k, v in policy.env_kwargs.items():
+        if k in kw and kw[k] != v and k in INTERFACE_KEYS:
+            raise ValueError(
+                f"env_kwargs sets {k}={kw[k]!r} but policy {policy.name!r} needs {k}={v!r}"
+            )
+        kw[k] = v
+    return kw
+
+
+def evaluate(
+    policy: object,
+    task: str,
+    episodes: int = 10,
+    seed: int = 0,
+    scenario: str = "random",
+    env_kwargs: dict[str, Any] | None = None,
+    *,
+    lam: float | None = None,
+    record: bool = False,
+) -> EvalResult:
+    """Run ``policy`` on ``task`` for ``episodes`` episodes; per-episode and summary metrics.
+
+    policy: a name (``pd-plus``, ``pd-plus-ifc``, ``inverse-dynamics``,
+        ``inverse-dynamics-ifc``, ``null-space``, ``ppo``, ``sac``), a path to a saved
+        model, a :class:`~agents.policies.Policy`, a :mod:`baselines` controller
+        (built with ``dt=`` the env's control period) or an SB3 model.
+    task: ``"regulation"`` or ``"tracking"``. seed: episode i resets with seed + i.
+    scenario: ``"random"`` (drawn from the seed) or ``"paper"`` (Section V start,
+        trajectory 22; every episode identical).
+    env_kwargs: ``gym.make`` keyword arguments (plus ``max_episode_steps``), the same
+        for every policy. lam: the null-space allocation's lambda.
+    record: keep the per-step traces (for plots).
+    """
+    check_task(task)
+    if isinstance(episodes, bool) or not isinstance(episodes, int | np.integer) or episodes < 1:
+        raise ValueError(f"episodes must be a positive integer, got {episodes!r}")
+    if isinstance(seed, bool) or not isinstance(seed, int | np.integer) or seed < 0:
+        raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
+    if scenario not in SCENARIOS:
+        raise ValueError(f"unknown scenario {scenario!r}; allowed: {', '.join(SCENARIOS)}")
+    base = dict(env_kwargs or {})
+    probe = make_env(task, {k: v for k, v in base.items() if k not in INTERFACE_KEYS})
+    dt, params = probe.unwrapped.dt, probe.unwrapped.params
+    probe.close()
+    pol = resolve_policy(policy, task, dt, params, lam)
+    kw = _merge_kwargs(base, pol)
+    env = make_env(task, kw)
+    try:
+        pol.check_env(env)
+        eps, traces = [], []
+        options = {"scenario": "paper"} if scenario == "paper" else None
+        nmot = env.action_space.shape[0]
+        for i in range(int(episodes)):
+            ep_seed = int(seed) + i
+            obs, info = env.reset(seed=ep_seed, options=options)
+            pol.reset()
+            start = True
+            rew, rp, rf, re, e2, en, fi, fpk, sat, k = (0.0,) * 9 + (0,)
+            tr: dict[str, list] = {"t": [], "energy_index": [], "f_cs_norm": [],
+                                   "posture_error_norm": [], "tau": [], "xi": []}  # fmt: skip
+            terminated = False
+            while True:
+                a = pol.act(obs, info, start)
+                start = False
+                obs, r, terminated, truncated, info = env.step(a)
+                k += 1
+                rew += r
+                rp += info["reward_posture"]
+                rf += info["reward_force"]
+                re += info["reward_energy"]
+                pe = float(np.linalg.norm(info["posture_error"]))
+                e2 += pe * pe
+                en += info["energy_index"]
+                fi += info["f_cs_norm"]
+                fpk = max(fpk, info["f_cs_norm"])
+                sat += info["saturation_count"]
+                if record:
+                    tr["t"].append(info["t"])
+                    tr["energy_index"].append(info["energy_index"])
+                    tr["f_cs_norm"].append(info["f_cs_norm"])
+                    tr["posture_error_norm"].append(pe)
+                    tr["tau"].append(info["tau"])
+                    tr["xi"].append(info["xi"])
+                if terminated or truncated:
+                    break
+            eps.append(
+                {
+                    "seed": ep_seed,
+                    "return": rew,
+                    "posture_error_rms": math.sqrt(e2 / k),
+                    "posture_error_final": pe,
+                    "energy_index": en * dt,
+                    "internal_force_integral": fi * dt,
+                    "internal_force_peak": fpk,
+                    "saturation": sat / (k * nmot),
+                    "failures": int(bool(terminated)),
+                    "return_posture": rp,
+                    "return_force": rf,
+                    "return_energy": re,
+                    "length": k,
+                    "termination_reason": info.get("termination_reason", ""),
+                }
+            )
+            if record:
+                traces.append({key: np.asarray(v) for key, v in tr.items()})
+    finally:
+        env.close()
+    summary, ci = summarize(eps)
+    return EvalResult(
+        policy=pol.name,
+        task=task,
+        env_id=ENV_IDS[task],
+        seed=int(seed),
+        scenario=scenario,
+        env_kwargs=kw,
+        episodes=eps,
+        summary=summary,
+        ci95=ci,
+        traces=traces,
+    )
+
+
+# ----------------------------------------------------------------------------- CLI
+def format_table(res: EvalResult) -> str:
+    """Human-readable summary: one metric per line, mean [95% interval]."""
+    lines = [
+        f"policy {res.policy} on {res.env_id}, {len(res.episodes)} episode(s), seeds "
+        f"{res.seed}..{res.seed + len(res.episodes) - 1}, scenario {res.scenario}",
+        f"{'metric':<26}{'mean':>14}   95% interval",
+    ]
+    for k in METRICS:
+        m, (lo, hi) = res.summary[k], res.ci95[k]
+        iv = "n/a (1 episode)" if not math.isfinite(lo) else f"[{lo:.5g}, {hi:.5g}]"
+        lines.append(f"{k:<26}{m:>14.6g}   {iv}")
+    reasons = [e["termination_reason"] for e in res.episodes if e["failures"]]
+    if reasons:
+        lines.append(f"failures: {', '.join(reasons)}")
+    return "\n".join(lines)
+
+
+def _run(args: argparse.Namespace) -> int:
+    from owmr_gym.cli import UsageError
+
+    if args.episodes < 1:
+        raise UsageError(f"--episodes must be >= 1, got {args.episodes}")
+    if args.seed < 0:
+        raise UsageError(f"--seed must be >= 0, got {args.seed}")
+    if args.lam is not None and args.policy != "null-space":
+        raise UsageError("--lambda applies only to --policy null-space")
+    res = evaluate(args.policy, args.task, args.episodes, args.seed, args.scenario, lam=args.lam)
+    if args.json:
+        json.dump(res.to_json(), sys.stdout, indent=1)
+        sys.stdout.write("\n")
+    else:
+        print(format_table(res))
+    return 0
+
+
+def add_parser(subparsers: Any) -> None:
+    """Register ``owmr evaluate``."""
+    p = subparsers.add_parser(
+        "evaluate",
+        help="score a policy (reference controller or agent) on a task",
+        description="Evaluate a policy on the task's env: per-episode and mean metrics with "
+        "95%% intervals (return, posture error, energy index, internal force, saturation, "
+        "failures). Episode i starts from reset(seed=SEED+i), the same for every policy.",
+    )
+    p.add_argument("--task", required=True, choices=("regulation", "tracking"))
+    p.add_argument(
+        "--policy",
+        required=True,
+        metavar="NAME",
+        help=f"one of {', '.join(POLICY_NAMES)}, or a path to a saved model (.zip or directory)",
+    )
+    p.add_argument("--episodes", type=int, default=10, help="number of episodes (default 10)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the first episode (default 0)")
+    p.add_argument("--scenario", choices=SCENARIOS, default="random",
+                   help="random initial states (default) or the paper's Section V scenario")  # fmt: skip
+    p.add_argument("--lambda", dest="lam", type=float, default=None,
+                   help="null-space allocation weight lambda >= 0 (default 1)")  # fmt: skip
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.set_defaults(func=_run)

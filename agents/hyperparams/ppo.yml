@@ -1,0 +1,45 @@
+# PPO hyperparameters for the owmr_gym envs, rl-baselines3-zoo format (keyed by env id).
+# Used by `owmr train --algo ppo` and, unchanged, by
+#   python -m rl_zoo3.train --algo ppo --env owmr_gym/Regulation-v0 --gym-packages owmr_gym \
+#       --conf-file agents/hyperparams/ppo.yml
+# env_kwargs are gym.make arguments; `owmr train --action-mode` overrides action_mode.
+# Residual mode: the agent adds torques to the task's reference controller (PD+ for
+# regulation, inverse dynamics for tracking, no IFC); the policy's initial mean is ~0,
+# so training starts from the reference controller.
+owmr_gym/Regulation-v0:
+  n_envs: 8
+  n_timesteps: !!float 3e5
+  policy: 'MlpPolicy'
+  env_kwargs:
+    action_mode: residual
+  normalize: "{'norm_obs': True, 'norm_reward': True}"
+  n_steps: 512
+  batch_size: 256
+  n_epochs: 10
+  gamma: 0.99
+  gae_lambda: 0.95
+  learning_rate: !!float 3e-4
+  clip_range: 0.2
+  ent_coef: 0.0
+  vf_coef: 0.5
+  max_grad_norm: 0.5
+  policy_kwargs: "dict(log_std_init=-1.5, net_arch=dict(pi=[64, 64], vf=[64, 64]))"
+
+owmr_gym/Tracking-v0:
+  n_envs: 8
+  n_timesteps: !!float 3e5
+  policy: 'MlpPolicy'
+  env_kwargs:
+    action_mode: residual
+  normalize: "{'norm_obs': True, 'norm_reward': True}"
+  n_steps: 512
+  batch_size: 256
+  n_epochs: 10
+  gamma: 0.99
+  gae_lambda: 0.95
+  learning_rate: !!float 3e-4
+  clip_range: 0.2
+  ent_coef: 0.0
+  vf_coef: 0.5
+  max_grad_norm: 0.5
+  policy_kwargs: "dict(log_std_init=-2.0, net_arch=dict(pi=[64, 64], vf=[64, 64]))"
