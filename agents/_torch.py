@@ -1,4 +1,7 @@
-"""Torch set-up shared by training and loading (imported lazily: ``owmr --help`` stays torch-free)."""
+"""Torch set-up shared by training and loading.
+
+Imported lazily, so ``owmr --help`` stays torch-free.
+"""
 
 from __future__ import annotations
 

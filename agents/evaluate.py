@@ -10,13 +10,14 @@ dt, reward weights, time limit) comes from ``env_kwargs`` and is the same for
 every policy; only a policy's interface keywords (its action mode, a residual
 agent's reference controller) are added.
 
-Per-episode metrics (time integrals are sums over control steps times dt, all
+e = (x - x_r, y - y_r, wrap(theta - theta_r)) is the posture error at the end of
+a step. Per-episode metrics (time integrals are sums over control steps times dt, all
 quantities as the env reports them in ``info``):
 
 | key | meaning | unit |
 |---|---|---|
 | ``return`` | sum of rewards | - |
-| ``posture_error_rms`` | sqrt(mean_k ||e_k||^2), e = (x-x_r, y-y_r, wrap(theta-theta_r)) at the end of step k | m, rad |
+| ``posture_error_rms`` | sqrt(mean_k ||e_k||^2), e_k = info["posture_error"] | m, rad |
 | ``posture_error_final`` | ||e|| at the last step | m, rad |
 | ``energy_index`` | sum_k tau_k^T tau_k dt, the time integral of eq. (21) | N^2 m^2 s |
 | ``internal_force_integral`` | sum_k ||f_cs,k|| dt | N s |
@@ -169,7 +170,7 @@ def summarize(episodes: list[dict[str, Any]]) -> tuple[dict[str, float], dict[st
 
 def _merge_kwargs(base: dict[str, Any], policy: Policy) -> dict[str, Any]:
     kw = dict(base)
-    for k, v in policy.env_kwargs.items():
+    for k, v in getattr(policy, "env_kwargs", {}).items():
         if k in kw and kw[k] != v and k in INTERFACE_KEYS:
             raise ValueError(
                 f"env_kwargs sets {k}={kw[k]!r} but policy {policy.name!r} needs {k}={v!r}"
@@ -345,8 +346,12 @@ def add_parser(subparsers: Any) -> None:
     )
     p.add_argument("--episodes", type=int, default=10, help="number of episodes (default 10)")
     p.add_argument("--seed", type=int, default=0, help="seed of the first episode (default 0)")
-    p.add_argument("--scenario", choices=SCENARIOS, default="random",
-                   help="random initial states (default) or the paper's Section V scenario")  # fmt: skip
+    p.add_argument(
+        "--scenario",
+        choices=SCENARIOS,
+        default="random",
+        help="random initial states (default) or the paper's Section V scenario",
+    )
     p.add_argument("--lambda", dest="lam", type=float, default=None,
                    help="null-space allocation weight lambda >= 0 (default 1)")  # fmt: skip
     p.add_argument("--json", action="store_true", help="print one JSON object")

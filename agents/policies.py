@@ -88,7 +88,7 @@ class Policy:
 
     name: str = "policy"
     kind: str = "policy"
-    env_kwargs: dict[str, Any] = {}
+    env_kwargs: dict[str, Any]
 
     def reset(self) -> None:
         """Called before every episode."""
@@ -245,7 +245,7 @@ def _find_model(path: Path) -> tuple[Path, Path | None, Path | None]:
         model = path
     d = model.parent
     vn = None
-    # owmr train layout (model.zip + vecnormalize.pkl) or rl_zoo3 (<run>/<env name>/vecnormalize.pkl)
+    # owmr train layout (model.zip + vecnormalize.pkl) or rl_zoo3 (<run>/<env>/vecnormalize.pkl)
     for cand in [d / VECNORM_FILE, *sorted(d.glob(f"*/{VECNORM_FILE}"))]:
         if cand.is_file():
             vn = cand
@@ -349,7 +349,8 @@ def resolve_policy(
         looks_like_path = any(c in s for c in "/\\.") or Path(s).exists()
         if not looks_like_path:
             raise ValueError(
-                f"unknown policy {s!r}; allowed: {', '.join(POLICY_NAMES)} or a path to a saved model"
+                f"unknown policy {s!r}; allowed: {', '.join(POLICY_NAMES)} "
+                "or a path to a saved model"
             )
         return load_agent(s)
     if hasattr(policy, "predict") and hasattr(policy, "integrator_sizes"):

@@ -49,8 +49,17 @@ ALGOS = ("ppo", "sac")
 ACTION_MODES = ("torque", "wrench", "residual")
 HYPERPARAMS_DIR = Path(__file__).resolve().parent / "hyperparams"
 EVAL_SEED_OFFSET = 10**6
-_ZOO_ONLY = ("env_wrapper", "vec_env_wrapper", "frame_stack", "callback", "noise_type",
-             "noise_std", "monitor_kwargs", "replay_buffer_class", "replay_buffer_kwargs")  # fmt: skip
+_ZOO_ONLY = (
+    "env_wrapper",
+    "vec_env_wrapper",
+    "frame_stack",
+    "callback",
+    "noise_type",
+    "noise_std",
+    "monitor_kwargs",
+    "replay_buffer_class",
+    "replay_buffer_kwargs",
+)
 
 
 @dataclass(frozen=True)
@@ -249,8 +258,8 @@ def train(
     norm = cfg["normalize"]
     if norm is not False:
         venv = VecNormalize(venv, **norm)
-        eval_env = VecNormalize(eval_env, training=False, norm_reward=False,
-                                **{k: v for k, v in norm.items() if k not in ("norm_reward",)})  # fmt: skip
+        eval_norm = {k: v for k, v in norm.items() if k != "norm_reward"}
+        eval_env = VecNormalize(eval_env, training=False, norm_reward=False, **eval_norm)
     cls = {"ppo": PPO, "sac": SAC}[algo]
     model = cls(
         cfg["policy"],
@@ -374,8 +383,12 @@ def add_parser(subparsers: Any) -> None:
     )
     p.add_argument("--task", required=True, choices=("regulation", "tracking"))
     p.add_argument("--algo", choices=ALGOS, default="ppo")
-    p.add_argument("--action-mode", choices=ACTION_MODES, default=None,
-                   help="env action mode (default: the YAML's env_kwargs, else torque)")  # fmt: skip
+    p.add_argument(
+        "--action-mode",
+        choices=ACTION_MODES,
+        default=None,
+        help="env action mode (default: the YAML's env_kwargs, else torque)",
+    )
     p.add_argument("--timesteps", type=int, default=None, help="budget (default: the YAML's)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument(
