@@ -455,31 +455,42 @@ def energy_drift(p, dt, substeps, duration) -> float:
     return float(abs(kinetic_energy(s, p) - k0) / k0)
 
 
-def accuracy_rows(dt, substeps, duration) -> list[Row]:
+def accuracy_rows(env_dt, env_substeps, duration) -> list[Row]:
+    """Closed loops at the controllers' control period (0.01 s, Section V) with
+    simulate()'s default step and with the env's integration step h; the
+    zero-torque energy drift at the env's default and at h = 1e-3 s."""
     from .params import RobotParams
     from .scenarios import regulation_start, tracking_start
 
     p = RobotParams()
-    cfg = f"dt={dt:g}, substeps={substeps}, {duration:g} s"
     rows = []
     try:
         from baselines import InverseDynamics, PDPlus
     except ImportError:
-        return [Row("closed-loop accuracy vs solve_ivp", cfg, goal="<= 1e-6 rel.")]
-    for name, ctrl, s0 in [
-        ("regulation, PD+ (eq. 13)", PDPlus(params=p, dt=dt), regulation_start(p)),
-        (
-            "tracking, inverse dynamics (eq. 17)",
-            InverseDynamics(params=p, dt=dt),
-            tracking_start(p),
-        ),
-    ]:
-        e = closed_loop_error(ctrl.as_law(), s0, duration, p, dt, substeps, "deadzone")
-        rows.append(Row(f"accuracy: {name}", cfg + ", dead zone", e, "rel. error", None, "<= 1e-6"))
-    d = energy_drift(p, dt, substeps, duration)
-    rows.append(
-        Row("accuracy: zero-torque energy drift", cfg, d, "rel.", None, "plant tests (1e-6)")
-    )
+        return [Row("closed-loop accuracy vs solve_ivp", "", goal="<= 1e-6 rel.")]
+    dt = 0.01
+    h_env = env_dt_h = env_dt / env_substeps
+    configs = [(1, "simulate default")]
+    k = round(dt / h_env)
+    if k >= 1 and abs(k * h_env - dt) < 1e-9 and k != 1:
+        configs.append((k, f"env step h={env_dt_h:g} s"))
+    for sub, label in configs:
+        cfg = f"dt={dt:g}, substeps={sub} ({label}), {duration:g} s, dead zone"
+        for name, ctrl, s0 in [
+            ("regulation, PD+ (eq. 13)", PDPlus(params=p, dt=dt), regulation_start(p)),
+            ("tracking, inverse dynamics (eq. 17)", InverseDynamics(params=p, dt=dt),
+             tracking_start(p)),
+        ]:  # fmt: skip
+            e = closed_loop_error(ctrl.as_law(), s0, duration, p, dt, sub, "deadzone")
+            rows.append(Row(f"accuracy: {name}", cfg, e, "rel. error", None, "<= 1e-6"))
+    for d_, s_, label in [(env_dt, env_substeps, "env default"), (0.01, 10, "h=1e-3 s")]:
+        drift = energy_drift(p, d_, s_, duration)
+        cfg = f"dt={d_:g}, substeps={s_} ({label}), {duration:g} s"
+        rows.append(
+            Row(
+                "accuracy: zero-torque energy drift", cfg, drift, "rel.", None, "1e-6 (plant tests)"
+            )
+        )
     return rows
 
 
@@ -487,26 +498,33 @@ def accuracy_rows(dt, substeps, duration) -> list[Row]:
 # Driver
 # --------------------------------------------------------------------------- #
 def run(args: argparse.Namespace) -> tuple[float, list[Row]]:
-    """Run the benchmark; returns (Pendulum-v1 steps/s, rows)."""
+    """Run the benchmark; returns (Pendulum-v1 steps/s, rows). A part that fails
+    is reported in its row (``failed: ...``), the others still run."""
     sizes = [int(x) for x in args.sizes.split(",")]
     backends = [b.strip() for b in args.backends.split(",")]
     skip = {x.strip() for x in args.skip.split(",") if x.strip()}
     dt, substeps = env_defaults()
     pend = pendulum_rate(args.repeats, args.min_time)
     rows = [Row("Pendulum-v1 (anchor)", "gym.make, actions drawn beforehand", pend, "steps/s", 1.0)]
-    if "plant" not in skip:
-        rows += plant_rows(pend, sizes, args.repeats, args.min_time, dt, substeps, backends)
-    if "env" not in skip:
-        rows += single_env_rows(pend, args.repeats, args.min_time)
-        rows += vector_env_rows(pend, args.vec_envs, args.repeats, args.min_time)
-    if "memory" not in skip:
-        rows += memory_rows(args.mem_envs)
-    if "ppo" not in skip:
-        rows += ppo_rows([1, 4], args.ppo_steps, args.ppo_frames)
-    if "reproduce" not in skip:
-        rows += reproduce_rows()
-    if "accuracy" not in skip:
-        rows += accuracy_rows(dt, substeps, args.accuracy_seconds)
+    parts = [
+        ("plant", lambda: plant_rows(pend, sizes, args.repeats, args.min_time, dt, substeps,
+                                     backends)),
+        ("env", lambda: single_env_rows(pend, args.repeats, args.min_time)
+         + vector_env_rows(pend, args.vec_envs, args.repeats, args.min_time)),
+        ("memory", lambda: memory_rows(args.mem_envs)),
+        ("ppo", lambda: ppo_rows([1, 4], args.ppo_steps, args.ppo_frames)),
+        ("reproduce", lambda: reproduce_rows()),
+        ("accuracy", lambda: accuracy_rows(dt, substeps, args.accuracy_seconds)),
+    ]  # fmt: skip
+    for name, fn in parts:
+        if name in skip:
+            continue
+        t0 = time.perf_counter()
+        try:
+            rows += fn()
+        except Exception as exc:  # report, do not hide the other measurements
+            rows.append(Row(name, "", note=f"failed: {type(exc).__name__}: {exc}"))
+        print(f"[owmr bench] {name}: {time.perf_counter() - t0:.1f} s", file=sys.stderr)
     return pend, rows
 
 
