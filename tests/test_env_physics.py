@@ -314,3 +314,33 @@ def test_vector_env_equals_single_envs_across_autoreset(env_id, kw):
             assert iv["termination_reason"][i] == info["termination_reason"]
             assert iv["_full_obs"][i]
     assert n_auto >= N  # autoreset was exercised
+
+
+@pytest.mark.parametrize("env_id", IDS)
+def test_numba_and_numpy_bookkeeping_agree_and_kinetic_energy_is_the_plants(env_id):
+    """The optional numba kernel of the env's per-step bookkeeping equals the numpy reference,
+    and info["kinetic_energy"] equals owmr_gym.kinetic_energy of the state."""
+    from owmr_gym import kinetic_energy
+
+    p = RobotParams()
+    kw = {"observe_force": True, "force_obs_limit": 50.0, "max_speed": 0.2}
+    e1, e2 = gym.make(env_id, **kw), gym.make(env_id, **kw)
+    e2.unwrapped._core._kernel = None  # numpy path
+    e1.reset(seed=8)
+    e2.reset(seed=8)
+    rng = np.random.default_rng(4)
+    for _ in range(40):
+        a = rng.uniform(-1.2, 1.2, 6).astype(np.float32)
+        o1, r1, t1, _, i1 = e1.step(a)
+        o2, r2, t2, _, i2 = e2.step(a)
+        np.testing.assert_allclose(o1, o2, rtol=1e-6, atol=1e-6)
+        assert r1 == pytest.approx(r2, rel=1e-12, abs=1e-12) and t1 == t2
+        assert i1["termination_reason"] == i2["termination_reason"]
+        for k in ("kinetic_energy", "energy_index", "f_cs_norm", "reward_posture"):
+            assert i1[k] == pytest.approx(i2[k], rel=1e-12, abs=1e-12)
+        assert i1["action_clipped"] == i2["action_clipped"]
+        s = np.concatenate([i1["xi"], i1["zeta"], i1["xi_dot"]])
+        assert i1["kinetic_energy"] == pytest.approx(float(kinetic_energy(s, p)), rel=1e-12)
+        if t1:
+            e1.reset(seed=9)
+            e2.reset(seed=9)

@@ -20,17 +20,21 @@ _ROW0 = np.array([0])
 
 
 def build_infos(core: EnvCore, out: dict[str, np.ndarray], rows: np.ndarray | None) -> dict:
-    """Batched info dict (arrays with a leading robot axis) for ``rows`` (all if None)."""
-    S = core.S.copy() if rows is None else core.S[rows]  # copies: the core updates in place
+    """Batched info dict (arrays with a leading robot axis) for ``rows`` (all if None).
+
+    The arrays may be views of the core's; the core never writes into an array it
+    has handed out (it replaces or copies them), so infos stay valid.
+    """
+    S = core.S if rows is None else core.S[rows]
     m = core.m
-    fo = core.full_obs() if rows is None else core.full_obs()[rows]
+    fo = out["full_obs"]
     return {
         "posture_error": out["posture_error"],
-        "f_cs": core.f_cs.copy() if rows is None else core.f_cs[rows],
+        "f_cs": core.f_cs if rows is None else core.f_cs[rows],
         "f_cs_norm": out["f_cs_norm"],
-        "tau": out["tau"].copy(),
+        "tau": out["tau"],
         "energy_index": out["energy_index"],
-        "kinetic_energy": core.kinetic(rows),
+        "kinetic_energy": out["kinetic_energy"],
         "saturation_count": out["saturation_count"],
         "action_clipped": out["action_clipped"],
         "reward_posture": out["reward_posture"],
@@ -39,7 +43,7 @@ def build_infos(core: EnvCore, out: dict[str, np.ndarray], rows: np.ndarray | No
         "xi": S[:, :3],
         "zeta": S[:, 3:m],
         "xi_dot": S[:, m:],
-        "zeta_dot": core.zd.copy() if rows is None else core.zd[rows],
+        "zeta_dot": core.zd if rows is None else core.zd[rows],
         "full_obs": fo,
         "t": (core.steps if rows is None else core.steps[rows]) * core.cfg.dt,
         "termination_reason": out["termination_reason"],
@@ -108,13 +112,28 @@ class OWMREnv(gym.Env):
 
     def _finish(self, out: dict[str, np.ndarray]) -> tuple[np.ndarray, dict[str, Any]]:
         core = self._core
-        info = build_infos(core, out, None)
+        S, m, fo = core.S[0], core.m, out["full_obs"][0]
         info = {
-            k: (v[0].item() if v.ndim == 1 and k != "termination_reason" else v[0])
-            for k, v in info.items()
+            "posture_error": out["posture_error"][0],
+            "f_cs": core.f_cs[0],
+            "f_cs_norm": float(out["f_cs_norm"][0]),
+            "tau": out["tau"][0],
+            "energy_index": float(out["energy_index"][0]),
+            "kinetic_energy": float(out["kinetic_energy"][0]),
+            "saturation_count": int(out["saturation_count"][0]),
+            "action_clipped": int(out["action_clipped"][0]),
+            "reward_posture": float(out["reward_posture"][0]),
+            "reward_force": float(out["reward_force"][0]),
+            "reward_energy": float(out["reward_energy"][0]),
+            "xi": S[:3],
+            "zeta": S[3:m],
+            "xi_dot": S[m:],
+            "zeta_dot": core.zd[0],
+            "full_obs": fo,
+            "t": float(core.steps[0] * core.cfg.dt),
+            "termination_reason": str(out["termination_reason"][0]),
         }
-        info["termination_reason"] = str(info["termination_reason"])
-        obs = out["obs"][0] if out["obs"] is not None else info["full_obs"].copy()
+        obs = out["obs"][0] if out["obs"] is not None else fo.copy()
         return obs, info
 
     def render(self) -> np.ndarray | None:

@@ -18,14 +18,16 @@ from typing import Any
 
 import numpy as np
 
+from ..backend import PlantStepper
 from ..checks import NumericalError, check_choice, check_positive
-from ..dynamics import DISTURBANCES, PLANTS, _kinetic, forward_dynamics, make_state
+from ..dynamics import DISTURBANCES, PLANTS, forward_dynamics, make_state
 from ..fullobs import full_obs_dim
-from ..integrate import _check_substeps, plant_step
+from ..integrate import _check_substeps
 from ..kinematics import j_pinv, null_space_jbar_t
 from ..params import RobotParams
 from ..references import SinusoidalReference
 from ..scenarios import regulation_goal, regulation_start, tracking_reference, tracking_start
+from ._kernels import get_kernel
 from ._refgen import REFERENCE_KINDS, V_MAX, W_MAX, draw_reference
 
 __all__ = [
@@ -43,15 +45,8 @@ OBSERVATION_MODES = ("default", "full")
 CONTROLLERS = ("pdplus", "inverse_dynamics")
 RESET_OPTIONS = ("scenario", "xi", "zeta", "xi_dot", "reference")
 SCENARIOS = ("random", "paper")
-#: [m, rad, m/s] |state| above this leaves the safe set (keeps the "full" observation finite)
-STATE_BOUND = 1.0e6
-TERMINATION_REASONS = (
-    "numerical_error",
-    "position_error",
-    "speed",
-    "yaw_rate",
-    "state_bound",
-)
+#: termination reasons; the index of the safe-set ones is the kernel's code
+TERMINATION_REASONS = ("numerical_error", "position_error", "speed", "yaw_rate")
 
 
 @dataclass(frozen=True)
@@ -258,6 +253,10 @@ class EnvCore:
         self.act_dim = 2 * n
         self.ctrl = make_controller(cfg) if cfg.action_mode == "residual" else None
         self._build_obs_bounds()
+        self._build_layout()
+        self._kernel = get_kernel()
+        self._stepper = PlantStepper(p, cfg.dt, cfg.substeps, cfg.plant, cfg.disturbance)
+        self._one_d = self._stepper.backend == "numba"
         N = self.N
         self.S = np.zeros((N, p.state_dim))
         self.steps = np.zeros(N, dtype=np.int64)
@@ -266,6 +265,7 @@ class EnvCore:
         self.f_cs = np.zeros((N, 3 * n))
         self.zd = np.zeros((N, 2 * n))
         self.refs: list[SinusoidalReference] = [regulation_goal()] * N
+        self._ref_cache: list = [None] * N
         self.xr = np.zeros((N, 3))
         self.xrd = np.zeros((N, 3))
         self.xrdd = np.zeros((N, 3))
@@ -278,7 +278,7 @@ class EnvCore:
         if cfg.observation_mode == "full":
             self.obs_dim = full_obs_dim(p)
             self.obs_dtype = np.float64
-            # finite bounds: the safe set keeps |state| <= STATE_BOUND; forces and
+            # finite bounds: the plant raises NumericalError above |state| = 1e12; forces and
             # torques are finite (a non-finite value terminates the episode)
             big = np.finfo(np.float64).max / 4
             lo = np.full(self.obs_dim, -big)
@@ -305,10 +305,12 @@ class EnvCore:
         """Reset the robots ``rows`` (index array), drawing from ``rngs`` (one per row)."""
         opts = self.check_options(options)
         p = self.p
+        self._own()  # copy on write: earlier infos hold views of these arrays
         for i, rng in zip(rows, rngs, strict=True):
             s0, ref = self._draw(rng, opts)
             self.S[i] = s0
             self.refs[i] = ref
+            self._ref_cache[i] = None
         self.steps[rows] = 0
         self.tau_prev[rows] = 0.0
         self.episode_start[rows] = True
@@ -316,6 +318,10 @@ class EnvCore:
         out = forward_dynamics(S, self.tau_prev[rows], p, self.cfg.plant, self.cfg.disturbance)
         self.f[rows], self.f_cs[rows], self.zd[rows] = out.f, out.f_cs, out.zeta_dot
         self._eval_ref(rows)
+
+    def _own(self) -> None:
+        self.S, self.f, self.f_cs = self.S.copy(), self.f.copy(), self.f_cs.copy()
+        self.zd, self.tau_prev, self.steps = self.zd.copy(), self.tau_prev.copy(), self.steps.copy()
 
     def check_options(self, options: dict | None) -> dict:
         if options is None:
@@ -376,13 +382,28 @@ class EnvCore:
         xi_dot = o.get("xi_dot", xi_dot)
         return make_state(xi, zeta, xi_dot, p), ref
 
+    _REF_CHUNK = 256  # reference samples evaluated per call (one vectorised call per chunk)
+
     def _eval_ref(self, rows: np.ndarray | None = None) -> None:
+        """xi_r, xi_r', xi_r'' at t = steps * dt for ``rows``.
+
+        The reference is evaluated a chunk of control periods at a time
+        (``ref(t)`` with t of shape (C, 1, 1): the same elementwise arithmetic as
+        a scalar call, so the values are identical) and read from the cache.
+        """
         if not self.tracking:
             return  # constant goal: xr = goal (0), derivatives 0
         rows = range(self.N) if rows is None else rows
-        dt = self.cfg.dt
+        dt, C = self.cfg.dt, self._REF_CHUNK
         for i in rows:
-            self.xr[i], self.xrd[i], self.xrdd[i] = self.refs[i](self.steps[i] * dt)
+            k = int(self.steps[i])
+            c = self._ref_cache[i]
+            if c is None or not (c[0] <= k < c[0] + C):
+                ts = (np.arange(k, k + C) * dt)[:, None, None]
+                c = (k, *self.refs[i](ts))
+                self._ref_cache[i] = c
+            j = k - c[0]
+            self.xr[i], self.xrd[i], self.xrdd[i] = c[1][j], c[2][j], c[3][j]
 
     # ------------------------------------------------------------------ step
     def check_action(self, a: object, shape: tuple[int, ...]) -> np.ndarray:
@@ -394,7 +415,7 @@ class EnvCore:
             ) from exc
         if arr.shape != shape:
             raise ValueError(f"action must have shape {shape}, got shape {arr.shape}")
-        if not np.all(np.isfinite(arr)):
+        if not np.isfinite(arr).all():
             bad = np.argwhere(~np.isfinite(arr))[0].tolist()
             raise ValueError(
                 f"action must be finite (no NaN or inf); found {arr[tuple(bad)]} at index {bad}"
@@ -404,10 +425,15 @@ class EnvCore:
     def torques(self, a: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(tau (N, 2n), action_clipped (N,), saturation_count (N,)) for actions a (N, A)."""
         cfg = self.cfg
-        ac = np.clip(a, -1.0, 1.0)
-        n_clip = np.count_nonzero(ac != a, axis=-1)
         lim = cfg.torque_limit
         mode = cfg.action_mode
+        if mode == "torque" and self._kernel is not None:
+            tau = np.empty_like(a)
+            n_clip = np.empty(len(a), dtype=np.int64)
+            self._kernel[1](a, lim, tau, n_clip)
+            return tau, n_clip, n_clip
+        ac = np.maximum(np.minimum(a, 1.0), -1.0)  # ufuncs: cheaper than np.clip
+        n_clip = np.add.reduce(ac != a, axis=-1, dtype=np.int64)
         if mode == "torque":
             return ac * lim, n_clip, n_clip
         if mode == "wrench":
@@ -427,8 +453,8 @@ class EnvCore:
                 self.ctrl.predict(fo, episode_start=self.episode_start.copy())[0], dtype=float
             )
             tau = tau0 + ac * (cfg.residual_scale * lim)
-        sat = np.count_nonzero(np.abs(tau) > lim, axis=-1)
-        return np.clip(tau, -lim, lim), n_clip, sat
+        sat = np.add.reduce(np.abs(tau) > lim, axis=-1, dtype=np.int64)
+        return np.maximum(np.minimum(tau, lim), -lim), n_clip, sat
 
     def full_obs(self) -> np.ndarray:
         """The owmr_gym.fullobs layout (N, 15+9n) at the current step."""
@@ -437,8 +463,13 @@ class EnvCore:
         )
 
     def _plant(self, S, tau):
-        cfg = self.cfg
-        return plant_step(S, tau, self.p, cfg.dt, cfg.substeps, cfg.plant, cfg.disturbance)
+        """(state, f, f_cs, zeta_dot) of plant_step(S, tau, p, dt, substeps, plant, disturbance)."""
+        if self._one_d and S.shape[0] == 1:
+            # one robot: the numba backend's unbatched entry (same kernel as the batch one)
+            r = self._stepper(S[0], tau[0])
+            return r.state[None], r.f[None], r.f_cs[None], r.zeta_dot[None]
+        r = self._stepper(S, tau)
+        return r.state, r.f, r.f_cs, r.zeta_dot
 
     def step_rows(self, a: np.ndarray, rows: np.ndarray | None = None) -> dict[str, np.ndarray]:
         """Advance ``rows`` (all if None) by one control period under actions a (len(rows), A).
@@ -446,7 +477,6 @@ class EnvCore:
         Returns per-row arrays: reward terms, termination flags/reasons and the
         quantities that go into ``info``. State is updated in place.
         """
-        cfg, p = self.cfg, self.p
         all_rows = rows is None
         if all_rows:
             tau, n_clip, sat = self.torques(a)
@@ -457,11 +487,11 @@ class EnvCore:
             tau_all, n_clip, sat = self.torques(a_full)
             tau, n_clip, sat = tau_all[rows], n_clip[rows], sat[rows]
             S0 = self.S[rows]
-        bad = np.zeros(len(S0), dtype=bool)
+        bad = None
         try:
-            res = self._plant(S0, tau)
-            S1, f1, fcs1, zd1 = res.state, res.f, res.f_cs, res.zeta_dot
+            S1, f1, fcs1, zd1 = self._plant(S0, tau)
         except NumericalError:
+            bad = np.zeros(len(S0), dtype=bool)
             # one robot blew up: step the rows one by one to find which (rare path)
             S1, f1 = S0.copy(), (self.f if all_rows else self.f[rows]).copy()
             fcs1 = (self.f_cs if all_rows else self.f_cs[rows]).copy()
@@ -472,103 +502,185 @@ class EnvCore:
                 except NumericalError:
                     bad[j] = True
                     continue
-                S1[j], f1[j], fcs1[j], zd1[j] = r.state[0], r.f[0], r.f_cs[0], r.zeta_dot[0]
+                S1[j], f1[j], fcs1[j], zd1[j] = r[0][0], r[1][0], r[2][0], r[3][0]
         if all_rows:
             self.S, self.f, self.f_cs, self.zd, self.tau_prev = S1, f1, fcs1, zd1, tau
             self.steps += 1
             self.episode_start[:] = False
-        else:
+        else:  # copy on write: earlier infos hold views of these arrays
+            self._own()
             self.S[rows], self.f[rows], self.f_cs[rows], self.zd[rows] = S1, f1, fcs1, zd1
             self.tau_prev[rows] = tau
             self.steps[rows] += 1
             self.episode_start[rows] = False
         self._eval_ref(rows)
-        out = self._measure(rows)
-        out["tau"], out["action_clipped"], out["saturation_count"] = tau, n_clip, sat
-        energy = np.einsum("ni,ni->n", tau, tau)  # eq. (21): tau^T tau
-        out["energy_index"] = energy
-        out["reward_posture"] = -cfg.posture_weight * out["posture_error_norm"]
-        out["reward_force"] = -cfg.force_weight * out["f_cs_norm"]
-        out["reward_energy"] = -cfg.energy_weight * energy
-        out["reward"] = out["reward_posture"] + out["reward_force"] + out["reward_energy"]
+        out = self._measure(rows, tau)
+        out["action_clipped"], out["saturation_count"] = n_clip, sat
         term = out["terminated"]
-        if bad.any():
+        if bad is not None:
             term |= bad
             out["termination_reason"][bad] = "numerical_error"
-        del p
         return out
 
-    def _measure(self, rows: np.ndarray | None) -> dict[str, np.ndarray]:
-        """Observation, posture error, forces, safe-set check at the current state of ``rows``."""
-        cfg, m = self.cfg, self.m
-        if rows is None:
-            S, xr, xrd, xrdd, zd, fcs = self.S, self.xr, self.xrd, self.xrdd, self.zd, self.f_cs
-        else:
-            S, xr, xrd, xrdd = self.S[rows], self.xr[rows], self.xrd[rows], self.xrdd[rows]
-            zd, fcs = self.zd[rows], self.f_cs[rows]
-        th = S[:, 2]
-        c, s = np.cos(th), np.sin(th)
-        e = S[:, :3] - xr
-        eth = _wrap(e[:, 2])
-        perr = np.stack([e[:, 0], e[:, 1], eth], axis=-1)
-        xd = S[:, m:]
-        # world vectors to rotate into the body frame: position error, velocity (, ref vel, ref acc)
-        vx = [e[:, 0], xd[:, 0]]
-        vy = [e[:, 1], xd[:, 1]]
+    def _build_layout(self) -> None:
+        """Index plan: the default observation is ONE gather from a pool of computed columns."""
+        n, k = self.n, 2 + (2 if self.tracking else 0) + (self.n if self.cfg.observe_force else 0)
+        self._nvec = k  # planar world vectors rotated into the body frame
+        # pool = [bx (k) | by (k) | sin (2+n) | cos (2+n) | zeta' (2n) | theta', theta_r', theta_r''
+        #         | f_cs (3n)]; sin/cos of (theta, theta - theta_r, eta_1..eta_n)
+        bx, by = 0, k
+        sn, cn = 2 * k, 2 * k + 2 + n
+        zd = 2 * k + 4 + 2 * n
+        sc = zd + 2 * n  # theta', theta_r', theta_r''
+        fc = sc + 3
+        idx = [bx, by, sn + 1, cn + 1, bx + 1, by + 1, sc]
+        idx += [sn + 2 + i for i in range(n)] + [cn + 2 + i for i in range(n)]
+        idx += [zd + i for i in range(2 * n)]
         if self.tracking:
-            vx += [xrd[:, 0], xrdd[:, 0]]
-            vy += [xrd[:, 1], xrdd[:, 1]]
-        X, Y = np.stack(vx, -1), np.stack(vy, -1)
-        bx, by = c[:, None] * X + s[:, None] * Y, c[:, None] * Y - s[:, None] * X
-        fcs_norm = np.sqrt(np.einsum("ni,ni->n", fcs, fcs))
-        dist = np.hypot(e[:, 0], e[:, 1])
-        speed = np.hypot(xd[:, 0], xd[:, 1])
-        if cfg.observation_mode == "default":
-            eta = S[:, 4:m:2]
-            parts = [
-                bx[:, 0:1], by[:, 0:1], np.sin(eth)[:, None], np.cos(eth)[:, None],
-                bx[:, 1:2], by[:, 1:2], xd[:, 2:3], np.sin(eta), np.cos(eta), zd,
-            ]  # fmt: skip
-            if self.tracking:
-                parts += [bx[:, 2:3], by[:, 2:3], xrd[:, 2:3], bx[:, 3:4], by[:, 3:4], xrdd[:, 2:3]]
-            if cfg.observe_force:
-                fw = fcs.reshape(len(S), self.n, 3)
-                fb = np.stack(
-                    [
-                        c[:, None] * fw[..., 0] + s[:, None] * fw[..., 1],
-                        c[:, None] * fw[..., 1] - s[:, None] * fw[..., 0],
-                        fw[..., 2],
-                    ],
-                    -1,
-                )
-                parts.append(fb.reshape(len(S), 3 * self.n))
-            obs = np.concatenate(parts, axis=-1)
-            np.clip(obs, self.obs_low, self.obs_high, out=obs)
+            idx += [bx + 2, by + 2, sc + 1, bx + 3, by + 3, sc + 2]
+        if self.cfg.observe_force:
+            v0 = 4 if self.tracking else 2
+            for i in range(n):  # per wheel: planar part in the body frame, then the moment
+                idx += [bx + v0 + i, by + v0 + i, fc + 3 * i + 2]
+        self._obs_idx = np.asarray(idx)
+        p = self.p
+        # kinetic energy weights on w = (x', y', theta', phi_1', beta_1', ..., phi_n', beta_n')
+        self._k_w = np.concatenate([[p.m0, p.m0, p.I0], np.tile([p.I_wb, p.I_bw], n)]) / 2
+        cfg = self.cfg
+        self._lims = np.array([cfg.max_position_error, cfg.max_speed, cfg.max_yaw_rate])
+        self._wts = np.array([cfg.posture_weight, cfg.force_weight, cfg.energy_weight])
+        self._prm = np.concatenate([self._lims, self._wts, self._k_w])  # for the kernel
+        self._flags = (
+            (1 if self.tracking else 0)
+            | (2 if cfg.observe_force else 0)
+            | (4 if cfg.observation_mode == "default" else 0)
+        )
+        self._otau = 3 + 2 * n + 3 + 2 * n + 3 * n  # tau_prev in the full observation
+
+    def _measure(
+        self, rows: np.ndarray | None, tau: np.ndarray | None = None
+    ) -> dict[str, np.ndarray]:
+        """Observation, posture error, forces, energy, rewards and safe-set check at the
+        current state of ``rows`` (all if None), ``tau`` (len(rows), 2n) the torques of the
+        step just taken (None: zeros, after a reset; the rewards are then 0).
+
+        One numba call when available (see :mod:`owmr_gym.envs._kernels`), else numpy.
+        """
+        if self._kernel is None:
+            out = self._measure_numpy(rows, tau)
+        else:
+            out = self._measure_numba(rows, tau)
+        if tau is None:
+            for k in ("reward_posture", "reward_force", "reward_energy", "reward"):
+                out[k] = np.zeros_like(out[k])
+        return out
+
+    def _rows(self, rows):
+        if rows is None:
+            return self.S, self.xr, self.xrd, self.xrdd, self.zd, self.f_cs
+        return (self.S[rows], self.xr[rows], self.xrd[rows], self.xrdd[rows], self.zd[rows],
+                self.f_cs[rows])  # fmt: skip
+
+    def _measure_numba(self, rows, tau):
+        fo = self.full_obs() if rows is None else self.full_obs()[rows]  # tau_prev = tau
+        fcs = self.f_cs if rows is None else self.f_cs[rows]
+        N = len(fo)
+        default = self.cfg.observation_mode == "default"
+        obs = np.empty((N, self.obs_dim if default else 0), dtype=np.float32)
+        res = np.empty((N, 11))
+        code = np.empty(N, dtype=np.int64)
+        self._kernel[0](fo, fcs, self.n, self._flags, self._obs_idx, self.obs_high, self._prm,
+                        obs, res, code)  # fmt: skip
+        term = code > 0
+        reason = np.full(N, "", dtype=object)
+        if np.logical_or.reduce(term):
+            for j in np.flatnonzero(term):
+                reason[j] = TERMINATION_REASONS[int(code[j])]
+        return {
+            "obs": obs if default else None,
+            "full_obs": fo,
+            "posture_error": res[:, :3],
+            "posture_error_norm": res[:, 3],
+            "f_cs_norm": res[:, 4],
+            "tau": fo[:, self._otau : self._otau + self.nq],
+            "energy_index": res[:, 5],
+            "kinetic_energy": res[:, 6],
+            "reward_posture": res[:, 7],
+            "reward_force": res[:, 8],
+            "reward_energy": res[:, 9],
+            "reward": res[:, 10],
+            "terminated": term,
+            "termination_reason": reason,
+        }
+
+    def _measure_numpy(self, rows, tau):
+        """The numpy reference of :meth:`_measure`."""
+        m, n, cfg = self.m, self.n, self.cfg
+        S, xr, xrd, xrdd, zd, fcs = self._rows(rows)
+        N = len(S)
+        if tau is None:
+            tau = np.zeros((N, self.nq))
+        ang = np.empty((N, 2 + n))
+        ang[:, 0] = S[:, 2]
+        ang[:, 1] = S[:, 2] - xr[:, 2]
+        ang[:, 2:] = S[:, 4:m:2]
+        sn, cn = np.sin(ang), np.cos(ang)
+        V = np.empty((N, self._nvec, 2))  # world-frame planar vectors
+        V[:, 0] = S[:, :2] - xr[:, :2]  # position error
+        V[:, 1] = S[:, m : m + 2]  # velocity
+        if self.tracking:
+            V[:, 2] = xrd[:, :2]
+            V[:, 3] = xrdd[:, :2]
+        if self.cfg.observe_force:
+            V[:, self._nvec - n :] = fcs.reshape(N, n, 3)[:, :, :2]
+        c, s = cn[:, 0:1], sn[:, 0:1]
+        bx = c * V[..., 0] + s * V[..., 1]  # rotated by -theta: body frame
+        by = c * V[..., 1] - s * V[..., 0]
+        perr = np.empty((N, 3))
+        perr[:, :2] = V[:, 0]
+        perr[:, 2] = np.arctan2(sn[:, 1], cn[:, 1])  # wrapped to (-pi, pi]
+        if self.cfg.observation_mode == "default":
+            pool = np.concatenate(
+                [bx, by, sn, cn, zd, S[:, m + 2 :], xrd[:, 2:], xrdd[:, 2:], fcs], axis=-1
+            )
+            obs = pool[:, self._obs_idx]
+            np.minimum(obs, self.obs_high, out=obs)  # ufuncs: cheaper than np.clip
+            np.maximum(obs, self.obs_low, out=obs)
             obs = obs.astype(np.float32)
         else:
-            obs = None  # filled from full_obs by the caller
-        term = (
-            (dist > cfg.max_position_error)
-            | (speed > cfg.max_speed)
-            | (np.abs(xd[:, 2]) > cfg.max_yaw_rate)
-            | (np.max(np.abs(S), axis=-1) > STATE_BOUND)
-        )
-        reason = np.full(len(S), "", dtype=object)
+            obs = None  # the caller uses full_obs()
+        # safe set: ||position error||, ||(x', y')||, |theta'|
+        g = np.empty((N, 3))
+        g[:, 0] = np.hypot(V[:, 0, 0], V[:, 0, 1])
+        g[:, 1] = np.hypot(V[:, 1, 0], V[:, 1, 1])
+        g[:, 2] = np.abs(S[:, m + 2])
+        viol = g > self._lims
+        term = np.logical_or.reduce(viol, axis=-1)
+        reason = np.full(N, "", dtype=object)
         if term.any():
             for j in np.flatnonzero(term):
-                if dist[j] > cfg.max_position_error:
-                    reason[j] = "position_error"
-                elif speed[j] > cfg.max_speed:
-                    reason[j] = "speed"
-                elif abs(xd[j, 2]) > cfg.max_yaw_rate:
-                    reason[j] = "yaw_rate"
-                else:
-                    reason[j] = "state_bound"
+                reason[j] = TERMINATION_REASONS[1 + int(np.argmax(viol[j]))]
+        pen = np.sqrt(np.add.reduce(perr * perr, axis=-1))
+        fn = np.sqrt(np.add.reduce(fcs * fcs, axis=-1))
+        energy = np.add.reduce(tau * tau, axis=-1)  # eq. (21): tau^T tau
+        w = np.concatenate([S[:, m:], zd], axis=-1)
+        w[:, 4::2] += S[:, m + 2 : m + 3]  # eta_i' -> beta_i' = eta_i' + theta'
+        r_p = -cfg.posture_weight * pen
+        r_f = -cfg.force_weight * fn
+        r_e = -cfg.energy_weight * energy
         return {
             "obs": obs,
+            "full_obs": self.full_obs() if rows is None else self.full_obs()[rows],
             "posture_error": perr,
-            "posture_error_norm": np.sqrt(np.einsum("ni,ni->n", perr, perr)),
-            "f_cs_norm": fcs_norm,
+            "posture_error_norm": pen,
+            "f_cs_norm": fn,
+            "tau": tau,
+            "energy_index": energy,
+            "kinetic_energy": (w * w) @ self._k_w,
+            "reward_posture": r_p,
+            "reward_force": r_f,
+            "reward_energy": r_e,
+            "reward": r_p + r_f + r_e,
             "terminated": term,
             "termination_reason": reason,
         }
@@ -577,16 +689,6 @@ class EnvCore:
         """Like :meth:`step_rows`' output, for a freshly reset state (no torque yet, rewards 0)."""
         out = self._measure(rows)
         k = len(out["f_cs_norm"])
-        z = np.zeros(k)
-        out["tau"] = np.zeros((k, self.nq))
         out["action_clipped"] = np.zeros(k, dtype=np.int64)
         out["saturation_count"] = np.zeros(k, dtype=np.int64)
-        out["energy_index"] = z
-        out["reward_posture"] = z.copy()
-        out["reward_force"] = z.copy()
-        out["reward_energy"] = z.copy()
-        out["reward"] = z.copy()
         return out
-
-    def kinetic(self, rows: np.ndarray | None = None) -> np.ndarray:
-        return _kinetic(self.S if rows is None else self.S[rows], self.p)

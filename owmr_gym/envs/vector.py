@@ -170,7 +170,7 @@ class OWMRVectorEnv(VectorEnv):
     def _obs(self, out: dict[str, np.ndarray], rows: np.ndarray | None) -> np.ndarray:
         if out["obs"] is not None:
             return out["obs"]
-        return self._core.full_obs()
+        return out["full_obs"]
 
     def _infos(self, out: dict[str, np.ndarray], rows: np.ndarray | None) -> dict[str, Any]:
         info = build_infos(self._core, out, rows)
