@@ -79,7 +79,7 @@ INFO = """
     | ``xi``, ``zeta``, ``xi_dot``, ``zeta_dot`` | (3,), (2n,), (3,), (2n,) | full state, world frame |
     | ``full_obs`` | (15+9n,) | the :mod:`owmr_gym.fullobs` observation (what controllers read) |
     | ``t`` | float | time [s] |
-    | ``termination_reason`` | str | "" or one of numerical_error, position_error, speed, yaw_rate, state_bound |
+    | ``termination_reason`` | str | "" or one of numerical_error, position_error, speed, yaw_rate |
 
     After ``reset`` the same keys are present (tau = 0, rewards 0).
 """
@@ -91,7 +91,7 @@ END = """
     step, ``info["termination_reason"]`` says which bound):
     ``position_error``: ||(x - x_r, y - y_r)|| > max_position_error (default 10 m);
     ``speed``: ||(x', y')|| > max_speed (3 m/s); ``yaw_rate``: |theta'| > max_yaw_rate
-    (2 pi rad/s); ``state_bound``: any |state entry| > 1e6; ``numerical_error``: the
+    (2 pi rad/s); ``numerical_error``: the
     integration blew up (:class:`owmr_gym.NumericalError`; the state is kept at its
     last finite value). The speed bounds also bound the castor mode (~v/d), which
     the default step h = dt/substeps = 5 ms resolves (README, "Environments").
