@@ -123,6 +123,14 @@ def _bool(v: object, name: str) -> bool:
     return bool(v)
 
 
+def _ifc(v: object) -> object:
+    if isinstance(v, bool | np.bool_):
+        return bool(v)
+    if type(v).__name__ != "IFCGains":  # baselines is imported only in residual mode
+        raise ValueError(f"ifc must be True, False or a baselines.IFCGains, got {v!r}")
+    return v
+
+
 def _vec(v: object, name: str, sizes: dict[int, Any], what: str) -> np.ndarray:
     try:
         a = np.asarray(v, dtype=float).reshape(-1)
@@ -194,7 +202,7 @@ def make_config(task: str, kwargs: dict[str, Any]) -> EnvConfig:
         energy_weight=check_positive(k["energy_weight"], "energy_weight", allow_zero=True),
         action_mode=k["action_mode"],
         controller=ctrl,
-        ifc=k["ifc"] if not isinstance(k["ifc"], bool | np.bool_) else bool(k["ifc"]),
+        ifc=_ifc(k["ifc"]),
         controller_kwargs=dict(ckw),
         residual_scale=check_positive(k["residual_scale"], "residual_scale"),
         wrench_limit=wl,
