@@ -32,7 +32,7 @@ RegulationEnv.__doc__ = (
     ## Observation Space
 
     ``observation_mode="default"``: ``Box(-high, high, (7 + 4n,), float32)``, 19 entries for n = 3
-    (26 with ``observe_force=True``); all bounds finite:
+    (28 with ``observe_force=True``); all bounds finite:
 """
     + _docs.OBS_COMMON
     + _docs.OBS_FORCE
