@@ -17,9 +17,15 @@ ACTIONS = """
 
     In every mode the applied torque is then clipped to +-torque_limit per motor;
     ``info["saturation_count"]`` counts the motors that hit their limit this step
-    (in ``"torque"`` mode it equals the number of clipped action entries). Note that
-    the null-space basis is from an SVD: a valid orthonormal basis at every state,
-    but not guaranteed to vary continuously with the state.
+    (in ``"torque"`` mode it equals the number of clipped action entries).
+
+    Wrench-mode scale: with the default ``wrench_limit`` (30 N, 30 N, 6 N m) a
+    full-scale wrench on ONE axis needs up to ~0.7 N m rolling and ~0.5 N m
+    steering (95th percentile over random wheel angles), so it mostly fits the
+    default torque limits; full scale on all three axes saturates. The null-space
+    basis comes from an SVD: orthonormal at every state, but not continuous: along
+    random smooth paths one of its columns flips sign about once per 400 small steps,
+    which changes the meaning of nu there.
 """
 
 OBS_COMMON = """
