@@ -344,3 +344,14 @@ def test_numba_and_numpy_bookkeeping_agree_and_kinetic_energy_is_the_plants(env_
         if t1:
             e1.reset(seed=9)
             e2.reset(seed=9)
+
+
+def test_controller_blow_up_in_residual_mode_terminates_with_reason():
+    env = gym.make(REG, action_mode="residual")
+    env.reset(seed=0)
+    ctrl = env.unwrapped._core.ctrl
+    ctrl.predict = lambda obs, **kw: (np.full((len(obs), 6), np.nan), None)
+    _, r, term, _, info = env.step(np.zeros(6, np.float32))
+    assert term and info["termination_reason"] == "numerical_error"
+    np.testing.assert_array_equal(info["tau"], 0.0)
+    assert np.isfinite(r)

@@ -263,6 +263,7 @@ class EnvCore:
         self._build_obs_bounds()
         self._build_layout()
         self._kernel = get_kernel()
+        self._ctrl_bad: np.ndarray | None = None  # rows whose controller torque was not finite
         self._stepper = PlantStepper(p, cfg.dt, cfg.substeps, cfg.plant, cfg.disturbance)
         self._one_d = self._stepper.backend == "numba"
         N = self.N
@@ -461,6 +462,10 @@ class EnvCore:
                 self.ctrl.predict(fo, episode_start=self.episode_start.copy())[0], dtype=float
             )
             tau = tau0 + ac * (cfg.residual_scale * lim)
+            ok = np.isfinite(tau).all(axis=-1)
+            if not ok.all():  # the controller blew up on some robot: zero torque, terminate
+                self._ctrl_bad = ~ok
+                tau = np.where(ok[:, None], tau, 0.0)
         sat = np.add.reduce(np.abs(tau) > lim, axis=-1, dtype=np.int64)
         return np.maximum(np.minimum(tau, lim), -lim), n_clip, sat
 
@@ -496,10 +501,15 @@ class EnvCore:
             tau, n_clip, sat = tau_all[rows], n_clip[rows], sat[rows]
             S0 = self.S[rows]
         bad = None
+        if self._ctrl_bad is not None:
+            bad = self._ctrl_bad if all_rows else self._ctrl_bad[rows]
+            self._ctrl_bad = None
+            if not bad.any():
+                bad = None
         try:
             S1, f1, fcs1, zd1 = self._plant(S0, tau)
         except NumericalError:
-            bad = np.zeros(len(S0), dtype=bool)
+            bad = np.zeros(len(S0), dtype=bool) if bad is None else bad.copy()
             # one robot blew up: step the rows one by one to find which (rare path)
             S1, f1 = S0.copy(), (self.f if all_rows else self.f[rows]).copy()
             fcs1 = (self.f_cs if all_rows else self.f_cs[rows]).copy()
