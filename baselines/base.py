@@ -244,11 +244,17 @@ class Controller:
             if m.t == 0.0:
                 self.reset()
             xr, xr_d, xr_dd = ref(m.t)
+            batch = m.xi.shape[:-1]
             fo = FullObs(
                 xi=m.xi, zeta=m.zeta, xi_dot=m.xi_dot, zeta_dot=m.zeta_dot, f=m.f,
-                tau_prev=m.tau_prev, xi_r=xr, xi_r_dot=xr_d, xi_r_ddot=xr_dd,
+                tau_prev=m.tau_prev, xi_r=np.broadcast_to(xr, (*batch, 3)),
+                xi_r_dot=np.broadcast_to(xr_d, (*batch, 3)),
+                xi_r_ddot=np.broadcast_to(xr_dd, (*batch, 3)),
             )  # fmt: skip
-            return self(fo, m.dt)
+            # simulate() has validated the measurement: skip check_fullobs (hot path)
+            ints = self._state_for(batch)
+            tau, self._int = self._step(fo, m.dt, ints)
+            return tau
 
         return law
 

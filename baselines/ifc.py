@@ -42,7 +42,7 @@ import numpy as np
 
 from owmr_gym.checks import check_choice
 from owmr_gym.dynamics import forward_dynamics, internal_force, make_state
-from owmr_gym.kinematics import null_space_jbar_t, pt_matrix, qhat_t
+from owmr_gym.kinematics import null_space_jbar_t, p_matrices, q_matrices
 from owmr_gym.params import RobotParams
 
 from .gains import IFCGains, expand_gain
@@ -145,8 +145,12 @@ class InternalForceFeedback:
             f_cs = np.einsum("...ij,...j->...i", Pc, f_cs)
         integral = integral + f_cs * dt
         F_cs = -self.omega * integral  # Eq. (19), f_cs_des = 0
-        q = np.linalg.solve(qhat_t(xi, p), F_cs[..., None])  # Qhat^-T F_cs
-        tau_s = (pt_matrix(xi, zeta, p) @ q)[..., 0]  # Eq. (19): P^T Qhat^-T F_cs
+        # Eq. (19): tau_s = P^T Qhat^-T F_cs, block by block (both are block-diagonal)
+        lead = F_cs.shape[:-1]
+        QiT = np.swapaxes(q_matrices(xi, p), -1, -2)  # (..., n, 3, 3) blocks of Qhat^T
+        q = np.linalg.solve(QiT, F_cs.reshape(*lead, p.n, 3, 1))  # Qhat^-T F_cs
+        PiT = np.swapaxes(p_matrices(xi, zeta, p), -1, -2)[..., :2, :]  # blocks of P^T
+        tau_s = (PiT @ q).reshape(*lead, 2 * p.n)
         if self.gains.torque_subspace == "null":
             N = null_space_jbar_t(xi, zeta, p)
             tau_s = np.einsum("...ij,...kj,...k->...i", N, N, tau_s)  # N N^T tau_s

@@ -26,7 +26,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from owmr_gym.checks import check_choice, check_positive
+from owmr_gym.checks import check_choice
 from owmr_gym.dynamics import PLANTS, make_state
 from owmr_gym.fullobs import FullObs
 
@@ -36,23 +36,40 @@ from .ifc import null_space_force_map
 __all__ = ["NullSpaceAllocation", "allocate"]
 
 
+def check_lambda(lam: object) -> float | np.ndarray:
+    """lam as a float, or a 1-D array of per-row weights (a sweep in one batch); all >= 0."""
+    try:
+        a = np.asarray(lam, dtype=float)
+    except (TypeError, ValueError):
+        a = np.array(np.nan)
+    if a.ndim > 1 or a.size == 0 or not np.all(np.isfinite(a)) or np.any(a < 0.0):
+        raise ValueError(
+            f"lam must be a finite number >= 0 or a 1-D array of them (one per batch row), "
+            f"got {lam!r}"
+        )
+    return float(a) if a.ndim == 0 else a
+
+
 def allocate(
-    state: np.ndarray, tau_m: np.ndarray, p, lam: float, plant: str = "full"
+    state: np.ndarray, tau_m: np.ndarray, p, lam: float | np.ndarray, plant: str = "full"
 ) -> np.ndarray:
     """Null-space allocation of tau_m at ``state``: tau (..., 2n), same Jbar^T tau as tau_m.
 
-    state: (..., 2n+6); tau_m: (..., 2n) [N m]; lam >= 0 [(N / (N m))^2];
+    state: (..., 2n+6); tau_m: (..., 2n) [N m]; lam >= 0 [(N / (N m))^2], a scalar
+    or an array broadcasting against the batch shape ``...``;
     plant: the model whose ``forward_dynamics`` gives f_cs (the controller's model).
     """
     c, B, N = null_space_force_map(state, tau_m, p, plant)
     Bt = np.swapaxes(B, -1, -2)
     m = B.shape[-1]
-    rhs = np.einsum("...ij,...j->...i", Bt, c) + lam * np.einsum("...ji,...j->...i", N, tau_m)
-    H = Bt @ B + lam * np.eye(m)
-    if lam > 0.0:
-        nstar = -np.linalg.solve(H, rhs[..., None])[..., 0]
-    else:  # least ||f_cs||; pseudo-inverse in case B loses rank
-        nstar = -np.einsum("...ij,...j->...i", np.linalg.pinv(H), rhs)
+    lam_a = np.asarray(lam, dtype=float)
+    rhs = np.einsum("...ij,...j->...i", Bt, c) + lam_a[..., None] * np.einsum(
+        "...ji,...j->...i", N, tau_m
+    )
+    H = Bt @ B + lam_a[..., None, None] * np.eye(m)
+    # n* = -(B^T B + lam 1)^-1 (B^T c + lam N^T tau_m); the pseudo-inverse also covers
+    # lam = 0 with a rank-deficient B (least ||f_cs||, then least ||n||)
+    nstar = -np.einsum("...ij,...j->...i", np.linalg.pinv(H, hermitian=True), rhs)
     return tau_m + np.einsum("...ij,...j->...i", N, nstar)
 
 
@@ -62,7 +79,8 @@ class NullSpaceAllocation(Controller):
     Args:
         motion: a :class:`~baselines.base.Controller` (PD+ or inverse dynamics,
             normally without IFC) whose command tau_m is re-allocated.
-        lam: weight of tau^T tau against ||f_cs||^2, >= 0 [(N / (N m))^2].
+        lam: weight of tau^T tau against ||f_cs||^2, >= 0 [(N / (N m))^2]; a 1-D
+            array gives one weight per batch row (a lambda sweep in one batched run).
         model_plant: model used for f_cs(tau) ("full", the rigid-body model, by
             default; "compact" for eq. (6)-(7)); evaluated with ``motion.params``.
         dt: control period for :meth:`predict` (default: ``motion.dt``).
@@ -74,7 +92,7 @@ class NullSpaceAllocation(Controller):
     def __init__(
         self,
         motion: Controller,
-        lam: float = 1.0,
+        lam: float | np.ndarray = 1.0,
         model_plant: str = "full",
         dt: float | None = None,
     ) -> None:
@@ -84,7 +102,7 @@ class NullSpaceAllocation(Controller):
                 f"got {type(motion).__name__}"
             )
         self.motion = motion
-        self.lam = check_positive(lam, "lam", allow_zero=True)
+        self.lam = check_lambda(lam)
         self.model_plant = check_choice(model_plant, "model_plant", PLANTS)
         super().__init__(
             motion.params, None, "measured", motion.dt if dt is None else dt,
@@ -99,6 +117,6 @@ class NullSpaceAllocation(Controller):
 
     def __repr__(self) -> str:
         return (
-            f"NullSpaceAllocation({self.motion!r}, lam={self.lam:g}, "
+            f"NullSpaceAllocation({self.motion!r}, lam={self.lam!r}, "
             f"model_plant={self.model_plant!r})"
         )
