@@ -344,28 +344,41 @@ class _TimedStep:
 
 
 def ppo_fps(env_id: str, n_envs: int, n_steps: int, total: int) -> tuple[float, float]:
-    """(frames per second of PPO.learn, fraction of learn() spent in env.step)."""
+    """(frames per second of PPO.learn, fraction of learn() spent in env.step).
+
+    The project's PPO configuration (agents/hyperparams/ppo.yml: batch 256,
+    10 epochs, 64x64 MLP; torch on one thread as agents/_torch.py) with
+    ``n_steps`` per env, the env's default kwargs, DummyVecEnv of ``n_envs``."""
     import gymnasium as gym
+    import torch
     from stable_baselines3 import PPO
     from stable_baselines3.common.env_util import make_vec_env
 
-    _TimedStep.total = 0.0
-    venv = make_vec_env(
-        lambda: _TimedStep.wrap(gym.make(env_id)), n_envs=n_envs, seed=0
-    )  # DummyVecEnv
-    model = PPO("MlpPolicy", venv, n_steps=n_steps, batch_size=64, seed=0, device="cpu", verbose=0)
-    t0 = time.perf_counter()
-    model.learn(total_timesteps=total)
-    wall = time.perf_counter() - t0
-    venv.close()
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        _TimedStep.total = 0.0
+        venv = make_vec_env(lambda: _TimedStep.wrap(gym.make(env_id)), n_envs=n_envs, seed=0)
+        model = PPO(
+            "MlpPolicy", venv, n_steps=n_steps, batch_size=min(256, n_steps * n_envs),
+            n_epochs=10, seed=0, device="cpu", verbose=0,
+            policy_kwargs={"net_arch": {"pi": [64, 64], "vf": [64, 64]}},
+        )  # fmt: skip
+        t0 = time.perf_counter()
+        model.learn(total_timesteps=total)
+        wall = time.perf_counter() - t0
+        venv.close()
+    finally:
+        torch.set_num_threads(threads)
     return model.num_timesteps / wall, _TimedStep.total / wall
 
 
-def ppo_rows(n_envs_list, n_steps: int, total: int) -> list[Row]:
+def ppo_rows(n_envs_list, n_steps: int, total: int, repeats: int = 2) -> list[Row]:
+    """PPO fps on our env and on Pendulum-v1, runs interleaved, medians of ``repeats``."""
     rows = []
     goal = ">= 0.9x Pendulum PPO fps; env.step < 10%"
     for ne in n_envs_list:
-        cfg = f"n_envs={ne}, n_steps={n_steps}, {total} frames"
+        cfg = f"n_envs={ne}, n_steps={n_steps}, {total} frames, median of {repeats}"
         if not _env_available():
             rows.append(Row("PPO fps", cfg, goal=goal))
             continue
@@ -374,34 +387,38 @@ def ppo_rows(n_envs_list, n_steps: int, total: int) -> list[Row]:
         except ImportError:
             rows.append(Row("PPO fps", cfg, goal=goal, note="n/a (stable-baselines3 missing)"))
             continue
-        fp, _ = ppo_fps("Pendulum-v1", ne, n_steps, total)
-        fo, share = ppo_fps(ENV_ID, ne, n_steps, total)
+        pend, ours, shares = [], [], []
+        for _ in range(repeats):  # interleaved, so load changes hit both alike
+            pend.append(ppo_fps("Pendulum-v1", ne, n_steps, total)[0])
+            fo, share = ppo_fps(ENV_ID, ne, n_steps, total)
+            ours.append(fo)
+            shares.append(share)
+        fp, fo = statistics.median(pend), statistics.median(ours)
+        share = statistics.median(shares)
         rows.append(
             Row(
-                "PPO fps",
-                cfg,
-                fo,
-                "frames/s",
-                fo / fp,
-                goal,
+                "PPO fps", cfg, fo, "frames/s", fo / fp, goal,
                 note=f"Pendulum-v1 {fp:.0f} frames/s; env.step {100 * share:.1f}% of learn()",
             )
-        )
+        )  # fmt: skip
     return rows
 
 
-def reproduce_rows(timeout: float = 600.0) -> list[Row]:
+def reproduce_rows(timeout: float = 900.0) -> list[Row]:
+    """Wall time of one ``owmr reproduce`` (output to a temporary directory)."""
     import importlib.util
+    import tempfile
 
     goal = "< 30 s"
     if importlib.util.find_spec("baselines.reproduce") is None:
         return [Row("owmr reproduce", "wall time", goal=goal)]
-    t0 = time.perf_counter()
-    proc = subprocess.run(
-        [sys.executable, "-m", "owmr_gym.cli", "reproduce"], capture_output=True, text=True,
-        timeout=timeout, env=_subprocess_env(),
-    )  # fmt: skip
-    wall = time.perf_counter() - t0
+    with tempfile.TemporaryDirectory() as tmp:
+        t0 = time.perf_counter()
+        proc = subprocess.run(
+            [sys.executable, "-m", "owmr_gym.cli", "reproduce", "--out", tmp],
+            capture_output=True, text=True, timeout=timeout, env=_subprocess_env(),
+        )  # fmt: skip
+        wall = time.perf_counter() - t0
     note = "" if proc.returncode == 0 else f"exit code {proc.returncode}"
     return [Row("owmr reproduce", "wall time (one run)", wall, "s", None, goal, note=note)]
 
@@ -512,7 +529,7 @@ def run(args: argparse.Namespace) -> tuple[float, list[Row]]:
         ("env", lambda: single_env_rows(pend, args.repeats, args.min_time)
          + vector_env_rows(pend, args.vec_envs, args.repeats, args.min_time)),
         ("memory", lambda: memory_rows(args.mem_envs)),
-        ("ppo", lambda: ppo_rows([1, 4], args.ppo_steps, args.ppo_frames)),
+        ("ppo", lambda: ppo_rows([1, 4], args.ppo_steps, args.ppo_frames, args.ppo_repeats)),
         ("reproduce", lambda: reproduce_rows()),
         ("accuracy", lambda: accuracy_rows(dt, substeps, args.accuracy_seconds)),
     ]  # fmt: skip
@@ -538,7 +555,7 @@ def table(rows: list[Row]) -> str:
 def main(args: argparse.Namespace) -> int:
     if args.quick:
         args.repeats, args.min_time = min(args.repeats, 3), min(args.min_time, 0.02)
-        args.ppo_steps, args.ppo_frames = 64, 128
+        args.ppo_steps, args.ppo_frames, args.ppo_repeats = 64, 128, 1
         args.accuracy_seconds = min(args.accuracy_seconds, 0.1)
     import platform
 
@@ -572,8 +589,9 @@ def _build(p: argparse.ArgumentParser) -> None:
     p.add_argument("--backends", default="numpy,numba", help="plant backends to time")
     p.add_argument("--vec-envs", type=_pos_int, default=1024, help="N of the vector env")
     p.add_argument("--mem-envs", type=_pos_int, default=4096, help="N of the memory probe")
-    p.add_argument("--ppo-steps", type=_pos_int, default=2048, help="PPO n_steps")
-    p.add_argument("--ppo-frames", type=_pos_int, default=8192, help="PPO total timesteps")
+    p.add_argument("--ppo-steps", type=_pos_int, default=512, help="PPO n_steps (ppo.yml)")
+    p.add_argument("--ppo-frames", type=_pos_int, default=4096, help="PPO total timesteps")
+    p.add_argument("--ppo-repeats", type=_pos_int, default=2, help="interleaved PPO repeats")
     p.add_argument("--accuracy-seconds", type=_pos_float, default=10.0, help="closed-loop horizon")
     p.add_argument(
         "--skip", default="", help="comma-separated: plant,env,memory,ppo,reproduce,accuracy"

@@ -49,7 +49,8 @@ def test_rows_ratios_and_values_are_consistent():
     for r in plant:
         assert r.value > 0 and math.isclose(r.ratio, r.value / pend, rel_tol=1e-12)
     acc = [r for r in rows if r.name.startswith("accuracy")]
-    assert len(acc) == 3
+    # 2 scenarios x (simulate's step, env's step if different) + 2 energy-drift rows
+    assert len(acc) in (4, 6)
     for r in acc:  # tiny horizon, so tiny errors: a real computation, not a placeholder
         assert 0.0 <= r.value < 1e-6
 
@@ -98,7 +99,7 @@ def _env_dt():
 @pytest.mark.skipif(not bench._env_available(), reason="envs not built")
 def test_ppo_rows_run_with_a_tiny_budget():
     pytest.importorskip("stable_baselines3")
-    rows = bench.ppo_rows([1], n_steps=64, total=64)
+    rows = bench.ppo_rows([1], n_steps=64, total=64, repeats=1)
     (r,) = rows
     assert r.value > 0 and r.ratio > 0
     assert "Pendulum-v1" in r.note and "env.step" in r.note
