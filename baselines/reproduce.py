@@ -228,6 +228,7 @@ def run_batch(
     disturbance: str | None = None,
     params: RobotParams | None = None,
     controller_params: RobotParams | None = None,
+    substeps: int = 1,
 ) -> list[tuple[Trajectory, dict[str, Any]]]:
     """Run several (task, controller) rows on one plant in one batched ``simulate``.
 
@@ -236,7 +237,8 @@ def run_batch(
     for the longest and each row is cut to its own. ``disturbance`` defaults
     to the tasks' ("deadzone"; all rows share one). ``params`` is the plant's
     model, ``controller_params`` the controllers' (default: the same).
-    Returns [(trajectory, metrics)] in the order of ``rows``.
+    ``substeps``: RK4 steps per control period. Returns [(trajectory, metrics)]
+    in the order of ``rows``.
     """
     check_choice(plant, "plant", PLANTS)
     dt = check_positive(dt, "dt")
@@ -274,7 +276,9 @@ def run_batch(
             out[idx] = lw(mi)
         return out
 
-    tr = simulate(law, s0, max(steps) * dt, p, dt=dt, substeps=1, plant=plant, disturbance=dist)
+    tr = simulate(
+        law, s0, max(steps) * dt, p, dt=dt, substeps=substeps, plant=plant, disturbance=dist
+    )
     res = []
     for i, k in enumerate(steps):
         tri = _row(tr, i, k)
@@ -291,6 +295,7 @@ def run_scenario(
     disturbance: str | None = None,
     params: RobotParams | None = None,
     controller_params: RobotParams | None = None,
+    substeps: int = 1,
 ) -> tuple[Trajectory, dict[str, Any]]:
     """One scenario of Section V: (trajectory, metrics). See :func:`run_batch`.
 
@@ -300,7 +305,7 @@ def run_scenario(
     """
     return run_batch(
         [(task, controller_name)], plant, dt, None if duration is None else [duration],
-        disturbance, params, controller_params,
+        disturbance, params, controller_params, substeps,
     )[0]  # fmt: skip
 
 
@@ -327,12 +332,15 @@ REPORTED = (
 )  # fmt: skip
 
 
-def run_all(dt: float = 0.01, extras: bool = False) -> dict[tuple[str, str, str], Any]:
+def run_all(
+    dt: float = 0.01, extras: bool = False, substeps: int = 1
+) -> dict[tuple[str, str, str], Any]:
     """All rows: {(plant, task, controller): (trajectory, metrics)}."""
     out: dict[tuple[str, str, str], Any] = {}
     for plant in PLANTS:
         rows = PAPER_ROWS + (EXTRA_ROWS if extras and plant == "full" else [])
-        for (task, ctrl), r in zip(rows, run_batch(rows, plant, dt), strict=True):
+        runs = run_batch(rows, plant, dt, substeps=substeps)
+        for (task, ctrl), r in zip(rows, runs, strict=True):
             out[(plant, task, ctrl)] = r
     return out
 
@@ -565,9 +573,12 @@ def reproduce(
         "lambda_sweep": sweep,
     }  # fmt: skip
     if check_step:
-        half = run_all(dt / 2, extras)
-        sc = step_check(res, half)
-        data["step_check"] = {"dt": dt, "dt_half": dt / 2, **sc}
+        # integration step halved, control period kept: the accuracy of the numbers
+        sc = step_check(res, run_all(dt, extras, substeps=2))
+        data["step_check"] = {"dt": dt, "h": dt, "h_half": dt / 2, **sc}
+        # control period halved too: the sensitivity of the sampled-data closed loop itself
+        pc = step_check(res, run_all(dt / 2, extras))
+        data["period_check"] = {"dt": dt, "dt_half": dt / 2, **pc}
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     figs = figures(res, out / "figures", sweep) if plots else []
@@ -586,9 +597,11 @@ def main(args: argparse.Namespace) -> int:
         print(f"  [{'holds' if c['holds'] else 'FAILS'}] {c['id']} ({c['plant']}): {c['claim']}")
     print(f"  {n_hold}/{len(data['claims'])} claims hold")
     if "step_check" in data:
-        sc = data["step_check"]
-        print(f"  step check dt -> dt/2: max relative change {sc['max_rel_change']:.2e} "
-              f"({sc['where']})")  # fmt: skip
+        sc, pc = data["step_check"], data["period_check"]
+        print(f"  step check, RK4 step h -> h/2 (same control period): max relative change "
+              f"{sc['max_rel_change']:.2e} ({sc['where']})")  # fmt: skip
+        print(f"  control period dt -> dt/2: max relative change {pc['max_rel_change']:.2e} "
+              f"({pc['where']})")  # fmt: skip
     print(f"  wrote {args.out}/reproduction.md, reproduction.json, figures/")
     return 0
 
@@ -600,7 +613,8 @@ def add_parser(sub: Any) -> None:
     )
     ap.add_argument("--dt", type=float, default=0.01, help="control period = RK4 step [s]")
     ap.add_argument("--check-step", action="store_true",
-                    help="also run at dt/2 and report the largest relative change")  # fmt: skip
+                    help="also run with the RK4 step halved (2 substeps) and with the control "
+                    "period halved, and report the largest relative changes")  # fmt: skip
     ap.add_argument("--extras", action="store_true",
                     help="also the IFC variants, the null-space allocation and a lambda "
                     "sweep (full plant; slower)")  # fmt: skip
