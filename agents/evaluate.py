@@ -113,8 +113,10 @@ class EvalResult:
                 return [clean(x) for x in v]
             return v
 
-        kw = {k: (v if isinstance(v, bool | int | float | str) else repr(v))
-              for k, v in self.env_kwargs.items()}  # fmt: skip
+        kw = {
+            k: (v if isinstance(v, bool | int | float | str) else repr(v))
+            for k, v in self.env_kwargs.items()
+        }
         return clean(
             {
                 "policy": self.policy,
@@ -228,8 +230,14 @@ def evaluate(
             pol.reset()
             start = True
             rew, rp, rf, re, e2, en, fi, fpk, sat, k = (0.0,) * 9 + (0,)
-            tr: dict[str, list] = {"t": [], "energy_index": [], "f_cs_norm": [],
-                                   "posture_error_norm": [], "tau": [], "xi": []}  # fmt: skip
+            tr: dict[str, list] = {
+                "t": [],
+                "energy_index": [],
+                "f_cs_norm": [],
+                "posture_error_norm": [],
+                "tau": [],
+                "xi": [],
+            }
             terminated = False
             while True:
                 a = pol.act(obs, info, start)
@@ -352,7 +360,12 @@ def add_parser(subparsers: Any) -> None:
         default="random",
         help="random initial states (default) or the paper's Section V scenario",
     )
-    p.add_argument("--lambda", dest="lam", type=float, default=None,
-                   help="null-space allocation weight lambda >= 0 (default 1)")  # fmt: skip
+    p.add_argument(
+        "--lambda",
+        dest="lam",
+        type=float,
+        default=None,
+        help="null-space allocation weight lambda >= 0 (default 1)",
+    )
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=_run)

@@ -199,7 +199,12 @@ class AgentPolicy(Policy):
         from gymnasium import spaces
 
         ms, es = self.model.observation_space, env.observation_space
-        trained_for = self.config.get("env_id", "another env")
+        trained_for = self.config.get("env_id") or "another env"
+        env_id = env.spec.id if env.spec is not None else None
+        if self.config.get("env_id") and env_id and self.config["env_id"] != env_id:
+            raise ValueError(
+                f"policy {self.name!r} was trained for {self.config['env_id']}, not {env_id}"
+            )
         if not isinstance(ms, spaces.Box) or ms.shape != es.shape:
             raise ValueError(
                 f"policy {self.name!r} was trained for {trained_for} with observations of shape "
@@ -258,6 +263,39 @@ def _find_model(path: Path) -> tuple[Path, Path | None, Path | None]:
     return model, vn, cfg
 
 
+def _zoo_config(model: Path) -> dict | None:
+    """Training metadata of an rl_zoo3 run (``<run>/<env>/config.yml`` and ``args.yml``)."""
+    import yaml
+
+    d = model.parent
+    cands = sorted(d.glob("*/config.yml"))
+    if not cands:
+        return None
+
+    class _Loader(yaml.SafeLoader):
+        pass
+
+    def _odict(loader: yaml.SafeLoader, node: yaml.Node) -> dict:
+        seq = loader.construct_sequence(node.value[0] if node.value else node, deep=True)
+        return {k: v for k, v in seq}
+
+    _Loader.add_constructor("tag:yaml.org,2002:python/object/apply:collections.OrderedDict", _odict)
+    try:
+        hp = yaml.load(cands[0].read_text(), Loader=_Loader) or {}
+        args_file = cands[0].parent / "args.yml"
+        args = yaml.load(args_file.read_text(), Loader=_Loader) if args_file.is_file() else {}
+    except (yaml.YAMLError, OSError, ValueError, TypeError) as exc:
+        raise ValueError(f"corrupt rl_zoo3 config {cands[0]}: {exc}") from exc
+    args = args or {}
+    return {
+        "source": "rl_zoo3",
+        "env_id": args.get("env"),
+        "algo": args.get("algo"),
+        "seed": args.get("seed"),
+        "env_kwargs": args.get("env_kwargs") or hp.get("env_kwargs") or {},
+    }
+
+
 def _algo_of(model_path: Path, config: dict) -> str:
     algo = str(config.get("algo", "")).lower()
     if algo in AGENT_NAMES:
@@ -289,6 +327,8 @@ def load_agent(path: str | Path, name: str | None = None) -> AgentPolicy:
             raise ValueError(f"corrupt agent config {cfg_path}: {exc}") from exc
         if not isinstance(config, dict):
             raise ValueError(f"corrupt agent config {cfg_path}: not a JSON object")
+    if cfg_path is None:
+        config = _zoo_config(model_path) or {}
     algo = _algo_of(model_path, config)
     from ._torch import setup_torch
 

@@ -317,6 +317,12 @@ def train(
         ),
     ]
     t0 = time.time()
+    if progress_bar:  # SB3's bar is tqdm.rich, which warns that it is experimental
+        import warnings
+
+        from tqdm import TqdmExperimentalWarning
+
+        warnings.filterwarnings("ignore", category=TqdmExperimentalWarning)
     model.learn(
         total_timesteps=total,
         callback=CallbackList(callbacks),
@@ -397,8 +403,12 @@ def add_parser(subparsers: Any) -> None:
     p.add_argument(
         "--hyperparams", default=None, help="zoo-format YAML (default agents/hyperparams)"
     )
-    p.add_argument("--eval-episodes", type=int, default=10,
-                   help="episodes per periodic evaluation (default 10)")  # fmt: skip
+    p.add_argument(
+        "--eval-episodes",
+        type=int,
+        default=10,
+        help="episodes per periodic evaluation (default 10)",
+    )
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--verbose", type=int, default=0)
     p.set_defaults(func=_run)

@@ -1,0 +1,260 @@
+"""agents.train: PPO smoke runs on both tasks, save/load/evaluate, reproducibility, bad models.
+
+Tiny budgets: a zoo-format YAML with 2 envs, short rollouts and 100-step episodes.
+"""
+
+from __future__ import annotations
+
+import json
+import pickle
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+pytest.importorskip("stable_baselines3")
+
+from agents.evaluate import METRICS, evaluate, make_env
+from agents.policies import load_agent
+from agents.train import load_hyperparams, train
+from owmr_gym.cli import main
+
+REPO = Path(__file__).resolve().parents[1]
+TINY = """
+owmr_gym/Regulation-v0: &tiny
+  n_envs: 2
+  n_timesteps: 512
+  policy: 'MlpPolicy'
+  env_kwargs:
+    action_mode: {mode}
+    max_episode_steps: 100
+  normalize: "{{'norm_obs': True, 'norm_reward': True}}"
+  n_steps: 128
+  batch_size: 64
+  n_epochs: 2
+  learning_rate: lin_3e-4
+  policy_kwargs: "dict(log_std_init=-1.0, net_arch=[16, 16])"
+owmr_gym/Tracking-v0: *tiny
+"""
+
+
+def _tiny(tmp: Path, mode: str = "residual") -> Path:
+    f = tmp / "tiny_ppo.yml"
+    f.write_text(TINY.format(mode=mode))
+    return f
+
+
+def _train(task, tmp, seed=0, out="run", mode="residual", **kw):
+    return train(
+        task,
+        "ppo",
+        None,
+        None,
+        seed,
+        tmp / out,
+        hyperparams=_tiny(tmp, mode),
+        eval_freq=256,
+        eval_episodes=1,
+        checkpoint_freq=256,
+        progress_bar=False,
+        **kw,
+    )
+
+
+@pytest.fixture(scope="module")
+def runs(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("agents")
+    return {task: _train(task, tmp, out=f"{task}_run") for task in ("regulation", "tracking")}
+
+
+@pytest.mark.parametrize("task", ["regulation", "tracking"])
+def test_ppo_smoke_saves_loads_and_evaluates(runs, task):
+    res = runs[task]
+    out = res.out
+    for f in (
+        "model.zip",
+        "vecnormalize.pkl",
+        "config.json",
+        "evaluations.npz",
+        "best/model.zip",
+        "best/vecnormalize.pkl",
+        "best/config.json",
+    ):
+        assert (out / f).is_file(), f
+    assert sorted((out / "checkpoints").glob("*_steps.zip"))
+    assert sorted((out / "checkpoints").glob("*vecnormalize*_steps.pkl"))
+    assert list((out / "tb").rglob("events.out.tfevents.*"))
+    cfg = json.loads((out / "config.json").read_text())
+    assert cfg["task"] == task and cfg["algo"] == "ppo" and cfg["num_timesteps"] >= 512
+    assert cfg["env_kwargs"]["action_mode"] == "residual"
+    assert cfg["torch_threads"] == 1
+    for k in ("stable_baselines3", "torch", "gymnasium"):
+        assert cfg["versions"][k]
+    pol = load_agent(out)
+    assert pol.vecnorm is not None and not pol.vecnorm.training and not pol.vecnorm.norm_reward
+    ev = evaluate(out, task, episodes=2, seed=3, env_kwargs={"max_episode_steps": 40})
+    assert ev.env_kwargs["action_mode"] == "residual"  # the agent's interface is kept
+    assert all(np.isfinite(ev.summary[k]) for k in METRICS)
+    # frozen statistics: evaluating again gives the same numbers and leaves the file's stats alone
+    again = evaluate(out, task, episodes=2, seed=3, env_kwargs={"max_episode_steps": 40})
+    assert again.episodes == ev.episodes
+    with open(out / "vecnormalize.pkl", "rb") as fh:
+        stats = pickle.load(fh)
+    np.testing.assert_array_equal(stats.obs_rms.mean, pol.vecnorm.obs_rms.mean)
+
+
+def test_agent_evaluation_matches_sb3_evaluate_policy(runs):
+    """Our loop = SB3's evaluate_policy on a VecNormalize(training=False) env, same seed."""
+    from stable_baselines3.common.evaluation import evaluate_policy
+    from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
+
+    out = runs["tracking"].out
+    kw = {"max_episode_steps": 50, "action_mode": "residual"}
+    ours = evaluate(out, "tracking", episodes=1, seed=21, env_kwargs={"max_episode_steps": 50})
+    venv = VecNormalize.load(
+        str(out / "vecnormalize.pkl"), DummyVecEnv([lambda: make_env("tracking", kw)])
+    )
+    venv.training, venv.norm_reward = False, False
+    venv.seed(21)
+    model = load_agent(out).model
+    rets, lens = evaluate_policy(
+        model, venv, n_eval_episodes=1, deterministic=True, return_episode_rewards=True, warn=False
+    )
+    assert lens[0] == ours.episodes[0]["length"] == 50
+    assert rets[0] == pytest.approx(ours.episodes[0]["return"], rel=1e-5)
+
+
+def test_same_seed_same_model_different_seed_differs(tmp_path, runs):
+    import torch
+
+    a = _train("regulation", tmp_path, seed=0, out="a")
+    ref = runs["regulation"]  # same seed, same config, trained earlier in another directory
+    pa, pr = load_agent(a.out).model.policy, load_agent(ref.out).model.policy
+    sa, sr = pa.state_dict(), pr.state_dict()
+    assert sa.keys() == sr.keys()
+    assert all(torch.equal(sa[k], sr[k]) for k in sa)
+    ea = evaluate(a.out, "regulation", episodes=1, seed=1, env_kwargs={"max_episode_steps": 30})
+    er = evaluate(ref.out, "regulation", episodes=1, seed=1, env_kwargs={"max_episode_steps": 30})
+    assert ea.episodes == er.episodes
+    b = _train("regulation", tmp_path, seed=1, out="b")
+    sb = load_agent(b.out).model.policy.state_dict()
+    assert not all(torch.equal(sa[k], sb[k]) for k in sa)
+
+
+def test_bad_models_are_one_line_errors(runs, tmp_path, capsys):
+    reg = runs["regulation"].out
+    # a model trained for another env
+    assert main(["evaluate", "--task", "tracking", "--policy", str(reg), "--episodes", "1"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "trained for owmr_gym/Regulation-v0" in err and "\n" not in err
+    # the same model without its config: caught by the observation space
+    bare = tmp_path / "bare"
+    bare.mkdir()
+    shutil.copy(reg / "model.zip", bare / "model.zip")
+    assert main(["evaluate", "--task", "tracking", "--policy", str(bare), "--episodes", "1"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "observations of shape (19,)" in err and "(25,)" in err and "\n" not in err
+    # a truncated (corrupt) model file
+    broken = tmp_path / "broken"
+    broken.mkdir()
+    data = (reg / "model.zip").read_bytes()
+    (broken / "model.zip").write_bytes(data[: len(data) // 2])
+    assert main(["evaluate", "--task", "regulation", "--policy", str(broken)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "broken" in err and "\n" not in err and "Traceback" not in err
+    # corrupt VecNormalize statistics
+    badvn = tmp_path / "badvn"
+    shutil.copytree(reg, badvn, ignore=shutil.ignore_patterns("tb", "checkpoints", "best"))
+    (badvn / "vecnormalize.pkl").write_bytes(b"garbage")
+    assert main(["evaluate", "--task", "regulation", "--policy", str(badvn)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "VecNormalize" in err and "\n" not in err
+
+
+def test_train_bad_arguments(tmp_path, capsys):
+    with pytest.raises(ValueError, match="unknown algo"):
+        train("regulation", "dqn")
+    with pytest.raises(ValueError, match="unknown task"):
+        train("parking")
+    with pytest.raises(FileNotFoundError, match="no hyperparameter file"):
+        train("regulation", hyperparams=tmp_path / "none.yml")
+    other = tmp_path / "other.yml"
+    other.write_text("Pendulum-v1:\n  n_timesteps: 10\n")
+    with pytest.raises(ValueError, match="no entry for owmr_gym/Regulation-v0"):
+        load_hyperparams("ppo", "owmr_gym/Regulation-v0", other)
+    with pytest.raises(ValueError, match="unknown keyword"):
+        train("regulation", env_kwargs={"colour": 1}, out=tmp_path / "x")
+    assert not (tmp_path / "x").exists()  # nothing written for a bad configuration
+    assert main(["train", "--task", "regulation", "--timesteps", "0"]) == 2
+    assert "--timesteps" in capsys.readouterr().err
+
+
+def test_cli_train_then_evaluate(tmp_path, capsys):
+    out = tmp_path / "cli"
+    rc = main(
+        [
+            "train",
+            "--task",
+            "tracking",
+            "--algo",
+            "ppo",
+            "--action-mode",
+            "wrench",
+            "--timesteps",
+            "256",
+            "--seed",
+            "2",
+            "--out",
+            str(out),
+            "--hyperparams",
+            str(_tiny(tmp_path)),
+            "--eval-episodes",
+            "1",
+        ]
+    )
+    assert rc == 0
+    assert "trained PPO on owmr_gym/Tracking-v0 (wrench mode)" in capsys.readouterr().out
+    assert json.loads((out / "config.json").read_text())["env_kwargs"]["action_mode"] == "wrench"
+    rc = main(["evaluate", "--task", "tracking", "--policy", str(out), "--episodes", "1", "--json"])
+    assert rc == 0
+    res = json.loads(capsys.readouterr().out)
+    assert res["env_kwargs"]["action_mode"] == "wrench"
+    assert set(METRICS) <= set(res["summary"])
+
+
+def test_rl_zoo3_trains_with_the_same_yaml(tmp_path):
+    """The documented zoo command with agents/hyperparams/ppo.yml (one PPO iteration)."""
+    pytest.importorskip("rl_zoo3")
+    cmd = [
+        sys.executable,
+        "-m",
+        "rl_zoo3.train",
+        "--algo",
+        "ppo",
+        "--env",
+        "owmr_gym/Regulation-v0",
+        "--gym-packages",
+        "owmr_gym",
+        "--conf-file",
+        str(REPO / "agents" / "hyperparams" / "ppo.yml"),
+        "-n",
+        "4096",
+        "--seed",
+        "0",
+        "--eval-freq",
+        "-1",
+        "--log-folder",
+        str(tmp_path),
+    ]
+    r = subprocess.run(cmd, capture_output=True, text=True, cwd=REPO, timeout=600)
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert "env_kwargs={'action_mode': 'residual'}" in r.stdout  # the YAML's env_kwargs
+    model = next(tmp_path.glob("ppo/owmr_gym-Regulation-v0_*/owmr_gym-Regulation-v0.zip"))
+    pol = load_agent(model)
+    assert pol.config["source"] == "rl_zoo3" and pol.env_kwargs["action_mode"] == "residual"
+    assert pol.vecnorm is not None
+    ev = evaluate(model, "regulation", episodes=1, env_kwargs={"max_episode_steps": 20})
+    assert ev.env_kwargs["action_mode"] == "residual" and ev.episodes[0]["length"] == 20
