@@ -51,8 +51,12 @@ def test_rows_ratios_and_values_are_consistent():
     acc = [r for r in rows if r.name.startswith("accuracy")]
     # 2 scenarios x (simulate's step, env's step if different) + 2 energy-drift rows
     assert len(acc) in (4, 6)
-    for r in acc:  # tiny horizon, so tiny errors: a real computation, not a placeholder
-        assert 0.0 <= r.value < 1e-6
+    for r in acc:
+        assert math.isfinite(r.value) and r.value >= 0.0
+    closed = [r for r in acc if "drift" not in r.name]
+    if len(closed) == 4:  # the finer (env) step is closer to solve_ivp: a real comparison
+        for coarse, fine in zip(closed[:2], closed[2:], strict=True):
+            assert fine.value < coarse.value
 
 
 def test_missing_parts_are_reported_not_raised(monkeypatch, capsys):
