@@ -204,3 +204,20 @@ def test_human_mode_headless_is_silent(monkeypatch):
         assert env.render() is None
         env.step(np.zeros(6, np.float32))
         env.close()
+
+
+@pytest.mark.parametrize("env_id", IDS)
+def test_observations_stay_in_the_box_over_full_scale_rollouts(env_id):
+    """Bang-bang actions drive the robot to the safe-set bounds; every observation stays in
+    the Box (entries saturate at their documented bounds)."""
+    env = gym.make(env_id, observe_force=True, force_obs_limit=5.0, max_speed=0.3)
+    env.reset(seed=0)
+    rng = np.random.default_rng(0)
+    hit = 0
+    for _ in range(300):
+        obs, _, term, trunc, _ = env.step(rng.choice([-1.0, 1.0], 6).astype(np.float32))
+        assert env.observation_space.contains(obs)
+        hit += int(np.any(np.abs(obs) == env.observation_space.high))
+        if term or trunc:
+            env.reset()
+    assert hit > 0  # some entry did saturate (the force sensor at 5 N)

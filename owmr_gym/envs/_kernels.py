@@ -37,13 +37,17 @@ def _compile():
     from numba import njit
 
     @njit(cache=True, nogil=True)
-    def measure(fo, fcs, n, flags, idx, hi, prm, obs, res, code):
+    def measure(fo, fcs, n, flags, prm, obs, res):
         """Per row j of the full observation fo (N, 15+9n) (owmr_gym.fullobs layout) and
         f_cs (N, 3n): obs[j] (float32, clipped to +-hi), res[j] = (posture error (3),
         ||perr||, ||f_cs||, tau^T tau, kinetic energy, reward_posture, reward_force,
-        reward_energy, reward), code[j] = 0 inside the safe set, 1 position error,
+        reward_energy, reward, code), code 0 inside the safe set, 1 position error,
         2 speed, 3 yaw rate. flags: 1 tracking, 2 observe_force, 4 default observation.
-        prm = (3 safe-set limits, 3 reward weights, 3 + 2n kinetic-energy weights)."""
+        prm = (3 safe-set limits, 3 reward weights, 3 + 2n kinetic-energy weights,
+        D observation bounds hi, D pool indices)."""
+        D = obs.shape[1]
+        ohi = 9 + 2 * n  # after 3 limits, 3 weights, 3 + 2n kinetic weights
+        oidx = ohi + D
         tracking, observe_force, default_obs = flags & 1, flags & 2, flags & 4
         N = fo.shape[0]
         m = 3 + 2 * n
@@ -85,13 +89,13 @@ def _compile():
             vx, vy, w = fo[j, m], fo[j, m + 1], fo[j, m + 2]
             dist = math.hypot(e0, e1)
             if dist > prm[0]:
-                code[j] = 1
+                res[j, 11] = 1.0
             elif math.hypot(vx, vy) > prm[1]:
-                code[j] = 2
+                res[j, 11] = 2.0
             elif abs(w) > prm[2]:
-                code[j] = 3
+                res[j, 11] = 3.0
             else:
-                code[j] = 0
+                res[j, 11] = 0.0
             if not default_obs:
                 continue
             V[0, 0], V[0, 1], V[1, 0], V[1, 1] = e0, e1, vx, vy
@@ -119,26 +123,33 @@ def _compile():
             b += 3
             for i in range(3 * n):
                 pool[b + i] = fcs[j, i]
-            for i in range(idx.shape[0]):
-                v = pool[idx[i]]
-                if v > hi[i]:
-                    v = hi[i]
-                elif v < -hi[i]:
-                    v = -hi[i]
+            for i in range(D):
+                v = pool[int(prm[oidx + i])]
+                h = prm[ohi + i]
+                if v > h:
+                    v = h
+                elif v < -h:
+                    v = -h
                 obs[j, i] = v
 
     @njit(cache=True, nogil=True)
-    def clip_actions(a, lim, tau, nclip):
-        """tau = clip(a, -1, 1) * lim, nclip[j] = number of clipped entries of row j."""
+    def clip_actions(a, lim):
+        """(tau = clip(a, -1, 1) * lim, nclip[j] = clipped entries of row j, all finite)."""
+        tau = np.empty_like(a)
+        nclip = np.empty(a.shape[0], dtype=np.int64)
+        finite = True
         for j in range(a.shape[0]):
             c = 0
             for i in range(a.shape[1]):
                 v = a[j, i]
+                if not math.isfinite(v):
+                    finite = False
                 if v > 1.0:
                     v, c = 1.0, c + 1
                 elif v < -1.0:
                     v, c = -1.0, c + 1
                 tau[j, i] = v * lim[i]
             nclip[j] = c
+        return tau, nclip, finite
 
     return measure, clip_actions

@@ -19,34 +19,36 @@ __all__ = ["OWMREnv", "build_infos"]
 _ROW0 = np.array([0])
 
 
-def build_infos(core: EnvCore, out: dict[str, np.ndarray], rows: np.ndarray | None) -> dict:
+def build_infos(core: EnvCore, out: dict[str, Any], rows: np.ndarray | None) -> dict:
     """Batched info dict (arrays with a leading robot axis) for ``rows`` (all if None).
 
     The arrays may be views of the core's; the core never writes into an array it
     has handed out (it replaces or copies them), so infos stay valid.
     """
     S = core.S if rows is None else core.S[rows]
-    m = core.m
-    fo = out["full_obs"]
+    m, res, fo = core.m, out["res"], out["full_obs"]
+    reason = out["reason"]
     return {
-        "posture_error": out["posture_error"],
+        "posture_error": res[:, :3],
         "f_cs": core.f_cs if rows is None else core.f_cs[rows],
-        "f_cs_norm": out["f_cs_norm"],
-        "tau": out["tau"],
-        "energy_index": out["energy_index"],
-        "kinetic_energy": out["kinetic_energy"],
+        "f_cs_norm": res[:, 4],
+        "tau": fo[:, core._otau : core._otau + core.nq],
+        "energy_index": res[:, 5],
+        "kinetic_energy": res[:, 6],
         "saturation_count": out["saturation_count"],
         "action_clipped": out["action_clipped"],
-        "reward_posture": out["reward_posture"],
-        "reward_force": out["reward_force"],
-        "reward_energy": out["reward_energy"],
+        "reward_posture": res[:, 7],
+        "reward_force": res[:, 8],
+        "reward_energy": res[:, 9],
         "xi": S[:, :3],
         "zeta": S[:, 3:m],
         "xi_dot": S[:, m:],
         "zeta_dot": core.zd if rows is None else core.zd[rows],
         "full_obs": fo,
         "t": (core.steps if rows is None else core.steps[rows]) * core.cfg.dt,
-        "termination_reason": out["termination_reason"],
+        "termination_reason": (
+            np.full(len(res), "", dtype=object) if reason is None else reason
+        ).astype(str),
     }
 
 
@@ -68,6 +70,7 @@ class OWMREnv(gym.Env):
         self.cfg = cfg
         self.params = cfg.params
         self.dt = cfg.dt  #: control period [s] (as env.unwrapped.dt in Gymnasium's MuJoCo envs)
+        self.substeps = cfg.substeps  #: RK4 steps per control period
         self.render_mode = render_mode
         self.metadata = {**type(self).metadata, "render_fps": max(1, round(1.0 / cfg.dt))}
         self._core = EnvCore(cfg, 1)
@@ -101,38 +104,42 @@ class OWMREnv(gym.Env):
         if not self._has_reset:
             raise gym.error.ResetNeeded("call reset() before step()")
         core = self._core
-        a = core.check_action(action, self._act_shape)[None]
-        out = core.step_rows(a)
+        a = core.check_action(action, self._act_shape, not core.checks_finite_in_torques)
+        out = core.step_rows(a[None])
         if self.render_mode is not None:
             self._path.append((float(core.S[0, 0]), float(core.S[0, 1])))
         obs, info = self._finish(out)
         if self.render_mode == "human":
             self.render()
-        return obs, float(out["reward"][0]), bool(out["terminated"][0]), False, info
+        reward, terminated = self._last
+        return obs, reward, terminated, False, info
 
-    def _finish(self, out: dict[str, np.ndarray]) -> tuple[np.ndarray, dict[str, Any]]:
+    def _finish(self, out: dict[str, Any]) -> tuple[np.ndarray, dict[str, Any]]:
         core = self._core
-        S, m, fo = core.S[0], core.m, out["full_obs"][0]
+        S, m, fo, res = core.S[0], core.m, out["full_obs"][0], out["res"][0]
+        r = res.tolist()
+        ot = core._otau
         info = {
-            "posture_error": out["posture_error"][0],
+            "posture_error": res[:3],
             "f_cs": core.f_cs[0],
-            "f_cs_norm": float(out["f_cs_norm"][0]),
-            "tau": out["tau"][0],
-            "energy_index": float(out["energy_index"][0]),
-            "kinetic_energy": float(out["kinetic_energy"][0]),
+            "f_cs_norm": r[4],
+            "tau": fo[ot : ot + core.nq],
+            "energy_index": r[5],
+            "kinetic_energy": r[6],
             "saturation_count": int(out["saturation_count"][0]),
             "action_clipped": int(out["action_clipped"][0]),
-            "reward_posture": float(out["reward_posture"][0]),
-            "reward_force": float(out["reward_force"][0]),
-            "reward_energy": float(out["reward_energy"][0]),
+            "reward_posture": r[7],
+            "reward_force": r[8],
+            "reward_energy": r[9],
             "xi": S[:3],
             "zeta": S[3:m],
             "xi_dot": S[m:],
             "zeta_dot": core.zd[0],
             "full_obs": fo,
             "t": float(core.steps[0] * core.cfg.dt),
-            "termination_reason": str(out["termination_reason"][0]),
+            "termination_reason": "" if out["reason"] is None else str(out["reason"][0]),
         }
+        self._last = (r[10], r[11] != 0.0)
         obs = out["obs"][0] if out["obs"] is not None else fo.copy()
         return obs, info
 

@@ -46,7 +46,7 @@ CONTROLLERS = ("pdplus", "inverse_dynamics")
 RESET_OPTIONS = ("scenario", "xi", "zeta", "xi_dot", "reference")
 SCENARIOS = ("random", "paper")
 #: termination reasons; the index of the safe-set ones is the kernel's code
-TERMINATION_REASONS = ("numerical_error", "position_error", "speed", "yaw_rate")
+TERMINATION_REASONS = ("", "position_error", "speed", "yaw_rate")  # + "numerical_error"
 
 
 @dataclass(frozen=True)
@@ -415,7 +415,8 @@ class EnvCore:
             self.xr[i], self.xrd[i], self.xrdd[i] = c[1][j], c[2][j], c[3][j]
 
     # ------------------------------------------------------------------ step
-    def check_action(self, a: object, shape: tuple[int, ...]) -> np.ndarray:
+    def check_action(self, a: object, shape: tuple[int, ...], finite: bool = True) -> np.ndarray:
+        """``a`` as float64 of exactly ``shape``; ValueError for a wrong shape or NaN/inf."""
         try:
             arr = np.asarray(a, dtype=np.float64)
         except (TypeError, ValueError) as exc:
@@ -424,22 +425,29 @@ class EnvCore:
             ) from exc
         if arr.shape != shape:
             raise ValueError(f"action must have shape {shape}, got shape {arr.shape}")
-        if not np.isfinite(arr).all():
+        if finite and not np.isfinite(arr).all():
             bad = np.argwhere(~np.isfinite(arr))[0].tolist()
             raise ValueError(
                 f"action must be finite (no NaN or inf); found {arr[tuple(bad)]} at index {bad}"
             )
         return arr
 
+    @property
+    def checks_finite_in_torques(self) -> bool:
+        """True when :meth:`torques` itself rejects NaN/inf (the torque-mode kernel)."""
+        return self._kernel is not None and self.cfg.action_mode == "torque"
+
     def torques(self, a: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(tau (N, 2n), action_clipped (N,), saturation_count (N,)) for actions a (N, A)."""
+        """(tau (N, 2n), action_clipped (N,), saturation_count (N,)) for actions a (N, A).
+
+        Writes no state (a ValueError here leaves the env unchanged)."""
         cfg = self.cfg
         lim = cfg.torque_limit
         mode = cfg.action_mode
         if mode == "torque" and self._kernel is not None:
-            tau = np.empty_like(a)
-            n_clip = np.empty(len(a), dtype=np.int64)
-            self._kernel[1](a, lim, tau, n_clip)
+            tau, n_clip, finite = self._kernel[1](a, lim)
+            if not finite:
+                self.check_action(a, a.shape)  # raises with the offending entry
             return tau, n_clip, n_clip
         ac = np.maximum(np.minimum(a, 1.0), -1.0)  # ufuncs: cheaper than np.clip
         n_clip = np.add.reduce(ac != a, axis=-1, dtype=np.int64)
@@ -484,11 +492,12 @@ class EnvCore:
         r = self._stepper(S, tau)
         return r.state, r.f, r.f_cs, r.zeta_dot
 
-    def step_rows(self, a: np.ndarray, rows: np.ndarray | None = None) -> dict[str, np.ndarray]:
+    def step_rows(self, a: np.ndarray, rows: np.ndarray | None = None) -> dict[str, Any]:
         """Advance ``rows`` (all if None) by one control period under actions a (len(rows), A).
 
-        Returns per-row arrays: reward terms, termination flags/reasons and the
-        quantities that go into ``info``. State is updated in place.
+        Returns :meth:`_measure`'s dict for those rows plus "action_clipped" and
+        "saturation_count" (N,) int arrays. State arrays are replaced, never written
+        into once handed out (copy on write).
         """
         all_rows = rows is None
         if all_rows:
@@ -534,10 +543,11 @@ class EnvCore:
         self._eval_ref(rows)
         out = self._measure(rows, tau)
         out["action_clipped"], out["saturation_count"] = n_clip, sat
-        term = out["terminated"]
         if bad is not None:
-            term |= bad
-            out["termination_reason"][bad] = "numerical_error"
+            out["res"][bad, 11] = -1.0  # numerical error
+            if out["reason"] is None:
+                out["reason"] = np.full(len(S0), "", dtype=object)
+            out["reason"][bad] = "numerical_error"
         return out
 
     def _build_layout(self) -> None:
@@ -567,7 +577,10 @@ class EnvCore:
         cfg = self.cfg
         self._lims = np.array([cfg.max_position_error, cfg.max_speed, cfg.max_yaw_rate])
         self._wts = np.array([cfg.posture_weight, cfg.force_weight, cfg.energy_weight])
-        self._prm = np.concatenate([self._lims, self._wts, self._k_w])  # for the kernel
+        # for the kernel: limits, weights, kinetic weights, obs bounds, pool indices
+        hi = self.obs_high if cfg.observation_mode == "default" else np.zeros(0)
+        idx = self._obs_idx if cfg.observation_mode == "default" else np.zeros(0)
+        self._prm = np.concatenate([self._lims, self._wts, self._k_w, hi, idx]).astype(float)
         self._flags = (
             (1 if self.tracking else 0)
             | (2 if cfg.observe_force else 0)
@@ -575,69 +588,52 @@ class EnvCore:
         )
         self._otau = 3 + 2 * n + 3 + 2 * n + 3 * n  # tau_prev in the full observation
 
-    def _measure(
-        self, rows: np.ndarray | None, tau: np.ndarray | None = None
-    ) -> dict[str, np.ndarray]:
-        """Observation, posture error, forces, energy, rewards and safe-set check at the
-        current state of ``rows`` (all if None), ``tau`` (len(rows), 2n) the torques of the
-        step just taken (None: zeros, after a reset; the rewards are then 0).
+    #: columns of the per-row result array ``res`` of :meth:`_measure`
+    RES = ("posture_error x", "y", "theta", "posture_error_norm", "f_cs_norm", "energy_index",
+           "kinetic_energy", "reward_posture", "reward_force", "reward_energy", "reward",
+           "code")  # fmt: skip
 
+    def _measure(self, rows: np.ndarray | None, tau: np.ndarray | None = None) -> dict[str, Any]:
+        """Observation, posture error, forces, energy, rewards and safe-set check at the
+        current state of ``rows`` (all if None). The step's torques are the full
+        observation's tau_prev; ``tau is None`` marks a reset (rewards 0).
+
+        Returns {"obs": (N, D) float32 or None (full mode), "full_obs": (N, 15+9n),
+        "res": (N, 12) with columns :attr:`RES` (code: 0 safe, 1 position_error,
+        2 speed, 3 yaw_rate, -1 numerical_error; nonzero = terminated),
+        "reason": None (nobody terminated) or an (N,) object array of strings}.
         One numba call when available (see :mod:`owmr_gym.envs._kernels`), else numpy.
         """
-        if self._kernel is None:
-            out = self._measure_numpy(rows, tau)
-        else:
-            out = self._measure_numba(rows, tau)
-        if tau is None:
-            for k in ("reward_posture", "reward_force", "reward_energy", "reward"):
-                out[k] = np.zeros_like(out[k])
-        return out
-
-    def _rows(self, rows):
-        if rows is None:
-            return self.S, self.xr, self.xrd, self.xrdd, self.zd, self.f_cs
-        return (self.S[rows], self.xr[rows], self.xrd[rows], self.xrdd[rows], self.zd[rows],
-                self.f_cs[rows])  # fmt: skip
-
-    def _measure_numba(self, rows, tau):
-        fo = self.full_obs() if rows is None else self.full_obs()[rows]  # tau_prev = tau
+        fo = self.full_obs() if rows is None else self.full_obs()[rows]
         fcs = self.f_cs if rows is None else self.f_cs[rows]
         N = len(fo)
         default = self.cfg.observation_mode == "default"
-        obs = np.empty((N, self.obs_dim if default else 0), dtype=np.float32)
-        res = np.empty((N, 11))
-        code = np.empty(N, dtype=np.int64)
-        self._kernel[0](fo, fcs, self.n, self._flags, self._obs_idx, self.obs_high, self._prm,
-                        obs, res, code)  # fmt: skip
-        term = code > 0
-        reason = np.full(N, "", dtype=object)
-        if np.logical_or.reduce(term):
-            for j in np.flatnonzero(term):
-                reason[j] = TERMINATION_REASONS[int(code[j])]
-        return {
-            "obs": obs if default else None,
-            "full_obs": fo,
-            "posture_error": res[:, :3],
-            "posture_error_norm": res[:, 3],
-            "f_cs_norm": res[:, 4],
-            "tau": fo[:, self._otau : self._otau + self.nq],
-            "energy_index": res[:, 5],
-            "kinetic_energy": res[:, 6],
-            "reward_posture": res[:, 7],
-            "reward_force": res[:, 8],
-            "reward_energy": res[:, 9],
-            "reward": res[:, 10],
-            "terminated": term,
-            "termination_reason": reason,
-        }
-
-    def _measure_numpy(self, rows, tau):
-        """The numpy reference of :meth:`_measure`."""
-        m, n, cfg = self.m, self.n, self.cfg
-        S, xr, xrd, xrdd, zd, fcs = self._rows(rows)
-        N = len(S)
+        if self._kernel is None:
+            obs, res = self._measure_numpy(fo, fcs)
+        else:
+            obs = np.empty((N, self.obs_dim if default else 0), dtype=np.float32)
+            res = np.empty((N, 12))
+            self._kernel[0](fo, fcs, self.n, self._flags, self._prm, obs, res)
         if tau is None:
-            tau = np.zeros((N, self.nq))
+            res[:, 7:11] = 0.0  # no step yet: no reward
+        reason = None
+        code = res[:, 11]
+        if code.max() > 0:
+            reason = np.full(N, "", dtype=object)
+            for j in np.flatnonzero(code):
+                reason[j] = TERMINATION_REASONS[int(code[j])]
+        return {"obs": obs if default else None, "full_obs": fo, "res": res, "reason": reason}
+
+    def _measure_numpy(self, fo: np.ndarray, fcs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The numpy reference of the numba kernel: (obs (N, D) float32, res (N, 12))."""
+        m, n, cfg = self.m, self.n, self.cfg
+        N = len(fo)
+        S = fo[:, : self.p.state_dim]
+        ozd = self.p.state_dim
+        zd = fo[:, ozd : ozd + 2 * n]
+        tau = fo[:, self._otau : self._otau + 2 * n]
+        oxr = self._otau + 2 * n
+        xr, xrd, xrdd = fo[:, oxr : oxr + 3], fo[:, oxr + 3 : oxr + 6], fo[:, oxr + 6 : oxr + 9]
         ang = np.empty((N, 2 + n))
         ang[:, 0] = S[:, 2]
         ang[:, 1] = S[:, 2] - xr[:, 2]
@@ -657,7 +653,7 @@ class EnvCore:
         perr = np.empty((N, 3))
         perr[:, :2] = V[:, 0]
         perr[:, 2] = np.arctan2(sn[:, 1], cn[:, 1])  # wrapped to (-pi, pi]
-        if self.cfg.observation_mode == "default":
+        if cfg.observation_mode == "default":
             pool = np.concatenate(
                 [bx, by, sn, cn, zd, S[:, m + 2 :], xrd[:, 2:], xrdd[:, 2:], fcs], axis=-1
             )
@@ -666,47 +662,33 @@ class EnvCore:
             np.maximum(obs, self.obs_low, out=obs)
             obs = obs.astype(np.float32)
         else:
-            obs = None  # the caller uses full_obs()
-        # safe set: ||position error||, ||(x', y')||, |theta'|
-        g = np.empty((N, 3))
+            obs = np.empty((N, 0), dtype=np.float32)
+        res = np.empty((N, 12))
+        res[:, :3] = perr
+        g = np.empty((N, 3))  # safe set: ||position error||, ||(x', y')||, |theta'|
         g[:, 0] = np.hypot(V[:, 0, 0], V[:, 0, 1])
         g[:, 1] = np.hypot(V[:, 1, 0], V[:, 1, 1])
         g[:, 2] = np.abs(S[:, m + 2])
         viol = g > self._lims
-        term = np.logical_or.reduce(viol, axis=-1)
-        reason = np.full(N, "", dtype=object)
-        if term.any():
-            for j in np.flatnonzero(term):
-                reason[j] = TERMINATION_REASONS[1 + int(np.argmax(viol[j]))]
-        pen = np.sqrt(np.add.reduce(perr * perr, axis=-1))
-        fn = np.sqrt(np.add.reduce(fcs * fcs, axis=-1))
-        energy = np.add.reduce(tau * tau, axis=-1)  # eq. (21): tau^T tau
+        res[:, 11] = np.where(viol.any(axis=-1), 1 + np.argmax(viol, axis=-1), 0)
+        res[:, 3] = np.sqrt(np.add.reduce(perr * perr, axis=-1))
+        res[:, 4] = np.sqrt(np.add.reduce(fcs * fcs, axis=-1))
+        res[:, 5] = np.add.reduce(tau * tau, axis=-1)  # eq. (21): tau^T tau
         w = np.concatenate([S[:, m:], zd], axis=-1)
         w[:, 4::2] += S[:, m + 2 : m + 3]  # eta_i' -> beta_i' = eta_i' + theta'
-        r_p = -cfg.posture_weight * pen
-        r_f = -cfg.force_weight * fn
-        r_e = -cfg.energy_weight * energy
-        return {
-            "obs": obs,
-            "full_obs": self.full_obs() if rows is None else self.full_obs()[rows],
-            "posture_error": perr,
-            "posture_error_norm": pen,
-            "f_cs_norm": fn,
-            "tau": tau,
-            "energy_index": energy,
-            "kinetic_energy": (w * w) @ self._k_w,
-            "reward_posture": r_p,
-            "reward_force": r_f,
-            "reward_energy": r_e,
-            "reward": r_p + r_f + r_e,
-            "terminated": term,
-            "termination_reason": reason,
-        }
+        res[:, 6] = (w * w) @ self._k_w
+        res[:, 7] = -cfg.posture_weight * res[:, 3]
+        res[:, 8] = -cfg.force_weight * res[:, 4]
+        res[:, 9] = -cfg.energy_weight * res[:, 5]
+        res[:, 10] = res[:, 7] + res[:, 8] + res[:, 9]
+        return obs, res
 
-    def reset_measure(self, rows: np.ndarray | None = None) -> dict[str, np.ndarray]:
+    def reset_measure(self, rows: np.ndarray | None = None) -> dict[str, Any]:
         """Like :meth:`step_rows`' output, for a freshly reset state (no torque yet, rewards 0)."""
         out = self._measure(rows)
-        k = len(out["f_cs_norm"])
+        out["res"][:, 11] = 0.0  # a reset terminates nothing (the next step may)
+        out["reason"] = None
+        k = len(out["res"])
         out["action_clipped"] = np.zeros(k, dtype=np.int64)
         out["saturation_count"] = np.zeros(k, dtype=np.int64)
         return out

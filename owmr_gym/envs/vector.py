@@ -75,7 +75,8 @@ class OWMRVectorEnv(VectorEnv):
         cfg = make_config(task, kwargs)
         self.cfg = cfg
         self.params = cfg.params
-        self.dt = cfg.dt
+        self.dt = cfg.dt  #: control period [s]
+        self.substeps = cfg.substeps  #: RK4 steps per control period
         self.num_envs = int(num_envs)
         self.max_episode_steps = None if max_episode_steps is None else int(max_episode_steps)
         self.render_mode = render_mode
@@ -126,29 +127,27 @@ class OWMRVectorEnv(VectorEnv):
             raise RuntimeError("call reset() before step()")
         core = self._core
         N = self.num_envs
-        a = core.check_action(actions, (N, core.act_dim))
+        a = core.check_action(actions, (N, core.act_dim))  # before any state changes
         rs = self._autoreset
-        if rs.any():
+        if rs.any():  # NEXT_STEP autoreset of the robots whose episode ended last step
             reset_rows = np.flatnonzero(rs)
             live = np.flatnonzero(~rs)
             core.reset_rows(reset_rows, [self._rngs[i] for i in reset_rows], None)
-            rew = np.zeros(N)
-            term = np.zeros(N, dtype=bool)
             if live.size:
                 out_live = core.step_rows(a[live], live)
-                rew[live] = out_live["reward"]
-                term[live] = out_live["terminated"]
-            # every row's quantities, reset rows with reset values
-            out = core.reset_measure()
-            if live.size:
-                for k, v in out_live.items():
-                    if k != "obs" or v is not None:
-                        out[k][live] = v
-            out["terminated"] = term
-            out["reward"] = rew
+            out = core.reset_measure()  # every row at its current state
+            if live.size:  # the live rows' step results (rewards, energy, counts)
+                out["res"][live] = out_live["res"]
+                out["action_clipped"][live] = out_live["action_clipped"]
+                out["saturation_count"][live] = out_live["saturation_count"]
+                if out_live["reason"] is not None:
+                    out["reason"] = np.full(N, "", dtype=object)
+                    out["reason"][live] = out_live["reason"]
+            out["res"][reset_rows, 10] = 0.0  # reward 0 (and not terminated: reset_measure)
         else:
             out = core.step_rows(a)
-            rew, term = out["reward"], out["terminated"]
+        rew = out["res"][:, 10].copy()
+        term = out["res"][:, 11] != 0.0
         if self.max_episode_steps is not None:
             trunc = core.steps >= self.max_episode_steps
         else:
@@ -159,13 +158,7 @@ class OWMRVectorEnv(VectorEnv):
             if rs[0]:
                 self._path = []
             self._path.append((float(core.S[0, 0]), float(core.S[0, 1])))
-        return (
-            self._obs(out, None),
-            np.asarray(rew, dtype=np.float64).copy(),
-            term.copy(),
-            trunc.copy(),
-            self._infos(out, None),
-        )
+        return self._obs(out, None), rew, term, trunc, self._infos(out, None)
 
     def _obs(self, out: dict[str, np.ndarray], rows: np.ndarray | None) -> np.ndarray:
         if out["obs"] is not None:
@@ -174,7 +167,6 @@ class OWMRVectorEnv(VectorEnv):
 
     def _infos(self, out: dict[str, np.ndarray], rows: np.ndarray | None) -> dict[str, Any]:
         info = build_infos(self._core, out, rows)
-        info["termination_reason"] = out["termination_reason"].astype(str)
         masks = {f"_{k}": np.ones(self.num_envs, dtype=bool) for k in info}
         return {**info, **masks}
 
