@@ -162,14 +162,18 @@ def compare(
         say(f"  {name:<28} return {r.mean['return']:10.2f}  ({time.time() - t0:.1f} s)")
         return r
 
+    # load the agents first: a bad model path fails before any evaluation runs
+    loaded = [
+        load_agent(a, name=Path(a).name) if str(a) not in ("ppo", "sac") else str(a)
+        for a in agent_list
+    ]
     say(f"{task}: {seeds} evaluation episode(s) per policy")
     for name in REFERENCE_POLICIES:
         run(name, name, "controller")
     for lam in lams:
         run(f"null-space λ={lam:g}", "null-space", "null-space", lam)
     by_algo: dict[str, list[Row]] = {}
-    for a in agent_list:
-        pol = load_agent(a, name=Path(a).name) if str(a) not in ("ppo", "sac") else str(a)
+    for pol in loaded:
         if isinstance(pol, str):
             label = pol
         else:

@@ -1,0 +1,108 @@
+"""agents.compare: the benchmark table, CSV, plots and the Pareto front."""
+
+from __future__ import annotations
+
+import csv
+import json
+
+import numpy as np
+import pytest
+
+from agents.compare import REFERENCE_POLICIES, _aggregate, compare, pareto_front
+from agents.evaluate import METRICS, evaluate
+from owmr_gym.cli import main
+
+
+def test_pareto_front_is_the_non_dominated_set():
+    rng = np.random.default_rng(0)
+    for _ in range(20):
+        P = rng.random((15, 2))
+        P[3] = P[4]  # a duplicate: neither dominates the other
+        front = set(pareto_front(P).tolist())
+        for i in range(len(P)):
+            dominated = any(np.all(P[j] <= P[i]) and np.any(P[j] < P[i]) for j in range(len(P)))
+            assert (i in front) == (not dominated)
+        f = P[pareto_front(P)]
+        assert np.all(np.diff(f[:, 0]) >= 0) and np.all(np.diff(f[:, 1]) <= 0)  # monotone
+
+
+def test_compare_writes_table_csv_plots(tmp_path):
+    pytest.importorskip("matplotlib")
+    kw = {"max_episode_steps": 25}
+    res = compare(
+        "regulation", seeds=2, out=tmp_path, lambdas=(0.0, 1e4), agents=[], env_kwargs=kw, log=None
+    )
+    names = [r.name for r in res.rows]
+    assert names == [*REFERENCE_POLICIES, "null-space λ=0", "null-space λ=10000"]
+    for f in (
+        "results.md",
+        "results.csv",
+        "results.json",
+        "energy_index.png",
+        "cumulative_energy.png",
+        "internal_force.png",
+        "posture_error.png",
+        "pareto.png",
+    ):
+        assert (tmp_path / f).is_file() and (tmp_path / f).stat().st_size > 0, f
+    # every row is the evaluation function's summary on the same seeds
+    direct = evaluate("pd-plus-ifc", "regulation", episodes=2, seed=0, env_kwargs=kw)
+    row = res.rows[1]
+    assert row.mean == direct.summary
+    with (tmp_path / "results.csv").open() as fh:
+        table = list(csv.DictReader(fh))
+    assert [t["policy"] for t in table] == names
+    for t, r in zip(table, res.rows, strict=True):
+        for k in METRICS:
+            assert float(t[f"{k}_mean"]) == pytest.approx(r.mean[k], rel=1e-12, abs=1e-15)
+    md = (tmp_path / "results.md").read_text()
+    assert all(f"| {n} |" in md for n in names)
+    js = json.loads((tmp_path / "results.json").read_text())
+    assert len(js["episodes"]["pd-plus"]) == 2
+    # the sweep: lambda = 0 gives less internal force than min-norm-like lambda = 1e4
+    lo, hi = res.rows[4], res.rows[5]
+    assert lo.mean["internal_force_integral"] < hi.mean["internal_force_integral"]
+
+
+def test_aggregate_is_the_mean_over_training_seeds():
+    res = [
+        evaluate(n, "tracking", episodes=2, seed=0, env_kwargs={"max_episode_steps": 15})
+        for n in ("inverse-dynamics", "inverse-dynamics-ifc", "pd-plus")
+    ]
+    from agents.compare import _row
+
+    rows = [_row(r.policy, "agent", r) for r in res]
+    agg = _aggregate("x", rows)
+    for k in METRICS:
+        assert agg.mean[k] == pytest.approx(np.mean([r.mean[k] for r in rows]))
+        lo, hi = agg.ci95[k]
+        assert lo <= agg.mean[k] <= hi
+    assert agg.n == 3 and agg.kind == "agent-aggregate"
+
+
+def test_compare_bad_input(tmp_path, capsys):
+    with pytest.raises(ValueError, match="seeds"):
+        compare("regulation", seeds=0)
+    with pytest.raises(ValueError, match="lambdas"):
+        compare("regulation", lambdas=(-1.0,))
+    with pytest.raises(ValueError, match="unknown task"):
+        compare("parking")
+    assert main(["compare", "--task", "tracking", "--seeds", "0", "--out", str(tmp_path)]) == 2
+    assert "--seeds" in capsys.readouterr().err
+    assert (
+        main(
+            [
+                "compare",
+                "--task",
+                "tracking",
+                "--seeds",
+                "1",
+                "--out",
+                str(tmp_path),
+                "--agents",
+                str(tmp_path / "missing"),
+            ]
+        )
+        == 2
+    )
+    assert "no such model" in capsys.readouterr().err
