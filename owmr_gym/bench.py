@@ -212,7 +212,8 @@ def env_defaults() -> tuple[float, int]:
     env = gym.make(ENV_ID)
     u = env.unwrapped
     dt = _env_dt(env) or DEFAULT_DT
-    sub = getattr(u, "substeps", DEFAULT_SUBSTEPS)
+    sub = getattr(u, "substeps", None) or getattr(getattr(u, "cfg", None), "substeps", None)
+    sub = sub or DEFAULT_SUBSTEPS
     env.close()
     return dt, int(sub)
 
