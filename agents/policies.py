@@ -311,14 +311,29 @@ def _algo_of(model_path: Path, config: dict) -> str:
     return "sac" if "sac" in cls.lower() else "ppo"
 
 
-def load_agent(path: str | Path, name: str | None = None) -> AgentPolicy:
+def load_agent(
+    path: str | Path,
+    name: str | None = None,
+    vecnormalize: str | Path | None = None,
+    config_file: str | Path | None = None,
+) -> AgentPolicy:
     """Load a saved agent (directory or .zip) with its VecNormalize stats and config.
 
+    The statistics and config are found next to the model (``owmr train`` and
+    rl_zoo3 layouts) unless given explicitly (e.g. for a checkpoint).
     Raises ``FileNotFoundError`` for a missing path and ``ValueError`` for a file
     that is not a loadable stable-baselines3 model (or corrupt statistics).
     """
     path = Path(path)
     model_path, vn_path, cfg_path = _find_model(path)
+    if vecnormalize is not None:
+        vn_path = Path(vecnormalize)
+        if not vn_path.is_file():
+            raise FileNotFoundError(f"no such VecNormalize file: {vn_path}")
+    if config_file is not None:
+        cfg_path = Path(config_file)
+        if not cfg_path.is_file():
+            raise FileNotFoundError(f"no such config file: {cfg_path}")
     config: dict = {}
     if cfg_path is not None:
         try:

@@ -1,0 +1,157 @@
+"""Copy trained runs into ``agents/pretrained/`` and write its MANIFEST (maintainer tool).
+
+    python -m agents.publish RUN_DIR TASK NAME [--which best|final] [--command "..."]
+
+copies ``model.zip``, ``vecnormalize.pkl`` and ``config.json`` of the run's best
+(periodic-evaluation) or final model to ``agents/pretrained/TASK/NAME/`` and
+regenerates ``agents/pretrained/MANIFEST.md`` and ``MANIFEST.json`` from every
+published ``config.json`` (command, seed, budget, wall time, versions).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shutil
+from pathlib import Path
+
+from .policies import CONFIG_FILE, MODEL_FILE, PRETRAINED_DIR, VECNORM_FILE, check_task, load_agent
+
+__all__ = ["publish", "write_manifest"]
+
+
+VALIDATION_SEED = 2 * 10**6  #: model selection episodes: disjoint from training, EvalCallback
+#: (10**6 + seed) and the benchmark (0..K-1)
+
+
+def candidates(run: Path) -> list[tuple[str, Path, Path]]:
+    """(label, model, vecnormalize) for the final, best and checkpoint models of a run."""
+    out = [("final", run / MODEL_FILE, run / VECNORM_FILE)]
+    if (run / "best" / MODEL_FILE).is_file():
+        out.append(("best", run / "best" / MODEL_FILE, run / "best" / VECNORM_FILE))
+    for z in sorted((run / "checkpoints").glob("rl_model_*_steps.zip")):
+        steps = z.stem.split("_")[2]
+        vn = run / "checkpoints" / f"rl_model_vecnormalize_{steps}_steps.pkl"
+        if vn.is_file():
+            out.append((f"checkpoint_{steps}", z, vn))
+    return out
+
+
+def select(run: str | Path, episodes: int = 10, log=print) -> tuple[str, Path, Path, float]:
+    """The candidate with the best mean return on validation seeds 2*10**6 + i."""
+    from .evaluate import evaluate
+
+    run = Path(run)
+    cfg = json.loads((run / CONFIG_FILE).read_text())
+    best = None
+    for label, model, vn in candidates(run):
+        pol = load_agent(model, name=label, vecnormalize=vn, config_file=run / CONFIG_FILE)
+        r = evaluate(pol, cfg["task"], episodes, VALIDATION_SEED).summary["return"]
+        if log:
+            log(f"  {run.name} {label}: validation return {r:.1f}")
+        if best is None or r > best[3]:
+            best = (label, model, vn, r)
+    assert best is not None
+    return best
+
+
+def publish(
+    run: str | Path, task: str, name: str, which: str = "best", command: str | None = None
+) -> Path:
+    """Copy a model of the run to ``pretrained/TASK/NAME``.
+
+    which: ``select`` (the final, best or checkpoint model with the best mean
+    return on the validation seeds), ``best`` or ``final``.
+    """
+    check_task(task)
+    run = Path(run)
+    if which not in ("select", "best", "final"):
+        raise ValueError(f"which must be 'select', 'best' or 'final', got {which!r}")
+    cfg = json.loads((run / CONFIG_FILE).read_text())
+    if cfg.get("task") != task:
+        raise ValueError(f"{run} was trained for {cfg.get('task')!r}, not {task!r}")
+    val = None
+    if which == "select":
+        which, model, vn, val = select(run)
+    else:
+        model, vn = next((m, v) for lab, m, v in candidates(run) if lab == which)
+    dst = PRETRAINED_DIR / task / name
+    dst.mkdir(parents=True, exist_ok=True)
+    shutil.copy(model, dst / MODEL_FILE)
+    shutil.copy(vn, dst / VECNORM_FILE)
+    cfg["published_model"] = which
+    cfg["validation_return"] = val
+    if command:
+        cfg["command"] = command
+    (dst / CONFIG_FILE).write_text(json.dumps(cfg, indent=1) + "\n")
+    write_manifest()
+    return dst
+
+
+def write_manifest() -> Path:
+    """Regenerate MANIFEST.md / MANIFEST.json from every published config."""
+    entries = []
+    for cfg_file in sorted(PRETRAINED_DIR.glob(f"*/*/{CONFIG_FILE}")):
+        c = json.loads(cfg_file.read_text())
+        rel = cfg_file.parent.relative_to(PRETRAINED_DIR).as_posix()
+        entries.append(
+            {
+                "path": rel,
+                "env_id": c["env_id"],
+                "algo": c["algo"],
+                "action_mode": c["env_kwargs"].get("action_mode"),
+                "seed": c["seed"],
+                "budget_timesteps": c.get("num_timesteps", c["timesteps"]),
+                "published_model": c.get("published_model", "final"),
+                "validation_return": c.get("validation_return"),
+                "wall_time_s": c.get("wall_time_s"),
+                "command": c.get("command"),
+                "hyperparams_file": c.get("hyperparams_file"),
+                "stable_baselines3": c["versions"]["stable_baselines3"],
+                "torch": c["versions"]["torch"],
+                "gymnasium": c["versions"]["gymnasium"],
+                "torch_threads": c.get("torch_threads"),
+            }
+        )
+    (PRETRAINED_DIR / "MANIFEST.json").write_text(json.dumps(entries, indent=1) + "\n")
+    lines = [
+        "# Pretrained agents",
+        "",
+        "Each directory holds `model.zip` (stable-baselines3), `vecnormalize.pkl` (frozen",
+        "observation statistics) and `config.json` (the full training configuration).",
+        "`owmr evaluate --task TASK --policy ppo` loads `TASK/ppo`; any directory here is",
+        "also a valid `--policy PATH`. The published model of each run is the one (final,",
+        "EvalCallback best, or a checkpoint) with the best mean return over 10 validation",
+        "episodes, seeds 2*10**6 + i: disjoint from the benchmark's seeds 0..K-1. The",
+        "budget is the run's total number of env steps.",
+        "Generated by `python -m agents.publish`.",
+        "",
+        "| path | env | algo | action mode | seed | budget [steps] | model | validation return | "
+        "wall time [s] | SB3 | torch | command |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for e in entries:
+        lines.append(
+            f"| {e['path']} | {e['env_id']} | {e['algo']} | {e['action_mode']} | {e['seed']} "
+            f"| {e['budget_timesteps']} | {e['published_model']} | {e['validation_return']} "
+            f"| {e['wall_time_s']} | {e['stable_baselines3']} | {e['torch']} "
+            f"| `{e['command']}` |"
+        )
+    md = PRETRAINED_DIR / "MANIFEST.md"
+    md.write_text("\n".join(lines) + "\n")
+    return md
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(prog="python -m agents.publish", description=__doc__)
+    ap.add_argument("run")
+    ap.add_argument("task")
+    ap.add_argument("name")
+    ap.add_argument("--which", default="select", choices=("select", "best", "final"))
+    ap.add_argument("--command", default=None)
+    a = ap.parse_args()
+    print(publish(a.run, a.task, a.name, a.which, a.command))
+
+
+if __name__ == "__main__":
+    main()
