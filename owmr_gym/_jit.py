@@ -159,10 +159,11 @@ def _accel(s, u, prm, n, ds, wk):
 
 
 @njit(**_opts)
-def _forces(s, u, prm, n, ds, wk, f, fcs, fc, zdd):
+def _forces(s, u, prm, n, ds, wk, f, fcs, fc, zdd, fcm):
     """After _accel at (s, u): f (eq. 5 per wheel, closed-form P_i^-T),
     f_c = Q_hat^T f, f_cs = Pr_s f_c (eq. 9-11), zeta'' = Jbar xi'' + a; all into outputs.
-    ``fc`` and ``zdd`` may be length-0 arrays (not wanted). Returns False if not finite."""
+    ``fc``, ``zdd`` and ``fcm`` (f_cm = Pr_m f_c) may be length-0 arrays (not wanted).
+    Returns False if not finite."""
     r, d, D = prm[0], prm[1], prm[2]
     I_wb, I_bw = prm[5], prm[6]
     m = 3 + 2 * n
@@ -206,6 +207,10 @@ def _forces(s, u, prm, n, ds, wk, f, fcs, fc, zdd):
             fc[3 * i] = fcs[3 * i]
             fc[3 * i + 1] = fcs[3 * i + 1]
             fc[3 * i + 2] = fcs[3 * i + 2]
+        if fcm.shape[0] > 0:
+            fcm[3 * i] = mx
+            fcm[3 * i + 1] = my
+            fcm[3 * i + 2] = mt
         fcs[3 * i] -= mx  # Pr_s = 1 - Pr_m, Pr_m f_c = mean over wheels
         fcs[3 * i + 1] -= my
         fcs[3 * i + 2] -= mt
@@ -275,7 +280,7 @@ def _step1(s0, tau, prm, h, substeps, dist, forces, out, sc, wk):
             out[o_zd + k] = k1[3 + k]
         fc = sc[6, :0]
         ok = _forces(
-            s, u, prm, n, k1, wk, out[o_f : o_f + 3 * n], out[o_fcs : o_fcs + 3 * n], fc, fc
+            s, u, prm, n, k1, wk, out[o_f : o_f + 3 * n], out[o_fcs : o_fcs + 3 * n], fc, fc, fc
         )
         if not (math.isfinite(k1[m]) and math.isfinite(k1[m + 1]) and math.isfinite(k1[m + 2])):
             return BAD_ACCEL
@@ -319,8 +324,9 @@ def step_batch(s0, tau, prm, h, substeps, dist, forces, out):
 def eval_batch(s, tau, prm, dist, want_forces, out):
     """Plant evaluation of B robots at (s, tau) (dynamics.forward_dynamics).
 
-    out (B, 2S - 6 + ... ) row layout: ds (S) | zeta'' (2n) | f (3n) | f_c (3n) |
-    f_cs (3n) | tau_d (2n); with ``want_forces`` False only ds and tau_d are filled.
+    out (B, S + 16n) row layout: ds (S) | zeta'' (2n) | f (3n) | f_c (3n) |
+    f_cs (3n) | f_cm (3n) | tau_d (2n); with ``want_forces`` False only ds and tau_d
+    are filled.
     Returns (status, row) as step_batch.
     """
     B, S = s.shape
@@ -332,7 +338,8 @@ def eval_batch(s, tau, prm, dist, want_forces, out):
     o_f = S + 2 * n
     o_fc = o_f + 3 * n
     o_fcs = o_fc + 3 * n
-    o_td = o_fcs + 3 * n
+    o_fcm = o_fcs + 3 * n
+    o_td = o_fcm + 3 * n
     for b in range(B):
         sb_ = s[b]
         row = out[b]
@@ -355,6 +362,7 @@ def eval_batch(s, tau, prm, dist, want_forces, out):
                 row[o_fcs : o_fcs + 3 * n],
                 row[o_fc : o_fc + 3 * n],
                 row[o_zdd : o_zdd + 2 * n],
+                row[o_fcm : o_fcm + 3 * n],
             )
             if not ok:
                 return BAD_FORCE, b

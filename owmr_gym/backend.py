@@ -279,14 +279,16 @@ def _split_step(out, S, n, forces):
 
 
 def evaluate(s, tau, p, disturbance, forces):
-    """Fast plant evaluation: (ds, zeta_ddot, f, f_c, f_cs, tau_d) with batch shape
+    """Fast plant evaluation: (ds, zeta_ddot, f, f_c, f_cs, f_cm, tau_d) with batch shape
     (forces False: only ds and tau_d, the rest None)."""
     s2, t2, lead = _prepare(s, tau, p)
-    prm = _params(p)
+    prm = p.__dict__.get(_PRM_KEY)
+    if prm is None:
+        prm = _params(p)
     n = p.n
-    S = p.state_dim
+    S = 2 * n + 6
     B = math.prod(lead)
-    K = S + 13 * n
+    K = S + 16 * n
     out = np.empty((B, K))
     st, _row = _jit.eval_batch(
         s2.reshape(B, S), t2.reshape(B, 2 * n), prm, _DIST_CODE[disturbance], forces, out
@@ -294,11 +296,11 @@ def evaluate(s, tau, p, disturbance, forces):
     if st:
         _raise_status(st, s, tau, p)
     out = out.reshape((*lead, K))
-    a, b, c, e = S + 2 * n, S + 5 * n, S + 8 * n, S + 11 * n
+    a, b, c, d, e = S + 2 * n, S + 5 * n, S + 8 * n, S + 11 * n, S + 14 * n
     ds, tau_d = out[..., :S], out[..., e:]
     if not forces:
-        return ds, None, None, None, None, tau_d
-    return ds, out[..., S:a], out[..., a:b], out[..., b:c], out[..., c:e], tau_d
+        return ds, None, None, None, None, None, tau_d
+    return ds, out[..., S:a], out[..., a:b], out[..., b:c], out[..., c:d], out[..., d:e], tau_d
 
 
 class PlantStepper:

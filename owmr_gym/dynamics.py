@@ -276,9 +276,9 @@ def forward_dynamics(
     check_choice(plant, "plant", PLANTS)
     check_choice(disturbance, "disturbance", DISTURBANCES)
     if _backend.resolve(backend, plant) == "numba":
-        ds, zdd, f, f_c, f_cs, tau_d = _backend.evaluate(s, tau, p, disturbance, True)
+        ds, zdd, f, f_c, f_cs, f_cm, tau_d = _backend.evaluate(s, tau, p, disturbance, True)
         m = 3 + 2 * p.n
-        return PlantOutput(ds[..., m:], ds[..., 3:m], zdd, f, f_c, f_c - f_cs, f_cs, tau_d)
+        return PlantOutput(ds[..., m:], ds[..., 3:m], zdd, f, f_c, f_cm, f_cs, tau_d)
     s = check_state(s, p)
     tau = check_torque(tau, p)
     tau_d = _tau_d(tau, p, disturbance)
