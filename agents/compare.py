@@ -178,6 +178,12 @@ def compare(
             label = pol
         else:
             mode = pol.env_kwargs.get("action_mode", "torque")
+            if mode == "residual":  # name the reference controller the residual is added to
+                base = pol.env_kwargs.get("controller") or (
+                    "pdplus" if task == "regulation" else "inverse_dynamics"
+                )
+                ifc = "+ifc" if pol.env_kwargs.get("ifc") else ""
+                mode = f"residual on {base.replace('_', '-')}{ifc}"
             seed = pol.config.get("seed", "?")
             label = f"{pol.config.get('algo', 'agent').upper()} {mode} (seed {seed})"
         r = run(label, pol, "agent")
@@ -313,13 +319,19 @@ def make_plots(res: CompareResult, out: Path) -> list[Path]:
     m = np.array([r.mean["energy_index"] for r in rows])
     lo = np.array([r.ci95["energy_index"][0] for r in rows])
     hi = np.array([r.ci95["energy_index"][1] for r in rows])
-    err = np.where(np.isfinite(lo), np.vstack([m - lo, hi - m]), 0.0)
-    ax.barh(y, m, xerr=err, color=[colors[r.kind] for r in rows], alpha=0.8, capsize=3)
+    lo = np.where(np.isfinite(lo), np.maximum(lo, 0.05 * m), m)  # energy >= 0: log axis
+    hi = np.where(np.isfinite(hi), hi, m)
+    ax.barh(
+        y,
+        m,
+        xerr=np.vstack([m - lo, hi - m]),
+        color=[colors[r.kind] for r in rows],
+        alpha=0.8,
+        capsize=3,
+    )
     ax.set_yticks(y, [r.name for r in rows], fontsize=8)
     ax.invert_yaxis()
-    ax.set_xscale(
-        "symlog", linthresh=max(1e-3, float(np.min(np.abs(m[m != 0]))) if np.any(m) else 1)
-    )
+    ax.set_xscale("log")
     ax.set_xlabel("energy index ∫ τᵀτ dt [N² m² s] (mean, 95% CI)")
     ax.set_title(f"{task}: energy index per policy")
     fig.tight_layout()

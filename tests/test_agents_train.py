@@ -251,10 +251,11 @@ def test_rl_zoo3_trains_with_the_same_yaml(tmp_path):
     ]
     r = subprocess.run(cmd, capture_output=True, text=True, cwd=REPO, timeout=600)
     assert r.returncode == 0, r.stderr[-2000:]
-    assert "env_kwargs={'action_mode': 'residual'}" in r.stdout  # the YAML's env_kwargs
+    assert "env_kwargs={'action_mode': 'residual'" in r.stdout  # the YAML's env_kwargs
     model = next(tmp_path.glob("ppo/owmr_gym-Regulation-v0_*/owmr_gym-Regulation-v0.zip"))
     pol = load_agent(model)
     assert pol.config["source"] == "rl_zoo3" and pol.env_kwargs["action_mode"] == "residual"
+    assert pol.env_kwargs["controller"] == "inverse_dynamics"  # read back from the zoo's config
     assert pol.vecnorm is not None
     ev = evaluate(model, "regulation", episodes=1, env_kwargs={"max_episode_steps": 20})
     assert ev.env_kwargs["action_mode"] == "residual" and ev.episodes[0]["length"] == 20

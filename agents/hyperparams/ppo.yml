@@ -3,15 +3,17 @@
 #   python -m rl_zoo3.train --algo ppo --env owmr_gym/Regulation-v0 --gym-packages owmr_gym \
 #       --conf-file agents/hyperparams/ppo.yml
 # env_kwargs are gym.make arguments; `owmr train --action-mode` overrides action_mode.
-# Residual mode: the agent adds torques to the task's reference controller (PD+ for
-# regulation, inverse dynamics for tracking, no IFC); the policy's initial mean is ~0,
-# so training starts from the reference controller.
+# Residual mode: the agent adds torques to a reference controller (no IFC): inverse
+# dynamics (eq. 17) for both tasks (on regulation it reaches the goal much faster
+# than PD+ with the paper's gains, measured: return -993 vs -1644 on the validation
+# seeds); the policy's initial mean is ~0, so training starts from that controller.
 owmr_gym/Regulation-v0:
   n_envs: 8
-  n_timesteps: !!float 3e5
+  n_timesteps: !!float 2e5
   policy: 'MlpPolicy'
   env_kwargs:
     action_mode: residual
+    controller: inverse_dynamics
   normalize: "{'norm_obs': True, 'norm_reward': True}"
   n_steps: 512
   batch_size: 256
