@@ -13,13 +13,16 @@ The public plant functions (:func:`owmr_gym.integrate.control_step`,
 ``"numpy"``
     always the numpy reference (the documentation of the equations).
 ``"numba"``
-    the kernels for ``plant="full"``; ``ImportError`` if numba is missing.
-    (The compact plant has no kernel and always runs on numpy.)
+    the kernels, for both plants; ``ImportError`` if numba is missing. The
+    compact plant's kernel solves eq. (7) by Cholesky and agrees with the
+    reference (LAPACK LU) only to eps * cond(A A^T), about 1e-10 relative
+    (cond is 5e4-9e5), which is why ``"auto"`` keeps the compact plant on numpy;
+    ask for it explicitly (it is about 50x faster for small batches).
 
 The module setting starts from the environment variable ``OWMR_BACKEND``
 (``auto`` if unset), read when this module is first imported, and is changed
-with :func:`set_backend`. Both paths agree to 1e-12 (``tests/test_fast.py``),
-validate their inputs the same way (``ValueError``) and raise
+with :func:`set_backend`. On the full plant both paths agree to 1e-12
+(``tests/test_fast.py``); both validate their inputs the same way (``ValueError``) and raise
 :class:`~owmr_gym.checks.NumericalError` on blow-up.
 
 Batches can also run on numba's threads: :func:`set_parallel` or
@@ -55,6 +58,7 @@ __all__ = [
 
 BACKENDS = ("auto", "numpy", "numba")
 _DIST_CODE = {"none": 0, "deadzone": 1, "eq20-literal": 2}
+_PLANT_CODE = {"full": 0, "compact": 1}
 
 _setting: str = os.environ.get("OWMR_BACKEND", "auto").strip().lower() or "auto"
 _parallel: bool = os.environ.get("OWMR_PARALLEL", "0").strip().lower() in ("1", "true", "yes", "on")
@@ -122,7 +126,7 @@ def resolve(backend: str | None, plant: str) -> str:
     if b not in BACKENDS:
         where = "OWMR_BACKEND" if backend is None else "backend"
         raise ValueError(f"unknown {where} {b!r}; allowed: {', '.join(map(repr, BACKENDS))}")
-    if b == "numpy" or plant != "full":
+    if b == "numpy" or (plant != "full" and b == "auto"):
         return "numpy"
     return "numba" if _load(required=(b == "numba")) is not None else "numpy"
 
@@ -210,7 +214,17 @@ def _period(dt, substeps, dt_name):
 
 
 def step(
-    s, tau, p, dt, substeps, disturbance, forces, *, name_tau="tau", dt_name="dt (control period)"
+    s,
+    tau,
+    p,
+    dt,
+    substeps,
+    disturbance,
+    forces,
+    *,
+    plant="full",
+    name_tau="tau",
+    dt_name="dt (control period)",
 ):
     """Fast control period: (state, work, f, f_cs, zeta_dot, tau_d) with batch shape.
 
@@ -225,6 +239,7 @@ def step(
     n = p.n
     S = 2 * n + 6
     dist = _DIST_CODE[disturbance]
+    pc = _PLANT_CODE[plant]
     if (
         type(s) is np.ndarray
         and type(tau) is np.ndarray
@@ -235,13 +250,13 @@ def step(
         and s.shape[0] == S
         and tau.shape[0] == 2 * n
     ):  # one robot, the common case of an env: no reshaping at all
-        out, st = _jit.step_one(s, tau, prm, h, substeps, dist, forces)
+        out, st = _jit.step_one(s, tau, prm, h, substeps, dist, forces, pc)
         if st:
             _raise_status(st, s, tau, p, "state", name_tau)
         return _split_step(out, S, n, forces)
     s2, t2, lead = _prepare(s, tau, p, "state", name_tau)
     if s2.ndim == 1:
-        out, st = _jit.step_one(s2, t2, prm, h, substeps, dist, forces)
+        out, st = _jit.step_one(s2, t2, prm, h, substeps, dist, forces, pc)
         if st:
             _raise_status(st, s, tau, p, "state", name_tau)
     else:
@@ -250,14 +265,14 @@ def step(
         if _parallel and B >= PARALLEL_MIN_BATCH:
             status = np.zeros(B, dtype=np.int64)
             _jit.step_batch_parallel(
-                s2.reshape(B, S), t2.reshape(B, 2 * n), prm, h, substeps, dist, forces, out,
+                s2.reshape(B, S), t2.reshape(B, 2 * n), prm, h, substeps, dist, forces, pc, out,
                 status,
             )  # fmt: skip
             bad = np.flatnonzero(status)
             st = int(status[bad[0]]) if bad.size else 0
         else:
             st, _row = _jit.step_batch(
-                s2.reshape(B, S), t2.reshape(B, 2 * n), prm, h, substeps, dist, forces, out
+                s2.reshape(B, S), t2.reshape(B, 2 * n), prm, h, substeps, dist, forces, pc, out
             )
         if st:
             _raise_status(st, s, tau, p, "state", name_tau)
@@ -278,7 +293,7 @@ def _split_step(out, S, n, forces):
     return state, work, out[..., S:a], out[..., a:b], out[..., b:c], tau_d
 
 
-def evaluate(s, tau, p, disturbance, forces):
+def evaluate(s, tau, p, disturbance, forces, plant="full"):
     """Fast plant evaluation: (ds, zeta_ddot, f, f_c, f_cs, f_cm, tau_d) with batch shape
     (forces False: only ds and tau_d, the rest None)."""
     s2, t2, lead = _prepare(s, tau, p)
@@ -291,8 +306,9 @@ def evaluate(s, tau, p, disturbance, forces):
     K = S + 16 * n
     out = np.empty((B, K))
     st, _row = _jit.eval_batch(
-        s2.reshape(B, S), t2.reshape(B, 2 * n), prm, _DIST_CODE[disturbance], forces, out
-    )
+        s2.reshape(B, S), t2.reshape(B, 2 * n), prm, _DIST_CODE[disturbance], forces,
+        _PLANT_CODE[plant], out,
+    )  # fmt: skip
     if st:
         _raise_status(st, s, tau, p)
     out = out.reshape((*lead, K))
@@ -345,4 +361,6 @@ class PlantStepper:
                 s, tau, self.p, self.dt, self.substeps, self.plant, self.disturbance,
                 backend="numpy",
             )  # fmt: skip
-        return self._result(*step(s, tau, self.p, self.dt, self.substeps, self.disturbance, True))
+        return self._result(
+            *step(s, tau, self.p, self.dt, self.substeps, self.disturbance, True, plant=self.plant)
+        )

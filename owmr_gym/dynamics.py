@@ -250,7 +250,7 @@ def state_derivative(
     check_choice(plant, "plant", PLANTS)
     check_choice(disturbance, "disturbance", DISTURBANCES)
     if _backend.resolve(backend, plant) == "numba":
-        return _backend.evaluate(s, tau, p, disturbance, False)[0]
+        return _backend.evaluate(s, tau, p, disturbance, False, plant)[0]
     s = check_state(s, p)
     tau = check_torque(tau, p)
     u = tau - _tau_d(tau, p, disturbance)
@@ -276,7 +276,7 @@ def forward_dynamics(
     check_choice(plant, "plant", PLANTS)
     check_choice(disturbance, "disturbance", DISTURBANCES)
     if _backend.resolve(backend, plant) == "numba":
-        ds, zdd, f, f_c, f_cs, f_cm, tau_d = _backend.evaluate(s, tau, p, disturbance, True)
+        ds, zdd, f, f_c, f_cs, f_cm, tau_d = _backend.evaluate(s, tau, p, disturbance, True, plant)
         m = 3 + 2 * p.n
         return PlantOutput(ds[..., m:], ds[..., 3:m], zdd, f, f_c, f_cm, f_cs, tau_d)
     s = check_state(s, p)

@@ -87,7 +87,7 @@ def rk4_step(
     check_choice(plant, "plant", PLANTS)
     if _backend.resolve(backend, plant) == "numba":
         return _backend.step(
-            s, u, p, h, 1, "none", False, name_tau="u", dt_name="h (integration step)"
+            s, u, p, h, 1, "none", False, plant=plant, name_tau="u", dt_name="h (integration step)"
         )[0]
     s = check_state(s, p)
     u = check_torque(u, p, "u")
@@ -125,7 +125,7 @@ def control_step(
     check_choice(plant, "plant", PLANTS)
     check_choice(disturbance, "disturbance", DISTURBANCES)
     if _backend.resolve(backend, plant) == "numba":
-        s, work = _backend.step(s, tau, p, dt, substeps, disturbance, False)[:2]
+        s, work = _backend.step(s, tau, p, dt, substeps, disturbance, False, plant=plant)[:2]
         return (s, work) if return_work else s
     s = check_state(s, p)
     tau = check_torque(tau, p)
@@ -185,7 +185,7 @@ def plant_step(
     check_choice(plant, "plant", PLANTS)
     check_choice(disturbance, "disturbance", DISTURBANCES)
     if _backend.resolve(backend, plant) == "numba":
-        return StepResult(*_backend.step(s, tau, p, dt, substeps, disturbance, True))
+        return StepResult(*_backend.step(s, tau, p, dt, substeps, disturbance, True, plant=plant))
     s_new, work = control_step(
         s, tau, p, dt, substeps, plant, disturbance, return_work=True, backend="numpy"
     )

@@ -279,7 +279,6 @@ def test_backend_switch_and_resolution(monkeypatch):
     assert bk.resolve("numpy", "full") == "numpy"
     assert bk.resolve("numba", "full") == "numba"
     assert bk.resolve("auto", "full") == "numba"  # numba is installed here
-    assert bk.resolve("numba", "compact") == "numpy"  # no compact kernel
     with pytest.raises(ValueError, match="unknown backend 'fortran'"):
         plant_step(np.zeros(12), np.zeros(6), RobotParams(), 0.01, backend="fortran")
     with pytest.raises(ValueError, match="backend"):
@@ -293,10 +292,12 @@ def test_backend_switch_and_resolution(monkeypatch):
         plant_step(np.zeros(12), np.zeros(6), RobotParams(), 0.01)
     finally:
         bk.set_backend(old)
-    # the compact plant runs (on numpy) whatever the backend
+    # "auto" keeps the compact plant on numpy (its kernel agrees only to cond * eps)
+    assert bk.resolve("auto", "compact") == "numpy"
+    assert bk.resolve("numba", "compact") == "numba"
     p = RobotParams()
     s, tau = random_inputs(p, (4,), seed=2)
-    a = plant_step(s, tau, p, 0.01, 2, "compact", backend="numba")
+    a = plant_step(s, tau, p, 0.01, 2, "compact", backend="auto")
     b = plant_step(s, tau, p, 0.01, 2, "compact", backend="numpy")
     np.testing.assert_array_equal(a.state, b.state)
 
@@ -383,3 +384,39 @@ def test_parallel_batches_equal_serial():
             bk.set_parallel("yes")
     finally:
         bk.set_parallel(old)
+
+
+@pytest.mark.parametrize("p", PARAMS)
+@pytest.mark.parametrize("disturbance", DISTURBANCES)
+def test_compact_kernel_matches_reference_to_conditioning(p, disturbance):
+    """The compact plant's kernel (backend="numba" only) solves the same min-norm
+    problem, eq. (7), by Cholesky; LAPACK's LU in the reference and it agree to
+    eps * cond(A A^T) (cond is 5e4-9e5 here), so the tolerance scales with cond."""
+    from owmr_gym.dynamics import _compact_matrices
+
+    s, tau = random_inputs(p, (12,), seed=31 + p.n)
+    A, _ = _compact_matrices(s[:, 2], s[:, 4 : 3 + 2 * p.n : 2], p)
+    cond = float(np.max(np.linalg.cond(A @ np.swapaxes(A, -1, -2))))
+    tol = 10 * np.finfo(float).eps * cond
+    assert tol < 1e-8
+    ref = forward_dynamics(s, tau, p, "compact", disturbance, backend="numpy")
+    fast = forward_dynamics(s, tau, p, "compact", disturbance, backend="numba")
+    for name in ref.__dataclass_fields__:
+        a, b = getattr(ref, name), getattr(fast, name)
+        scale = max(float(np.max(np.abs(a))), 1e-300)
+        np.testing.assert_allclose(b, a, rtol=tol, atol=tol * scale, err_msg=name)
+    # the kernel's f solves A f = b = u - M_zeta Jbar' xi' and is in Im(A^T) (min norm)
+    from owmr_gym.kinematics import _zeta_dot_and_a
+
+    a_ = _zeta_dot_and_a(s[:, 2], s[:, 4 : 3 + 2 * p.n : 2], s[:, -3:], p)[1]
+    b_ = (tau - fast.tau_d) - p.M_zeta * a_
+    res = np.einsum("bij,bj->bi", A, fast.f) - b_
+    assert np.max(np.abs(res)) <= 1e-10 * np.max(np.abs(b_))
+    y = np.linalg.lstsq(np.swapaxes(A, -1, -2)[0], fast.f[0], rcond=None)[0]
+    np.testing.assert_allclose(A[0].T @ y, fast.f[0], rtol=0, atol=1e-9 * np.max(np.abs(fast.f)))
+    ref_s = plant_step(s, tau, p, 0.01, 3, "compact", disturbance, backend="numpy")
+    fast_s = plant_step(s, tau, p, 0.01, 3, "compact", disturbance, backend="numba")
+    for name in STEP_FIELDS:
+        a, b = getattr(ref_s, name), getattr(fast_s, name)
+        scale = max(float(np.max(np.abs(a))), 1e-300)
+        np.testing.assert_allclose(b, a, rtol=tol, atol=tol * scale, err_msg=name)
