@@ -123,14 +123,18 @@ def test_train_ppo(monkeypatch):
     assert r["agent_eval_repeatable"] is True
     assert r["return_terms_max_abs_diff"] < 1e-6
     s = r["summary"]
+    base = r["base_policy"]  # the controller the residual agent adds to (from the YAML)
+    assert base in s and "PPO (trained here)" in s
+    assert {"pd-plus-ifc", "inverse-dynamics-ifc"} <= set(s)
     for m in s.values():
         assert all(math.isfinite(v) for v in m.values())
         assert m["return"] < 0 and m["failures"] == 0
-    assert s["PD+ with IFC"]["internal_force_integral"] < s["PD+"]["internal_force_integral"]
-    # two PPO updates leave a residual agent close to the PD+ it adds to (its mean
+    pd_plus = s.get("pd-plus") or s["pd-plus (residual base)"]
+    assert s["pd-plus-ifc"]["internal_force_integral"] < pd_plus["internal_force_integral"]
+    # two PPO updates leave a residual agent close to the controller it adds to (its mean
     # residual starts at ~0): a wrong base controller or action scaling would show here
-    ppo, pd = s["PPO (trained here)"]["return"], s["PD+"]["return"]
-    assert abs(ppo - pd) < 0.1 * abs(pd)
+    ppo, ref = s["PPO (trained here)"]["return"], s[base]["return"]
+    assert abs(ppo - ref) < 0.1 * abs(ref)
 
 
 def test_energy_comparison(monkeypatch):
