@@ -406,22 +406,30 @@ def ppo_rows(n_envs_list, n_steps: int, total: int, repeats: int = 2) -> list[Ro
 
 
 def reproduce_rows(timeout: float = 900.0) -> list[Row]:
-    """Wall time of one ``owmr reproduce`` (output to a temporary directory)."""
+    """Wall time of one ``owmr reproduce`` (output to a temporary directory), with the
+    default backend and with ``OWMR_BACKEND=numba`` (the compact plant's kernel too)."""
     import importlib.util
     import tempfile
 
     goal = "< 30 s"
     if importlib.util.find_spec("baselines.reproduce") is None:
         return [Row("owmr reproduce", "wall time", goal=goal)]
-    with tempfile.TemporaryDirectory() as tmp:
-        t0 = time.perf_counter()
-        proc = subprocess.run(
-            [sys.executable, "-m", "owmr_gym.cli", "reproduce", "--out", tmp],
-            capture_output=True, text=True, timeout=timeout, env=_subprocess_env(),
-        )  # fmt: skip
-        wall = time.perf_counter() - t0
-    note = "" if proc.returncode == 0 else f"exit code {proc.returncode}"
-    return [Row("owmr reproduce", "wall time (one run)", wall, "s", None, goal, note=note)]
+    rows = []
+    for label, extra in [
+        ("default backend", {}),
+        ("OWMR_BACKEND=numba", {"OWMR_BACKEND": "numba"}),
+    ]:
+        with tempfile.TemporaryDirectory() as tmp:
+            t0 = time.perf_counter()
+            proc = subprocess.run(
+                [sys.executable, "-m", "owmr_gym.cli", "reproduce", "--out", tmp],
+                capture_output=True, text=True, timeout=timeout,
+                env={**_subprocess_env(), **extra},
+            )  # fmt: skip
+            wall = time.perf_counter() - t0
+        note = "" if proc.returncode == 0 else f"exit code {proc.returncode}"
+        rows.append(Row("owmr reproduce", f"wall time, {label}", wall, "s", None, goal, note=note))
+    return rows
 
 
 # --------------------------------------------------------------------------- #
