@@ -482,10 +482,18 @@ def figures(res: dict, out: Path, sweep: list[dict] | None = None) -> list[str]:
                 axs[1].set_ylabel("(b) theta - theta_r [rad]")
                 axs[2].set_ylabel("(c) int tau^T tau dt")
                 comp = "Y"
+            # the first steps of the tracking transient reach hundreds of N: clip the axis to
+            # the range after 10 s (the peaks are in the table) so that (d)-(e) stay readable
+            k10 = round(10.0 / (ta.t[1] - ta.t[0]))
+            late = slice(k10 if k10 < len(ta.tau) else 0, None)
+            lim = 1.2 * max(np.max(np.abs(tr.f_cs[late, axis::3])) for tr in (ta, tb)) + 1e-9
             for ax, tr, tag in ((axs[3], ta, "(d) without IFC"), (axs[4], tb, "(e) with IFC")):
                 for i in range(3):
                     ax.plot(tr.t[1:], tr.f_cs[:, 3 * i + axis], styles[i], label=f"F{i + 1}")
                 ax.set_ylabel(f"{tag}\nf_cs {comp} [N]")
+                if task == "tracking":
+                    ax.set_ylim(-lim, lim)
+                    ax.set_title("axis clipped to the range after t = 10 s", fontsize=7)
                 ax.legend(loc="upper right", fontsize=8)
             axs[0].legend(loc="upper right", fontsize=8)
             axs[-1].set_xlabel("t [s]")
@@ -524,7 +532,7 @@ def figures(res: dict, out: Path, sweep: list[dict] | None = None) -> list[str]:
 
 def step_check(res: dict, res_half: dict) -> dict[str, Any]:
     """Largest relative change of each reported number between dt and dt/2."""
-    worst: dict[str, Any] = {"max_rel_change": 0.0, "where": None, "per_metric": {}}
+    worst: dict[str, Any] = {"max_rel_change": 0.0, "where": None, "per_metric": {}, "per_row": {}}
     for key, (_, m) in res.items():
         if key not in res_half:
             continue
@@ -537,6 +545,8 @@ def step_check(res: dict, res_half: dict) -> dict[str, Any]:
                 rel = abs(a - b) / max(abs(b), 1e-12)
             if rel > worst["per_metric"].get(k, (0.0,))[0]:
                 worst["per_metric"][k] = (rel, "/".join(key))
+            if rel > worst["per_row"].get("/".join(key), (0.0,))[0]:
+                worst["per_row"]["/".join(key)] = (rel, k)
             if rel > worst["max_rel_change"]:
                 worst["max_rel_change"], worst["where"] = rel, f"{'/'.join(key)}: {k}"
     return worst
