@@ -173,6 +173,28 @@ def plant_rows(
             rows.append(
                 Row("RK4 control step (plant_step)", cfg, r, "robot-steps/s", r / pend, "design")
             )
+        if be == "numba":
+            big = [b for b in sizes if b >= bk.PARALLEL_MIN_BATCH]
+            old = bk.get_parallel()
+            try:
+                bk.set_parallel(True)
+                for b in big:
+                    s, tau = _inputs(p, b)
+                    r = median_rate(
+                        lambda s=s, tau=tau: plant_step(
+                            s, tau, p, dt, substeps, "full", "deadzone", backend="numba"
+                        ),
+                        b,
+                        repeats,
+                        min_time,
+                    )
+                    cfg = f"numba parallel (OWMR_PARALLEL=1), B={b}"
+                    rows.append(
+                        Row("RK4 control step (plant_step)", cfg, r, "robot-steps/s", r / pend,
+                            "design")
+                    )  # fmt: skip
+            finally:
+                bk.set_parallel(old)
         st = PlantStepper(p, dt, substeps, "full", "deadzone", backend=be)
         s, tau = _inputs(p, None)
         r = median_rate(lambda st=st, s=s, tau=tau: st(s, tau), 1, repeats, min_time)
