@@ -120,7 +120,8 @@ def control_step(
     Raises ``ValueError`` for bad input (state unchanged: the input is never
     modified) and :class:`NumericalError` if the result is not finite.
     ``backend`` (``None``, ``"auto"``, ``"numpy"``, ``"numba"``): see
-    :mod:`owmr_gym.backend`; the numba kernels agree with the numpy reference to 1e-12.
+    :mod:`owmr_gym.backend`; on the full plant the numba kernels agree with the numpy
+    reference to 1e-12 (relative).
     """
     check_choice(plant, "plant", PLANTS)
     check_choice(disturbance, "disturbance", DISTURBANCES)
