@@ -353,7 +353,12 @@ class PlantStepper:
         self.disturbance = disturbance
         self.backend = resolve(backend, plant)
         if self.backend == "numba":
-            _params(p)
+            self._prm = _params(p)
+            self._h = self.dt / self.substeps
+            self._dist = _DIST_CODE[disturbance]
+            self._pc = _PLANT_CODE[plant]
+            self._S = p.state_dim
+            self._nu = 2 * p.n
 
     def __call__(self, s, tau):
         if self.backend != "numba":
@@ -361,6 +366,22 @@ class PlantStepper:
                 s, tau, self.p, self.dt, self.substeps, self.plant, self.disturbance,
                 backend="numpy",
             )  # fmt: skip
+        if (
+            type(s) is np.ndarray
+            and type(tau) is np.ndarray
+            and s.ndim == 1
+            and tau.ndim == 1
+            and s.dtype == _F64
+            and tau.dtype == _F64
+            and s.shape[0] == self._S
+            and tau.shape[0] == self._nu
+        ):  # one robot: straight to the kernel, options were checked in __init__
+            out, st = _jit.step_one(
+                s, tau, self._prm, self._h, self.substeps, self._dist, True, self._pc
+            )
+            if st:
+                _raise_status(st, s, tau, self.p)
+            return self._result(*_split_step(out, self._S, self.p.n, True))
         return self._result(
             *step(s, tau, self.p, self.dt, self.substeps, self.disturbance, True, plant=self.plant)
         )
