@@ -70,6 +70,7 @@ __all__ = [
     "forward_dynamics",
     "internal_force",
     "kinetic_energy",
+    "kinetic_weights",
     "motor_power",
 ]
 
@@ -334,17 +335,25 @@ def kinetic_energy(s: object, p: RobotParams) -> np.ndarray:
     return _kinetic(s, p)
 
 
+def kinetic_weights(p: RobotParams) -> np.ndarray:
+    """Weights k, shape (3 + 2n,), of the kinetic energy K = sum_j k_j w_j^2.
+
+    w = (x', y', theta', phi_1', beta_1', ..., phi_n', beta_n') with
+    beta_i' = eta_i' + theta', and k = (m0, m0, I0, I_wb, I_bw, ...) / 2.
+
+    The one definition of the kinetic energy (eq. 5, K_C + sum_i K_chi_i); code that
+    has zeta' already (the envs' compiled bookkeeping) uses these weights.
+    """
+    return np.concatenate([[p.m0, p.m0, p.I0], p.M_zeta]) / 2.0
+
+
 def _kinetic(s, p):
     m = 3 + 2 * p.n
     xi_dot = s[..., m:]
     zd = _zeta_dot_and_a(s[..., 2], s[..., 4:m:2], xi_dot, p)[0]
-    beta_d = zd[..., 1::2] + xi_dot[..., 2:3]
-    return 0.5 * (
-        p.m0 * (xi_dot[..., 0] ** 2 + xi_dot[..., 1] ** 2)
-        + p.I0 * xi_dot[..., 2] ** 2
-        + p.I_wb * np.sum(zd[..., 0::2] ** 2, axis=-1)
-        + p.I_bw * np.sum(beta_d**2, axis=-1)
-    )
+    w = np.concatenate([xi_dot, zd], axis=-1)
+    w[..., 4::2] += xi_dot[..., 2:3]  # eta_i' -> beta_i' = eta_i' + theta'
+    return np.sum(kinetic_weights(p) * w**2, axis=-1)
 
 
 def motor_power(s: object, tau: object, p: RobotParams, disturbance: str = "none") -> np.ndarray:

@@ -20,7 +20,7 @@ import numpy as np
 
 from ..backend import PlantStepper
 from ..checks import NumericalError, check_choice, check_positive
-from ..dynamics import DISTURBANCES, PLANTS, forward_dynamics, make_state
+from ..dynamics import DISTURBANCES, PLANTS, forward_dynamics, kinetic_weights, make_state
 from ..fullobs import full_obs_dim
 from ..integrate import _check_substeps
 from ..kinematics import j_pinv, null_space_jbar_t
@@ -573,7 +573,7 @@ class EnvCore:
         self._obs_idx = np.asarray(idx)
         p = self.p
         # kinetic energy weights on w = (x', y', theta', phi_1', beta_1', ..., phi_n', beta_n')
-        self._k_w = np.concatenate([[p.m0, p.m0, p.I0], np.tile([p.I_wb, p.I_bw], n)]) / 2
+        self._k_w = kinetic_weights(p)
         cfg = self.cfg
         self._lims = np.array([cfg.max_position_error, cfg.max_speed, cfg.max_yaw_rate])
         self._wts = np.array([cfg.posture_weight, cfg.force_weight, cfg.energy_weight])
