@@ -158,7 +158,7 @@ def _prepare(s, tau, p, name_s="state", name_tau="tau"):
     Shapes are checked here; finiteness is checked by the kernels (cheaply).
     Anything that is not already a float64 ndarray goes through the reference
     validation (owmr_gym.checks.as_array)."""
-    from .dynamics import check_state, check_torque
+    from .dynamics import broadcast_batch, check_state, check_torque
 
     S, nu = p.state_dim, 2 * p.n
     s_ = _as_float(s)
@@ -167,13 +167,8 @@ def _prepare(s, tau, p, name_s="state", name_tau="tau"):
     t_ = _as_float(tau)
     if t_ is None or t_.ndim == 0 or t_.shape[-1] != nu:
         t_ = check_torque(tau, p, name_tau)
-    ls, lt = s_.shape[:-1], t_.shape[:-1]
-    if ls != lt:
-        lead = np.broadcast_shapes(ls, lt)
-        s_ = np.broadcast_to(s_, (*lead, S))
-        t_ = np.broadcast_to(t_, (*lead, nu))
-    else:
-        lead = ls
+    s_, t_ = broadcast_batch(s_, t_)
+    lead = s_.shape[:-1]
     return np.ascontiguousarray(s_), np.ascontiguousarray(t_), lead
 
 

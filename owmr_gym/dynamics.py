@@ -104,6 +104,24 @@ def check_torque(tau: object, p: RobotParams, name: str = "tau") -> np.ndarray:
     return as_array(tau, name, 2 * p.n)
 
 
+def broadcast_batch(s: np.ndarray, tau: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Broadcast the batch axes of a state (..., 2n+6) and a torque (..., 2n).
+
+    Raises ``ValueError`` naming both shapes when they do not broadcast.
+    """
+    ls, lt = s.shape[:-1], tau.shape[:-1]
+    if ls == lt:
+        return s, tau
+    try:
+        lead = np.broadcast_shapes(ls, lt)
+    except ValueError:
+        raise ValueError(
+            f"the batch shape {ls} of the state and {lt} of the torque do not broadcast; "
+            f"give tau shape {(*ls, tau.shape[-1])} or a single torque ({tau.shape[-1]},)"
+        ) from None
+    return np.broadcast_to(s, (*lead, s.shape[-1])), np.broadcast_to(tau, (*lead, tau.shape[-1]))
+
+
 def disturbance_torque(tau: object, p: RobotParams, disturbance: str = "none") -> np.ndarray:
     """Disturbance torque tau_d for commanded torques tau, shape (..., 2n) (eq. 20).
 
@@ -252,8 +270,7 @@ def state_derivative(
     check_choice(disturbance, "disturbance", DISTURBANCES)
     if _backend.resolve(backend, plant) == "numba":
         return _backend.evaluate(s, tau, p, disturbance, False, plant)[0]
-    s = check_state(s, p)
-    tau = check_torque(tau, p)
+    s, tau = broadcast_batch(check_state(s, p), check_torque(tau, p))
     u = tau - _tau_d(tau, p, disturbance)
     with np.errstate(all="ignore"):
         ds = _derivative(s, u, p, plant)[0]
@@ -280,8 +297,7 @@ def forward_dynamics(
         ds, zdd, f, f_c, f_cs, f_cm, tau_d = _backend.evaluate(s, tau, p, disturbance, True, plant)
         m = 3 + 2 * p.n
         return PlantOutput(ds[..., m:], ds[..., 3:m], zdd, f, f_c, f_cm, f_cs, tau_d)
-    s = check_state(s, p)
-    tau = check_torque(tau, p)
+    s, tau = broadcast_batch(check_state(s, p), check_torque(tau, p))
     tau_d = _tau_d(tau, p, disturbance)
     u = tau - tau_d
     m = 3 + 2 * p.n
@@ -358,8 +374,7 @@ def _kinetic(s, p):
 
 def motor_power(s: object, tau: object, p: RobotParams, disturbance: str = "none") -> np.ndarray:
     """Net motor power zeta'^T (tau - tau_d), shape (...) [W]; equals dK/dt on the full plant."""
-    s = check_state(s, p)
-    tau = check_torque(tau, p)
+    s, tau = broadcast_batch(check_state(s, p), check_torque(tau, p))
     check_choice(disturbance, "disturbance", DISTURBANCES)
     m = 3 + 2 * p.n
     zd = _zeta_dot_and_a(s[..., 2], s[..., 4:m:2], s[..., m:], p)[0]

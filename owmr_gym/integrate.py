@@ -27,6 +27,7 @@ from .dynamics import (
     PLANTS,
     _derivative,
     _tau_d,
+    broadcast_batch,
     check_state,
     check_torque,
     forward_dynamics,
@@ -89,8 +90,7 @@ def rk4_step(
         return _backend.step(
             s, u, p, h, 1, "none", False, plant=plant, name_tau="u", dt_name="h (integration step)"
         )[0]
-    s = check_state(s, p)
-    u = check_torque(u, p, "u")
+    s, u = broadcast_batch(check_state(s, p), check_torque(u, p, "u"))
     h = check_positive(h, "h (integration step)")
     with np.errstate(all="ignore"):
         out = _rk4(s, u, p, plant, h)[0]
@@ -128,8 +128,7 @@ def control_step(
     if _backend.resolve(backend, plant) == "numba":
         s, work = _backend.step(s, tau, p, dt, substeps, disturbance, False, plant=plant)[:2]
         return (s, work) if return_work else s
-    s = check_state(s, p)
-    tau = check_torque(tau, p)
+    s, tau = broadcast_batch(check_state(s, p), check_torque(tau, p))
     dt = check_positive(dt, "dt (control period)")
     substeps = _check_substeps(substeps)
     u = tau - _tau_d(tau, p, disturbance)

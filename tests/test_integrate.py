@@ -302,3 +302,22 @@ def test_blow_up_is_numerical_error(params):
     with pytest.raises(NumericalError):
         rk4_step(s, np.full(6, 1e200), params, 1.0)
     np.testing.assert_array_equal(s, keep)
+
+
+@pytest.mark.parametrize("backend", ["numpy", "auto"])
+def test_batch_shapes_broadcast_or_raise_clearly(backend):
+    p = RobotParams()
+    rng = np.random.default_rng(5)
+    s = make_state(
+        rng.normal(size=(4, 3)), rng.normal(size=(4, 6)), 0.1 * rng.normal(size=(4, 3)), p
+    )
+    tau = rng.normal(size=6)
+    out = plant_step(s, tau, p, 0.01, backend=backend)
+    ref = plant_step(s, np.broadcast_to(tau, (4, 6)), p, 0.01, backend=backend)
+    np.testing.assert_array_equal(out.state, ref.state)
+    s0 = s.copy()
+    with pytest.raises(
+        ValueError, match=r"batch shape \(4,\) of the state and \(3,\) of the torque"
+    ):
+        plant_step(s, rng.normal(size=(3, 6)), p, 0.01, backend=backend)
+    np.testing.assert_array_equal(s, s0)
