@@ -249,3 +249,31 @@ def test_owmr_help_does_not_import_torch():
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.split() == ["False", "False"]
+
+
+@pytest.mark.parametrize("task", ["regulation", "tracking"])
+def test_pretrained_ppo_is_shipped_and_evaluates(task, capsys):
+    """`owmr evaluate --policy ppo` works right after install; the MANIFEST lists every model."""
+    pytest.importorskip("stable_baselines3")
+    from agents.policies import ENV_IDS, PRETRAINED_DIR, load_agent
+
+    d = PRETRAINED_DIR / task / "ppo"
+    for f in ("model.zip", "vecnormalize.pkl", "config.json"):
+        assert (d / f).is_file(), f
+    manifest = json.loads((PRETRAINED_DIR / "MANIFEST.json").read_text())
+    listed = {e["path"] for e in manifest}
+    shipped = {
+        p.parent.relative_to(PRETRAINED_DIR).as_posix()
+        for p in PRETRAINED_DIR.glob("*/*/model.zip")
+    }
+    assert listed == shipped and f"{task}/ppo" in listed
+    for e in manifest:
+        assert e["command"] and e["seed"] is not None and e["budget_timesteps"] > 0
+        assert e["stable_baselines3"] and e["torch"] and e["wall_time_s"] > 0
+    pol = load_agent(d)
+    assert pol.config["env_id"] == ENV_IDS[task]
+    res = evaluate("ppo", task, episodes=1, seed=0, env_kwargs=SHORT)
+    assert res.env_kwargs["action_mode"] == pol.env_kwargs["action_mode"]
+    assert main(["evaluate", "--task", task, "--policy", "ppo", "--episodes", "1", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert set(METRICS) <= set(out["summary"])

@@ -29,7 +29,7 @@ owmr_gym/Regulation-v0:
 
 owmr_gym/Tracking-v0:
   n_envs: 8
-  n_timesteps: !!float 3e5
+  n_timesteps: !!float 2e5
   policy: 'MlpPolicy'
   env_kwargs:
     action_mode: residual
