@@ -6,7 +6,13 @@ fixed text only explains the setup and the readings of the paper.
 
 from __future__ import annotations
 
+import itertools
 from typing import Any
+
+
+def _esc(s: str) -> str:
+    """Escape the pipes of norms (||x||) inside a Markdown table cell."""
+    return s.replace("|", "\\|")
 
 
 def _f(v: Any, nd: int = 4) -> str:
@@ -100,7 +106,7 @@ def render(data: dict[str, Any], table: str, figs: list[str]) -> str:
             ("holds" if c["holds"] else "**does not hold**") + f": {c['evidence']}" if c else "-"
             for c in (cf, cc)
         ]
-        out.append(f"| {cid} | {text} | {cell[0]} | {cell[1]} |")
+        out.append(f"| {cid} | {_esc(text)} | {_esc(cell[0])} | {_esc(cell[1])} |")
     out += ["", _discussion(data), "", "## All numbers", "", table, ""]
     out += ["## Figures", ""]
     for f in figs:
@@ -126,7 +132,7 @@ def _discussion(data: dict) -> str:
         "",
         "Ratios with/without IFC (regulation: PD+, tracking: inverse dynamics):",
         "",
-        "| plant | task | int tau^T tau | int ||f_cs|| | peak ||f_cs|| | peak speed |",
+        "| plant | task | int tau^T tau | int ‖f_cs‖ | peak ‖f_cs‖ | peak speed |",
         "|---|---|---|---|---|---|",
     ]
     for p in ("full", "compact"):
@@ -159,7 +165,7 @@ NOTES_TEXT = """\
   0.01. The energy index of the tracking runs is almost entirely spent in the first
   seconds of that transient. With the paper's IFC (Omega = diag(25, 25, 10)) the picture
   depends on the plant. On the compact plant the IFC lowers the internal force (peak and
-  integral) but not the energy index, and tracking stays as good. On the full plant it
+  integral) but not the energy index, and tracking stays about as good. On the full plant it
   does not help: the internal force and the energy index go up, and the run shows
   intermittent bursts (around t = 95 s and 160 s in the figure) in which the posture error
   jumps to a few tenths before it recovers. Those bursts are also the one place where the
@@ -196,25 +202,42 @@ def _beyond(data: dict) -> list[str]:
         "Jbar^T tau_m, choose n in Ker(Jbar^T) minimising ||f_cs||^2 + lambda tau^T tau in "
         f"closed form, lambda = {data['settings']['nsa_lambda']:g}.",
         "",
-        "| task | controller | int tau^T tau | int ||f_cs|| | peak ||f_cs|| | final error |",
-        "|---|---|---|---|---|---|",
+        "Ratios are against the motion controller alone on the same task.",
+        "",
+        "| task | controller | int tau^T tau | ratio | int ‖f_cs‖ | ratio | peak ‖f_cs‖ "
+        "| final error | max error, 2nd half |",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
     for r in data["runs"]:
         if r["plant"] != "full":
             continue
+        base = _run(data, "full", r["task"], r["controller"].split("+")[0])
+        re_ = r["energy_integral"] / base["energy_integral"] if base else float("nan")
+        rf = r["f_cs_integral"] / base["f_cs_integral"] if base else float("nan")
         out.append(
-            f"| {r['task']} | {r['controller']} | {_f(r['energy_integral'])} | "
-            f"{_f(r['f_cs_integral'])} | {_f(r['f_cs_peak'])} | {_f(r['final_error'])} |"
+            f"| {r['task']} | {r['controller']} | {_f(r['energy_integral'])} | x{re_:.3g} | "
+            f"{_f(r['f_cs_integral'])} | x{rf:.3g} | {_f(r['f_cs_peak'])} | "
+            f"{_f(r['final_error'])} | {_f(r['max_error_second_half'])} |"
         )
+    out += ["", *_findings(data)]
     sw = data.get("lambda_sweep")
     if sw:
+        pairs = list(itertools.pairwise(sw))
+        f_up = all(b["f_cs_integral"] >= a["f_cs_integral"] for a, b in pairs)
+        e_down = all(b["energy_integral"] <= a["energy_integral"] for a, b in pairs)
         out += [
             "",
             f"Lambda sweep, PD+ regulation, full plant, first {_f(sw[0]['duration'])} s "
-            "(one batched run); the front is monotone: internal force up, energy index down "
-            "as lambda grows.",
+            "(one batched run, closed loop). Per step the front is monotone by construction "
+            "(tested); along these closed-loop runs, as lambda grows, the internal-force "
+            "integral "
+            + ("rises monotonically" if f_up else "is NOT monotone")
+            + " and the energy-index integral "
+            + ("falls monotonically." if e_down else "is NOT monotone.")
+            + " Figure `pareto_regulation_full.png` places PD+, PD+ with the paper's IFC and "
+            "the decoupled IFC on the same axes.",
             "",
-            "| lambda | int tau^T tau | int ||f_cs|| |",
+            "| lambda | int tau^T tau | int ‖f_cs‖ |",
             "|---|---|---|",
         ]
         out += [
@@ -262,4 +285,54 @@ def _steps(data: dict) -> list[str]:
     else:
         out += ["", "So every reported number is within 1 % when the RK4 step is halved."]
     out.append("")
+    return out
+
+
+def _findings(data: dict) -> list[str]:
+    """Observations on the variants, with the numbers of this run."""
+
+    def g(task: str, ctrl: str, key: str) -> float:
+        run = _run(data, "full", task, ctrl)
+        return float("nan") if run is None else run[key]
+
+    def ratio(task: str, ctrl: str, key: str) -> str:
+        base = "pdplus" if task == "regulation" else "invdyn"
+        return f"x{g(task, ctrl, key) / g(task, base, key):.3g}"
+
+    out = ["Observations (full plant, ratios against the motion controller alone):", ""]
+    both: dict[str, list[str]] = {"regulation": [], "tracking": []}
+    for task, base in (("regulation", "pdplus"), ("tracking", "invdyn")):
+        parts = []
+        for v in ("+ifc", "+ifc-est", "+ifc-dec", "+nsa"):
+            c = base + v
+            if _run(data, "full", task, c) is None:
+                continue
+            if all(g(task, c, k) < g(task, base, k) for k in ("energy_integral", "f_cs_integral")):
+                both[task].append(c)
+            parts.append(
+                f"`{c}`: energy index {ratio(task, c, 'energy_integral')}, internal force "
+                f"{ratio(task, c, 'f_cs_integral')}, final error "
+                f"{_f(g(task, c, 'final_error'), 3)}, max error over the 2nd half "
+                f"{_f(g(task, c, 'max_error_second_half'), 3)}"
+            )
+        head = (
+            f"- {task} ({base}: final error {_f(g(task, base, 'final_error'), 3)}, max error "
+            f"over the 2nd half {_f(g(task, base, 'max_error_second_half'), 3)}): "
+        )
+        out.append(head + "; ".join(parts) + ".")
+    out += [
+        "",
+        "Variants that lower both the energy index and the internal force: "
+        + "; ".join(
+            f"{task}: " + (", ".join(f"`{c}`" for c in both[task]) or "none")
+            for task in ("regulation", "tracking")
+        )
+        + ". The paper's tau_s is not in Ker(Jbar^T): it also moves the body, which is "
+        "why it can save torque, and why it changes the motion (a larger end offset with "
+        "the dead zone in regulation). The variants that keep the motion of the motion "
+        "controller (`+ifc-dec`, `+nsa`) lower the internal force and raise the energy "
+        "index: at fixed motion, internal force is bought with torque (the lambda-sweep "
+        "front below).",
+        "",
+    ]
     return out

@@ -404,7 +404,7 @@ def claims(res: dict, plant: str) -> list[dict[str, Any]]:
     fa, fb = ra["f_cs_settling_time"], rb["f_cs_settling_time"]
     add("V-A.5", "the internal force converges in both cases, faster with the IFC (regulation)",
         fa is not None and fb is not None and fb < fa,
-        f"||f_cs|| < {F_CS_SETTLE} N for good after {fa} s without, {fb} s with")  # fmt: skip
+        f"||f_cs|| < {F_CS_SETTLE} N for good after {_t(fa)} without, {_t(fb)} with")  # fmt: skip
     add("V-B.1", "the trajectory is tracked, errors bounded, with and without the IFC",
         max(ta["max_error_second_half"], tb["max_error_second_half"]) < 0.1,
         f"max ||e|| over the 2nd half {ta['max_error_second_half']:.3g} without, "
@@ -412,7 +412,7 @@ def claims(res: dict, plant: str) -> list[dict[str, Any]]:
     add("V-B.2", "tracking errors similar with and without the IFC, better transient with it",
         tb["rms_error"] <= ta["rms_error"],
         f"RMS ||e|| {ta['rms_error']:.4g} without, {tb['rms_error']:.4g} with; settling "
-        f"{ta['settling_time']} s / {tb['settling_time']} s")  # fmt: skip
+        f"{_t(ta['settling_time'])} / {_t(tb['settling_time'])}")  # fmt: skip
     add("V-B.3", "the IFC effectively reduces the energy index integral (tracking)",
         tb["energy_integral"] < ta["energy_integral"],
         f"{ta['energy_integral']:.4g} -> {tb['energy_integral']:.4g} "
@@ -424,8 +424,12 @@ def claims(res: dict, plant: str) -> list[dict[str, Any]]:
         f"{ta['f_cs_peak']:.4g} -> {tb['f_cs_peak']:.4g} N")  # fmt: skip
     add("V-B.5", "with the IFC the internal force is not zeroed but fluctuates around zero",
         tb["f_cs_settling_time"] is None,
-        f"||f_cs|| < {F_CS_SETTLE} N for good after: {tb['f_cs_settling_time']} s")  # fmt: skip
+        f"||f_cs|| < {F_CS_SETTLE} N for good after: {_t(tb['f_cs_settling_time'])}")  # fmt: skip
     return out
+
+
+def _t(v: float | None) -> str:
+    return "never (not settled)" if v is None else f"{v:.4g} s"
 
 
 def _fmt(v: Any) -> str:
@@ -437,12 +441,34 @@ def _fmt(v: Any) -> str:
 
 
 def table_markdown(res: dict) -> str:
-    """The metrics of every row as a Markdown table."""
+    """The metrics of every row as a Markdown table; ``res`` maps (plant, task, controller)
+    to (trajectory or None, metrics)."""
     cols = ["plant", "task", "controller", *REPORTED]
     lines = ["| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
     for (plant, task, ctrl), (_, m) in res.items():
         lines.append("| " + " | ".join([plant, task, ctrl, *(_fmt(m[k]) for k in REPORTED)]) + " |")
     return "\n".join(lines)
+
+
+def render_from_json(out: Path) -> dict[str, Any]:
+    """Rebuild the claims and ``reproduction.md`` from ``out/reproduction.json`` (no runs).
+
+    The figures already in ``out/figures`` are linked, not redrawn.
+    """
+    from . import _report
+
+    out = Path(out)
+    path = out / "reproduction.json"
+    try:
+        data = json.loads(path.read_text())
+    except (OSError, json.JSONDecodeError) as exc:
+        raise ValueError(f"cannot read {path}: {exc}") from exc
+    res = {(r["plant"], r["task"], r["controller"]): (None, r) for r in data["runs"]}
+    data["claims"] = claims(res, "full") + claims(res, "compact")
+    figs = sorted(p.name for p in (out / "figures").glob("*.png"))
+    path.write_text(json.dumps(data, indent=1, default=float) + "\n")
+    (out / "reproduction.md").write_text(_report.render(data, table_markdown(res), figs))
+    return data
 
 
 def figures(res: dict, out: Path, sweep: list[dict] | None = None) -> list[str]:
@@ -599,6 +625,10 @@ def reproduce(
 
 
 def main(args: argparse.Namespace) -> int:
+    if args.from_json:
+        data = render_from_json(Path(args.out))
+        print(f"owmr reproduce: re-rendered {args.out}/reproduction.md from reproduction.json")
+        return 0
     data = reproduce(Path(args.out), args.dt, args.check_step, args.extras, True)
     n_hold = sum(c["holds"] for c in data["claims"])
     print(f"owmr reproduce: {len(data['runs'])} runs, dt = {args.dt:g} s, "
@@ -628,4 +658,6 @@ def add_parser(sub: Any) -> None:
     ap.add_argument("--extras", action="store_true",
                     help="also the IFC variants, the null-space allocation and a lambda "
                     "sweep (full plant; slower)")  # fmt: skip
+    ap.add_argument("--from-json", action="store_true",
+                    help="no simulation: rebuild OUT/reproduction.md from its JSON")  # fmt: skip
     ap.set_defaults(func=main)
