@@ -30,6 +30,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import time
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -265,9 +266,13 @@ def run_batch(
     s0 = np.stack([tk.start(p) for tk in tasks])
     nb = len(rows)
 
+    t_end = np.array(steps) * dt  # rows are cut at their own horizon
+
     def law(m: Measurement) -> np.ndarray:
-        out = np.empty((nb, 2 * p.n))
+        out = np.zeros((nb, 2 * p.n))
         for idx, lw in groups:
+            if m.t >= np.max(t_end[idx]) - 1e-9:
+                continue  # past these rows' horizon: their samples are discarded
             mi = Measurement(
                 t=m.t, dt=m.dt, state=m.state[idx], xi=m.xi[idx], zeta=m.zeta[idx],
                 xi_dot=m.xi_dot[idx], zeta_dot=m.zeta_dot[idx], f=m.f[idx], f_cs=m.f_cs[idx],
@@ -333,13 +338,28 @@ REPORTED = (
 
 
 def run_all(
-    dt: float = 0.01, extras: bool = False, substeps: int = 1
+    dt: float = 0.01, extras: bool = False, substeps: int = 1, workers: int = 1
 ) -> dict[tuple[str, str, str], Any]:
-    """All rows: {(plant, task, controller): (trajectory, metrics)}."""
+    """All rows: {(plant, task, controller): (trajectory, metrics)}.
+
+    ``workers`` > 1 runs the full and the compact batch in separate processes (the
+    numbers do not change: each batch is the same computation).
+    """
+    jobs = [(plant, PAPER_ROWS + (EXTRA_ROWS if extras and plant == "full" else []))
+            for plant in PLANTS]  # fmt: skip
+    if workers > 1:  # one process per plant: the two batches are independent
+        import concurrent.futures as cf
+        import multiprocessing as mp
+
+        ctx = mp.get_context("spawn" if os.name == "nt" else "fork")
+        with cf.ProcessPoolExecutor(min(workers, len(jobs)), mp_context=ctx) as ex:
+            futs = [ex.submit(run_batch, rows, plant, dt, None, None, None, None, substeps)
+                    for plant, rows in jobs]  # fmt: skip
+            results = [f.result() for f in futs]
+    else:
+        results = [run_batch(rows, plant, dt, substeps=substeps) for plant, rows in jobs]
     out: dict[tuple[str, str, str], Any] = {}
-    for plant in PLANTS:
-        rows = PAPER_ROWS + (EXTRA_ROWS if extras and plant == "full" else [])
-        runs = run_batch(rows, plant, dt, substeps=substeps)
+    for (plant, rows), runs in zip(jobs, results, strict=True):
         for (task, ctrl), r in zip(rows, runs, strict=True):
             out[(plant, task, ctrl)] = r
     return out
@@ -580,13 +600,13 @@ def step_check(res: dict, res_half: dict) -> dict[str, Any]:
 
 def reproduce(
     out: Path, dt: float = 0.01, check_step: bool = False, extras: bool = False,
-    plots: bool = True,
+    plots: bool = True, workers: int = 1,
 ) -> dict[str, Any]:  # fmt: skip
     """Run everything, write ``reproduction.json``, ``reproduction.md`` and ``figures/``."""
     from . import _report
 
     t0 = time.perf_counter()
-    res = run_all(dt, extras)
+    res = run_all(dt, extras, workers=workers)
     sweep = lambda_sweep(dt=dt) if extras else None
     if sweep:
         for r in sweep:
@@ -598,7 +618,7 @@ def reproduce(
             "disturbance": "deadzone", "plants": list(PLANTS),
             "durations": {k: v.duration for k, v in TASKS.items()},
             "settle_fraction": SETTLE_FRACTION, "f_cs_settle_N": F_CS_SETTLE,
-            "nsa_lambda": NSA_LAMBDA, "wall_time_s": wall,
+            "nsa_lambda": NSA_LAMBDA, "wall_time_s": wall, "workers": workers,
         },
         "runs": [
             {"plant": k[0], "task": k[1], "controller": k[2], "description":
@@ -610,10 +630,10 @@ def reproduce(
     }  # fmt: skip
     if check_step:
         # integration step halved, control period kept: the accuracy of the numbers
-        sc = step_check(res, run_all(dt, extras, substeps=2))
+        sc = step_check(res, run_all(dt, extras, substeps=2, workers=workers))
         data["step_check"] = {"dt": dt, "h": dt, "h_half": dt / 2, **sc}
         # control period halved too: the sensitivity of the sampled-data closed loop itself
-        pc = step_check(res, run_all(dt / 2, extras))
+        pc = step_check(res, run_all(dt / 2, extras, workers=workers))
         data["period_check"] = {"dt": dt, "dt_half": dt / 2, **pc}
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -625,11 +645,13 @@ def reproduce(
 
 
 def main(args: argparse.Namespace) -> int:
+    if args.workers < 1:
+        raise ValueError(f"--workers must be >= 1, got {args.workers}")
     if args.from_json:
         data = render_from_json(Path(args.out))
         print(f"owmr reproduce: re-rendered {args.out}/reproduction.md from reproduction.json")
         return 0
-    data = reproduce(Path(args.out), args.dt, args.check_step, args.extras, True)
+    data = reproduce(Path(args.out), args.dt, args.check_step, args.extras, True, args.workers)
     n_hold = sum(c["holds"] for c in data["claims"])
     print(f"owmr reproduce: {len(data['runs'])} runs, dt = {args.dt:g} s, "
           f"simulation wall time {data['settings']['wall_time_s']:.1f} s")  # fmt: skip
@@ -658,6 +680,8 @@ def add_parser(sub: Any) -> None:
     ap.add_argument("--extras", action="store_true",
                     help="also the IFC variants, the null-space allocation and a lambda "
                     "sweep (full plant; slower)")  # fmt: skip
+    ap.add_argument("--workers", type=int, default=min(2, os.cpu_count() or 1),
+                    help="processes (one per plant; default min(2, CPUs))")  # fmt: skip
     ap.add_argument("--from-json", action="store_true",
                     help="no simulation: rebuild OUT/reproduction.md from its JSON")  # fmt: skip
     ap.set_defaults(func=main)
