@@ -100,6 +100,7 @@ def write_manifest() -> Path:
                 "env_id": c["env_id"],
                 "algo": c["algo"],
                 "action_mode": c["env_kwargs"].get("action_mode"),
+                "controller": c["env_kwargs"].get("controller"),
                 "seed": c["seed"],
                 "budget_timesteps": c.get("num_timesteps", c["timesteps"]),
                 "published_model": c.get("published_model", "final"),
@@ -131,9 +132,17 @@ def write_manifest() -> Path:
         "|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for e in entries:
+        mode = e["action_mode"]
+        if mode == "residual":
+            base = e["controller"] or (
+                "pdplus" if "Regulation" in e["env_id"] else "inverse_dynamics"
+            )
+            mode = f"residual on {base}"
+        v = e["validation_return"]
+        val = "" if v is None else f"{v:.1f}"
         lines.append(
-            f"| {e['path']} | {e['env_id']} | {e['algo']} | {e['action_mode']} | {e['seed']} "
-            f"| {e['budget_timesteps']} | {e['published_model']} | {e['validation_return']} "
+            f"| {e['path']} | {e['env_id']} | {e['algo']} | {mode} | {e['seed']} "
+            f"| {e['budget_timesteps']} | {e['published_model']} | {val} "
             f"| {e['wall_time_s']} | {e['stable_baselines3']} | {e['torch']} "
             f"| `{e['command']}` |"
         )
