@@ -384,12 +384,18 @@ def make_plots(res: CompareResult, out: Path) -> list[Path]:
                 f"λ={r.lam:g}", (x, yv), fontsize=6, xytext=(3, 3), textcoords="offset points"
             )
     marks = {"controller": "s", "agent": "^", "agent-aggregate": "*"}
+    k_agent = 0
     for r in rows:
         if r.kind == "null-space":
             continue
         x, yv = r.mean["internal_force_integral"], r.mean["energy_index"]
         ax.plot(x, yv, marks[r.kind], color=colors[r.kind], ms=8 if r.kind != "agent" else 6)
-        ax.annotate(r.name, (x, yv), fontsize=7, xytext=(4, -8), textcoords="offset points")
+        label, off = r.name, (4, -8)
+        if r.kind != "controller":  # short labels, staggered: agents sit close together
+            label = label.replace("residual on ", "res/").replace("training seeds", "seeds")
+            off = (6, -12 - 9 * k_agent)
+            k_agent += 1
+        ax.annotate(label, (x, yv), fontsize=6.5, xytext=off, textcoords="offset points")
     ax.set_xscale("log")
     ax.set_yscale("log")
     ax.set_xlabel("internal force ∫ ‖f_cs‖ dt [N s]")
