@@ -138,6 +138,8 @@ def test_train_ppo(monkeypatch):
 
 
 def test_energy_comparison(monkeypatch):
+    from agents.compare import pretrained_agents
+
     r = _execute("energy_comparison", monkeypatch)
     # the traces' integral of tau^T tau equals the table's energy index
     assert r["cumulative_vs_summary_max_rel_diff"] < 1e-9
@@ -151,6 +153,9 @@ def test_energy_comparison(monkeypatch):
         for name in ("pd-plus", "pd-plus-ifc", "inverse-dynamics", "inverse-dynamics-ifc"):
             assert rows[name]["kind"] == "controller"
         assert sum(v["kind"] == "null-space" for v in rows.values()) == len(lams)
+        # every pretrained agent of the task is in the comparison (none is fine too)
+        n_agents = len(pretrained_agents(task))
+        assert sum(v["kind"] == "agent" for v in rows.values()) == n_agents
     reg = {k.split("/", 1)[1]: v for k, v in r.items() if k.startswith("regulation/")}
     assert reg["pd-plus-ifc"]["internal_force_integral"] < reg["pd-plus"]["internal_force_integral"]
     lo, hi = reg[f"null-space λ={min(lams):g}"], reg[f"null-space λ={max(lams):g}"]
