@@ -357,6 +357,17 @@ def _run(args: argparse.Namespace) -> int:
         raise UsageError(f"--timesteps must be >= 1, got {args.timesteps}")
     if args.seed < 0:
         raise UsageError(f"--seed must be >= 0, got {args.seed}")
+    extra = {}
+    for item in args.env_kwargs or []:
+        key, sep, val = item.partition(":")
+        if not sep or not key:
+            raise UsageError(f"--env-kwargs takes KEY:VALUE pairs (as rl_zoo3), got {item!r}")
+        import yaml
+
+        try:
+            extra[key] = yaml.safe_load(val)
+        except yaml.YAMLError as exc:
+            raise UsageError(f"--env-kwargs {item!r}: cannot parse the value ({exc})") from exc
     res = train(
         args.task,
         args.algo,
@@ -365,6 +376,7 @@ def _run(args: argparse.Namespace) -> int:
         args.seed,
         args.out,
         hyperparams=args.hyperparams,
+        env_kwargs=extra,
         eval_episodes=args.eval_episodes,
         progress_bar=not args.no_progress,
         verbose=args.verbose,
@@ -408,6 +420,13 @@ def add_parser(subparsers: Any) -> None:
         type=int,
         default=10,
         help="episodes per periodic evaluation (default 10)",
+    )
+    p.add_argument(
+        "--env-kwargs",
+        nargs="+",
+        default=None,
+        metavar="KEY:VALUE",
+        help="extra gym.make arguments, e.g. observe_force:True (values parsed as YAML)",
     )
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--verbose", type=int, default=0)

@@ -190,6 +190,8 @@ def test_train_bad_arguments(tmp_path, capsys):
     assert not (tmp_path / "x").exists()  # nothing written for a bad configuration
     assert main(["train", "--task", "regulation", "--timesteps", "0"]) == 2
     assert "--timesteps" in capsys.readouterr().err
+    assert main(["train", "--task", "regulation", "--env-kwargs", "observe_force"]) == 2
+    assert "KEY:VALUE" in capsys.readouterr().err
 
 
 def test_cli_train_then_evaluate(tmp_path, capsys):
@@ -213,11 +215,15 @@ def test_cli_train_then_evaluate(tmp_path, capsys):
             str(_tiny(tmp_path)),
             "--eval-episodes",
             "1",
+            "--env-kwargs",
+            "observe_force:True",
         ]
     )
     assert rc == 0
     assert "trained PPO on owmr_gym/Tracking-v0 (wrench mode)" in capsys.readouterr().out
-    assert json.loads((out / "config.json").read_text())["env_kwargs"]["action_mode"] == "wrench"
+    kw = json.loads((out / "config.json").read_text())["env_kwargs"]
+    assert kw["action_mode"] == "wrench" and kw["observe_force"] is True
+    assert load_agent(out).model.observation_space.shape == (34,)  # 25 + f_cs (9)
     rc = main(["evaluate", "--task", "tracking", "--policy", str(out), "--episodes", "1", "--json"])
     assert rc == 0
     res = json.loads(capsys.readouterr().out)
