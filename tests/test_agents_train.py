@@ -265,3 +265,27 @@ def test_rl_zoo3_trains_with_the_same_yaml(tmp_path):
     assert pol.vecnorm is not None
     ev = evaluate(model, "regulation", episodes=1, env_kwargs={"max_episode_steps": 20})
     assert ev.env_kwargs["action_mode"] == "residual" and ev.episodes[0]["length"] == 20
+
+
+def test_sac_smoke_through_the_same_evaluation(tmp_path):
+    hp = tmp_path / "tiny_sac.yml"
+    hp.write_text(
+        "owmr_gym/Tracking-v0:\n  n_timesteps: 300\n  policy: 'MlpPolicy'\n"
+        "  env_kwargs: {action_mode: residual, max_episode_steps: 100}\n"
+        "  normalize: true\n  learning_starts: 100\n  batch_size: 32\n"
+        "  policy_kwargs: 'dict(net_arch=[16, 16])'\n"
+    )
+    res = train(
+        "tracking",
+        "sac",
+        seed=0,
+        out=tmp_path / "sac",
+        hyperparams=hp,
+        eval_freq=150,
+        eval_episodes=1,
+        progress_bar=False,
+    )
+    pol = load_agent(res.out)
+    assert pol.config["algo"] == "sac" and type(pol.model).__name__ == "SAC"
+    ev = evaluate(res.out, "tracking", episodes=1, env_kwargs={"max_episode_steps": 30})
+    assert ev.env_kwargs["action_mode"] == "residual" and ev.episodes[0]["length"] == 30

@@ -2,11 +2,14 @@
 # Used by `owmr train --algo sac` and by
 #   python -m rl_zoo3.train --algo sac --env owmr_gym/Tracking-v0 --gym-packages owmr_gym \
 #       --conf-file agents/hyperparams/sac.yml
+# Residual on inverse dynamics (no IFC), as the PPO agents; budget limited by SAC's
+# speed here (one gradient step per env step: ~150-200 steps/s on this machine).
 owmr_gym/Regulation-v0:
-  n_timesteps: !!float 1e5
+  n_timesteps: !!float 4e4
   policy: 'MlpPolicy'
   env_kwargs:
     action_mode: residual
+    controller: inverse_dynamics
   normalize: "{'norm_obs': True, 'norm_reward': False}"
   learning_rate: !!float 3e-4
   buffer_size: 200000
@@ -20,7 +23,7 @@ owmr_gym/Regulation-v0:
   policy_kwargs: "dict(log_std_init=-2, net_arch=[128, 128])"
 
 owmr_gym/Tracking-v0:
-  n_timesteps: !!float 1e5
+  n_timesteps: !!float 4e4
   policy: 'MlpPolicy'
   env_kwargs:
     action_mode: residual
