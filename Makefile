@@ -1,15 +1,24 @@
 PY ?= python
 PIP_INSTALL = $(PY) -m pip install -q -c constraints.txt
 
-.PHONY: install demo test lint format bench
+.PHONY: install run demo reproduce test lint format bench
 
 install:
 	$(PIP_INSTALL) -e ".[rl,plot,fast]"
 
-# Main job: install and run the demo (later: the benchmark).
-demo:
-	$(PIP_INSTALL) -e ".[rl,plot,fast]"
+# Main job: install, then benchmark the reference controllers, the null-space sweep and
+# the pretrained agents on both tasks (3 evaluation episodes each; tables and plots
+# written to ./benchmark). About a minute on two cores.
+run: install
+	$(PY) -m owmr_gym.cli compare --task both --seeds 3 --out benchmark
+
+# The plant alone: the paper's regulation start under a PD law, with the energy check.
+demo: install
 	$(PY) -m owmr_gym.cli demo
+
+# The paper's Section V simulations (figures, table) into ./reproduction.
+reproduce: install
+	$(PY) -m owmr_gym.cli reproduce --out reproduction
 
 # Whole test suite on a fresh machine: install everything the tests need, then run them.
 test:
@@ -24,5 +33,5 @@ format:
 	$(PY) -m ruff format .
 	$(PY) -m ruff check --fix .
 
-bench:
+bench: install
 	$(PY) benchmarks/bench_plant.py
