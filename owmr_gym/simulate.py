@@ -121,11 +121,14 @@ def simulate(
     substeps: int = 1,
     plant: str = "full",
     disturbance: str = "none",
+    backend: str | None = None,
 ) -> Trajectory:
     """Run ``law`` in closed loop on ``plant`` from ``state0`` for ``duration`` [s].
 
     law: callable taking a :class:`Measurement`, returning tau (..., 2n) [N m].
     state0: (..., 2n+6). ``duration`` must be a whole number of control periods ``dt``.
+    ``backend`` selects the plant implementation (:mod:`owmr_gym.backend`; None: the
+    module setting).
     Raises ``ValueError`` for bad input (or a law returning a bad torque) and
     :class:`~owmr_gym.checks.NumericalError` on blow-up.
     """
@@ -151,7 +154,7 @@ def simulate(
     works = np.empty((T, *batch))
     states[0] = s
     tau_prev = np.zeros((*batch, 2 * p.n))
-    out = forward_dynamics(s, tau_prev, p, plant, disturbance)
+    out = forward_dynamics(s, tau_prev, p, plant, disturbance, backend=backend)
     f, f_cs = out.f, out.f_cs
     for k in range(T):
         xi, zeta, xi_dot = split_state(s, p)
@@ -167,7 +170,7 @@ def simulate(
                 f"torque returned by the law at t = {k * dt:g} s must broadcast to shape "
                 f"{(*batch, 2 * p.n)} (the batch of state0), got shape {tau.shape}"
             ) from exc
-        out = plant_step(s, tau, p, dt, substeps, plant, disturbance)
+        out = plant_step(s, tau, p, dt, substeps, plant, disturbance, backend=backend)
         s, f, f_cs = out.state, out.f, out.f_cs
         states[k + 1], taus[k], fs[k], fcss[k], works[k] = s, tau, f, f_cs, out.work
         tau_prev = tau

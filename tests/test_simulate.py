@@ -201,3 +201,20 @@ def test_works_for_other_wheel_counts(rng):
         tr = simulate(pd_law(p), s0, 0.2, p, dt=0.01, substeps=5)
         assert tr.state.shape == (21, 2, 2 * n + 6) and tr.f.shape == (20, 2, 3 * n)
         assert tr.energy_balance() < 1e-6
+
+
+@pytest.mark.parametrize("plant, rtol", [("full", 1e-12), ("compact", 1e-9)])
+def test_backend_argument_selects_the_plant_implementation(plant, rtol):
+    """simulate(backend=...) reaches plant_step/forward_dynamics: the numba and numpy
+    runs agree (full: the fast path's 1e-12; compact: its Cholesky solve, eps * cond)."""
+    pytest.importorskip("numba")
+    p = RobotParams()
+    runs = {
+        be: simulate(pd_law(p), regulation_start(p), 2.0, p, plant=plant, backend=be)
+        for be in ("numpy", "numba")
+    }
+    a, b = runs["numpy"], runs["numba"]
+    np.testing.assert_allclose(b.state, a.state, rtol=rtol, atol=rtol)
+    np.testing.assert_allclose(b.f_cs, a.f_cs, rtol=rtol, atol=rtol * np.abs(a.f_cs).max())
+    with pytest.raises(ValueError, match="backend"):
+        simulate(pd_law(p), regulation_start(p), 0.1, p, backend="fortran")
