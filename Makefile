@@ -21,9 +21,12 @@ reproduce: install
 	$(PY) -m owmr_gym.cli reproduce --out reproduction
 
 # Whole test suite on a fresh machine: install everything the tests need, then run them.
+# The plant tests run a second time on the numpy reference path (the default is numba).
 test:
 	$(PIP_INSTALL) -e ".[dev,rl,plot,fast,zoo]"
 	$(PY) -m pytest -q
+	OWMR_BACKEND=numpy $(PY) -m pytest -q tests/test_dynamics.py tests/test_integrate.py \
+		tests/test_simulate.py tests/test_env_physics.py
 
 lint:
 	$(PY) -m ruff check .
