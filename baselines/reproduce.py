@@ -393,7 +393,9 @@ def lambda_sweep(
     ctrl = NullSpaceAllocation(PDPlus(params=p, dt=dt), lam=lam)
     ref = regulation_goal()
     s0 = np.tile(regulation_start(p), (lam.size, 1))
-    tr = simulate(ctrl.as_law(ref), s0, duration, p, dt=dt, plant="full", disturbance="deadzone")
+    tr = simulate(
+        ctrl.as_law(ref), s0, duration, p, dt=dt, substeps=1, plant="full", disturbance="deadzone"
+    )  # one RK4 step per period, as every reproduce run
     res = []
     for i, li in enumerate(lam):
         m = metrics(_row(tr, i, tr.tau.shape[0]), ref)

@@ -518,9 +518,11 @@ def accuracy_rows(env_dt, env_substeps, duration) -> list[Row]:
         return [Row("closed-loop accuracy vs solve_ivp", "", goal="<= 1e-6 rel.")]
     dt = 0.01
     h_env = env_dt_h = env_dt / env_substeps
-    configs = [(1, "simulate default")]
+    from .integrate import default_substeps
+
+    configs = [(default_substeps(dt), "simulate default"), (1, "one RK4 step per period")]
     k = round(dt / h_env)
-    if k >= 1 and abs(k * h_env - dt) < 1e-9 and k != 1:
+    if k >= 1 and abs(k * h_env - dt) < 1e-9 and k not in {c[0] for c in configs}:
         configs.append((k, f"env step h={env_dt_h:g} s"))
     for sub, label in configs:
         cfg = f"dt={dt:g}, substeps={sub} ({label}), {duration:g} s, dead zone"

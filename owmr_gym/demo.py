@@ -11,6 +11,7 @@ import time
 
 import numpy as np
 
+from .integrate import default_substeps
 from .kinematics import j_pinv
 from .params import RobotParams
 from .scenarios import regulation_start
@@ -27,18 +28,25 @@ def pd_law(p: RobotParams, kp: float = 2.5, kd: float = 0.5, g: float = 0.5):
     return law
 
 
-def run(duration: float = 60.0, dt: float = 0.01, disturbance: str = "deadzone") -> dict:
+def run(
+    duration: float = 60.0,
+    dt: float = 0.01,
+    disturbance: str = "deadzone",
+    substeps: int | None = None,
+) -> dict:
     p = RobotParams()
     t0 = time.perf_counter()
     tr = simulate(
-        pd_law(p), regulation_start(p), duration, p, dt=dt, plant="full", disturbance=disturbance
-    )
+        pd_law(p), regulation_start(p), duration, p, dt=dt, substeps=substeps, plant="full",
+        disturbance=disturbance,
+    )  # fmt: skip
     wall = time.perf_counter() - t0
     err = tr.xi[-1].copy()
     err[2] = np.arctan2(np.sin(err[2]), np.cos(err[2]))
     return {
         "duration_s": duration,
         "dt_s": dt,
+        "substeps": default_substeps(dt) if substeps is None else substeps,
         "disturbance": disturbance,
         "final_posture": tr.xi[-1].tolist(),
         "final_posture_error": float(np.linalg.norm(err)),
@@ -55,9 +63,12 @@ def run(duration: float = 60.0, dt: float = 0.01, disturbance: str = "deadzone")
 
 
 def main(args: argparse.Namespace) -> int:
-    r = run(args.duration, args.dt, args.disturbance)
+    r = run(args.duration, args.dt, args.disturbance, args.substeps)
     print("owmr demo: PD law (form of eq. 13, no IFC) from the paper's regulation start")
-    print(f"  plant=full  disturbance={r['disturbance']}  dt={r['dt_s']} s  T={r['duration_s']} s")
+    print(
+        f"  plant=full  disturbance={r['disturbance']}  dt={r['dt_s']} s  "
+        f"substeps={r['substeps']}  T={r['duration_s']} s"
+    )
     x, y, th = r["final_posture"]
     print(
         f"  final posture           ({x:.4f}, {y:.4f}, {th:.4f})  |error| = "
@@ -84,6 +95,10 @@ def add_parser(sub) -> None:
     ap = sub.add_parser("demo", help="simulate the paper's regulation start under a PD law")
     ap.add_argument("--duration", type=float, default=60.0, help="simulated time [s]")
     ap.add_argument("--dt", type=float, default=0.01, help="control period [s]")
+    ap.add_argument(
+        "--substeps", type=int, default=None,
+        help="RK4 steps per control period (default: h <= 2.5 ms, simulate's default)",
+    )  # fmt: skip
     ap.add_argument(
         "--disturbance", default="deadzone", choices=["none", "deadzone", "eq20-literal"]
     )

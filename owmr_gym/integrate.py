@@ -15,6 +15,7 @@ loops are accurate at h = 1e-2 s.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -34,7 +35,31 @@ from .dynamics import (
 )
 from .params import RobotParams
 
-__all__ = ["substeps_for", "rk4_step", "control_step", "StepResult", "plant_step", "PlantStepper"]
+__all__ = [
+    "DEFAULT_MAX_STEP",
+    "default_substeps",
+    "substeps_for",
+    "rk4_step",
+    "control_step",
+    "StepResult",
+    "plant_step",
+    "PlantStepper",
+]
+
+
+#: [s] largest RK4 step :func:`owmr_gym.simulate.simulate` takes by default. Measured
+#: against solve_ivp (DOP853, rtol 1e-10) over 10 s of the paper's closed loops at
+#: dt = 0.01 s: the inverse-dynamics tracking transient (eq. 17 from (2, 2, 0)) is off by
+#: 2.0e-5 at h = 10 ms and 1.05e-6 at 5 ms, within 1e-6 from h = 2.5 ms on (issue 6);
+#: PD+ regulation is 3e-9 already at 10 ms.
+DEFAULT_MAX_STEP = 2.5e-3
+
+
+def default_substeps(dt: float, h_max: float = DEFAULT_MAX_STEP) -> int:
+    """Fewest substeps with h = dt / substeps <= h_max (at least 1)."""
+    dt = check_positive(dt, "dt (control period)")
+    h_max = check_positive(h_max, "h_max")
+    return max(1, math.ceil(dt / h_max - 1e-9))
 
 
 def substeps_for(dt: float, h: float, *, tol: float = 1e-9) -> int:

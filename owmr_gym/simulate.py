@@ -27,7 +27,7 @@ from .dynamics import (
     forward_dynamics,
     split_state,
 )
-from .integrate import _check_substeps, plant_step
+from .integrate import _check_substeps, default_substeps, plant_step
 from .params import RobotParams
 
 __all__ = ["Measurement", "Trajectory", "simulate"]
@@ -118,7 +118,7 @@ def simulate(
     p: RobotParams | None = None,
     *,
     dt: float = 0.01,
-    substeps: int = 1,
+    substeps: int | None = None,
     plant: str = "full",
     disturbance: str = "none",
     backend: str | None = None,
@@ -127,6 +127,9 @@ def simulate(
 
     law: callable taking a :class:`Measurement`, returning tau (..., 2n) [N m].
     state0: (..., 2n+6). ``duration`` must be a whole number of control periods ``dt``.
+    ``substeps``: RK4 steps per control period; ``None`` (default) takes the fewest
+    with h <= :data:`~owmr_gym.integrate.DEFAULT_MAX_STEP` (2.5 ms; 4 at dt = 0.01 s),
+    the step at which the paper's closed loops stay within 1e-6 of solve_ivp.
     ``backend`` selects the plant implementation (:mod:`owmr_gym.backend`; None: the
     module setting).
     Raises ``ValueError`` for bad input (or a law returning a bad torque) and
@@ -138,7 +141,7 @@ def simulate(
     s = check_state(state0, p, "state0").copy()
     dt = check_positive(dt, "dt (control period)")
     duration = check_positive(duration, "duration", allow_zero=True)
-    substeps = _check_substeps(substeps)
+    substeps = default_substeps(dt) if substeps is None else _check_substeps(substeps)
     steps = round(duration / dt)
     if abs(steps * dt - duration) > 1e-9 * max(duration, dt):
         raise ValueError(

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import re
 
 import pytest
 
@@ -49,14 +50,20 @@ def test_rows_ratios_and_values_are_consistent():
     for r in plant:
         assert r.value > 0 and math.isclose(r.ratio, r.value / pend, rel_tol=1e-12)
     acc = [r for r in rows if r.name.startswith("accuracy")]
-    # 2 scenarios x (simulate's step, env's step if different) + 2 energy-drift rows
-    assert len(acc) in (4, 6)
+    # 2 scenarios x (simulate's default step, one step per period, env's step if
+    # different) + 2 energy-drift rows
+    assert len(acc) in (6, 8)
     for r in acc:
         assert math.isfinite(r.value) and r.value >= 0.0
     closed = [r for r in acc if "drift" not in r.name]
-    if len(closed) == 4:  # the finer (env) step is closer to solve_ivp: a real comparison
-        for coarse, fine in zip(closed[:2], closed[2:], strict=True):
-            assert fine.value < coarse.value
+    for scenario in {r.name for r in closed}:  # finer steps are closer to solve_ivp
+        by_sub = sorted(
+            (int(re.search(r"substeps=(\d+)", r.config).group(1)), r.value)
+            for r in closed
+            if r.name == scenario
+        )
+        errs = [e for _, e in by_sub]
+        assert errs == sorted(errs, reverse=True), (scenario, by_sub)
 
 
 def test_missing_parts_are_reported_not_raised(monkeypatch, capsys):

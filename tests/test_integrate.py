@@ -116,7 +116,7 @@ def _pd_law(p, ref, kp=2.5, kd=0.5, g=0.5):
     ids=["regulation", "tracking"],
 )
 def test_agrees_with_solve_ivp(params, start, ref, disturbance):
-    """Default integration (dt = 0.01 s, substeps 1) vs solve_ivp (DOP853, rtol 1e-10,
+    """Default integration (dt = 0.01 s, default substeps: 4) vs solve_ivp (DOP853, rtol 1e-10,
     atol 1e-12) with the same zero-order-hold torque, each control period integrated
     separately, over 10 s from the paper's starts: posture agrees to 1e-6 relative
     (measured about 2e-9 regulation, 3e-8 tracking)."""
@@ -321,3 +321,32 @@ def test_batch_shapes_broadcast_or_raise_clearly(backend):
     ):
         plant_step(s, rng.normal(size=(3, 6)), p, 0.01, backend=backend)
     np.testing.assert_array_equal(s, s0)
+
+
+@pytest.mark.parametrize("task", ["regulation", "tracking"])
+def test_paper_closed_loops_at_the_default_step_agree_with_solve_ivp(params, task):
+    """simulate()'s default step (h <= DEFAULT_MAX_STEP = 2.5 ms, 4 substeps at dt = 0.01 s)
+    keeps the paper's own closed loops (PD+ eq. 13, inverse dynamics eq. 17, dead zone)
+    within 1e-6 of solve_ivp over 10 s (issue 6). Measured 1.2e-11 and 6.1e-8; one substep
+    (h = 10 ms) gives 2.0e-5 on the tracking transient, which is why the default is finer."""
+    from baselines import InverseDynamics, PDPlus
+    from owmr_gym.bench import closed_loop_error
+    from owmr_gym.integrate import DEFAULT_MAX_STEP, default_substeps
+
+    p, dt = params, 0.01
+    k = default_substeps(dt)
+    assert k == 4 and dt / k <= DEFAULT_MAX_STEP
+    if task == "regulation":
+        ctrl, s0 = PDPlus(params=p, dt=dt), regulation_start(p)
+    else:
+        ctrl, s0 = InverseDynamics(params=p, dt=dt), tracking_start(p)
+    assert closed_loop_error(ctrl.as_law(), s0, 10.0, p, dt, k, "deadzone") < 1e-6
+
+
+def test_default_substeps():
+    from owmr_gym.integrate import default_substeps
+
+    assert [default_substeps(dt) for dt in (0.001, 0.0025, 0.01, 0.02, 0.05)] == [1, 1, 4, 8, 20]
+    assert default_substeps(0.01, h_max=1e-3) == 10
+    with pytest.raises(ValueError, match="dt"):
+        default_substeps(0.0)
