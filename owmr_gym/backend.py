@@ -235,16 +235,7 @@ def step(
     S = 2 * n + 6
     dist = _DIST_CODE[disturbance]
     pc = _PLANT_CODE[plant]
-    if (
-        type(s) is np.ndarray
-        and type(tau) is np.ndarray
-        and s.ndim == 1
-        and tau.ndim == 1
-        and s.dtype == _F64
-        and tau.dtype == _F64
-        and s.shape[0] == S
-        and tau.shape[0] == 2 * n
-    ):  # one robot, the common case of an env: no reshaping at all
+    if _one_robot(s, tau, S, 2 * n):  # the common case of an env: no reshaping at all
         out, st = _jit.step_one(s, tau, prm, h, substeps, dist, forces, pc)
         if st:
             _raise_status(st, s, tau, p, "state", name_tau)
@@ -273,6 +264,21 @@ def step(
             _raise_status(st, s, tau, p, "state", name_tau)
         out = out.reshape((*lead, S + 10 * n + 1))
     return _split_step(out, S, n, forces)
+
+
+def _one_robot(s: object, tau: object, S: int, nu: int) -> bool:
+    """True for one robot given as 1-D float64 arrays of the right sizes (any strides):
+    the kernel can take them as they are (finiteness is checked inside it)."""
+    return (
+        type(s) is np.ndarray
+        and type(tau) is np.ndarray
+        and s.ndim == 1
+        and tau.ndim == 1
+        and s.dtype == _F64
+        and tau.dtype == _F64
+        and s.shape[0] == S
+        and tau.shape[0] == nu
+    )
 
 
 def _split_step(out, S, n, forces):
@@ -361,16 +367,7 @@ class PlantStepper:
                 s, tau, self.p, self.dt, self.substeps, self.plant, self.disturbance,
                 backend="numpy",
             )  # fmt: skip
-        if (
-            type(s) is np.ndarray
-            and type(tau) is np.ndarray
-            and s.ndim == 1
-            and tau.ndim == 1
-            and s.dtype == _F64
-            and tau.dtype == _F64
-            and s.shape[0] == self._S
-            and tau.shape[0] == self._nu
-        ):  # one robot: straight to the kernel, options were checked in __init__
+        if _one_robot(s, tau, self._S, self._nu):  # straight to the kernel, options checked
             out, st = _jit.step_one(
                 s, tau, self._prm, self._h, self.substeps, self._dist, True, self._pc
             )
