@@ -36,7 +36,7 @@ from typing import Any
 
 import numpy as np
 
-from .evaluate import METRICS, EvalResult, evaluate
+from .evaluate import METRICS, EvalResult, _interval, evaluate, json_ready
 from .policies import MODEL_FILE, PRETRAINED_DIR, TASKS, check_task, load_agent
 
 __all__ = [
@@ -108,17 +108,10 @@ def _row(name: str, kind: str, res: EvalResult, lam: float | None = None) -> Row
 
 
 def _aggregate(name: str, rows: list[Row]) -> Row:
-    from scipy import stats
-
     mean, ci = {}, {}
     for k in METRICS:
-        x = np.array([r.mean[k] for r in rows])
-        m = float(np.mean(x))
-        if len(x) > 1:
-            h = float(stats.t.ppf(0.975, len(x) - 1)) * float(np.std(x, ddof=1)) / math.sqrt(len(x))
-        else:
-            h = math.nan
-        mean[k], ci[k] = m, (m - h, m + h)
+        m, lo, hi = _interval(np.array([r.mean[k] for r in rows]))
+        mean[k], ci[k] = m, (lo, hi)
     detail = "mean over training seeds of " + ", ".join(r.name for r in rows)
     return Row(name, "agent-aggregate", len(rows), mean, ci, detail=detail)
 
@@ -172,20 +165,15 @@ def compare(
         run(name, name, "controller")
     for lam in lams:
         run(f"null-space λ={lam:g}", "null-space", "null-space", lam)
+    labels = [_agent_label(pol, task) for pol in loaded]
+    dup = sorted({lb for lb in labels if labels.count(lb) > 1})
+    if dup:  # results are keyed by label: a duplicate would silently overwrite a run
+        raise ValueError(
+            f"two agents have the same label {dup[0]!r} (same algorithm, mode and seed); "
+            "pass each trained model once"
+        )
     by_algo: dict[str, list[Row]] = {}
-    for pol in loaded:
-        if isinstance(pol, str):
-            label = pol
-        else:
-            mode = pol.env_kwargs.get("action_mode", "torque")
-            if mode == "residual":  # name the reference controller the residual is added to
-                base = pol.env_kwargs.get("controller") or (
-                    "pdplus" if task == "regulation" else "inverse_dynamics"
-                )
-                ifc = "+ifc" if pol.env_kwargs.get("ifc") else ""
-                mode = f"residual on {base.replace('_', '-')}{ifc}"
-            seed = pol.config.get("seed", "?")
-            label = f"{pol.config.get('algo', 'agent').upper()} {mode} (seed {seed})"
+    for pol, label in zip(loaded, labels, strict=True):
         r = run(label, pol, "agent")
         algo = label.split(" (")[0]
         by_algo.setdefault(algo, []).append(r)
@@ -196,6 +184,21 @@ def compare(
     if out is not None:
         res.files = write_outputs(res, Path(out), seeds, env_kwargs, scenario, plots)
     return res
+
+
+def _agent_label(pol: object, task: str) -> str:
+    """Table label of an agent: algorithm, action mode (residual: its base controller), seed."""
+    if isinstance(pol, str):
+        return pol
+    mode = pol.env_kwargs.get("action_mode", "torque")
+    if mode == "residual":  # name the reference controller the residual is added to
+        base = pol.env_kwargs.get("controller") or (
+            "pdplus" if task == "regulation" else "inverse_dynamics"
+        )
+        ifc = "+ifc" if pol.env_kwargs.get("ifc") else ""
+        mode = f"residual on {base.replace('_', '-')}{ifc}"
+    seed = pol.config.get("seed", "?")
+    return f"{pol.config.get('algo', 'agent').upper()} {mode} (seed {seed})"
 
 
 # ----------------------------------------------------------------------------- outputs
@@ -258,27 +261,29 @@ def write_outputs(
     js = out / "results.json"
     js.write_text(
         json.dumps(
-            {
-                "task": res.task,
-                "seeds": seeds,
-                "scenario": scenario,
-                "rows": [
-                    {
-                        "policy": r.name,
-                        "kind": r.kind,
-                        "n": r.n,
-                        "lambda": r.lam,
-                        "detail": r.detail,
-                        "mean": r.mean,
-                        "ci95": r.ci95,
-                    }
-                    for r in res.rows
-                ],
-                "episodes": {k: v.to_json()["episodes"] for k, v in res.results.items()},
-            },
+            json_ready(
+                {
+                    "task": res.task,
+                    "seeds": seeds,
+                    "scenario": scenario,
+                    "rows": [
+                        {
+                            "policy": r.name,
+                            "kind": r.kind,
+                            "n": r.n,
+                            "lambda": r.lam,
+                            "detail": r.detail,
+                            "mean": r.mean,
+                            "ci95": r.ci95,
+                        }
+                        for r in res.rows
+                    ],
+                    "episodes": {k: v.to_json()["episodes"] for k, v in res.results.items()},
+                }
+            ),
             indent=1,
-            default=lambda x: None if isinstance(x, float) and not math.isfinite(x) else x,
-        ).replace("NaN", "null")
+            allow_nan=False,
+        )
     )
     files.append(js)
     if plots:

@@ -74,6 +74,20 @@ EXTRA = ("return_posture", "return_force", "return_energy", "length")
 SCENARIOS = ("random", "paper")
 
 
+def json_ready(v: Any) -> Any:
+    """``v`` with numpy scalars as Python numbers and non-finite floats as None (JSON null),
+    recursively through dicts, lists and tuples."""
+    if isinstance(v, float | np.floating):
+        return float(v) if math.isfinite(v) else None
+    if isinstance(v, np.integer):
+        return int(v)
+    if isinstance(v, dict):
+        return {k: json_ready(x) for k, x in v.items()}
+    if isinstance(v, list | tuple):
+        return [json_ready(x) for x in v]
+    return v
+
+
 @dataclass
 class EvalResult:
     """Output of :func:`evaluate`.
@@ -101,23 +115,11 @@ class EvalResult:
 
     def to_json(self) -> dict[str, Any]:
         """A JSON-ready dict (NaN -> null)."""
-
-        def clean(v: Any) -> Any:
-            if isinstance(v, float | np.floating):
-                return float(v) if math.isfinite(v) else None
-            if isinstance(v, np.integer):
-                return int(v)
-            if isinstance(v, dict):
-                return {k: clean(x) for k, x in v.items()}
-            if isinstance(v, list | tuple):
-                return [clean(x) for x in v]
-            return v
-
         kw = {
             k: (v if isinstance(v, bool | int | float | str) else repr(v))
             for k, v in self.env_kwargs.items()
         }
-        return clean(
+        return json_ready(
             {
                 "policy": self.policy,
                 "task": self.task,
