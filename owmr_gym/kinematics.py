@@ -36,6 +36,7 @@ __all__ = [
     "pr_m",
     "pr_s",
     "null_space_jbar_t",
+    "allocation",
 ]
 
 
@@ -150,7 +151,10 @@ def _inv3_sym(A: np.ndarray) -> np.ndarray:
 
 def j_pinv(xi: object, zeta: object, p: RobotParams) -> np.ndarray:
     """J = (Jbar^T Jbar)^-1 Jbar^T with J zeta' = xi', shape (..., 3, 2n) (eq. 3-4)."""
-    Jb = jbar(xi, zeta, p)
+    return _j_of(jbar(xi, zeta, p))
+
+
+def _j_of(Jb: np.ndarray) -> np.ndarray:
     JtJ = np.swapaxes(Jb, -1, -2) @ Jb
     return _inv3_sym(JtJ) @ np.swapaxes(Jb, -1, -2)
 
@@ -259,6 +263,17 @@ def null_space_jbar_t(xi: object, zeta: object, p: RobotParams) -> np.ndarray:
     Torques N n do not move the body (Jbar^T N = 0); they change only the
     internal force (notes, section 5). Computed by SVD; not a hot-path function.
     """
-    Jb = jbar(xi, zeta, p)
+    return _null_of(jbar(xi, zeta, p))
+
+
+def _null_of(Jb: np.ndarray) -> np.ndarray:
     U, _, _ = np.linalg.svd(Jb, full_matrices=True)
     return U[..., :, 3:]
+
+
+def allocation(xi: object, zeta: object, p: RobotParams) -> tuple[np.ndarray, np.ndarray]:
+    """(J^T, N) from one Jbar: the min-norm allocation J^T = Jbar (Jbar^T Jbar)^-1
+    (..., 2n, 3) (eq. 4) and an orthonormal basis N of Ker(Jbar^T) (..., 2n, 2n - 3);
+    equal to ``j_pinv(...)^T`` and :func:`null_space_jbar_t`."""
+    Jb = jbar(xi, zeta, p)
+    return np.swapaxes(_j_of(Jb), -1, -2), _null_of(Jb)

@@ -221,3 +221,17 @@ def test_observations_stay_in_the_box_over_full_scale_rollouts(env_id):
         if term or trunc:
             env.reset()
     assert hit > 0  # some entry did saturate (the force sensor at 5 N)
+
+
+def test_reference_kinds_not_a_sequence_is_a_value_error():
+    with pytest.raises(ValueError, match="reference_kinds must be a kind or a sequence"):
+        gym.make("owmr_gym/Tracking-v0", reference_kinds=5)
+
+
+def test_nan_action_names_the_entry_in_the_action_shape():
+    env = gym.make("owmr_gym/Regulation-v0")
+    env.reset(seed=0)
+    a = np.zeros(6, dtype=np.float32)
+    a[2] = np.nan
+    with pytest.raises(ValueError, match=r"at index \[2\]"):
+        env.step(a)

@@ -345,3 +345,12 @@ def test_wrong_shapes_rejected(params):
         K.jbar_dot(np.zeros(3), np.zeros(6), np.zeros((2, 2)), params)
     with pytest.raises(ValueError, match="numeric array"):
         K.q_matrices("abc", params)
+
+
+def test_allocation_equals_j_pinv_and_null_space():
+    p = RobotParams()
+    rng = np.random.default_rng(11)
+    xi, zeta = rng.normal(size=(5, 3)), rng.normal(size=(5, 6))
+    Jt, N = K.allocation(xi, zeta, p)
+    np.testing.assert_array_equal(Jt, np.swapaxes(K.j_pinv(xi, zeta, p), -1, -2))
+    np.testing.assert_array_equal(N, K.null_space_jbar_t(xi, zeta, p))

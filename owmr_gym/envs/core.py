@@ -23,7 +23,7 @@ from ..checks import NumericalError, check_choice, check_positive
 from ..dynamics import DISTURBANCES, PLANTS, forward_dynamics, kinetic_weights, make_state
 from ..fullobs import full_obs_dim
 from ..integrate import _check_substeps
-from ..kinematics import j_pinv, null_space_jbar_t
+from ..kinematics import allocation
 from ..params import RobotParams
 from ..references import SinusoidalReference
 from ..scenarios import regulation_goal, regulation_start, tracking_reference, tracking_start
@@ -184,7 +184,13 @@ def make_config(task: str, kwargs: dict[str, Any]) -> EnvConfig:
     kinds = k["reference_kinds"]
     if isinstance(kinds, str):
         kinds = (kinds,)
-    kinds = tuple(kinds)
+    try:
+        kinds = tuple(kinds)
+    except TypeError:
+        raise ValueError(
+            f"reference_kinds must be a kind or a sequence of kinds from {REFERENCE_KINDS}, "
+            f"got {kinds!r}"
+        ) from None
     if not kinds:
         raise ValueError(f"reference_kinds must not be empty; allowed: {REFERENCE_KINDS}")
     for kd in kinds:
@@ -446,8 +452,8 @@ class EnvCore:
         mode = cfg.action_mode
         if mode == "torque" and self._kernel is not None:
             tau, n_clip, finite = self._kernel[1](a, lim)
-            if not finite:
-                self.check_action(a, a.shape)  # raises with the offending entry
+            if not finite:  # raise naming the entry in the caller's shape (one robot: 1-D)
+                self.check_action(*((a[0], a.shape[1:]) if a.shape[0] == 1 else (a, a.shape)))
             return tau, n_clip, n_clip
         ac = np.maximum(np.minimum(a, 1.0), -1.0)  # ufuncs: cheaper than np.clip
         n_clip = np.add.reduce(ac != a, axis=-1, dtype=np.int64)
@@ -459,8 +465,7 @@ class EnvCore:
             c, s = np.cos(S[:, 2]), np.sin(S[:, 2])
             wb = ac[:, :3] * cfg.wrench_limit  # body-frame wrench (F_x, F_y, M_z)
             w = np.stack([c * wb[:, 0] - s * wb[:, 1], s * wb[:, 0] + c * wb[:, 1], wb[:, 2]], -1)
-            Jt = np.swapaxes(j_pinv(xi, zeta, self.p), -1, -2)  # J^T = Jbar (Jbar^T Jbar)^-1
-            Nb = null_space_jbar_t(xi, zeta, self.p)  # (N, 2n, 2n-3), Ker(Jbar^T)
+            Jt, Nb = allocation(xi, zeta, self.p)  # J^T (N, 2n, 3), Ker(Jbar^T) (N, 2n, 2n-3)
             tau = np.einsum("nij,nj->ni", Jt, w) + np.einsum(
                 "nij,nj->ni", Nb, ac[:, 3:] * cfg.null_limit
             )
