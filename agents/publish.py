@@ -26,9 +26,10 @@ VALIDATION_SEED = 2 * 10**6  #: model selection episodes: disjoint from training
 
 def candidates(run: Path) -> list[tuple[str, Path, Path]]:
     """(label, model, vecnormalize) for the final, best and checkpoint models of a run."""
-    out = [("final", run / MODEL_FILE, run / VECNORM_FILE)]
-    if (run / "best" / MODEL_FILE).is_file():
-        out.append(("best", run / "best" / MODEL_FILE, run / "best" / VECNORM_FILE))
+    out = []
+    for label, d in (("final", run), ("best", run / "best")):
+        if (d / MODEL_FILE).is_file() and (d / VECNORM_FILE).is_file():
+            out.append((label, d / MODEL_FILE, d / VECNORM_FILE))
     for z in sorted((run / "checkpoints").glob("rl_model_*_steps.zip")):
         steps = z.stem.split("_")[2]
         vn = run / "checkpoints" / f"rl_model_vecnormalize_{steps}_steps.pkl"
@@ -37,12 +38,23 @@ def candidates(run: Path) -> list[tuple[str, Path, Path]]:
     return out
 
 
+def _read_config(run: Path) -> dict:
+    """The run's config.json, or a ValueError naming the file."""
+    f = run / CONFIG_FILE
+    try:
+        return json.loads(f.read_text())
+    except FileNotFoundError:
+        raise ValueError(f"{f} does not exist: not a training run of `owmr train`") from None
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise ValueError(f"{f} is not valid JSON ({exc})") from None
+
+
 def select(run: str | Path, episodes: int = 10, log=print) -> tuple[str, Path, Path, float]:
     """The candidate with the best mean return on validation seeds 2*10**6 + i."""
     from .evaluate import evaluate
 
     run = Path(run)
-    cfg = json.loads((run / CONFIG_FILE).read_text())
+    cfg = _read_config(run)
     best = None
     for label, model, vn in candidates(run):
         pol = load_agent(model, name=label, vecnormalize=vn, config_file=run / CONFIG_FILE)
@@ -51,7 +63,8 @@ def select(run: str | Path, episodes: int = 10, log=print) -> tuple[str, Path, P
             log(f"  {run.name} {label}: validation return {r:.1f}")
         if best is None or r > best[3]:
             best = (label, model, vn, r)
-    assert best is not None
+    if best is None:
+        raise ValueError(f"{run} has no model with its VecNormalize statistics to select from")
     return best
 
 
@@ -67,14 +80,20 @@ def publish(
     run = Path(run)
     if which not in ("select", "best", "final"):
         raise ValueError(f"which must be 'select', 'best' or 'final', got {which!r}")
-    cfg = json.loads((run / CONFIG_FILE).read_text())
+    cfg = _read_config(run)
     if cfg.get("task") != task:
         raise ValueError(f"{run} was trained for {cfg.get('task')!r}, not {task!r}")
     val = None
     if which == "select":
         which, model, vn, val = select(run)
     else:
-        model, vn = next((m, v) for lab, m, v in candidates(run) if lab == which)
+        found = next(((m, v) for lab, m, v in candidates(run) if lab == which), None)
+        if found is None:
+            raise ValueError(
+                f"{run} has no {which!r} model with VecNormalize statistics; available: "
+                f"{', '.join(lab for lab, _, _ in candidates(run)) or 'none'}"
+            )
+        model, vn = found
     dst = PRETRAINED_DIR / task / name
     dst.mkdir(parents=True, exist_ok=True)
     shutil.copy(model, dst / MODEL_FILE)

@@ -289,3 +289,22 @@ def test_sac_smoke_through_the_same_evaluation(tmp_path):
     assert pol.config["algo"] == "sac" and type(pol.model).__name__ == "SAC"
     ev = evaluate(res.out, "tracking", episodes=1, env_kwargs={"max_episode_steps": 30})
     assert ev.env_kwargs["action_mode"] == "residual" and ev.episodes[0]["length"] == 30
+
+
+def test_publish_rejects_bad_runs_with_clear_errors(tmp_path):
+    from agents.publish import publish
+
+    with pytest.raises(ValueError, match="does not exist: not a training run"):
+        publish(tmp_path, "regulation", "x", which="best")
+    (tmp_path / "config.json").write_text("{bad")
+    with pytest.raises(ValueError, match="is not valid JSON"):
+        publish(tmp_path, "regulation", "x", which="final")
+    (tmp_path / "config.json").write_text('{"task": "tracking"}')
+    with pytest.raises(ValueError, match="trained for 'tracking', not 'regulation'"):
+        publish(tmp_path, "regulation", "x", which="final")
+    (tmp_path / "config.json").write_text('{"task": "regulation"}')
+    (tmp_path / "model.zip").write_bytes(b"")  # no VecNormalize statistics beside it
+    with pytest.raises(ValueError, match="no 'final' model with VecNormalize statistics"):
+        publish(tmp_path, "regulation", "x", which="final")
+    with pytest.raises(ValueError, match="no model with its VecNormalize statistics"):
+        publish(tmp_path, "regulation", "x", which="select")
