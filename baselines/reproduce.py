@@ -499,11 +499,18 @@ def render_from_json(out: Path) -> dict[str, Any]:
         data = json.loads(path.read_text())
     except (OSError, json.JSONDecodeError) as exc:
         raise ValueError(f"cannot read {path}: {exc}") from exc
-    res = {(r["plant"], r["task"], r["controller"]): (None, r) for r in data["runs"]}
-    data["claims"] = claims(res, "full") + claims(res, "compact")
+    try:
+        res = {(r["plant"], r["task"], r["controller"]): (None, r) for r in data["runs"]}
+        data["claims"] = claims(res, "full") + claims(res, "compact")
+        table = table_markdown(res)
+    except (KeyError, TypeError) as exc:
+        raise ValueError(
+            f"{path} is not a complete `owmr reproduce` result (missing {exc}); rerun "
+            "`owmr reproduce` without --from-json"
+        ) from None
     figs = sorted(p.name for p in (out / "figures").glob("*.png"))
     path.write_text(json.dumps(data, indent=1, default=float) + "\n")
-    (out / "reproduction.md").write_text(_report.render(data, table_markdown(res), figs))
+    (out / "reproduction.md").write_text(_report.render(data, table, figs))
     return data
 
 

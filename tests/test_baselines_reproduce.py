@@ -86,3 +86,14 @@ def test_unknown_task_or_controller_raise():
         rp.run_scenario("regulation", "lqr")
     with pytest.raises(ValueError, match="whole number"):
         rp.run_scenario("regulation", "pdplus", duration=0.015)
+
+
+def test_from_json_bad_files_exit_2_without_traceback(tmp_path, capsys):
+    from owmr_gym import cli
+
+    assert cli.main(["reproduce", "--out", str(tmp_path), "--from-json"]) == 2
+    assert "cannot read" in capsys.readouterr().err
+    (tmp_path / "reproduction.json").write_text('{"runs": [{"plant": "full"}]}')
+    assert cli.main(["reproduce", "--out", str(tmp_path), "--from-json"]) == 2
+    err = capsys.readouterr().err
+    assert "not a complete `owmr reproduce` result" in err and "Traceback" not in err
