@@ -24,6 +24,7 @@ import numpy as np
 
 from owmr_gym.checks import as_array, check_choice, check_positive
 from owmr_gym.fullobs import FullObs, full_obs_dim, unpack
+from owmr_gym.kinematics import wrap_angle
 from owmr_gym.params import RobotParams
 from owmr_gym.simulate import Measurement
 
@@ -33,11 +34,6 @@ from .ifc import FORCE_SOURCES, InternalForceFeedback
 __all__ = ["Controller", "wrap_angle", "check_fullobs", "reference_callable"]
 
 Reference = Callable[[float], tuple[np.ndarray, np.ndarray, np.ndarray]]
-
-
-def wrap_angle(a: np.ndarray) -> np.ndarray:
-    """Wrap angles to (-pi, pi] [rad]."""
-    return np.arctan2(np.sin(a), np.cos(a))
 
 
 def check_fullobs(fo: object, p: RobotParams) -> FullObs:

@@ -12,7 +12,7 @@ import time
 import numpy as np
 
 from .integrate import default_substeps
-from .kinematics import j_pinv
+from .kinematics import j_pinv, wrap_angle
 from .params import RobotParams
 from .scenarios import regulation_start
 from .simulate import Measurement, simulate
@@ -42,7 +42,7 @@ def run(
     )  # fmt: skip
     wall = time.perf_counter() - t0
     err = tr.xi[-1].copy()
-    err[2] = np.arctan2(np.sin(err[2]), np.cos(err[2]))
+    err[2] = wrap_angle(err[2])
     return {
         "duration_s": duration,
         "dt_s": dt,

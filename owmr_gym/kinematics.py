@@ -37,7 +37,13 @@ __all__ = [
     "pr_s",
     "null_space_jbar_t",
     "allocation",
+    "wrap_angle",
 ]
+
+
+def wrap_angle(a: np.ndarray) -> np.ndarray:
+    """Wrap angles to (-pi, pi] [rad] (orientation errors such as theta - theta_r)."""
+    return np.arctan2(np.sin(a), np.cos(a))
 
 
 def _check(xi: object, zeta: object, p: RobotParams) -> tuple[np.ndarray, np.ndarray]:

@@ -248,10 +248,6 @@ def make_controller(cfg: EnvConfig):
     return cls(params=cfg.params, ifc=ifc, dt=cfg.dt, **cfg.controller_kwargs)
 
 
-def _wrap(a: np.ndarray) -> np.ndarray:
-    return np.arctan2(np.sin(a), np.cos(a))
-
-
 class EnvCore:
     """N robots, one batched plant call per step. Not a Gymnasium object itself."""
 
