@@ -44,6 +44,7 @@ from .policies import (
     ENV_IDS,
     INTERFACE_KEYS,
     POLICY_NAMES,
+    TASKS,
     Policy,
     check_task,
     resolve_policy,
@@ -347,7 +348,7 @@ def add_parser(subparsers: Any) -> None:
         "95%% intervals (return, posture error, energy index, internal force, saturation, "
         "failures). Episode i starts from reset(seed=SEED+i), the same for every policy.",
     )
-    p.add_argument("--task", required=True, choices=("regulation", "tracking"))
+    p.add_argument("--task", required=True, choices=TASKS)
     p.add_argument(
         "--policy",
         required=True,

@@ -33,7 +33,9 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from .policies import CONFIG_FILE, ENV_IDS, MODEL_FILE, VECNORM_FILE, check_task
+from owmr_gym.envs.core import ACTION_MODES
+
+from .policies import AGENT_NAMES, CONFIG_FILE, ENV_IDS, MODEL_FILE, TASKS, VECNORM_FILE, check_task
 
 __all__ = [
     "ALGOS",
@@ -45,8 +47,7 @@ __all__ = [
     "add_parser",
 ]
 
-ALGOS = ("ppo", "sac")
-ACTION_MODES = ("torque", "wrench", "residual")
+ALGOS = AGENT_NAMES  # the algorithms with pretrained agents and loaders (policies.py)
 HYPERPARAMS_DIR = Path(__file__).resolve().parent / "hyperparams"
 EVAL_SEED_OFFSET = 10**6
 _ZOO_ONLY = (
@@ -399,7 +400,7 @@ def add_parser(subparsers: Any) -> None:
         description="Train PPO or SAC with VecNormalize, periodic evaluation, checkpoints and "
         "TensorBoard logs; hyperparameters from agents/hyperparams/ALGO.yml (rl_zoo3 format).",
     )
-    p.add_argument("--task", required=True, choices=("regulation", "tracking"))
+    p.add_argument("--task", required=True, choices=TASKS)
     p.add_argument("--algo", choices=ALGOS, default="ppo")
     p.add_argument(
         "--action-mode",
