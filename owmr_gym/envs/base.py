@@ -19,18 +19,18 @@ __all__ = ["OWMREnv", "build_infos"]
 _ROW0 = np.array([0])
 
 
-def build_infos(core: EnvCore, out: dict[str, Any], rows: np.ndarray | None) -> dict:
-    """Batched info dict (arrays with a leading robot axis) for ``rows`` (all if None).
+def build_infos(core: EnvCore, out: dict[str, Any]) -> dict:
+    """Batched info dict (arrays with a leading robot axis) of all robots of ``core``.
 
     The arrays may be views of the core's; the core never writes into an array it
     has handed out (it replaces or copies them), so infos stay valid.
     """
-    S = core.S if rows is None else core.S[rows]
+    S = core.S
     m, res, fo = core.m, out["res"], out["full_obs"]
     reason = out["reason"]
     return {
         "posture_error": res[:, :3],
-        "f_cs": core.f_cs if rows is None else core.f_cs[rows],
+        "f_cs": core.f_cs,
         "f_cs_norm": res[:, 4],
         "tau": fo[:, core._otau : core._otau + core.nq],
         "energy_index": res[:, 5],
@@ -43,9 +43,9 @@ def build_infos(core: EnvCore, out: dict[str, Any], rows: np.ndarray | None) -> 
         "xi": S[:, :3],
         "zeta": S[:, 3:m],
         "xi_dot": S[:, m:],
-        "zeta_dot": core.zd if rows is None else core.zd[rows],
+        "zeta_dot": core.zd,
         "full_obs": fo,
-        "t": (core.steps if rows is None else core.steps[rows]) * core.cfg.dt,
+        "t": core.steps * core.cfg.dt,
         "termination_reason": (
             np.full(len(res), "", dtype=object) if reason is None else reason
         ).astype(str),

@@ -118,7 +118,7 @@ class OWMRVectorEnv(VectorEnv):
         self._has_reset = True
         self._path = [(float(core.S[0, 0]), float(core.S[0, 1]))]
         out = core.reset_measure()
-        return self._obs(out, None), self._infos(out, None)
+        return self._obs(out), self._infos(out)
 
     def step(
         self, actions: object
@@ -158,15 +158,15 @@ class OWMRVectorEnv(VectorEnv):
             if rs[0]:
                 self._path = []
             self._path.append((float(core.S[0, 0]), float(core.S[0, 1])))
-        return self._obs(out, None), rew, term, trunc, self._infos(out, None)
+        return self._obs(out), rew, term, trunc, self._infos(out)
 
-    def _obs(self, out: dict[str, np.ndarray], rows: np.ndarray | None) -> np.ndarray:
+    def _obs(self, out: dict[str, np.ndarray]) -> np.ndarray:
         if out["obs"] is not None:
             return out["obs"]
         return out["full_obs"]
 
-    def _infos(self, out: dict[str, np.ndarray], rows: np.ndarray | None) -> dict[str, Any]:
-        info = build_infos(self._core, out, rows)
+    def _infos(self, out: dict[str, np.ndarray]) -> dict[str, Any]:
+        info = build_infos(self._core, out)
         masks = {f"_{k}": np.ones(self.num_envs, dtype=bool) for k in info}
         return {**info, **masks}
 
