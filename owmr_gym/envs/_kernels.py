@@ -1,155 +1,24 @@
-"""Optional numba kernel for the env's per-step bookkeeping (observation, reward, safe set).
+"""Loader of the env's optional numba kernels (:mod:`owmr_gym.envs._envjit`).
 
-:meth:`owmr_gym.envs.core.EnvCore._measure_numpy` is the reference; this kernel
-computes the same quantities row by row in one call, which removes ~40 small
-numpy calls from every single-env step. It is used when numba imports and the
-plant backend setting (:mod:`owmr_gym.backend`) is not ``"numpy"``; the single
-env and the vector env always use the same path, so they stay bit-for-bit equal.
-The two paths agree to rounding (tests/test_env_physics.py). No physics here:
-the plant's outputs (state, zeta', f_cs) come from ``plant_step``.
+The kernels are used when numba imports and the plant backend setting
+(:mod:`owmr_gym.backend`) is not ``"numpy"``; the single env and the vector env
+always use the same path, so they stay bit-for-bit equal. The numba and numpy
+paths agree to rounding (tests/test_env_physics.py). Importing this module does
+not import numba; :func:`get_kernel` does, on first use.
 """
 
 from __future__ import annotations
 
-import math
-
-import numpy as np
-
 __all__ = ["get_kernel"]
-
-_KERNEL = None
 
 
 def get_kernel():
-    """The compiled kernels (measure, clip_actions), or None if numba is unavailable or the
-    backend is ``"numpy"``."""
-    global _KERNEL
+    """The module :mod:`owmr_gym.envs._envjit` (``measure``, ``clip_actions``,
+    ``step_torque``), or None if numba is unavailable or the backend is ``"numpy"``."""
     from .. import backend
 
     if backend.get_backend() == "numpy" or not backend.numba_available():
         return None
-    if _KERNEL is None:
-        _KERNEL = _compile()
-    return _KERNEL
+    from . import _envjit
 
-
-def _compile():
-    from numba import njit
-
-    @njit(cache=True, nogil=True)
-    def measure(fo, fcs, n, flags, prm, obs, res):
-        """Per row j of the full observation fo (N, 15+9n) (owmr_gym.fullobs layout) and
-        f_cs (N, 3n): obs[j] (float32, clipped to +-hi), res[j] = (posture error (3),
-        ||perr||, ||f_cs||, tau^T tau, kinetic energy, reward_posture, reward_force,
-        reward_energy, reward, code), code 0 inside the safe set, 1 position error,
-        2 speed, 3 yaw rate. flags: 1 tracking, 2 observe_force, 4 default observation.
-        prm = (3 safe-set limits, 3 reward weights, 3 + 2n kinetic-energy weights,
-        D observation bounds hi, D pool indices)."""
-        D = obs.shape[1]
-        ohi = 9 + 2 * n  # after 3 limits, 3 weights, 3 + 2n kinetic weights
-        oidx = ohi + D
-        tracking, observe_force, default_obs = flags & 1, flags & 2, flags & 4
-        N = fo.shape[0]
-        m = 3 + 2 * n
-        ozd, otau, oxr = m + 3, m + 3 + 2 * n + 3 * n, m + 3 + 7 * n
-        oxrd, oxrdd = oxr + 3, oxr + 6
-        k = 2 + (2 if tracking else 0) + (n if observe_force else 0)
-        P = 2 * k + 2 * (2 + n) + 2 * n + 3 + 3 * n
-        pool = np.empty(P)
-        V = np.empty((k, 2))
-        for j in range(N):
-            th = fo[j, 2]
-            c, s = math.cos(th), math.sin(th)
-            e0, e1 = fo[j, 0] - fo[j, oxr], fo[j, 1] - fo[j, oxr + 1]
-            de = th - fo[j, oxr + 2]
-            se, ce = math.sin(de), math.cos(de)
-            eth = math.atan2(se, ce)
-            res[j, 0], res[j, 1], res[j, 2] = e0, e1, eth
-            res[j, 3] = math.sqrt(e0 * e0 + e1 * e1 + eth * eth)
-            acc = 0.0
-            for i in range(3 * n):
-                acc += fcs[j, i] * fcs[j, i]
-            res[j, 4] = math.sqrt(acc)
-            acc = 0.0
-            for i in range(2 * n):
-                acc += fo[j, otau + i] * fo[j, otau + i]
-            res[j, 5] = acc  # eq. (21)
-            # kinetic energy: sum kw * w^2, w = (x', y', theta', phi_i', eta_i' + theta')
-            acc = 0.0
-            for i in range(3):
-                acc += fo[j, m + i] * fo[j, m + i] * prm[6 + i]
-            for i in range(n):
-                bd = fo[j, ozd + 2 * i + 1] + fo[j, m + 2]
-                acc += fo[j, ozd + 2 * i] ** 2 * prm[9 + 2 * i] + bd * bd * prm[10 + 2 * i]
-            res[j, 6] = acc
-            res[j, 7] = -prm[3] * res[j, 3]
-            res[j, 8] = -prm[4] * res[j, 4]
-            res[j, 9] = -prm[5] * res[j, 5]
-            res[j, 10] = res[j, 7] + res[j, 8] + res[j, 9]
-            vx, vy, w = fo[j, m], fo[j, m + 1], fo[j, m + 2]
-            dist = math.hypot(e0, e1)
-            if dist > prm[0]:
-                res[j, 11] = 1.0
-            elif math.hypot(vx, vy) > prm[1]:
-                res[j, 11] = 2.0
-            elif abs(w) > prm[2]:
-                res[j, 11] = 3.0
-            else:
-                res[j, 11] = 0.0
-            if not default_obs:
-                continue
-            V[0, 0], V[0, 1], V[1, 0], V[1, 1] = e0, e1, vx, vy
-            if tracking:
-                V[2, 0], V[2, 1] = fo[j, oxrd], fo[j, oxrd + 1]
-                V[3, 0], V[3, 1] = fo[j, oxrdd], fo[j, oxrdd + 1]
-            if observe_force:
-                for i in range(n):
-                    V[k - n + i, 0], V[k - n + i, 1] = fcs[j, 3 * i], fcs[j, 3 * i + 1]
-            for i in range(k):
-                pool[i] = c * V[i, 0] + s * V[i, 1]
-                pool[k + i] = c * V[i, 1] - s * V[i, 0]
-            b = 2 * k
-            pool[b], pool[b + 1] = s, se
-            pool[b + 2 + n], pool[b + 3 + n] = c, ce
-            for i in range(n):
-                eta = fo[j, 4 + 2 * i]
-                pool[b + 2 + i] = math.sin(eta)
-                pool[b + 4 + n + i] = math.cos(eta)
-            b += 4 + 2 * n
-            for i in range(2 * n):
-                pool[b + i] = fo[j, ozd + i]
-            b += 2 * n
-            pool[b], pool[b + 1], pool[b + 2] = w, fo[j, oxrd + 2], fo[j, oxrdd + 2]
-            b += 3
-            for i in range(3 * n):
-                pool[b + i] = fcs[j, i]
-            for i in range(D):
-                v = pool[int(prm[oidx + i])]
-                h = prm[ohi + i]
-                if v > h:
-                    v = h
-                elif v < -h:
-                    v = -h
-                obs[j, i] = v
-
-    @njit(cache=True, nogil=True)
-    def clip_actions(a, lim):
-        """(tau = clip(a, -1, 1) * lim, nclip[j] = clipped entries of row j, all finite)."""
-        tau = np.empty_like(a)
-        nclip = np.empty(a.shape[0], dtype=np.int64)
-        finite = True
-        for j in range(a.shape[0]):
-            c = 0
-            for i in range(a.shape[1]):
-                v = a[j, i]
-                if not math.isfinite(v):
-                    finite = False
-                if v > 1.0:
-                    v, c = 1.0, c + 1
-                elif v < -1.0:
-                    v, c = -1.0, c + 1
-                tau[j, i] = v * lim[i]
-            nclip[j] = c
-        return tau, nclip, finite
-
-    return measure, clip_actions
+    return _envjit

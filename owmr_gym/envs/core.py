@@ -268,6 +268,10 @@ class EnvCore:
         self._ctrl_bad: np.ndarray | None = None  # rows whose controller torque was not finite
         self._stepper = PlantStepper(p, cfg.dt, cfg.substeps, cfg.plant, cfg.disturbance)
         self._one_d = self._stepper.backend == "numba"
+        #: one kernel call per step (see _step_fused): torque mode on the numba plant
+        self._fused = self._one_d and self._kernel is not None and cfg.action_mode == "torque"
+        self._fo_dim = full_obs_dim(p)
+        self._default_obs = cfg.observation_mode == "default"
         N = self.N
         self.S = np.zeros((N, p.state_dim))
         self.steps = np.zeros(N, dtype=np.int64)
@@ -282,6 +286,16 @@ class EnvCore:
         self.xrdd = np.zeros((N, 3))
         self.episode_start = np.ones(N, dtype=bool)
         self.obs = np.zeros((N, self.obs_dim), dtype=self.obs_dtype)
+
+    # ------------------------------------------------------------------ pickling
+    def __getstate__(self) -> dict[str, Any]:
+        d = dict(self.__dict__)
+        d["_kernel"] = self._kernel is not None  # a module does not pickle: reload it
+        return d
+
+    def __setstate__(self, d: dict[str, Any]) -> None:
+        self.__dict__.update(d)
+        self._kernel = get_kernel() if d["_kernel"] else None
 
     # ------------------------------------------------------------------ spaces
     def _build_obs_bounds(self) -> None:
@@ -447,7 +461,7 @@ class EnvCore:
         lim = cfg.torque_limit
         mode = cfg.action_mode
         if mode == "torque" and self._kernel is not None:
-            tau, n_clip, finite = self._kernel[1](a, lim)
+            tau, n_clip, finite = self._kernel.clip_actions(a, lim)
             if not finite:  # raise naming the entry in the caller's shape (one robot: 1-D)
                 self.check_action(*((a[0], a.shape[1:]) if a.shape[0] == 1 else (a, a.shape)))
             return tau, n_clip, n_clip
@@ -501,6 +515,12 @@ class EnvCore:
         into once handed out (copy on write).
         """
         all_rows = rows is None
+        if all_rows and self._fused and self._kernel is not None:
+            out = self._step_fused(a)
+            if out is not None:
+                return out
+            # a bad action or a numerical error: the general path below raises the
+            # same ValueError / finds and terminates the failing rows
         if all_rows:
             tau, n_clip, sat = self.torques(a)
             S0 = self.S
@@ -550,6 +570,41 @@ class EnvCore:
                 out["reason"] = np.full(len(S0), "", dtype=object)
             out["reason"][bad] = "numerical_error"
         return out
+
+    def _step_fused(self, a: np.ndarray) -> dict[str, Any] | None:
+        """:meth:`step_rows` for all rows in one kernel call (torque mode, numba plant):
+        the same numbers as the general path (tests check bit for bit). Returns None,
+        with the state untouched, if any row fails (the caller reruns the general path)."""
+        st, N, n = self._stepper, self.N, self.n
+        self.steps += 1  # the reference at the end of the period
+        self._eval_ref()
+        fo = np.empty((N, self._fo_dim))
+        fcs = np.empty((N, 3 * n))
+        obs = np.empty((N, self.obs_dim if self._default_obs else 0), dtype=np.float32)
+        res = np.empty((N, 12))
+        n_clip = np.empty(N, dtype=np.int64)
+        status, _row = self._kernel.step_torque(
+            a, self.S, self.cfg.torque_limit, st._prm, st._h, st.substeps, st._dist, st._pc,
+            self.xr, self.xrd, self.xrdd, n, self._flags, self._prm, fo, fcs, obs, res, n_clip,
+        )  # fmt: skip
+        if status:
+            self.steps -= 1
+            self._eval_ref()
+            return None
+        m, nq = self.p.state_dim, self.nq
+        self.S, self.zd, self.f = fo[:, :m], fo[:, m : m + nq], fo[:, m + nq : m + nq + 3 * n]
+        self.f_cs, self.tau_prev = fcs, fo[:, self._otau : self._otau + nq]
+        self.episode_start[:] = False
+        reason = None
+        code = res[:, 11]
+        if code.max() > 0:
+            reason = np.full(N, "", dtype=object)
+            for j in np.flatnonzero(code):
+                reason[j] = TERMINATION_REASONS[int(code[j])]
+        return {
+            "obs": obs if self._default_obs else None, "full_obs": fo, "res": res,
+            "reason": reason, "action_clipped": n_clip, "saturation_count": n_clip,
+        }  # fmt: skip
 
     def _build_layout(self) -> None:
         """Index plan: the default observation is ONE gather from a pool of computed columns."""
@@ -614,7 +669,7 @@ class EnvCore:
         else:
             obs = np.empty((N, self.obs_dim if default else 0), dtype=np.float32)
             res = np.empty((N, 12))
-            self._kernel[0](fo, fcs, self.n, self._flags, self._prm, obs, res)
+            self._kernel.measure(fo, fcs, self.n, self._flags, self._prm, obs, res)
         if tau is None:
             res[:, 7:11] = 0.0  # no step yet: no reward
         reason = None
