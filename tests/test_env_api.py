@@ -235,3 +235,35 @@ def test_nan_action_names_the_entry_in_the_action_shape():
     a[2] = np.nan
     with pytest.raises(ValueError, match=r"at index \[2\]"):
         env.step(a)
+
+
+def test_info_deepcopy_is_deep_and_independent():
+    """The info's cheap deepcopy (StepInfo, for DummyVecEnv) must be as deep as the
+    generic one: equal values, no shared array memory, nested containers copied."""
+    import copy
+
+    from owmr_gym.envs.base import StepInfo
+
+    env = gym.make("owmr_gym/Tracking-v0")
+    env.reset(seed=0)
+    info = env.step(np.full(6, 0.5, np.float32))[4]
+    assert isinstance(info, StepInfo) and isinstance(info, dict)
+    info["episode"] = {"r": [1.0, 2.0], "l": 2}  # what a Monitor adds at an episode's end
+    c = copy.deepcopy(info)
+    assert type(c) is StepInfo and c.keys() == info.keys()
+    for k, v in info.items():
+        if isinstance(v, np.ndarray):
+            np.testing.assert_array_equal(c[k], v)
+            assert c[k].dtype == v.dtype and not np.shares_memory(c[k], v), k
+        else:
+            assert c[k] == v, k
+    c["episode"]["r"].append(3.0)
+    c["tau"][:] = 99.0
+    assert info["episode"]["r"] == [1.0, 2.0]
+    assert not np.any(info["tau"] == 99.0) and not np.any(info["full_obs"] == 99.0)
+    # a list holding the same info twice keeps the aliasing (memo), as the generic deepcopy
+    pair = copy.deepcopy([info, info])
+    assert pair[0] is pair[1]
+    back = pickle.loads(pickle.dumps(info))
+    assert type(back) is StepInfo
+    np.testing.assert_array_equal(back["full_obs"], info["full_obs"])

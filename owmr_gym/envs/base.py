@@ -6,6 +6,7 @@ The physics, observation, reward and safe set live in :class:`~owmr_gym.envs.cor
 
 from __future__ import annotations
 
+import copy
 from typing import Any, ClassVar
 
 import gymnasium as gym
@@ -14,9 +15,38 @@ from gymnasium import spaces
 
 from .core import EnvCore, make_config
 
-__all__ = ["OWMREnv", "build_infos"]
+__all__ = ["OWMREnv", "StepInfo", "build_infos"]
 
 _ROW0 = np.array([0])
+_ATOMIC = frozenset((float, int, bool, str, type(None)))
+
+
+class StepInfo(dict):
+    """The single env's info: a plain ``dict`` whose :func:`copy.deepcopy` is cheap.
+
+    Vector-env wrappers such as stable-baselines3's ``DummyVecEnv`` deep-copy the
+    info of every step; the generic deepcopy of our ~18 entries cost about 10 µs a
+    step (more than the plant). This one copies each numpy array with ``.copy()``,
+    shares immutable scalars and strings (as deepcopy does) and falls back to
+    :func:`copy.deepcopy` for anything else (e.g. the ``"episode"`` dict a Monitor
+    adds), so the copy is as deep and independent as the generic one.
+    """
+
+    __slots__ = ()
+
+    def __deepcopy__(self, memo: dict) -> StepInfo:
+        new = StepInfo()
+        memo[id(self)] = new
+        nd = np.ndarray
+        for k, v in self.items():
+            t = type(v)
+            if t is nd:
+                new[k] = v.copy()
+            elif t in _ATOMIC:
+                new[k] = v
+            else:
+                new[k] = copy.deepcopy(v, memo)
+        return new
 
 
 def build_infos(core: EnvCore, out: dict[str, Any]) -> dict:
@@ -119,26 +149,26 @@ class OWMREnv(gym.Env):
         S, m, fo, res = core.S[0], core.m, out["full_obs"][0], out["res"][0]
         r = res.tolist()
         ot = core._otau
-        info = {
-            "posture_error": res[:3],
-            "f_cs": core.f_cs[0],
-            "f_cs_norm": r[4],
-            "tau": fo[ot : ot + core.nq],
-            "energy_index": r[5],
-            "kinetic_energy": r[6],
-            "saturation_count": int(out["saturation_count"][0]),
-            "action_clipped": int(out["action_clipped"][0]),
-            "reward_posture": r[7],
-            "reward_force": r[8],
-            "reward_energy": r[9],
-            "xi": S[:3],
-            "zeta": S[3:m],
-            "xi_dot": S[m:],
-            "zeta_dot": core.zd[0],
-            "full_obs": fo,
-            "t": float(core.steps[0] * core.cfg.dt),
-            "termination_reason": "" if out["reason"] is None else str(out["reason"][0]),
-        }
+        info = StepInfo(
+            posture_error=res[:3],
+            f_cs=core.f_cs[0],
+            f_cs_norm=r[4],
+            tau=fo[ot : ot + core.nq],
+            energy_index=r[5],
+            kinetic_energy=r[6],
+            saturation_count=int(out["saturation_count"][0]),
+            action_clipped=int(out["action_clipped"][0]),
+            reward_posture=r[7],
+            reward_force=r[8],
+            reward_energy=r[9],
+            xi=S[:3],
+            zeta=S[3:m],
+            xi_dot=S[m:],
+            zeta_dot=core.zd[0],
+            full_obs=fo,
+            t=float(core.steps[0] * core.cfg.dt),
+            termination_reason="" if out["reason"] is None else str(out["reason"][0]),
+        )
         self._last = (r[10], r[11] != 0.0)
         obs = out["obs"][0] if out["obs"] is not None else fo.copy()
         return obs, info
