@@ -409,8 +409,8 @@ class EnvCore:
 
     _REF_CHUNK = 256  # reference samples evaluated per call (one vectorised call per chunk)
 
-    def _eval_ref(self, rows: np.ndarray | None = None) -> None:
-        """xi_r, xi_r', xi_r'' at t = steps * dt for ``rows``.
+    def _eval_ref(self, rows: np.ndarray | None = None, ahead: int = 0) -> None:
+        """xi_r, xi_r', xi_r'' at t = (steps + ahead) * dt for ``rows``.
 
         The reference is evaluated a chunk of control periods at a time
         (``ref(t)`` with t of shape (C, 1, 1): the same elementwise arithmetic as
@@ -421,7 +421,7 @@ class EnvCore:
         rows = range(self.N) if rows is None else rows
         dt, C = self.cfg.dt, self._REF_CHUNK
         for i in rows:
-            k = int(self.steps[i])
+            k = int(self.steps[i]) + ahead
             c = self._ref_cache[i]
             if c is None or not (c[0] <= k < c[0] + C):
                 ts = (np.arange(k, k + C) * dt)[:, None, None]
@@ -576,29 +576,30 @@ class EnvCore:
         the same numbers as the general path (tests check bit for bit). Returns None,
         with the state untouched, if any row fails (the caller reruns the general path)."""
         st, N, n = self._stepper, self.N, self.n
-        self.steps += 1  # the reference at the end of the period
-        self._eval_ref()
+        if self.tracking:
+            self._eval_ref(ahead=1)  # the reference at the end of the period
         fo = np.empty((N, self._fo_dim))
         fcs = np.empty((N, 3 * n))
         obs = np.empty((N, self.obs_dim if self._default_obs else 0), dtype=np.float32)
         res = np.empty((N, 12))
         n_clip = np.empty(N, dtype=np.int64)
-        status, _row = self._kernel.step_torque(
+        status, ended = self._kernel.step_torque(
             a, self.S, self.cfg.torque_limit, st._prm, st._h, st.substeps, st._dist, st._pc,
             self.xr, self.xrd, self.xrdd, n, self._flags, self._prm, fo, fcs, obs, res, n_clip,
+            self.steps,
         )  # fmt: skip
         if status:
-            self.steps -= 1
-            self._eval_ref()
+            if self.tracking:
+                self._eval_ref()
             return None
         m, nq = self.p.state_dim, self.nq
         self.S, self.zd, self.f = fo[:, :m], fo[:, m : m + nq], fo[:, m + nq : m + nq + 3 * n]
         self.f_cs, self.tau_prev = fcs, fo[:, self._otau : self._otau + nq]
         self.episode_start[:] = False
         reason = None
-        code = res[:, 11]
-        if code.max() > 0:
+        if ended:
             reason = np.full(N, "", dtype=object)
+            code = res[:, 11]
             for j in np.flatnonzero(code):
                 reason[j] = TERMINATION_REASONS[int(code[j])]
         return {
