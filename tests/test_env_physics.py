@@ -326,6 +326,7 @@ def test_numba_and_numpy_bookkeeping_agree_and_kinetic_energy_is_the_plants(env_
     kw = {"observe_force": True, "force_obs_limit": 50.0, "max_speed": 0.2}
     e1, e2 = gym.make(env_id, **kw), gym.make(env_id, **kw)
     e2.unwrapped._core._kernel = None  # numpy path
+    e2.unwrapped._core._fused = False
     e1.reset(seed=8)
     e2.reset(seed=8)
     rng = np.random.default_rng(4)

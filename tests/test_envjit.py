@@ -109,3 +109,24 @@ def test_fused_vector_env_equals_unfused_vector_env_with_autoreset():
             np.testing.assert_array_equal(r1[4][key], r2[4][key], err_msg=key)
         ended += int(np.sum(r1[2] | r1[3]))
     assert ended >= 2  # terminations and autoresets were exercised
+
+
+def test_every_action_type_gives_the_same_step():
+    """float32 / float64 arrays go straight to the fused kernel; lists, ints and
+    float16 take the checked path: all must give the same result."""
+    acts = [
+        np.array([1, 0, -1, 0, 1, 0], dtype=np.int64),
+        [1.0, 0.0, -1.0, 0.0, 1.0, 0.0],
+        np.array([1, 0, -1, 0, 1, 0], dtype=np.float16),
+        np.array([1, 0, -1, 0, 1, 0], dtype=np.float32),
+        np.array([1, 0, -1, 0, 1, 0], dtype=np.float64),
+        np.array([[1, 0, -1, 0, 1, 0]] * 2, dtype=np.float64)[:, ::-1][0, ::-1],  # strided
+    ]
+    results = []
+    for a in acts:
+        env = _fused_env(IDS[0])
+        env.reset(seed=4)
+        results.append([env.step(a) for _ in range(3)])
+    for res in results[1:]:
+        for r1, r2 in zip(results[0], res, strict=True):
+            _same(r1, r2, "action type")

@@ -19,6 +19,7 @@ __all__ = ["OWMREnv", "StepInfo", "build_infos"]
 
 _ROW0 = np.array([0])
 _ATOMIC = frozenset((float, int, bool, str, type(None)))
+_FLOATS = (np.dtype(np.float32), np.dtype(np.float64))
 
 
 class StepInfo(dict):
@@ -110,6 +111,7 @@ class OWMREnv(gym.Env):
             self._core.obs_low, self._core.obs_high, dtype=self._core.obs_dtype
         )
         self._act_shape = (A,)
+        self._act_row = (1, A)
         self._has_reset = False
         self._renderer = None
         self._path: list[tuple[float, float]] = []
@@ -134,8 +136,17 @@ class OWMREnv(gym.Env):
         if not self._has_reset:
             raise gym.error.ResetNeeded("call reset() before step()")
         core = self._core
-        a = core.check_action(action, self._act_shape, not core.checks_finite_in_torques)
-        out = core.step_rows(a[None])
+        out = None
+        if (
+            core._fused
+            and type(action) is np.ndarray
+            and action.shape == self._act_shape
+            and action.dtype in _FLOATS
+        ):  # the fused kernel takes the array as it is and checks finiteness itself
+            out = core._step_fused(action.reshape(self._act_row))
+        if out is None:  # any other input, or the fused step failed (state untouched)
+            a = core.check_action(action, self._act_shape, not core.checks_finite_in_torques)
+            out = core.step_rows(a[None])
         if self.render_mode is not None:
             self._path.append((float(core.S[0, 0]), float(core.S[0, 1])))
         obs, info = self._finish(out)
@@ -146,32 +157,33 @@ class OWMREnv(gym.Env):
 
     def _finish(self, out: dict[str, Any]) -> tuple[np.ndarray, dict[str, Any]]:
         core = self._core
-        S, m, fo, res = core.S[0], core.m, out["full_obs"][0], out["res"][0]
+        fo, res = out["full_obs"][0], out["res"][0]  # fo: the fullobs layout, state first
         r = res.tolist()
-        ot = core._otau
+        m, ot, nq = core.m, core._otau, core.nq
+        reason = out["reason"]
         info = StepInfo(
             posture_error=res[:3],
             f_cs=core.f_cs[0],
             f_cs_norm=r[4],
-            tau=fo[ot : ot + core.nq],
+            tau=fo[ot : ot + nq],
             energy_index=r[5],
             kinetic_energy=r[6],
-            saturation_count=int(out["saturation_count"][0]),
-            action_clipped=int(out["action_clipped"][0]),
+            saturation_count=out["saturation_count"].item(0),
+            action_clipped=out["action_clipped"].item(0),
             reward_posture=r[7],
             reward_force=r[8],
             reward_energy=r[9],
-            xi=S[:3],
-            zeta=S[3:m],
-            xi_dot=S[m:],
-            zeta_dot=core.zd[0],
+            xi=fo[:3],
+            zeta=fo[3:m],
+            xi_dot=fo[m : m + 3],
+            zeta_dot=fo[m + 3 : m + 3 + nq],
             full_obs=fo,
-            t=float(core.steps[0] * core.cfg.dt),
-            termination_reason="" if out["reason"] is None else str(out["reason"][0]),
+            t=core.steps.item(0) * self.dt,
+            termination_reason="" if reason is None else str(reason[0]),
         )
         self._last = (r[10], r[11] != 0.0)
-        obs = out["obs"][0] if out["obs"] is not None else fo.copy()
-        return obs, info
+        obs = out["obs"]
+        return (obs[0] if obs is not None else fo.copy()), info
 
     def render(self) -> np.ndarray | None:
         if self.render_mode is None:
