@@ -144,7 +144,7 @@ def clip_actions(a, lim):
 
 @njit(cache=True, nogil=True)
 def step_torque(a, S0, lim, pprm, h, substeps, dist, plant, xr, xrd, xrdd, n, flags, mprm,
-                fo, fcs, obs, res, nclip, steps):  # fmt: skip
+                fo, fcs, obs, res, nclip, steps, starting):  # fmt: skip
     """One control period of N robots in the torque action mode, into fresh outputs.
 
     a (N, 2n) actions in [-1, 1] (clipped as :func:`clip_actions`), S0 (N, 2n+6)
@@ -153,7 +153,8 @@ def step_torque(a, S0, lim, pprm, h, substeps, dist, plant, xr, xrd, xrdd, n, fl
     the period. Writes fo (N, 15+9n) (owmr_gym.fullobs layout: new state, zeta',
     f, tau, reference), fcs (N, 3n), obs/res as :func:`measure` (flags, mprm) and
     nclip (N,) clipped entries per row, and on success only adds 1 to steps (N,)
-    (int64, the caller's step counters). Returns (status, value): (0, number of
+    (int64, the caller's step counters) and clears starting (N,) (bool, the
+    caller's episode-start flags). Returns (status, value): (0, number of
     rows that left the safe set) on success, (BAD_ACTION, j) if row j's action is
     not finite (checked for every row first), or the plant kernel's status and
     row. Reads no output before writing it and writes nothing else, so on failure
@@ -201,6 +202,7 @@ def step_torque(a, S0, lim, pprm, h, substeps, dist, plant, xr, xrd, xrdd, n, fl
     ended = 0
     for j in range(N):
         steps[j] += 1
+        starting[j] = False
         if res[j, 11] != 0.0:
             ended += 1
     return 0, ended

@@ -270,7 +270,6 @@ class EnvCore:
         self._one_d = self._stepper.backend == "numba"
         #: one kernel call per step (see _step_fused): torque mode on the numba plant
         self._fused = self._one_d and self._kernel is not None and cfg.action_mode == "torque"
-        self._fo_dim = full_obs_dim(p)
         self._default_obs = cfg.observation_mode == "default"
         N = self.N
         self.S = np.zeros((N, p.state_dim))
@@ -286,6 +285,16 @@ class EnvCore:
         self.xrdd = np.zeros((N, 3))
         self.episode_start = np.ones(N, dtype=bool)
         self.obs = np.zeros((N, self.obs_dim), dtype=self.obs_dtype)
+        if self._fused:  # arrays the fused step allocates, and its fixed arguments
+            st = self._stepper
+            D = self.obs_dim if self._default_obs else 0
+            self._fused_shapes = ((N, full_obs_dim(p)), (N, 3 * n), (N, 12), (N, D))
+            self._of = slice(self.m + 3 + 2 * n, self.m + 3 + 5 * n)  # f in the fullobs layout
+            # xr, xrd, xrdd are only ever written in place, so the tuple stays valid
+            self._fused_args = (
+                cfg.torque_limit, st._prm, st._h, st.substeps, st._dist, st._pc,
+                self.xr, self.xrd, self.xrdd, n, self._flags, self._prm,
+            )  # fmt: skip
 
     # ------------------------------------------------------------------ pickling
     def __getstate__(self) -> dict[str, Any]:
@@ -575,30 +584,25 @@ class EnvCore:
         """:meth:`step_rows` for all rows in one kernel call (torque mode, numba plant):
         the same numbers as the general path (tests check bit for bit). Returns None,
         with the state untouched, if any row fails (the caller reruns the general path)."""
-        st, N, n = self._stepper, self.N, self.n
         if self.tracking:
             self._eval_ref(ahead=1)  # the reference at the end of the period
-        fo = np.empty((N, self._fo_dim))
-        fcs = np.empty((N, 3 * n))
-        obs = np.empty((N, self.obs_dim if self._default_obs else 0), dtype=np.float32)
-        res = np.empty((N, 12))
-        n_clip = np.empty(N, dtype=np.int64)
+        shp = self._fused_shapes
+        fo, fcs, res = np.empty(shp[0]), np.empty(shp[1]), np.empty(shp[2])
+        obs = np.empty(shp[3], dtype=np.float32)
+        n_clip = np.empty(self.N, dtype=np.int64)
         status, ended = self._kernel.step_torque(
-            a, self.S, self.cfg.torque_limit, st._prm, st._h, st.substeps, st._dist, st._pc,
-            self.xr, self.xrd, self.xrdd, n, self._flags, self._prm, fo, fcs, obs, res, n_clip,
-            self.steps,
-        )  # fmt: skip
+            a, self.S, *self._fused_args, fo, fcs, obs, res, n_clip, self.steps, self.episode_start
+        )
         if status:
             if self.tracking:
                 self._eval_ref()
             return None
-        m, nq = self.p.state_dim, self.nq
-        self.S, self.zd, self.f = fo[:, :m], fo[:, m : m + nq], fo[:, m + nq : m + nq + 3 * n]
+        m, nq = self.m, self.nq  # fo = (state | zeta' | f | tau | reference)
+        self.S, self.zd, self.f = fo[:, : m + 3], fo[:, m + 3 : m + 3 + nq], fo[:, self._of]
         self.f_cs, self.tau_prev = fcs, fo[:, self._otau : self._otau + nq]
-        self.episode_start[:] = False
         reason = None
         if ended:
-            reason = np.full(N, "", dtype=object)
+            reason = np.full(self.N, "", dtype=object)
             code = res[:, 11]
             for j in np.flatnonzero(code):
                 reason[j] = TERMINATION_REASONS[int(code[j])]
