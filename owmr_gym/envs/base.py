@@ -120,10 +120,10 @@ class OWMREnv(gym.Env):
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[np.ndarray, dict[str, Any]]:
-        self._core.check_options(options)  # before touching the RNG or the state
+        opts = self._core.check_options(options)  # before touching the RNG or the state
         super().reset(seed=seed)
         core = self._core
-        core.reset_rows(_ROW0, [self.np_random], options)
+        core.reset_rows(_ROW0, [self.np_random], opts)
         out = core.reset_measure()
         self._has_reset = True
         self._path = [(float(core.S[0, 0]), float(core.S[0, 1]))]

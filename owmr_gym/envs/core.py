@@ -333,11 +333,11 @@ class EnvCore:
         self.obs_dim = self.obs_high.size
 
     # ------------------------------------------------------------------ reset
-    def reset_rows(
-        self, rows: np.ndarray, rngs: list[np.random.Generator], options: dict | None
-    ) -> None:
-        """Reset the robots ``rows`` (index array), drawing from ``rngs`` (one per row)."""
-        opts = self.check_options(options)
+    def reset_rows(self, rows: np.ndarray, rngs: list[np.random.Generator], opts: dict) -> None:
+        """Reset the robots ``rows`` (index array), drawing from ``rngs`` (one per row).
+
+        ``opts``: reset options as returned by :meth:`check_options` (callers validate
+        them first, before touching any RNG or state)."""
         p = self.p
         self._own()  # copy on write: earlier infos hold views of these arrays
         for i, rng in zip(rows, rngs, strict=True):

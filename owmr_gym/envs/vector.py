@@ -100,7 +100,7 @@ class OWMRVectorEnv(VectorEnv):
     ) -> tuple[np.ndarray, dict[str, Any]]:
         N = self.num_envs
         core = self._core
-        core.check_options(options)
+        opts = core.check_options(options)  # before touching the RNGs or the state
         if seed is None:
             seeds: list[int | None] = [None] * N
         elif isinstance(seed, int | np.integer) and not isinstance(seed, bool):
@@ -113,7 +113,7 @@ class OWMRVectorEnv(VectorEnv):
             if sd is not None or not self._has_reset:
                 self._rngs[i] = seeding.np_random(sd)[0]
         rows = np.arange(N)
-        core.reset_rows(rows, self._rngs, options)
+        core.reset_rows(rows, self._rngs, opts)
         self._autoreset[:] = False
         self._has_reset = True
         self._path = [(float(core.S[0, 0]), float(core.S[0, 1]))]
@@ -132,18 +132,12 @@ class OWMRVectorEnv(VectorEnv):
         if rs.any():  # NEXT_STEP autoreset of the robots whose episode ended last step
             reset_rows = np.flatnonzero(rs)
             live = np.flatnonzero(~rs)
-            core.reset_rows(reset_rows, [self._rngs[i] for i in reset_rows], None)
+            core.reset_rows(reset_rows, [self._rngs[i] for i in reset_rows], {})
+            out_reset = core.reset_measure(reset_rows)  # rewards 0, not terminated
             if live.size:
-                out_live = core.step_rows(a[live], live)
-            out = core.reset_measure()  # every row at its current state
-            if live.size:  # the live rows' step results (rewards, energy, counts)
-                out["res"][live] = out_live["res"]
-                out["action_clipped"][live] = out_live["action_clipped"]
-                out["saturation_count"][live] = out_live["saturation_count"]
-                if out_live["reason"] is not None:
-                    out["reason"] = np.full(N, "", dtype=object)
-                    out["reason"][live] = out_live["reason"]
-            out["res"][reset_rows, 10] = 0.0  # reward 0 (and not terminated: reset_measure)
+                out = _merge(N, (reset_rows, out_reset), (live, core.step_rows(a[live], live)))
+            else:
+                out = out_reset
         else:
             out = core.step_rows(a)
         rew = out["res"][:, 10].copy()
@@ -194,3 +188,23 @@ def make_regulation_vec(num_envs: int = 1, **kwargs: Any) -> OWMRVectorEnv:
 def make_tracking_vec(num_envs: int = 1, **kwargs: Any) -> OWMRVectorEnv:
     """Vector entry point of ``owmr_gym/Tracking-v0``."""
     return OWMRVectorEnv("tracking", num_envs, **kwargs)
+
+
+def _merge(N: int, *parts: tuple[np.ndarray, dict[str, Any]]) -> dict[str, Any]:
+    """One step_rows-style dict for all N rows from dicts of disjoint row sets."""
+    o0 = parts[0][1]
+    out: dict[str, Any] = {"reason": None}
+    for key in ("obs", "full_obs", "res", "action_clipped", "saturation_count"):
+        if o0[key] is None:
+            out[key] = None
+            continue
+        buf = np.empty((N, *o0[key].shape[1:]), dtype=o0[key].dtype)
+        for rows, o in parts:
+            buf[rows] = o[key]
+        out[key] = buf
+    if any(o["reason"] is not None for _, o in parts):
+        out["reason"] = np.full(N, "", dtype=object)
+        for rows, o in parts:
+            if o["reason"] is not None:
+                out["reason"][rows] = o["reason"]
+    return out
