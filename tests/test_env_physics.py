@@ -309,10 +309,10 @@ def test_vector_env_equals_single_envs_across_autoreset(env_id, kw):
             pending[i] = te or tr
             np.testing.assert_array_equal(ov[i], o)
             assert (rv[i], tv[i], trv[i]) == (r, te, tr)
-            for k in ("full_obs", "tau", "f_cs", "posture_error"):
-                np.testing.assert_array_equal(iv[k][i], info[k])
-            assert iv["termination_reason"][i] == info["termination_reason"]
-            assert iv["_full_obs"][i]
+            assert {k for k in iv if not k.startswith("_")} == info.keys()
+            for k in info:  # every info entry, with the same value and its mask set
+                np.testing.assert_array_equal(iv[k][i], info[k], err_msg=k)
+                assert iv[f"_{k}"][i], k
     assert n_auto >= N  # autoreset was exercised
 
 

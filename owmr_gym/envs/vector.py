@@ -91,6 +91,7 @@ class OWMRVectorEnv(VectorEnv):
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
         self._rngs: list[np.random.Generator] = [seeding.np_random()[0] for _ in range(num_envs)]
         self._autoreset = np.zeros(self.num_envs, dtype=bool)
+        self._masks: dict[str, np.ndarray] | None = None  # built on the first _infos call
         self._has_reset = False
         self._renderer = None
         self._path: list[tuple[float, float]] = []
@@ -161,8 +162,11 @@ class OWMRVectorEnv(VectorEnv):
 
     def _infos(self, out: dict[str, np.ndarray]) -> dict[str, Any]:
         info = build_infos(self._core, out)
-        masks = {f"_{k}": np.ones(self.num_envs, dtype=bool) for k in info}
-        return {**info, **masks}
+        if self._masks is None:  # every entry is set for every robot: one shared, read-only mask
+            ones = np.ones(self.num_envs, dtype=bool)
+            ones.flags.writeable = False
+            self._masks = {f"_{k}": ones for k in info}
+        return {**info, **self._masks}
 
     def render(self) -> np.ndarray | None:
         if self.render_mode is None:
