@@ -155,21 +155,13 @@ def make_controller(name: str, task: str, dt: float, params: Any = None, lam: fl
     check_task(task)
     if name not in CONTROLLER_NAMES:
         raise ValueError(f"unknown controller {name!r}; allowed: {', '.join(CONTROLLER_NAMES)}")
-    ifc = None
-    if name.endswith("-ifc"):
-        # Section V-A (regulation) or V-B (tracking) Omega
-        ifc = (
-            baselines.IFCGains.regulation()
-            if task == "regulation"
-            else baselines.IFCGains.tracking()
-        )
+    ifc = baselines.ifc_gains(task) if name.endswith("-ifc") else None
     kw = {"params": params, "dt": dt}
     if name.startswith("pd-plus"):
         return baselines.PDPlus(ifc=ifc, **kw)
     if name.startswith("inverse-dynamics"):
         return baselines.InverseDynamics(ifc=ifc, **kw)
-    motion = baselines.PDPlus(**kw) if task == "regulation" else baselines.InverseDynamics(**kw)
-    return baselines.NullSpaceAllocation(motion, lam=lam)
+    return baselines.NullSpaceAllocation(baselines.motion_controller(task)(**kw), lam=lam)
 
 
 class AgentPolicy(Policy):

@@ -16,6 +16,7 @@ from .ifc import FORCE_SOURCES, InternalForceFeedback, controllable_projector
 from .inverse_dynamics import InverseDynamics
 from .nullspace import NullSpaceAllocation, allocate
 from .pdplus import PDPlus
+from .tasks import TASK_NAMES, ifc_gains, motion_controller
 
 __all__ = [
     "Controller",
@@ -33,4 +34,7 @@ __all__ = [
     "check_fullobs",
     "controllable_projector",
     "wrap_angle",
+    "TASK_NAMES",
+    "ifc_gains",
+    "motion_controller",
 ]

@@ -54,6 +54,7 @@ from .gains import IFCGains
 from .inverse_dynamics import InverseDynamics
 from .nullspace import NullSpaceAllocation
 from .pdplus import PDPlus
+from .tasks import ifc_gains, motion_controller
 
 __all__ = [
     "TASKS",
@@ -83,20 +84,25 @@ class Task:
     start: Any  # RobotParams -> state (12,)
     reference: Any  # () -> reference callable
     duration: float  # [s]
-    motion: str  # default motion controller
-    ifc: Any  # () -> IFCGains with the section's Omega
+    motion: str  # default motion controller ("pdplus" or "invdyn": baselines.tasks)
     disturbance: str = "deadzone"
+
+    def ifc(self) -> IFCGains:
+        """IFC gains with the section's Omega (:func:`baselines.tasks.ifc_gains`)."""
+        return ifc_gains(self.name)
+
+
+def _motion(task: str) -> str:
+    return "pdplus" if motion_controller(task) is PDPlus else "invdyn"
 
 
 TASKS: dict[str, Task] = {
     # V-A; notes 3: PD+ needs about 200 s
     "regulation": Task(
-        "regulation", regulation_start, regulation_goal, 200.0, "pdplus", IFCGains.regulation
+        "regulation", regulation_start, regulation_goal, 200.0, _motion("regulation")
     ),
     # V-B; one period of eq. (22) is 2 pi 40 s = 251.3 s
-    "tracking": Task(
-        "tracking", tracking_start, tracking_reference, 252.0, "invdyn", IFCGains.tracking
-    ),
+    "tracking": Task("tracking", tracking_start, tracking_reference, 252.0, _motion("tracking")),
 }
 
 #: controller-name suffix -> description. Names are "<motion><suffix>", motion "pdplus" or "invdyn".

@@ -43,6 +43,9 @@ __all__ = [
 ACTION_MODES = ("torque", "wrench", "residual")
 OBSERVATION_MODES = ("default", "full")
 CONTROLLERS = ("pdplus", "inverse_dynamics")
+#: residual mode's default reference controller per task (equal to baselines.motion_controller:
+#: tests/test_baselines_tasks.py); kept here so the env config needs no baselines import
+DEFAULT_CONTROLLER = {"regulation": "pdplus", "tracking": "inverse_dynamics"}
 RESET_OPTIONS = ("scenario", "xi", "zeta", "xi_dot", "reference")
 SCENARIOS = ("random", "paper")
 #: termination reasons; the index of the safe-set ones is the kernel's code
@@ -162,8 +165,8 @@ def make_config(task: str, kwargs: dict[str, Any]) -> EnvConfig:
     check_choice(k["action_mode"], "action_mode", ACTION_MODES)
     check_choice(k["observation_mode"], "observation_mode", OBSERVATION_MODES)
     ctrl = k["controller"]
-    if ctrl is None:
-        ctrl = "pdplus" if task == "regulation" else "inverse_dynamics"
+    if ctrl is None:  # the paper's motion controller of the task (baselines.motion_controller)
+        ctrl = DEFAULT_CONTROLLER[task]
     check_choice(ctrl, "controller", CONTROLLERS)
     ckw = k["controller_kwargs"] or {}
     if not isinstance(ckw, dict):
@@ -235,11 +238,7 @@ def make_controller(cfg: EnvConfig):
         ) from exc
     ifc = cfg.ifc
     if ifc is True:  # the paper's Omega for the task (Section V-A or V-B)
-        ifc = (
-            baselines.IFCGains.regulation()
-            if cfg.task == "regulation"
-            else baselines.IFCGains.tracking()
-        )
+        ifc = baselines.ifc_gains(cfg.task)
     elif ifc is False:
         ifc = None
     elif not isinstance(ifc, baselines.IFCGains):
