@@ -24,6 +24,8 @@ Layouts (one robot, n wheels, S = 2n + 6):
 - ``dist``: 0 "none", 1 "deadzone", 2 "eq20-literal"
 - step output row (S + 10n + 1,): state (S) | f (3n) | f_cs (3n) |
   zeta' (2n) | tau_d (2n) | work (1)
+- method: 0 "rk4" (:func:`_step1`), 1 "dop853" (:func:`_step1_dop853`, adaptive,
+  integrate._dop853 is its reference)
 
 Importing this module imports numba; the kernels compile on first call
 (``cache=True``: later processes load them from ``__pycache__``).
@@ -36,8 +38,21 @@ import math
 import numpy as np
 from numba import njit, prange
 
+from . import integrate as _ig
+from .integrate import _dop853_tableau
+
 OK, BAD_INPUT, BLOWUP, BAD_ACCEL, BAD_FORCE = 0, 1, 2, 3, 4
+MAX_STEPS, STEP_UNDERFLOW = 5, 6  # method "dop853": step cap reached / step below _MIN_FRAC dt
 BLOWUP_LIMIT = 1e12  # |state| above this is a blow-up (as integrate._check_blowup)
+RK4, DOP853 = 0, 1  # method codes (integrate.METHODS)
+
+# DOP853 tableau and step control: the ONE definition is in owmr_gym.integrate
+# (scipy.integrate.DOP853's public attributes); numba freezes them as constants.
+_DA, _DB, _DC, _DE3, _DE5 = _dop853_tableau()
+_SAFETY, _MIN_FACTOR, _MAX_FACTOR = _ig._SAFETY, _ig._MIN_FACTOR, _ig._MAX_FACTOR
+_ERR_EXP = _ig._ERR_EXP
+_MIN_FRAC = _ig._MIN_STEP_FRACTION
+_LAST_STRETCH = _ig._LAST_STRETCH
 
 _opts = {"cache": True, "nogil": True, "error_model": "numpy"}
 
@@ -454,34 +469,205 @@ def _step1(s0, tau, prm, h, substeps, dist, forces, plant, out, sc, wk, cw):
     return OK
 
 
+@njit(**_opts)
+def _step1_dop853(s0, tau, prm, dt, h0, rtol, atol, max_steps, dist, forces, plant, out, sc,
+                  wk, cw, cnt):  # fmt: skip
+    """One control period of one robot by adaptive DOP853, u held; work; end-of-period forces.
+
+    Transcribes integrate._dop853 (the reference: same operations in the same order).
+    s0 (S,), tau (2n,) commanded torque; prm, dist, plant as :func:`_step1`; dt [s] the
+    control period, h0 [s] the first trial step (dt / substeps), rtol, atol (> 0) the
+    tolerances, max_steps the cap on (accepted + rejected) steps. Writes the out row
+    (S + 10n + 1,) in the layout of :func:`_step1` (state | f | f_cs | zeta' | tau_d |
+    work; with ``forces`` False f, f_cs, zeta' are left unwritten) and cnt[0], cnt[1] =
+    accepted, rejected steps (cnt int64, length >= 2). Scratch: sc (16, L), L >= S
+    (rows 0-12 the stages, row 12 = f at the new point (FSAL), 13 stage input, 14 the
+    new state, 15 u = tau - tau_d; L >= max(S, 3n) as for _step1 is fine), wk (n, 7),
+    cw (2n, 5n + 1). The end-of-period forces reuse the FSAL evaluation (f at the end
+    point under the held torque). Returns a status code (OK, BAD_INPUT, BLOWUP,
+    BAD_ACCEL, BAD_FORCE, MAX_STEPS, STEP_UNDERFLOW).
+    """
+    S = s0.shape[0]
+    n = (S - 6) // 2
+    cnt[0] = 0
+    cnt[1] = 0
+    if not (_finite(s0) and _finite(tau)):
+        return BAD_INPUT
+    o_f = S
+    o_fcs = S + 3 * n
+    o_zd = S + 6 * n
+    o_td = S + 8 * n
+    o_w = S + 10 * n
+    u = sc[15, : 2 * n]
+    _net_torque(tau, prm, n, dist, u, out[o_td : o_td + 2 * n])
+    y = out[:S]
+    for j in range(S):
+        y[j] = s0[j]
+    tmp = sc[13]
+    yn = sc[14]
+    _deriv(y, u, prm, n, sc[0], wk, cw, plant)  # stage 1 (FSAL afterwards)
+    for j in range(S):
+        if not math.isfinite(sc[0, j]):
+            return BAD_ACCEL
+    t = 0.0
+    h = h0
+    work = 0.0
+    rejected = False
+    n_acc = 0
+    n_rej = 0
+    while True:
+        if n_acc + n_rej >= max_steps:
+            cnt[0] = n_acc
+            cnt[1] = n_rej
+            return MAX_STEPS
+        last = t + _LAST_STRETCH * h >= dt
+        if last:
+            h = dt - t  # the last step lands on dt
+        if h < _MIN_FRAC * dt:
+            cnt[0] = n_acc
+            cnt[1] = n_rej
+            return STEP_UNDERFLOW
+        for st in range(1, 12):  # stages 2..12
+            for j in range(S):
+                tmp[j] = 0.0
+            for q in range(st):
+                a = _DA[st, q]
+                if a != 0.0:
+                    for j in range(S):
+                        tmp[j] = tmp[j] + a * sc[q, j]
+            for j in range(S):
+                tmp[j] = y[j] + h * tmp[j]
+            _deriv(tmp, u, prm, n, sc[st], wk, cw, plant)
+        for j in range(S):
+            tmp[j] = 0.0
+        for q in range(12):
+            b = _DB[q]
+            if b != 0.0:
+                for j in range(S):
+                    tmp[j] = tmp[j] + b * sc[q, j]
+        for j in range(S):
+            yn[j] = y[j] + h * tmp[j]
+        pw = 0.0
+        for k in range(2 * n):
+            pw += tmp[3 + k] * u[k]  # B-weighted zeta'^T u
+        _deriv(yn, u, prm, n, sc[12], wk, cw, plant)
+        # combined 5th/3rd-order error estimate, RMS norm scaled by atol + rtol |y|
+        n5 = 0.0
+        n3 = 0.0
+        finite = True
+        for j in range(S):
+            e5 = 0.0
+            e3 = 0.0
+            for q in range(13):
+                c5 = _DE5[q]
+                if c5 != 0.0:
+                    e5 = e5 + c5 * sc[q, j]
+                c3 = _DE3[q]
+                if c3 != 0.0:
+                    e3 = e3 + c3 * sc[q, j]
+            ay = abs(y[j])
+            ayn = abs(yn[j])
+            scale = atol + rtol * (ay if ay >= ayn else ayn)
+            a5 = e5 / scale
+            a3 = e3 / scale
+            n5 = n5 + a5 * a5
+            n3 = n3 + a3 * a3
+            finite = finite and math.isfinite(yn[j]) and math.isfinite(sc[12, j])
+        den = n5 + 0.01 * n3
+        err = 0.0 if den == 0.0 else h * n5 / math.sqrt(den * S)
+        if not finite:
+            err = math.nan
+        if err < 1.0:
+            g = math.inf if err == 0.0 else _SAFETY * err**_ERR_EXP
+            fac = g if g < _MAX_FACTOR else _MAX_FACTOR
+            if rejected and fac > 1.0:
+                fac = 1.0  # no growth right after a rejection
+            work = work + h * pw
+            for j in range(S):
+                y[j] = yn[j]
+                sc[0, j] = sc[12, j]
+            n_acc += 1
+            rejected = False
+            if last:
+                break
+            t = t + h
+            h = h * fac
+        else:
+            g = _SAFETY * err**_ERR_EXP
+            fac = g if g > _MIN_FACTOR else _MIN_FACTOR  # NaN -> the smallest factor
+            h = h * fac
+            rejected = True
+            n_rej += 1
+    cnt[0] = n_acc
+    cnt[1] = n_rej
+    out[o_w] = work
+    for j in range(S):
+        v = y[j]
+        if not (math.isfinite(v) and abs(v) <= BLOWUP_LIMIT):
+            return BLOWUP
+    if forces:
+        # sc[0] (and wk) hold the FSAL evaluation at the end point under u
+        for k in range(2 * n):
+            out[o_zd + k] = sc[0, 3 + k]
+        fc = sc[13, :0]
+        ok = _forces(
+            y, u, prm, n, sc[0], wk, out[o_f : o_f + 3 * n], out[o_fcs : o_fcs + 3 * n],
+            fc, fc, fc, plant,
+        )  # fmt: skip
+        if not ok:
+            return BAD_FORCE
+    return OK
+
+
 # --------------------------------------------------------------------------- #
 # Entry points called by owmr_gym.backend
 # --------------------------------------------------------------------------- #
 @njit(**_opts)
-def step_one(s0, tau, prm, h, substeps, dist, forces, plant):
-    """One robot: returns (out row, status); see _step1. plant: 0 full, 1 compact."""
-    S = s0.shape[0]
-    n = (S - 6) // 2
-    out = np.empty(S + 10 * n + 1)
-    sc = np.empty((7, max(S, 3 * n)))
-    wk = np.empty((n, 7))
-    cw = np.empty((2 * n, 5 * n + 1))
-    st = _step1(s0, tau, prm, h, substeps, dist, forces, plant, out, sc, wk, cw)
-    return out, st
+def _step_dispatch(s0, tau, prm, h, substeps, dist, forces, plant, method, dt, rtol, atol,
+                   max_steps, out, sc, wk, cw, cnt):  # fmt: skip
+    """_step1 (method RK4: h, substeps) or _step1_dop853 (DOP853: dt, first step h, rtol,
+    atol, max_steps); sc (16, max(S, 3n)) serves both."""
+    if method == RK4:
+        return _step1(s0, tau, prm, h, substeps, dist, forces, plant, out, sc, wk, cw)
+    return _step1_dop853(
+        s0, tau, prm, dt, h, rtol, atol, max_steps, dist, forces, plant, out, sc, wk, cw, cnt
+    )
 
 
 @njit(**_opts)
-def step_batch(s0, tau, prm, h, substeps, dist, forces, plant, out):
-    """B robots: s0 (B, S), tau (B, 2n), out (B, S + 10n + 1). Returns (status, row)
-    of the first failing robot (status OK, row -1 if none); rows after a failure
-    are not computed."""
+def step_one(s0, tau, prm, h, substeps, dist, forces, plant, method, dt, rtol, atol, max_steps):
+    """One robot: returns (out row, status, cnt (2,) accepted/rejected DOP853 steps);
+    see _step1 / _step1_dop853. plant: 0 full, 1 compact; method: 0 rk4, 1 dop853."""
+    S = s0.shape[0]
+    n = (S - 6) // 2
+    out = np.empty(S + 10 * n + 1)
+    sc = np.empty((16, max(S, 3 * n)))
+    wk = np.empty((n, 7))
+    cw = np.empty((2 * n, 5 * n + 1))
+    cnt = np.zeros(2, dtype=np.int64)
+    st = _step_dispatch(
+        s0, tau, prm, h, substeps, dist, forces, plant, method, dt, rtol, atol, max_steps,
+        out, sc, wk, cw, cnt,
+    )  # fmt: skip
+    return out, st, cnt
+
+
+@njit(**_opts)
+def step_batch(s0, tau, prm, h, substeps, dist, forces, plant, method, dt, rtol, atol,
+               max_steps, out, cnt):  # fmt: skip
+    """B robots: s0 (B, S), tau (B, 2n), out (B, S + 10n + 1), cnt (B, 2) int64.
+    Returns (status, row) of the first failing robot (status OK, row -1 if none);
+    rows after a failure are not computed."""
     B, S = s0.shape
     n = (S - 6) // 2
-    sc = np.empty((7, max(S, 3 * n)))
+    sc = np.empty((16, max(S, 3 * n)))
     wk = np.empty((n, 7))
     cw = np.empty((2 * n, 5 * n + 1))
     for b in range(B):
-        st = _step1(s0[b], tau[b], prm, h, substeps, dist, forces, plant, out[b], sc, wk, cw)
+        st = _step_dispatch(
+            s0[b], tau[b], prm, h, substeps, dist, forces, plant, method, dt, rtol, atol,
+            max_steps, out[b], sc, wk, cw, cnt[b],
+        )  # fmt: skip
         if st != OK:
             return st, b
     return OK, -1
@@ -539,14 +725,18 @@ def eval_batch(s, tau, prm, dist, want_forces, plant, out):
 
 
 @njit(parallel=True, cache=True, nogil=True, error_model="numpy")
-def step_batch_parallel(s0, tau, prm, h, substeps, dist, forces, plant, out, status):
+def step_batch_parallel(s0, tau, prm, h, substeps, dist, forces, plant, method, dt, rtol, atol,
+                        max_steps, out, cnt, status):  # fmt: skip
     """step_batch over numba threads (prange); every robot is computed and its
     status written to ``status`` (B,). The result of each robot is the same as
     in step_batch (the robots are independent)."""
     B, S = s0.shape
     n = (S - 6) // 2
     for b in prange(B):
-        sc = np.empty((7, max(S, 3 * n)))
+        sc = np.empty((16, max(S, 3 * n)))
         wk = np.empty((n, 7))
         cw = np.empty((2 * n, 5 * n + 1))
-        status[b] = _step1(s0[b], tau[b], prm, h, substeps, dist, forces, plant, out[b], sc, wk, cw)
+        status[b] = _step_dispatch(
+            s0[b], tau[b], prm, h, substeps, dist, forces, plant, method, dt, rtol, atol,
+            max_steps, out[b], sc, wk, cw, cnt[b],
+        )  # fmt: skip

@@ -59,6 +59,7 @@ __all__ = [
 BACKENDS = ("auto", "numpy", "numba")
 _DIST_CODE = {"none": 0, "deadzone": 1, "eq20-literal": 2}
 _PLANT_CODE = {"full": 0, "compact": 1}
+_METHOD_CODE = {"rk4": 0, "dop853": 1}
 
 _setting: str = os.environ.get("OWMR_BACKEND", "auto").strip().lower() or "auto"
 _parallel: bool = os.environ.get("OWMR_PARALLEL", "0").strip().lower() in ("1", "true", "yes", "on")
@@ -180,7 +181,9 @@ def _raise_bad_input(s, tau, p, name_s="state", name_tau="tau"):
     raise ValueError(f"{name_s} and {name_tau} must be finite (no NaN or inf)")
 
 
-def _raise_status(st, s, tau, p, name_s="state", name_tau="tau"):
+def _raise_status(st, s, tau, p, name_s="state", name_tau="tau", ctx=None):
+    """Raise the error of kernel status ``st``; ctx = (dt, rtol, atol, max_steps) of a
+    "dop853" call (for its step-count / step-size messages)."""
     if st == _jit.BAD_INPUT:
         _raise_bad_input(s, tau, p, name_s, name_tau)
     if st == _jit.BLOWUP:
@@ -188,6 +191,13 @@ def _raise_status(st, s, tau, p, name_s="state", name_tau="tau"):
             "integration blew up (non-finite or |state| > 1e12); the torque or the "
             "step is too large for this state: use more substeps"
         )
+    if st in (_jit.MAX_STEPS, _jit.STEP_UNDERFLOW):
+        from .integrate import _max_steps_message, _underflow_message
+
+        dt, rtol, atol, max_steps = ctx
+        if st == _jit.MAX_STEPS:
+            raise NumericalError(_max_steps_message(max_steps, dt, rtol, atol))
+        raise NumericalError(_underflow_message(dt, rtol, atol))
     what = "xi_ddot" if st == _jit.BAD_ACCEL else "interactive force f"
     raise NumericalError(
         f"the plant produced a non-finite {what} (numerical blow-up); "
@@ -220,14 +230,21 @@ def step(
     plant="full",
     name_tau="tau",
     dt_name="dt (control period)",
+    method="rk4",
+    rtol=math.nan,
+    atol=math.nan,
+    max_steps=0,
 ):
     """Fast control period: (state, work, f, f_cs, zeta_dot, tau_d) with batch shape.
 
     Validates dt, substeps, shapes and finiteness (``ValueError``) and raises
     ``NumericalError`` on blow-up, like the reference. Called by
-    integrate.control_step / plant_step / rk4_step after the option checks;
+    integrate.control_step / plant_step / rk4_step after the option checks
+    (method, rtol, atol, max_steps come validated from there; the last three are
+    used by method "dop853" only, which must be given them);
     ``forces`` False leaves f, f_cs, zeta_dot as None."""
     h, substeps = _period(dt, substeps, dt_name)
+    dt = float(dt)  # validated by _period (as check_positive does it: float(dt))
     prm = p.__dict__.get(_PRM_KEY)
     if prm is None:
         prm = _params(p)
@@ -235,33 +252,39 @@ def step(
     S = 2 * n + 6
     dist = _DIST_CODE[disturbance]
     pc = _PLANT_CODE[plant]
+    mc = _METHOD_CODE[method]
+    ctx = (dt, rtol, atol, max_steps)
     if _one_robot(s, tau, S, 2 * n):  # the common case of an env: no reshaping at all
-        out, st = _jit.step_one(s, tau, prm, h, substeps, dist, forces, pc)
+        out, st, _cnt = _jit.step_one(
+            s, tau, prm, h, substeps, dist, forces, pc, mc, dt, rtol, atol, max_steps
+        )
         if st:
-            _raise_status(st, s, tau, p, "state", name_tau)
+            _raise_status(st, s, tau, p, "state", name_tau, ctx)
         return _split_step(out, S, n, forces)
     s2, t2, lead = _prepare(s, tau, p, "state", name_tau)
     if s2.ndim == 1:
-        out, st = _jit.step_one(s2, t2, prm, h, substeps, dist, forces, pc)
+        out, st, _cnt = _jit.step_one(
+            s2, t2, prm, h, substeps, dist, forces, pc, mc, dt, rtol, atol, max_steps
+        )
         if st:
-            _raise_status(st, s, tau, p, "state", name_tau)
+            _raise_status(st, s, tau, p, "state", name_tau, ctx)
     else:
         B = math.prod(lead)
         out = np.empty((B, S + 10 * n + 1))
+        cnt = np.zeros((B, 2), dtype=np.int64)
+        args = (
+            s2.reshape(B, S), t2.reshape(B, 2 * n), prm, h, substeps, dist, forces, pc, mc, dt,
+            rtol, atol, max_steps, out, cnt,
+        )  # fmt: skip
         if _parallel and B >= PARALLEL_MIN_BATCH:
             status = np.zeros(B, dtype=np.int64)
-            _jit.step_batch_parallel(
-                s2.reshape(B, S), t2.reshape(B, 2 * n), prm, h, substeps, dist, forces, pc, out,
-                status,
-            )  # fmt: skip
+            _jit.step_batch_parallel(*args, status)
             bad = np.flatnonzero(status)
             st = int(status[bad[0]]) if bad.size else 0
         else:
-            st, _row = _jit.step_batch(
-                s2.reshape(B, S), t2.reshape(B, 2 * n), prm, h, substeps, dist, forces, pc, out
-            )
+            st, _row = _jit.step_batch(*args)
         if st:
-            _raise_status(st, s, tau, p, "state", name_tau)
+            _raise_status(st, s, tau, p, "state", name_tau, ctx)
         out = out.reshape((*lead, S + 10 * n + 1))
     return _split_step(out, S, n, forces)
 
@@ -323,11 +346,14 @@ def evaluate(s, tau, p, disturbance, forces, plant="full"):
 class PlantStepper:
     """``plant_step`` with its options bound once: the lowest-overhead entry point.
 
-    ``stepper = PlantStepper(p, dt, substeps, plant, disturbance, backend=None)``;
+    ``stepper = PlantStepper(p, dt, substeps, plant, disturbance, backend=None,
+    method="rk4", rtol=DEFAULT_RTOL, atol=None, max_steps=MAX_STEPS_PER_PERIOD)``;
     ``stepper(s, tau)`` returns the same :class:`~owmr_gym.integrate.StepResult`
-    as ``plant_step(s, tau, p, dt, substeps, plant, disturbance)`` (same errors:
-    ``ValueError`` for a wrong shape or NaN/inf input, ``NumericalError`` on
-    blow-up). s: (..., 2n+6), tau: (..., 2n) [N m].
+    as ``plant_step(s, tau, p, dt, substeps, plant, disturbance, method=..., ...)``
+    (same errors: ``ValueError`` for a wrong shape or NaN/inf input, ``NumericalError``
+    on blow-up). s: (..., 2n+6), tau: (..., 2n) [N m]. See
+    :func:`owmr_gym.integrate.control_step` for ``method``, ``rtol``, ``atol``,
+    ``max_steps``.
     """
 
     def __init__(
@@ -339,9 +365,21 @@ class PlantStepper:
         disturbance: str = "none",
         *,
         backend: str | None = None,
+        method: str = "rk4",
+        rtol: float | None = None,
+        atol: float | None = None,
+        max_steps: int | None = None,
     ) -> None:
         from .dynamics import DISTURBANCES, PLANTS
-        from .integrate import StepResult, _check_substeps, check_positive, plant_step
+        from .integrate import (
+            DEFAULT_RTOL,
+            MAX_STEPS_PER_PERIOD,
+            StepResult,
+            _check_integration,
+            _check_substeps,
+            check_positive,
+            plant_step,
+        )
 
         self._result, self._plant_step = StepResult, plant_step
 
@@ -352,28 +390,46 @@ class PlantStepper:
         self.substeps = _check_substeps(substeps)
         self.plant = plant
         self.disturbance = disturbance
+        self.method, self.rtol, self.atol, self.max_steps = _check_integration(
+            method,
+            DEFAULT_RTOL if rtol is None else rtol,
+            atol,
+            MAX_STEPS_PER_PERIOD if max_steps is None else max_steps,
+        )
+        self._opts = {
+            "method": self.method,
+            "rtol": self.rtol,
+            "atol": self.atol,
+            "max_steps": self.max_steps,
+        }
         self.backend = resolve(backend, plant)
         if self.backend == "numba":
             self._prm = _params(p)
             self._h = self.dt / self.substeps
             self._dist = _DIST_CODE[disturbance]
             self._pc = _PLANT_CODE[plant]
+            self._mc = _METHOD_CODE[self.method]
             self._S = p.state_dim
             self._nu = 2 * p.n
+            self._ctx = (self.dt, self.rtol, self.atol, self.max_steps)
 
     def __call__(self, s, tau):
         if self.backend != "numba":
             return self._plant_step(
                 s, tau, self.p, self.dt, self.substeps, self.plant, self.disturbance,
-                backend="numpy",
+                backend="numpy", **self._opts,
             )  # fmt: skip
         if _one_robot(s, tau, self._S, self._nu):  # straight to the kernel, options checked
-            out, st = _jit.step_one(
-                s, tau, self._prm, self._h, self.substeps, self._dist, True, self._pc
-            )
+            out, st, _cnt = _jit.step_one(
+                s, tau, self._prm, self._h, self.substeps, self._dist, True, self._pc, self._mc,
+                self.dt, self.rtol, self.atol, self.max_steps,
+            )  # fmt: skip
             if st:
-                _raise_status(st, s, tau, self.p)
+                _raise_status(st, s, tau, self.p, ctx=self._ctx)
             return self._result(*_split_step(out, self._S, self.p.n, True))
         return self._result(
-            *step(s, tau, self.p, self.dt, self.substeps, self.disturbance, True, plant=self.plant)
-        )
+            *step(
+                s, tau, self.p, self.dt, self.substeps, self.disturbance, True, plant=self.plant,
+                **self._opts,
+            )
+        )  # fmt: skip

@@ -27,7 +27,13 @@ from .dynamics import (
     forward_dynamics,
     split_state,
 )
-from .integrate import _check_substeps, default_substeps, plant_step
+from .integrate import (
+    DEFAULT_RTOL,
+    _check_integration,
+    _check_substeps,
+    default_substeps,
+    plant_step,
+)
 from .params import RobotParams
 
 __all__ = ["Measurement", "Trajectory", "simulate"]
@@ -68,7 +74,8 @@ class Trajectory:
         f, f_cs: (T, ..., 3n) interactive force and corrected internal force at the end of step k
         energy_index: (T, ...) tau^T tau of step k (eq. 21) [N^2 m^2]
         kinetic_energy: (T+1, ...) [J]
-        work: (T, ...) net motor work zeta'^T (tau - tau_d) over step k [J] (RK4 quadrature)
+        work: (T, ...) net motor work zeta'^T (tau - tau_d) over step k [J] (the
+            integration method's own quadrature)
     """
 
     t: np.ndarray
@@ -122,6 +129,9 @@ def simulate(
     plant: str = "full",
     disturbance: str = "none",
     backend: str | None = None,
+    method: str = "rk4",
+    rtol: float = DEFAULT_RTOL,
+    atol: float | None = None,
 ) -> Trajectory:
     """Run ``law`` in closed loop on ``plant`` from ``state0`` for ``duration`` [s].
 
@@ -131,13 +141,16 @@ def simulate(
     with h <= :data:`~owmr_gym.integrate.DEFAULT_MAX_STEP` (2.5 ms; 4 at dt = 0.01 s),
     the step at which the paper's closed loops stay within 1e-6 of solve_ivp.
     ``backend`` selects the plant implementation (:mod:`owmr_gym.backend`; None: the
-    module setting).
+    module setting). ``method``, ``rtol``, ``atol``: the integration method of each
+    control period (:func:`owmr_gym.integrate.control_step`; "dop853" is adaptive, its
+    first trial step is dt / substeps; rtol/atol are unused by "rk4").
     Raises ``ValueError`` for bad input (or a law returning a bad torque) and
     :class:`~owmr_gym.checks.NumericalError` on blow-up.
     """
     p = p or RobotParams()
     check_choice(plant, "plant", PLANTS)
     check_choice(disturbance, "disturbance", DISTURBANCES)
+    method, rtol, atol, _ = _check_integration(method, rtol, atol, 1)
     s = check_state(state0, p, "state0").copy()
     dt = check_positive(dt, "dt (control period)")
     duration = check_positive(duration, "duration", allow_zero=True)
@@ -173,7 +186,10 @@ def simulate(
                 f"torque returned by the law at t = {k * dt:g} s must broadcast to shape "
                 f"{(*batch, 2 * p.n)} (the batch of state0), got shape {tau.shape}"
             ) from exc
-        out = plant_step(s, tau, p, dt, substeps, plant, disturbance, backend=backend)
+        out = plant_step(
+            s, tau, p, dt, substeps, plant, disturbance, backend=backend, method=method,
+            rtol=rtol, atol=atol,
+        )  # fmt: skip
         s, f, f_cs = out.state, out.f, out.f_cs
         states[k + 1], taus[k], fs[k], fcss[k], works[k] = s, tau, f, f_cs, out.work
         tau_prev = tau
