@@ -3,7 +3,7 @@
 :meth:`owmr_gym.envs.core.EnvCore._measure_numpy` is the reference of :func:`measure`
 (observation, reward, safe set), which removes ~40 small numpy calls from every
 single-env step. :func:`step_torque` fuses, for the default torque action mode,
-the action clip, the plant step (:func:`owmr_gym._jit._step1`, the plant's own
+the action clip, the plant step (:func:`owmr_gym._jit._step_dispatch`, the plant's own
 kernel: no physics is written here) and :func:`measure` into ONE call, so a
 single-robot step pays numba's dispatch once instead of three times plus the
 Python between them. It computes exactly what the unfused path computes (the
@@ -17,7 +17,7 @@ import math
 import numpy as np
 from numba import njit
 
-from .._jit import _step1
+from .._jit import _step_dispatch
 
 __all__ = ["measure", "clip_actions", "step_torque", "BAD_ACTION"]
 
@@ -143,22 +143,27 @@ def clip_actions(a, lim):
 
 
 @njit(cache=True, nogil=True)
-def step_torque(a, S0, lim, pprm, h, substeps, dist, plant, xr, xrd, xrdd, n, flags, mprm,
-                fo, fcs, obs, res, nclip, steps, starting):  # fmt: skip
+def step_torque(a, S0, lim, pprm, h, substeps, dist, plant, method, dt, rtol, atol,
+                max_steps, xr, xrd, xrdd, n, flags, mprm, fo, fcs, obs, res, nclip, steps,
+                starting):  # fmt: skip
     """One control period of N robots in the torque action mode, into fresh outputs.
 
     a (N, 2n) actions in [-1, 1] (clipped as :func:`clip_actions`), S0 (N, 2n+6)
-    states, lim (2n,) torque limits [N m]; pprm, h, substeps, dist, plant as
-    :func:`owmr_gym._jit._step1`; xr, xrd, xrdd (N, 3) the reference at the END of
-    the period. Writes fo (N, 15+9n) (owmr_gym.fullobs layout: new state, zeta',
-    f, tau, reference), fcs (N, 3n), obs/res as :func:`measure` (flags, mprm) and
-    nclip (N,) clipped entries per row, and on success only adds 1 to steps (N,)
-    (int64, the caller's step counters) and clears starting (N,) (bool, the
-    caller's episode-start flags). Returns (status, value): (0, number of
-    rows that left the safe set) on success, (BAD_ACTION, j) if row j's action is
-    not finite (checked for every row first), or the plant kernel's status and
-    row. Reads no output before writing it and writes nothing else, so on failure
-    the caller's state is untouched.
+    states, lim (2n,) torque limits [N m]; pprm, h, substeps, dist, plant, method,
+    dt, rtol, atol, max_steps as :func:`owmr_gym._jit._step_dispatch`; xr, xrd,
+    xrdd (N, 3) the reference at the END of the period.
+
+    Writes fo (N, 15+9n) (owmr_gym.fullobs layout: new state, zeta', f, tau,
+    reference), fcs (N, 3n), obs and res as :func:`measure` (flags, mprm), nclip
+    (N,) clipped entries per row; on success only, adds 1 to steps (N,) (int64,
+    the caller's step counters) and clears starting (N,) (bool, the caller's
+    episode-start flags).
+
+    Returns (status, value): (0, number of rows that left the safe set) on
+    success, (BAD_ACTION, j) if row j's action is not finite (every row is
+    checked first), or the plant kernel's status and row. Reads no output
+    before writing it and writes nothing else, so on failure the caller's
+    state is untouched.
     """
     N, Sd = S0.shape
     nq = 2 * n
@@ -178,13 +183,15 @@ def step_torque(a, S0, lim, pprm, h, substeps, dist, plant, xr, xrd, xrdd, n, fl
             fo[j, otau + i] = v * lim[i]
         nclip[j] = c
     row = np.empty(Sd + 10 * n + 1)
-    sc = np.empty((7, max(Sd, 3 * n)))
+    sc = np.empty((16, max(Sd, 3 * n)))
     wk = np.empty((n, 7))
     cw = np.empty((2 * n, 5 * n + 1))
+    cnt = np.empty(2, dtype=np.int64)
     for j in range(N):
-        st = _step1(
-            S0[j], fo[j, otau : otau + nq], pprm, h, substeps, dist, True, plant, row, sc, wk, cw
-        )
+        st = _step_dispatch(
+            S0[j], fo[j, otau : otau + nq], pprm, h, substeps, dist, True, plant, method, dt,
+            rtol, atol, max_steps, row, sc, wk, cw, cnt,
+        )  # fmt: skip
         if st != 0:
             return st, j
         for i in range(Sd):

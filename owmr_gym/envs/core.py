@@ -22,7 +22,7 @@ from ..backend import PlantStepper
 from ..checks import NumericalError, check_choice, check_positive
 from ..dynamics import DISTURBANCES, PLANTS, forward_dynamics, kinetic_weights, make_state
 from ..fullobs import full_obs_dim
-from ..integrate import _check_substeps
+from ..integrate import DEFAULT_RTOL, MAX_STEPS_PER_PERIOD, _check_integration, _check_substeps
 from ..kinematics import allocation
 from ..params import RobotParams
 from ..references import SinusoidalReference
@@ -62,6 +62,8 @@ class EnvConfig:
     disturbance: str
     dt: float
     substeps: int
+    integrator: str  # "rk4" | "dop853" (owmr_gym.integrate.METHODS)
+    rtol: float  # dop853 relative tolerance (atol = ATOL_PER_RTOL * rtol)
     torque_limit: np.ndarray  # (2n,) [N m]
     posture_weight: float
     force_weight: float
@@ -91,6 +93,8 @@ DEFAULTS: dict[str, Any] = {
     "disturbance": "deadzone",
     "dt": 0.02,
     "substeps": 4,
+    "integrator": "rk4",
+    "rtol": DEFAULT_RTOL,
     "torque_limit": (1.0, 0.5),
     "posture_weight": 1.0,
     "force_weight": 0.01,
@@ -183,6 +187,9 @@ def make_config(task: str, kwargs: dict[str, Any]) -> EnvConfig:
         {1: lambda a: np.full(2 * n, a[0]), 2: lambda a: np.tile(a, n), 2 * n: lambda a: a},
         f"a positive number [N m], a pair (rolling, steering) or {2 * n} per-motor limits",
     )
+    integrator, rtol, _atol, _ = _check_integration(
+        k["integrator"], k["rtol"], None, MAX_STEPS_PER_PERIOD
+    )
     wl = _vec(k["wrench_limit"], "wrench_limit", {3: lambda a: a}, "three limits (F_x, F_y, M_z)")
     kinds = k["reference_kinds"]
     if isinstance(kinds, str):
@@ -205,6 +212,8 @@ def make_config(task: str, kwargs: dict[str, Any]) -> EnvConfig:
         disturbance=k["disturbance"],
         dt=check_positive(k["dt"], "dt (control period)"),
         substeps=_check_substeps(k["substeps"]),
+        integrator=integrator,
+        rtol=rtol,
         torque_limit=tl,
         posture_weight=check_positive(k["posture_weight"], "posture_weight", allow_zero=True),
         force_weight=check_positive(k["force_weight"], "force_weight", allow_zero=True),
@@ -265,7 +274,10 @@ class EnvCore:
         self._build_layout()
         self._kernel = get_kernel()
         self._ctrl_bad: np.ndarray | None = None  # rows whose controller torque was not finite
-        self._stepper = PlantStepper(p, cfg.dt, cfg.substeps, cfg.plant, cfg.disturbance)
+        self._stepper = PlantStepper(
+            p, cfg.dt, cfg.substeps, cfg.plant, cfg.disturbance, method=cfg.integrator,
+            rtol=cfg.rtol,
+        )  # fmt: skip
         self._one_d = self._stepper.backend == "numba"
         #: one kernel call per step (see _step_fused): torque mode on the numba plant
         self._fused = self._one_d and self._kernel is not None and cfg.action_mode == "torque"
@@ -291,7 +303,8 @@ class EnvCore:
             self._of = slice(self.m + 3 + 2 * n, self.m + 3 + 5 * n)  # f in the fullobs layout
             # xr, xrd, xrdd are only ever written in place, so the tuple stays valid
             self._fused_args = (
-                cfg.torque_limit, st._prm, st._h, st.substeps, st._dist, st._pc,
+                cfg.torque_limit, st._prm, st._h, st.substeps, st._dist, st._pc, st._mc,
+                st.dt, st.rtol, st.atol, st.max_steps,
                 self.xr, self.xrd, self.xrdd, n, self._flags, self._prm,
             )  # fmt: skip
 
