@@ -635,9 +635,24 @@ def _step_dispatch(s0, tau, prm, h, substeps, dist, forces, plant, method, dt, r
 
 
 @njit(**_opts)
-def step_one(s0, tau, prm, h, substeps, dist, forces, plant, method, dt, rtol, atol, max_steps):
-    """One robot: returns (out row, status, cnt (2,) accepted/rejected DOP853 steps);
-    see _step1 / _step1_dop853. plant: 0 full, 1 compact; method: 0 rk4, 1 dop853."""
+def step_one(s0, tau, prm, h, substeps, dist, forces, plant):
+    """One robot by RK4: returns (out row, status); see _step1. plant: 0 full, 1 compact.
+    (Kept to the RK4 arguments: numba's dispatch cost grows with the argument count and
+    this is the single-env hot path; :func:`step_one_dop853` is the adaptive twin.)"""
+    S = s0.shape[0]
+    n = (S - 6) // 2
+    out = np.empty(S + 10 * n + 1)
+    sc = np.empty((7, max(S, 3 * n)))
+    wk = np.empty((n, 7))
+    cw = np.empty((2 * n, 5 * n + 1))
+    st = _step1(s0, tau, prm, h, substeps, dist, forces, plant, out, sc, wk, cw)
+    return out, st
+
+
+@njit(**_opts)
+def step_one_dop853(s0, tau, prm, dt, h0, rtol, atol, max_steps, dist, forces, plant):
+    """One robot by DOP853: returns (out row, status, cnt (2,) accepted/rejected steps);
+    see _step1_dop853."""
     S = s0.shape[0]
     n = (S - 6) // 2
     out = np.empty(S + 10 * n + 1)
@@ -645,10 +660,9 @@ def step_one(s0, tau, prm, h, substeps, dist, forces, plant, method, dt, rtol, a
     wk = np.empty((n, 7))
     cw = np.empty((2 * n, 5 * n + 1))
     cnt = np.zeros(2, dtype=np.int64)
-    st = _step_dispatch(
-        s0, tau, prm, h, substeps, dist, forces, plant, method, dt, rtol, atol, max_steps,
-        out, sc, wk, cw, cnt,
-    )  # fmt: skip
+    st = _step1_dop853(
+        s0, tau, prm, dt, h0, rtol, atol, max_steps, dist, forces, plant, out, sc, wk, cw, cnt
+    )
     return out, st, cnt
 
 

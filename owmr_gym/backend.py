@@ -255,17 +255,16 @@ def step(
     mc = _METHOD_CODE[method]
     ctx = (dt, rtol, atol, max_steps)
     if _one_robot(s, tau, S, 2 * n):  # the common case of an env: no reshaping at all
-        out, st, _cnt = _jit.step_one(
-            s, tau, prm, h, substeps, dist, forces, pc, mc, dt, rtol, atol, max_steps
-        )
-        if st:
-            _raise_status(st, s, tau, p, "state", name_tau, ctx)
-        return _split_step(out, S, n, forces)
-    s2, t2, lead = _prepare(s, tau, p, "state", name_tau)
+        s2, t2 = s, tau
+    else:
+        s2, t2, lead = _prepare(s, tau, p, "state", name_tau)
     if s2.ndim == 1:
-        out, st, _cnt = _jit.step_one(
-            s2, t2, prm, h, substeps, dist, forces, pc, mc, dt, rtol, atol, max_steps
-        )
+        if mc == 0:
+            out, st = _jit.step_one(s2, t2, prm, h, substeps, dist, forces, pc)
+        else:
+            out, st, _cnt = _jit.step_one_dop853(
+                s2, t2, prm, dt, h, rtol, atol, max_steps, dist, forces, pc
+            )
         if st:
             _raise_status(st, s, tau, p, "state", name_tau, ctx)
     else:
@@ -420,10 +419,15 @@ class PlantStepper:
                 backend="numpy", **self._opts,
             )  # fmt: skip
         if _one_robot(s, tau, self._S, self._nu):  # straight to the kernel, options checked
-            out, st, _cnt = _jit.step_one(
-                s, tau, self._prm, self._h, self.substeps, self._dist, True, self._pc, self._mc,
-                self.dt, self.rtol, self.atol, self.max_steps,
-            )  # fmt: skip
+            if self._mc == 0:
+                out, st = _jit.step_one(
+                    s, tau, self._prm, self._h, self.substeps, self._dist, True, self._pc
+                )
+            else:
+                out, st, _cnt = _jit.step_one_dop853(
+                    s, tau, self._prm, self.dt, self._h, self.rtol, self.atol, self.max_steps,
+                    self._dist, True, self._pc,
+                )  # fmt: skip
             if st:
                 _raise_status(st, s, tau, self.p, ctx=self._ctx)
             return self._result(*_split_step(out, self._S, self.p.n, True))

@@ -76,16 +76,18 @@ def _drift(p, backend, method, dt=0.02, substeps=4, T=10.0):
     return drift, s
 
 
+@pytest.mark.parametrize("substeps", [1, 4])
 @pytest.mark.parametrize("backend", BACKENDS)
-def test_zero_torque_energy_drift_at_the_env_period(params, backend):
-    """Issue 6: dt = 0.02 s with the env's 4 substeps (first trial step 5 ms), default rtol:
-    K drifts < 1e-6 over 10 s (measured max 6.3e-8), where RK4 at the same 5 ms drifts
-    2.4e-4. The max is over every period, stricter than the end value of bench."""
-    drift, s = _drift(params, backend, "dop853")
+def test_zero_torque_energy_drift_at_the_env_period(params, backend, substeps):
+    """Issue 6: dt = 0.02 s, first trial step dt / substeps (4: the env's 5 ms), default
+    rtol: K drifts < 1e-6 over 10 s (measured max 6.3e-8 at 4 substeps, 2.3e-7 at 1),
+    where RK4 at the env's 4 substeps drifts 2.4e-4. The max is over every period,
+    stricter than the end value of bench."""
+    drift, s = _drift(params, backend, "dop853", substeps=substeps)
     assert drift < 1e-6, drift
     eta0 = _notes_start(params)[4:9:2]
     assert np.max(np.abs(s[4:9:2] - eta0)) > 0.1  # the castors did swing
-    if backend == "numba":  # cheap there: the fixed step at the same cost misses the goal
+    if backend == "numba" and substeps == 4:  # the fixed step at the same h misses the goal
         assert _drift(params, backend, "rk4")[0] > 1e-5
 
 
