@@ -4,12 +4,12 @@ This module is the ONE sanctioned second implementation of the full plant's
 hot path. It transcribes, operation for operation, the numpy reference in
 :mod:`owmr_gym.dynamics` (``_zeta_dot_and_a``, ``_accel_full``,
 ``_force_full``, ``_internal``, ``_tau_d``) and :mod:`owmr_gym.integrate`
-(``_rk4``, the zero-order hold and the work quadrature) as scalar code, so that
-one robot pays no numpy per-call overhead. The compact plant (``_compact``,
+(``_rk4`` and ``_dop853``, the zero-order hold and the work quadrature) as
+scalar code, so that one robot pays no numpy per-call overhead. The compact plant (``_compact``,
 eq. 6-7) has a kernel too (Cholesky of A A^T instead of LAPACK's LU; it agrees
 with the reference to eps * cond(A A^T), so ``backend="auto"`` does not use it).
-``tests/test_fast.py`` checks that both paths agree to 1e-12 (relative) on
-random batches (compact: to eps * cond); the numpy code stays
+``tests/test_fast.py`` and ``tests/test_adaptive.py`` check that both paths agree to
+1e-12 (relative) on random batches (compact: to eps * cond); the numpy code stays
 the reference and the documentation of the equations.
 
 Nothing here validates shapes or options: the dispatch in

@@ -31,6 +31,11 @@ Batches can also run on numba's threads: :func:`set_parallel` or
 numba is imported, and the kernels compiled (or loaded from the on-disk
 cache), only on the first fast call, so ``import owmr_gym`` stays cheap.
 
+Both integration methods (``method="rk4"`` / ``"dop853"``, see
+:mod:`owmr_gym.integrate`) have kernels: ``_jit.step_one`` (RK4, one robot),
+``_jit.step_one_dop853`` (DOP853, one robot) and ``_jit.step_batch`` /
+``step_batch_parallel`` (either, by a method code).
+
 For the lowest per-call overhead (an env calling the plant once per step),
 build a :class:`PlantStepper` once: it resolves options, parameters and the
 backend up front and keeps only the finiteness checks per call.

@@ -84,6 +84,7 @@ METHODS = ("rk4", "dop853")
 #: 17 and drifts 2.4e-4). The paper's closed loops (PD+ regulation, inverse-dynamics
 #: tracking, dead zone, 10 s) stay within 3e-11 of solve_ivp at all of them. 1e-7 is the
 #: cheapest with a wide (16x) margin on the 1e-6 drift goal; tighter costs ~1-10% more.
+#: With 1 substep (first trial step = dt) at 1e-7: 17.8 evaluations, drift 2.3e-7.
 DEFAULT_RTOL = 1e-7
 
 #: default absolute tolerance of ``method="dop853"`` is ``ATOL_PER_RTOL * rtol``, in state

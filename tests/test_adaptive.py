@@ -194,14 +194,24 @@ def test_tableau_order_conditions():
     assert abs(E3.sum()) < 1e-13 and abs(E5.sum()) < 1e-13  # differences of consistent weights
 
 
+PARAMS = [
+    pytest.param(RobotParams(), id="n3"),
+    pytest.param(RobotParams(n=4), id="n4"),
+    pytest.param(RobotParams(n=6), id="n6"),
+    pytest.param(
+        RobotParams(n=4, r=0.08, d=0.02, D=0.25, alpha=(0.1, -1.4, 3.0, 1.7), I_bw=0.07),
+        id="n4-custom",
+    ),
+]
+
+
 @pytest.mark.skipif(not HAVE_NUMBA, reason="numba not installed")
-@pytest.mark.parametrize("n", [3, 4, 6])
+@pytest.mark.parametrize("p", PARAMS)
 @pytest.mark.parametrize("disturbance", DISTURBANCES)
-def test_numba_matches_numpy(n, disturbance):
+def test_numba_matches_numpy(p, disturbance):
     """numba kernel == numpy reference to 1e-12 (relative to each quantity's magnitude) on
     random batches, every field of the step result; inputs never modified."""
-    p = RobotParams(n=n)
-    s, tau = _random(p, (9,), seed=17 * n + len(disturbance))
+    s, tau = _random(p, (9,), seed=17 * p.n + len(disturbance))
     keep = s.copy(), tau.copy()
     ref = plant_step(s, tau, p, 0.02, 4, "full", disturbance, backend="numpy", **DOP)
     fast = plant_step(s, tau, p, 0.02, 4, "full", disturbance, backend="numba", **DOP)
@@ -212,6 +222,20 @@ def test_numba_matches_numpy(n, disturbance):
     np.testing.assert_array_equal(s, keep[0])
     np.testing.assert_array_equal(tau, keep[1])
     assert np.max(np.abs(fast.state - s)) > 1e-3
+
+
+@pytest.mark.skipif(not HAVE_NUMBA, reason="numba not installed")
+def test_compact_plant_numba_matches_numpy_to_conditioning():
+    """The compact plant's kernel agrees with the reference only to eps * cond(A A^T)
+    (test_fast); through the adaptive step the results still agree to 1e-8."""
+    p = RobotParams()
+    s, tau = _random(p, (6,), seed=5)
+    ref = plant_step(s, tau, p, 0.02, 4, "compact", "deadzone", backend="numpy", **DOP)
+    fast = plant_step(s, tau, p, 0.02, 4, "compact", "deadzone", backend="numba", **DOP)
+    for name in FIELDS:
+        a = getattr(ref, name)
+        np.testing.assert_allclose(getattr(fast, name), a, rtol=1e-8,
+                                   atol=1e-8 * np.max(np.abs(a)), err_msg=name)  # fmt: skip
 
 
 @pytest.mark.parametrize("backend", BACKENDS)
