@@ -289,7 +289,7 @@ def run_batch(
 
     tr = simulate(
         law, s0, max(steps) * dt, p, dt=dt, substeps=substeps, plant=plant, disturbance=dist,
-        backend=_plant_backend(plant),
+        backend=_plant_backend(plant), method="rk4",
     )  # fmt: skip
     res = []
     for i, k in enumerate(steps):
@@ -400,8 +400,9 @@ def lambda_sweep(
     ref = regulation_goal()
     s0 = np.tile(regulation_start(p), (lam.size, 1))
     tr = simulate(
-        ctrl.as_law(ref), s0, duration, p, dt=dt, substeps=1, plant="full", disturbance="deadzone"
-    )  # one RK4 step per period, as every reproduce run
+        ctrl.as_law(ref), s0, duration, p, dt=dt, substeps=1, plant="full", disturbance="deadzone",
+        method="rk4",
+    )  # one RK4 step per period, as every reproduce run  # fmt: skip
     res = []
     for i, li in enumerate(lam):
         m = metrics(_row(tr, i, tr.tau.shape[0]), ref)

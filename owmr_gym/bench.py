@@ -36,7 +36,7 @@ import numpy as np
 __all__ = ["add_parser", "run", "main", "Row"]
 
 NA = "n/a (not built)"
-ENV_ID = "owmr_gym/Regulation-v0"
+ENV_ID = "owmr_gym/Regulation-v1"
 DEFAULT_DT, DEFAULT_SUBSTEPS = 0.01, 10  # used when the env is not built (h = 1e-3 s)
 
 

@@ -129,7 +129,7 @@ def simulate(
     plant: str = "full",
     disturbance: str = "none",
     backend: str | None = None,
-    method: str = "rk4",
+    method: str = "dop853",
     rtol: float = DEFAULT_RTOL,
     atol: float | None = None,
 ) -> Trajectory:
@@ -137,13 +137,18 @@ def simulate(
 
     law: callable taking a :class:`Measurement`, returning tau (..., 2n) [N m].
     state0: (..., 2n+6). ``duration`` must be a whole number of control periods ``dt``.
-    ``substeps``: RK4 steps per control period; ``None`` (default) takes the fewest
-    with h <= :data:`~owmr_gym.integrate.DEFAULT_MAX_STEP` (2.5 ms; 4 at dt = 0.01 s),
+    ``method``, ``rtol``, ``atol``: the integration of each control period
+    (:func:`owmr_gym.integrate.control_step`). The default ``"dop853"`` adapts its
+    step within the period (error control at rtol, default 1e-7): the paper's closed
+    loops stay within 1e-6 of solve_ivp and the zero-torque energy drift within the
+    plant tests' 1e-6 over 10 s. ``"rk4"`` takes ``substeps`` fixed steps; rtol/atol
+    are then unused.
+    ``substeps``: ``"dop853"``: the first trial step is dt / substeps (``None``: 1);
+    ``"rk4"``: steps per control period, ``None`` taking the fewest with
+    h <= :data:`~owmr_gym.integrate.DEFAULT_MAX_STEP` (2.5 ms; 4 at dt = 0.01 s),
     the step at which the paper's closed loops stay within 1e-6 of solve_ivp.
     ``backend`` selects the plant implementation (:mod:`owmr_gym.backend`; None: the
-    module setting). ``method``, ``rtol``, ``atol``: the integration method of each
-    control period (:func:`owmr_gym.integrate.control_step`; "dop853" is adaptive, its
-    first trial step is dt / substeps; rtol/atol are unused by "rk4").
+    module setting).
     Raises ``ValueError`` for bad input (or a law returning a bad torque) and
     :class:`~owmr_gym.checks.NumericalError` on blow-up.
     """
@@ -154,7 +159,9 @@ def simulate(
     s = check_state(state0, p, "state0").copy()
     dt = check_positive(dt, "dt (control period)")
     duration = check_positive(duration, "duration", allow_zero=True)
-    substeps = default_substeps(dt) if substeps is None else _check_substeps(substeps)
+    if substeps is None:
+        substeps = 1 if method == "dop853" else default_substeps(dt)
+    substeps = _check_substeps(substeps)
     steps = round(duration / dt)
     if abs(steps * dt - duration) > 1e-9 * max(duration, dt):
         raise ValueError(

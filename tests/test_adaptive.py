@@ -361,13 +361,15 @@ def test_input_never_modified_and_not_aliased(params, backend):
     np.testing.assert_array_equal(s, keep_s)
 
 
-def test_simulate_with_dop853_conserves_and_defaults_stay_rk4(params):
-    """simulate(method="dop853") keeps K(T) - K(0) = sum of work; the default is still RK4
-    (a different, coarser result on the fast castor start)."""
+def test_simulate_defaults_to_dop853_which_conserves_where_rk4_does_not(params):
+    """simulate()'s default (dop853) keeps K(T) - K(0) = sum of work and equals an explicit
+    method="dop853", substeps=1; RK4 at 4 substeps gives a coarser result on the fast
+    castor start."""
     p = params
     law = _pd_law(p, constant_reference([0.0, 0.0, 0.0]), kp=0.5, kd=0.1, g=0.0)
-    tr = simulate(lambda m: law(m.state, m.t), _notes_start(p), 2.0, p, dt=0.02, substeps=4,
-                  method="dop853")  # fmt: skip
+    run = lambda **kw: simulate(lambda m: law(m.state, m.t), _notes_start(p), 2.0, p, dt=0.02, **kw)  # noqa: E731
+    tr = run()
+    np.testing.assert_array_equal(tr.state, run(method="dop853", substeps=1).state)
     assert tr.energy_balance() < 10 * DEFAULT_RTOL
-    rk = simulate(lambda m: law(m.state, m.t), _notes_start(p), 2.0, p, dt=0.02, substeps=4)
+    rk = run(method="rk4", substeps=4)
     assert rk.energy_balance() > 100 * tr.energy_balance()

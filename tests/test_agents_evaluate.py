@@ -51,6 +51,8 @@ def _direct_metrics(name: str, task: str, seed: int, scenario: str) -> dict[str,
         substeps=cfg.substeps,
         plant=cfg.plant,
         disturbance=cfg.disturbance,
+        method=cfg.integrator,
+        rtol=cfg.rtol,
     )
     t = traj.t[1:]
     xr = np.array([ref(tk)[0] for tk in t])

@@ -15,7 +15,7 @@ from baselines.reproduce import make_controller as reproduce_controller
 
 OMEGA = {"regulation": (10.0, 10.0, 2.0) * 3, "tracking": (25.0, 25.0, 10.0) * 3}  # V-A, V-B
 MOTION = {"regulation": PDPlus, "tracking": InverseDynamics}
-ENV = {"regulation": "owmr_gym/Regulation-v0", "tracking": "owmr_gym/Tracking-v0"}
+ENV = {"regulation": "owmr_gym/Regulation-v1", "tracking": "owmr_gym/Tracking-v1"}
 
 
 @pytest.mark.parametrize("task", ["regulation", "tracking"])

@@ -1,4 +1,4 @@
-"""Gymnasium API of owmr_gym/Regulation-v0 and owmr_gym/Tracking-v0: registration,
+"""Gymnasium API of owmr_gym/Regulation-v1 and owmr_gym/Tracking-v1: registration,
 both env checkers in every action mode (warnings are errors), bad input, pickling, rendering."""
 
 from __future__ import annotations
@@ -12,7 +12,7 @@ import pytest
 
 import owmr_gym
 
-IDS = ("owmr_gym/Regulation-v0", "owmr_gym/Tracking-v0")
+IDS = ("owmr_gym/Regulation-v1", "owmr_gym/Tracking-v1")
 MODES = ("torque", "wrench", "residual")
 
 
@@ -96,7 +96,7 @@ def test_unknown_or_bad_reset_options_raise_and_keep_state(env_id):
     with pytest.raises(ValueError, match="'zeta'"):
         env.reset(options={"zeta": [np.nan] * 6})
     np.testing.assert_array_equal(env.unwrapped._core.S, s)
-    if env_id.endswith("Regulation-v0"):
+    if env_id.endswith("Regulation-v1"):
         with pytest.raises(ValueError, match=r"unknown reset option.*'reference'"):
             env.reset(options={"reference": None})
 
@@ -225,11 +225,11 @@ def test_observations_stay_in_the_box_over_full_scale_rollouts(env_id):
 
 def test_reference_kinds_not_a_sequence_is_a_value_error():
     with pytest.raises(ValueError, match="reference_kinds must be a kind or a sequence"):
-        gym.make("owmr_gym/Tracking-v0", reference_kinds=5)
+        gym.make("owmr_gym/Tracking-v1", reference_kinds=5)
 
 
 def test_nan_action_names_the_entry_in_the_action_shape():
-    env = gym.make("owmr_gym/Regulation-v0")
+    env = gym.make("owmr_gym/Regulation-v1")
     env.reset(seed=0)
     a = np.zeros(6, dtype=np.float32)
     a[2] = np.nan
@@ -244,7 +244,7 @@ def test_info_deepcopy_is_deep_and_independent():
 
     from owmr_gym.envs.base import StepInfo
 
-    env = gym.make("owmr_gym/Tracking-v0")
+    env = gym.make("owmr_gym/Tracking-v1")
     env.reset(seed=0)
     info = env.step(np.full(6, 0.5, np.float32))[4]
     assert isinstance(info, StepInfo) and isinstance(info, dict)
@@ -267,3 +267,48 @@ def test_info_deepcopy_is_deep_and_independent():
     back = pickle.loads(pickle.dumps(info))
     assert type(back) is StepInfo
     np.testing.assert_array_equal(back["full_obs"], info["full_obs"])
+
+
+@pytest.mark.parametrize("task", ["Regulation", "Tracking"])
+def test_v0_is_v1_with_the_fixed_rk4_step(task):
+    """v0 = v1 with integrator="rk4", substeps=4 (single and vector env), bit for bit."""
+    v0, v1 = f"owmr_gym/{task}-v0", f"owmr_gym/{task}-v1"
+    assert gym.spec(v0).kwargs == {"integrator": "rk4", "substeps": 4}
+    assert gym.spec(v1).kwargs == {}
+    e0, e1 = gym.make(v0), gym.make(v1, integrator="rk4", substeps=4)
+    assert (e0.unwrapped.integrator, e0.unwrapped.substeps) == ("rk4", 4)
+    assert (gym.make(v1).unwrapped.integrator, gym.make(v1).unwrapped.substeps) == ("dop853", 1)
+    vv0 = gym.make_vec(v0, num_envs=2, vectorization_mode="vector_entry_point")
+    assert vv0.unwrapped.integrator == "rk4"
+    np.testing.assert_array_equal(e0.reset(seed=3)[0], e1.reset(seed=3)[0])
+    rng = np.random.default_rng(0)
+    for _ in range(20):
+        a = rng.uniform(-1, 1, 6).astype(np.float32)
+        r0, r1 = e0.step(a), e1.step(a)
+        np.testing.assert_array_equal(r0[0], r1[0])
+        np.testing.assert_array_equal(r0[4]["full_obs"], r1[4]["full_obs"])
+
+
+def test_v1_keeps_the_zero_torque_energy_of_the_plant_tests():
+    """Why v1 exists: coasting with zero torque (no disturbance), the kinetic energy
+    must stay within 1e-6 (relative) over 10 s, as in the plant tests; v0's fixed
+    5 ms RK4 step does not (notes, section 6)."""
+    start = {"xi": (0.0, 0.0, 0.3), "zeta": (0, 0.2, 0, -0.4, 0, 1.0), "xi_dot": (0.5, -0.2, 0.3)}
+    drift = {}
+    for v in ("v0", "v1"):
+        env = gym.make(f"owmr_gym/Regulation-{v}", disturbance="none")
+        k0 = env.reset(seed=0, options=start)[1]["kinetic_energy"]
+        worst = 0.0
+        for _ in range(500):  # 10 s
+            info = env.step(np.zeros(6, np.float32))[4]
+            worst = max(worst, abs(info["kinetic_energy"] - k0) / k0)
+        drift[v] = worst
+    assert drift["v1"] < 1e-6 < 1e-5 < drift["v0"], drift
+
+
+def test_bad_integrator_options_name_the_keyword():
+    with pytest.raises(ValueError, match=r"integrator 'euler'.*rk4.*dop853"):
+        gym.make("owmr_gym/Regulation-v1", integrator="euler")
+    for bad in (0.0, -1e-7, float("nan"), 2.0):
+        with pytest.raises(ValueError, match="rtol"):
+            gym.make("owmr_gym/Regulation-v1", rtol=bad)

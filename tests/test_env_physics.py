@@ -15,7 +15,7 @@ from owmr_gym import RobotParams, forward_dynamics, simulate
 from owmr_gym.fullobs import unpack
 from owmr_gym.scenarios import regulation_goal, regulation_start, tracking_reference, tracking_start
 
-IDS = ("owmr_gym/Regulation-v0", "owmr_gym/Tracking-v0")
+IDS = ("owmr_gym/Regulation-v1", "owmr_gym/Tracking-v1")
 REG, TRK = IDS
 
 
@@ -180,20 +180,22 @@ def test_random_starts_and_references_follow_the_documented_distributions():
     assert np.ptp(radii) < 1e-9  # a circle
 
 
+@pytest.mark.parametrize("integrator", ["dop853", "rk4"])
 @pytest.mark.parametrize(
     ("env_id", "ctrl", "ifc"),
     [(REG, "PDPlus", False), (REG, "PDPlus", True), (TRK, "InverseDynamics", True)],
 )
-def test_paper_scenario_zero_residual_reproduces_simulate(env_id, ctrl, ifc):
+def test_paper_scenario_zero_residual_reproduces_simulate(env_id, ctrl, ifc, integrator):
     """Residual mode, zero residual, paper start = owmr_gym.simulate with the same controller
-    (dt = 0.01, substeps = 1, dead zone): the closed loop of ``owmr reproduce``."""
+    (dt = 0.01, substeps = 1, dead zone, same integrator): the closed loop of
+    ``owmr reproduce`` (rk4) and of the env's default integration (dop853)."""
     import baselines
 
     p = RobotParams()
     T = 150
     env = gym.make(
         env_id, action_mode="residual", ifc=ifc, dt=0.01, substeps=1, torque_limit=1e6,
-        max_episode_steps=T,
+        max_episode_steps=T, integrator=integrator,
     )  # fmt: skip
     _, info = env.reset(seed=0, options={"scenario": "paper"})
     xs, taus, fcs = [info["xi"]], [], []
@@ -212,8 +214,9 @@ def test_paper_scenario_zero_residual_reproduces_simulate(env_id, ctrl, ifc):
     )
     start = regulation_start(p) if reg else tracking_start(p)
     tr = simulate(
-        law, start, T * 0.01, p, dt=0.01, substeps=1, plant="full", disturbance="deadzone"
-    )
+        law, start, T * 0.01, p, dt=0.01, substeps=1, plant="full", disturbance="deadzone",
+        method=integrator,
+    )  # fmt: skip
     np.testing.assert_array_equal(np.array(xs), tr.xi)
     np.testing.assert_array_equal(np.array(taus), tr.tau)
     np.testing.assert_array_equal(np.array(fcs), tr.f_cs)

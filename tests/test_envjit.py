@@ -17,7 +17,7 @@ from owmr_gym.envs.vector import OWMRVectorEnv
 
 pytest.importorskip("numba")
 
-IDS = ["owmr_gym/Regulation-v0", "owmr_gym/Tracking-v0"]
+IDS = ["owmr_gym/Regulation-v1", "owmr_gym/Tracking-v1"]
 
 
 def _fused_env(env_id, **kw):

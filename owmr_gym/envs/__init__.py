@@ -1,7 +1,7 @@
-"""Gymnasium environments: ``owmr_gym/Regulation-v0`` and ``owmr_gym/Tracking-v0``.
+"""Gymnasium environments: ``owmr_gym/Regulation-v1`` and ``owmr_gym/Tracking-v1``.
 
 ``import owmr_gym`` registers both ids (``gymnasium.register_envs(owmr_gym)`` for
-linters), so ``gym.make("owmr_gym/Regulation-v0")`` and
+linters), so ``gym.make("owmr_gym/Regulation-v1")`` and
 ``gym.make_vec(..., vectorization_mode="vector_entry_point")`` work. The classes
 are imported lazily from here.
 """

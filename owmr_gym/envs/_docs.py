@@ -100,7 +100,7 @@ END = """
     (2 pi rad/s); ``numerical_error``: the
     integration blew up (:class:`owmr_gym.NumericalError`; the state is kept at its
     last finite value). The speed bounds also bound the castor mode (~v/d), which
-    the default step h = dt/substeps = 5 ms resolves (README, "Environments").
+    the adaptive integrator resolves (its step shrinks when the castors swing fast).
     Truncation: only by the time limit (``max_episode_steps`` of the registration,
     a ``gym.make`` argument).
 """
@@ -116,7 +116,9 @@ ARGS = """
     | ``plant`` | ``"full"`` | ``"full"`` eq. (5) (energy-conserving) or ``"compact"`` eq. (6)-(7) |
     | ``disturbance`` | ``"deadzone"`` | ``"none"``, ``"deadzone"`` (eq. 20 as a dead zone) or ``"eq20-literal"`` |
     | ``dt`` | 0.02 | control period [s] (``env.unwrapped.dt``) |
-    | ``substeps`` | 4 | RK4 steps per control period (h = 5 ms) |
+    | ``integrator`` | ``"dop853"`` | ``"dop853"``: adaptive Dormand-Prince 8(5,3) within each control period (error control, rtol); ``"rk4"``: ``substeps`` fixed RK4 steps (v0) |
+    | ``substeps`` | 1 | ``"rk4"``: steps per control period (v0: 4, h = 5 ms); ``"dop853"``: the first trial step is dt/substeps |
+    | ``rtol`` | 1e-7 | ``"dop853"`` relative tolerance (atol = 1e-3 rtol); zero-torque energy drift 2.3e-7 over 10 s at the defaults |
     | ``torque_limit`` | (1.0, 0.5) | [N m]: one number, (rolling, steering), or 2n values |
     | ``posture_weight``, ``force_weight``, ``energy_weight`` | 1.0, 0.01, 0.1 | reward weights |
     | ``action_mode`` | ``"torque"`` | ``"torque"``, ``"wrench"``, ``"residual"`` |
@@ -131,4 +133,17 @@ ARGS = """
     | ``force_obs_limit`` | 500 | f_cs sensor saturation [N, N m] |
     | ``max_position_error``, ``max_speed``, ``max_yaw_rate`` | 10, 3, 2 pi | safe set [m, m/s, rad/s] |
     | ``render_mode`` | None | ``"rgb_array"`` or ``"human"`` |
+"""
+
+VERSIONS = """
+    ## Version History
+
+    - v1: the default integration is adaptive: ``integrator="dop853"``,
+      ``substeps=1``, ``rtol=1e-7`` (was 4 fixed RK4 steps, h = 5 ms). The
+      zero-torque energy drift over 10 s drops from 2.2e-4 to 2.3e-7 (the plant
+      tests' 1e-6), at about the same cost per step. The info dict is a
+      ``StepInfo`` (a ``dict`` with a cheap deepcopy). Everything else as v0.
+    - v0: initial version (``gym.make("owmr_gym/...-v0")`` is v1 with
+      ``integrator="rk4", substeps=4``; the pretrained agents and the agent
+      benchmark use it).
 """

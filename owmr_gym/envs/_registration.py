@@ -10,15 +10,23 @@ from gymnasium.envs.registration import register, registry
 
 MAX_EPISODE_STEPS = 1000  #: 20 s at the default control period dt = 0.02 s
 
+#: v0 integrated with 4 fixed RK4 steps per period (h = 5 ms); v1 (the env defaults) with
+#: the adaptive DOP853 of owmr_gym.integrate (rtol 1e-7). Nothing else differs.
+V0_KWARGS = {"integrator": "rk4", "substeps": 4}
+
 _IDS = {
-    "owmr_gym/Regulation-v0": ("RegulationEnv", "make_regulation_vec"),
-    "owmr_gym/Tracking-v0": ("TrackingEnv", "make_tracking_vec"),
+    "owmr_gym/Regulation-v1": ("RegulationEnv", "make_regulation_vec", {}),
+    "owmr_gym/Tracking-v1": ("TrackingEnv", "make_tracking_vec", {}),
+    "owmr_gym/Regulation-v0": ("RegulationEnv", "make_regulation_vec", V0_KWARGS),
+    "owmr_gym/Tracking-v0": ("TrackingEnv", "make_tracking_vec", V0_KWARGS),
 }
+LATEST = {"regulation": "owmr_gym/Regulation-v1", "tracking": "owmr_gym/Tracking-v1"}
 
 
 def register_envs() -> None:
-    """Register ``owmr_gym/Regulation-v0`` and ``owmr_gym/Tracking-v0`` (idempotent)."""
-    for env_id, (cls, vec) in _IDS.items():
+    """Register ``owmr_gym/Regulation-v1``, ``owmr_gym/Tracking-v1`` and their v0
+    (idempotent)."""
+    for env_id, (cls, vec, kwargs) in _IDS.items():
         if env_id in registry:
             continue
         module = "regulation" if "Regulation" in env_id else "tracking"
@@ -27,6 +35,7 @@ def register_envs() -> None:
             entry_point=f"owmr_gym.envs.{module}:{cls}",
             vector_entry_point=f"owmr_gym.envs.vector:{vec}",
             max_episode_steps=MAX_EPISODE_STEPS,
+            kwargs=dict(kwargs),
         )
 
 

@@ -1,4 +1,4 @@
-"""The single-robot Gymnasium environment shared by Regulation-v0 and Tracking-v0.
+"""The single-robot Gymnasium environment shared by Regulation-v1 and Tracking-v1.
 
 The physics, observation, reward and safe set live in :class:`~owmr_gym.envs.core.EnvCore`
 (batched; here with one robot), which the native vector env uses too.
@@ -101,7 +101,8 @@ class OWMREnv(gym.Env):
         self.cfg = cfg
         self.params = cfg.params
         self.dt = cfg.dt  #: control period [s] (as env.unwrapped.dt in Gymnasium's MuJoCo envs)
-        self.substeps = cfg.substeps  #: RK4 steps per control period
+        self.substeps = cfg.substeps  #: RK4 steps per period (dop853: first trial step dt/substeps)
+        self.integrator = cfg.integrator  #: "dop853" (adaptive) or "rk4"
         self.render_mode = render_mode
         self.metadata = {**type(self).metadata, "render_fps": max(1, round(1.0 / cfg.dt))}
         self._core = EnvCore(cfg, 1)

@@ -22,7 +22,13 @@ from ..backend import PlantStepper
 from ..checks import NumericalError, check_choice, check_positive
 from ..dynamics import DISTURBANCES, PLANTS, forward_dynamics, kinetic_weights, make_state
 from ..fullobs import full_obs_dim
-from ..integrate import DEFAULT_RTOL, MAX_STEPS_PER_PERIOD, _check_integration, _check_substeps
+from ..integrate import (
+    DEFAULT_RTOL,
+    MAX_STEPS_PER_PERIOD,
+    METHODS,
+    _check_integration,
+    _check_substeps,
+)
 from ..kinematics import allocation
 from ..params import RobotParams
 from ..references import SinusoidalReference
@@ -92,8 +98,8 @@ DEFAULTS: dict[str, Any] = {
     "plant": "full",
     "disturbance": "deadzone",
     "dt": 0.02,
-    "substeps": 4,
-    "integrator": "rk4",
+    "substeps": 1,  # dop853: first trial step = dt (the step then adapts within the period)
+    "integrator": "dop853",
     "rtol": DEFAULT_RTOL,
     "torque_limit": (1.0, 0.5),
     "posture_weight": 1.0,
@@ -187,6 +193,7 @@ def make_config(task: str, kwargs: dict[str, Any]) -> EnvConfig:
         {1: lambda a: np.full(2 * n, a[0]), 2: lambda a: np.tile(a, n), 2 * n: lambda a: a},
         f"a positive number [N m], a pair (rolling, steering) or {2 * n} per-motor limits",
     )
+    check_choice(k["integrator"], "integrator", METHODS)
     integrator, rtol, _atol, _ = _check_integration(
         k["integrator"], k["rtol"], None, MAX_STEPS_PER_PERIOD
     )
@@ -749,7 +756,7 @@ class EnvCore:
         res[:, 5] = np.add.reduce(tau * tau, axis=-1)  # eq. (21): tau^T tau
         w = np.concatenate([S[:, m:], zd], axis=-1)
         w[:, 4::2] += S[:, m + 2 : m + 3]  # eta_i' -> beta_i' = eta_i' + theta'
-        res[:, 6] = (w * w) @ self._k_w
+        res[:, 6] = np.add.reduce(w * w * self._k_w, axis=-1)  # not @: BLAS rounding depends on N
         res[:, 7] = -cfg.posture_weight * res[:, 3]
         res[:, 8] = -cfg.force_weight * res[:, 4]
         res[:, 9] = -cfg.energy_weight * res[:, 5]

@@ -1,4 +1,4 @@
-"""``owmr_gym/Regulation-v0``: drive the OWMR to a goal posture with little internal force."""
+"""``owmr_gym/Regulation-v1``: drive the OWMR to a goal posture with little internal force."""
 
 from __future__ import annotations
 
@@ -23,8 +23,8 @@ RegulationEnv.__doc__ = (
     rolling and a steering motor. Six motors drive three body degrees of freedom,
     so torques can squeeze the body against the wheels (the internal force f_cs)
     without moving it. The task: reach the goal posture, spending little internal
-    force and energy. The plant is ``owmr_gym.integrate.plant_step`` (RK4,
-    zero-order hold on the torque), the same code the controllers, notebooks and
+    force and energy. The plant is ``owmr_gym.integrate.plant_step`` (adaptive
+    DOP853 by default, zero-order hold on the torque), the same code the controllers, notebooks and
     the vector env use.
 """
     + _docs.ACTIONS
@@ -58,8 +58,6 @@ RegulationEnv.__doc__ = (
 
     The residual reference controller defaults to PD+ (eq. 13).
 
-    ## Version History
-
-    - v0: initial version.
 """
+    + _docs.VERSIONS
 )

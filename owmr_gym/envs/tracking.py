@@ -1,5 +1,5 @@
 # ruff: noqa: E501  (Markdown tables in the docstring)
-"""``owmr_gym/Tracking-v0``: follow a moving posture reference with little internal force."""
+"""``owmr_gym/Tracking-v1``: follow a moving posture reference with little internal force."""
 
 from __future__ import annotations
 
@@ -19,7 +19,7 @@ TrackingEnv.__doc__ = (
 
     ## Description
 
-    Same robot and plant as ``owmr_gym/Regulation-v0``; the goal moves. Each
+    Same robot and plant as ``owmr_gym/Regulation-v1``; the goal moves. Each
     episode draws a reference: a random sum of sinusoids, a circle or a
     figure-eight (``owmr_gym.references.SinusoidalReference``, derivatives in
     closed form; linear speed <= 0.5 m/s, yaw rate <= 0.5 rad/s), or the paper's
@@ -64,8 +64,6 @@ TrackingEnv.__doc__ = (
 
     The residual reference controller defaults to inverse dynamics (eq. 17).
 
-    ## Version History
-
-    - v0: initial version.
 """
+    + _docs.VERSIONS
 )

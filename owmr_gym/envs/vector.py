@@ -1,7 +1,7 @@
 """Native vector environment: N robots stepped by ONE batched call of the same plant code.
 
-Made by ``gym.make_vec("owmr_gym/Regulation-v0", num_envs=N,
-vectorization_mode="vector_entry_point")`` (or ``Tracking-v0``). It runs the
+Made by ``gym.make_vec("owmr_gym/Regulation-v1", num_envs=N,
+vectorization_mode="vector_entry_point")`` (or ``Tracking-v1``). It runs the
 same :class:`~owmr_gym.envs.core.EnvCore` as the single env, with N rows, so
 its trajectories equal those of N single envs seeded ``seed, seed + 1, ...``
 (what :class:`gymnasium.vector.SyncVectorEnv` does with an int seed).
@@ -76,7 +76,8 @@ class OWMRVectorEnv(VectorEnv):
         self.cfg = cfg
         self.params = cfg.params
         self.dt = cfg.dt  #: control period [s]
-        self.substeps = cfg.substeps  #: RK4 steps per control period
+        self.substeps = cfg.substeps  #: RK4 steps per period (dop853: first trial step dt/substeps)
+        self.integrator = cfg.integrator  #: "dop853" (adaptive) or "rk4"
         self.num_envs = int(num_envs)
         self.max_episode_steps = None if max_episode_steps is None else int(max_episode_steps)
         self.render_mode = render_mode
@@ -185,12 +186,12 @@ class OWMRVectorEnv(VectorEnv):
 
 
 def make_regulation_vec(num_envs: int = 1, **kwargs: Any) -> OWMRVectorEnv:
-    """Vector entry point of ``owmr_gym/Regulation-v0``."""
+    """Vector entry point of ``owmr_gym/Regulation-v1``."""
     return OWMRVectorEnv("regulation", num_envs, **kwargs)
 
 
 def make_tracking_vec(num_envs: int = 1, **kwargs: Any) -> OWMRVectorEnv:
-    """Vector entry point of ``owmr_gym/Tracking-v0``."""
+    """Vector entry point of ``owmr_gym/Tracking-v1``."""
     return OWMRVectorEnv("tracking", num_envs, **kwargs)
 
 
