@@ -10,8 +10,9 @@ Rows (units: calls or robot-steps per second):
 
 - plant evaluation: ``forward_dynamics`` (full plant, xi'', zeta'', f, f_cs) per
   robot, one robot and batches, numpy reference and numba fast path
-- control step: ``plant_step`` (RK4, zero-order hold, end-of-period forces) at
-  the env's control period and substeps, one robot and batches
+- control step: ``plant_step`` (zero-order hold, end-of-period forces) with the
+  env's integration (control period, method, substeps), one robot and batches,
+  and for one robot also v0's fixed RK4 x 4
 - single env / native vector env / peak memory / PPO fps / ``owmr reproduce``
 - accuracy: the default integration against ``solve_ivp`` (DOP853, rtol 1e-10)
   over the paper's closed loops, and the zero-torque energy drift
@@ -37,7 +38,9 @@ __all__ = ["add_parser", "run", "main", "Row"]
 
 NA = "n/a (not built)"
 ENV_ID = "owmr_gym/Regulation-v1"
-DEFAULT_DT, DEFAULT_SUBSTEPS = 0.01, 10  # used when the env is not built (h = 1e-3 s)
+# used when the env is not built: dt, substeps, method
+DEFAULT_DT, DEFAULT_SUBSTEPS, DEFAULT_METHOD = 0.01, 10, "rk4"  # h = 1e-3 s
+V0_INTEGRATION = ("rk4", 4)  # method and substeps of the v0 envs
 
 
 @dataclass
@@ -130,7 +133,7 @@ def _inputs(p, batch: int | None, seed: int = 0):
 
 
 def plant_rows(
-    pend: float, sizes, repeats, min_time, dt, substeps, backends
+    pend: float, sizes, repeats, min_time, dt, substeps, backends, method="rk4"
 ) -> list[Row]:  # fmt: skip
     from . import backend as bk
     from .dynamics import forward_dynamics
@@ -163,15 +166,15 @@ def plant_rows(
             s, tau = _inputs(p, None if b == 1 else b)
             r = median_rate(
                 lambda s=s, tau=tau, be=be: plant_step(
-                    s, tau, p, dt, substeps, "full", "deadzone", backend=be
+                    s, tau, p, dt, substeps, "full", "deadzone", backend=be, method=method
                 ),
                 b,
                 repeats,
                 min_time,
             )
-            cfg = f"{be}, B={b}, dt={dt:g}, substeps={substeps}"
+            cfg = f"{be}, B={b}, dt={dt:g}, {method}, substeps={substeps}"
             rows.append(
-                Row("RK4 control step (plant_step)", cfg, r, "robot-steps/s", r / pend, "design")
+                Row("control step (plant_step)", cfg, r, "robot-steps/s", r / pend, "design")
             )
         if be == "numba":
             big = [b for b in sizes if b >= bk.PARALLEL_MIN_BATCH]
@@ -182,24 +185,29 @@ def plant_rows(
                     s, tau = _inputs(p, b)
                     r = median_rate(
                         lambda s=s, tau=tau: plant_step(
-                            s, tau, p, dt, substeps, "full", "deadzone", backend="numba"
+                            s, tau, p, dt, substeps, "full", "deadzone", backend="numba",
+                            method=method,
                         ),
                         b,
                         repeats,
                         min_time,
-                    )
-                    cfg = f"numba parallel (OWMR_PARALLEL=1), B={b}"
+                    )  # fmt: skip
+                    cfg = f"numba parallel (OWMR_PARALLEL=1), B={b}, {method}"
                     rows.append(
-                        Row("RK4 control step (plant_step)", cfg, r, "robot-steps/s", r / pend,
+                        Row("control step (plant_step)", cfg, r, "robot-steps/s", r / pend,
                             "design")
                     )  # fmt: skip
             finally:
                 bk.set_parallel(old)
-        st = PlantStepper(p, dt, substeps, "full", "deadzone", backend=be)
         s, tau = _inputs(p, None)
-        r = median_rate(lambda st=st, s=s, tau=tau: st(s, tau), 1, repeats, min_time)
-        cfg = f"{be}, B=1, dt={dt:g}, substeps={substeps}"
-        rows.append(Row("RK4 control step (PlantStepper)", cfg, r, "steps/s", r / pend, "design"))
+        integrations = [(method, substeps)]
+        if V0_INTEGRATION != (method, substeps):
+            integrations.append(V0_INTEGRATION)
+        for meth, sub in integrations:
+            st = PlantStepper(p, dt, sub, "full", "deadzone", backend=be, method=meth)
+            r = median_rate(lambda st=st, s=s, tau=tau: st(s, tau), 1, repeats, min_time)
+            cfg = f"{be}, B=1, dt={dt:g}, {meth}, substeps={sub}"
+            rows.append(Row("control step (PlantStepper)", cfg, r, "steps/s", r / pend, "design"))
     return rows
 
 
@@ -225,19 +233,20 @@ def _env_dt(env) -> float | None:
     return None
 
 
-def env_defaults() -> tuple[float, int]:
-    """(dt, substeps) of the default env, or the fallback when it is not built."""
+def env_defaults() -> tuple[float, int, str]:
+    """(dt, substeps, integration method) of the default env, or the fallback when it
+    is not built."""
     if not _env_available():
-        return DEFAULT_DT, DEFAULT_SUBSTEPS
+        return DEFAULT_DT, DEFAULT_SUBSTEPS, DEFAULT_METHOD
     import gymnasium as gym
 
     env = gym.make(ENV_ID)
     u = env.unwrapped
     dt = _env_dt(env) or DEFAULT_DT
-    sub = getattr(u, "substeps", None) or getattr(getattr(u, "cfg", None), "substeps", None)
-    sub = sub or DEFAULT_SUBSTEPS
+    sub = getattr(u, "substeps", None) or DEFAULT_SUBSTEPS
+    method = getattr(u, "integrator", None) or DEFAULT_METHOD
     env.close()
-    return dt, int(sub)
+    return dt, int(sub), str(method)
 
 
 def single_env_rows(pend: float, repeats: int, min_time: float, steps: int = 1000) -> list[Row]:
@@ -457,8 +466,9 @@ def reproduce_rows(timeout: float = 900.0) -> list[Row]:
 # --------------------------------------------------------------------------- #
 # Accuracy rows
 # --------------------------------------------------------------------------- #
-def closed_loop_error(law, s0, duration, p, dt, substeps, disturbance) -> float:
-    """max_t |s_RK4 - s_ref| / max_t |s_ref| for ``law`` in closed loop, where s_ref
+def closed_loop_error(law, s0, duration, p, dt, substeps, disturbance, method="rk4") -> float:
+    """max_t |s - s_ref| / max_t |s_ref| for ``law`` in closed loop (simulate with
+    ``method`` and ``substeps``), where s_ref
     integrates each control period with solve_ivp (DOP853, rtol 1e-10, atol 1e-12),
     torque held, and the law sees the same measurements as in simulate()."""
     from scipy.integrate import solve_ivp
@@ -466,7 +476,9 @@ def closed_loop_error(law, s0, duration, p, dt, substeps, disturbance) -> float:
     from .dynamics import forward_dynamics, split_state, state_derivative
     from .simulate import Measurement, simulate
 
-    tr = simulate(law, s0, duration, p, dt=dt, substeps=substeps, disturbance=disturbance)
+    tr = simulate(
+        law, s0, duration, p, dt=dt, substeps=substeps, disturbance=disturbance, method=method
+    )
     s = np.array(s0, dtype=float)
     tau_prev = np.zeros(2 * p.n)
     out = forward_dynamics(s, tau_prev, p, "full", disturbance)
@@ -490,23 +502,27 @@ def closed_loop_error(law, s0, duration, p, dt, substeps, disturbance) -> float:
     return err / scale
 
 
-def energy_drift(p, dt, substeps, duration) -> float:
-    """|K(T) - K(0)| / K(0), zero torque from the notes' start (section 6)."""
+def energy_drift(p, dt, substeps, duration, method="rk4") -> float:
+    """max over the control periods of |K(t) - K(0)| / K(0), zero torque from the
+    notes' start (section 6), as the plant tests measure it."""
     from .dynamics import kinetic_energy, make_state
     from .integrate import control_step
 
     s = make_state((0.0, 0.0, 0.3), (0, 0.2, 0, -0.4, 0, 1.0), (0.5, -0.2, 0.3), p)
     k0 = kinetic_energy(s, p)
     tau = np.zeros(2 * p.n)
+    worst = 0.0
     for _ in range(round(duration / dt)):
-        s = control_step(s, tau, p, dt, substeps)
-    return float(abs(kinetic_energy(s, p) - k0) / k0)
+        s = control_step(s, tau, p, dt, substeps, method=method)
+        worst = max(worst, float(abs(kinetic_energy(s, p) - k0) / k0))
+    return worst
 
 
-def accuracy_rows(env_dt, env_substeps, duration) -> list[Row]:
-    """Closed loops at the controllers' control period (0.01 s, Section V) with
-    simulate()'s default step and with the env's integration step h; the
-    zero-torque energy drift at the env's default and at h = 1e-3 s."""
+def accuracy_rows(env_dt, env_substeps, duration, env_method="rk4") -> list[Row]:
+    """The paper's closed loops at their control period (0.01 s, Section V) with
+    simulate()'s default integration, one RK4 step per period (owmr reproduce) and
+    RK4 at h = 2.5 ms; the zero-torque energy drift with the env's integration, v0's
+    and RK4 at h = 1e-3 s."""
     from .params import RobotParams
     from .scenarios import regulation_start, tracking_start
 
@@ -517,25 +533,27 @@ def accuracy_rows(env_dt, env_substeps, duration) -> list[Row]:
     except ImportError:
         return [Row("closed-loop accuracy vs solve_ivp", "", goal="<= 1e-6 rel.")]
     dt = 0.01
-    h_env = env_dt_h = env_dt / env_substeps
-    from .integrate import default_substeps
-
-    configs = [(default_substeps(dt), "simulate default"), (1, "one RK4 step per period")]
-    k = round(dt / h_env)
-    if k >= 1 and abs(k * h_env - dt) < 1e-9 and k not in {c[0] for c in configs}:
-        configs.append((k, f"env step h={env_dt_h:g} s"))
-    for sub, label in configs:
-        cfg = f"dt={dt:g}, substeps={sub} ({label}), {duration:g} s, dead zone"
+    configs = [
+        ("dop853", 1, "simulate default"),
+        ("rk4", 1, "one RK4 step per period, owmr reproduce"),
+        ("rk4", 4, "RK4 h=2.5 ms"),
+    ]
+    for method, sub, label in configs:
+        cfg = f"dt={dt:g}, {method}, substeps={sub} ({label}), {duration:g} s, dead zone"
         for name, ctrl, s0 in [
             ("regulation, PD+ (eq. 13)", PDPlus(params=p, dt=dt), regulation_start(p)),
             ("tracking, inverse dynamics (eq. 17)", InverseDynamics(params=p, dt=dt),
              tracking_start(p)),
         ]:  # fmt: skip
-            e = closed_loop_error(ctrl.as_law(), s0, duration, p, dt, sub, "deadzone")
+            e = closed_loop_error(ctrl.as_law(), s0, duration, p, dt, sub, "deadzone", method)
             rows.append(Row(f"accuracy: {name}", cfg, e, "rel. error", None, "<= 1e-6"))
-    for d_, s_, label in [(env_dt, env_substeps, "env default"), (0.01, 10, "h=1e-3 s")]:
-        drift = energy_drift(p, d_, s_, duration)
-        cfg = f"dt={d_:g}, substeps={s_} ({label}), {duration:g} s"
+    drifts = [(env_dt, env_substeps, env_method, "env default")]
+    if (env_method, env_substeps) != V0_INTEGRATION:
+        drifts.append((env_dt, V0_INTEGRATION[1], V0_INTEGRATION[0], "v0 envs"))
+    drifts.append((0.01, 10, "rk4", "h=1e-3 s"))
+    for d_, s_, m_, label in drifts:
+        drift = energy_drift(p, d_, s_, duration, m_)
+        cfg = f"dt={d_:g}, {m_}, substeps={s_} ({label}), {duration:g} s"
         rows.append(
             Row(
                 "accuracy: zero-torque energy drift", cfg, drift, "rel.", None, "1e-6 (plant tests)"
@@ -553,18 +571,18 @@ def run(args: argparse.Namespace) -> tuple[float, list[Row]]:
     sizes = [int(x) for x in args.sizes.split(",")]
     backends = [b.strip() for b in args.backends.split(",")]
     skip = {x.strip() for x in args.skip.split(",") if x.strip()}
-    dt, substeps = env_defaults()
+    dt, substeps, method = env_defaults()
     pend = pendulum_rate(args.repeats, args.min_time)
     rows = [Row("Pendulum-v1 (anchor)", "gym.make, actions drawn beforehand", pend, "steps/s", 1.0)]
     parts = [
         ("plant", lambda: plant_rows(pend, sizes, args.repeats, args.min_time, dt, substeps,
-                                     backends)),
+                                     backends, method)),
         ("env", lambda: single_env_rows(pend, args.repeats, args.min_time)
          + vector_env_rows(pend, args.vec_envs, args.repeats, args.min_time)),
         ("memory", lambda: memory_rows(args.mem_envs)),
         ("ppo", lambda: ppo_rows([1, 4], args.ppo_steps, args.ppo_frames, args.ppo_repeats)),
         ("reproduce", lambda: reproduce_rows()),
-        ("accuracy", lambda: accuracy_rows(dt, substeps, args.accuracy_seconds)),
+        ("accuracy", lambda: accuracy_rows(dt, substeps, args.accuracy_seconds, method)),
     ]  # fmt: skip
     for name, fn in parts:
         if name in skip:

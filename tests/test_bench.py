@@ -35,7 +35,7 @@ def test_cli_prints_markdown_table(capsys):
     assert lines[0].startswith("| measurement | configuration | value | ratio to Pendulum-v1")
     assert lines[1].count("---") == 5
     body = "\n".join(lines[2:])
-    for name in ("Pendulum-v1 (anchor)", "plant evaluation", "RK4 control step", "accuracy"):
+    for name in ("Pendulum-v1 (anchor)", "plant evaluation", "control step", "accuracy"):
         assert name in body
     for cfg in ("numpy, B=1", "numpy, B=3", "numba, B=1", "numba, B=3"):
         assert cfg in body
@@ -45,25 +45,29 @@ def test_cli_prints_markdown_table(capsys):
 def test_rows_ratios_and_values_are_consistent():
     pend, rows = bench.run(_args(["--skip", "ppo,memory,reproduce"]))
     assert pend > 0 and rows[0].ratio == 1.0
-    plant = [r for r in rows if r.name.startswith(("plant evaluation", "RK4 control step"))]
-    assert len(plant) == 2 * 2 + 2 * (2 + 1)  # 2 backends x (sizes | sizes + stepper)
+    plant = [r for r in rows if r.name.startswith(("plant evaluation", "control step"))]
+    # 2 backends x (evaluation at 2 sizes | control step at 2 sizes + stepper for the
+    # env's integration and for v0's RK4 x 4)
+    assert len(plant) == 2 * 2 + 2 * (2 + 2)
     for r in plant:
         assert r.value > 0 and math.isclose(r.ratio, r.value / pend, rel_tol=1e-12)
+    _dt, substeps, method = bench.env_defaults()
+    assert (method, substeps) == ("dop853", 1)  # the v1 default the rows describe
+    assert any(f"{method}, substeps={substeps}" in r.config for r in plant)
     acc = [r for r in rows if r.name.startswith("accuracy")]
-    # 2 scenarios x (simulate's default step, one step per period, env's step if
-    # different) + 2 energy-drift rows
-    assert len(acc) in (6, 8)
+    # 2 scenarios x 3 integrations + drift: env default, v0, RK4 h = 1 ms
+    assert len(acc) == 2 * 3 + 3
     for r in acc:
         assert math.isfinite(r.value) and r.value >= 0.0
     closed = [r for r in acc if "drift" not in r.name]
-    for scenario in {r.name for r in closed}:  # finer steps are closer to solve_ivp
-        by_sub = sorted(
+    for scenario in {r.name for r in closed}:  # finer RK4 steps are closer to solve_ivp
+        rk4 = sorted(
             (int(re.search(r"substeps=(\d+)", r.config).group(1)), r.value)
             for r in closed
-            if r.name == scenario
+            if r.name == scenario and "rk4" in r.config
         )
-        errs = [e for _, e in by_sub]
-        assert errs == sorted(errs, reverse=True), (scenario, by_sub)
+        errs = [e for _, e in rk4]
+        assert len(errs) == 2 and errs == sorted(errs, reverse=True), (scenario, rk4)
 
 
 def test_missing_parts_are_reported_not_raised(monkeypatch, capsys):
