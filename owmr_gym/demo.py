@@ -11,7 +11,7 @@ import time
 
 import numpy as np
 
-from .integrate import default_substeps
+from .integrate import METHODS, default_substeps
 from .kinematics import j_pinv, wrap_angle
 from .params import RobotParams
 from .scenarios import regulation_start
@@ -33,12 +33,13 @@ def run(
     dt: float = 0.01,
     disturbance: str = "deadzone",
     substeps: int | None = None,
+    method: str = "dop853",
 ) -> dict:
     p = RobotParams()
     t0 = time.perf_counter()
     tr = simulate(
         pd_law(p), regulation_start(p), duration, p, dt=dt, substeps=substeps, plant="full",
-        disturbance=disturbance,
+        disturbance=disturbance, method=method,
     )  # fmt: skip
     wall = time.perf_counter() - t0
     err = tr.xi[-1].copy()
@@ -46,7 +47,10 @@ def run(
     return {
         "duration_s": duration,
         "dt_s": dt,
-        "substeps": default_substeps(dt) if substeps is None else substeps,
+        "method": method,
+        "substeps": substeps
+        if substeps is not None
+        else (1 if method == "dop853" else default_substeps(dt)),
         "disturbance": disturbance,
         "final_posture": tr.xi[-1].tolist(),
         "final_posture_error": float(np.linalg.norm(err)),
@@ -63,11 +67,11 @@ def run(
 
 
 def main(args: argparse.Namespace) -> int:
-    r = run(args.duration, args.dt, args.disturbance, args.substeps)
+    r = run(args.duration, args.dt, args.disturbance, args.substeps, args.method)
     print("owmr demo: PD law (form of eq. 13, no IFC) from the paper's regulation start")
     print(
         f"  plant=full  disturbance={r['disturbance']}  dt={r['dt_s']} s  "
-        f"substeps={r['substeps']}  T={r['duration_s']} s"
+        f"{r['method']}  substeps={r['substeps']}  T={r['duration_s']} s"
     )
     x, y, th = r["final_posture"]
     print(
@@ -96,8 +100,13 @@ def add_parser(sub) -> None:
     ap.add_argument("--duration", type=float, default=60.0, help="simulated time [s]")
     ap.add_argument("--dt", type=float, default=0.01, help="control period [s]")
     ap.add_argument(
+        "--method", default="dop853", choices=list(METHODS),
+        help="integration of each control period (default: adaptive dop853, simulate's default)",
+    )  # fmt: skip
+    ap.add_argument(
         "--substeps", type=int, default=None,
-        help="RK4 steps per control period (default: h <= 2.5 ms, simulate's default)",
+        help="rk4: steps per control period (default: h <= 2.5 ms); dop853: first trial "
+        "step dt/substeps (default 1)",
     )  # fmt: skip
     ap.add_argument(
         "--disturbance", default="deadzone", choices=["none", "deadzone", "eq20-literal"]

@@ -59,7 +59,10 @@ def test_bad_usage_exits_nonzero_without_traceback(capsys, argv, msg):
         (["demo", "--dt", "0"], r"dt \(control period\) must be finite and > 0"),
         (["demo", "--duration", "nan"], "duration must be finite"),
         # a control period far too long for the PD law: blow-up is a one-line error too
-        (["demo", "--dt", "1", "--substeps", "1", "--duration", "20"], "integration blew up"),
+        (
+            ["demo", "--dt", "1", "--method", "rk4", "--substeps", "1", "--duration", "20"],
+            "integration blew up",
+        ),
         (["demo", "--substeps", "0"], "substeps must be an integer >= 1"),
     ],
 )
