@@ -303,12 +303,27 @@ def vector_env_rows(pend: float, n_envs: int, repeats: int, min_time: float) -> 
 
 
 _MEMPROBE = """
-import resource, sys, tracemalloc
+import sys, tracemalloc
 import numpy as np
 from owmr_gym import bench
 import gymnasium as gym
 import owmr_gym.envs  # noqa
-base = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+
+
+def status(key):  # [MB] from /proc/self/status (Linux)
+    for line in open("/proc/self/status"):
+        if line.startswith(key + ":"):
+            return int(line.split()[1]) / 1024.0
+    raise KeyError(key)
+
+
+base = status("VmRSS")  # the interpreter with numpy, gymnasium and owmr_gym imported
+warm = bench.make_vector_env(1)  # imports numba, loads (or compiles) the kernels
+warm.reset(seed=0)
+warm.step(warm.action_space.sample())
+loaded = status("VmRSS")
+with open("/proc/self/clear_refs", "w") as fh:
+    fh.write("5")  # reset the peak RSS (VmHWM) to the current RSS
 tracemalloc.start()
 venv = bench.make_vector_env({n})
 venv.reset(seed=0)
@@ -317,8 +332,7 @@ a = venv.action_space.sample()
 for _ in range({steps}):
     venv.step(a)
 _, peak = tracemalloc.get_traced_memory()
-rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
-print((rss - base) / 1024.0, peak / 2**20)
+print(status("VmHWM") - loaded, loaded - base, peak / 2**20)
 """
 
 
@@ -333,7 +347,7 @@ def memory_rows(n_envs: int, steps: int = 50) -> list[Row]:
             [sys.executable, "-c", code], capture_output=True, text=True, timeout=600,
             env=_subprocess_env(), check=True,
         ).stdout.split()  # fmt: skip
-        rss, traced = float(out[-2]), float(out[-1])
+        rss, runtime, traced = float(out[-3]), float(out[-2]), float(out[-1])
     except (subprocess.SubprocessError, ValueError, IndexError) as exc:
         return [Row("vector env peak memory", cfg, goal=goal, note=f"n/a ({type(exc).__name__})")]
     return [
@@ -344,7 +358,9 @@ def memory_rows(n_envs: int, steps: int = 50) -> list[Row]:
             "MB",
             None,
             goal,
-            note=f"peak RSS beyond imports; tracemalloc peak {traced:.1f} MB",
+            note=f"peak RSS of the vector env beyond the interpreter with its kernels loaded; "
+            f"loading numba and the kernels adds {runtime:.0f} MB once; tracemalloc peak "
+            f"{traced:.1f} MB",
         )
     ]
 
