@@ -391,6 +391,43 @@ class _TimedStep:
         return Timed(env)
 
 
+_NULL_ENV_ID = "owmr_bench/NullEnv-v0"
+
+
+def _register_null_env() -> str:
+    """A do-nothing env with our env's spaces (19-d float32 observation, 6-d action,
+    empty info): the PPO fps an env with these spaces could reach at best."""
+    import gymnasium as gym
+
+    if _NULL_ENV_ID not in gym.registry:
+        gym.register(_NULL_ENV_ID, entry_point=_NullEnv, max_episode_steps=1000)
+    return _NULL_ENV_ID
+
+
+def _null_env_class():
+    import gymnasium as gym
+    from gymnasium import spaces
+
+    class NullEnv(gym.Env):
+        def __init__(self, obs_dim: int = 19, act_dim: int = 6) -> None:
+            self.observation_space = spaces.Box(-np.inf, np.inf, (obs_dim,), np.float32)
+            self.action_space = spaces.Box(-1.0, 1.0, (act_dim,), np.float32)
+            self._obs = np.zeros(obs_dim, np.float32)
+
+        def reset(self, *, seed=None, options=None):
+            super().reset(seed=seed)
+            return self._obs.copy(), {}
+
+        def step(self, action):
+            return self._obs.copy(), 0.0, False, False, {}
+
+    return NullEnv
+
+
+def _NullEnv(**kw):  # entry point: builds the class lazily (gymnasium imported)
+    return _null_env_class()(**kw)
+
+
 def ppo_fps(env_id: str, n_envs: int, n_steps: int, total: int) -> tuple[float, float]:
     """(frames per second of PPO.learn, fraction of learn() spent in env.step).
 
@@ -435,18 +472,27 @@ def ppo_rows(n_envs_list, n_steps: int, total: int, repeats: int = 2) -> list[Ro
         except ImportError:
             rows.append(Row("PPO fps", cfg, goal=goal, note="n/a (stable-baselines3 missing)"))
             continue
-        pend, ours, shares = [], [], []
-        for _ in range(repeats):  # interleaved, so load changes hit both alike
+        pend, ours, shares, null = [], [], [], []
+        null_id = _register_null_env()
+        for _ in range(repeats):  # interleaved, so load changes hit all alike
             pend.append(ppo_fps("Pendulum-v1", ne, n_steps, total)[0])
             fo, share = ppo_fps(ENV_ID, ne, n_steps, total)
             ours.append(fo)
             shares.append(share)
+            null.append(ppo_fps(null_id, ne, n_steps, total)[0])
         fp, fo = statistics.median(pend), statistics.median(ours)
+        fn = statistics.median(null)
         share = statistics.median(shares)
         rows.append(
             Row(
                 "PPO fps", cfg, fo, "frames/s", fo / fp, goal,
                 note=f"Pendulum-v1 {fp:.0f} frames/s; env.step {100 * share:.1f}% of learn()",
+            )
+        )  # fmt: skip
+        rows.append(
+            Row(
+                "PPO fps, null env (same spaces)", cfg, fn, "frames/s", fn / fp, "reference",
+                note="a do-nothing env with a 19-d observation, 6-d action, empty info",
             )
         )  # fmt: skip
     return rows
