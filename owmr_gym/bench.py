@@ -459,7 +459,9 @@ def ppo_fps(env_id: str, n_envs: int, n_steps: int, total: int) -> tuple[float, 
 
 
 def ppo_rows(n_envs_list, n_steps: int, total: int, repeats: int = 2) -> list[Row]:
-    """PPO fps on our env and on Pendulum-v1, runs interleaved, medians of ``repeats``."""
+    """PPO fps on our env, on Pendulum-v1 and on a null env with our spaces, runs
+    interleaved, medians of ``repeats``, after one short warm-up run of each (so that
+    one-time costs, such as loading the numba kernels, count for none of them)."""
     rows = []
     goal = ">= 0.9x Pendulum PPO fps; env.step < 10%"
     for ne in n_envs_list:
@@ -474,6 +476,8 @@ def ppo_rows(n_envs_list, n_steps: int, total: int, repeats: int = 2) -> list[Ro
             continue
         pend, ours, shares, null = [], [], [], []
         null_id = _register_null_env()
+        for env_id in ("Pendulum-v1", ENV_ID, null_id):  # warm-up: imports, torch, kernels
+            ppo_fps(env_id, ne, 64, 64 * ne)
         for _ in range(repeats):  # interleaved, so load changes hit all alike
             pend.append(ppo_fps("Pendulum-v1", ne, n_steps, total)[0])
             fo, share = ppo_fps(ENV_ID, ne, n_steps, total)
@@ -704,7 +708,7 @@ def _build(p: argparse.ArgumentParser) -> None:
     p.add_argument("--mem-envs", type=_pos_int, default=4096, help="N of the memory probe")
     p.add_argument("--ppo-steps", type=_pos_int, default=512, help="PPO n_steps (ppo.yml)")
     p.add_argument("--ppo-frames", type=_pos_int, default=4096, help="PPO total timesteps")
-    p.add_argument("--ppo-repeats", type=_pos_int, default=2, help="interleaved PPO repeats")
+    p.add_argument("--ppo-repeats", type=_pos_int, default=3, help="interleaved PPO repeats")
     p.add_argument("--accuracy-seconds", type=_pos_float, default=10.0, help="closed-loop horizon")
     p.add_argument(
         "--skip", default="", help="comma-separated: plant,env,memory,ppo,reproduce,accuracy"

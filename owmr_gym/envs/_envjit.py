@@ -143,21 +143,22 @@ def clip_actions(a, lim):
 
 
 @njit(cache=True, nogil=True)
-def step_torque(a, S0, lim, pprm, h, substeps, dist, plant, method, dt, rtol, atol,
-                max_steps, xr, xrd, xrdd, n, flags, mprm, fo, fcs, obs, res, nclip, steps,
-                starting):  # fmt: skip
+def step_torque(a, S0, lim, pprm, fpar, ipar, xr, xrd, xrdd, mprm, fo, fcs, obs, res, nclip,
+                steps, starting):  # fmt: skip
     """One control period of N robots in the torque action mode, into fresh outputs.
 
     a (N, 2n) actions in [-1, 1] (clipped as :func:`clip_actions`), S0 (N, 2n+6)
-    states, lim (2n,) torque limits [N m]; pprm, h, substeps, dist, plant, method,
-    dt, rtol, atol, max_steps as :func:`owmr_gym._jit._step_dispatch`; xr, xrd,
-    xrdd (N, 3) the reference at the END of the period.
+    states, lim (2n,) torque limits [N m]; pprm the plant parameters and
+    fpar = (h, dt, rtol, atol), ipar = (substeps, dist, plant, method, max_steps,
+    n, flags) the arguments of :func:`owmr_gym._jit._step_dispatch` (packed: fewer
+    arguments to dispatch per call) and of :func:`measure` (n, flags, mprm); xr,
+    xrd, xrdd (N, 3) the reference at the END of the period.
 
     Writes fo (N, 15+9n) (owmr_gym.fullobs layout: new state, zeta', f, tau,
-    reference), fcs (N, 3n), obs and res as :func:`measure` (flags, mprm), nclip
-    (N,) clipped entries per row; on success only, adds 1 to steps (N,) (int64,
-    the caller's step counters) and clears starting (N,) (bool, the caller's
-    episode-start flags).
+    reference), fcs (N, 3n), obs and res as :func:`measure`, nclip (N,) clipped
+    entries per row; on success only, adds 1 to steps (N,) (int64, the caller's
+    step counters) and clears starting (N,) (bool, the caller's episode-start
+    flags).
 
     Returns (status, value): (0, number of rows that left the safe set) on
     success, (BAD_ACTION, j) if row j's action is not finite (every row is
@@ -165,6 +166,9 @@ def step_torque(a, S0, lim, pprm, h, substeps, dist, plant, method, dt, rtol, at
     before writing it and writes nothing else, so on failure the caller's
     state is untouched.
     """
+    h, dt, rtol, atol = fpar[0], fpar[1], fpar[2], fpar[3]
+    substeps, dist, plant, method = ipar[0], ipar[1], ipar[2], ipar[3]
+    max_steps, n, flags = ipar[4], ipar[5], ipar[6]
     N, Sd = S0.shape
     nq = 2 * n
     ozd, of = Sd, Sd + nq

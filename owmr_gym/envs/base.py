@@ -36,16 +36,14 @@ class StepInfo(dict):
     __slots__ = ()
 
     def __deepcopy__(self, memo: dict) -> StepInfo:
-        new = StepInfo()
+        new = StepInfo(self)  # shares every value: immutable ones stay shared
         memo[id(self)] = new
         nd = np.ndarray
         for k, v in self.items():
             t = type(v)
             if t is nd:
                 new[k] = v.copy()
-            elif t in _ATOMIC:
-                new[k] = v
-            else:
+            elif t not in _ATOMIC:
                 new[k] = copy.deepcopy(v, memo)
         return new
 

@@ -309,10 +309,13 @@ class EnvCore:
             self._fused_shapes = ((N, full_obs_dim(p)), (N, 3 * n), (N, 12), (N, D))
             self._of = slice(self.m + 3 + 2 * n, self.m + 3 + 5 * n)  # f in the fullobs layout
             # xr, xrd, xrdd are only ever written in place, so the tuple stays valid
+            fpar = np.array([st._h, st.dt, st.rtol, st.atol])
+            ipar = np.array(
+                [st.substeps, st._dist, st._pc, st._mc, st.max_steps, n, self._flags],
+                dtype=np.int64,
+            )
             self._fused_args = (
-                cfg.torque_limit, st._prm, st._h, st.substeps, st._dist, st._pc, st._mc,
-                st.dt, st.rtol, st.atol, st.max_steps,
-                self.xr, self.xrd, self.xrdd, n, self._flags, self._prm,
+                cfg.torque_limit, st._prm, fpar, ipar, self.xr, self.xrd, self.xrdd, self._prm
             )  # fmt: skip
 
     # ------------------------------------------------------------------ pickling
