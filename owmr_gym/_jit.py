@@ -397,6 +397,47 @@ def _finite(x):
 
 
 @njit(**_opts)
+def _begin(s0, tau, prm, n, dist, out, u):
+    """Start of a control period (both methods): False if s0 or tau is not finite;
+    else u = tau - tau_d (eq. 20) with tau_d into its place in the out row, and
+    out[:S] = s0 (the state that the method then advances in place)."""
+    S = s0.shape[0]
+    if not (_finite(s0) and _finite(tau)):
+        return False
+    o_td = S + 8 * n
+    _net_torque(tau, prm, n, dist, u, out[o_td : o_td + 2 * n])
+    for j in range(S):
+        out[j] = s0[j]
+    return True
+
+
+@njit(**_opts)
+def _blown(s):
+    """True if the state is not finite or |s| exceeds BLOWUP_LIMIT somewhere."""
+    for j in range(s.shape[0]):
+        v = s[j]
+        if not (math.isfinite(v) and abs(v) <= BLOWUP_LIMIT):
+            return True
+    return False
+
+
+@njit(**_opts)
+def _end_forces(s, u, prm, n, ds, wk, out, plant):
+    """End of a control period: zeta', f and f_cs at the end state s from the plant
+    evaluation ds (and wk) there, into the out row; the status (OK or BAD_FORCE)."""
+    S = s.shape[0]
+    o_f, o_fcs, o_zd = S, S + 3 * n, S + 6 * n
+    for k in range(2 * n):
+        out[o_zd + k] = ds[3 + k]
+    none = out[:0]
+    ok = _forces(
+        s, u, prm, n, ds, wk, out[o_f : o_f + 3 * n], out[o_fcs : o_fcs + 3 * n],
+        none, none, none, plant,
+    )  # fmt: skip
+    return OK if ok else BAD_FORCE
+
+
+@njit(**_opts)
 def _step1(s0, tau, prm, h, substeps, dist, forces, plant, out, sc, wk, cw):
     """One control period of one robot: RK4 with u held, work, end-of-period forces.
 
@@ -406,18 +447,11 @@ def _step1(s0, tau, prm, h, substeps, dist, forces, plant, out, sc, wk, cw):
     S = s0.shape[0]
     n = (S - 6) // 2
     m = 3 + 2 * n
-    if not (_finite(s0) and _finite(tau)):
-        return BAD_INPUT
-    o_f = S
-    o_fcs = S + 3 * n
-    o_zd = S + 6 * n
-    o_td = S + 8 * n
-    o_w = S + 10 * n
     u = sc[5, : 2 * n]
-    _net_torque(tau, prm, n, dist, u, out[o_td : o_td + 2 * n])
+    if not _begin(s0, tau, prm, n, dist, out, u):
+        return BAD_INPUT
+    o_w = S + 10 * n
     s = out[:S]
-    for j in range(S):
-        s[j] = s0[j]
     k1, k2, k3, k4, tmp = sc[0], sc[1], sc[2], sc[3], sc[4]
     work = 0.0
     for _ in range(substeps):
@@ -439,34 +473,14 @@ def _step1(s0, tau, prm, h, substeps, dist, forces, plant, out, sc, wk, cw):
         for j in range(S):
             s[j] = s[j] + (h / 6.0) * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])
     out[o_w] = work
-    for j in range(S):
-        v = s[j]
-        if not (math.isfinite(v) and abs(v) <= BLOWUP_LIMIT):
-            return BLOWUP
-    if forces:
-        _deriv(s, u, prm, n, k1, wk, cw, plant)
-        for k in range(2 * n):
-            out[o_zd + k] = k1[3 + k]
-        fc = sc[6, :0]
-        ok = _forces(
-            s,
-            u,
-            prm,
-            n,
-            k1,
-            wk,
-            out[o_f : o_f + 3 * n],
-            out[o_fcs : o_fcs + 3 * n],
-            fc,
-            fc,
-            fc,
-            plant,
-        )
-        if not (math.isfinite(k1[m]) and math.isfinite(k1[m + 1]) and math.isfinite(k1[m + 2])):
-            return BAD_ACCEL
-        if not ok:
-            return BAD_FORCE
-    return OK
+    if _blown(s):
+        return BLOWUP
+    if not forces:
+        return OK
+    _deriv(s, u, prm, n, k1, wk, cw, plant)
+    if not (math.isfinite(k1[m]) and math.isfinite(k1[m + 1]) and math.isfinite(k1[m + 2])):
+        return BAD_ACCEL
+    return _end_forces(s, u, prm, n, k1, wk, out, plant)
 
 
 @njit(**_opts)
@@ -491,18 +505,11 @@ def _step1_dop853(s0, tau, prm, dt, h0, rtol, atol, max_steps, dist, forces, pla
     n = (S - 6) // 2
     cnt[0] = 0
     cnt[1] = 0
-    if not (_finite(s0) and _finite(tau)):
-        return BAD_INPUT
-    o_f = S
-    o_fcs = S + 3 * n
-    o_zd = S + 6 * n
-    o_td = S + 8 * n
-    o_w = S + 10 * n
     u = sc[15, : 2 * n]
-    _net_torque(tau, prm, n, dist, u, out[o_td : o_td + 2 * n])
+    if not _begin(s0, tau, prm, n, dist, out, u):
+        return BAD_INPUT
+    o_w = S + 10 * n
     y = out[:S]
-    for j in range(S):
-        y[j] = s0[j]
     tmp = sc[13]
     yn = sc[14]
     _deriv(y, u, prm, n, sc[0], wk, cw, plant)  # stage 1 (FSAL afterwards)
@@ -601,22 +608,12 @@ def _step1_dop853(s0, tau, prm, dt, h0, rtol, atol, max_steps, dist, forces, pla
     cnt[0] = n_acc
     cnt[1] = n_rej
     out[o_w] = work
-    for j in range(S):
-        v = y[j]
-        if not (math.isfinite(v) and abs(v) <= BLOWUP_LIMIT):
-            return BLOWUP
-    if forces:
-        # sc[0] (and wk) hold the FSAL evaluation at the end point under u
-        for k in range(2 * n):
-            out[o_zd + k] = sc[0, 3 + k]
-        fc = sc[13, :0]
-        ok = _forces(
-            y, u, prm, n, sc[0], wk, out[o_f : o_f + 3 * n], out[o_fcs : o_fcs + 3 * n],
-            fc, fc, fc, plant,
-        )  # fmt: skip
-        if not ok:
-            return BAD_FORCE
-    return OK
+    if _blown(y):
+        return BLOWUP
+    if not forces:
+        return OK
+    # sc[0] (and wk) hold the FSAL evaluation at the end point under u
+    return _end_forces(y, u, prm, n, sc[0], wk, out, plant)
 
 
 # --------------------------------------------------------------------------- #

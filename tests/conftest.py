@@ -104,3 +104,30 @@ def params() -> RobotParams:
 def params_n(request) -> RobotParams:
     """The paper's robot with n = 3, 4, 6 evenly spaced wheels."""
     return RobotParams(n=request.param)
+
+
+#: parameter sets both backends must agree on: the paper's n = 3, n = 4 and 6, and a
+#: custom n = 4 robot (other geometry, wheel placement and inertia)
+PARAM_VARIANTS = [
+    pytest.param(RobotParams(), id="n3"),
+    pytest.param(RobotParams(n=4), id="n4"),
+    pytest.param(RobotParams(n=6), id="n6"),
+    pytest.param(
+        RobotParams(n=4, r=0.08, d=0.02, D=0.25, alpha=(0.1, -1.4, 3.0, 1.7), I_bw=0.07),
+        id="n4-custom",
+    ),
+]
+
+
+def pd_law(p, ref, kp=2.5, kd=0.5, g=0.5):
+    """Smooth test law law(state, t): tau = -J^T (kp (xi - xi_r) + kd (xi' - xi_r')) - g zeta'."""
+    from owmr_gym.dynamics import split_state
+    from owmr_gym.kinematics import j_pinv, zeta_dot
+
+    def law(state, t):
+        xi, zeta, xi_dot = split_state(state, p)
+        xr, xrd, _ = ref(t)
+        Jt = np.swapaxes(j_pinv(xi, zeta, p), -1, -2)
+        return -Jt @ (kp * (xi - xr) + kd * (xi_dot - xrd)) - g * zeta_dot(xi, zeta, xi_dot, p)
+
+    return law

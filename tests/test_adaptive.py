@@ -11,6 +11,7 @@ import math
 
 import numpy as np
 import pytest
+from conftest import PARAM_VARIANTS, pd_law
 from scipy.integrate import solve_ivp
 
 from owmr_gym import (
@@ -23,7 +24,6 @@ from owmr_gym import (
     make_state,
     plant_step,
     simulate,
-    split_state,
     state_derivative,
 )
 from owmr_gym import backend as bk
@@ -36,7 +36,6 @@ from owmr_gym.integrate import (
     _dop853,
     _dop853_tableau,
 )
-from owmr_gym.kinematics import j_pinv, zeta_dot
 from owmr_gym.references import constant_reference
 from owmr_gym.scenarios import regulation_start, tracking_reference, tracking_start
 
@@ -91,18 +90,6 @@ def test_zero_torque_energy_drift_at_the_env_period(params, backend, substeps):
         assert _drift(params, backend, "rk4")[0] > 1e-5
 
 
-def _pd_law(p, ref, kp=2.5, kd=0.5, g=0.5):
-    """Smooth law of tests/test_integrate.py: tau = -J^T (kp e + kd e') - g zeta'."""
-
-    def law(state, t):
-        xi, zeta, xi_dot = split_state(state, p)
-        xr, xrd, _ = ref(t)
-        Jt = np.swapaxes(j_pinv(xi, zeta, p), -1, -2)
-        return -Jt @ (kp * (xi - xr) + kd * (xi_dot - xrd)) - g * zeta_dot(xi, zeta, xi_dot, p)
-
-    return law
-
-
 @pytest.mark.parametrize("dt", [0.01, 0.02])
 @pytest.mark.parametrize(
     "start, ref, disturbance",
@@ -118,7 +105,7 @@ def test_closed_loops_agree_with_solve_ivp(params, start, ref, disturbance, dt):
     period by period over 10 s: the state agrees to 1e-6 relative."""
     p, T = params, 10.0
     s0 = start(p)
-    law = _pd_law(p, ref())
+    law = pd_law(p, ref())
     tr = simulate(lambda m: law(m.state, m.t), s0, T, p, dt=dt, substeps=2, disturbance=disturbance,
                   method="dop853")  # fmt: skip
     s = s0.copy()
@@ -194,19 +181,8 @@ def test_tableau_order_conditions():
     assert abs(E3.sum()) < 1e-13 and abs(E5.sum()) < 1e-13  # differences of consistent weights
 
 
-PARAMS = [
-    pytest.param(RobotParams(), id="n3"),
-    pytest.param(RobotParams(n=4), id="n4"),
-    pytest.param(RobotParams(n=6), id="n6"),
-    pytest.param(
-        RobotParams(n=4, r=0.08, d=0.02, D=0.25, alpha=(0.1, -1.4, 3.0, 1.7), I_bw=0.07),
-        id="n4-custom",
-    ),
-]
-
-
 @pytest.mark.skipif(not HAVE_NUMBA, reason="numba not installed")
-@pytest.mark.parametrize("p", PARAMS)
+@pytest.mark.parametrize("p", PARAM_VARIANTS)
 @pytest.mark.parametrize("disturbance", DISTURBANCES)
 def test_numba_matches_numpy(p, disturbance):
     """numba kernel == numpy reference to 1e-12 (relative to each quantity's magnitude) on
@@ -366,7 +342,7 @@ def test_simulate_defaults_to_dop853_which_conserves_where_rk4_does_not(params):
     method="dop853", substeps=1; RK4 at 4 substeps gives a coarser result on the fast
     castor start."""
     p = params
-    law = _pd_law(p, constant_reference([0.0, 0.0, 0.0]), kp=0.5, kd=0.1, g=0.0)
+    law = pd_law(p, constant_reference([0.0, 0.0, 0.0]), kp=0.5, kd=0.1, g=0.0)
     run = lambda **kw: simulate(lambda m: law(m.state, m.t), _notes_start(p), 2.0, p, dt=0.02, **kw)  # noqa: E731
     tr = run()
     np.testing.assert_array_equal(tr.state, run(method="dop853", substeps=1).state)

@@ -16,6 +16,7 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
+from conftest import PARAM_VARIANTS
 
 import owmr_gym
 from owmr_gym import (
@@ -64,18 +65,7 @@ def random_inputs(p, batch, seed, speed=0.6, torque=1.0):
     return s, tau
 
 
-PARAMS = [
-    pytest.param(RobotParams(), id="n3"),
-    pytest.param(RobotParams(n=4), id="n4"),
-    pytest.param(RobotParams(n=6), id="n6"),
-    pytest.param(
-        RobotParams(n=4, r=0.08, d=0.02, D=0.25, alpha=(0.1, -1.4, 3.0, 1.7), I_bw=0.07),
-        id="n4-custom",
-    ),
-]
-
-
-@pytest.mark.parametrize("p", PARAMS)
+@pytest.mark.parametrize("p", PARAM_VARIANTS)
 @pytest.mark.parametrize("disturbance", DISTURBANCES)
 @pytest.mark.parametrize("batch", [(), (9,), (2, 5)], ids=["single", "B9", "B2x5"])
 def test_plant_step_matches_reference(p, disturbance, batch):
@@ -91,7 +81,7 @@ def test_plant_step_matches_reference(p, disturbance, batch):
     assert np.max(np.abs(fast.state - s)) > 1e-4
 
 
-@pytest.mark.parametrize("p", PARAMS)
+@pytest.mark.parametrize("p", PARAM_VARIANTS)
 @pytest.mark.parametrize("disturbance", DISTURBANCES)
 def test_forward_dynamics_and_derivative_match_reference(p, disturbance):
     s, tau = random_inputs(p, (13,), seed=7 + p.n)
@@ -110,7 +100,7 @@ def test_forward_dynamics_and_derivative_match_reference(p, disturbance):
         close(getattr(one, name), getattr(ref, name)[3], name)
 
 
-@pytest.mark.parametrize("p", PARAMS[:3])
+@pytest.mark.parametrize("p", PARAM_VARIANTS[:3])
 def test_control_step_and_rk4_step_match_reference(p):
     s, tau = random_inputs(p, (6,), seed=11)
     for disturbance in DISTURBANCES:
@@ -386,7 +376,7 @@ def test_parallel_batches_equal_serial():
         bk.set_parallel(old)
 
 
-@pytest.mark.parametrize("p", PARAMS)
+@pytest.mark.parametrize("p", PARAM_VARIANTS)
 @pytest.mark.parametrize("disturbance", DISTURBANCES)
 def test_compact_kernel_matches_reference_to_conditioning(p, disturbance):
     """The compact plant's kernel (backend="numba" only) solves the same min-norm

@@ -7,7 +7,7 @@ import math
 
 import numpy as np
 import pytest
-from conftest import random_states
+from conftest import pd_law, random_states
 from scipy.integrate import solve_ivp
 
 from owmr_gym import (
@@ -20,12 +20,10 @@ from owmr_gym import (
     plant_step,
     rk4_step,
     simulate,
-    split_state,
     state_derivative,
     substeps_for,
 )
 from owmr_gym.dynamics import disturbance_torque
-from owmr_gym.kinematics import j_pinv, zeta_dot
 from owmr_gym.references import constant_reference
 from owmr_gym.scenarios import regulation_start, tracking_reference, tracking_start
 
@@ -95,18 +93,6 @@ def test_rk4_work_equals_energy_change(params, rng, disturbance):
 # --------------------------------------------------------------------------- #
 # Agreement with solve_ivp in closed loop (ZOH torque, each period separately)
 # --------------------------------------------------------------------------- #
-def _pd_law(p, ref, kp=2.5, kd=0.5, g=0.5):
-    """Smooth test law: tau = -J^T (kp (xi - xi_r) + kd (xi' - xi_r')) - g zeta'."""
-
-    def law(state, t):
-        xi, zeta, xi_dot = split_state(state, p)
-        xr, xrd, _ = ref(t)
-        Jt = np.swapaxes(j_pinv(xi, zeta, p), -1, -2)
-        return -Jt @ (kp * (xi - xr) + kd * (xi_dot - xrd)) - g * zeta_dot(xi, zeta, xi_dot, p)
-
-    return law
-
-
 @pytest.mark.parametrize(
     "start, ref, disturbance",
     [
@@ -122,7 +108,7 @@ def test_agrees_with_solve_ivp(params, start, ref, disturbance):
     (measured about 2e-9 regulation, 3e-8 tracking)."""
     p, dt, T = params, 0.01, 10.0
     s0 = start(p)
-    law = _pd_law(p, ref())
+    law = pd_law(p, ref())
     tr = simulate(lambda m: law(m.state, m.t), s0, T, p, dt=dt, disturbance=disturbance)
     s = s0.copy()
     xi_ref = [s[:3]]
