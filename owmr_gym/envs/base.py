@@ -110,7 +110,6 @@ class OWMREnv(gym.Env):
             self._core.obs_low, self._core.obs_high, dtype=self._core.obs_dtype
         )
         self._act_shape = (A,)
-        self._act_row = (1, A)
         self._has_reset = False
         self._renderer = None
         self._path: list[tuple[float, float]] = []
@@ -142,7 +141,7 @@ class OWMREnv(gym.Env):
             and action.shape == self._act_shape
             and action.dtype in _FLOATS
         ):  # the fused kernel takes the array as it is and checks finiteness itself
-            out = core._step_fused(action.reshape(self._act_row))
+            out = core._step_fused(action[None])  # a (1, 2n) view
         if out is None:  # any other input, or the fused step failed (state untouched)
             a = core.check_action(action, self._act_shape, not core.checks_finite_in_torques)
             out = core.step_rows(a[None])
