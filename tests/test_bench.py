@@ -115,9 +115,12 @@ def _env_dt():
 def test_ppo_rows_run_with_a_tiny_budget():
     pytest.importorskip("stable_baselines3")
     rows = bench.ppo_rows([1], n_steps=64, total=64, repeats=1)
-    (r,) = rows
+    r, null = rows  # our env, then the null env with the same spaces
     assert r.value > 0 and r.ratio > 0
     assert "Pendulum-v1" in r.note and "env.step" in r.note
+    assert null.name.startswith("PPO fps, null env") and null.value > 0
+    share = float(r.note.split("env.step ")[1].split("%")[0])
+    assert 0.0 < share < 100.0  # a fraction of learn(), not a timing artefact
 
 
 @pytest.mark.parametrize(
