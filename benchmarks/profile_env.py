@@ -45,9 +45,7 @@ def main(argv: list[str] | None = None) -> int:
     rows = [("gym.make(...).step (all wrappers)", per_call(lambda: env.step(a)))]
     rows.append(("env.unwrapped.step", per_call(lambda: u.step(a))))
     if core._fused and core._kernel is not None:
-        rows.append(
-            ("  core._step_fused (kernel + outputs)", per_call(lambda: core._step_fused(a2)))
-        )
+        rows.append(("  core.fused_step (kernel + outputs)", per_call(lambda: core.fused_step(a2))))
         shp = core._fused_shapes
         fo, fcs, res = np.empty(shp[0]), np.empty(shp[1]), np.empty(shp[2])
         obs, ncl = np.empty(shp[3], dtype=np.float32), np.empty(1, dtype=np.int64)
@@ -67,8 +65,13 @@ def main(argv: list[str] | None = None) -> int:
                 ),
             )
         )  # fmt: skip
-        out = core._step_fused(a2)
-        rows.append(("  _finish (info dict, obs)", per_call(lambda: u._finish(out))))
+        fo, fcs, obs, res, ncl, _ = core.fused_step(a2)
+        rows.append(
+            (
+                "  _finish (info dict, obs)",
+                per_call(lambda: u._finish(fo[0], fcs[0], res[0], obs[0], 0, 0, "")),
+            )
+        )
     pend = gym.make("Pendulum-v1")
     pend.reset(seed=0)
     pa = np.zeros(1, np.float32)

@@ -125,7 +125,7 @@ class OWMREnv(gym.Env):
         out = core.reset_measure()
         self._has_reset = True
         self._path = [(float(core.S[0, 0]), float(core.S[0, 1]))]
-        obs, info = self._finish(out)
+        obs, info = self._finish_out(out)
         if self.render_mode == "human":
             self.render()
         return obs, info
@@ -134,40 +134,57 @@ class OWMREnv(gym.Env):
         if not self._has_reset:
             raise gym.error.ResetNeeded("call reset() before step()")
         core = self._core
-        out = None
+        r = None
         if (
             core._fused
             and type(action) is np.ndarray
             and action.shape == self._act_shape
             and action.dtype in _FLOATS
         ):  # the fused kernel takes the array as it is and checks finiteness itself
-            out = core._step_fused(action[None])  # a (1, 2n) view
-        if out is None:  # any other input, or the fused step failed (state untouched)
+            r = core.fused_step(action[None])  # a (1, 2n) view
+        if r is not None:
+            fo, fcs, obs, res, n_clip, ended = r
+            c = n_clip.item(0)
+            obs, info = self._finish(
+                fo[0], fcs[0], res[0], obs[0] if core._default_obs else None, c, c,
+                core.reasons(res)[0] if ended else "",
+            )  # fmt: skip
+        else:  # any other input, or the fused step failed (state untouched)
             a = core.check_action(action, self._act_shape, not core.checks_finite_in_torques)
-            out = core.step_rows(a[None])
+            obs, info = self._finish_out(core.step_rows(a[None]))
         if self.render_mode is not None:
             self._path.append((float(core.S[0, 0]), float(core.S[0, 1])))
-        obs, info = self._finish(out)
-        if self.render_mode == "human":
-            self.render()
+            if self.render_mode == "human":
+                self.render()
         reward, terminated = self._last
         return obs, reward, terminated, False, info
 
-    def _finish(self, out: dict[str, Any]) -> tuple[np.ndarray, dict[str, Any]]:
+    def _finish_out(self, out: dict[str, Any]) -> tuple[np.ndarray, dict[str, Any]]:
+        """:meth:`_finish` from a step_rows / reset_measure dict (robot 0)."""
+        obs, reason = out["obs"], out["reason"]
+        return self._finish(
+            out["full_obs"][0], self._core.f_cs[0], out["res"][0],
+            None if obs is None else obs[0], out["saturation_count"].item(0),
+            out["action_clipped"].item(0), "" if reason is None else str(reason[0]),
+        )  # fmt: skip
+
+    def _finish(self, fo, f_cs, res, obs, saturated, clipped, reason):
+        """(observation, info) of robot 0 from its full observation fo (15+9n,), f_cs
+        (3n,), measurement row res (12,) (EnvCore.RES), observation (D,) or None (full
+        mode: fo itself), counts and termination reason; sets the step's (reward,
+        terminated). The info arrays are views of the step's fresh arrays."""
         core = self._core
-        fo, res = out["full_obs"][0], out["res"][0]  # fo: the fullobs layout, state first
         r = res.tolist()
         m, ot, nq = core.m, core._otau, core.nq
-        reason = out["reason"]
         info = StepInfo(
             posture_error=res[:3],
-            f_cs=core.f_cs[0],
+            f_cs=f_cs,
             f_cs_norm=r[4],
             tau=fo[ot : ot + nq],
             energy_index=r[5],
             kinetic_energy=r[6],
-            saturation_count=out["saturation_count"].item(0),
-            action_clipped=out["action_clipped"].item(0),
+            saturation_count=saturated,
+            action_clipped=clipped,
             reward_posture=r[7],
             reward_force=r[8],
             reward_energy=r[9],
@@ -177,11 +194,10 @@ class OWMREnv(gym.Env):
             zeta_dot=fo[m + 3 : m + 3 + nq],
             full_obs=fo,
             t=core.steps.item(0) * self.dt,
-            termination_reason="" if reason is None else str(reason[0]),
+            termination_reason=reason,
         )
         self._last = (r[10], r[11] != 0.0)
-        obs = out["obs"]
-        return (obs[0] if obs is not None else fo.copy()), info
+        return (obs if obs is not None else fo.copy()), info
 
     def render(self) -> np.ndarray | None:
         if self.render_mode is None:

@@ -602,16 +602,21 @@ class EnvCore:
             out["reason"][bad] = "numerical_error"
         return out
 
-    def _step_fused(self, a: np.ndarray) -> dict[str, Any] | None:
-        """:meth:`step_rows` for all rows in one kernel call (torque mode, numba plant):
-        the same numbers as the general path (tests check bit for bit). Returns None,
-        with the state untouched, if any row fails (the caller reruns the general path)."""
+    def fused_step(self, a: np.ndarray) -> tuple | None:
+        """All rows through ONE kernel call (torque mode, numba plant), with the state
+        update: the same numbers as the general path (tests check bit for bit).
+
+        a: (N, 2n) float32 or float64 actions. Returns (fo (N, 15+9n), f_cs (N, 3n),
+        obs (N, D) float32, res (N, 12) as :meth:`_measure`, clipped entries (N,),
+        number of rows that left the safe set), all fresh arrays; or None, with the
+        state untouched, if any row fails (a non-finite action or a numerical error:
+        the caller reruns the general path, which raises or terminates the row)."""
         if self.tracking:
             self._eval_ref(ahead=1)  # the reference at the end of the period
         shp = self._fused_shapes
         fo, fcs, res = np.empty(shp[0]), np.empty(shp[1]), np.empty(shp[2])
-        obs = np.empty(shp[3], dtype=np.float32)
-        n_clip = np.empty(self.N, dtype=np.int64)
+        obs = np.empty(shp[3], np.float32)
+        n_clip = np.empty(self.N, np.int64)
         status, ended = self._kernel.step_torque(
             a, self.S, *self._fused_args, fo, fcs, obs, res, n_clip, self.steps, self.episode_start
         )
@@ -622,15 +627,27 @@ class EnvCore:
         m, nq = self.m, self.nq  # fo = (state | zeta' | f | tau | reference)
         self.S, self.zd, self.f = fo[:, : m + 3], fo[:, m + 3 : m + 3 + nq], fo[:, self._of]
         self.f_cs, self.tau_prev = fcs, fo[:, self._otau : self._otau + nq]
-        reason = None
-        if ended:
-            reason = np.full(self.N, "", dtype=object)
-            code = res[:, 11]
-            for j in np.flatnonzero(code):
-                reason[j] = TERMINATION_REASONS[int(code[j])]
+        return fo, fcs, obs, res, n_clip, ended
+
+    @staticmethod
+    def reasons(res: np.ndarray) -> np.ndarray:
+        """(N,) object array of termination reasons ("" for none) from res[:, 11]."""
+        reason = np.full(len(res), "", dtype=object)
+        code = res[:, 11]
+        for j in np.flatnonzero(code):
+            reason[j] = TERMINATION_REASONS[int(code[j])]
+        return reason
+
+    def _step_fused(self, a: np.ndarray) -> dict[str, Any] | None:
+        """:meth:`fused_step` as a :meth:`step_rows` dict (None if a row failed)."""
+        r = self.fused_step(a)
+        if r is None:
+            return None
+        fo, _fcs, obs, res, n_clip, ended = r  # f_cs: the core's (self.f_cs), as step_rows
         return {
             "obs": obs if self._default_obs else None, "full_obs": fo, "res": res,
-            "reason": reason, "action_clipped": n_clip, "saturation_count": n_clip,
+            "reason": self.reasons(res) if ended else None, "action_clipped": n_clip,
+            "saturation_count": n_clip,
         }  # fmt: skip
 
     def _build_layout(self) -> None:
@@ -699,12 +716,7 @@ class EnvCore:
             self._kernel.measure(fo, fcs, self.n, self._flags, self._prm, obs, res)
         if tau is None:
             res[:, 7:11] = 0.0  # no step yet: no reward
-        reason = None
-        code = res[:, 11]
-        if code.max() > 0:
-            reason = np.full(N, "", dtype=object)
-            for j in np.flatnonzero(code):
-                reason[j] = TERMINATION_REASONS[int(code[j])]
+        reason = self.reasons(res) if res[:, 11].max() > 0 else None
         return {"obs": obs if default else None, "full_obs": fo, "res": res, "reason": reason}
 
     def _measure_numpy(self, fo: np.ndarray, fcs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
