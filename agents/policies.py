@@ -299,8 +299,16 @@ def _algo_of(model_path: Path, config: dict) -> str:
         raise ValueError(
             f"cannot read model file {model_path}: not a stable-baselines3 model ({exc})"
         ) from exc
-    cls = json.dumps(data.get("policy_class", ""))
-    return "sac" if "sac" in cls.lower() else "ppo"
+    pc = data.get("policy_class", {})
+    module = str(pc.get("__module__", "")) if isinstance(pc, dict) else ""
+    if module.startswith("stable_baselines3.sac"):
+        return "sac"
+    if "clip_range" in data and "n_epochs" in data:  # PPO's own hyperparameters
+        return "ppo"
+    raise ValueError(
+        f"{model_path} is not a PPO or SAC model (policy from {module or 'unknown module'}); "
+        f"supported algorithms: {', '.join(AGENT_NAMES)}"
+    )
 
 
 def load_agent(

@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import platform
 import shutil
 import time
@@ -104,9 +105,28 @@ def _schedule(v: Any, key: str) -> Any:
         kind, _, x = v.partition("_")
         if kind != "lin":
             raise ValueError(f"{key}: only 'lin_<value>' schedules are supported, got {v!r}")
-        x0 = float(x)
+        try:
+            x0 = float(x)
+        except ValueError:
+            raise ValueError(
+                f"{key}: 'lin_<value>' needs a number after 'lin_', got {v!r}"
+            ) from None
         return lambda progress_remaining: progress_remaining * x0  # linear to 0
-    return float(v)
+    try:
+        return float(v)
+    except (TypeError, ValueError):
+        raise ValueError(f"{key} must be a number or 'lin_<value>', got {v!r}") from None
+
+
+def _positive_int(v: Any, key: str) -> int:
+    """v as an int >= 1 (YAML may give 2e5 as a float); ValueError naming ``key``."""
+    try:
+        f = float(v)
+    except (TypeError, ValueError):
+        raise ValueError(f"{key} must be a positive integer, got {v!r}") from None
+    if isinstance(v, bool) or not math.isfinite(f) or f < 1 or f != int(f):
+        raise ValueError(f"{key} must be a positive integer, got {v!r}")
+    return int(f)
 
 
 def _translate(hp: dict[str, Any], algo: str) -> dict[str, Any]:
@@ -116,8 +136,8 @@ def _translate(hp: dict[str, Any], algo: str) -> dict[str, Any]:
     if bad:
         raise ValueError(f"hyperparameter keys {bad} are rl_zoo3-only; use rl_zoo3.train for them")
     out = {
-        "n_envs": int(hp.pop("n_envs", 1)),
-        "n_timesteps": int(float(hp.pop("n_timesteps", 1e5))),
+        "n_envs": _positive_int(hp.pop("n_envs", 1), "n_envs"),
+        "n_timesteps": _positive_int(hp.pop("n_timesteps", 1e5), "n_timesteps"),
         "env_kwargs": dict(hp.pop("env_kwargs", None) or {}),
         "policy": hp.pop("policy", "MlpPolicy"),
     }
@@ -213,7 +233,8 @@ def train(
             raise ValueError(f"timesteps must be a positive integer, got {timesteps!r}")
         cfg["n_timesteps"] = timesteps
     if n_envs is not None:
-        cfg["n_envs"] = int(n_envs)
+        cfg["n_envs"] = _positive_int(n_envs, "n_envs")
+    eval_episodes = _positive_int(eval_episodes, "eval_episodes")
     total = cfg["n_timesteps"]
     ne = cfg["n_envs"]
     out = (

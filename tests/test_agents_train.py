@@ -192,6 +192,32 @@ def test_train_bad_arguments(tmp_path, capsys):
     assert "--timesteps" in capsys.readouterr().err
     assert main(["train", "--task", "regulation", "--env-kwargs", "observe_force"]) == 2
     assert "KEY:VALUE" in capsys.readouterr().err
+    # bad values in a hyperparameter file or the arguments name the key, write nothing
+    for body, key in [
+        ("n_envs: 0", "n_envs"),
+        ("n_timesteps: -5", "n_timesteps"),
+        ("n_envs: 2.5", "n_envs"),
+        ("learning_rate: lin_abc", "learning_rate"),
+        ("clip_range: fast", "clip_range"),
+    ]:
+        bad = tmp_path / "bad.yml"
+        bad.write_text(f"owmr_gym/Regulation-v0:\n  policy: 'MlpPolicy'\n  {body}\n")
+        with pytest.raises(ValueError, match=key):
+            train("regulation", hyperparams=bad, out=tmp_path / "y")
+    for kw, key in [({"n_envs": 0}, "n_envs"), ({"eval_episodes": 0}, "eval_episodes")]:
+        with pytest.raises(ValueError, match=key):
+            train("regulation", out=tmp_path / "y", **kw)
+    assert not (tmp_path / "y").exists()
+
+
+def test_a_model_of_another_algorithm_is_a_clear_error(tmp_path):
+    """A TD3 model (not PPO, not SAC) must not be loaded as PPO."""
+    import gymnasium as gym
+    from stable_baselines3 import TD3
+
+    TD3("MlpPolicy", gym.make("Pendulum-v1"), device="cpu").save(tmp_path / "td3.zip")
+    with pytest.raises(ValueError, match=r"not a PPO or SAC model.*td3.*ppo, sac"):
+        load_agent(tmp_path / "td3.zip")
 
 
 def test_cli_train_then_evaluate(tmp_path, capsys):
