@@ -29,10 +29,10 @@ from .dynamics import (
 )
 from .integrate import (
     DEFAULT_RTOL,
+    PlantStepper,
     _check_integration,
     _check_substeps,
     default_substeps,
-    plant_step,
 )
 from .params import RobotParams
 
@@ -167,6 +167,10 @@ def simulate(
         raise ValueError(
             f"duration = {duration} s must be a whole number of control periods dt = {dt} s"
         )
+    # plant_step with the options checked once (same results and errors per call)
+    stepper = PlantStepper(
+        p, dt, substeps, plant, disturbance, backend=backend, method=method, rtol=rtol, atol=atol
+    )
     batch = s.shape[:-1]
     nf = 3 * p.n
     T = steps
@@ -193,10 +197,7 @@ def simulate(
                 f"torque returned by the law at t = {k * dt:g} s must broadcast to shape "
                 f"{(*batch, 2 * p.n)} (the batch of state0), got shape {tau.shape}"
             ) from exc
-        out = plant_step(
-            s, tau, p, dt, substeps, plant, disturbance, backend=backend, method=method,
-            rtol=rtol, atol=atol,
-        )  # fmt: skip
+        out = stepper(s, tau)
         s, f, f_cs = out.state, out.f, out.f_cs
         states[k + 1], taus[k], fs[k], fcss[k], works[k] = s, tau, f, f_cs, out.work
         tau_prev = tau
