@@ -298,8 +298,25 @@ def vector_env_rows(pend: float, n_envs: int, repeats: int, min_time: float) -> 
             venv.step(a)
 
     r = median_rate(chunk, 20 * n_envs, repeats, min_time)
+    rows = [Row("native vector env", f"N={n_envs}", r, "robot-steps/s", r / pend, goal)]
+    from . import backend as bk
+
+    if bk.numba_available() and n_envs >= bk.PARALLEL_MIN_BATCH:
+        old = bk.get_parallel()
+        try:
+            bk.set_parallel(True)
+            chunk()  # compile / load the threaded kernel outside the timing
+            r = median_rate(chunk, 20 * n_envs, repeats, min_time)
+        finally:
+            bk.set_parallel(old)
+        rows.append(
+            Row(
+                "native vector env", f"N={n_envs}, OWMR_PARALLEL=1 ({os.cpu_count()} CPUs)", r,
+                "robot-steps/s", r / pend, goal, note="opt-in",
+            )
+        )  # fmt: skip
     venv.close()
-    return [Row("native vector env", f"N={n_envs}", r, "robot-steps/s", r / pend, goal)]
+    return rows
 
 
 _MEMPROBE = """

@@ -130,3 +130,39 @@ def test_every_action_type_gives_the_same_step():
     for res in results[1:]:
         for r1, r2 in zip(results[0], res, strict=True):
             _same(r1, r2, "action type")
+
+
+def test_parallel_fused_step_equals_the_serial_one():
+    """set_parallel(True): the vector env's fused step runs its rows on numba's threads;
+    the robots are independent, so every output equals the serial run bit for bit, and a
+    bad action is still a ValueError that leaves the state unchanged."""
+    from owmr_gym import backend as bk
+
+    N = bk.PARALLEL_MIN_BATCH
+    rng = np.random.default_rng(7)
+    acts = rng.uniform(-1.2, 1.2, (6, N, 6)).astype(np.float32)
+    runs = []
+    old = bk.get_parallel()
+    try:
+        for parallel in (False, True):
+            bk.set_parallel(parallel)
+            v = OWMRVectorEnv("tracking", N, max_episode_steps=4)
+            if not v._core._fused:
+                pytest.skip("the numba path is off (OWMR_BACKEND=numpy)")
+            out = [v.reset(seed=3)[0]]
+            out += [v.step(a) for a in acts]
+            runs.append(out)
+            bad = acts[0].copy()
+            bad[N - 1, 2] = np.nan
+            S = v._core.S.copy()
+            with pytest.raises(ValueError, match="finite"):
+                v.step(bad)
+            np.testing.assert_array_equal(v._core.S, S)
+    finally:
+        bk.set_parallel(old)
+    np.testing.assert_array_equal(runs[0][0], runs[1][0])
+    for r0, r1 in zip(runs[0][1:], runs[1][1:], strict=True):
+        for x, y in zip(r0[:4], r1[:4], strict=True):
+            np.testing.assert_array_equal(x, y)
+        for key in ("full_obs", "f_cs", "termination_reason"):
+            np.testing.assert_array_equal(r0[4][key], r1[4][key])

@@ -15,11 +15,11 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
+from numba import njit, prange
 
 from .._jit import _step_dispatch
 
-__all__ = ["measure", "clip_actions", "step_torque", "BAD_ACTION"]
+__all__ = ["measure", "clip_actions", "step_torque", "step_torque_parallel", "BAD_ACTION"]
 
 BAD_ACTION = -1  #: status of step_torque: a non-finite action (nothing computed)
 
@@ -143,6 +143,75 @@ def clip_actions(a, lim):
 
 
 @njit(cache=True, nogil=True)
+def _row(j, a, S0, lim, pprm, fpar, ipar, xr, xrd, xrdd, fo, fcs, nclip, row, sc, wk, cw, cnt):
+    """Row j of :func:`step_torque`: clip its action into fo's tau, step the plant
+    (scratch row, sc, wk, cw, cnt), copy state, zeta', f, f_cs and the reference into
+    fo / fcs. Returns the status (0, BAD_ACTION or the plant kernel's)."""
+    h, dt, rtol, atol = fpar[0], fpar[1], fpar[2], fpar[3]
+    substeps, dist, plant, method = ipar[0], ipar[1], ipar[2], ipar[3]
+    max_steps, n = ipar[4], ipar[5]
+    Sd = S0.shape[1]
+    nq = 2 * n
+    ozd, of = Sd, Sd + nq
+    otau = of + 3 * n
+    oxr = otau + nq
+    c = 0
+    for i in range(nq):
+        v = a[j, i]
+        if not math.isfinite(v):
+            return BAD_ACTION
+        if v > 1.0:
+            v, c = 1.0, c + 1
+        elif v < -1.0:
+            v, c = -1.0, c + 1
+        fo[j, otau + i] = v * lim[i]
+    nclip[j] = c
+    st = _step_dispatch(
+        S0[j], fo[j, otau : otau + nq], pprm, h, substeps, dist, True, plant, method, dt,
+        rtol, atol, max_steps, row, sc, wk, cw, cnt,
+    )  # fmt: skip
+    if st != 0:
+        return st
+    for i in range(Sd):
+        fo[j, i] = row[i]
+    for i in range(3 * n):
+        fo[j, of + i] = row[Sd + i]
+        fcs[j, i] = row[Sd + 3 * n + i]
+    for i in range(nq):
+        fo[j, ozd + i] = row[Sd + 6 * n + i]
+    for i in range(3):
+        fo[j, oxr + i] = xr[j, i]
+        fo[j, oxr + 3 + i] = xrd[j, i]
+        fo[j, oxr + 6 + i] = xrdd[j, i]
+    return 0
+
+
+@njit(cache=True, nogil=True)
+def _scratch(Sd, n):
+    """The plant kernel's work space for one robot: (row, sc, wk, cw, cnt)."""
+    row = np.empty(Sd + 10 * n + 1)
+    sc = np.empty((16, max(Sd, 3 * n)))
+    wk = np.empty((n, 7))
+    cw = np.empty((2 * n, 5 * n + 1))
+    cnt = np.empty(2, dtype=np.int64)
+    return row, sc, wk, cw, cnt
+
+
+@njit(cache=True, nogil=True)
+def _close(n, flags, mprm, fo, fcs, obs, res, steps, starting):
+    """After every row succeeded: observation, reward and safe set (:func:`measure`),
+    steps += 1, starting = False; returns the number of rows that left the safe set."""
+    measure(fo, fcs, n, flags, mprm, obs, res)
+    ended = 0
+    for j in range(fo.shape[0]):
+        steps[j] += 1
+        starting[j] = False
+        if res[j, 11] != 0.0:
+            ended += 1
+    return ended
+
+
+@njit(cache=True, nogil=True)
 def step_torque(a, S0, lim, pprm, fpar, ipar, xr, xrd, xrdd, mprm, fo, fcs, obs, res, nclip,
                 steps, starting):  # fmt: skip
     """One control period of N robots in the torque action mode, into fresh outputs.
@@ -161,59 +230,33 @@ def step_torque(a, S0, lim, pprm, fpar, ipar, xr, xrd, xrdd, mprm, fo, fcs, obs,
     flags).
 
     Returns (status, value): (0, number of rows that left the safe set) on
-    success, (BAD_ACTION, j) if row j's action is not finite (every row is
-    checked first), or the plant kernel's status and row. Reads no output
+    success, (BAD_ACTION, j) if row j's action is not finite, or the plant
+    kernel's status and row j (the first failing row; rows run in order). Reads no output
     before writing it and writes nothing else, so on failure the caller's
     state is untouched.
     """
-    h, dt, rtol, atol = fpar[0], fpar[1], fpar[2], fpar[3]
-    substeps, dist, plant, method = ipar[0], ipar[1], ipar[2], ipar[3]
-    max_steps, n, flags = ipar[4], ipar[5], ipar[6]
-    N, Sd = S0.shape
-    nq = 2 * n
-    ozd, of = Sd, Sd + nq
-    otau = of + 3 * n
-    oxr = otau + nq
-    for j in range(N):
-        c = 0
-        for i in range(nq):
-            v = a[j, i]
-            if not math.isfinite(v):
-                return BAD_ACTION, j
-            if v > 1.0:
-                v, c = 1.0, c + 1
-            elif v < -1.0:
-                v, c = -1.0, c + 1
-            fo[j, otau + i] = v * lim[i]
-        nclip[j] = c
-    row = np.empty(Sd + 10 * n + 1)
-    sc = np.empty((16, max(Sd, 3 * n)))
-    wk = np.empty((n, 7))
-    cw = np.empty((2 * n, 5 * n + 1))
-    cnt = np.empty(2, dtype=np.int64)
-    for j in range(N):
-        st = _step_dispatch(
-            S0[j], fo[j, otau : otau + nq], pprm, h, substeps, dist, True, plant, method, dt,
-            rtol, atol, max_steps, row, sc, wk, cw, cnt,
-        )  # fmt: skip
+    row, sc, wk, cw, cnt = _scratch(S0.shape[1], ipar[5])
+    for j in range(S0.shape[0]):
+        st = _row(j, a, S0, lim, pprm, fpar, ipar, xr, xrd, xrdd, fo, fcs, nclip, row, sc, wk, cw,
+                  cnt)  # fmt: skip
         if st != 0:
             return st, j
-        for i in range(Sd):
-            fo[j, i] = row[i]
-        for i in range(3 * n):
-            fo[j, of + i] = row[Sd + i]
-            fcs[j, i] = row[Sd + 3 * n + i]
-        for i in range(nq):
-            fo[j, ozd + i] = row[Sd + 6 * n + i]
-        for i in range(3):
-            fo[j, oxr + i] = xr[j, i]
-            fo[j, oxr + 3 + i] = xrd[j, i]
-            fo[j, oxr + 6 + i] = xrdd[j, i]
-    measure(fo, fcs, n, flags, mprm, obs, res)
-    ended = 0
+    return 0, _close(ipar[5], ipar[6], mprm, fo, fcs, obs, res, steps, starting)
+
+
+@njit(parallel=True, cache=True, nogil=True)
+def step_torque_parallel(a, S0, lim, pprm, fpar, ipar, xr, xrd, xrdd, mprm, fo, fcs, obs, res,
+                         nclip, steps, starting):  # fmt: skip
+    """:func:`step_torque` with the rows on numba's threads (prange): the same results
+    (the robots are independent), every row computed; the status of the first failing
+    row, if any (then nothing else is written: no measure, steps or flags)."""
+    N, Sd = S0.shape
+    status = np.zeros(N, dtype=np.int64)
+    for j in prange(N):
+        row, sc, wk, cw, cnt = _scratch(Sd, ipar[5])
+        status[j] = _row(j, a, S0, lim, pprm, fpar, ipar, xr, xrd, xrdd, fo, fcs, nclip, row,
+                         sc, wk, cw, cnt)  # fmt: skip
     for j in range(N):
-        steps[j] += 1
-        starting[j] = False
-        if res[j, 11] != 0.0:
-            ended += 1
-    return 0, ended
+        if status[j] != 0:
+            return status[j], j
+    return 0, _close(ipar[5], ipar[6], mprm, fo, fcs, obs, res, steps, starting)

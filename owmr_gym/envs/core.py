@@ -18,7 +18,7 @@ from typing import Any
 
 import numpy as np
 
-from ..backend import PlantStepper
+from ..backend import PARALLEL_MIN_BATCH, PlantStepper, get_parallel
 from ..checks import NumericalError, check_choice, check_positive
 from ..dynamics import DISTURBANCES, PLANTS, forward_dynamics, kinetic_weights, make_state
 from ..fullobs import full_obs_dim
@@ -617,7 +617,10 @@ class EnvCore:
         fo, fcs, res = np.empty(shp[0]), np.empty(shp[1]), np.empty(shp[2])
         obs = np.empty(shp[3], np.float32)
         n_clip = np.empty(self.N, np.int64)
-        status, ended = self._kernel.step_torque(
+        kernel = self._kernel.step_torque
+        if self.N >= PARALLEL_MIN_BATCH and get_parallel():  # the rows on numba's threads
+            kernel = self._kernel.step_torque_parallel
+        status, ended = kernel(
             a, self.S, *self._fused_args, fo, fcs, obs, res, n_clip, self.steps, self.episode_start
         )
         if status:
