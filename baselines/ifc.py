@@ -58,7 +58,11 @@ FORCE_SOURCES = ("measured", "estimated")
 
 
 def null_space_force_map(
-    state: np.ndarray, tau: np.ndarray, p: RobotParams, plant: str = "full"
+    state: np.ndarray,
+    tau: np.ndarray,
+    p: RobotParams,
+    plant: str = "full",
+    N: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """f_cs at (state, tau) and its response to null-space torques.
 
@@ -66,11 +70,13 @@ def null_space_force_map(
     B (..., 3n, 2n-3) with f_cs(tau + N v) = c + B v exactly (f is affine in tau
     at a given state; no disturbance is assumed), and N (..., 2n, 2n-3) an
     orthonormal basis of Ker(Jbar^T). Computed by calling ``forward_dynamics``
-    on ``plant`` at tau and tau + N[:, j] in one batched call.
+    on ``plant`` at tau and tau + N[:, j] in one batched call. ``N``: the basis, if
+    the caller has it already (``kinematics.null_space_jbar_t`` at this state).
     """
     n = p.n
     xi, zeta = state[..., :3], state[..., 3 : 3 + 2 * n]
-    N = null_space_jbar_t(xi, zeta, p)  # (..., 2n, m)
+    if N is None:
+        N = null_space_jbar_t(xi, zeta, p)  # (..., 2n, m)
     m = N.shape[-1]
     taus = np.concatenate([tau[..., None, :], tau[..., None, :] + np.swapaxes(N, -1, -2)], -2)
     states = np.broadcast_to(state[..., None, :], (*state.shape[:-1], m + 1, state.shape[-1]))
@@ -80,14 +86,17 @@ def null_space_force_map(
     return c, B, N
 
 
-def controllable_projector(state: np.ndarray, p: RobotParams) -> np.ndarray:
+def controllable_projector(
+    state: np.ndarray, p: RobotParams, N: np.ndarray | None = None
+) -> np.ndarray:
     """Orthogonal projector onto the internal-force directions null-space torques reach.
 
     state: (..., 2n+6). Returns (..., 3n, 3n), the projector onto Im(B) with B of
-    :func:`null_space_force_map` (full rigid-body plant, controller's parameters).
+    :func:`null_space_force_map` (full rigid-body plant, controller's parameters;
+    ``N`` as there).
     """
     tau0 = np.zeros((*state.shape[:-1], 2 * p.n))
-    _, B, _ = null_space_force_map(state, tau0, p, plant="full")
+    _, B, _ = null_space_force_map(state, tau0, p, plant="full", N=N)
     U, S, _ = np.linalg.svd(B, full_matrices=False)
     keep = S > 1e-9 * np.max(S, axis=-1, keepdims=True)
     U = U * keep[..., None, :]
@@ -115,11 +124,13 @@ class InternalForceFeedback:
         xi_dot: np.ndarray,
         f: np.ndarray,
         tau_prev: np.ndarray,
+        state: np.ndarray | None = None,
     ) -> np.ndarray:
-        """The interactive force fed back, (..., 3n): measured, or the eq. (7) estimate."""
+        """The interactive force fed back, (..., 3n): measured, or the eq. (7) estimate
+        (``state``: make_state(xi, zeta, xi_dot), if the caller has it)."""
         if self.force_source == "measured":
             return f
-        s = make_state(xi, zeta, xi_dot, self.params)
+        s = make_state(xi, zeta, xi_dot, self.params) if state is None else state
         return forward_dynamics(s, tau_prev, self.params, plant="compact").f  # Eq. (7)
 
     def torque(
@@ -138,10 +149,19 @@ class InternalForceFeedback:
         I_k = I_{k-1} + f_cs,k dt) and tau_k uses I_k.
         """
         p = self.params
-        f_used = self.force(xi, zeta, xi_dot, f, tau_prev)
+        controllable = self.gains.integral_subspace == "controllable"
+        null = self.gains.torque_subspace == "null"
+        # the state and the Ker(Jbar^T) basis at most once per step
+        s = (
+            make_state(xi, zeta, xi_dot, p)
+            if (controllable or self.force_source != "measured")
+            else None
+        )
+        N = null_space_jbar_t(xi, zeta, p) if (controllable or null) else None
+        f_used = self.force(xi, zeta, xi_dot, f, tau_prev, state=s)
         f_cs = internal_force(f_used, xi, p)[2]  # Eq. (11): f_cs = Pr_s Qhat^T f
-        if self.gains.integral_subspace == "controllable":
-            Pc = controllable_projector(make_state(xi, zeta, xi_dot, p), p)
+        if controllable:
+            Pc = controllable_projector(s, p, N=N)
             f_cs = np.einsum("...ij,...j->...i", Pc, f_cs)
         integral = integral + f_cs * dt
         F_cs = -self.omega * integral  # Eq. (19), f_cs_des = 0
@@ -151,7 +171,6 @@ class InternalForceFeedback:
         q = np.linalg.solve(QiT, F_cs.reshape(*lead, p.n, 3, 1))  # Qhat^-T F_cs
         PiT = np.swapaxes(p_matrices(xi, zeta, p), -1, -2)[..., :2, :]  # blocks of P^T
         tau_s = (PiT @ q).reshape(*lead, 2 * p.n)
-        if self.gains.torque_subspace == "null":
-            N = null_space_jbar_t(xi, zeta, p)
+        if null:
             tau_s = np.einsum("...ij,...kj,...k->...i", N, N, tau_s)  # N N^T tau_s
         return tau_s, integral
