@@ -142,7 +142,7 @@ def clip_actions(a, lim):
     return tau, nclip, finite
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, inline="always")
 def _row(j, a, S0, lim, pprm, fpar, ipar, xr, xrd, xrdd, fo, fcs, nclip, row, sc, wk, cw, cnt):
     """Row j of :func:`step_torque`: clip its action into fo's tau, step the plant
     (scratch row, sc, wk, cw, cnt), copy state, zeta', f, f_cs and the reference into
@@ -186,7 +186,7 @@ def _row(j, a, S0, lim, pprm, fpar, ipar, xr, xrd, xrdd, fo, fcs, nclip, row, sc
     return 0
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, inline="always")
 def _scratch(Sd, n):
     """The plant kernel's work space for one robot: (row, sc, wk, cw, cnt)."""
     row = np.empty(Sd + 10 * n + 1)
@@ -197,7 +197,7 @@ def _scratch(Sd, n):
     return row, sc, wk, cw, cnt
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, inline="always")
 def _close(n, flags, mprm, fo, fcs, obs, res, steps, starting):
     """After every row succeeded: observation, reward and safe set (:func:`measure`),
     steps += 1, starting = False; returns the number of rows that left the safe set."""
