@@ -140,7 +140,7 @@ VERSIONS = """
 
     - v1: the default integration is adaptive: ``integrator="dop853"``,
       ``substeps=1``, ``rtol=1e-7`` (was 4 fixed RK4 steps, h = 5 ms). The
-      zero-torque energy drift over 10 s drops from 2.2e-4 to 2.3e-7 (the plant
+      zero-torque energy drift over 10 s drops from 2.4e-4 to 2.3e-7 (the plant
       tests' 1e-6), at about the same cost per step. The info dict is a
       ``StepInfo`` (a ``dict`` with a cheap deepcopy). Everything else as v0.
     - v0: initial version (``gym.make("owmr_gym/...-v0")`` is v1 with
