@@ -47,6 +47,7 @@ from .policies import (
     TASKS,
     Policy,
     check_task,
+    gym_make,
     resolve_policy,
 )
 
@@ -138,17 +139,13 @@ class EvalResult:
 
 def make_env(task: str, env_kwargs: dict[str, Any] | None = None):
     """``gym.make`` the task's env; ``env_kwargs`` may hold ``max_episode_steps``."""
-    import gymnasium as gym
-
-    import owmr_gym  # noqa: F401  (registers the ids)
-
     kw = dict(env_kwargs or {})
     mes = kw.pop("max_episode_steps", None)
     if mes is not None:
         if not isinstance(mes, int | np.integer) or isinstance(mes, bool) or mes < 1:
             raise ValueError(f"max_episode_steps must be a positive integer, got {mes!r}")
-        return gym.make(ENV_IDS[check_task(task)], max_episode_steps=int(mes), **kw)
-    return gym.make(ENV_IDS[check_task(task)], **kw)
+        return gym_make(ENV_IDS[check_task(task)], max_episode_steps=int(mes), **kw)
+    return gym_make(ENV_IDS[check_task(task)], **kw)
 
 
 def _interval(x: np.ndarray) -> tuple[float, float, float]:

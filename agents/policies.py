@@ -35,6 +35,7 @@ __all__ = [
     "POLICY_NAMES",
     "TASKS",
     "ENV_IDS",
+    "gym_make",
     "INTERFACE_KEYS",
     "PRETRAINED_DIR",
     "Policy",
@@ -46,7 +47,25 @@ __all__ = [
 ]
 
 TASKS = ("regulation", "tracking")
+#: the agents' env ids: v0 (RK4 x 4), the version the pretrained agents were trained and
+#: benchmarked on; v1 differs only in its adaptive integration (README, "Versions")
 ENV_IDS = {"regulation": "owmr_gym/Regulation-v0", "tracking": "owmr_gym/Tracking-v0"}
+
+
+def gym_make(env_id: str, **kwargs: Any) -> Any:
+    """``gym.make`` for :data:`ENV_IDS`, without Gymnasium's "out of date" notice for
+    v0: the agents use v0 on purpose (every other warning is left alone)."""
+    import warnings
+
+    import gymnasium as gym
+
+    import owmr_gym  # noqa: F401  (registers the ids)
+
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", message=".*is out of date", category=DeprecationWarning)
+        return gym.make(env_id, **kwargs)
+
+
 CONTROLLER_NAMES = (
     "pd-plus",
     "pd-plus-ifc",

@@ -36,7 +36,16 @@ from typing import Any
 
 from owmr_gym.envs.core import ACTION_MODES
 
-from .policies import AGENT_NAMES, CONFIG_FILE, ENV_IDS, MODEL_FILE, TASKS, VECNORM_FILE, check_task
+from .policies import (
+    AGENT_NAMES,
+    CONFIG_FILE,
+    ENV_IDS,
+    MODEL_FILE,
+    TASKS,
+    VECNORM_FILE,
+    check_task,
+    gym_make,
+)
 
 __all__ = [
     "ALGOS",
@@ -270,7 +279,7 @@ def train(
     mes = mk.pop("max_episode_steps", None)
 
     def make_one(**_: Any) -> gym.Env:
-        return gym.make(env_id, **({"max_episode_steps": mes} if mes else {}), **mk)
+        return gym_make(env_id, **({"max_episode_steps": mes} if mes else {}), **mk)
 
     out.mkdir(parents=True, exist_ok=True)
     venv = make_vec_env(make_one, n_envs=ne, seed=seed, vec_env_cls=DummyVecEnv)
