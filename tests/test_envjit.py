@@ -39,7 +39,15 @@ def _same(r1, r2, where):
 
 
 @pytest.mark.parametrize("env_id", IDS)
-@pytest.mark.parametrize("kw", [{}, {"observe_force": True}, {"observation_mode": "full"}])
+@pytest.mark.parametrize(
+    "kw",
+    [
+        {},
+        {"observe_force": True},
+        {"observation_mode": "full"},
+        {"integrator": "rk4", "substeps": 4},  # v0's integration through the same kernel
+    ],
+)
 def test_fused_step_equals_the_general_path_bit_for_bit(env_id, kw):
     """Mixing fused and general steps in one env (every third step general) must give
     the all-general trajectory: catches a fused step that leaves the core's arrays
@@ -166,3 +174,13 @@ def test_parallel_fused_step_equals_the_serial_one():
             np.testing.assert_array_equal(x, y)
         for key in ("full_obs", "f_cs", "termination_reason"):
             np.testing.assert_array_equal(r0[4][key], r1[4][key])
+
+
+def test_compact_plant_and_other_modes_take_the_general_path():
+    """The fused kernel runs the torque mode on the numba plant only: the compact plant
+    (numpy under the default backend setting) and the wrench / residual modes keep the
+    general path."""
+    core = gym.make(IDS[0], plant="compact").unwrapped._core
+    assert core._fused == (core._stepper.backend == "numba")
+    for mode in ("wrench", "residual"):
+        assert gym.make(IDS[0], action_mode=mode).unwrapped._core._fused is False
