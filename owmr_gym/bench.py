@@ -23,6 +23,7 @@ Rows (units: calls or robot-steps per second):
 from __future__ import annotations
 
 import argparse
+import functools
 import math
 import os
 import statistics
@@ -421,6 +422,7 @@ def _register_null_env() -> str:
     return _NULL_ENV_ID
 
 
+@functools.cache
 def _null_env_class():
     import gymnasium as gym
     from gymnasium import spaces

@@ -39,6 +39,7 @@ def test_demo_options_are_used(capsys):
         (["demo", "--bogus"], "unrecognized arguments: --bogus"),
         (["demo", "--duration", "abc"], "invalid float value: 'abc'"),
         (["demo", "--disturbance", "friction"], "invalid choice: 'friction'"),
+        (["demo", "--method", "euler"], "invalid choice: 'euler'"),
         (["no-such-command"], "invalid choice: 'no-such-command'"),
         ([], "the following arguments are required: COMMAND"),
     ],

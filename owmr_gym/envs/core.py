@@ -285,9 +285,12 @@ class EnvCore:
             p, cfg.dt, cfg.substeps, cfg.plant, cfg.disturbance, method=cfg.integrator,
             rtol=cfg.rtol,
         )  # fmt: skip
-        self._one_d = self._stepper.backend == "numba"
-        #: one kernel call per step (see _step_fused): torque mode on the numba plant
-        self._fused = self._one_d and self._kernel is not None and cfg.action_mode == "torque"
+        #: one kernel call per step (see fused_step): torque mode on the numba plant
+        self._fused = (
+            self._stepper.backend == "numba"
+            and self._kernel is not None
+            and cfg.action_mode == "torque"
+        )
         self._default_obs = cfg.observation_mode == "default"
         N = self.N
         self.S = np.zeros((N, p.state_dim))
@@ -302,7 +305,6 @@ class EnvCore:
         self.xrd = np.zeros((N, 3))
         self.xrdd = np.zeros((N, 3))
         self.episode_start = np.ones(N, dtype=bool)
-        self.obs = np.zeros((N, self.obs_dim), dtype=self.obs_dtype)
         if self._fused:  # arrays the fused step allocates, and its fixed arguments
             st = self._stepper
             D = self.obs_dim if self._default_obs else 0
@@ -531,10 +533,6 @@ class EnvCore:
 
     def _plant(self, S, tau):
         """(state, f, f_cs, zeta_dot) of plant_step(S, tau, p, dt, substeps, plant, disturbance)."""
-        if self._one_d and S.shape[0] == 1:
-            # one robot: the numba backend's unbatched entry (same kernel as the batch one)
-            r = self._stepper(S[0], tau[0])
-            return r.state[None], r.f[None], r.f_cs[None], r.zeta_dot[None]
         r = self._stepper(S, tau)
         return r.state, r.f, r.f_cs, r.zeta_dot
 
