@@ -590,10 +590,11 @@ def closed_loop_error(law, s0, duration, p, dt, substeps, disturbance, method="r
 def energy_drift(p, dt, substeps, duration, method="rk4") -> float:
     """max over the control periods of |K(t) - K(0)| / K(0), zero torque from the
     notes' start (section 6), as the plant tests measure it."""
-    from .dynamics import kinetic_energy, make_state
+    from .dynamics import kinetic_energy
     from .integrate import control_step
+    from .scenarios import coasting_start
 
-    s = make_state((0.0, 0.0, 0.3), (0, 0.2, 0, -0.4, 0, 1.0), (0.5, -0.2, 0.3), p)
+    s = coasting_start(p)
     k0 = kinetic_energy(s, p)
     tau = np.zeros(2 * p.n)
     worst = 0.0

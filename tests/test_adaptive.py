@@ -21,7 +21,6 @@ from owmr_gym import (
     control_step,
     forward_dynamics,
     kinetic_energy,
-    make_state,
     plant_step,
     simulate,
     state_derivative,
@@ -37,7 +36,7 @@ from owmr_gym.integrate import (
     _dop853_tableau,
 )
 from owmr_gym.references import constant_reference
-from owmr_gym.scenarios import regulation_start, tracking_reference, tracking_start
+from owmr_gym.scenarios import coasting_start, regulation_start, tracking_reference, tracking_start
 
 HAVE_NUMBA = bk.numba_available()
 BACKENDS = [
@@ -50,7 +49,7 @@ DOP = {"method": "dop853"}
 
 def _notes_start(p: RobotParams) -> np.ndarray:
     """Notes, section 6 (as bench.energy_drift): misaligned castors swinging at about v/d."""
-    return make_state((0.0, 0.0, 0.3), (0, 0.2, 0, -0.4, 0, 1.0), (0.5, -0.2, 0.3), p)
+    return coasting_start(p)
 
 
 def _random(p, batch, seed, speed=0.6, torque=1.0):

@@ -293,7 +293,9 @@ def test_v1_keeps_the_zero_torque_energy_of_the_plant_tests():
     """Why v1 exists: coasting with zero torque (no disturbance), the kinetic energy
     must stay within 1e-6 (relative) over 10 s, as in the plant tests; v0's fixed
     5 ms RK4 step does not (notes, section 6)."""
-    start = {"xi": (0.0, 0.0, 0.3), "zeta": (0, 0.2, 0, -0.4, 0, 1.0), "xi_dot": (0.5, -0.2, 0.3)}
+    from owmr_gym.scenarios import COASTING_XI0, COASTING_XI_DOT0, COASTING_ZETA0
+
+    start = {"xi": COASTING_XI0, "zeta": COASTING_ZETA0, "xi_dot": COASTING_XI_DOT0}
     drift = {}
     for v in ("v0", "v1"):
         env = gym.make(f"owmr_gym/Regulation-{v}", disturbance="none")

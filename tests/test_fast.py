@@ -33,7 +33,7 @@ from owmr_gym import (
 from owmr_gym import backend as bk
 from owmr_gym.demo import pd_law
 from owmr_gym.integrate import PlantStepper
-from owmr_gym.scenarios import regulation_start
+from owmr_gym.scenarios import coasting_start, regulation_start
 
 pytestmark = pytest.mark.skipif(not bk.numba_available(), reason="numba not installed")
 
@@ -252,7 +252,7 @@ def _simulate_with(backend, p):
 def test_zero_torque_energy_conserved_on_fast_path():
     """Full plant, zero torque, h = 1e-3 s: K stays put (the reference's property)."""
     p = RobotParams()
-    s = np.concatenate([[0, 0, 0.3, 0, 0.2, 0, -0.4, 0, 1.0], [0.5, -0.2, 0.3]])
+    s = coasting_start(p)
     k0 = owmr_gym.kinetic_energy(s, p)
     sf = sr = s
     for _ in range(100):  # 1 s

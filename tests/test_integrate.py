@@ -25,13 +25,13 @@ from owmr_gym import (
 )
 from owmr_gym.dynamics import disturbance_torque
 from owmr_gym.references import constant_reference
-from owmr_gym.scenarios import regulation_start, tracking_reference, tracking_start
+from owmr_gym.scenarios import coasting_start, regulation_start, tracking_reference, tracking_start
 
 
 def _free_rolling_start(p: RobotParams) -> np.ndarray:
     """Notes, section 1/6: xi = (0, 0, 0.3), eta = (0.2, -0.4, 1.0), xi' = (0.5, -0.2, 0.3):
     misaligned castors, so the steering swings at about v/d."""
-    return make_state([0.0, 0.0, 0.3], [0.0, 0.2, 0.0, -0.4, 0.0, 1.0], [0.5, -0.2, 0.3], p)
+    return coasting_start(p)
 
 
 def _energy_drift(p, h, T=10.0, every=0.1):
@@ -336,3 +336,12 @@ def test_default_substeps():
     assert default_substeps(0.01, h_max=1e-3) == 10
     with pytest.raises(ValueError, match="dt"):
         default_substeps(0.0)
+
+
+def test_coasting_start_is_the_notes_state_and_needs_three_wheels(params):
+    s = coasting_start(params)
+    np.testing.assert_array_equal(s[:3], (0.0, 0.0, 0.3))
+    np.testing.assert_array_equal(s[4:9:2], (0.2, -0.4, 1.0))  # eta_1..eta_3
+    np.testing.assert_array_equal(s[-3:], (0.5, -0.2, 0.3))
+    with pytest.raises(ValueError, match="n = 3 wheels, got n = 4"):
+        coasting_start(RobotParams(n=4))
