@@ -121,6 +121,24 @@ def measure(fo, fcs, n, flags, prm, obs, res):
             obs[j, i] = v
 
 
+@njit(cache=True, nogil=True, inline="always")
+def _clip_row(a, j, lim, out, k0):
+    """out[k0 + i] = clip(a[j, i], -1, 1) * lim[i]; returns (clipped entries, all finite).
+    A NaN passes the clip unchanged (the caller rejects the row)."""
+    c = 0
+    finite = True
+    for i in range(a.shape[1]):
+        v = a[j, i]
+        if not math.isfinite(v):
+            finite = False
+        if v > 1.0:
+            v, c = 1.0, c + 1
+        elif v < -1.0:
+            v, c = -1.0, c + 1
+        out[k0 + i] = v * lim[i]
+    return c, finite
+
+
 @njit(cache=True, nogil=True)
 def clip_actions(a, lim):
     """(tau = clip(a, -1, 1) * lim, nclip[j] = clipped entries of row j, all finite)."""
@@ -128,17 +146,9 @@ def clip_actions(a, lim):
     nclip = np.empty(a.shape[0], dtype=np.int64)
     finite = True
     for j in range(a.shape[0]):
-        c = 0
-        for i in range(a.shape[1]):
-            v = a[j, i]
-            if not math.isfinite(v):
-                finite = False
-            if v > 1.0:
-                v, c = 1.0, c + 1
-            elif v < -1.0:
-                v, c = -1.0, c + 1
-            tau[j, i] = v * lim[i]
+        c, ok = _clip_row(a, j, lim, tau[j], 0)
         nclip[j] = c
+        finite = finite and ok
     return tau, nclip, finite
 
 
@@ -155,16 +165,9 @@ def _row(j, a, S0, lim, pprm, fpar, ipar, xr, xrd, xrdd, fo, fcs, nclip, row, sc
     ozd, of = Sd, Sd + nq
     otau = of + 3 * n
     oxr = otau + nq
-    c = 0
-    for i in range(nq):
-        v = a[j, i]
-        if not math.isfinite(v):
-            return BAD_ACTION
-        if v > 1.0:
-            v, c = 1.0, c + 1
-        elif v < -1.0:
-            v, c = -1.0, c + 1
-        fo[j, otau + i] = v * lim[i]
+    c, finite = _clip_row(a, j, lim, fo[j], otau)
+    if not finite:
+        return BAD_ACTION
     nclip[j] = c
     st = _step_dispatch(
         S0[j], fo[j, otau : otau + nq], pprm, h, substeps, dist, True, plant, method, dt,

@@ -544,7 +544,7 @@ class EnvCore:
         into once handed out (copy on write).
         """
         all_rows = rows is None
-        if all_rows and self._fused and self._kernel is not None:
+        if all_rows and self._fused:
             out = self._step_fused(a)
             if out is not None:
                 return out
