@@ -264,12 +264,8 @@ def step(
     else:
         s2, t2, lead = _prepare(s, tau, p, "state", name_tau)
     if s2.ndim == 1:
-        if mc == 0:
-            out, st = _jit.step_one(s2, t2, prm, h, substeps, dist, forces, pc)
-        else:
-            out, st, _cnt = _jit.step_one_dop853(
-                s2, t2, prm, dt, h, rtol, atol, max_steps, dist, forces, pc
-            )
+        out, st = _step_one(s2, t2, prm, h, substeps, dist, forces, pc, mc, dt, rtol, atol,
+                            max_steps)  # fmt: skip
         if st:
             _raise_status(st, s, tau, p, "state", name_tau, ctx)
     else:
@@ -291,6 +287,16 @@ def step(
             _raise_status(st, s, tau, p, "state", name_tau, ctx)
         out = out.reshape((*lead, S + 10 * n + 1))
     return _split_step(out, S, n, forces)
+
+
+def _step_one(s, tau, prm, h, substeps, dist, forces, pc, mc, dt, rtol, atol, max_steps):
+    """One robot's control period by method code ``mc`` (0 RK4, 1 DOP853): (out row, status).
+    Two kernels, not one with a method argument: RK4's is the lighter call (_jit.step_one)."""
+    if mc == 0:
+        return _jit.step_one(s, tau, prm, h, substeps, dist, forces, pc)
+    out, st, _cnt = _jit.step_one_dop853(s, tau, prm, dt, h, rtol, atol, max_steps, dist,
+                                         forces, pc)  # fmt: skip
+    return out, st
 
 
 def _one_robot(s: object, tau: object, S: int, nu: int) -> bool:
@@ -424,15 +430,10 @@ class PlantStepper:
                 backend="numpy", **self._opts,
             )  # fmt: skip
         if _one_robot(s, tau, self._S, self._nu):  # straight to the kernel, options checked
-            if self._mc == 0:
-                out, st = _jit.step_one(
-                    s, tau, self._prm, self._h, self.substeps, self._dist, True, self._pc
-                )
-            else:
-                out, st, _cnt = _jit.step_one_dop853(
-                    s, tau, self._prm, self.dt, self._h, self.rtol, self.atol, self.max_steps,
-                    self._dist, True, self._pc,
-                )  # fmt: skip
+            out, st = _step_one(
+                s, tau, self._prm, self._h, self.substeps, self._dist, True, self._pc, self._mc,
+                self.dt, self.rtol, self.atol, self.max_steps,
+            )  # fmt: skip
             if st:
                 _raise_status(st, s, tau, self.p, ctx=self._ctx)
             return self._result(*_split_step(out, self._S, self.p.n, True))
