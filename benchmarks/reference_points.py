@@ -50,10 +50,20 @@ def episode(env: gym.Env, seed: int, random: bool) -> tuple[np.ndarray, float, f
             return ret, float(np.linalg.norm(info["posture_error"])), sat / steps
 
 
+def _positive(x: str) -> int:
+    try:
+        v = int(x)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {x!r}") from None
+    if v < 1:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {x!r}")
+    return v
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--version", default="v1", choices=["v0", "v1"])
-    ap.add_argument("--episodes", type=int, default=16)
+    ap.add_argument("--episodes", type=_positive, default=16)
     args = ap.parse_args(argv)
     print(f"owmr_gym/<task>-{args.version}, {args.episodes} episodes, seeds 100..")
     head = ("env", "policy", "return", "posture / force / energy", "final abs(e)", "saturations")
