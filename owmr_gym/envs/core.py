@@ -35,6 +35,13 @@ from ..references import SinusoidalReference
 from ..scenarios import regulation_goal, regulation_start, tracking_reference, tracking_start
 from ._kernels import get_kernel
 from ._refgen import REFERENCE_KINDS, V_MAX, W_MAX, draw_reference
+from .controller import (
+    CONTROLLERS,
+    check_controller,
+    check_controller_kwargs,
+    check_ifc,
+    make_controller,
+)
 
 __all__ = [
     "ACTION_MODES",
@@ -48,10 +55,6 @@ __all__ = [
 
 ACTION_MODES = ("torque", "wrench", "residual")
 OBSERVATION_MODES = ("default", "full")
-CONTROLLERS = ("pdplus", "inverse_dynamics")
-#: residual mode's default reference controller per task (equal to baselines.motion_controller:
-#: tests/test_baselines_tasks.py); kept here so the env config needs no baselines import
-DEFAULT_CONTROLLER = {"regulation": "pdplus", "tracking": "inverse_dynamics"}
 RESET_OPTIONS = ("scenario", "xi", "zeta", "xi_dot", "reference")
 SCENARIOS = ("random", "paper")
 #: termination reasons; the index of the safe-set ones is the kernel's code
@@ -136,14 +139,6 @@ def _bool(v: object, name: str) -> bool:
     return bool(v)
 
 
-def _ifc(v: object) -> object:
-    if isinstance(v, bool | np.bool_):
-        return bool(v)
-    if type(v).__name__ != "IFCGains":  # baselines is imported only in residual mode
-        raise ValueError(f"ifc must be True, False or a baselines.IFCGains, got {v!r}")
-    return v
-
-
 def _vec(v: object, name: str, sizes: dict[int, Any], what: str) -> np.ndarray:
     try:
         a = np.asarray(v, dtype=float).reshape(-1)
@@ -174,19 +169,8 @@ def make_config(task: str, kwargs: dict[str, Any]) -> EnvConfig:
     check_choice(k["disturbance"], "disturbance", DISTURBANCES)
     check_choice(k["action_mode"], "action_mode", ACTION_MODES)
     check_choice(k["observation_mode"], "observation_mode", OBSERVATION_MODES)
-    ctrl = k["controller"]
-    if ctrl is None:  # the paper's motion controller of the task (baselines.motion_controller)
-        ctrl = DEFAULT_CONTROLLER[task]
-    check_choice(ctrl, "controller", CONTROLLERS)
-    ckw = k["controller_kwargs"] or {}
-    if not isinstance(ckw, dict):
-        raise ValueError(f"controller_kwargs must be a dict or None, got {type(ckw).__name__}")
-    for bad in ("params", "ifc", "dt"):
-        if bad in ckw:
-            raise ValueError(
-                f"controller_kwargs must not contain {bad!r}; the env sets it "
-                "(use the env's params=, ifc= and dt= keywords)"
-            )
+    ctrl = check_controller(k["controller"], task)
+    ckw = check_controller_kwargs(k["controller_kwargs"])
     tl = _vec(
         k["torque_limit"],
         "torque_limit",
@@ -227,8 +211,8 @@ def make_config(task: str, kwargs: dict[str, Any]) -> EnvConfig:
         energy_weight=check_positive(k["energy_weight"], "energy_weight", allow_zero=True),
         action_mode=k["action_mode"],
         controller=ctrl,
-        ifc=_ifc(k["ifc"]),
-        controller_kwargs=dict(ckw),
+        ifc=check_ifc(k["ifc"]),
+        controller_kwargs=ckw,
         residual_scale=check_positive(k["residual_scale"], "residual_scale"),
         wrench_limit=wl,
         null_limit=check_positive(k["null_limit"], "null_limit"),
@@ -242,25 +226,6 @@ def make_config(task: str, kwargs: dict[str, Any]) -> EnvConfig:
         start_offset=check_positive(k["start_offset"], "start_offset", allow_zero=True),
         reference_kinds=kinds,
     )
-
-
-def make_controller(cfg: EnvConfig):
-    """The residual mode's reference controller (baselines imported lazily)."""
-    try:
-        import baselines
-    except ImportError as exc:  # pragma: no cover - baselines ship with the package
-        raise ValueError(
-            "action_mode='residual' needs the reference controllers (package 'baselines')"
-        ) from exc
-    ifc = cfg.ifc
-    if ifc is True:  # the paper's Omega for the task (Section V-A or V-B)
-        ifc = baselines.ifc_gains(cfg.task)
-    elif ifc is False:
-        ifc = None
-    elif not isinstance(ifc, baselines.IFCGains):
-        raise ValueError(f"ifc must be True, False or a baselines.IFCGains, got {ifc!r}")
-    cls = baselines.PDPlus if cfg.controller == "pdplus" else baselines.InverseDynamics
-    return cls(params=cfg.params, ifc=ifc, dt=cfg.dt, **cfg.controller_kwargs)
 
 
 class EnvCore:
