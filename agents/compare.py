@@ -36,8 +36,17 @@ from typing import Any
 
 import numpy as np
 
-from .evaluate import METRICS, EvalResult, _interval, evaluate, json_ready
-from .policies import MODEL_FILE, PRETRAINED_DIR, TASKS, check_task, load_agent
+from .evaluate import (
+    METRICS,
+    EvalResult,
+    _interval,
+    add_trust_arguments,
+    check_env_id,
+    evaluate,
+    json_ready,
+)
+from .policies import MODEL_FILE, PRETRAINED_DIR, TASKS, AgentPolicy, check_task, load_agent
+from .runs import check_writable
 
 __all__ = [
     "REFERENCE_POLICIES",
@@ -47,6 +56,7 @@ __all__ = [
     "pareto_front",
     "pretrained_agents",
     "compare",
+    "summary_table",
     "add_parser",
 ]
 
@@ -80,10 +90,13 @@ class Row:
 
 @dataclass
 class CompareResult:
+    """The rows, every evaluation result by row name, the env id, the files written."""
+
     task: str
     rows: list[Row]
     results: dict[str, EvalResult]
     files: list[Path] = field(default_factory=list)
+    env_id: str = ""
 
 
 def pareto_front(points: np.ndarray) -> np.ndarray:
@@ -127,13 +140,20 @@ def compare(
     scenario: str = "random",
     plots: bool = True,
     log: Callable[[str], None] | None = print,
+    env_id: str | None = None,
+    allow_pickle: bool = False,
 ) -> CompareResult:
     """Run the benchmark on ``task`` over evaluation seeds 0..seeds-1; write table and plots.
 
     agents: model directories / files, or names ``ppo`` / ``sac``; default: every
     pretrained model of the task. env_kwargs: the env configuration (the same for
     every policy; may hold ``max_episode_steps``). out: output directory (None:
-    nothing written). Returns the rows and the full evaluation results.
+    nothing written; checked for writability before any work). env_id: the one env
+    every policy runs on; default: the env id the agents recorded when they all
+    agree (the pretrained agents: v0), else the task's latest version. An agent
+    trained on another version of the task is then scored on ``env_id`` and its
+    label says what it was trained on. allow_pickle: legacy VecNormalize pickles.
+    Returns the rows and the full evaluation results.
     """
     check_task(task)
     if isinstance(seeds, bool) or not isinstance(seeds, int) or seeds < 1:
@@ -141,6 +161,10 @@ def compare(
     lams = [float(x) for x in lambdas]
     if any(not math.isfinite(x) or x < 0 for x in lams):
         raise ValueError(f"lambdas must be finite and >= 0, got {list(lambdas)}")
+    if out is not None:
+        check_writable(out)
+    if env_id is not None:
+        check_env_id(task, env_id)
     agent_list = list(pretrained_agents(task) if agents is None else agents)
     say = log or (lambda s: None)
     rows: list[Row] = []
@@ -148,7 +172,9 @@ def compare(
 
     def run(name: str, policy: object, kind: str, lam: float | None = None) -> Row:
         t0 = time.time()
-        res = evaluate(policy, task, seeds, 0, scenario, env_kwargs, lam=lam, record=True)
+        res = evaluate(
+            policy, task, seeds, 0, scenario, env_kwargs, lam=lam, record=True, env_id=eid
+        )
         results[name] = res
         r = _row(name, kind, res, lam)
         rows.append(r)
@@ -157,15 +183,26 @@ def compare(
 
     # load the agents first: a bad model path fails before any evaluation runs
     loaded = [
-        load_agent(a, name=Path(a).name) if str(a) not in ("ppo", "sac") else str(a)
+        load_agent(
+            PRETRAINED_DIR / task / str(a) if str(a) in ("ppo", "sac") else a,
+            name=Path(a).name,
+            allow_pickle=allow_pickle,
+        )
         for a in agent_list
     ]
-    say(f"{task}: {seeds} evaluation episode(s) per policy")
+    recorded = sorted({pol.env_id for pol in loaded if pol.env_id})
+    if env_id is None and len(recorded) > 1:
+        raise ValueError(
+            f"the agents were trained on different envs ({', '.join(recorded)}): "
+            "choose the one to compare on with env_id= (--env-id)"
+        )
+    eid = check_env_id(task, env_id or (recorded[0] if recorded else None))
+    say(f"{task} on {eid}: {seeds} evaluation episode(s) per policy")
     for name in REFERENCE_POLICIES:
         run(name, name, "controller")
     for lam in lams:
         run(f"null-space λ={lam:g}", "null-space", "null-space", lam)
-    labels = [_agent_label(pol, task) for pol in loaded]
+    labels = [_agent_label(pol, task, eid) for pol in loaded]
     dup = sorted({lb for lb in labels if labels.count(lb) > 1})
     if dup:  # results are keyed by label: a duplicate would silently overwrite a run
         raise ValueError(
@@ -180,16 +217,15 @@ def compare(
     for algo, rs in by_algo.items():
         if len(rs) > 1:
             rows.append(_aggregate(f"{algo}, {len(rs)} training seeds", rs))
-    res = CompareResult(task, rows, results)
+    res = CompareResult(task, rows, results, env_id=eid)
     if out is not None:
         res.files = write_outputs(res, Path(out), seeds, env_kwargs, scenario, plots)
     return res
 
 
-def _agent_label(pol: object, task: str) -> str:
-    """Table label of an agent: algorithm, action mode (residual: its base controller), seed."""
-    if isinstance(pol, str):
-        return pol
+def _agent_label(pol: AgentPolicy, task: str, env_id: str | None = None) -> str:
+    """Table label of an agent: algorithm, action mode (residual: its base controller), seed,
+    and the env it was trained on when that is not the comparison's."""
     mode = pol.env_kwargs.get("action_mode", "torque")
     if mode == "residual":  # name the reference controller the residual is added to
         base = pol.env_kwargs.get("controller") or (
@@ -198,7 +234,10 @@ def _agent_label(pol: object, task: str) -> str:
         ifc = "+ifc" if pol.env_kwargs.get("ifc") else ""
         mode = f"residual on {base.replace('_', '-')}{ifc}"
     seed = pol.config.get("seed", "?")
-    return f"{pol.config.get('algo', 'agent').upper()} {mode} (seed {seed})"
+    other = ""
+    if env_id and pol.env_id and pol.env_id != env_id:
+        other = f", trained on {pol.env_id.split('/')[-1]}"
+    return f"{pol.config.get('algo', 'agent').upper()} {mode} (seed {seed}{other})"
 
 
 # ----------------------------------------------------------------------------- outputs
@@ -212,6 +251,44 @@ def _fmt(m: float, ci: tuple[float, float], k: str) -> str:
     if not math.isfinite(lo):
         return f(m)
     return f"{f(m)} ± {f((hi - lo) / 2)}"
+
+
+#: the columns of the terminal summary (the full tables are in the written files)
+SUMMARY_COLUMNS = (
+    ("return", "return [95% CI]"),
+    ("posture_error_final", "final posture err."),
+    ("energy_index", "energy [N²m²s]"),
+    ("internal_force_integral", "∫‖f_cs‖dt [N s]"),
+)
+
+
+def summary_table(rows: list[Row]) -> str:
+    """A compact plain-text table, best return first: policy, return with its 95%
+    interval, final posture error, energy index, internal-force integral (means)."""
+
+    def g(x: float) -> str:
+        return f"{x:.4g}" if abs(x) < 1e5 else f"{x:.3e}"
+
+    def ret(r: Row) -> str:
+        m, (lo, hi) = r.mean["return"], r.ci95["return"]
+        if not math.isfinite(lo):
+            return f"{m:.1f}"
+        return f"{m:.1f} [{lo:.1f}, {min(hi, 0.0):.1f}]"  # a return is never positive
+
+    ranked = sorted(rows, key=lambda r: -r.mean["return"])
+    table = [("#", "policy", *(h for _, h in SUMMARY_COLUMNS))]
+    for i, r in enumerate(ranked, 1):
+        table.append((str(i), r.name, ret(r), *(g(r.mean[k]) for k, _ in SUMMARY_COLUMNS[1:])))
+    w = [max(len(row[j]) for row in table) for j in range(len(table[0]))]
+    lines = []
+    for n, row in enumerate(table):
+        cells = [row[0].rjust(w[0]), row[1].ljust(w[1])] + [
+            c.rjust(w[j + 2]) for j, c in enumerate(row[2:])
+        ]
+        lines.append("  ".join(cells).rstrip())
+        if n == 0:
+            lines.append("  ".join("-" * x for x in w))
+    return "\n".join(lines)
 
 
 def markdown_table(rows: list[Row]) -> str:
@@ -237,7 +314,10 @@ def write_outputs(
     out.mkdir(parents=True, exist_ok=True)
     files = []
     md = out / "results.md"
-    cfg = f"env_kwargs={env_kwargs or {}}, scenario={scenario}, evaluation seeds 0..{seeds - 1}"
+    cfg = (
+        f"{res.env_id}, env_kwargs={env_kwargs or {}}, scenario={scenario}, "
+        f"evaluation seeds 0..{seeds - 1}"
+    )
     md.write_text(
         f"# Benchmark: {res.task}\n\n{cfg}. Mean ± half-width of the 95% interval "
         "(Student t over episodes; over training seeds for the bold aggregate rows).\n\n"
@@ -264,6 +344,7 @@ def write_outputs(
             json_ready(
                 {
                     "task": res.task,
+                    "env_id": res.env_id,
                     "seeds": seeds,
                     "scenario": scenario,
                     "rows": [
@@ -422,7 +503,9 @@ def _run(args: argparse.Namespace) -> int:
     if args.seeds < 1:
         raise UsageError(f"--seeds must be >= 1, got {args.seeds}")
     tasks = TASKS if args.task == "both" else (args.task,)
-    out = Path(args.out)
+    if args.env_id is not None and len(tasks) > 1:
+        raise UsageError("--env-id names one task's env: use it with --task regulation|tracking")
+    out = check_writable(Path(args.out))  # before any work
     for task in tasks:
         o = out / task if len(tasks) > 1 else out
         res = compare(
@@ -432,9 +515,13 @@ def _run(args: argparse.Namespace) -> int:
             lambdas=args.lambdas if args.lambdas is not None else DEFAULT_LAMBDAS,
             agents=args.agents,
             plots=not args.no_plots,
+            env_id=args.env_id,
+            allow_pickle=args.allow_pickle,
         )
-        print(markdown_table(res.rows))
-        print(f"wrote {', '.join(str(f) for f in res.files)}")
+        print(f"\n{task} on {res.env_id}, {args.seeds} episode(s) per policy, best return first")
+        print(summary_table(res.rows))
+        md = next((f for f in res.files if f.name == "results.md"), None)
+        print(f"full tables (every metric): {md}; all files in {o}")
     return 0
 
 
@@ -469,5 +556,12 @@ def add_parser(subparsers: Any) -> None:
         metavar="MODEL",
         help="model directories/files (default: every pretrained agent of the task)",
     )
+    p.add_argument(
+        "--env-id",
+        default=None,
+        help="the env every policy runs on (one --task); default: the id the agents were "
+        "trained on when they agree, else the task's latest version",
+    )
+    add_trust_arguments(p)
     p.add_argument("--no-plots", action="store_true", help="table only")
     p.set_defaults(func=_run)

@@ -45,10 +45,13 @@ from .policies import (
     INTERFACE_KEYS,
     POLICY_NAMES,
     TASKS,
+    AgentPolicy,
     Policy,
     check_task,
+    env_ids,
     gym_make,
     resolve_policy,
+    task_of,
 )
 
 __all__ = [
@@ -137,15 +140,29 @@ class EvalResult:
         )
 
 
-def make_env(task: str, env_kwargs: dict[str, Any] | None = None):
-    """``gym.make`` the task's env; ``env_kwargs`` may hold ``max_episode_steps``."""
+def check_env_id(task: str, env_id: str | None) -> str:
+    """``env_id`` if it is a registered id of ``task`` (None: the latest, :data:`ENV_IDS`)."""
+    check_task(task)
+    if env_id is None:
+        return ENV_IDS[task]
+    if task_of(env_id) != task:
+        raise ValueError(
+            f"env id {env_id} is not a {task} env; {task} ids: {', '.join(env_ids(task))}"
+        )
+    return str(env_id)
+
+
+def make_env(task: str, env_kwargs: dict[str, Any] | None = None, env_id: str | None = None):
+    """``gym.make`` the task's env (``env_id``, default the latest version); ``env_kwargs``
+    may hold ``max_episode_steps``."""
+    eid = check_env_id(task, env_id)
     kw = dict(env_kwargs or {})
     mes = kw.pop("max_episode_steps", None)
     if mes is not None:
         if not isinstance(mes, int | np.integer) or isinstance(mes, bool) or mes < 1:
             raise ValueError(f"max_episode_steps must be a positive integer, got {mes!r}")
-        return gym_make(ENV_IDS[check_task(task)], max_episode_steps=int(mes), **kw)
-    return gym_make(ENV_IDS[check_task(task)], **kw)
+        return gym_make(eid, max_episode_steps=int(mes), **kw)
+    return gym_make(eid, **kw)
 
 
 def _interval(x: np.ndarray) -> tuple[float, float, float]:
@@ -191,6 +208,8 @@ def evaluate(
     *,
     lam: float | None = None,
     record: bool = False,
+    env_id: str | None = None,
+    allow_pickle: bool = False,
 ) -> EvalResult:
     """Run ``policy`` on ``task`` for ``episodes`` episodes; per-episode and summary metrics.
 
@@ -204,6 +223,9 @@ def evaluate(
     env_kwargs: ``gym.make`` keyword arguments (plus ``max_episode_steps``), the same
         for every policy. lam: the null-space allocation's lambda.
     record: keep the per-step traces (for plots).
+    env_id: the env to score on; default: the id a trained agent recorded (the one
+        it was trained on), else the task's latest version (:data:`ENV_IDS`).
+    allow_pickle: accept legacy pickled VecNormalize statistics (trusted files only).
     """
     check_task(task)
     if isinstance(episodes, bool) or not isinstance(episodes, int | np.integer) or episodes < 1:
@@ -212,13 +234,21 @@ def evaluate(
         raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
     if scenario not in SCENARIOS:
         raise ValueError(f"unknown scenario {scenario!r}; allowed: {', '.join(SCENARIOS)}")
+    if env_id is not None:
+        check_env_id(task, env_id)
     base = dict(env_kwargs or {})
-    probe = make_env(task, {k: v for k, v in base.items() if k not in INTERFACE_KEYS})
+    probe = make_env(task, {k: v for k, v in base.items() if k not in INTERFACE_KEYS}, env_id)
     dt, params = probe.unwrapped.dt, probe.unwrapped.params
     probe.close()
-    pol = resolve_policy(policy, task, dt, params, lam)
+    pol = resolve_policy(policy, task, dt, params, lam, allow_pickle=allow_pickle)
+    eid = env_id
+    if eid is None and isinstance(pol, AgentPolicy) and pol.env_id:
+        if pol.env_id not in env_ids(task):
+            raise ValueError(f"policy {pol.name!r} was trained for {pol.env_id}, not for {task}")
+        eid = pol.env_id  # scored where it was trained
+    eid = check_env_id(task, eid)
     kw = _merge_kwargs(base, pol)
-    env = make_env(task, kw)
+    env = make_env(task, kw, eid)
     try:
         pol.check_env(env)
         eps, traces = [], []
@@ -289,7 +319,7 @@ def evaluate(
     return EvalResult(
         policy=pol.name,
         task=task,
-        env_id=ENV_IDS[task],
+        env_id=eid,
         seed=int(seed),
         scenario=scenario,
         env_kwargs=kw,
@@ -327,7 +357,16 @@ def _run(args: argparse.Namespace) -> int:
         raise UsageError(f"--seed must be >= 0, got {args.seed}")
     if args.lam is not None and args.policy != "null-space":
         raise UsageError("--lambda applies only to --policy null-space")
-    res = evaluate(args.policy, args.task, args.episodes, args.seed, args.scenario, lam=args.lam)
+    res = evaluate(
+        args.policy,
+        args.task,
+        args.episodes,
+        args.seed,
+        args.scenario,
+        lam=args.lam,
+        env_id=args.env_id,
+        allow_pickle=args.allow_pickle,
+    )
     if args.json:
         json.dump(res.to_json(), sys.stdout, indent=1)
         sys.stdout.write("\n")
@@ -367,5 +406,30 @@ def add_parser(subparsers: Any) -> None:
         default=None,
         help="null-space allocation weight lambda >= 0 (default 1)",
     )
+    p.add_argument(
+        "--env-id",
+        default=None,
+        help="env to score on (e.g. owmr_gym/Regulation-v0); default: the id a trained agent "
+        "recorded, else the task's latest version",
+    )
+    add_trust_arguments(p)
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=_run)
+
+
+TRUST_NOTE = (
+    "Security: a model .zip is a pickle-bearing format (stable-baselines3 unpickles parts "
+    "of it, which can run code): load models only from sources you trust. Shipped agents "
+    "are checked against agents/pretrained/MANIFEST.json; see docs/security.md."
+)
+
+
+def add_trust_arguments(p: argparse.ArgumentParser) -> None:
+    """The ``--allow-pickle`` flag and the trust note, for every command that loads models."""
+    p.add_argument(
+        "--allow-pickle",
+        action="store_true",
+        help="also read legacy VecNormalize pickles (vecnormalize*.pkl); a pickle runs code "
+        "when loaded: only for files from a trusted source",
+    )
+    p.epilog = ((p.epilog or "") + " " + TRUST_NOTE).strip()

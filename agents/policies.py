@@ -22,12 +22,17 @@ imported only when an agent is loaded.
 from __future__ import annotations
 
 import json
-import pickle
 import zipfile
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+from owmr_gym.envs._registration import LATEST
+
+from .manifest import PRETRAINED_DIR, is_shipped, verify_shipped
+from .runs import CONFIG_FILE, MODEL_FILE, model_files
+from .vecnorm import STATS_FILE, NormStats, load_stats
 
 __all__ = [
     "CONTROLLER_NAMES",
@@ -35,6 +40,8 @@ __all__ = [
     "POLICY_NAMES",
     "TASKS",
     "ENV_IDS",
+    "env_ids",
+    "task_of",
     "gym_make",
     "INTERFACE_KEYS",
     "PRETRAINED_DIR",
@@ -47,14 +54,34 @@ __all__ = [
 ]
 
 TASKS = ("regulation", "tracking")
-#: the agents' env ids: v0 (RK4 x 4), the version the pretrained agents were trained and
-#: benchmarked on; v1 differs only in its adaptive integration (README, "Versions")
-ENV_IDS = {"regulation": "owmr_gym/Regulation-v0", "tracking": "owmr_gym/Tracking-v0"}
+#: the default env id of each task: the latest registered version
+#: (``owmr_gym.envs._registration.LATEST``). A trained agent records the id it was
+#: trained on and is scored there unless told otherwise (the pretrained agents: v0).
+ENV_IDS = dict(LATEST)
+
+
+def env_ids(task: str) -> tuple[str, ...]:
+    """Every registered env id of ``task`` (``owmr_gym/Regulation-v0``, ``-v1``, ...), sorted."""
+    from gymnasium.envs.registration import registry
+
+    import owmr_gym  # noqa: F401  (registers the ids)
+
+    prefix = f"owmr_gym/{check_task(task).capitalize()}-v"
+    return tuple(sorted(k for k in registry if k.startswith(prefix)))
+
+
+def task_of(env_id: object) -> str:
+    """The task of a registered owmr_gym env id; ``ValueError`` listing the ids otherwise."""
+    for task in TASKS:
+        if env_id in env_ids(task):
+            return task
+    known = ", ".join(i for t in TASKS for i in env_ids(t))
+    raise ValueError(f"unknown env id {env_id!r}; registered: {known}")
 
 
 def gym_make(env_id: str, **kwargs: Any) -> Any:
-    """``gym.make`` for :data:`ENV_IDS`, without Gymnasium's "out of date" notice for
-    v0: the agents use v0 on purpose (every other warning is left alone)."""
+    """``gym.make`` of an owmr_gym id, without Gymnasium's "out of date" notice for v0:
+    agents trained on v0 are scored on v0 on purpose (every other warning is left alone)."""
     import warnings
 
     import gymnasium as gym
@@ -90,10 +117,7 @@ INTERFACE_KEYS = (
     "observe_force",
     "force_obs_limit",
 )
-PRETRAINED_DIR = Path(__file__).resolve().parent / "pretrained"
-MODEL_FILE = "model.zip"
-VECNORM_FILE = "vecnormalize.pkl"
-CONFIG_FILE = "config.json"
+VECNORM_FILE = STATS_FILE  # the statistics file beside a model (JSON, agents.vecnorm)
 
 
 def check_task(task: object) -> str:
@@ -184,10 +208,12 @@ def make_controller(name: str, task: str, dt: float, params: Any = None, lam: fl
 
 
 class AgentPolicy(Policy):
-    """A stable-baselines3 model with frozen ``VecNormalize`` statistics (or none).
+    """A stable-baselines3 model with frozen VecNormalize statistics (or none).
 
-    Acts on the env observation, deterministic. ``config`` is the training
-    metadata (``config.json``; may be empty for a bare SB3/zoo model).
+    Acts on the env observation, deterministic. ``vecnorm`` is a
+    :class:`agents.vecnorm.NormStats` (or None); ``config`` is the training metadata
+    (``config.json``; may be empty for a bare SB3/zoo model). ``env_id`` is the id
+    the agent was trained on (None if unknown).
     """
 
     kind = "agent"
@@ -196,12 +222,12 @@ class AgentPolicy(Policy):
         self, model: Any, vecnorm: Any = None, config: dict | None = None, name: str = "agent"
     ) -> None:
         self.model = model
+        if vecnorm is not None and not isinstance(vecnorm, NormStats):
+            vecnorm = NormStats.from_vecnormalize(vecnorm)  # an SB3 VecNormalize
         self.vecnorm = vecnorm
-        if vecnorm is not None:
-            vecnorm.training = False  # frozen statistics
-            vecnorm.norm_reward = False
         self.config = dict(config or {})
         self.name = name
+        self.env_id = self.config.get("env_id") or None
         kw = self.config.get("env_kwargs", {}) or {}
         self.env_kwargs = {k: v for k, v in kw.items() if k in INTERFACE_KEYS}
         self.env_kwargs.setdefault("action_mode", "torque")
@@ -210,17 +236,18 @@ class AgentPolicy(Policy):
         from gymnasium import spaces
 
         ms, es = self.model.observation_space, env.observation_space
-        trained_for = self.config.get("env_id") or "another env"
+        trained_for = self.env_id or "another env"
         env_id = env.spec.id if env.spec is not None else None
-        if self.config.get("env_id") and env_id and self.config["env_id"] != env_id:
-            raise ValueError(
-                f"policy {self.name!r} was trained for {self.config['env_id']}, not {env_id}"
-            )
+        if self.env_id and env_id and self.env_id != env_id:
+            same_task = any(self.env_id in env_ids(t) and env_id in env_ids(t) for t in TASKS)
+            if not same_task:  # another version of the same task is a choice (env_id=...)
+                raise ValueError(
+                    f"policy {self.name!r} was trained for {self.env_id}, not {env_id}"
+                )
         if not isinstance(ms, spaces.Box) or ms.shape != es.shape:
             raise ValueError(
                 f"policy {self.name!r} was trained for {trained_for} with observations of shape "
-                f"{getattr(ms, 'shape', ms)}; this env ({env.spec.id if env.spec else '?'}) "
-                f"has {es.shape}"
+                f"{getattr(ms, 'shape', ms)}; this env ({env_id or '?'}) has {es.shape}"
             )
         ma, ea = self.model.action_space, env.action_space
         if getattr(ma, "shape", None) != ea.shape:
@@ -241,37 +268,6 @@ class AgentPolicy(Policy):
             o = self.vecnorm.normalize_obs(o)
         a, _ = self.model.predict(o, deterministic=True)
         return np.asarray(a, dtype=np.float64)[0]
-
-
-def _find_model(path: Path) -> tuple[Path, Path | None, Path | None]:
-    """(model zip, vecnormalize.pkl or None, config.json or None) for a file or directory."""
-    if path.is_dir():
-        zips = [path / MODEL_FILE] if (path / MODEL_FILE).is_file() else sorted(path.glob("*.zip"))
-        if not zips:
-            raise FileNotFoundError(f"no model (.zip) in directory {path}")
-        if len(zips) > 1:
-            raise ValueError(
-                f"directory {path} holds several models ({', '.join(z.name for z in zips)}); "
-                "pass the .zip file"
-            )
-        model = zips[0]
-    else:
-        if not path.exists():
-            raise FileNotFoundError(f"no such model file: {path}")
-        model = path
-    d = model.parent
-    vn = None
-    # owmr train layout (model.zip + vecnormalize.pkl) or rl_zoo3 (<run>/<env>/vecnormalize.pkl)
-    for cand in [d / VECNORM_FILE, *sorted(d.glob(f"*/{VECNORM_FILE}"))]:
-        if cand.is_file():
-            vn = cand
-            break
-    if vn is None and d.name in ("best", "checkpoints") and (d.parent / VECNORM_FILE).is_file():
-        vn = d.parent / VECNORM_FILE
-    cfg = d / CONFIG_FILE if (d / CONFIG_FILE).is_file() else None
-    if cfg is None and d.name in ("best", "checkpoints") and (d.parent / CONFIG_FILE).is_file():
-        cfg = d.parent / CONFIG_FILE
-    return model, vn, cfg
 
 
 def _zoo_config(model: Path) -> dict | None:
@@ -304,13 +300,12 @@ def _zoo_config(model: Path) -> dict | None:
         "algo": args.get("algo"),
         "seed": args.get("seed"),
         "env_kwargs": args.get("env_kwargs") or hp.get("env_kwargs") or {},
+        "hyperparams": {"normalize": hp.get("normalize", False)},
     }
 
 
-def _algo_of(model_path: Path, config: dict) -> str:
-    algo = str(config.get("algo", "")).lower()
-    if algo in AGENT_NAMES:
-        return algo
+def _zip_algo(model_path: Path) -> str:
+    """The algorithm of an SB3 model file, read from its JSON ``data`` (nothing unpickled)."""
     try:
         with zipfile.ZipFile(model_path) as z:
             data = json.loads(z.read("data").decode())
@@ -330,21 +325,61 @@ def _algo_of(model_path: Path, config: dict) -> str:
     )
 
 
+def _algo_of(model_path: Path, config: dict, cfg_path: Path | None = None) -> str:
+    """The model file's algorithm; ``ValueError`` if its config names another one."""
+    algo = _zip_algo(model_path)
+    said = str(config.get("algo") or "").lower()
+    if said and said != algo:
+        raise ValueError(
+            f"{cfg_path or 'the config'} is for {said.upper()} but {model_path} is a "
+            f"{algo.upper()} model: they belong to different runs"
+        )
+    return algo
+
+
+def normalization(config: dict) -> bool | None:
+    """Whether the run behind ``config`` normalised observations (None if it does not say)."""
+    norm = config.get("normalize")
+    if norm is None:  # runs of earlier versions and rl_zoo3: the hyperparameter entry
+        hp = config.get("hyperparams")
+        if not isinstance(hp, dict) or "normalize" not in hp:
+            return None
+        norm = hp["normalize"]
+        if isinstance(norm, str):
+            from .kwargs import parse_kwargs
+
+            norm = parse_kwargs(norm, "normalize")
+    if isinstance(norm, dict):
+        return bool(norm.get("norm_obs", True))
+    return bool(norm)
+
+
 def load_agent(
     path: str | Path,
     name: str | None = None,
     vecnormalize: str | Path | None = None,
     config_file: str | Path | None = None,
+    *,
+    allow_pickle: bool = False,
 ) -> AgentPolicy:
-    """Load a saved agent (directory or .zip) with its VecNormalize stats and config.
+    """Load a saved agent (directory or .zip) with its own VecNormalize stats and config.
 
-    The statistics and config are found next to the model (``owmr train`` and
-    rl_zoo3 layouts) unless given explicitly (e.g. for a checkpoint).
+    The statistics and config are the ones saved with the model
+    (:func:`agents.runs.model_files`: a checkpoint's own, never the run's final ones)
+    unless given explicitly. A model whose config says it was trained with
+    normalised observations but whose statistics are missing is refused.
+    ``allow_pickle`` permits legacy ``vecnormalize*.pkl`` statistics (a pickle runs
+    code when loaded: trusted files only). A ``model.zip`` is itself a
+    pickle-bearing format (stable-baselines3 unpickles some of its fields): load
+    models only from trusted sources. Shipped agents (inside ``agents/pretrained``)
+    are checked against the SHA-256 sums of its ``MANIFEST.json`` first.
+
     Raises ``FileNotFoundError`` for a missing path and ``ValueError`` for a file
-    that is not a loadable stable-baselines3 model (or corrupt statistics).
+    that is not a loadable stable-baselines3 model, a corrupt or missing companion
+    file, or a checksum mismatch.
     """
     path = Path(path)
-    model_path, vn_path, cfg_path = _find_model(path)
+    model_path, vn_path, cfg_path = model_files(path)
     if vecnormalize is not None:
         vn_path = Path(vecnormalize)
         if not vn_path.is_file():
@@ -353,6 +388,14 @@ def load_agent(
         cfg_path = Path(config_file)
         if not cfg_path.is_file():
             raise FileNotFoundError(f"no such config file: {cfg_path}")
+    if is_shipped(model_path):
+        verify_shipped([f for f in (model_path, vn_path, cfg_path) if f is not None])
+    if model_path.parent.name == "checkpoints" and cfg_path is None:
+        raise ValueError(
+            f"checkpoint {model_path} has no config (neither its own nor the run's "
+            f"{CONFIG_FILE}): cannot tell which env interface it was trained with; pass "
+            "config_file= explicitly"
+        )
     config: dict = {}
     if cfg_path is not None:
         try:
@@ -363,7 +406,14 @@ def load_agent(
             raise ValueError(f"corrupt agent config {cfg_path}: not a JSON object")
     if cfg_path is None:
         config = _zoo_config(model_path) or {}
-    algo = _algo_of(model_path, config)
+    algo = _algo_of(model_path, config, cfg_path)
+    if vn_path is None and normalization(config):
+        raise ValueError(
+            f"{model_path} was trained with normalised observations ({cfg_path or 'config'}) "
+            "but its own VecNormalize statistics are missing: refusing to score it without "
+            "them"
+        )
+    vecnorm = load_stats(vn_path, allow_pickle=allow_pickle) if vn_path is not None else None
     from ._torch import setup_torch
 
     setup_torch()
@@ -376,28 +426,24 @@ def load_agent(
         raise ValueError(
             f"cannot load {algo.upper()} model {model_path}: {type(exc).__name__}: {exc}"
         ) from exc
-    vecnorm = None
-    if vn_path is not None:
-        from stable_baselines3.common.vec_env import VecNormalize
-
-        try:
-            with open(vn_path, "rb") as fh:
-                vecnorm = pickle.load(fh)
-        except Exception as exc:
-            raise ValueError(f"cannot load VecNormalize statistics {vn_path}: {exc}") from exc
-        if not isinstance(vecnorm, VecNormalize):
-            raise ValueError(f"{vn_path} does not hold VecNormalize statistics")
     config.setdefault("algo", algo)
     return AgentPolicy(model, vecnorm, config, name=name or str(path))
 
 
 def resolve_policy(
-    policy: object, task: str, dt: float, params: Any = None, lam: float | None = None
+    policy: object,
+    task: str,
+    dt: float,
+    params: Any = None,
+    lam: float | None = None,
+    *,
+    allow_pickle: bool = False,
 ) -> Policy:
     """A :class:`Policy` from a name, a path, a Policy, a controller or an SB3 model.
 
     Names: see :data:`POLICY_NAMES`; ``ppo`` / ``sac`` load the pretrained agent
-    of ``task`` from :data:`PRETRAINED_DIR`. ``lam`` is only for ``null-space``.
+    of ``task`` from :data:`PRETRAINED_DIR` (checksums verified). ``lam`` is only for
+    ``null-space``; ``allow_pickle``: see :func:`load_agent`.
     """
     check_task(task)
     if isinstance(policy, Policy):
@@ -419,14 +465,14 @@ def resolve_policy(
                     f"no pretrained {s.upper()} agent for {task} (looked in {d}); "
                     f"train one with: owmr train --task {task} --algo {s}"
                 )
-            return load_agent(d, name=s)
+            return load_agent(d, name=s, allow_pickle=allow_pickle)
         looks_like_path = any(c in s for c in "/\\.") or Path(s).exists()
         if not looks_like_path:
             raise ValueError(
                 f"unknown policy {s!r}; allowed: {', '.join(POLICY_NAMES)} "
                 "or a path to a saved model"
             )
-        return load_agent(s)
+        return load_agent(s, allow_pickle=allow_pickle)
     if hasattr(policy, "predict") and hasattr(policy, "integrator_sizes"):
         return ControllerPolicy(policy)  # a baselines controller
     if hasattr(policy, "predict") and hasattr(policy, "policy"):

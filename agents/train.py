@@ -4,19 +4,25 @@ Hyperparameters come from ``agents/hyperparams/{ppo,sac}.yml``, keyed by env id
 in the rl-baselines3-zoo format (the same files work with ``python -m
 rl_zoo3.train --conf-file ...``). Supported zoo keys: ``n_envs``,
 ``n_timesteps``, ``policy``, ``env_kwargs``, ``normalize`` (bool, dict or the
-zoo's string), ``policy_kwargs`` (the zoo's ``dict(...)`` string),
-``lin_<x>`` schedules for ``learning_rate`` / ``clip_range``, ``train_freq`` as
-a list; everything else is passed to the algorithm's constructor.
+zoo's string), ``policy_kwargs`` (the zoo's ``dict(...)`` string, parsed by
+:func:`agents.kwargs.parse_kwargs`, never evaluated), ``lin_<x>`` schedules for
+``learning_rate`` / ``clip_range``, ``train_freq`` as a list; everything else is
+passed to the algorithm's constructor.
 
-Output directory layout (what :func:`agents.policies.load_agent` reads)::
+Two steps, so that other drivers (a sweep) write runs the same way:
+:func:`make_config` resolves every option into one JSON-ready dict, and
+:func:`train_run` trains from it into a run directory (layout:
+:mod:`agents.runs`), writing ``config.json`` first. :func:`train` does both.
 
-    OUT/model.zip            final model
-    OUT/vecnormalize.pkl     its VecNormalize statistics (obs normalisation)
-    OUT/config.json          task, env id, env_kwargs, algo, seed, budget, wall time, versions
-    OUT/best/                best model of the periodic evaluation (+ its statistics, config)
-    OUT/checkpoints/         periodic checkpoints (+ statistics)
-    OUT/tb/                  TensorBoard logs
-    OUT/evaluations.npz      the periodic evaluation results (EvalCallback)
+Interrupts: SIGINT (Ctrl-C) stops at the next env step, saves a checkpoint with
+its statistics and config, and prints how to resume; a second Ctrl-C stops at once.
+``train_run(config, out, resume=True)`` (``owmr train --resume RUN``) continues from
+the run's latest checkpoint: same config, step count, VecNormalize statistics,
+optimizer state and (SAC) replay buffer. Not restored: the RNG streams (the envs
+are re-seeded with ``seed + 100000 * k`` at the k-th resume) and, for PPO, the
+partial rollout at the interrupt (its steps are counted, not learned from); so a
+resumed run is reproducible from its checkpoint but not bit-identical to an
+uninterrupted one.
 
 Reproducibility: torch runs with one thread, the envs are seeded seed..seed+n_envs-1
 and the evaluation env 10**6 + seed; the same seed gives the same model (tested).
@@ -28,7 +34,8 @@ import argparse
 import json
 import math
 import platform
-import shutil
+import signal
+import threading
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -36,16 +43,20 @@ from typing import Any
 
 from owmr_gym.envs.core import ACTION_MODES
 
-from .policies import (
-    AGENT_NAMES,
+from .kwargs import parse_kwargs
+from .policies import AGENT_NAMES, ENV_IDS, TASKS, check_task, gym_make
+from .runs import (
+    BEST_DIR,
     CONFIG_FILE,
-    ENV_IDS,
+    EVAL_FILE,
     MODEL_FILE,
-    TASKS,
-    VECNORM_FILE,
-    check_task,
-    gym_make,
+    TB_DIR,
+    check_out,
+    checkpoint,
+    checkpoints,
+    prepare_out,
 )
+from .vecnorm import STATS_FILE, load_stats, save_stats
 
 __all__ = [
     "ALGOS",
@@ -53,6 +64,8 @@ __all__ = [
     "HYPERPARAMS_DIR",
     "TrainResult",
     "load_hyperparams",
+    "make_config",
+    "train_run",
     "train",
     "add_parser",
 ]
@@ -60,6 +73,10 @@ __all__ = [
 ALGOS = AGENT_NAMES  # the algorithms with pretrained agents and loaders (policies.py)
 HYPERPARAMS_DIR = Path(__file__).resolve().parent / "hyperparams"
 EVAL_SEED_OFFSET = 10**6
+RESUME_SEED_STRIDE = 100_000  #: the k-th resume seeds its envs with seed + k * this
+CONFIG_FORMAT = "owmr-train-run/1"
+#: config keys a resumed run must share with the run it continues
+SAME_ON_RESUME = ("task", "env_id", "algo", "seed", "n_envs", "env_kwargs", "hyperparams")
 _ZOO_ONLY = (
     "env_wrapper",
     "vec_env_wrapper",
@@ -75,11 +92,13 @@ _ZOO_ONLY = (
 
 @dataclass(frozen=True)
 class TrainResult:
-    """Where the run went: ``out`` directory, final ``model`` path, its ``config`` dict."""
+    """Where the run went: ``out`` directory, final ``model`` path (the latest
+    checkpoint if ``interrupted``), its ``config`` dict."""
 
     out: Path
     model: Path
     config: dict[str, Any]
+    interrupted: bool = False
 
 
 def load_hyperparams(algo: str, env_id: str, path: str | Path | None = None) -> dict[str, Any]:
@@ -97,16 +116,6 @@ def load_hyperparams(algo: str, env_id: str, path: str | Path | None = None) -> 
         keys = ", ".join(map(str, data)) if isinstance(data, dict) else "none"
         raise ValueError(f"{path} has no entry for {env_id} (entries: {keys})")
     return dict(data[env_id])
-
-
-def _eval_kwargs(s: str, what: str) -> Any:
-    """The zoo's ``dict(...)`` strings, evaluated with only dict and torch.nn in scope."""
-    import torch.nn as nn
-
-    try:
-        return eval(s, {"__builtins__": {}}, {"dict": dict, "nn": nn})
-    except Exception as exc:
-        raise ValueError(f"cannot evaluate {what} {s!r}: {exc}") from exc
 
 
 def _schedule(v: Any, key: str) -> Any:
@@ -152,7 +161,7 @@ def _translate(hp: dict[str, Any], algo: str) -> dict[str, Any]:
     }
     norm = hp.pop("normalize", False)
     if isinstance(norm, str):
-        norm = _eval_kwargs(norm, "normalize")
+        norm = parse_kwargs(norm, "normalize")
     if norm is True:
         norm = {}
     if norm is not False and not isinstance(norm, dict):
@@ -161,7 +170,7 @@ def _translate(hp: dict[str, Any], algo: str) -> dict[str, Any]:
         norm = {**norm, "gamma": hp["gamma"]}  # as rl_zoo3 does
     out["normalize"] = norm
     if isinstance(hp.get("policy_kwargs"), str):
-        hp["policy_kwargs"] = _eval_kwargs(hp["policy_kwargs"], "policy_kwargs")
+        hp["policy_kwargs"] = parse_kwargs(hp["policy_kwargs"], "policy_kwargs")
     for key in ("learning_rate", "clip_range"):
         if key in hp:
             hp[key] = _schedule(hp[key], key)
@@ -199,31 +208,33 @@ def _jsonable(v: Any) -> Any:
     return repr(v)
 
 
-def train(
+def make_config(
     task: str,
     algo: str = "ppo",
     action_mode: str | None = None,
     timesteps: int | None = None,
     seed: int = 0,
-    out: str | Path | None = None,
     *,
+    env_id: str | None = None,
     hyperparams: str | Path | None = None,
     env_kwargs: dict[str, Any] | None = None,
     n_envs: int | None = None,
     eval_freq: int | None = None,
     eval_episodes: int = 10,
     checkpoint_freq: int | None = None,
-    progress_bar: bool = True,
-    tensorboard: bool = True,
-    verbose: int = 0,
-) -> TrainResult:
-    """Train ``algo`` on ``task``; save model, VecNormalize stats and config under ``out``.
+) -> dict[str, Any]:
+    """Every option of a run resolved into one JSON-ready dict (what ``config.json`` holds).
 
-    action_mode overrides the YAML's ``env_kwargs['action_mode']``; timesteps its
-    ``n_timesteps``; env_kwargs (``gym.make`` arguments, plus ``max_episode_steps``)
-    are merged over the YAML's. eval_freq / checkpoint_freq are in total env steps
-    (default: a tenth / a quarter of the budget). Returns a :class:`TrainResult`.
+    env_id: default the task's latest version (:data:`agents.policies.ENV_IDS`); the
+    hyperparameter file must have an entry for it. action_mode overrides the YAML's
+    ``env_kwargs['action_mode']``; timesteps its ``n_timesteps``; env_kwargs
+    (``gym.make`` arguments, plus ``max_episode_steps``) are merged over the YAML's.
+    eval_freq / checkpoint_freq are in total env steps (default: a tenth / a quarter
+    of the budget). Checks everything, including the env keywords (by making the env
+    once), and writes nothing.
     """
+    from .evaluate import check_env_id, make_env
+
     check_task(task)
     if algo not in ALGOS:
         raise ValueError(f"unknown algo {algo!r}; allowed: {', '.join(ALGOS)}")
@@ -231,8 +242,9 @@ def train(
         raise ValueError(f"unknown action mode {action_mode!r}; allowed: {', '.join(ACTION_MODES)}")
     if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
         raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
-    env_id = ENV_IDS[task]
-    cfg = _translate(load_hyperparams(algo, env_id, hyperparams), algo)
+    eid = check_env_id(task, env_id)
+    raw = load_hyperparams(algo, eid, hyperparams)
+    cfg = _translate(raw, algo)
     ekw = {**cfg["env_kwargs"], **(env_kwargs or {})}
     if action_mode is not None:
         ekw["action_mode"] = action_mode
@@ -243,151 +255,441 @@ def train(
         cfg["n_timesteps"] = timesteps
     if n_envs is not None:
         cfg["n_envs"] = _positive_int(n_envs, "n_envs")
-    eval_episodes = _positive_int(eval_episodes, "eval_episodes")
     total = cfg["n_timesteps"]
-    ne = cfg["n_envs"]
-    out = (
-        Path(out)
-        if out is not None
-        else Path("runs") / f"{task}_{algo}_{ekw['action_mode']}_s{seed}"
+    ef = _positive_int(eval_freq, "eval_freq") if eval_freq is not None else max(total // 10, 1)
+    cf = (
+        _positive_int(checkpoint_freq, "checkpoint_freq")
+        if checkpoint_freq is not None
+        else max(total // 4, 1)
     )
-    # check the env kwargs before any heavy import or file is written
-    from .evaluate import make_env
+    make_env(task, ekw, eid).close()  # the env keywords, before anything is written
+    return {
+        "format": CONFIG_FORMAT,
+        "task": task,
+        "env_id": eid,
+        "algo": algo,
+        "seed": seed,
+        "timesteps": total,
+        "n_envs": cfg["n_envs"],
+        "env_kwargs": _jsonable(ekw),
+        "normalize": _jsonable(cfg["normalize"]),
+        "eval_freq": ef,
+        "eval_episodes": _positive_int(eval_episodes, "eval_episodes"),
+        "checkpoint_freq": cf,
+        "hyperparams": _jsonable(raw),
+        "hyperparams_file": str(hyperparams) if hyperparams else f"agents/hyperparams/{algo}.yml",
+    }
 
-    make_env(task, ekw).close()
 
+def _check_config(config: Any) -> dict[str, Any]:
+    if not isinstance(config, dict) or config.get("format") != CONFIG_FORMAT:
+        raise ValueError(
+            f"not a run configuration of this version (format {CONFIG_FORMAT!r}); "
+            "build one with agents.train.make_config"
+        )
+    missing = [k for k in (*SAME_ON_RESUME, "timesteps", "normalize") if k not in config]
+    if missing:
+        raise ValueError(f"run configuration lacks {', '.join(missing)}")
+    return config
+
+
+def _write_json(path: Path, data: dict[str, Any]) -> None:
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(json.dumps(data, indent=1) + "\n")
+    tmp.replace(path)
+
+
+class _Interrupt:
+    """SIGINT -> a flag the training loop polls; a second SIGINT raises KeyboardInterrupt."""
+
+    def __init__(self, enabled: bool) -> None:
+        self.requested = False
+        self._old: Any = None
+        self._on = enabled and threading.current_thread() is threading.main_thread()
+
+    def _handler(self, signum: int, frame: Any) -> None:
+        if self.requested:
+            raise KeyboardInterrupt
+        self.requested = True
+
+    def __enter__(self) -> _Interrupt:
+        if self._on:
+            self._old = signal.signal(signal.SIGINT, self._handler)
+        return self
+
+    def __exit__(self, *exc: Any) -> None:
+        if self._on:
+            signal.signal(signal.SIGINT, self._old)
+
+
+def _save_replay(model: Any, path: Path) -> None:
+    """The filled part of an off-policy model's replay buffer as .npz (no pickle)."""
+    import numpy as np
+
+    rb = model.replay_buffer
+    n = rb.buffer_size if rb.full else rb.pos
+    arrays = {
+        k: getattr(rb, k)[:n]
+        for k in ("observations", "next_observations", "actions", "rewards", "dones", "timeouts")
+        if getattr(rb, k, None) is not None
+    }
+    tmp = path.with_name(path.name + ".tmp.npz")
+    np.savez(tmp, pos=rb.pos, full=rb.full, **arrays)
+    tmp.replace(path)
+
+
+def _load_replay(model: Any, path: Path) -> None:
+    import numpy as np
+
+    rb = model.replay_buffer
+    with np.load(path, allow_pickle=False) as z:
+        for k in ("observations", "next_observations", "actions", "rewards", "dones", "timeouts"):
+            if k in z.files and getattr(rb, k, None) is not None:
+                a = z[k]
+                if a.shape[1:] != getattr(rb, k).shape[1:] or len(a) > rb.buffer_size:
+                    raise ValueError(f"replay buffer {path}: {k} has shape {a.shape}")
+                getattr(rb, k)[: len(a)] = a
+        rb.pos, rb.full = int(z["pos"]), bool(z["full"])
+
+
+def _latest_checkpoint(out: Path, config: dict[str, Any]):
+    """The newest checkpoint with everything a resume needs, or a ValueError."""
+    for ck in reversed(checkpoints(out)):
+        need = [ck.model, ck.config]
+        if config["normalize"] is not False:
+            need.append(ck.stats)
+        if config["algo"] == "sac":
+            need.append(ck.replay)
+        if all(f.is_file() for f in need):
+            return ck
+    raise ValueError(
+        f"cannot resume {out}: no complete checkpoint (model, statistics and config"
+        f"{', replay buffer' if config['algo'] == 'sac' else ''}) in {out / 'checkpoints'}"
+    )
+
+
+def train_run(
+    config: dict[str, Any] | None,
+    out: str | Path,
+    *,
+    resume: bool = False,
+    overwrite: bool = False,
+    timesteps: int | None = None,
+    progress_bar: bool = True,
+    tensorboard: bool = True,
+    verbose: int = 0,
+    handle_sigint: bool = True,
+    log: Any = print,
+) -> TrainResult:
+    """Train from ``config`` (:func:`make_config`) into the run directory ``out``.
+
+    ``config.json`` is written before training starts, so an interrupted run can
+    always be scored and resumed. resume: continue the run in ``out`` from its
+    latest checkpoint (``config`` None, or equal to the stored one in
+    :data:`SAME_ON_RESUME`); timesteps: a new total budget (resume only, >= the steps
+    done). overwrite: replace an existing run (else an existing, non-empty ``out``
+    is refused). handle_sigint: catch Ctrl-C (main thread only) and checkpoint.
+    ``out`` is checked for writability before any work. Returns a :class:`TrainResult`.
+    """
+    out = prepare_out(out, resume=resume, overwrite=overwrite)
+    say = log or (lambda s: None)
+    if resume:
+        stored = _check_config(json.loads((out / CONFIG_FILE).read_text()))
+        if config is not None:
+            diff = [k for k in SAME_ON_RESUME if config.get(k) != stored.get(k)]
+            if diff:
+                raise ValueError(
+                    f"cannot resume {out} with another configuration ({', '.join(diff)} differ)"
+                )
+        config = dict(stored)
+        ck = _latest_checkpoint(out, config)
+        if timesteps is not None:
+            if timesteps < ck.steps:
+                raise ValueError(f"--timesteps {timesteps} is below the {ck.steps} steps done")
+            config["timesteps"] = timesteps
+        if ck.steps >= config["timesteps"]:
+            raise ValueError(
+                f"run {out} has done its {config['timesteps']} steps (checkpoint at {ck.steps}); "
+                "pass a larger --timesteps to continue it"
+            )
+        config["resumed_at"] = [*config.get("resumed_at", []), ck.steps]
+    else:
+        if timesteps is not None:
+            raise ValueError("timesteps= is for resume; set the budget in make_config")
+        config = dict(_check_config(config))
+        ck = None
+    config["status"] = "running"
+    if resume:
+        config["versions_at_resume"] = _versions()
+    else:
+        config["versions"] = _versions()
+    out.mkdir(parents=True, exist_ok=True)
+    _write_json(out / CONFIG_FILE, config)
+    with _Interrupt(handle_sigint) as stop:
+        return _learn(config, out, ck, stop, progress_bar, tensorboard, verbose, say)
+
+
+def _learn(config, out, ck, stop, progress_bar, tensorboard, verbose, say) -> TrainResult:
     from ._torch import setup_torch
 
     setup_torch()
+    import numpy as np
+    import torch
     from stable_baselines3 import PPO, SAC
-    from stable_baselines3.common.callbacks import (
-        BaseCallback,
-        CallbackList,
-        CheckpointCallback,
-        EvalCallback,
-    )
+    from stable_baselines3.common.callbacks import BaseCallback, CallbackList, EvalCallback
     from stable_baselines3.common.env_util import make_vec_env
     from stable_baselines3.common.utils import set_random_seed
     from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
 
-    set_random_seed(seed)
-    import gymnasium as gym
-
-    import owmr_gym  # noqa: F401
-
-    mk = dict(ekw)
+    config["torch_threads"] = torch.get_num_threads()
+    algo, task, seed, ne = config["algo"], config["task"], config["seed"], config["n_envs"]
+    k = len(config.get("resumed_at", []))
+    env_seed = seed + RESUME_SEED_STRIDE * k
+    set_random_seed(env_seed)
+    mk = dict(config["env_kwargs"])
     mes = mk.pop("max_episode_steps", None)
 
-    def make_one(**_: Any) -> gym.Env:
-        return gym_make(env_id, **({"max_episode_steps": mes} if mes else {}), **mk)
+    def make_one(**_: Any):
+        return gym_make(config["env_id"], **({"max_episode_steps": mes} if mes else {}), **mk)
 
-    out.mkdir(parents=True, exist_ok=True)
-    venv = make_vec_env(make_one, n_envs=ne, seed=seed, vec_env_cls=DummyVecEnv)
+    venv = make_vec_env(make_one, n_envs=ne, seed=env_seed, vec_env_cls=DummyVecEnv)
     eval_env = make_vec_env(
-        make_one, n_envs=1, seed=EVAL_SEED_OFFSET + seed, vec_env_cls=DummyVecEnv
+        make_one, n_envs=1, seed=EVAL_SEED_OFFSET + env_seed, vec_env_cls=DummyVecEnv
     )
-    norm = cfg["normalize"]
+    norm = config["normalize"]
     if norm is not False:
         venv = VecNormalize(venv, **norm)
-        eval_norm = {k: v for k, v in norm.items() if k != "norm_reward"}
+        eval_norm = {kk: v for kk, v in norm.items() if kk != "norm_reward"}
         eval_env = VecNormalize(eval_env, training=False, norm_reward=False, **eval_norm)
     cls = {"ppo": PPO, "sac": SAC}[algo]
-    model = cls(
-        cfg["policy"],
-        venv,
-        seed=seed,
-        device="cpu",
-        verbose=verbose,
-        tensorboard_log=str(out / "tb") if tensorboard else None,
-        **cfg["model_kwargs"],
-    )
+    tb = str(out / TB_DIR) if tensorboard else None
+    if ck is None:
+        hp = _translate(config["hyperparams"], algo)
+        model = cls(
+            hp["policy"],
+            venv,
+            seed=seed,
+            device="cpu",
+            verbose=verbose,
+            tensorboard_log=tb,
+            **hp["model_kwargs"],
+        )
+    else:
+        model = cls.load(ck.model, env=venv, device="cpu", tensorboard_log=tb, verbose=verbose)
+        model.set_random_seed(env_seed)
+        if norm is not False:
+            load_stats(ck.stats).apply_to(venv)
+        if algo == "sac":
+            _load_replay(model, ck.replay)
 
-    config = {
-        "task": task,
-        "env_id": env_id,
-        "algo": algo,
-        "seed": seed,
-        "timesteps": total,
-        "n_envs": ne,
-        "env_kwargs": _jsonable(ekw),
-        "hyperparams": _jsonable(load_hyperparams(algo, env_id, hyperparams)),
-        "hyperparams_file": str(hyperparams) if hyperparams else f"agents/hyperparams/{algo}.yml",
-        "versions": _versions(),
-        "torch_threads": __import__("torch").get_num_threads(),
-    }
+    def save_checkpoint(n: int) -> Any:
+        c = checkpoint(out, n)
+        c.model.parent.mkdir(parents=True, exist_ok=True)
+        vn = model.get_vec_normalize_env()
+        if vn is not None:
+            save_stats(vn, c.stats)
+        _write_json(c.config, {**config, "num_timesteps": n})
+        if algo == "sac":
+            _save_replay(model, c.replay)
+            for old in checkpoints(out):  # keep only the newest replay buffer
+                if old.steps != n and old.replay.is_file():
+                    old.replay.unlink()
+        tmp = c.model.with_name(c.model.name + ".tmp")
+        model.save(tmp)
+        tmp.replace(c.model)  # the model appears last: its presence marks a complete checkpoint
+        return c
 
-    class SaveStatsOnBest(BaseCallback):
-        """Save the VecNormalize statistics and config next to the best model."""
+    class Checkpoints(BaseCallback):
+        """A checkpoint every ``checkpoint_freq`` env steps (aligned across resumes);
+        stops training on a pending SIGINT."""
+
+        def _on_training_start(self) -> None:
+            cf = config["checkpoint_freq"]
+            self.next = (self.model.num_timesteps // cf + 1) * cf
 
         def _on_step(self) -> bool:
+            if self.model.num_timesteps >= self.next:
+                save_checkpoint(self.model.num_timesteps)
+                cf = config["checkpoint_freq"]
+                self.next = (self.model.num_timesteps // cf + 1) * cf
+            return not stop.requested
+
+    class SaveBest(BaseCallback):
+        """The new best model as best/model.zip with its own statistics and config."""
+
+        def _on_step(self) -> bool:
+            d = out / BEST_DIR
+            (d / "best_model.zip").replace(d / MODEL_FILE)
             vn = self.model.get_vec_normalize_env()
-            (out / "best").mkdir(exist_ok=True)
             if vn is not None:
-                vn.save(str(out / "best" / VECNORM_FILE))
-            best = {**config, "selected_at_timestep": int(self.model.num_timesteps)}
-            (out / "best" / CONFIG_FILE).write_text(json.dumps(best, indent=1))
+                save_stats(vn, d / STATS_FILE)
+            n = int(self.model.num_timesteps)
+            _write_json(d / CONFIG_FILE, {**config, "num_timesteps": n, "selected_at_timestep": n})
             return True
 
-    ef = eval_freq if eval_freq is not None else max(total // 10, 1)
-    cf = checkpoint_freq if checkpoint_freq is not None else max(total // 4, 1)
-    callbacks = [
-        EvalCallback(
-            eval_env,
-            n_eval_episodes=eval_episodes,
-            eval_freq=max(ef // ne, 1),
-            best_model_save_path=str(out / "best"),
-            log_path=str(out),
-            deterministic=True,
-            callback_on_new_best=SaveStatsOnBest(),
-            verbose=verbose,
-        ),
-        CheckpointCallback(
-            save_freq=max(cf // ne, 1),
-            save_path=str(out / "checkpoints"),
-            save_vecnormalize=norm is not False,
-        ),
-    ]
-    t0 = time.time()
+    ev = EvalCallback(
+        eval_env,
+        n_eval_episodes=config["eval_episodes"],
+        eval_freq=max(config["eval_freq"] // ne, 1),
+        best_model_save_path=str(out / BEST_DIR),
+        log_path=str(out),
+        deterministic=True,
+        callback_on_new_best=SaveBest(),
+        verbose=verbose,
+    )
+    if ck is not None and (out / EVAL_FILE).is_file():  # continue the evaluation history
+        with np.load(out / EVAL_FILE, allow_pickle=False) as z:
+            keep = z["timesteps"] <= ck.steps
+            ev.evaluations_timesteps = [int(t) for t in z["timesteps"][keep]]
+            ev.evaluations_results = [list(r) for r in z["results"][keep]]
+            ev.evaluations_length = [list(r) for r in z["ep_lengths"][keep]]
+        if ev.evaluations_results:
+            ev.best_mean_reward = float(max(np.mean(r) for r in ev.evaluations_results))
     if progress_bar:  # SB3's bar is tqdm.rich, which warns that it is experimental
         import warnings
 
         from tqdm import TqdmExperimentalWarning
 
         warnings.filterwarnings("ignore", category=TqdmExperimentalWarning)
-    model.learn(
-        total_timesteps=total,
-        callback=CallbackList(callbacks),
-        progress_bar=progress_bar,
-        tb_log_name=f"{algo}_{task}",
-    )
+    t0 = time.time()
+    done0 = int(model.num_timesteps)
+    try:
+        model.learn(
+            total_timesteps=config["timesteps"] - done0,
+            callback=CallbackList([ev, Checkpoints()]),
+            progress_bar=progress_bar,
+            tb_log_name=f"{algo}_{task}",
+            reset_num_timesteps=ck is None,
+        )
+        n = int(model.num_timesteps)
+        interrupted = stop.requested and n < config["timesteps"]
+        last = checkpoints(out)
+        c = last[-1] if last and last[-1].steps == n else save_checkpoint(n)
+    finally:
+        venv.close()
+        eval_env.close()
     wall = time.time() - t0
+    config["wall_time_s"] = round(config.get("wall_time_s", 0.0) + wall, 1)
+    config["fps"] = round((n - done0) / max(wall, 1e-9), 1)
+    config["num_timesteps"] = n
+    if interrupted:
+        config["status"] = "interrupted"
+        _write_json(out / CONFIG_FILE, config)
+        say(
+            f"interrupted at {n} of {config['timesteps']} steps: checkpoint {c.model}; "
+            f"resume with: owmr train --resume {out}"
+        )
+        return TrainResult(out=out, model=c.model, config=config, interrupted=True)
     model.save(str(out / MODEL_FILE))
     vn = model.get_vec_normalize_env()
     if vn is not None:
-        vn.save(str(out / VECNORM_FILE))
-    config["wall_time_s"] = round(wall, 1)
-    config["fps"] = round(model.num_timesteps / max(wall, 1e-9), 1)
-    config["num_timesteps"] = int(model.num_timesteps)
-    (out / CONFIG_FILE).write_text(json.dumps(config, indent=1))
-    if (out / "best" / "best_model.zip").is_file():
-        shutil.move(str(out / "best" / "best_model.zip"), str(out / "best" / MODEL_FILE))
-        bc = out / "best" / CONFIG_FILE
-        if bc.is_file():
-            b = json.loads(bc.read_text())
-            b.update(wall_time_s=config["wall_time_s"], num_timesteps=config["num_timesteps"])
-            bc.write_text(json.dumps(b, indent=1))
-    venv.close()
-    eval_env.close()
+        save_stats(vn, out / STATS_FILE)
+    config["status"] = "finished"
+    _write_json(out / CONFIG_FILE, config)
     return TrainResult(out=out, model=out / MODEL_FILE, config=config)
 
 
+def train(
+    task: str,
+    algo: str = "ppo",
+    action_mode: str | None = None,
+    timesteps: int | None = None,
+    seed: int = 0,
+    out: str | Path | None = None,
+    *,
+    env_id: str | None = None,
+    hyperparams: str | Path | None = None,
+    env_kwargs: dict[str, Any] | None = None,
+    n_envs: int | None = None,
+    eval_freq: int | None = None,
+    eval_episodes: int = 10,
+    checkpoint_freq: int | None = None,
+    overwrite: bool = False,
+    progress_bar: bool = True,
+    tensorboard: bool = True,
+    verbose: int = 0,
+    handle_sigint: bool = True,
+) -> TrainResult:
+    """:func:`make_config` then :func:`train_run` (out default ``runs/TASK_ALGO_MODE_sSEED``)."""
+    if out is not None:
+        check_out(out, overwrite=overwrite)  # before any work
+    config = make_config(
+        task,
+        algo,
+        action_mode,
+        timesteps,
+        seed,
+        env_id=env_id,
+        hyperparams=hyperparams,
+        env_kwargs=env_kwargs,
+        n_envs=n_envs,
+        eval_freq=eval_freq,
+        eval_episodes=eval_episodes,
+        checkpoint_freq=checkpoint_freq,
+    )
+    mode = config["env_kwargs"]["action_mode"]
+    out = Path(out) if out is not None else Path("runs") / f"{task}_{algo}_{mode}_s{seed}"
+    return train_run(
+        config,
+        out,
+        overwrite=overwrite,
+        progress_bar=progress_bar,
+        tensorboard=tensorboard,
+        verbose=verbose,
+        handle_sigint=handle_sigint,
+    )
+
+
+#: options that a resumed run takes from its config (rejected with --resume)
+_RUN_OPTIONS = (
+    "task",
+    "algo",
+    "action_mode",
+    "seed",
+    "hyperparams",
+    "env_kwargs",
+    "env_id",
+    "eval_episodes",
+)
+
+
 def _run(args: argparse.Namespace) -> int:
+    try:
+        return _train_cli(args)
+    except KeyboardInterrupt:  # a second Ctrl-C, or one before training started
+        run = args.resume or args.out or "RUN"
+        print(
+            "interrupted: stopped without a new checkpoint; if "
+            f"{run}/checkpoints holds one, resume with: owmr train --resume {run}"
+        )
+        return 130
+
+
+def _train_cli(args: argparse.Namespace) -> int:
     from owmr_gym.cli import UsageError
 
     if args.timesteps is not None and args.timesteps < 1:
         raise UsageError(f"--timesteps must be >= 1, got {args.timesteps}")
-    if args.seed < 0:
-        raise UsageError(f"--seed must be >= 0, got {args.seed}")
+    if args.resume is not None:
+        given = [o for o in _RUN_OPTIONS if getattr(args, o) is not None]
+        if given or args.out is not None or args.overwrite:
+            flags = ", ".join("--" + o.replace("_", "-") for o in given)
+            flags = flags or ("--out" if args.out is not None else "--overwrite")
+            raise UsageError(f"--resume RUN takes the run's own configuration; drop {flags}")
+        res = train_run(
+            None,
+            args.resume,
+            resume=True,
+            timesteps=args.timesteps,
+            progress_bar=not args.no_progress,
+            verbose=args.verbose,
+        )
+        return _report(res)
+    if args.task is None:
+        raise UsageError("--task is required (or --resume RUN)")
+    seed = 0 if args.seed is None else args.seed
+    if seed < 0:
+        raise UsageError(f"--seed must be >= 0, got {seed}")
     extra = {}
     for item in args.env_kwargs or []:
         key, sep, val = item.partition(":")
@@ -399,57 +701,96 @@ def _run(args: argparse.Namespace) -> int:
             extra[key] = yaml.safe_load(val)
         except yaml.YAMLError as exc:
             raise UsageError(f"--env-kwargs {item!r}: cannot parse the value ({exc})") from exc
-    res = train(
+    algo = args.algo or "ppo"
+    if args.out is not None:
+        check_out(args.out, overwrite=args.overwrite)  # before any work
+    config = make_config(
         args.task,
-        args.algo,
+        algo,
         args.action_mode,
         args.timesteps,
-        args.seed,
-        args.out,
+        seed,
+        env_id=args.env_id,
         hyperparams=args.hyperparams,
         env_kwargs=extra,
-        eval_episodes=args.eval_episodes,
+        eval_episodes=10 if args.eval_episodes is None else args.eval_episodes,
+    )
+    mode = config["env_kwargs"]["action_mode"]
+    out = args.out if args.out is not None else f"runs/{args.task}_{algo}_{mode}_s{seed}"
+    res = train_run(
+        config,
+        out,
+        overwrite=args.overwrite,
         progress_bar=not args.no_progress,
         verbose=args.verbose,
     )
+    return _report(res)
+
+
+def _report(res: TrainResult) -> int:
+    if res.interrupted:
+        return 130  # train_run printed where the checkpoint is and how to resume
     c = res.config
     print(
         f"trained {c['algo'].upper()} on {c['env_id']} ({c['env_kwargs']['action_mode']} mode), "
         f"{c['num_timesteps']} steps, seed {c['seed']}, {c['wall_time_s']} s ({c['fps']} steps/s)"
     )
-    print(f"saved: {res.model} (+ {VECNORM_FILE}, {CONFIG_FILE}); best model: {res.out / 'best'}")
+    print(f"saved: {res.model} (+ {STATS_FILE}, {CONFIG_FILE}); best model: {res.out / BEST_DIR}")
     print(f"evaluate: owmr evaluate --task {c['task']} --policy {res.out}")
     return 0
 
 
 def add_parser(subparsers: Any) -> None:
     """Register ``owmr train``."""
+    from .evaluate import TRUST_NOTE
+
     p = subparsers.add_parser(
         "train",
         help="train a PPO or SAC agent (stable-baselines3) on a task",
         description="Train PPO or SAC with VecNormalize, periodic evaluation, checkpoints and "
-        "TensorBoard logs; hyperparameters from agents/hyperparams/ALGO.yml (rl_zoo3 format).",
+        "TensorBoard logs; hyperparameters from agents/hyperparams/ALGO.yml (rl_zoo3 format). "
+        "The run's config.json is written first; Ctrl-C saves a checkpoint and prints how to "
+        "resume (--resume RUN).",
+        epilog="The run directory holds only JSON, NPZ and stable-baselines3 zip files. "
+        + TRUST_NOTE,
     )
-    p.add_argument("--task", required=True, choices=TASKS)
-    p.add_argument("--algo", choices=ALGOS, default="ppo")
+    p.add_argument("--task", default=None, choices=TASKS, help="required unless --resume")
+    p.add_argument("--algo", choices=ALGOS, default=None, help="default ppo")
+    p.add_argument(
+        "--env-id",
+        default=None,
+        help=f"env to train on (default: the latest, {', '.join(ENV_IDS.values())})",
+    )
     p.add_argument(
         "--action-mode",
         choices=ACTION_MODES,
         default=None,
         help="env action mode (default: the YAML's env_kwargs, else torque)",
     )
-    p.add_argument("--timesteps", type=int, default=None, help="budget (default: the YAML's)")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument(
+        "--timesteps",
+        type=int,
+        default=None,
+        help="budget (default: the YAML's); with --resume, a new total budget",
+    )
+    p.add_argument("--seed", type=int, default=None, help="default 0")
     p.add_argument(
         "--out", default=None, help="output directory (default runs/TASK_ALGO_MODE_sSEED)"
     )
+    p.add_argument(
+        "--resume",
+        default=None,
+        metavar="RUN",
+        help="continue the run in RUN from its latest checkpoint (its own configuration)",
+    )
+    p.add_argument("--overwrite", action="store_true", help="replace an existing run in --out")
     p.add_argument(
         "--hyperparams", default=None, help="zoo-format YAML (default agents/hyperparams)"
     )
     p.add_argument(
         "--eval-episodes",
         type=int,
-        default=10,
+        default=None,
         help="episodes per periodic evaluation (default 10)",
     )
     p.add_argument(

@@ -1,10 +1,11 @@
-# SAC hyperparameters for the owmr_gym envs, rl-baselines3-zoo format (keyed by env id).
+# SAC hyperparameters for the owmr_gym envs, rl-baselines3-zoo format (keyed by env id: every
+# registered id, v1 (the latest, the default of `owmr train`) and v0).
 # Used by `owmr train --algo sac` and by
-#   python -m rl_zoo3.train --algo sac --env owmr_gym/Tracking-v0 --gym-packages owmr_gym \
+#   python -m rl_zoo3.train --algo sac --env owmr_gym/Tracking-v1 --gym-packages owmr_gym \
 #       --conf-file agents/hyperparams/sac.yml
 # Residual on inverse dynamics (no IFC), as the PPO agents; budget limited by SAC's
 # speed here (one gradient step per env step: ~150-200 steps/s on this machine).
-owmr_gym/Regulation-v0:
+owmr_gym/Regulation-v1: &regulation
   n_timesteps: !!float 4e4
   policy: 'MlpPolicy'
   env_kwargs:
@@ -22,7 +23,7 @@ owmr_gym/Regulation-v0:
   ent_coef: 'auto'
   policy_kwargs: "dict(log_std_init=-2, net_arch=[128, 128])"
 
-owmr_gym/Tracking-v0:
+owmr_gym/Tracking-v1: &tracking
   n_timesteps: !!float 4e4
   policy: 'MlpPolicy'
   env_kwargs:
@@ -38,3 +39,7 @@ owmr_gym/Tracking-v0:
   gradient_steps: 1
   ent_coef: 'auto'
   policy_kwargs: "dict(log_std_init=-2, net_arch=[128, 128])"
+
+# v0 (RK4 x 4; the pretrained agents were trained on it): the same entries
+owmr_gym/Regulation-v0: *regulation
+owmr_gym/Tracking-v0: *tracking
