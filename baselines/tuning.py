@@ -1,0 +1,319 @@
+"""Tuned reference controllers: the paper's control laws with gains searched for the env's return.
+
+The paper set its gains for 200-250 s runs without torque limits; under the env's
+limits (1.0 / 0.5 N m) and 20 s episodes they are slow (PD+) or saturate
+(inverse dynamics). :func:`tune` searches the gains of one control law (and the
+IFC's Omega) with Optuna's TPE sampler for the mean return over the *tuning
+seeds* :data:`TUNE_SEEDS`, disjoint from the benchmark's evaluation seeds
+(``owmr compare`` uses 0..K-1) and from :data:`VALIDATION_SEEDS`. The result is
+frozen in ``baselines/tuned.json`` together with the command, budget and scores
+that made it; :func:`tuned_controller` builds the controller from it.
+
+A trial is scored through the env itself: the native vector env in residual mode
+with a zero residual, so the torque is exactly the controller's, clipped to the
+torque limit as in torque mode, and the reward is the env's. An episode that
+leaves the safe set (``terminated``) would otherwise score *better* the earlier it
+fails (fewer penalised steps), so each such episode adds :data:`FAILURE_PENALTY`.
+
+Search spaces (log-uniform, x and y tied as the paper does): PD+ (eq. 13) Kp, Kd
+(translation, rotation) and a scalar G; inverse dynamics (eq. 17) Kp, Kd, Ki
+(translation, rotation); the IFC (eq. 19) the translational entries of Omega
+(its moment entries act on nothing, see ``docs/reproduction.md``), jointly with
+the motion gains, the best motion-only gains being the first trial.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from dataclasses import asdict
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .gains import IFCGains, InverseDynamicsGains, PDPlusGains
+from .inverse_dynamics import InverseDynamics
+from .pdplus import PDPlus
+
+__all__ = [
+    "BASES",
+    "FAILURE_PENALTY",
+    "TUNE_SEEDS",
+    "TUNED_FILE",
+    "VALIDATION_SEEDS",
+    "score",
+    "tune",
+    "tuned_controller",
+    "tuned_gains",
+]
+
+#: episode seeds the search optimises on (32 episodes)
+TUNE_SEEDS = tuple(range(10_000, 10_032))
+#: held-out seeds to check a tuned controller on (never searched on)
+VALIDATION_SEEDS = tuple(range(20_000, 20_016))
+#: added to an episode's return when it ends by leaving the safe set
+FAILURE_PENALTY = -1000.0
+TUNED_FILE = Path(__file__).resolve().parent / "tuned.json"
+#: the control laws that can be tuned: name -> (controller class, gains class)
+BASES: dict[str, tuple[type, type]] = {
+    "pdplus": (PDPlus, PDPlusGains),
+    "invdyn": (InverseDynamics, InverseDynamicsGains),
+}
+_LATEST = {"regulation": "owmr_gym/Regulation-v1", "tracking": "owmr_gym/Tracking-v1"}
+
+
+def _check(task: str, base: str) -> None:
+    if task not in _LATEST:
+        raise ValueError(f"unknown task {task!r}; allowed: {', '.join(_LATEST)}")
+    if base not in BASES:
+        raise ValueError(f"unknown control law {base!r}; allowed: {', '.join(BASES)}")
+
+
+def score(
+    task: str,
+    base: str,
+    gains: PDPlusGains | InverseDynamicsGains,
+    ifc: IFCGains | None,
+    seeds: tuple[int, ...] = TUNE_SEEDS,
+    env_id: str | None = None,
+    env_kwargs: dict[str, Any] | None = None,
+) -> dict[str, np.ndarray]:
+    """Per-episode ``return`` (E,) and ``failed`` (E,) bool of one controller on ``seeds``.
+
+    One native vector env with a row per seed, residual mode, zero residual: the
+    env's own reward, torque limits and safe set. The return is the sum of rewards
+    up to each row's first ``terminated`` or ``truncated`` step (no penalty added here).
+    """
+    import gymnasium as gym
+
+    import owmr_gym  # noqa: F401  (registers the ids)
+
+    _check(task, base)
+    seeds = tuple(int(s) for s in seeds)
+    if not seeds:
+        raise ValueError("seeds must not be empty")
+    kw = dict(env_kwargs or {})
+    kw.update(
+        action_mode="residual",
+        controller="pdplus" if base == "pdplus" else "inverse_dynamics",
+        controller_kwargs={"gains": gains},
+        ifc=ifc if ifc is not None else False,
+    )
+    env = gym.make_vec(
+        env_id or _LATEST[task], num_envs=len(seeds), vectorization_mode="vector_entry_point", **kw
+    )
+    try:
+        env.reset(seed=list(seeds))
+        E = len(seeds)
+        ret = np.zeros(E)
+        live = np.ones(E, dtype=bool)
+        failed = np.zeros(E, dtype=bool)
+        zero = np.zeros((E, *env.single_action_space.shape))
+        while live.any():
+            _, r, term, trunc, _ = env.step(zero)
+            ret += np.where(live, r, 0.0)
+            failed |= live & term
+            live &= ~(term | trunc)
+    finally:
+        env.close()
+    return {"return": ret, "failed": failed}
+
+
+def _objective(res: dict[str, np.ndarray]) -> float:
+    return float(np.mean(res["return"] + FAILURE_PENALTY * res["failed"]))
+
+
+def _suggest(trial: Any, base: str, with_ifc: bool) -> tuple[Any, IFCGains | None]:
+    f = trial.suggest_float
+    if base == "pdplus":
+        kp, kpt = f("Kp_xy", 0.1, 500.0, log=True), f("Kp_theta", 0.05, 200.0, log=True)
+        kd, kdt = f("Kd_xy", 0.05, 300.0, log=True), f("Kd_theta", 0.02, 100.0, log=True)
+        g = PDPlusGains(Kp=(kp, kp, kpt), Kd=(kd, kd, kdt), G=f("G", 0.005, 5.0, log=True))
+    else:
+        kp, kpt = f("Kp_xy", 0.1, 200.0, log=True), f("Kp_theta", 0.1, 200.0, log=True)
+        kd, kdt = f("Kd_xy", 0.05, 60.0, log=True), f("Kd_theta", 0.05, 60.0, log=True)
+        ki, kit = f("Ki_xy", 1e-3, 50.0, log=True), f("Ki_theta", 1e-3, 50.0, log=True)
+        g = InverseDynamicsGains(Kp=(kp, kp, kpt), Kd=(kd, kd, kdt), Ki=(ki, ki, kit))
+    ifc = None
+    if with_ifc:
+        om = f("Omega_xy", 0.01, 100.0, log=True)
+        m = 2.0 if base == "pdplus" else 10.0  # the paper's moment entry (acts on nothing)
+        ifc = IFCGains(Omega=(om, om, m) * 3)
+    return g, ifc
+
+
+def _paper_params(task: str, base: str, with_ifc: bool) -> dict[str, float]:
+    """The paper's gains in the search's coordinates (the first trial)."""
+    if base == "pdplus":
+        g = PDPlusGains()
+        p = {"Kp_xy": g.Kp[0], "Kp_theta": g.Kp[2], "Kd_xy": g.Kd[0], "Kd_theta": g.Kd[2]}
+        p["G"] = g.G if isinstance(g.G, float) else g.G[0]
+    else:
+        g = InverseDynamicsGains()
+        p = {
+            "Kp_xy": g.Kp[0], "Kp_theta": g.Kp[2], "Kd_xy": g.Kd[0], "Kd_theta": g.Kd[2],
+            "Ki_xy": g.Ki[0], "Ki_theta": g.Ki[2],
+        }  # fmt: skip
+    if with_ifc:
+        om = IFCGains.regulation() if task == "regulation" else IFCGains.tracking()
+        p["Omega_xy"] = om.Omega[0]
+    return p
+
+
+def tune(
+    task: str,
+    base: str,
+    with_ifc: bool = False,
+    trials: int = 100,
+    seed: int = 0,
+    start: dict[str, float] | None = None,
+    seeds: tuple[int, ...] = TUNE_SEEDS,
+    progress: bool = False,
+) -> dict[str, Any]:
+    """Search the gains of ``base`` (``"pdplus"`` / ``"invdyn"``, with the IFC if
+    ``with_ifc``) on ``task`` for the mean return over ``seeds``.
+
+    The first trials are the paper's gains and ``start`` (e.g. the best motion-only
+    gains for an IFC search). Returns a record with the best parameters, the gains
+    as dataclass dicts, the tuning and validation scores and the paper's scores.
+    """
+    import optuna
+
+    _check(task, base)
+    if isinstance(trials, bool) or not isinstance(trials, int) or trials < 1:
+        raise ValueError(f"trials must be a positive integer, got {trials!r}")
+    optuna.logging.set_verbosity(optuna.logging.WARNING)
+    sampler = optuna.samplers.TPESampler(seed=seed, multivariate=True)
+    study = optuna.create_study(direction="maximize", sampler=sampler)
+    paper = _paper_params(task, base, with_ifc)
+    study.enqueue_trial(paper)
+    if start:
+        study.enqueue_trial({**paper, **{k: v for k, v in start.items() if k in paper}})
+    t0 = time.perf_counter()
+
+    def objective(trial: Any) -> float:
+        g, ifc = _suggest(trial, base, with_ifc)
+        val = _objective(score(task, base, g, ifc, seeds))
+        if progress and (trial.number + 1) % 10 == 0:
+            print(f"  {task} {base}{'+ifc' if with_ifc else ''}: trial {trial.number + 1}/"
+                  f"{trials}, best {study.best_value if study.best_trials else val:.2f}",
+                  flush=True)  # fmt: skip
+        return val
+
+    study.optimize(objective, n_trials=trials)
+    best = study.best_trial
+    g, ifc = _suggest(optuna.trial.FixedTrial(best.params), base, with_ifc)
+    g0, ifc0 = _suggest(optuna.trial.FixedTrial(paper), base, with_ifc)
+    val = score(task, base, g, ifc, VALIDATION_SEEDS)
+    val0 = score(task, base, g0, ifc0, VALIDATION_SEEDS)
+    return {
+        "task": task,
+        "base": base,
+        "ifc": bool(with_ifc),
+        "params": best.params,
+        "gains": asdict(g),
+        "ifc_gains": None if ifc is None else asdict(ifc),
+        "tune_objective": best.value,
+        "paper_tune_objective": study.trials[0].value,
+        "validation_return": float(np.mean(val["return"])),
+        "validation_failures": int(val["failed"].sum()),
+        "paper_validation_return": float(np.mean(val0["return"])),
+        "paper_validation_failures": int(val0["failed"].sum()),
+        "trials": trials,
+        "sampler": f"optuna {optuna.__version__} TPESampler(seed={seed}, multivariate=True)",
+        "tune_seeds": [seeds[0], seeds[-1]],
+        "validation_seeds": [VALIDATION_SEEDS[0], VALIDATION_SEEDS[-1]],
+        "seconds": round(time.perf_counter() - t0, 1),
+    }
+
+
+def _key(base: str, with_ifc: bool) -> str:
+    return base + ("+ifc" if with_ifc else "")
+
+
+def tuned_gains(task: str, base: str, with_ifc: bool = False, path: Path | None = None):
+    """(gains, IFCGains or None) frozen in ``tuned.json`` for ``task`` and the control law."""
+    _check(task, base)
+    path = Path(path) if path is not None else TUNED_FILE
+    try:
+        data = json.loads(path.read_text())
+    except FileNotFoundError:
+        raise FileNotFoundError(f"no tuned gains file at {path} (run `owmr tune`)") from None
+    except json.JSONDecodeError as exc:
+        raise ValueError(f"tuned gains file {path} is not valid JSON: {exc}") from None
+    try:
+        rec = data["results"][task][_key(base, with_ifc)]
+        g = BASES[base][1](**rec["gains"])
+        ifc = None if rec["ifc_gains"] is None else IFCGains(**rec["ifc_gains"])
+    except (KeyError, TypeError) as exc:
+        raise ValueError(
+            f"tuned gains file {path} has no valid entry for {task} / {_key(base, with_ifc)}"
+            f" ({exc!r}); rerun `owmr tune --task {task}`"
+        ) from None
+    return g, ifc
+
+
+def tuned_controller(task: str, base: str, with_ifc: bool = False, **kwargs: Any):
+    """The controller of ``base`` with its tuned gains (kwargs: params, dt, force_source, ...)."""
+    g, ifc = tuned_gains(task, base, with_ifc)
+    return BASES[base][0](gains=g, ifc=ifc, **kwargs)
+
+
+def run(tasks: list[str], trials: int, seed: int, out: Path, command: str) -> dict[str, Any]:
+    """Tune every control law with and without IFC on ``tasks``; write ``out`` (JSON)."""
+    out = Path(out)
+    data: dict[str, Any] = {"results": {}}
+    if out.exists():
+        try:
+            data = json.loads(out.read_text())
+        except json.JSONDecodeError as exc:
+            raise ValueError(f"{out} exists but is not valid JSON ({exc}); remove it") from None
+    for task in tasks:
+        res = data["results"].setdefault(task, {})
+        for base in BASES:
+            best = tune(task, base, False, trials, seed, progress=True)
+            res[_key(base, False)] = best
+            res[_key(base, True)] = tune(
+                task, base, True, trials, seed, best["params"], progress=True
+            )
+            data["command"] = command
+            out.write_text(json.dumps(data, indent=1, allow_nan=False) + "\n")  # after each law
+    return data
+
+
+def _run(args: argparse.Namespace) -> int:
+    tasks = ["regulation", "tracking"] if args.task == "both" else [args.task]
+    command = f"owmr tune --task {args.task} --trials {args.trials} --seed {args.seed}"
+    data = run(tasks, args.trials, args.seed, Path(args.out), command)
+    for task in tasks:
+        for key, r in data["results"][task].items():
+            print(
+                f"{task:10s} {key:12s} validation return {r['validation_return']:9.2f} "
+                f"(paper gains {r['paper_validation_return']:9.2f}), failures "
+                f"{r['validation_failures']}/{len(VALIDATION_SEEDS)}"
+            )
+    return 0
+
+
+def add_parser(subparsers: Any) -> None:
+    p = subparsers.add_parser(
+        "tune",
+        help="tune the reference controllers' gains for the env's return (Optuna TPE)",
+        description=__doc__.splitlines()[0],
+    )
+    p.add_argument("--task", choices=("regulation", "tracking", "both"), default="both")
+    p.add_argument("--trials", type=int, default=100, help="TPE trials per control law")
+    p.add_argument("--seed", type=int, default=0, help="sampler seed")
+    p.add_argument("--out", default=str(TUNED_FILE), help="JSON file to write")
+    p.set_defaults(func=_run)
+
+
+if __name__ == "__main__":  # pragma: no cover
+    import sys
+
+    parser = argparse.ArgumentParser(prog="baselines.tuning")
+    add_parser(parser.add_subparsers(dest="command", required=True))
+    a = parser.parse_args(["tune", *sys.argv[1:]])
+    sys.exit(_run(a) or 0)

@@ -1,0 +1,93 @@
+"""The gain search of baselines.tuning: its scoring path, its first trial, its files."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from agents.evaluate import evaluate
+from baselines import IFCGains, InverseDynamics, PDPlus
+from baselines.gains import InverseDynamicsGains, PDPlusGains
+from baselines.tuning import (
+    FAILURE_PENALTY,
+    TUNE_SEEDS,
+    VALIDATION_SEEDS,
+    _objective,
+    _paper_params,
+    score,
+    tune,
+    tuned_gains,
+)
+
+
+@pytest.mark.parametrize(
+    ("task", "base", "cls", "gains", "ifc"),
+    [
+        ("regulation", "pdplus", PDPlus, PDPlusGains(Kp=(40, 40, 10), Kd=(30, 30, 8)), None),
+        ("tracking", "invdyn", InverseDynamics, InverseDynamicsGains(), IFCGains.tracking()),
+    ],
+)
+def test_score_equals_the_controller_policy_in_torque_mode(task, base, cls, gains, ifc):
+    """The search scores a controller through the vector env's residual mode with a zero
+    residual; that must be the return agents.evaluate gives the same controller acting
+    in torque mode on single envs with the same seeds (same torque, same clip, same reward)."""
+    env_id = {"regulation": "owmr_gym/Regulation-v0", "tracking": "owmr_gym/Tracking-v0"}[task]
+    seeds = (5, 6, 7)
+    got = score(task, base, gains, ifc, seeds, env_id=env_id)
+    ref = evaluate(cls(gains=gains, ifc=ifc, dt=0.02), task, len(seeds), seeds[0])
+    assert ref.env_id == env_id
+    np.testing.assert_allclose(got["return"], [e["return"] for e in ref.episodes], rtol=1e-12)
+    np.testing.assert_array_equal(got["failed"], [bool(e["failures"]) for e in ref.episodes])
+
+
+def test_failures_are_flagged_and_penalised():
+    """A gain set that drives the robot out of the safe set fails; an early failure must
+    not score better than finishing (fewer penalised steps), hence the penalty."""
+    wild = PDPlusGains(Kp=(5e4, 5e4, 5e4), Kd=(0.0, 0.0, 0.0), G=0.0)
+    res = score("regulation", "pdplus", wild, None, (1, 2), env_kwargs={"torque_limit": 50.0})
+    assert res["failed"].all()
+    assert _objective(res) == pytest.approx(float(np.mean(res["return"])) + FAILURE_PENALTY)
+
+
+def test_first_trial_is_the_paper_and_best_is_no_worse():
+    rec = tune("tracking", "invdyn", with_ifc=True, trials=2, seeds=(3, 4))
+    assert rec["tune_objective"] >= rec["paper_tune_objective"]
+    paper = _paper_params("tracking", "invdyn", True)
+    assert paper["Omega_xy"] == IFCGains.tracking().Omega[0]
+    assert set(rec["params"]) == set(paper)
+    assert rec["ifc_gains"]["Omega"][0] == rec["params"]["Omega_xy"]
+
+
+def test_seed_sets_are_disjoint_from_evaluation_seeds():
+    tune_s, val_s = set(TUNE_SEEDS), set(VALIDATION_SEEDS)
+    assert not tune_s & val_s
+    assert min(tune_s | val_s) >= 1000  # owmr compare evaluates on seeds 0..K-1
+
+
+def test_tuned_gains_file_errors(tmp_path):
+    with pytest.raises(FileNotFoundError, match="owmr tune"):
+        tuned_gains("regulation", "pdplus", path=tmp_path / "none.json")
+    bad = tmp_path / "bad.json"
+    bad.write_text("{not json")
+    with pytest.raises(ValueError, match="not valid JSON"):
+        tuned_gains("regulation", "pdplus", path=bad)
+    empty = tmp_path / "empty.json"
+    empty.write_text(json.dumps({"results": {}}))
+    with pytest.raises(ValueError, match="no valid entry for regulation / pdplus"):
+        tuned_gains("regulation", "pdplus", path=empty)
+    with pytest.raises(ValueError, match="unknown control law"):
+        tuned_gains("regulation", "lqr", path=empty)
+
+
+def test_tuned_gains_round_trip(tmp_path):
+    g = PDPlusGains(Kp=(1.0, 1.0, 2.0), Kd=(3.0, 3.0, 4.0), G=0.1)
+    om = IFCGains(Omega=(5.0, 5.0, 2.0) * 3)
+    from dataclasses import asdict
+
+    f = tmp_path / "t.json"
+    rec = {"gains": asdict(g), "ifc_gains": asdict(om)}
+    f.write_text(json.dumps({"results": {"regulation": {"pdplus+ifc": rec}}}))
+    g2, om2 = tuned_gains("regulation", "pdplus", True, path=f)
+    assert g2 == g and om2 == om
