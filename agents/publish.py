@@ -2,10 +2,13 @@
 
     python -m agents.publish RUN_DIR TASK NAME [--which best|final] [--command "..."]
 
-copies ``model.zip``, ``vecnormalize.pkl`` and ``config.json`` of the run's best
-(periodic-evaluation) or final model to ``agents/pretrained/TASK/NAME/`` and
-regenerates ``agents/pretrained/MANIFEST.md`` and ``MANIFEST.json`` from every
-published ``config.json`` (command, seed, budget, wall time, versions).
+copies ``model.zip``, its own ``vecnormalize.json`` and ``config.json`` of the run's
+best (periodic-evaluation), final or a checkpoint model to
+``agents/pretrained/TASK/NAME/`` and regenerates ``agents/pretrained/MANIFEST.md`` and
+``MANIFEST.json`` from every published ``config.json`` (command, seed, budget, wall
+time, versions) with the SHA-256 of every shipped file (checked when an agent is
+loaded, :mod:`agents.manifest`). Runs of earlier versions hold pickled statistics:
+convert them first (``python -m agents.vecnorm --allow-pickle RUN``).
 """
 
 from __future__ import annotations
@@ -15,7 +18,10 @@ import json
 import shutil
 from pathlib import Path
 
-from .policies import CONFIG_FILE, MODEL_FILE, PRETRAINED_DIR, VECNORM_FILE, check_task, load_agent
+from .manifest import MANIFEST_FILE, sha256
+from .policies import CONFIG_FILE, MODEL_FILE, PRETRAINED_DIR, check_task, load_agent
+from .runs import BEST_DIR, checkpoints
+from .vecnorm import STATS_FILE
 
 __all__ = ["publish", "write_manifest"]
 
@@ -25,16 +31,14 @@ VALIDATION_SEED = 2 * 10**6  #: model selection episodes: disjoint from training
 
 
 def candidates(run: Path) -> list[tuple[str, Path, Path]]:
-    """(label, model, vecnormalize) for the final, best and checkpoint models of a run."""
+    """(label, model, its own statistics) for the final, best and checkpoint models of a run."""
     out = []
-    for label, d in (("final", run), ("best", run / "best")):
-        if (d / MODEL_FILE).is_file() and (d / VECNORM_FILE).is_file():
-            out.append((label, d / MODEL_FILE, d / VECNORM_FILE))
-    for z in sorted((run / "checkpoints").glob("rl_model_*_steps.zip")):
-        steps = z.stem.split("_")[2]
-        vn = run / "checkpoints" / f"rl_model_vecnormalize_{steps}_steps.pkl"
-        if vn.is_file():
-            out.append((f"checkpoint_{steps}", z, vn))
+    for label, d in (("final", run), ("best", run / BEST_DIR)):
+        if (d / MODEL_FILE).is_file() and (d / STATS_FILE).is_file():
+            out.append((label, d / MODEL_FILE, d / STATS_FILE))
+    for ck in checkpoints(run):
+        if ck.stats.is_file():
+            out.append((f"checkpoint_{ck.steps}", ck.model, ck.stats))
     return out
 
 
@@ -57,7 +61,7 @@ def select(run: str | Path, episodes: int = 10, log=print) -> tuple[str, Path, P
     cfg = _read_config(run)
     best = None
     for label, model, vn in candidates(run):
-        pol = load_agent(model, name=label, vecnormalize=vn, config_file=run / CONFIG_FILE)
+        pol = load_agent(model, name=label, vecnormalize=vn)  # its own config
         r = evaluate(pol, cfg["task"], episodes, VALIDATION_SEED).summary["return"]
         if log:
             log(f"  {run.name} {label}: validation return {r:.1f}")
@@ -97,7 +101,7 @@ def publish(
     dst = PRETRAINED_DIR / task / name
     dst.mkdir(parents=True, exist_ok=True)
     shutil.copy(model, dst / MODEL_FILE)
-    shutil.copy(vn, dst / VECNORM_FILE)
+    shutil.copy(vn, dst / STATS_FILE)
     cfg["published_model"] = which
     cfg["validation_return"] = val
     if command:
@@ -108,7 +112,8 @@ def publish(
 
 
 def write_manifest() -> Path:
-    """Regenerate MANIFEST.md / MANIFEST.json from every published config."""
+    """Regenerate MANIFEST.md / MANIFEST.json (with every file's SHA-256) from every
+    published config."""
     entries = []
     for cfg_file in sorted(PRETRAINED_DIR.glob(f"*/*/{CONFIG_FILE}")):
         c = json.loads(cfg_file.read_text())
@@ -116,6 +121,9 @@ def write_manifest() -> Path:
         entries.append(
             {
                 "path": rel,
+                "files": {
+                    f.name: sha256(f) for f in sorted(cfg_file.parent.iterdir()) if f.is_file()
+                },
                 "env_id": c["env_id"],
                 "algo": c["algo"],
                 "action_mode": c["env_kwargs"].get("action_mode"),
@@ -133,12 +141,15 @@ def write_manifest() -> Path:
                 "torch_threads": c.get("torch_threads"),
             }
         )
-    (PRETRAINED_DIR / "MANIFEST.json").write_text(json.dumps(entries, indent=1) + "\n")
+    MANIFEST_FILE.write_text(json.dumps(entries, indent=1) + "\n")
     lines = [
         "# Pretrained agents",
         "",
-        "Each directory holds `model.zip` (stable-baselines3), `vecnormalize.pkl` (frozen",
-        "observation statistics) and `config.json` (the full training configuration).",
+        "Each directory holds `model.zip` (stable-baselines3), `vecnormalize.json` (frozen",
+        "observation statistics, JSON) and `config.json` (the full training configuration);",
+        "`MANIFEST.json` records the SHA-256 of each, checked whenever a shipped agent is",
+        "loaded. The agents were trained on the v0 envs and are scored there (their recorded",
+        "`env_id`); retraining them on v1 is future work.",
         "`owmr evaluate --task TASK --policy ppo` loads `TASK/ppo`; any directory here is",
         "also a valid `--policy PATH`. The published model of each run is the one (final,",
         "EvalCallback best, or a checkpoint) with the best mean return over 10 validation",
