@@ -35,8 +35,9 @@ def is_shipped(path: str | Path) -> bool:
     return Path(path).resolve().is_relative_to(PRETRAINED_DIR)
 
 
-def manifest_entry(agent_dir: str | Path, manifest: Path = MANIFEST_FILE) -> dict:
+def manifest_entry(agent_dir: str | Path, manifest: Path | None = None) -> dict:
     """The manifest entry of a shipped agent directory (``ValueError`` if it has none)."""
+    manifest = MANIFEST_FILE if manifest is None else manifest
     d = Path(agent_dir).resolve()
     rel = d.relative_to(PRETRAINED_DIR).as_posix()
     try:
@@ -49,7 +50,7 @@ def manifest_entry(agent_dir: str | Path, manifest: Path = MANIFEST_FILE) -> dic
     raise ValueError(f"shipped agent {rel} is not listed in {manifest}")
 
 
-def verify_shipped(files: list[Path], manifest: Path = MANIFEST_FILE) -> None:
+def verify_shipped(files: list[Path], manifest: Path | None = None) -> None:
     """Check every file of one shipped agent against its recorded SHA-256.
 
     ``files``: the files about to be loaded (all in one agent directory). Raises
@@ -58,6 +59,7 @@ def verify_shipped(files: list[Path], manifest: Path = MANIFEST_FILE) -> None:
     """
     if not files:
         return
+    manifest = MANIFEST_FILE if manifest is None else manifest
     d = files[0].resolve().parent
     entry = manifest_entry(d, manifest)
     sums = entry.get("files") or {}

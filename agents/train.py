@@ -380,6 +380,7 @@ def train_run(
     verbose: int = 0,
     handle_sigint: bool = True,
     log: Any = print,
+    callbacks: list[Any] | None = None,
 ) -> TrainResult:
     """Train from ``config`` (:func:`make_config`) into the run directory ``out``.
 
@@ -389,6 +390,8 @@ def train_run(
     :data:`SAME_ON_RESUME`); timesteps: a new total budget (resume only, >= the steps
     done). overwrite: replace an existing run (else an existing, non-empty ``out``
     is refused). handle_sigint: catch Ctrl-C (main thread only) and checkpoint.
+    log: where the one-line interrupt notice goes (default print). callbacks: extra
+    SB3 callbacks (e.g. a sweep's reporter), run after the run's own.
     ``out`` is checked for writability before any work. Returns a :class:`TrainResult`.
     """
     out = prepare_out(out, resume=resume, overwrite=overwrite)
@@ -426,10 +429,12 @@ def train_run(
     out.mkdir(parents=True, exist_ok=True)
     _write_json(out / CONFIG_FILE, config)
     with _Interrupt(handle_sigint) as stop:
-        return _learn(config, out, ck, stop, progress_bar, tensorboard, verbose, say)
+        return _learn(
+            config, out, ck, stop, progress_bar, tensorboard, verbose, say, callbacks or []
+        )
 
 
-def _learn(config, out, ck, stop, progress_bar, tensorboard, verbose, say) -> TrainResult:
+def _learn(config, out, ck, stop, progress_bar, tensorboard, verbose, say, extra) -> TrainResult:
     from ._torch import setup_torch
 
     setup_torch()
@@ -556,7 +561,7 @@ def _learn(config, out, ck, stop, progress_bar, tensorboard, verbose, say) -> Tr
     try:
         model.learn(
             total_timesteps=config["timesteps"] - done0,
-            callback=CallbackList([ev, Checkpoints()]),
+            callback=CallbackList([ev, Checkpoints(), *extra]),
             progress_bar=progress_bar,
             tb_log_name=f"{algo}_{task}",
             reset_num_timesteps=ck is None,

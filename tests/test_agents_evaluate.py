@@ -188,7 +188,7 @@ def test_cli_json_has_every_metric(capsys):
         assert out["summary"][k] == pytest.approx(np.mean([e[k] for e in out["episodes"]]))
         assert len(out["ci95"][k]) == 2
     assert [e["seed"] for e in out["episodes"]] == [4, 5]
-    assert out["env_id"] == "owmr_gym/Regulation-v0"
+    assert out["env_id"] == "owmr_gym/Regulation-v1"  # a controller: the latest version
 
 
 def test_cli_text_and_lambda(capsys):
@@ -260,8 +260,9 @@ def test_pretrained_ppo_is_shipped_and_evaluates(task, capsys):
     from agents.policies import ENV_IDS, PRETRAINED_DIR, load_agent
 
     d = PRETRAINED_DIR / task / "ppo"
-    for f in ("model.zip", "vecnormalize.pkl", "config.json"):
+    for f in ("model.zip", "vecnormalize.json", "config.json"):
         assert (d / f).is_file(), f
+    assert not list(PRETRAINED_DIR.rglob("*.pkl"))  # no pickled statistics are shipped
     manifest = json.loads((PRETRAINED_DIR / "MANIFEST.json").read_text())
     listed = {e["path"] for e in manifest}
     shipped = {
@@ -273,8 +274,12 @@ def test_pretrained_ppo_is_shipped_and_evaluates(task, capsys):
         assert e["command"] and e["seed"] is not None and e["budget_timesteps"] > 0
         assert e["stable_baselines3"] and e["torch"] and e["wall_time_s"] > 0
     pol = load_agent(d)
-    assert pol.config["env_id"] == ENV_IDS[task]
+    v0 = f"owmr_gym/{task.capitalize()}-v0"
+    assert pol.config["env_id"] == pol.env_id == v0 != ENV_IDS[task]  # trained on v0
     res = evaluate("ppo", task, episodes=1, seed=0, env_kwargs=SHORT)
+    assert res.env_id == v0  # scored on the env it was trained on, from its recorded id
+    told = evaluate("ppo", task, episodes=1, seed=0, env_kwargs=SHORT, env_id=ENV_IDS[task])
+    assert told.env_id == ENV_IDS[task]  # unless told otherwise
     assert res.env_kwargs["action_mode"] == pol.env_kwargs["action_mode"]
     assert main(["evaluate", "--task", task, "--policy", "ppo", "--episodes", "1", "--json"]) == 0
     out = json.loads(capsys.readouterr().out)

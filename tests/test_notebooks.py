@@ -114,7 +114,7 @@ def test_reproduction(monkeypatch):
 def test_train_ppo(monkeypatch):
     r = _execute("train_ppo", monkeypatch)
     assert r["num_timesteps"] == r["timesteps_requested"] == 8192
-    assert {"model.zip", "vecnormalize.pkl", "config.json"} <= set(r["files"])
+    assert {"model.zip", "vecnormalize.json", "config.json"} <= set(r["files"])
     assert r["action_mode"] == "residual"
     # every policy saw the same episodes
     seeds = list(r["episode_seeds"].values())
