@@ -551,10 +551,11 @@ def add_parser(subparsers: Any) -> None:
     )
     p.add_argument(
         "--agents",
-        nargs="+",
+        nargs="*",
         default=None,
         metavar="MODEL",
-        help="model directories/files (default: every pretrained agent of the task)",
+        help="model directories/files (default: every pretrained agent of the task; "
+        "--agents alone: none)",
     )
     p.add_argument(
         "--env-id",

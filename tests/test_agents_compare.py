@@ -106,3 +106,33 @@ def test_compare_bad_input(tmp_path, capsys):
         == 2
     )
     assert "no such model" in capsys.readouterr().err
+
+
+def test_terminal_summary_is_compact_and_sorted_by_return(tmp_path, capsys):
+    from agents.compare import SUMMARY_COLUMNS, summary_table
+
+    args = ["--seeds", "2", "--out", str(tmp_path), "--lambdas", "0", "--agents", "--no-plots"]
+    rc = main(["compare", "--task", "regulation", *args])
+    assert rc == 0
+    out = capsys.readouterr().out
+    assert "|" not in out  # not the ten-column markdown table
+    js = json.loads((tmp_path / "results.json").read_text())
+    rows = sorted(js["rows"], key=lambda r: -r["mean"]["return"])
+    lines = out.strip().splitlines()
+    head = next(i for i, ln in enumerate(lines) if ln.lstrip().startswith("#"))
+    body = lines[head + 2 : head + 2 + len(rows)]
+    assert [ln.split("  ")[1].strip() for ln in body] == [r["policy"] for r in rows]
+    for ln, r in zip(body, rows, strict=True):
+        m, (lo, hi) = r["mean"]["return"], r["ci95"]["return"]
+        assert f"{m:.1f} [{lo:.1f}, {min(hi, 0.0):.1f}]" in ln  # mean with its 95% interval
+        assert f"{r['mean']['energy_index']:.4g}" in ln
+    for _, header in SUMMARY_COLUMNS:
+        assert header in lines[head]
+    assert "posture err. RMS" in (tmp_path / "results.md").read_text()  # full table there
+    assert f"full tables (every metric): {tmp_path / 'results.md'}" in out
+    # a return's interval never reaches above zero
+    from agents.compare import Row
+
+    r = Row("x", "controller", 2, {k: -1.0 for k in js["rows"][0]["mean"]}, {})
+    r.ci95 = {k: (-3.0, 1.0) for k in r.mean}
+    assert "-1.0 [-3.0, 0.0]" in summary_table([r])

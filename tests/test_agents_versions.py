@@ -1,0 +1,103 @@
+"""Env versions: the latest by default, --env-id to choose, the recorded id of a model, and
+hyperparameter files keyed by every registered id (read as rl_zoo3 reads them)."""
+
+from __future__ import annotations
+
+import json
+from types import SimpleNamespace
+
+import pytest
+
+from agents.compare import compare
+from agents.evaluate import evaluate
+from agents.policies import ENV_IDS, PRETRAINED_DIR, env_ids, task_of
+from agents.train import HYPERPARAMS_DIR, make_config
+from owmr_gym.cli import main
+from owmr_gym.envs._registration import LATEST
+
+SHORT = {"max_episode_steps": 10}
+
+
+def test_defaults_are_the_latest_registered_versions():
+    assert (
+        ENV_IDS
+        == LATEST
+        == {
+            "regulation": "owmr_gym/Regulation-v1",
+            "tracking": "owmr_gym/Tracking-v1",
+        }
+    )
+    assert env_ids("regulation") == ("owmr_gym/Regulation-v0", "owmr_gym/Regulation-v1")
+    assert task_of("owmr_gym/Tracking-v0") == "tracking"
+    with pytest.raises(ValueError, match="unknown env id 'Pendulum-v1'; registered: owmr_gym/"):
+        task_of("Pendulum-v1")
+    assert evaluate("pd-plus", "regulation", 1, env_kwargs=SHORT).env_id == LATEST["regulation"]
+    v0 = evaluate("pd-plus", "regulation", 1, env_kwargs=SHORT, env_id="owmr_gym/Regulation-v0")
+    assert v0.env_id == "owmr_gym/Regulation-v0"
+    with pytest.raises(ValueError, match="is not a regulation env"):
+        evaluate("pd-plus", "regulation", 1, env_id="owmr_gym/Tracking-v1")
+
+
+@pytest.mark.parametrize("algo", ["ppo", "sac"])
+def test_rl_zoo3_finds_hyperparameters_for_every_registered_id(algo):
+    """rl_zoo3's own ExperimentManager.read_hyperparameters on agents/hyperparams/ALGO.yml."""
+    rl_zoo3 = pytest.importorskip("rl_zoo3")
+    from rl_zoo3.exp_manager import ExperimentManager
+    from rl_zoo3.utils import EnvironmentName
+
+    ids = env_ids("regulation") + env_ids("tracking")
+    assert set(LATEST.values()) < set(ids)
+    for env_id in ids:
+        mgr = SimpleNamespace(
+            config=str(HYPERPARAMS_DIR / f"{algo}.yml"),
+            env_name=EnvironmentName(env_id),
+            algo=algo,
+            _is_atari=False,
+            storage=None,
+            study_name=None,
+            trial_id=None,
+            custom_hyperparams=None,
+            env_kwargs={},
+            _eval_env_kwargs_args=None,
+        )
+        hp, _ = ExperimentManager.read_hyperparameters(mgr)
+        assert hp["env_kwargs"]["action_mode"] == "residual", (rl_zoo3.__version__, env_id)
+        cfg = make_config(task_of(env_id), algo, env_id=env_id)
+        assert cfg["env_id"] == env_id and cfg["hyperparams"] == json.loads(json.dumps(hp))
+
+
+def test_make_config_records_the_env_and_rejects_another_tasks_id():
+    cfg = make_config("tracking", "ppo")
+    assert cfg["env_id"] == LATEST["tracking"] and cfg["env_kwargs"]["action_mode"] == "residual"
+    assert make_config("tracking", env_id="owmr_gym/Tracking-v0")["env_id"].endswith("-v0")
+    with pytest.raises(ValueError, match="is not a tracking env"):
+        make_config("tracking", env_id="owmr_gym/Regulation-v1")
+
+
+def test_a_model_is_scored_on_its_recorded_env_unless_told(tmp_path, capsys):
+    pytest.importorskip("stable_baselines3")
+    d = PRETRAINED_DIR / "tracking" / "ppo"
+    assert main(["evaluate", "--task", "tracking", "--policy", str(d), "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["env_id"] == "owmr_gym/Tracking-v0"
+    rc = main(
+        ["evaluate", "--task", "tracking", "--policy", "ppo", "--env-id", "owmr_gym/Tracking-v1"]
+    )
+    assert rc == 0 and "on owmr_gym/Tracking-v1" in capsys.readouterr().out
+    assert main(["evaluate", "--task", "regulation", "--policy", str(d)]) == 2
+    assert "trained for owmr_gym/Tracking-v0, not for regulation" in capsys.readouterr().err
+
+
+def test_compare_runs_every_policy_on_one_env(tmp_path):
+    pytest.importorskip("stable_baselines3")
+    agent = PRETRAINED_DIR / "regulation" / "ppo"
+    kw = dict(seeds=1, lambdas=(), env_kwargs=SHORT, plots=False, log=None)
+    none = compare("regulation", agents=[], **kw)
+    assert none.env_id == LATEST["regulation"]  # no agents: the latest version
+    theirs = compare("regulation", agents=[agent], **kw)
+    assert theirs.env_id == "owmr_gym/Regulation-v0"  # the agents' recorded env
+    assert {r.env_id for r in theirs.results.values()} == {"owmr_gym/Regulation-v0"}
+    told = compare("regulation", agents=[agent], env_id=LATEST["regulation"], out=tmp_path, **kw)
+    assert {r.env_id for r in told.results.values()} == {LATEST["regulation"]}
+    assert told.rows[-1].name.endswith("trained on Regulation-v0)")
+    assert json.loads((tmp_path / "results.json").read_text())["env_id"] == LATEST["regulation"]
+    assert LATEST["regulation"] in (tmp_path / "results.md").read_text()
