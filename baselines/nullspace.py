@@ -33,7 +33,11 @@ from owmr_gym.fullobs import FullObs
 from .base import Controller
 from .ifc import null_space_force_map
 
-__all__ = ["NullSpaceAllocation", "allocate"]
+__all__ = ["DEFAULT_LAMBDA", "NullSpaceAllocation", "allocate"]
+
+#: [(N / (N m))^2] default weight lam of tau^T tau (the reproduction's "+nsa" rows, the
+#: agents' null-space policy)
+DEFAULT_LAMBDA = 1.0
 
 
 def check_lambda(lam: object) -> float | np.ndarray:
@@ -92,7 +96,7 @@ class NullSpaceAllocation(Controller):
     def __init__(
         self,
         motion: Controller,
-        lam: float | np.ndarray = 1.0,
+        lam: float | np.ndarray = DEFAULT_LAMBDA,
         model_plant: str = "full",
         dt: float | None = None,
     ) -> None:

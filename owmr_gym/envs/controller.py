@@ -1,7 +1,13 @@
 """The residual action mode's reference controller: which one, its checks, and how it is made.
 
 This is the env's one seam to the reference controllers; everything about the
-``controller=``, ``ifc=`` and ``controller_kwargs=`` keywords lives here.
+``controller=``, ``ifc=`` and ``controller_kwargs=`` keywords lives here. Names
+follow the one controller grammar of :mod:`owmr_gym.controllers` (``pdplus``,
+``invdyn``, with a modifier such as ``+ifc``; the old ``inverse_dynamics`` is an
+alias); the controller is built by the factory registered for its motion, so
+this package never imports the package that implements the controllers.
+``controller=`` may also be a controller object (``reset()`` and ``predict()``),
+used as given.
 """
 
 from __future__ import annotations
@@ -10,7 +16,8 @@ from typing import Any
 
 import numpy as np
 
-from ..checks import check_choice
+from .. import controllers
+from ..tasks import check_task
 
 __all__ = [
     "CONTROLLERS",
@@ -20,17 +27,27 @@ __all__ = [
     "make_controller",
 ]
 
-CONTROLLERS = ("pdplus", "inverse_dynamics")
-#: residual mode's default reference controller per task (equal to baselines.motion_controller:
-#: tests/test_baselines_tasks.py); kept here so the env config needs no baselines import
-DEFAULT_CONTROLLER = {"regulation": "pdplus", "tracking": "inverse_dynamics"}
+#: the canonical controller names (more with a registered motion: controllers.names())
+CONTROLLERS = controllers.names()
 
 
-def check_controller(v: object, task: str) -> str:
-    """The controller name (the task's default for None), checked."""
-    ctrl = DEFAULT_CONTROLLER[task] if v is None else v
-    check_choice(ctrl, "controller", CONTROLLERS)
-    return ctrl
+def _is_object(v: object) -> bool:
+    return callable(getattr(v, "predict", None)) and callable(getattr(v, "reset", None))
+
+
+def check_controller(v: object, task: str) -> Any:
+    """The canonical controller name (the task's default motion controller for None),
+    or ``v`` itself if it is a controller object (``predict`` and ``reset``)."""
+    if v is None:
+        return check_task(task).controller
+    if _is_object(v):
+        return v
+    if not isinstance(v, str):
+        raise ValueError(
+            "controller must be a controller name (e.g. 'pdplus', 'invdyn+ifc'), None or an "
+            f"object with predict() and reset(), got {type(v).__name__}"
+        )
+    return controllers.canonical(v, task)
 
 
 def check_controller_kwargs(v: object) -> dict:
@@ -48,27 +65,44 @@ def check_controller_kwargs(v: object) -> dict:
 
 
 def check_ifc(v: object) -> object:
+    """``ifc``: True (the task's Omega), False, or an IFC gains object (its class is the
+    controller package's; checked by the factory when the controller is made)."""
     if isinstance(v, bool | np.bool_):
         return bool(v)
-    if type(v).__name__ != "IFCGains":  # baselines is imported only in residual mode
-        raise ValueError(f"ifc must be True, False or a baselines.IFCGains, got {v!r}")
+    if not hasattr(v, "Omega"):
+        raise ValueError(f"ifc must be True, False or an IFC gains object (IFCGains), got {v!r}")
     return v
 
 
-def make_controller(cfg: Any):
-    """The residual mode's reference controller (baselines imported lazily)."""
-    try:
-        import baselines
-    except ImportError as exc:  # pragma: no cover - baselines ship with the package
-        raise ValueError(
-            "action_mode='residual' needs the reference controllers (package 'baselines')"
-        ) from exc
-    ifc = cfg.ifc
-    if ifc is True:  # the paper's Omega for the task (Section V-A or V-B)
-        ifc = baselines.ifc_gains(cfg.task)
-    elif ifc is False:
-        ifc = None
-    elif not isinstance(ifc, baselines.IFCGains):
-        raise ValueError(f"ifc must be True, False or a baselines.IFCGains, got {ifc!r}")
-    cls = baselines.PDPlus if cfg.controller == "pdplus" else baselines.InverseDynamics
-    return cls(params=cfg.params, ifc=ifc, dt=cfg.dt, **cfg.controller_kwargs)
+def make_controller(cfg: Any) -> Any:
+    """The residual mode's reference controller for ``cfg`` (an ``EnvConfig``).
+
+    ``ifc=True`` or gains add ``+ifc`` to a name without an IFC modifier (gains replace
+    the task's Omega); ``ifc=False`` leaves the name as it is. A controller object is
+    used as given (then ``ifc`` and ``controller_kwargs`` must be left at their defaults
+    and its ``dt``, if it has one, must be the env's).
+    """
+    if not isinstance(cfg.controller, str):
+        ctrl = cfg.controller
+        if cfg.ifc is not False or cfg.controller_kwargs:
+            raise ValueError(
+                "with a controller object, leave ifc= and controller_kwargs= at their "
+                "defaults (configure the object itself)"
+            )
+        dt = getattr(ctrl, "dt", cfg.dt)
+        if abs(dt - cfg.dt) > 1e-12:
+            raise ValueError(
+                f"the controller object has dt = {dt} s but the env's control period is "
+                f"{cfg.dt} s"
+            )
+        return ctrl
+    spec = controllers.parse(cfg.controller, cfg.task)
+    options = dict(cfg.controller_kwargs)
+    if cfg.ifc is not False:
+        if spec.modifier and not spec.ifc:
+            raise ValueError(f"ifc= cannot be combined with the controller {spec.name!r}")
+        if not spec.ifc:
+            spec = controllers.ControllerSpec(spec.motion, "ifc")
+        if cfg.ifc is not True:
+            options["ifc"] = cfg.ifc
+    return controllers.make(spec.name, task=cfg.task, params=cfg.params, dt=cfg.dt, **options)
