@@ -10,20 +10,21 @@ install:
 # the pretrained agents on both tasks (3 evaluation episodes each; tables and plots
 # written to ./benchmark). About a minute on two cores.
 run: install
-	$(PY) -m owmr_gym.cli compare --task both --seeds 3 --out benchmark
+	$(PY) -m agents.cli compare --task both --seeds 3 --out benchmark
 
 # The plant alone: the paper's regulation start under a PD law, with the energy check.
 demo: install
-	$(PY) -m owmr_gym.cli demo
+	$(PY) -m agents.cli demo
 
 # The paper's Section V simulations (figures, table) into ./reproduction.
 reproduce: install
-	$(PY) -m owmr_gym.cli reproduce --out reproduction
+	$(PY) -m agents.cli reproduce --out reproduction
 
 # Whole test suite on a fresh machine: install everything the tests need, then run them.
 # The plant tests run a second time on the numpy reference path (the default is numba).
 test:
 	$(PIP_INSTALL) -e ".[dev,rl,plot,fast,zoo]"
+	lint-imports
 	$(PY) -m pytest -q
 	OWMR_BACKEND=numpy $(PY) -m pytest -q tests/test_dynamics.py tests/test_integrate.py \
 		tests/test_simulate.py tests/test_env_physics.py
@@ -31,6 +32,7 @@ test:
 lint:
 	$(PY) -m ruff check .
 	$(PY) -m ruff format --check .
+	lint-imports
 
 format:
 	$(PY) -m ruff format .

@@ -66,6 +66,7 @@ def gym_make(env_id: str, **kwargs: Any) -> Any:
         return gym.make(env_id, **kwargs)
 
 
+#: the CLI's controller spellings (aliases of the grammar of owmr_gym.controllers)
 CONTROLLER_NAMES = (
     "pd-plus",
     "pd-plus-ifc",
@@ -166,21 +167,19 @@ class ControllerPolicy(Policy):
 def make_controller(name: str, task: str, dt: float, params: Any = None, lam: float = 1.0) -> Any:
     """The reference controller ``name`` for ``task`` (paper gains; IFC Omega of the task).
 
-    ``null-space`` wraps the task's motion controller (PD+ for regulation, inverse
-    dynamics for tracking, no IFC) in :class:`baselines.NullSpaceAllocation` with ``lam``.
+    ``name``: one of :data:`CONTROLLER_NAMES` (the CLI's spellings, aliases in
+    :data:`owmr_gym.controllers.ALIASES`) or any name of the controller grammar
+    (``pdplus+ifc``, ``invdyn+ifc-est``, ``+nsa``, ...). ``null-space`` (``+nsa``) wraps
+    the task's motion controller (PD+ for regulation, inverse dynamics for tracking, no
+    IFC) in :class:`baselines.NullSpaceAllocation` with ``lam``.
     """
-    import baselines
+    import baselines  # noqa: F401  (registers the reference controllers)
+    from owmr_gym import controllers
 
     check_task(task)
-    if name not in CONTROLLER_NAMES:
-        raise ValueError(f"unknown controller {name!r}; allowed: {', '.join(CONTROLLER_NAMES)}")
-    ifc = baselines.ifc_gains(task) if name.endswith("-ifc") else None
-    kw = {"params": params, "dt": dt}
-    if name.startswith("pd-plus"):
-        return baselines.PDPlus(ifc=ifc, **kw)
-    if name.startswith("inverse-dynamics"):
-        return baselines.InverseDynamics(ifc=ifc, **kw)
-    return baselines.NullSpaceAllocation(baselines.motion_controller(task)(**kw), lam=lam)
+    spec = controllers.parse(name, task)
+    nsa = {"lam": lam} if spec.modifier == "nsa" else {}
+    return controllers.make(spec.name, task=task, params=params, dt=dt, **nsa)
 
 
 class AgentPolicy(Policy):

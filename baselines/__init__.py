@@ -20,13 +20,12 @@ the motions ``pdplus`` and ``invdyn``; the installed project also declares it as
 """
 
 from .base import Controller, check_fullobs, wrap_angle
+from .factory import build, register_controllers
 from .gains import INTEGRAL_SUBSPACES, TORQUE_SUBSPACES, IFCGains, InverseDynamicsGains, PDPlusGains
 from .ifc import FORCE_SOURCES, InternalForceFeedback, controllable_projector
 from .inverse_dynamics import InverseDynamics
-from .nullspace import NullSpaceAllocation, allocate
+from .nullspace import DEFAULT_LAMBDA, NullSpaceAllocation, allocate
 from .pdplus import PDPlus
-from .factory import build, register_controllers
-from .nullspace import DEFAULT_LAMBDA
 from .tasks import MOTION_CLASSES, TASK_NAMES, ifc_gains, motion_controller
 
 register_controllers()

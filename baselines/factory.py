@@ -58,7 +58,9 @@ def build(
     if ifc is not None and not isinstance(ifc, IFCGains):
         raise ValueError(f"ifc must be a baselines.IFCGains, got {type(ifc).__name__}")
     if lam is not None and spec.modifier != "nsa":
-        raise ValueError(f"lam (the null-space weight) applies only to '+nsa', not to {spec.name!r}")
+        raise ValueError(
+            f"lam (the null-space weight) applies only to '+nsa', not to {spec.name!r}"
+        )
     cls = MOTION_CLASSES[spec.motion]
     est = spec.modifier == "ifc-est"
     force_source = kwargs.pop("force_source", "estimated" if est else "measured")

@@ -21,13 +21,13 @@ import time
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
+from agents.bench.plant import bench_inputs
 from owmr_gym import RobotParams, plant_step
-from owmr_gym.bench import _inputs
 
 
 def profile(backend: str, batch: int | None, calls: int, top: int, dt: float, substeps: int) -> str:
     p = RobotParams()
-    s, tau = _inputs(p, batch)
+    s, tau = bench_inputs(p, batch)
 
     def loop(k):
         for _ in range(k):

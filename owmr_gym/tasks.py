@@ -50,9 +50,8 @@ class TaskSpec:
         from gymnasium.envs.registration import registry
 
         family = self.env_id.rsplit("-v", 1)[0] + "-v"
-        return tuple(
-            sorted((i for i in registry if i.startswith(family)), key=lambda i: int(i[len(family):]))
-        )
+        ids = (i for i in registry if i.startswith(family))
+        return tuple(sorted(ids, key=lambda i: int(i[len(family) :])))
 
 
 TASKS: dict[str, TaskSpec] = {

@@ -10,10 +10,10 @@ import sys
 import numpy as np
 import pytest
 
+from agents.cli import main
 from agents.evaluate import METRICS, evaluate, make_env
 from agents.policies import CONTROLLER_NAMES, ControllerPolicy, make_controller
 from owmr_gym import make_state, simulate
-from owmr_gym.cli import main
 from owmr_gym.scenarios import regulation_goal, tracking_reference, tracking_start
 
 STEPS = 60
@@ -93,6 +93,24 @@ def test_controller_metrics_equal_direct_closed_loop(name, task, seed, scenario)
         assert ep[k] == pytest.approx(direct[k], rel=1e-9, abs=1e-12), k
     if name == "inverse-dynamics-ifc":
         assert ep["saturation"] > 0  # the clipping path is exercised
+
+
+@pytest.mark.parametrize("task", ["regulation", "tracking"])
+def test_controller_names_are_the_grammars(task):
+    """The CLI's spellings are aliases: each builds the controller of its canonical name
+    (same class, gains, IFC, dt), and canonical names are accepted too."""
+    from owmr_gym.controllers import canonical
+
+    for name in CONTROLLER_NAMES:
+        a = make_controller(name, task, 0.02, lam=0.5)
+        b = make_controller(canonical(name, task), task, 0.02, lam=0.5)
+        assert repr(a) == repr(b) and a.dt == b.dt == 0.02
+        assert getattr(a, "ifc", None) == getattr(b, "ifc", None)
+    assert make_controller("null-space", task, 0.02, lam=0.5).lam == 0.5
+    est = make_controller("+ifc-est", task, 0.02)
+    assert est.force_source == "estimated" and est.ifc is not None
+    with pytest.raises(ValueError, match=r"unknown controller 'pd_plus'; allowed: .*'pdplus'"):
+        make_controller("pd_plus", task, 0.02)
 
 
 def test_every_controller_through_the_same_function():
@@ -246,7 +264,7 @@ def test_cli_unknown_task_and_corrupt_model(capsys, tmp_path):
 
 def test_owmr_help_does_not_import_torch():
     code = (
-        "import sys; from owmr_gym.cli import build_parser; build_parser(); "
+        "import sys; from agents.cli import build_parser; build_parser(); "
         "print('torch' in sys.modules, 'stable_baselines3' in sys.modules)"
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)

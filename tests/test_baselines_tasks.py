@@ -1,5 +1,6 @@
-"""The per-task defaults of Section V are defined once (baselines.tasks) and every user
-(reproduction, residual env mode, agents' reference policies) gets the same ones."""
+"""The per-task defaults of Section V: the task registry (owmr_gym.tasks) and the IFC gains
+(baselines.tasks) hold the paper's values, and every user reaches them through the one
+controller grammar (tests/test_controllers.py: every alias resolves to the canonical spec)."""
 
 from __future__ import annotations
 
@@ -8,36 +9,37 @@ import numpy as np
 import pytest
 
 import owmr_gym  # noqa: F401
-from agents.policies import make_controller as agent_controller
 from baselines import InverseDynamics, PDPlus, ifc_gains, motion_controller
-from baselines.reproduce import TASKS
-from baselines.reproduce import make_controller as reproduce_controller
+from owmr_gym.envs._registration import LATEST
+from owmr_gym.tasks import TASK_NAMES, TASKS, check_task
 
 OMEGA = {"regulation": (10.0, 10.0, 2.0) * 3, "tracking": (25.0, 25.0, 10.0) * 3}  # V-A, V-B
 MOTION = {"regulation": PDPlus, "tracking": InverseDynamics}
-ENV = {"regulation": "owmr_gym/Regulation-v1", "tracking": "owmr_gym/Tracking-v1"}
+SECTION = {"regulation": "V-A", "tracking": "V-B"}
 
 
 @pytest.mark.parametrize("task", ["regulation", "tracking"])
-def test_every_user_gets_the_sections_gains_and_controller(task):
+def test_each_task_has_its_sections_gains_controller_and_envs(task):
+    spec = check_task(task)
     np.testing.assert_array_equal(ifc_gains(task).Omega, OMEGA[task])
-    assert motion_controller(task) is MOTION[task]
-    # reproduction
-    assert TASKS[task].ifc() == ifc_gains(task)
-    motion = "pdplus" if MOTION[task] is PDPlus else "invdyn"
-    assert TASKS[task].motion == motion
-    assert reproduce_controller(f"{motion}+ifc", task).ifc == ifc_gains(task)
-    # residual env mode: default reference controller and ifc=True
-    env = gym.make(ENV[task], action_mode="residual", ifc=True)
+    assert motion_controller(task) is MOTION[task] and spec.section == SECTION[task]
+    assert spec.env_id == LATEST[task] and spec.env_id in spec.env_ids
+    assert spec.env_ids == (spec.env_id.replace("-v1", "-v0"), spec.env_id)
+    # the residual env mode's default controller is the task's, with its Omega
+    env = gym.make(spec.env_id, action_mode="residual", ifc=True)
     ctrl = env.unwrapped._core.ctrl
     assert type(ctrl) is MOTION[task] and ctrl.ifc == ifc_gains(task)
-    # agents' reference policies
-    name = "pd-plus-ifc" if task == "regulation" else "inverse-dynamics-ifc"
-    assert agent_controller(name, task, dt=0.02).ifc == ifc_gains(task)
-    assert type(agent_controller("null-space", task, dt=0.02).motion) is MOTION[task]
+
+
+def test_task_only_options_are_what_the_other_env_refuses():
+    for task, spec in TASKS.items():
+        other = TASKS[next(t for t in TASK_NAMES if t != task)]
+        for option in spec.options:
+            with pytest.raises(ValueError, match=rf"unknown keyword argument\(s\) '{option}'"):
+                gym.make(other.env_id, **{option: ()})
 
 
 def test_unknown_task_names_the_allowed_ones():
-    for f in (ifc_gains, motion_controller):
+    for f in (ifc_gains, motion_controller, check_task):
         with pytest.raises(ValueError, match=r"parking.*regulation.*tracking"):
             f("parking")

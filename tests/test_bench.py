@@ -1,8 +1,9 @@
 """The benchmark harness (owmr bench) runs on a tiny size and prints its table.
 
 No timing is asserted anywhere: only that every measurement is produced, that
-ratios are what they claim to be (value / Pendulum-v1 rate), that unbuilt parts
-are reported as n/a instead of failing, and that bad options are clean errors.
+ratios are what they claim to be (value / Pendulum-v1 rate), that a part that fails
+is reported in its row while the others still run, and that bad options are clean
+errors.
 """
 
 from __future__ import annotations
@@ -13,7 +14,9 @@ import re
 
 import pytest
 
-from owmr_gym import bench, cli
+import agents.bench as bench
+from agents import cli
+from agents.bench import accuracy, apps, envs, timing
 
 TINY = [
     "--quick", "--repeats", "2", "--min-time", "0.001", "--sizes", "1,3",
@@ -23,7 +26,7 @@ TINY = [
 
 def _args(extra):
     parser = argparse.ArgumentParser()
-    bench._build(parser)
+    bench.build(parser)
     return parser.parse_args(TINY + extra)
 
 
@@ -51,7 +54,7 @@ def test_rows_ratios_and_values_are_consistent():
     assert len(plant) == 2 * 2 + 2 * (2 + 2)
     for r in plant:
         assert r.value > 0 and math.isclose(r.ratio, r.value / pend, rel_tol=1e-12)
-    _dt, substeps, method = bench.env_defaults()
+    _dt, substeps, method = envs.env_defaults()
     assert (method, substeps) == ("dop853", 1)  # the v1 default the rows describe
     assert any(f"{method}, substeps={substeps}" in r.config for r in plant)
     acc = [r for r in rows if r.name.startswith("accuracy")]
@@ -70,51 +73,34 @@ def test_rows_ratios_and_values_are_consistent():
         assert len(errs) == 2 and errs == sorted(errs, reverse=True), (scenario, rk4)
 
 
-def test_missing_parts_are_reported_not_raised(monkeypatch, capsys):
-    monkeypatch.setattr(bench, "_env_available", lambda env_id=bench.ENV_ID: False)
-    import importlib.util
+def test_a_failing_part_is_reported_and_the_others_still_run(monkeypatch):
+    def broken(*args, **kwargs):
+        raise RuntimeError("disk full")
 
-    real = importlib.util.find_spec
-    monkeypatch.setattr(
-        importlib.util,
-        "find_spec",
-        lambda name, *a: None if name == "baselines.reproduce" else real(name, *a),
-    )
-    _, rows = bench.run(_args(["--skip", "plant,accuracy"]))
-    na = {r.name for r in rows if r.value is None}
-    assert {"single env (gym.make)", "native vector env", "vector env peak memory"} <= na
-    assert {"PPO fps", "owmr reproduce"} <= na
-    text = bench.table(rows)
-    assert text.count(bench.NA) == len([r for r in rows if r.value is None])
+    monkeypatch.setattr(accuracy, "accuracy_rows", broken)
+    _, rows = bench.run(_args(["--skip", "env,memory,ppo,reproduce"]))
+    failed = [r for r in rows if r.value is None]
+    assert [(r.name, r.note) for r in failed] == [("accuracy", "failed: RuntimeError: disk full")]
+    assert any(r.name.startswith("plant evaluation") for r in rows)  # ran before it
+    assert "failed: RuntimeError: disk full" in timing.table(rows)
 
 
-@pytest.mark.skipif(not bench._env_available(), reason="envs not built")
 def test_env_rows_and_memory_probe_run():
     _, rows = bench.run(_args(["--skip", "plant,ppo,reproduce,accuracy"]))
     by = {r.name: r for r in rows}
     assert by["single env (gym.make)"].value > 0
     rtf = by["real-time factor"]
     assert rtf.value is not None and rtf.value > 0
-    assert math.isclose(rtf.value, by["single env (gym.make)"].value * _env_dt(), rel_tol=0.5)
+    assert math.isclose(rtf.value, by["single env (gym.make)"].value * envs.env_defaults()[0])
     vec = by["native vector env"]
-    assert vec.value is not None or "n/a" in vec.note
+    assert vec.value > 0 and math.isclose(vec.ratio, vec.value / rows[0].value, rel_tol=1e-12)
     mem = by["vector env peak memory"]
     assert mem.value is not None and mem.value >= 0, mem.note
 
 
-def _env_dt():
-    import gymnasium as gym
-
-    env = gym.make(bench.ENV_ID)
-    dt = bench._env_dt(env)
-    env.close()
-    return dt
-
-
-@pytest.mark.skipif(not bench._env_available(), reason="envs not built")
 def test_ppo_rows_run_with_a_tiny_budget():
     pytest.importorskip("stable_baselines3")
-    rows = bench.ppo_rows([1], n_steps=64, total=64, repeats=1)
+    rows = apps.ppo_rows([1], n_steps=64, total=64, repeats=1)
     r, null = rows  # our env, then the null env with the same spaces
     assert r.value > 0 and r.ratio > 0
     assert "Pendulum-v1" in r.note and "env.step" in r.note
@@ -134,5 +120,5 @@ def test_bad_options_exit_2(extra, capsys):
 
 def test_median_rate_counts_units():
     calls = []
-    rate = bench.median_rate(lambda: calls.append(1), units=7, repeats=3, min_time=1e-4)
+    rate = timing.median_rate(lambda: calls.append(1), units=7, repeats=3, min_time=1e-4)
     assert rate > 0 and len(calls) >= 1 + 3  # warm-up plus three timed repeats

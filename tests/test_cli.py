@@ -1,5 +1,5 @@
-"""The ``owmr`` command line: the demo runs and reports its energy check; user errors exit
-non-zero with a one-line message, never a traceback."""
+"""The ``owmr`` command line (agents.cli): the demo runs and reports its energy check; user
+errors exit non-zero with a one-line message, never a traceback; bugs keep theirs."""
 
 from __future__ import annotations
 
@@ -9,11 +9,14 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
-from owmr_gym import cli
+from agents import cli
+from owmr_gym.checks import NumericalError
 
 REPO = Path(__file__).resolve().parents[1]
+BUILD_PARSER = cli.build_parser
 
 
 def test_demo_prints_energy_check(capsys):
@@ -75,10 +78,10 @@ def test_bad_values_exit_2_with_one_line(capsys, argv, msg):
 
 
 def test_module_entry_point_without_traceback():
-    """The real process: `python -m owmr_gym.cli demo --duration 0.015` exits 2, one line."""
+    """The real process: `python -m agents.cli demo --duration 0.015` exits 2, one line."""
     env = {**os.environ, "PYTHONPATH": str(REPO) + os.pathsep + os.environ.get("PYTHONPATH", "")}
     proc = subprocess.run(
-        [sys.executable, "-m", "owmr_gym.cli", "demo", "--duration", "0.015"],
+        [sys.executable, "-m", "agents.cli", "demo", "--duration", "0.015"],
         capture_output=True,
         text=True,
         cwd=REPO,
@@ -87,3 +90,51 @@ def test_module_entry_point_without_traceback():
     )
     assert proc.returncode == 2
     assert "owmr demo: error:" in proc.stderr and "Traceback" not in proc.stderr
+
+
+def _with_command(monkeypatch, func):
+    """agents.cli with one extra subcommand ``boom`` running ``func``."""
+
+    def build():
+        parser = BUILD_PARSER()
+        sub = next(a for a in parser._actions if a.dest == "command")
+        sub.add_parser("boom").set_defaults(func=func)
+        return parser
+
+    monkeypatch.setattr(cli, "build_parser", build)
+
+
+def test_a_bug_keeps_its_traceback(monkeypatch):
+    """Only user errors become one line: a ValueError raised inside a dependency (here
+    numpy) or any other exception propagates."""
+
+    def numpy_bug(args):
+        np.zeros(2).reshape(3)
+
+    _with_command(monkeypatch, numpy_bug)
+    with pytest.raises(ValueError, match="cannot reshape"):
+        cli.main(["boom"])
+    _with_command(monkeypatch, lambda args: {}["missing"])
+    with pytest.raises(KeyError):
+        cli.main(["boom"])
+
+
+@pytest.mark.parametrize(
+    "exc",
+    [cli.UsageError("--x must be >= 1"), FileNotFoundError("no model"), NumericalError("blew up")],
+)
+def test_user_errors_are_one_line(monkeypatch, capsys, exc):
+    def raise_(args):
+        raise exc
+
+    _with_command(monkeypatch, raise_)
+    assert cli.main(["boom"]) == 2
+    assert capsys.readouterr().err == f"owmr boom: error: {exc}\n"
+
+
+def test_every_subcommand_registers_and_the_library_names_none():
+    parser = cli.build_parser()
+    sub = next(a for a in parser._actions if a.dest == "command")
+    assert set(sub.choices) == set(cli.COMMANDS)
+    packages = {m.split(".")[0] for m in cli.COMMANDS.values()}
+    assert packages <= {"owmr_gym", "baselines", "agents"}

@@ -314,3 +314,70 @@ def test_bad_integrator_options_name_the_keyword():
     for bad in (0.0, -1e-7, float("nan"), 2.0):
         with pytest.raises(ValueError, match="rtol"):
             gym.make("owmr_gym/Regulation-v1", rtol=bad)
+
+
+def _residual_ctrl(env_id, **kw):
+    return gym.make(env_id, action_mode="residual", **kw).unwrapped._core.ctrl
+
+
+def test_residual_controller_names_follow_the_one_grammar():
+    """controller= takes the grammar and its aliases; ifc= adds the task's IFC; the
+    config holds the canonical name."""
+    import baselines
+
+    reg, trk = IDS
+    assert type(_residual_ctrl(reg)) is baselines.PDPlus  # the task's default
+    assert type(_residual_ctrl(trk)) is baselines.InverseDynamics
+    env = gym.make(reg, action_mode="residual", controller="inverse_dynamics")  # v1 spelling
+    assert env.unwrapped.cfg.controller == "invdyn"
+    assert repr(env.unwrapped._core.ctrl) == repr(_residual_ctrl(reg, controller="invdyn"))
+    on = _residual_ctrl(trk, ifc=True)
+    assert on.ifc == baselines.ifc_gains("tracking")
+    assert repr(on) == repr(_residual_ctrl(trk, controller="invdyn+ifc"))
+    est = _residual_ctrl(reg, controller="+ifc-est")
+    assert est.force_source == "estimated" and est.ifc == baselines.ifc_gains("regulation")
+    om = baselines.IFCGains(Omega=3.0)
+    assert _residual_ctrl(reg, ifc=om).ifc == om
+    nsa = _residual_ctrl(trk, controller="null-space", controller_kwargs={"lam": 0.5})
+    assert type(nsa) is baselines.NullSpaceAllocation and nsa.lam == 0.5
+    gains = baselines.PDPlusGains(Kp=2.0)
+    assert _residual_ctrl(reg, controller_kwargs={"gains": gains}).gains == gains
+
+
+def test_residual_controller_object_is_used_as_given():
+    import baselines
+
+    ctrl = baselines.InverseDynamics(dt=0.02)
+    env = gym.make(IDS[1], action_mode="residual", controller=ctrl)
+    assert env.unwrapped._core.ctrl is ctrl
+    ref = gym.make(IDS[1], action_mode="residual")
+    for e in (env, ref):
+        e.reset(seed=3)
+    a = np.full(6, 0.1, np.float32)
+    for _ in range(3):
+        np.testing.assert_array_equal(env.step(a)[0], ref.step(a)[0])
+
+
+@pytest.mark.parametrize(
+    "kw, msg",
+    [
+        ({"controller": "pid"}, r"unknown controller 'pid'; allowed: .*'pdplus'"),
+        ({"controller": 3}, r"controller must be a controller name .* got int"),
+        ({"controller": "+nsa", "ifc": True}, r"ifc= cannot be combined with .*'invdyn\+nsa'"),
+        ({"ifc": "yes"}, r"ifc must be True, False or an IFC gains object"),
+        ({"controller": "pdplus", "controller_kwargs": {"lam": 1.0}}, r"lam .* only to '\+nsa'"),
+        ({"controller_kwargs": {"dt": 0.1}}, r"controller_kwargs must not contain 'dt'"),
+    ],
+)
+def test_bad_residual_controller_options_say_what_is_allowed(kw, msg):
+    with pytest.raises(ValueError, match=msg):
+        gym.make(IDS[1], action_mode="residual", **kw)
+
+
+def test_residual_controller_object_with_other_options_is_refused():
+    import baselines
+
+    with pytest.raises(ValueError, match="leave ifc= and controller_kwargs= at their defaults"):
+        gym.make(IDS[0], action_mode="residual", controller=baselines.PDPlus(dt=0.02), ifc=True)
+    with pytest.raises(ValueError, match=r"dt = 0.01 s but the env's control period is 0.02 s"):
+        gym.make(IDS[0], action_mode="residual", controller=baselines.PDPlus(dt=0.01))

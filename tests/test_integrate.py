@@ -315,8 +315,8 @@ def test_paper_closed_loops_at_the_default_step_agree_with_solve_ivp(params, tas
     keeps the paper's own closed loops (PD+ eq. 13, inverse dynamics eq. 17, dead zone)
     within 1e-6 of solve_ivp over 10 s (issue 6). Measured 1.2e-11 and 6.1e-8; one substep
     (h = 10 ms) gives 2.0e-5 on the tracking transient, which is why the default is finer."""
+    from agents.bench.accuracy import closed_loop_error
     from baselines import InverseDynamics, PDPlus
-    from owmr_gym.bench import closed_loop_error
     from owmr_gym.integrate import DEFAULT_MAX_STEP, default_substeps
 
     p, dt = params, 0.01

@@ -92,8 +92,7 @@ def make_controller(cfg: Any) -> Any:
         dt = getattr(ctrl, "dt", cfg.dt)
         if abs(dt - cfg.dt) > 1e-12:
             raise ValueError(
-                f"the controller object has dt = {dt} s but the env's control period is "
-                f"{cfg.dt} s"
+                f"the controller object has dt = {dt} s but the env's control period is {cfg.dt} s"
             )
         return ctrl
     spec = controllers.parse(cfg.controller, cfg.task)

@@ -1,0 +1,168 @@
+"""``owmr bench`` rows of the applications: PPO training frames per second (on our env,
+on Pendulum-v1 and on a null env with our spaces) and the wall time of ``owmr reproduce``."""
+
+from __future__ import annotations
+
+import functools
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+
+import numpy as np
+
+from .envs import ENV_ID, subprocess_env
+from .timing import Row
+
+__all__ = ["ppo_fps", "ppo_rows", "reproduce_rows"]
+
+
+class _TimedStep:
+    """gym.Wrapper factory that accumulates wall time spent in env.step."""
+
+    total = 0.0
+
+    @classmethod
+    def wrap(cls, env):
+        import gymnasium as gym
+
+        class Timed(gym.Wrapper):
+            def step(self, action):
+                t0 = time.perf_counter()
+                out = self.env.step(action)
+                cls.total += time.perf_counter() - t0
+                return out
+
+        return Timed(env)
+
+
+_NULL_ENV_ID = "owmr_bench/NullEnv-v0"
+
+
+def _register_null_env() -> str:
+    """A do-nothing env with our env's spaces (19-d float32 observation, 6-d action,
+    empty info): the PPO fps an env with these spaces could reach at best."""
+    import gymnasium as gym
+
+    if _NULL_ENV_ID not in gym.registry:
+        gym.register(_NULL_ENV_ID, entry_point=_NullEnv, max_episode_steps=1000)
+    return _NULL_ENV_ID
+
+
+@functools.cache
+def _null_env_class():
+    import gymnasium as gym
+    from gymnasium import spaces
+
+    class NullEnv(gym.Env):
+        def __init__(self, obs_dim: int = 19, act_dim: int = 6) -> None:
+            self.observation_space = spaces.Box(-np.inf, np.inf, (obs_dim,), np.float32)
+            self.action_space = spaces.Box(-1.0, 1.0, (act_dim,), np.float32)
+            self._obs = np.zeros(obs_dim, np.float32)
+
+        def reset(self, *, seed=None, options=None):
+            super().reset(seed=seed)
+            return self._obs.copy(), {}
+
+        def step(self, action):
+            return self._obs.copy(), 0.0, False, False, {}
+
+    return NullEnv
+
+
+def _NullEnv(**kw):  # entry point: builds the class lazily (gymnasium imported)
+    return _null_env_class()(**kw)
+
+
+def ppo_fps(env_id: str, n_envs: int, n_steps: int, total: int) -> tuple[float, float]:
+    """(frames per second of PPO.learn, fraction of learn() spent in env.step).
+
+    The project's PPO configuration (agents/hyperparams/ppo.yml: batch 256,
+    10 epochs, 64x64 MLP; torch on one thread as agents/_torch.py) with
+    ``n_steps`` per env, the env's default kwargs, DummyVecEnv of ``n_envs``."""
+    import gymnasium as gym
+    import torch
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.env_util import make_vec_env
+
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        _TimedStep.total = 0.0
+        venv = make_vec_env(lambda: _TimedStep.wrap(gym.make(env_id)), n_envs=n_envs, seed=0)
+        model = PPO(
+            "MlpPolicy", venv, n_steps=n_steps, batch_size=min(256, n_steps * n_envs),
+            n_epochs=10, seed=0, device="cpu", verbose=0,
+            policy_kwargs={"net_arch": {"pi": [64, 64], "vf": [64, 64]}},
+        )  # fmt: skip
+        t0 = time.perf_counter()
+        model.learn(total_timesteps=total)
+        wall = time.perf_counter() - t0
+        venv.close()
+    finally:
+        torch.set_num_threads(threads)
+    return model.num_timesteps / wall, _TimedStep.total / wall
+
+
+def ppo_rows(n_envs_list, n_steps: int, total: int, repeats: int = 2) -> list[Row]:
+    """PPO fps on our env, on Pendulum-v1 and on a null env with our spaces, runs
+    interleaved, medians of ``repeats``, after one short warm-up run of each (so that
+    one-time costs, such as loading the numba kernels, count for none of them)."""
+    rows = []
+    goal = ">= 0.9x Pendulum PPO fps; env.step < 10%"
+    for ne in n_envs_list:
+        cfg = f"n_envs={ne}, n_steps={n_steps}, {total} frames, median of {repeats}"
+        try:
+            import stable_baselines3  # noqa: F401
+        except ImportError:
+            rows.append(Row("PPO fps", cfg, goal=goal, note="n/a (stable-baselines3 missing)"))
+            continue
+        pend, ours, shares, null = [], [], [], []
+        null_id = _register_null_env()
+        for env_id in ("Pendulum-v1", ENV_ID, null_id):  # warm-up: imports, torch, kernels
+            ppo_fps(env_id, ne, 64, 64 * ne)
+        for _ in range(repeats):  # interleaved, so load changes hit all alike
+            pend.append(ppo_fps("Pendulum-v1", ne, n_steps, total)[0])
+            fo, share = ppo_fps(ENV_ID, ne, n_steps, total)
+            ours.append(fo)
+            shares.append(share)
+            null.append(ppo_fps(null_id, ne, n_steps, total)[0])
+        fp, fo = statistics.median(pend), statistics.median(ours)
+        fn = statistics.median(null)
+        share = statistics.median(shares)
+        rows.append(
+            Row(
+                "PPO fps", cfg, fo, "frames/s", fo / fp, goal,
+                note=f"Pendulum-v1 {fp:.0f} frames/s; env.step {100 * share:.1f}% of learn()",
+            )
+        )  # fmt: skip
+        rows.append(
+            Row(
+                "PPO fps, null env (same spaces)", cfg, fn, "frames/s", fn / fp, "reference",
+                note="a do-nothing env with a 19-d observation, 6-d action, empty info",
+            )
+        )  # fmt: skip
+    return rows
+
+
+def reproduce_rows(timeout: float = 900.0) -> list[Row]:
+    """Wall time of one ``owmr reproduce`` (output to a temporary directory), with the
+    default backend and with ``OWMR_BACKEND=numba`` (the compact plant's kernel too)."""
+    goal = "< 30 s"
+    rows = []
+    for label, extra in [
+        ("default backend", {}),
+        ("OWMR_BACKEND=numba", {"OWMR_BACKEND": "numba"}),
+    ]:
+        with tempfile.TemporaryDirectory() as tmp:
+            t0 = time.perf_counter()
+            proc = subprocess.run(
+                [sys.executable, "-m", "agents.cli", "reproduce", "--out", tmp],
+                capture_output=True, text=True, timeout=timeout,
+                env={**subprocess_env(), **extra},
+            )  # fmt: skip
+            wall = time.perf_counter() - t0
+        note = "" if proc.returncode == 0 else f"exit code {proc.returncode}"
+        rows.append(Row("owmr reproduce", f"wall time, {label}", wall, "s", None, goal, note=note))
+    return rows
