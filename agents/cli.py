@@ -1,9 +1,10 @@
 """The ``owmr`` command line (console script ``owmr = "agents.cli:main"``).
 
 It lives in the application layer because it names every layer's commands:
-``demo`` (the plant, :mod:`owmr_gym.demo`), ``reproduce`` (the reference
-controllers, :mod:`baselines.reproduce`), ``train`` / ``evaluate`` /
-``compare`` (the agents) and ``bench`` (:mod:`agents.bench`). Each subcommand
+``demo`` (the plant, :mod:`owmr_gym.demo`), ``reproduce`` and ``tune`` (the
+reference controllers, :mod:`baselines.reproduce`, :mod:`baselines.tuning`),
+``train`` / ``evaluate`` / ``compare`` (the agents) and ``bench``
+(:mod:`agents.bench`). Each subcommand
 module exposes ``add_parser(subparsers)``, which registers the subcommand and
 sets ``func`` (taking the parsed args and returning an exit code); bad input
 raises :class:`owmr_gym.cli.UsageError` (or a ``ValueError`` from a check).
@@ -25,6 +26,7 @@ __all__ = ["COMMANDS", "UsageError", "build_parser", "main"]
 COMMANDS: dict[str, str] = {
     "demo": "owmr_gym.demo",
     "reproduce": "baselines.reproduce",
+    "tune": "baselines.tuning",
     "evaluate": "agents.evaluate",
     "train": "agents.train",
     "compare": "agents.compare",
