@@ -228,9 +228,15 @@ def _load_entry_points() -> None:
         return
     _entry_points_loaded = True
     for ep in importlib.metadata.entry_points(group=ENTRY_POINT_GROUP):
-        obj = ep.load()
-        if callable(obj):
-            obj()
+        try:
+            obj = ep.load()
+            if callable(obj):
+                obj()
+        except Exception as exc:
+            exc.add_note(
+                f"while loading the {ENTRY_POINT_GROUP!r} entry point {ep.name} = {ep.value}"
+            )
+            raise
 
 
 def _where(f: Factory) -> str:

@@ -213,3 +213,15 @@ def test_reproduce_names_build_the_same_controllers(task):
         a, b = reproduce.make_controller(name, task, p, 0.01), make(name, task=task, dt=0.01)
         for _ in range(2):
             np.testing.assert_array_equal(a.predict(fo)[0], b.predict(fo)[0])
+
+
+def test_a_broken_entry_point_says_which_one(monkeypatch):
+    import importlib.metadata as md
+
+    bad = md.EntryPoint("broken", "owmr_no_such_module:register", controllers.ENTRY_POINT_GROUP)
+    monkeypatch.setattr(md, "entry_points", lambda group: [bad] if group == bad.group else [])
+    monkeypatch.setattr(controllers, "_FACTORIES", {})
+    monkeypatch.setattr(controllers, "_entry_points_loaded", False)
+    with pytest.raises(ModuleNotFoundError) as exc:
+        make("pdplus", task="regulation", dt=0.01)
+    assert "entry point broken = owmr_no_such_module:register" in "".join(exc.value.__notes__)
