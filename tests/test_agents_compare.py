@@ -10,7 +10,7 @@ import pytest
 
 from agents.compare import REFERENCE_POLICIES, _aggregate, compare, pareto_front
 from agents.evaluate import METRICS, evaluate
-from owmr_gym.cli import main
+from agents.cli import main
 
 
 def test_pareto_front_is_the_non_dominated_set():

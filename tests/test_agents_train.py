@@ -20,7 +20,7 @@ pytest.importorskip("stable_baselines3")
 from agents.evaluate import METRICS, evaluate, make_env
 from agents.policies import load_agent
 from agents.train import load_hyperparams, train
-from owmr_gym.cli import main
+from agents.cli import main
 
 REPO = Path(__file__).resolve().parents[1]
 TINY = """

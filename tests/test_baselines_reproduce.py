@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from baselines import reproduce as rp
-from owmr_gym.cli import build_parser
+from agents.cli import build_parser
 
 
 def test_settle_definition():
@@ -89,7 +89,7 @@ def test_unknown_task_or_controller_raise():
 
 
 def test_from_json_bad_files_exit_2_without_traceback(tmp_path, capsys):
-    from owmr_gym import cli
+    from agents import cli
 
     assert cli.main(["reproduce", "--out", str(tmp_path), "--from-json"]) == 2
     assert "cannot read" in capsys.readouterr().err
