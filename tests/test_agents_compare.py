@@ -8,9 +8,9 @@ import json
 import numpy as np
 import pytest
 
+from agents.cli import main
 from agents.compare import REFERENCE_POLICIES, _aggregate, compare, pareto_front
 from agents.evaluate import METRICS, evaluate
-from agents.cli import main
 
 
 def test_pareto_front_is_the_non_dominated_set():

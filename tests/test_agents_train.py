@@ -17,10 +17,10 @@ import pytest
 
 pytest.importorskip("stable_baselines3")
 
+from agents.cli import main
 from agents.evaluate import METRICS, evaluate, make_env
 from agents.policies import load_agent
 from agents.train import load_hyperparams, train
-from agents.cli import main
 
 REPO = Path(__file__).resolve().parents[1]
 TINY = """

@@ -7,8 +7,8 @@ import json
 import numpy as np
 import pytest
 
-from baselines import reproduce as rp
 from agents.cli import build_parser
+from baselines import reproduce as rp
 
 
 def test_settle_definition():
