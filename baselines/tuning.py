@@ -33,6 +33,8 @@ from typing import Any
 
 import numpy as np
 
+from owmr_gym.tasks import TASK_NAMES, TASKS, check_task
+
 from .gains import IFCGains, InverseDynamicsGains, PDPlusGains
 from .inverse_dynamics import InverseDynamics
 from .pdplus import PDPlus
@@ -61,12 +63,10 @@ BASES: dict[str, tuple[type, type]] = {
     "pdplus": (PDPlus, PDPlusGains),
     "invdyn": (InverseDynamics, InverseDynamicsGains),
 }
-_LATEST = {"regulation": "owmr_gym/Regulation-v1", "tracking": "owmr_gym/Tracking-v1"}
 
 
 def _check(task: str, base: str) -> None:
-    if task not in _LATEST:
-        raise ValueError(f"unknown task {task!r}; allowed: {', '.join(_LATEST)}")
+    check_task(task)
     if base not in BASES:
         raise ValueError(f"unknown control law {base!r}; allowed: {', '.join(BASES)}")
 
@@ -97,12 +97,15 @@ def score(
     kw = dict(env_kwargs or {})
     kw.update(
         action_mode="residual",
-        controller="pdplus" if base == "pdplus" else "inverse_dynamics",
+        controller=base,
         controller_kwargs={"gains": gains},
         ifc=ifc if ifc is not None else False,
     )
     env = gym.make_vec(
-        env_id or _LATEST[task], num_envs=len(seeds), vectorization_mode="vector_entry_point", **kw
+        env_id or TASKS[task].env_id,
+        num_envs=len(seeds),
+        vectorization_mode="vector_entry_point",
+        **kw,
     )
     try:
         env.reset(seed=list(seeds))
@@ -284,7 +287,7 @@ def run(tasks: list[str], trials: int, seed: int, out: Path, command: str) -> di
 
 
 def _run(args: argparse.Namespace) -> int:
-    tasks = ["regulation", "tracking"] if args.task == "both" else [args.task]
+    tasks = list(TASK_NAMES) if args.task == "both" else [args.task]
     command = f"owmr tune --task {args.task} --trials {args.trials} --seed {args.seed}"
     data = run(tasks, args.trials, args.seed, Path(args.out), command)
     for task in tasks:
@@ -303,7 +306,7 @@ def add_parser(subparsers: Any) -> None:
         help="tune the reference controllers' gains for the env's return (Optuna TPE)",
         description=__doc__.splitlines()[0],
     )
-    p.add_argument("--task", choices=("regulation", "tracking", "both"), default="both")
+    p.add_argument("--task", choices=(*TASK_NAMES, "both"), default="both")
     p.add_argument("--trials", type=int, default=100, help="TPE trials per control law")
     p.add_argument("--seed", type=int, default=0, help="sampler seed")
     p.add_argument("--out", default=str(TUNED_FILE), help="JSON file to write")
