@@ -28,7 +28,7 @@ from typing import Any
 
 import numpy as np
 
-from owmr_gym.envs._registration import LATEST
+from owmr_gym.tasks import TASKS as TASK_SPECS
 
 from .manifest import PRETRAINED_DIR, is_shipped, verify_shipped
 from .runs import CONFIG_FILE, MODEL_FILE, model_files
@@ -55,19 +55,14 @@ __all__ = [
 
 TASKS = ("regulation", "tracking")
 #: the default env id of each task: the latest registered version
-#: (``owmr_gym.envs._registration.LATEST``). A trained agent records the id it was
+#: (``owmr_gym.tasks.TASKS[task].env_id``). A trained agent records the id it was
 #: trained on and is scored there unless told otherwise (the pretrained agents: v0).
-ENV_IDS = dict(LATEST)
+ENV_IDS = {name: spec.env_id for name, spec in TASK_SPECS.items()}
 
 
 def env_ids(task: str) -> tuple[str, ...]:
-    """Every registered env id of ``task`` (``owmr_gym/Regulation-v0``, ``-v1``, ...), sorted."""
-    from gymnasium.envs.registration import registry
-
-    import owmr_gym  # noqa: F401  (registers the ids)
-
-    prefix = f"owmr_gym/{check_task(task).capitalize()}-v"
-    return tuple(sorted(k for k in registry if k.startswith(prefix)))
+    """Every registered env id of ``task`` (``owmr_gym/Regulation-v0``, ``-v1``, ...)."""
+    return TASK_SPECS[check_task(task)].env_ids
 
 
 def task_of(env_id: object) -> str:
@@ -93,6 +88,7 @@ def gym_make(env_id: str, **kwargs: Any) -> Any:
         return gym.make(env_id, **kwargs)
 
 
+#: the CLI's controller spellings (aliases of the grammar of owmr_gym.controllers)
 CONTROLLER_NAMES = (
     "pd-plus",
     "pd-plus-ifc",
@@ -190,21 +186,19 @@ class ControllerPolicy(Policy):
 def make_controller(name: str, task: str, dt: float, params: Any = None, lam: float = 1.0) -> Any:
     """The reference controller ``name`` for ``task`` (paper gains; IFC Omega of the task).
 
-    ``null-space`` wraps the task's motion controller (PD+ for regulation, inverse
-    dynamics for tracking, no IFC) in :class:`baselines.NullSpaceAllocation` with ``lam``.
+    ``name``: one of :data:`CONTROLLER_NAMES` (the CLI's spellings, aliases in
+    :data:`owmr_gym.controllers.ALIASES`) or any name of the controller grammar
+    (``pdplus+ifc``, ``invdyn+ifc-est``, ``+nsa``, ...). ``null-space`` (``+nsa``) wraps
+    the task's motion controller (PD+ for regulation, inverse dynamics for tracking, no
+    IFC) in :class:`baselines.NullSpaceAllocation` with ``lam``.
     """
-    import baselines
+    import baselines  # noqa: F401  (registers the reference controllers)
+    from owmr_gym import controllers
 
     check_task(task)
-    if name not in CONTROLLER_NAMES:
-        raise ValueError(f"unknown controller {name!r}; allowed: {', '.join(CONTROLLER_NAMES)}")
-    ifc = baselines.ifc_gains(task) if name.endswith("-ifc") else None
-    kw = {"params": params, "dt": dt}
-    if name.startswith("pd-plus"):
-        return baselines.PDPlus(ifc=ifc, **kw)
-    if name.startswith("inverse-dynamics"):
-        return baselines.InverseDynamics(ifc=ifc, **kw)
-    return baselines.NullSpaceAllocation(baselines.motion_controller(task)(**kw), lam=lam)
+    spec = controllers.parse(name, task)
+    nsa = {"lam": lam} if spec.modifier == "nsa" else {}
+    return controllers.make(spec.name, task=task, params=params, dt=dt, **nsa)
 
 
 class AgentPolicy(Policy):

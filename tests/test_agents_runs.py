@@ -17,12 +17,12 @@ pytest.importorskip("stable_baselines3")
 from stable_baselines3.common.callbacks import BaseCallback
 
 from agents import runs as runs_mod
+from agents.cli import main
 from agents.evaluate import evaluate
 from agents.policies import PRETRAINED_DIR, AgentPolicy, load_agent
 from agents.runs import checkpoint, checkpoints
 from agents.train import make_config, train_run
 from agents.vecnorm import load_stats
-from owmr_gym.cli import main
 
 TINY = """
 owmr_gym/Regulation-v1:

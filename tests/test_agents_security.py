@@ -14,10 +14,10 @@ import numpy as np
 import pytest
 
 from agents import manifest
+from agents.cli import main
 from agents.kwargs import ACTIVATIONS, parse_kwargs
 from agents.policies import PRETRAINED_DIR, load_agent
 from agents.vecnorm import NormStats, load_stats, save_stats
-from owmr_gym.cli import main
 
 ESCAPE = "nn.__builtins__['__import__']('os')"
 
@@ -249,7 +249,7 @@ def test_a_file_added_to_a_shipped_agent_is_refused(shipped_copy):
 def test_help_says_a_model_zip_is_pickle_bearing():
     for cmd in ("evaluate", "compare", "train"):
         out = subprocess.run(
-            [sys.executable, "-m", "owmr_gym.cli", cmd, "--help"],
+            [sys.executable, "-m", "agents.cli", cmd, "--help"],
             capture_output=True,
             text=True,
             check=True,

@@ -8,11 +8,11 @@ from types import SimpleNamespace
 
 import pytest
 
+from agents.cli import main
 from agents.compare import compare
 from agents.evaluate import evaluate
 from agents.policies import ENV_IDS, PRETRAINED_DIR, env_ids, task_of
 from agents.train import HYPERPARAMS_DIR, make_config
-from owmr_gym.cli import main
 from owmr_gym.envs._registration import LATEST
 
 SHORT = {"max_episode_steps": 10}
