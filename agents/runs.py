@@ -118,6 +118,13 @@ def model_files(path: Path) -> tuple[Path, Path | None, Path | None]:
         else:
             zips = sorted(path.glob("*.zip"))
         if not zips:
+            cks = checkpoints(path)
+            if cks:  # a run without its final model: interrupted (or still running)
+                raise FileNotFoundError(
+                    f"run {path} has no final {MODEL_FILE} (interrupted or still running): "
+                    f"score a checkpoint, e.g. the latest {cks[-1].model}, or continue it "
+                    f"with: owmr train --resume {path}"
+                )
             raise FileNotFoundError(f"no model (.zip) in directory {path}")
         if len(zips) > 1:
             raise ValueError(

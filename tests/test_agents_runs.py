@@ -97,6 +97,9 @@ def test_sigint_saves_a_checkpoint_and_says_how_to_resume(interrupted):
 def test_an_interrupted_checkpoint_is_scored_with_its_own_interface_and_statistics(interrupted):
     """Earlier versions scored it in torque mode without normalisation (no root config)."""
     snap = interrupted["snapshot"]
+    n = interrupted["res"].config["num_timesteps"]
+    with pytest.raises(FileNotFoundError, match=f"no final model.zip .*rl_model_{n}_steps.zip"):
+        load_agent(snap)  # the run directory itself: points to its checkpoints
     ck = checkpoint(snap, 256)
     pol = load_agent(ck.model)
     assert pol.env_kwargs["action_mode"] == "residual" and pol.env_id == "owmr_gym/Regulation-v1"
@@ -281,3 +284,30 @@ def test_sac_resumes_with_its_replay_buffer(tmp_path):
     with np.load(checkpoint(out, 200).replay, allow_pickle=False) as z:
         np.testing.assert_array_equal(z["observations"][: n - 1], saved)  # the buffer went on
         assert len(z["observations"]) == (n - 1) + (200 - n - 1)
+
+
+def test_publish_copies_a_models_own_files_and_records_their_checksums(
+    interrupted, tmp_path, monkeypatch
+):
+    import agents.publish as publish_mod
+    from agents import manifest
+
+    root = tmp_path / "pretrained"
+    for mod in (publish_mod, manifest):
+        monkeypatch.setattr(mod, "PRETRAINED_DIR", root)
+        monkeypatch.setattr(mod, "MANIFEST_FILE", root / "MANIFEST.json")
+    run = interrupted["resumed"].out
+    dst = publish_mod.publish(run, "regulation", "mine", which="best")
+    assert sorted(f.name for f in dst.iterdir()) == [
+        "config.json",
+        "model.zip",
+        "vecnormalize.json",
+    ]
+    assert (dst / "vecnormalize.json").read_bytes() == (run / "best/vecnormalize.json").read_bytes()
+    (entry,) = json.loads((root / "MANIFEST.json").read_text())
+    assert entry["path"] == "regulation/mine" and entry["env_id"] == "owmr_gym/Regulation-v1"
+    assert entry["files"] == {f.name: manifest.sha256(f) for f in dst.iterdir()}
+    assert load_agent(dst).env_id == "owmr_gym/Regulation-v1"  # verified against the manifest
+    (dst / "config.json").write_text((dst / "config.json").read_text() + " ")
+    with pytest.raises(ValueError, match="checksum mismatch"):
+        load_agent(dst)
