@@ -324,7 +324,10 @@ def train_run(
     out = prepare_out(out, resume=resume, overwrite=overwrite)
     say = log or (lambda s: None)
     if resume:
-        stored = _check_config(json.loads((out / CONFIG_FILE).read_text()))
+        try:
+            stored = _check_config(json.loads((out / CONFIG_FILE).read_text()))
+        except (ValueError, UnicodeDecodeError) as exc:
+            raise ValueError(f"cannot resume {out}: {out / CONFIG_FILE}: {exc}") from None
         if config is not None:
             diff = [k for k in SAME_ON_RESUME if config.get(k) != stored.get(k)]
             if diff:
@@ -334,6 +337,7 @@ def train_run(
         config = dict(stored)
         ck = _latest_checkpoint(out, config)
         if timesteps is not None:
+            timesteps = _positive_int(timesteps, "timesteps")
             if timesteps < ck.steps:
                 raise ValueError(f"--timesteps {timesteps} is below the {ck.steps} steps done")
             config["timesteps"] = timesteps

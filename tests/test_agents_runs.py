@@ -241,6 +241,9 @@ def test_legacy_checkpoint_uses_its_own_pickle_only_with_allow_pickle(interrupte
     vn = VecNormalize(DummyVecEnv([lambda: make_env("regulation")]))
     own.apply_to(vn)
     vn.save(str(ck.legacy_stats))
+    VecNormalize(DummyVecEnv([lambda: make_env("regulation")])).save(
+        str(run / "vecnormalize.pkl")  # the run's final statistics: must not be borrowed
+    )
     ck.stats.unlink()
     ck.config.unlink()
     with pytest.raises(ValueError, match="allow-pickle"):
