@@ -108,6 +108,32 @@ def load_replay(model: Any, path: Path) -> None:
         rb.pos, rb.full = int(z["pos"]), bool(z["full"])
 
 
+def make_vec_envs(config: dict[str, Any], env_seed: int) -> tuple[Any, Any]:
+    """The training VecEnv (``n_envs`` copies of ``config["env_id"]``, seeded env_seed + i)
+    and the evaluation VecEnv (one copy, seeded EVAL_SEED_OFFSET + env_seed), each
+    wrapped in VecNormalize when the config normalises (evaluation: frozen, no reward
+    scaling). The one place that builds the envs of a run."""
+    from stable_baselines3.common.env_util import make_vec_env
+    from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
+
+    mk = dict(config["env_kwargs"])
+    mes = mk.pop("max_episode_steps", None)
+
+    def make_one(**_: Any):
+        return gym_make(config["env_id"], **({"max_episode_steps": mes} if mes else {}), **mk)
+
+    venv = make_vec_env(make_one, n_envs=config["n_envs"], seed=env_seed, vec_env_cls=DummyVecEnv)
+    eval_env = make_vec_env(
+        make_one, n_envs=1, seed=EVAL_SEED_OFFSET + env_seed, vec_env_cls=DummyVecEnv
+    )
+    norm = config["normalize"]
+    if norm is not False:
+        venv = VecNormalize(venv, **norm)
+        eval_norm = {k: v for k, v in norm.items() if k != "norm_reward"}
+        eval_env = VecNormalize(eval_env, training=False, norm_reward=False, **eval_norm)
+    return venv, eval_env
+
+
 def learn(
     config: dict[str, Any],
     out: Path,
@@ -130,30 +156,15 @@ def learn(
     import torch
     from stable_baselines3 import PPO, SAC
     from stable_baselines3.common.callbacks import BaseCallback, CallbackList, EvalCallback
-    from stable_baselines3.common.env_util import make_vec_env
     from stable_baselines3.common.utils import set_random_seed
-    from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
 
     config["torch_threads"] = torch.get_num_threads()
     algo, task, seed, ne = config["algo"], config["task"], config["seed"], config["n_envs"]
     k = len(config.get("resumed_at", []))
     env_seed = seed + RESUME_SEED_STRIDE * k
     set_random_seed(env_seed)
-    mk = dict(config["env_kwargs"])
-    mes = mk.pop("max_episode_steps", None)
-
-    def make_one(**_: Any):
-        return gym_make(config["env_id"], **({"max_episode_steps": mes} if mes else {}), **mk)
-
-    venv = make_vec_env(make_one, n_envs=ne, seed=env_seed, vec_env_cls=DummyVecEnv)
-    eval_env = make_vec_env(
-        make_one, n_envs=1, seed=EVAL_SEED_OFFSET + env_seed, vec_env_cls=DummyVecEnv
-    )
+    venv, eval_env = make_vec_envs(config, env_seed)
     norm = config["normalize"]
-    if norm is not False:
-        venv = VecNormalize(venv, **norm)
-        eval_norm = {kk: v for kk, v in norm.items() if kk != "norm_reward"}
-        eval_env = VecNormalize(eval_env, training=False, norm_reward=False, **eval_norm)
     cls = {"ppo": PPO, "sac": SAC}[algo]
     tb = str(out / TB_DIR) if tensorboard else None
     if ck is None:
