@@ -419,8 +419,11 @@ def add_parser(subparsers: Any) -> None:
 
 TRUST_NOTE = (
     "Security: a model .zip is a pickle-bearing format (stable-baselines3 unpickles parts "
-    "of it, which can run code): load models only from sources you trust. Shipped agents "
-    "are checked against agents/pretrained/MANIFEST.json; see docs/security.md."
+    "of it, which can run code). evaluate and compare rebuild those parts from the file's "
+    "readable data and refuse what they cannot rebuild; --allow-pickle lets SB3 unpickle "
+    "them (and legacy VecNormalize pickles): only for files from sources you trust. "
+    "Shipped agents are checked against agents/pretrained/MANIFEST.json; see "
+    "docs/security.md."
 )
 
 
@@ -429,7 +432,8 @@ def add_trust_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--allow-pickle",
         action="store_true",
-        help="also read legacy VecNormalize pickles (vecnormalize*.pkl); a pickle runs code "
-        "when loaded: only for files from a trusted source",
+        help="let stable-baselines3 unpickle the model's pickled fields and read legacy "
+        "VecNormalize pickles (vecnormalize*.pkl); a pickle runs code when loaded: only for "
+        "files from a trusted source",
     )
     p.epilog = ((p.epilog or "") + " " + TRUST_NOTE).strip()

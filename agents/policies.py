@@ -298,8 +298,8 @@ def _zoo_config(model: Path) -> dict | None:
     }
 
 
-def _zip_algo(model_path: Path) -> str:
-    """The algorithm of an SB3 model file, read from its JSON ``data`` (nothing unpickled)."""
+def _zip_data(model_path: Path) -> dict:
+    """The JSON ``data`` of an SB3 model file (read as text: nothing unpickled)."""
     try:
         with zipfile.ZipFile(model_path) as z:
             data = json.loads(z.read("data").decode())
@@ -307,6 +307,24 @@ def _zip_algo(model_path: Path) -> str:
         raise ValueError(
             f"cannot read model file {model_path}: not a stable-baselines3 model ({exc})"
         ) from exc
+    if not isinstance(data, dict):
+        raise ValueError(f"cannot read model file {model_path}: not a stable-baselines3 model")
+    return data
+
+
+def _policy_kwargs(config: dict) -> dict | None:
+    """The training's policy keywords from a config (the zoo string parsed), or None."""
+    pk = (config.get("hyperparams") or {}).get("policy_kwargs")
+    if isinstance(pk, str):
+        from .kwargs import parse_kwargs
+
+        pk = parse_kwargs(pk, "policy_kwargs")
+    return pk if isinstance(pk, dict) else None
+
+
+def _zip_algo(model_path: Path) -> str:
+    """The algorithm of an SB3 model file, read from its JSON ``data`` (nothing unpickled)."""
+    data = _zip_data(model_path)
     pc = data.get("policy_class", {})
     module = str(pc.get("__module__", "")) if isinstance(pc, dict) else ""
     if module.startswith("stable_baselines3.sac"):
@@ -362,11 +380,13 @@ def load_agent(
     (:func:`agents.runs.model_files`: a checkpoint's own, never the run's final ones)
     unless given explicitly. A model whose config says it was trained with
     normalised observations but whose statistics are missing is refused.
-    ``allow_pickle`` permits legacy ``vecnormalize*.pkl`` statistics (a pickle runs
-    code when loaded: trusted files only). A ``model.zip`` is itself a
-    pickle-bearing format (stable-baselines3 unpickles some of its fields): load
-    models only from trusted sources. Shipped agents (inside ``agents/pretrained``)
-    are checked against the SHA-256 sums of its ``MANIFEST.json`` first.
+    A ``model.zip`` is a pickle-bearing format (stable-baselines3 unpickles some of
+    its fields): without ``allow_pickle`` those fields are rebuilt from the file's
+    readable data instead (:mod:`agents.sb3load`; models with custom policy classes
+    or spaces are refused), and legacy ``vecnormalize*.pkl`` statistics are refused.
+    ``allow_pickle`` lets SB3 unpickle both: trusted files only. Shipped agents
+    (inside ``agents/pretrained``) are checked against the SHA-256 sums of its
+    ``MANIFEST.json`` first.
 
     Raises ``FileNotFoundError`` for a missing path and ``ValueError`` for a file
     that is not a loadable stable-baselines3 model, a corrupt or missing companion
@@ -414,8 +434,13 @@ def load_agent(
     from stable_baselines3 import PPO, SAC
 
     cls = {"ppo": PPO, "sac": SAC}[algo]
+    custom = None
+    if not allow_pickle:  # rebuild every pickled field from readable data (agents.sb3load)
+        from .sb3load import safe_objects
+
+        custom = safe_objects(_zip_data(model_path), algo, model_path, _policy_kwargs(config))
     try:
-        model = cls.load(model_path, device="cpu")
+        model = cls.load(model_path, device="cpu", custom_objects=custom)
     except Exception as exc:  # SB3 raises many types for a bad file; report it in one line
         raise ValueError(
             f"cannot load {algo.upper()} model {model_path}: {type(exc).__name__}: {exc}"

@@ -529,7 +529,8 @@ def add_parser(subparsers: Any) -> None:
         "The run's config.json is written first; Ctrl-C saves a checkpoint and prints how to "
         "resume (--resume RUN).",
         epilog="The run directory holds only JSON, NPZ and stable-baselines3 zip files. "
-        + TRUST_NOTE,
+        "--resume loads the run's checkpoint with stable-baselines3 (which unpickles it): "
+        "resume only runs you trust. " + TRUST_NOTE,
     )
     p.add_argument("--task", default=None, choices=TASKS, help="required unless --resume")
     p.add_argument("--algo", choices=ALGOS, default=None, help="default ppo")

@@ -259,3 +259,63 @@ def test_help_says_a_model_zip_is_pickle_bearing():
         assert "pickle-bearing" in flat and "trust" in flat and "docs/security.md" in flat, cmd
         if cmd != "train":
             assert "--allow-pickle" in flat
+
+
+# ----------------------------------------------------------------------------- model.zip
+def _crafted_model(tmp_path, field: str, marker) -> object:
+    """A copy of the shipped regulation PPO whose pickled ``field`` creates ``marker``."""
+    import base64
+    import zipfile
+
+    d = tmp_path / f"crafted_{field}"
+    shutil.copytree(PRETRAINED_DIR / "regulation" / "ppo", d)
+    src = PRETRAINED_DIR / "regulation" / "ppo" / "model.zip"
+    with zipfile.ZipFile(src) as z:
+        members = {n: z.read(n) for n in z.namelist()}
+    data = json.loads(members["data"])
+    payload = base64.b64encode(pickle.dumps(_RunsCode(str(marker)))).decode()
+    data[field] = {":type:": "<class 'builtins.object'>", ":serialized:": payload}
+    members["data"] = json.dumps(data).encode()
+    with zipfile.ZipFile(d / "model.zip", "w") as z:
+        for n, b in members.items():
+            z.writestr(n, b)
+    return d
+
+
+def test_a_crafted_model_zip_runs_no_code_without_allow_pickle(tmp_path):
+    """Earlier versions unpickled the model's fields: the crafted file ran code, rc 0."""
+    pytest.importorskip("stable_baselines3")
+    from agents.evaluate import evaluate
+
+    marker = tmp_path / "ran"
+    d = _crafted_model(tmp_path, "clip_range", marker)
+    ev = evaluate(d, "regulation", 1, env_kwargs={"max_episode_steps": 20})
+    assert not marker.exists()  # the pickled field was never deserialized
+    shipped = evaluate("ppo", "regulation", 1, env_kwargs={"max_episode_steps": 20})
+    assert ev.episodes == shipped.episodes  # and the model acts exactly as the original
+    with pytest.raises(ValueError, match="cannot load PPO model"):
+        load_agent(d, allow_pickle=True)  # what SB3 does by itself: the payload runs
+    assert marker.exists()
+    marker.unlink()
+    unknown = _crafted_model(tmp_path, "my_field", marker)
+    with pytest.raises(ValueError, match=r"field 'my_field' is pickled .*--allow-pickle"):
+        load_agent(unknown)
+    assert not marker.exists()
+
+
+def test_only_sb3s_own_mlp_policies_load_without_pickle(tmp_path):
+    pytest.importorskip("stable_baselines3")
+    import zipfile
+
+    d = tmp_path / "custom"
+    shutil.copytree(PRETRAINED_DIR / "regulation" / "ppo", d)
+    with zipfile.ZipFile(PRETRAINED_DIR / "regulation" / "ppo" / "model.zip") as z:
+        members = {n: z.read(n) for n in z.namelist()}
+    data = json.loads(members["data"])
+    data["policy_class"]["__init__"] = "<function MyPolicy.__init__ at 0x0>"
+    members["data"] = json.dumps(data).encode()
+    with zipfile.ZipFile(d / "model.zip", "w") as z:
+        for n, b in members.items():
+            z.writestr(n, b)
+    with pytest.raises(ValueError, match=r"uses policy .*MyPolicy, not .*ActorCriticPolicy"):
+        load_agent(d)
