@@ -309,7 +309,7 @@ def test_sac_smoke_through_the_same_evaluation(tmp_path):
         "owmr_gym/Tracking-v1:\n  n_timesteps: 300\n  policy: 'MlpPolicy'\n"
         "  env_kwargs: {action_mode: residual, max_episode_steps: 100}\n"
         "  normalize: true\n  learning_starts: 100\n  batch_size: 32\n"
-        "  policy_kwargs: 'dict(net_arch=[16, 16])'\n"
+        "  policy_kwargs: 'dict(net_arch=[16, 16], activation_fn=nn.Tanh)'\n"
     )
     res = train(
         "tracking",
@@ -321,8 +321,12 @@ def test_sac_smoke_through_the_same_evaluation(tmp_path):
         eval_episodes=1,
         progress_bar=False,
     )
-    pol = load_agent(res.out)
+    pol = load_agent(res.out)  # the pickled policy_kwargs rebuilt from the run's config
     assert pol.config["algo"] == "sac" and type(pol.model).__name__ == "SAC"
+    import torch.nn as nn
+
+    assert pol.model.policy_kwargs["activation_fn"] is nn.Tanh
+    assert any(isinstance(m, nn.Tanh) for m in pol.model.policy.actor.modules())
     ev = evaluate(res.out, "tracking", episodes=1, env_kwargs={"max_episode_steps": 30})
     assert ev.env_kwargs["action_mode"] == "residual" and ev.episodes[0]["length"] == 30
 
