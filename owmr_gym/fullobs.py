@@ -24,7 +24,7 @@ import numpy as np
 from .checks import as_array
 from .params import RobotParams
 
-__all__ = ["FullObs", "full_obs_dim", "pack", "unpack"]
+__all__ = ["FullObs", "FullObsLayout", "full_obs_dim", "layout", "pack", "unpack"]
 
 _FIELDS = ("xi", "zeta", "xi_dot", "zeta_dot", "f", "tau_prev", "xi_r", "xi_r_dot", "xi_r_ddot")
 
@@ -36,6 +36,34 @@ def _sizes(n: int) -> tuple[int, ...]:
 def full_obs_dim(p: RobotParams) -> int:
     """Length 15 + 9n of the full observation."""
     return sum(_sizes(p.n))
+
+
+@dataclass(frozen=True)
+class FullObsLayout:
+    """Where each field sits on the last axis of the flat full observation (slices).
+
+    The one definition of the layout: ``fo[..., layout(n).tau_prev]`` is tau_{k-1}.
+    ``state`` = xi | zeta | xi_dot (the plant state, 2n + 6) is contiguous.
+    """
+
+    xi: slice
+    zeta: slice
+    xi_dot: slice
+    zeta_dot: slice
+    f: slice
+    tau_prev: slice
+    xi_r: slice
+    xi_r_dot: slice
+    xi_r_ddot: slice
+    state: slice  #: xi | zeta | xi_dot, the plant state (2n + 6,)
+    size: int  #: 15 + 9n
+
+
+def layout(n: int) -> FullObsLayout:
+    """The :class:`FullObsLayout` for n wheels."""
+    idx = np.cumsum((0, *_sizes(n))).tolist()
+    sl = [slice(idx[i], idx[i + 1]) for i in range(len(_FIELDS))]
+    return FullObsLayout(*sl, state=slice(0, idx[3]), size=idx[-1])
 
 
 @dataclass(frozen=True)
@@ -66,5 +94,5 @@ def unpack(obs: object, p: RobotParams) -> FullObs:
     Raises ``ValueError`` for a wrong trailing size or NaN/inf.
     """
     a = as_array(obs, "full observation", full_obs_dim(p))
-    idx = np.cumsum((0, *_sizes(p.n)))
-    return FullObs(*(a[..., idx[i] : idx[i + 1]] for i in range(len(_FIELDS))))
+    lay = layout(p.n)
+    return FullObs(*(a[..., getattr(lay, k)] for k in _FIELDS))

@@ -188,9 +188,20 @@ def test_render_rgb_array_headless_changes_when_robot_moves(env_id):
     assert np.count_nonzero(np.any(f1 != f0, axis=-1)) > 50
     np.testing.assert_array_equal(env.render(), f1)  # rendering does not change the state
     env.close()
+    # the vector env renders every robot, as SyncVectorEnv over single envs does
     venv = gym.make_vec(env_id, num_envs=2, render_mode="rgb_array")
+    sync = gym.make_vec(env_id, num_envs=2, vectorization_mode="sync", render_mode="rgb_array")
     venv.reset(seed=0)
-    assert venv.render().shape == f0.shape
+    sync.reset(seed=0)
+    for _ in range(5):
+        a = np.tile(np.array([1, 0.3, -1, 0.3, 1, -0.3], np.float32), (2, 1))
+        venv.step(a)
+        sync.step(a)
+    frames, want = venv.render(), sync.render()
+    assert isinstance(frames, tuple) and len(frames) == 2
+    assert frames[0].shape == f0.shape
+    for got, ref in zip(frames, want, strict=True):
+        np.testing.assert_array_equal(got, ref)
 
 
 def test_human_mode_headless_is_silent(monkeypatch):

@@ -105,35 +105,7 @@ END = """
     a ``gym.make`` argument).
 """
 
-ARGS = """
-    ## Arguments
-
-    ``gym.make(id, **kwargs)``; an unknown keyword raises ``ValueError`` listing the valid ones.
-
-    | keyword | default | meaning |
-    |---|---|---|
-    | ``params`` | ``RobotParams()`` | physical parameters (Table I) |
-    | ``plant`` | ``"full"`` | ``"full"`` eq. (5) (energy-conserving) or ``"compact"`` eq. (6)-(7) |
-    | ``disturbance`` | ``"deadzone"`` | ``"none"``, ``"deadzone"`` (eq. 20 as a dead zone) or ``"eq20-literal"`` |
-    | ``dt`` | 0.02 | control period [s] (``env.unwrapped.dt``) |
-    | ``integrator`` | ``"dop853"`` | ``"dop853"``: adaptive Dormand-Prince 8(5,3) within each control period (error control, rtol); ``"rk4"``: ``substeps`` fixed RK4 steps (v0) |
-    | ``substeps`` | 1 | ``"rk4"``: steps per control period (v0: 4, h = 5 ms); ``"dop853"``: the first trial step is dt/substeps |
-    | ``rtol`` | 1e-7 | ``"dop853"`` relative tolerance (atol = 1e-3 rtol); zero-torque energy drift 2.3e-7 over 10 s at the defaults |
-    | ``torque_limit`` | (1.0, 0.5) | [N m]: one number, (rolling, steering), or 2n values |
-    | ``posture_weight``, ``force_weight``, ``energy_weight`` | 1.0, 0.01, 0.1 | reward weights |
-    | ``action_mode`` | ``"torque"`` | ``"torque"``, ``"wrench"``, ``"residual"`` |
-    | ``controller`` | per env | residual mode: ``"pdplus"`` (eq. 13) or ``"inverse_dynamics"`` (eq. 17) |
-    | ``ifc`` | False | residual mode: add the integral internal-force control (eq. 19, paper gains) |
-    | ``controller_kwargs`` | None | more constructor arguments of the controller (gains, force_source) |
-    | ``residual_scale`` | 1.0 | residual range as a fraction of torque_limit |
-    | ``wrench_limit`` | (30, 30, 6) | wrench mode: (F_x, F_y, M_z) at a = 1 [N, N, N m] |
-    | ``null_limit`` | 0.5 | wrench mode: null-space command at nu = 1 [N m] |
-    | ``observation_mode`` | ``"default"`` | ``"default"`` (table above) or ``"full"`` |
-    | ``observe_force`` | False | append f_cs to the default observation |
-    | ``force_obs_limit`` | 500 | f_cs sensor saturation [N, N m] |
-    | ``max_position_error``, ``max_speed``, ``max_yaw_rate`` | 10, 3, 2 pi | safe set [m, m/s, rad/s] |
-    | ``render_mode`` | None | ``"rgb_array"`` or ``"human"`` |
-"""
+# ARGS: generated from the options' one declaration (owmr_gym.envs.config.args_table)
 
 VERSIONS = """
     ## Version History

@@ -14,8 +14,10 @@ import numpy as np
 from gymnasium import spaces
 
 from .core import EnvCore, make_config
+from .info import build_info
+from .reset import check_seed
 
-__all__ = ["OWMREnv", "StepInfo", "build_infos"]
+__all__ = ["OWMREnv", "StepInfo"]
 
 _ROW0 = np.array([0])
 _ATOMIC = frozenset((float, int, bool, str, type(None)))
@@ -46,39 +48,6 @@ class StepInfo(dict):
             elif t not in _ATOMIC:
                 new[k] = copy.deepcopy(v, memo)
         return new
-
-
-def build_infos(core: EnvCore, out: dict[str, Any]) -> dict:
-    """Batched info dict (arrays with a leading robot axis) of all robots of ``core``.
-
-    The arrays may be views of the core's; the core never writes into an array it
-    has handed out (it replaces or copies them), so infos stay valid.
-    """
-    S = core.S
-    m, res, fo = core.m, out["res"], out["full_obs"]
-    reason = out["reason"]
-    return {
-        "posture_error": res[:, :3],
-        "f_cs": core.f_cs,
-        "f_cs_norm": res[:, 4],
-        "tau": fo[:, core._otau : core._otau + core.nq],
-        "energy_index": res[:, 5],
-        "kinetic_energy": res[:, 6],
-        "saturation_count": out["saturation_count"],
-        "action_clipped": out["action_clipped"],
-        "reward_posture": res[:, 7],
-        "reward_force": res[:, 8],
-        "reward_energy": res[:, 9],
-        "xi": S[:, :3],
-        "zeta": S[:, 3:m],
-        "xi_dot": S[:, m:],
-        "zeta_dot": core.zd,
-        "full_obs": fo,
-        "t": core.steps * core.cfg.dt,
-        "termination_reason": (
-            np.full(len(res), "", dtype=object) if reason is None else reason
-        ).astype(str),
-    }
 
 
 class OWMREnv(gym.Env):
@@ -118,7 +87,14 @@ class OWMREnv(gym.Env):
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[np.ndarray, dict[str, Any]]:
-        opts = self._core.check_options(options)  # before touching the RNG or the state
+        try:  # every check before the RNG or the state changes
+            opts = self._core.check_options(options)
+            check_seed(seed)
+        except ValueError:
+            # rejected: the env needs a reset (gym.make's TimeLimit has already zeroed its
+            # counter, so carrying on would run the old episode past its time limit)
+            self._has_reset = False
+            raise
         super().reset(seed=seed)
         core = self._core
         core.reset_rows(_ROW0, [self.np_random], opts)
@@ -175,27 +151,10 @@ class OWMREnv(gym.Env):
         terminated). The info arrays are views of the step's fresh arrays."""
         core = self._core
         r = res.tolist()
-        m, ot, nq = core.m, core._otau, core.nq
-        info = StepInfo(
-            posture_error=res[:3],
-            f_cs=f_cs,
-            f_cs_norm=r[4],
-            tau=fo[ot : ot + nq],
-            energy_index=r[5],
-            kinetic_energy=r[6],
-            saturation_count=saturated,
-            action_clipped=clipped,
-            reward_posture=r[7],
-            reward_force=r[8],
-            reward_energy=r[9],
-            xi=fo[:3],
-            zeta=fo[3:m],
-            xi_dot=fo[m : m + 3],
-            zeta_dot=fo[m + 3 : m + 3 + nq],
-            full_obs=fo,
-            t=core.steps.item(0) * self.dt,
-            termination_reason=reason,
-        )
+        info = build_info(
+            StepInfo, core.lay.fo, fo, f_cs, res, r, saturated, clipped, reason,
+            core.steps.item(0) * self.dt,
+        )  # fmt: skip
         self._last = (r[10], r[11] != 0.0)
         return (obs if obs is not None else fo.copy()), info
 

@@ -1,10 +1,16 @@
 """Batched engine shared by the single environments and the native vector environment.
 
-One :class:`EnvCore` holds N robots (N = 1 for ``gym.make``) and does everything
-except the Gymnasium bookkeeping: configuration checks, spaces, reset draws,
-action -> torque, the plant step (:func:`owmr_gym.integrate.plant_step`, the one
-implementation of the physics), observation, reward, info and the safe set.
-The single env and the vector env therefore run literally the same code.
+One :class:`EnvCore` holds N robots (N = 1 for ``gym.make``): the state arrays, the
+plant step of all rows (:meth:`EnvCore.step_rows`, :meth:`EnvCore.fused_step`) and the
+bookkeeping between them. The single env and the vector env therefore run literally
+the same code. The rooms around it, one job each:
+
+- :mod:`.config` the options (one declaration each: default, check, doc, signature),
+- :mod:`.layout` observation bounds, index plan, the measure kernel's parameters,
+- :mod:`.reset` reset options, initial-state and reference draws, reference cache,
+- :mod:`.actions` action -> torque in the torque / wrench / residual modes,
+- :mod:`.measure` observation, reward and safe set (numpy reference of the kernel),
+- :mod:`.info` the info dict of the single and the vector env.
 
 Shapes: N robots, n wheels, A = 2n actions, state (N, 2n+6), torques (N, 2n),
 forces (N, 3n). World frame unless a name says ``body``.
@@ -12,220 +18,36 @@ forces (N, 3n). World frame unless a name says ``body``.
 
 from __future__ import annotations
 
-import math
-from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
 from ..backend import PARALLEL_MIN_BATCH, PlantStepper, get_parallel
-from ..checks import NumericalError, check_choice, check_positive
-from ..dynamics import DISTURBANCES, PLANTS, forward_dynamics, kinetic_weights, make_state
+from ..checks import NumericalError
+from ..dynamics import forward_dynamics
 from ..fullobs import full_obs_dim
-from ..integrate import (
-    DEFAULT_RTOL,
-    MAX_STEPS_PER_PERIOD,
-    METHODS,
-    _check_integration,
-    _check_substeps,
-)
-from ..kinematics import allocation
-from ..params import RobotParams
 from ..references import SinusoidalReference
-from ..scenarios import regulation_goal, regulation_start, tracking_reference, tracking_start
+from ..scenarios import regulation_goal
+from . import actions, reset
 from ._kernels import get_kernel
-from ._refgen import REFERENCE_KINDS, V_MAX, W_MAX, draw_reference
-from .controller import (
-    CONTROLLERS,
-    check_controller,
-    check_controller_kwargs,
-    check_ifc,
-    make_controller,
-)
+from .config import ACTION_MODES, OBSERVATION_MODES, EnvConfig, make_config, valid_kwargs
+from .controller import CONTROLLERS, make_controller
+from .layout import obs_layout
+from .measure import REFERENCE_ERROR, RES, TERMINATION_REASONS, measure_numpy, reasons
+from .reset import RESET_OPTIONS, SCENARIOS
 
 __all__ = [
     "ACTION_MODES",
-    "OBSERVATION_MODES",
     "CONTROLLERS",
+    "OBSERVATION_MODES",
     "RESET_OPTIONS",
+    "SCENARIOS",
+    "TERMINATION_REASONS",
     "EnvConfig",
     "EnvCore",
     "make_config",
+    "valid_kwargs",
 ]
-
-ACTION_MODES = ("torque", "wrench", "residual")
-OBSERVATION_MODES = ("default", "full")
-RESET_OPTIONS = ("scenario", "xi", "zeta", "xi_dot", "reference")
-SCENARIOS = ("random", "paper")
-#: termination reasons; the index of the safe-set ones is the kernel's code
-TERMINATION_REASONS = ("", "position_error", "speed", "yaw_rate")  # + "numerical_error"
-
-
-@dataclass(frozen=True)
-class EnvConfig:
-    """Validated environment configuration (the ``gym.make`` keyword arguments)."""
-
-    task: str  # "regulation" | "tracking"
-    params: RobotParams
-    plant: str
-    disturbance: str
-    dt: float
-    substeps: int
-    integrator: str  # "rk4" | "dop853" (owmr_gym.integrate.METHODS)
-    rtol: float  # dop853 relative tolerance (atol = ATOL_PER_RTOL * rtol)
-    torque_limit: np.ndarray  # (2n,) [N m]
-    posture_weight: float
-    force_weight: float
-    energy_weight: float
-    action_mode: str
-    controller: str
-    ifc: object  # bool or baselines.IFCGains
-    controller_kwargs: dict
-    residual_scale: float
-    wrench_limit: np.ndarray  # (3,) [N, N, N m]
-    null_limit: float
-    observation_mode: str
-    observe_force: bool
-    force_obs_limit: float
-    max_position_error: float
-    max_speed: float
-    max_yaw_rate: float
-    start_radius: float
-    start_offset: float
-    reference_kinds: tuple[str, ...]
-
-
-# Defaults (measured; see the README "Environments" section for the numbers behind them).
-DEFAULTS: dict[str, Any] = {
-    "params": None,
-    "plant": "full",
-    "disturbance": "deadzone",
-    "dt": 0.02,
-    "substeps": 1,  # dop853: first trial step = dt (the step then adapts within the period)
-    "integrator": "dop853",
-    "rtol": DEFAULT_RTOL,
-    "torque_limit": (1.0, 0.5),
-    "posture_weight": 1.0,
-    "force_weight": 0.01,
-    "energy_weight": 0.1,
-    "action_mode": "torque",
-    "controller": None,
-    "ifc": False,
-    "controller_kwargs": None,
-    "residual_scale": 1.0,
-    "wrench_limit": (30.0, 30.0, 6.0),
-    "null_limit": 0.5,
-    "observation_mode": "default",
-    "observe_force": False,
-    "force_obs_limit": 500.0,
-    "max_position_error": 10.0,
-    "max_speed": 3.0,
-    "max_yaw_rate": 2.0 * math.pi,
-    "start_radius": 2.0,
-    "start_offset": 0.5,
-    "reference_kinds": REFERENCE_KINDS,
-}
-_TASK_ONLY = {"regulation": ("reference_kinds", "start_offset"), "tracking": ("start_radius",)}
-
-
-def valid_kwargs(task: str) -> tuple[str, ...]:
-    """Keyword arguments accepted by the env of ``task`` (besides ``render_mode``)."""
-    return tuple(k for k in DEFAULTS if k not in _TASK_ONLY[task])
-
-
-def _bool(v: object, name: str) -> bool:
-    if not isinstance(v, bool | np.bool_):
-        raise ValueError(f"{name} must be True or False, got {v!r}")
-    return bool(v)
-
-
-def _vec(v: object, name: str, sizes: dict[int, Any], what: str) -> np.ndarray:
-    try:
-        a = np.asarray(v, dtype=float).reshape(-1)
-    except (TypeError, ValueError) as exc:
-        raise ValueError(f"{name} must be {what}, got {v!r}") from exc
-    if a.size not in sizes:
-        raise ValueError(f"{name} must be {what}, got {a.size} values")
-    if not np.all(np.isfinite(a)) or np.any(a <= 0):
-        raise ValueError(f"{name} must be finite and > 0, got {a.tolist()}")
-    return sizes[a.size](a)
-
-
-def make_config(task: str, kwargs: dict[str, Any]) -> EnvConfig:
-    """Check the env keyword arguments, fill in the defaults; ``ValueError`` says what is wrong."""
-    allowed = valid_kwargs(task)
-    unknown = sorted(set(kwargs) - set(allowed))
-    if unknown:
-        raise ValueError(
-            f"unknown keyword argument(s) {', '.join(map(repr, unknown))} for the {task} env; "
-            f"valid ones: render_mode, {', '.join(allowed)}"
-        )
-    k = {**DEFAULTS, **kwargs}
-    p = k["params"] if k["params"] is not None else RobotParams()
-    if not isinstance(p, RobotParams):
-        raise ValueError(f"params must be an owmr_gym.RobotParams, got {type(p).__name__}")
-    n = p.n
-    check_choice(k["plant"], "plant", PLANTS)
-    check_choice(k["disturbance"], "disturbance", DISTURBANCES)
-    check_choice(k["action_mode"], "action_mode", ACTION_MODES)
-    check_choice(k["observation_mode"], "observation_mode", OBSERVATION_MODES)
-    ctrl = check_controller(k["controller"], task)
-    ckw = check_controller_kwargs(k["controller_kwargs"])
-    tl = _vec(
-        k["torque_limit"],
-        "torque_limit",
-        {1: lambda a: np.full(2 * n, a[0]), 2: lambda a: np.tile(a, n), 2 * n: lambda a: a},
-        f"a positive number [N m], a pair (rolling, steering) or {2 * n} per-motor limits",
-    )
-    check_choice(k["integrator"], "integrator", METHODS)
-    integrator, rtol, _atol, _ = _check_integration(
-        k["integrator"], k["rtol"], None, MAX_STEPS_PER_PERIOD
-    )
-    wl = _vec(k["wrench_limit"], "wrench_limit", {3: lambda a: a}, "three limits (F_x, F_y, M_z)")
-    kinds = k["reference_kinds"]
-    if isinstance(kinds, str):
-        kinds = (kinds,)
-    try:
-        kinds = tuple(kinds)
-    except TypeError:
-        raise ValueError(
-            f"reference_kinds must be a kind or a sequence of kinds from {REFERENCE_KINDS}, "
-            f"got {kinds!r}"
-        ) from None
-    if not kinds:
-        raise ValueError(f"reference_kinds must not be empty; allowed: {REFERENCE_KINDS}")
-    for kd in kinds:
-        check_choice(kd, "reference kind", REFERENCE_KINDS)
-    return EnvConfig(
-        task=task,
-        params=p,
-        plant=k["plant"],
-        disturbance=k["disturbance"],
-        dt=check_positive(k["dt"], "dt (control period)"),
-        substeps=_check_substeps(k["substeps"]),
-        integrator=integrator,
-        rtol=rtol,
-        torque_limit=tl,
-        posture_weight=check_positive(k["posture_weight"], "posture_weight", allow_zero=True),
-        force_weight=check_positive(k["force_weight"], "force_weight", allow_zero=True),
-        energy_weight=check_positive(k["energy_weight"], "energy_weight", allow_zero=True),
-        action_mode=k["action_mode"],
-        controller=ctrl,
-        ifc=check_ifc(k["ifc"]),
-        controller_kwargs=ckw,
-        residual_scale=check_positive(k["residual_scale"], "residual_scale"),
-        wrench_limit=wl,
-        null_limit=check_positive(k["null_limit"], "null_limit"),
-        observation_mode=k["observation_mode"],
-        observe_force=_bool(k["observe_force"], "observe_force"),
-        force_obs_limit=check_positive(k["force_obs_limit"], "force_obs_limit"),
-        max_position_error=check_positive(k["max_position_error"], "max_position_error"),
-        max_speed=check_positive(k["max_speed"], "max_speed"),
-        max_yaw_rate=check_positive(k["max_yaw_rate"], "max_yaw_rate"),
-        start_radius=check_positive(k["start_radius"], "start_radius", allow_zero=True),
-        start_offset=check_positive(k["start_offset"], "start_offset", allow_zero=True),
-        reference_kinds=kinds,
-    )
 
 
 class EnvCore:
@@ -242,8 +64,11 @@ class EnvCore:
         self.tracking = cfg.task == "tracking"
         self.act_dim = 2 * n
         self.ctrl = make_controller(cfg) if cfg.action_mode == "residual" else None
-        self._build_obs_bounds()
-        self._build_layout()
+        lay = self.lay = obs_layout(cfg)  # ValueError before anything else is built
+        self.obs_dim, self.obs_dtype = lay.obs_dim, lay.obs_dtype
+        self.obs_low, self.obs_high = lay.obs_low, lay.obs_high
+        self._prm, self._flags = lay.prm, lay.flags
+        self.action_map = actions.ACTION_MAPS[cfg.action_mode](cfg)
         self._kernel = get_kernel()
         self._ctrl_bad: np.ndarray | None = None  # rows whose controller torque was not finite
         self._stepper = PlantStepper(
@@ -265,7 +90,8 @@ class EnvCore:
         self.f_cs = np.zeros((N, 3 * n))
         self.zd = np.zeros((N, 2 * n))
         self.refs: list[SinusoidalReference] = [regulation_goal()] * N
-        self._ref_cache: list = [None] * N
+        self._refcache = reset.ReferenceCache(N, cfg.dt)
+        self._ref_bad: list[int] | None = None  # rows whose reference just turned non-finite
         self.xr = np.zeros((N, 3))
         self.xrd = np.zeros((N, 3))
         self.xrdd = np.zeros((N, 3))
@@ -274,7 +100,6 @@ class EnvCore:
             st = self._stepper
             D = self.obs_dim if self._default_obs else 0
             self._fused_shapes = ((N, full_obs_dim(p)), (N, 3 * n), (N, 12), (N, D))
-            self._of = slice(self.m + 3 + 2 * n, self.m + 3 + 5 * n)  # f in the fullobs layout
             # xr, xrd, xrdd are only ever written in place, so the tuple stays valid
             fpar = np.array([st._h, st.dt, st.rtol, st.atol])
             ipar = np.array(
@@ -295,33 +120,11 @@ class EnvCore:
         self.__dict__.update(d)
         self._kernel = get_kernel() if d["_kernel"] else None
 
-    # ------------------------------------------------------------------ spaces
-    def _build_obs_bounds(self) -> None:
-        cfg, p, n = self.cfg, self.p, self.n
-        if cfg.observation_mode == "full":
-            self.obs_dim = full_obs_dim(p)
-            self.obs_dtype = np.float64
-            # finite bounds: the plant raises NumericalError above |state| = 1e12; forces and
-            # torques are finite (a non-finite value terminates the episode)
-            big = np.finfo(np.float64).max / 4
-            lo = np.full(self.obs_dim, -big)
-            self.obs_low, self.obs_high = lo, -lo
-            return
-        v, w = cfg.max_speed, cfg.max_yaw_rate
-        e = cfg.max_position_error
-        phi_d = (v + p.D * w) / p.r  # |phi_i'| <= (|v| + D |theta'|)/r inside the safe set
-        eta_d = (v + p.D * w) / p.d + w  # |eta_i'| <= (|v| + D |theta'|)/d + |theta'|
-        hi = [e, e, 1, 1, v, v, w] + [1.0] * (2 * n) + [phi_d, eta_d] * n
-        if self.tracking:
-            hi += [2 * V_MAX, 2 * V_MAX, 2 * W_MAX, 2 * V_MAX, 2 * V_MAX, 2 * W_MAX]
-        if cfg.observe_force:
-            hi += [cfg.force_obs_limit] * (3 * n)
-        self.obs_dtype = np.float32
-        self.obs_high = np.asarray(hi, dtype=np.float32)
-        self.obs_low = -self.obs_high
-        self.obs_dim = self.obs_high.size
-
     # ------------------------------------------------------------------ reset
+    def check_options(self, options: object) -> dict:
+        """The reset options, checked (:func:`owmr_gym.envs.reset.check_options`)."""
+        return reset.check_options(options, self.cfg)
+
     def reset_rows(self, rows: np.ndarray, rngs: list[np.random.Generator], opts: dict) -> None:
         """Reset the robots ``rows`` (index array), drawing from ``rngs`` (one per row).
 
@@ -330,10 +133,10 @@ class EnvCore:
         p = self.p
         self._own()  # copy on write: earlier infos hold views of these arrays
         for i, rng in zip(rows, rngs, strict=True):
-            s0, ref = self._draw(rng, opts)
+            s0, ref = reset.draw(rng, opts, self.cfg)
             self.S[i] = s0
             self.refs[i] = ref
-            self._ref_cache[i] = None
+            self._refcache.clear(i)
         self.steps[rows] = 0
         self.tau_prev[rows] = 0.0
         self.episode_start[rows] = True
@@ -346,105 +149,22 @@ class EnvCore:
         self.S, self.f, self.f_cs = self.S.copy(), self.f.copy(), self.f_cs.copy()
         self.zd, self.tau_prev, self.steps = self.zd.copy(), self.tau_prev.copy(), self.steps.copy()
 
-    def check_options(self, options: dict | None) -> dict:
-        if options is None:
-            return {}
-        if not isinstance(options, dict):
-            raise ValueError(f"reset options must be a dict or None, got {type(options).__name__}")
-        allowed = RESET_OPTIONS if self.tracking else RESET_OPTIONS[:-1]
-        unknown = sorted(set(options) - set(allowed), key=str)
-        if unknown:
-            raise ValueError(
-                f"unknown reset option(s) {', '.join(map(repr, unknown))}; "
-                f"valid ones: {', '.join(allowed)}"
-            )
-        o = dict(options)
-        if "scenario" in o:
-            check_choice(o["scenario"], "scenario", SCENARIOS)
-        p = self.p
-        for key, size in (("xi", 3), ("zeta", 2 * p.n), ("xi_dot", 3)):
-            if key in o:
-                a = np.asarray(o[key], dtype=float)
-                if a.shape != (size,) or not np.all(np.isfinite(a)):
-                    raise ValueError(
-                        f"reset option {key!r} must be {size} finite numbers, got {o[key]!r}"
-                    )
-                o[key] = a
-        if "reference" in o and not isinstance(o["reference"], SinusoidalReference):
-            raise ValueError(
-                "reset option 'reference' must be an owmr_gym.references.SinusoidalReference"
-            )
-        return o
-
-    def _draw(self, rng: np.random.Generator, o: dict) -> tuple[np.ndarray, SinusoidalReference]:
-        """Initial state (2n+6,) and reference; every random draw happens, then options override."""
-        p, cfg, n = self.p, self.cfg, self.n
-        if self.tracking:
-            ref = draw_reference(rng, cfg.reference_kinds)
-            xr0 = ref(0.0)[0]
-            rad = cfg.start_offset * math.sqrt(rng.random())
-            ang = rng.uniform(-math.pi, math.pi)
-            xi = xr0 + np.array([rad * math.cos(ang), rad * math.sin(ang), 0.0])
-            xi[2] += rng.uniform(-cfg.start_offset, cfg.start_offset)
-        else:
-            ref = regulation_goal()
-            rad = cfg.start_radius * math.sqrt(rng.random())
-            ang = rng.uniform(-math.pi, math.pi)
-            th = rng.uniform(-math.pi, math.pi)
-            xi = np.array([rad * math.cos(ang), rad * math.sin(ang), th])
-        zeta = rng.uniform(-math.pi, math.pi, 2 * n)
-        xi_dot = np.zeros(3)
-        if o.get("scenario") == "paper":
-            s = regulation_start(p) if not self.tracking else tracking_start(p)
-            xi, zeta, xi_dot = s[:3], s[3 : self.m], s[self.m :]
-            ref = tracking_reference() if self.tracking else regulation_goal()
-        if "reference" in o:
-            ref = o["reference"]
-        xi = o.get("xi", xi)
-        zeta = o.get("zeta", zeta)
-        xi_dot = o.get("xi_dot", xi_dot)
-        return make_state(xi, zeta, xi_dot, p), ref
-
-    _REF_CHUNK = 256  # reference samples evaluated per call (one vectorised call per chunk)
-
     def _eval_ref(self, rows: np.ndarray | None = None, ahead: int = 0) -> None:
-        """xi_r, xi_r', xi_r'' at t = (steps + ahead) * dt for ``rows``.
-
-        The reference is evaluated a chunk of control periods at a time
-        (``ref(t)`` with t of shape (C, 1, 1): the same elementwise arithmetic as
-        a scalar call, so the values are identical) and read from the cache.
-        """
+        """xi_r, xi_r', xi_r'' at t = (steps + ahead) * dt for ``rows`` (from the cache).
+        Rows whose reference is not finite there keep their last values and are listed
+        in ``self._ref_bad`` (the step terminates them: ``reference_error``)."""
+        self._ref_bad = None
         if not self.tracking:
             return  # constant goal: xr = goal (0), derivatives 0
         rows = range(self.N) if rows is None else rows
-        dt, C = self.cfg.dt, self._REF_CHUNK
-        for i in rows:
-            k = int(self.steps[i]) + ahead
-            c = self._ref_cache[i]
-            if c is None or not (c[0] <= k < c[0] + C):
-                ts = (np.arange(k, k + C) * dt)[:, None, None]
-                c = (k, *self.refs[i](ts))
-                self._ref_cache[i] = c
-            j = k - c[0]
-            self.xr[i], self.xrd[i], self.xrdd[i] = c[1][j], c[2][j], c[3][j]
+        self._ref_bad = self._refcache.write(
+            self.refs, self.steps, rows, ahead, self.xr, self.xrd, self.xrdd
+        )
 
     # ------------------------------------------------------------------ step
     def check_action(self, a: object, shape: tuple[int, ...], finite: bool = True) -> np.ndarray:
         """``a`` as float64 of exactly ``shape``; ValueError for a wrong shape or NaN/inf."""
-        try:
-            arr = np.asarray(a, dtype=np.float64)
-        except (TypeError, ValueError) as exc:
-            raise ValueError(
-                f"action must be a numeric array of shape {shape}, got {type(a).__name__}"
-            ) from exc
-        if arr.shape != shape:
-            raise ValueError(f"action must have shape {shape}, got shape {arr.shape}")
-        if finite and not np.isfinite(arr).all():
-            bad = np.argwhere(~np.isfinite(arr))[0].tolist()
-            raise ValueError(
-                f"action must be finite (no NaN or inf); found {arr[tuple(bad)]} at index {bad}"
-            )
-        return arr
+        return actions.check_action(a, shape, finite)
 
     @property
     def checks_finite_in_torques(self) -> bool:
@@ -452,43 +172,9 @@ class EnvCore:
         return self._kernel is not None and self.cfg.action_mode == "torque"
 
     def torques(self, a: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(tau (N, 2n), action_clipped (N,), saturation_count (N,)) for actions a (N, A).
-
-        Writes no state (a ValueError here leaves the env unchanged)."""
-        cfg = self.cfg
-        lim = cfg.torque_limit
-        mode = cfg.action_mode
-        if mode == "torque" and self._kernel is not None:
-            tau, n_clip, finite = self._kernel.clip_actions(a, lim)
-            if not finite:  # raise naming the entry in the caller's shape (one robot: 1-D)
-                self.check_action(*((a[0], a.shape[1:]) if a.shape[0] == 1 else (a, a.shape)))
-            return tau, n_clip, n_clip
-        ac = np.maximum(np.minimum(a, 1.0), -1.0)  # ufuncs: cheaper than np.clip
-        n_clip = np.add.reduce(ac != a, axis=-1, dtype=np.int64)
-        if mode == "torque":
-            return ac * lim, n_clip, n_clip
-        if mode == "wrench":
-            S = self.S
-            xi, zeta = S[:, :3], S[:, 3 : self.m]
-            c, s = np.cos(S[:, 2]), np.sin(S[:, 2])
-            wb = ac[:, :3] * cfg.wrench_limit  # body-frame wrench (F_x, F_y, M_z)
-            w = np.stack([c * wb[:, 0] - s * wb[:, 1], s * wb[:, 0] + c * wb[:, 1], wb[:, 2]], -1)
-            Jt, Nb = allocation(xi, zeta, self.p)  # J^T (N, 2n, 3), Ker(Jbar^T) (N, 2n, 2n-3)
-            tau = np.einsum("nij,nj->ni", Jt, w) + np.einsum(
-                "nij,nj->ni", Nb, ac[:, 3:] * cfg.null_limit
-            )
-        else:  # residual
-            fo = self.full_obs()
-            tau0 = np.asarray(
-                self.ctrl.predict(fo, episode_start=self.episode_start.copy())[0], dtype=float
-            )
-            tau = tau0 + ac * (cfg.residual_scale * lim)
-            ok = np.isfinite(tau).all(axis=-1)
-            if not ok.all():  # the controller blew up on some robot: zero torque, terminate
-                self._ctrl_bad = ~ok
-                tau = np.where(ok[:, None], tau, 0.0)
-        sat = np.add.reduce(np.abs(tau) > lim, axis=-1, dtype=np.int64)
-        return np.maximum(np.minimum(tau, lim), -lim), n_clip, sat
+        """(tau (N, 2n), action_clipped (N,), saturation_count (N,)) for actions a (N, A)
+        (:func:`owmr_gym.envs.actions.torques`). Writes no state."""
+        return actions.torques(self, a)
 
     def full_obs(self) -> np.ndarray:
         """The owmr_gym.fullobs layout (N, 15+9n) at the current step."""
@@ -496,6 +182,7 @@ class EnvCore:
             [self.S, self.zd, self.f, self.tau_prev, self.xr, self.xrd, self.xrdd], axis=-1
         )
 
+    # ------------------------------------------------------------------ plant
     def _plant(self, S, tau):
         """(state, f, f_cs, zeta_dot) of plant_step(S, tau, p, dt, substeps, plant, disturbance)."""
         r = self._stepper(S, tau)
@@ -558,6 +245,12 @@ class EnvCore:
         self._eval_ref(rows)
         out = self._measure(rows, tau)
         out["action_clipped"], out["saturation_count"] = n_clip, sat
+        if self._ref_bad is not None:  # the reference turned non-finite: terminate the row
+            rb = self._ref_bad if all_rows else np.flatnonzero(np.isin(rows, self._ref_bad))
+            out["res"][rb, 11] = REFERENCE_ERROR
+            if out["reason"] is None:
+                out["reason"] = np.full(len(S0), "", dtype=object)
+            out["reason"][rb] = "reference_error"
         if bad is not None:
             out["res"][bad, 11] = -1.0  # numerical error
             if out["reason"] is None:
@@ -576,6 +269,9 @@ class EnvCore:
         the caller reruns the general path, which raises or terminates the row)."""
         if self.tracking:
             self._eval_ref(ahead=1)  # the reference at the end of the period
+            if self._ref_bad is not None:  # not finite: the general path terminates the row
+                self._eval_ref()
+                return None
         shp = self._fused_shapes
         fo, fcs, res = np.empty(shp[0]), np.empty(shp[1]), np.empty(shp[2])
         obs = np.empty(shp[3], np.float32)
@@ -590,19 +286,15 @@ class EnvCore:
             if self.tracking:
                 self._eval_ref()
             return None
-        m, nq = self.m, self.nq  # fo = (state | zeta' | f | tau | reference)
-        self.S, self.zd, self.f = fo[:, : m + 3], fo[:, m + 3 : m + 3 + nq], fo[:, self._of]
-        self.f_cs, self.tau_prev = fcs, fo[:, self._otau : self._otau + nq]
+        L = self.lay.fo  # fo = (state | zeta' | f | tau | reference)
+        self.S, self.zd, self.f = fo[:, L.state], fo[:, L.zeta_dot], fo[:, L.f]
+        self.f_cs, self.tau_prev = fcs, fo[:, L.tau_prev]
         return fo, fcs, obs, res, n_clip, ended
 
-    @staticmethod
-    def reasons(res: np.ndarray) -> np.ndarray:
-        """(N,) object array of termination reasons ("" for none) from res[:, 11]."""
-        reason = np.full(len(res), "", dtype=object)
-        code = res[:, 11]
-        for j in np.flatnonzero(code):
-            reason[j] = TERMINATION_REASONS[int(code[j])]
-        return reason
+    #: (N,) object array of termination reasons ("" for none) from res (measure.reasons)
+    reasons = staticmethod(reasons)
+    #: columns of the per-row result array ``res`` (measure.RES)
+    RES = RES
 
     def _step_fused(self, a: np.ndarray) -> dict[str, Any] | None:
         """:meth:`fused_step` as a :meth:`step_rows` dict (None if a row failed)."""
@@ -613,51 +305,8 @@ class EnvCore:
         return {
             "obs": obs if self._default_obs else None, "full_obs": fo, "res": res,
             "reason": self.reasons(res) if ended else None, "action_clipped": n_clip,
-            "saturation_count": n_clip,
+            "saturation_count": n_clip, "f_cs": self.f_cs,
         }  # fmt: skip
-
-    def _build_layout(self) -> None:
-        """Index plan: the default observation is ONE gather from a pool of computed columns."""
-        n, k = self.n, 2 + (2 if self.tracking else 0) + (self.n if self.cfg.observe_force else 0)
-        self._nvec = k  # planar world vectors rotated into the body frame
-        # pool = [bx (k) | by (k) | sin (2+n) | cos (2+n) | zeta' (2n) | theta', theta_r', theta_r''
-        #         | f_cs (3n)]; sin/cos of (theta, theta - theta_r, eta_1..eta_n)
-        bx, by = 0, k
-        sn, cn = 2 * k, 2 * k + 2 + n
-        zd = 2 * k + 4 + 2 * n
-        sc = zd + 2 * n  # theta', theta_r', theta_r''
-        fc = sc + 3
-        idx = [bx, by, sn + 1, cn + 1, bx + 1, by + 1, sc]
-        idx += [sn + 2 + i for i in range(n)] + [cn + 2 + i for i in range(n)]
-        idx += [zd + i for i in range(2 * n)]
-        if self.tracking:
-            idx += [bx + 2, by + 2, sc + 1, bx + 3, by + 3, sc + 2]
-        if self.cfg.observe_force:
-            v0 = 4 if self.tracking else 2
-            for i in range(n):  # per wheel: planar part in the body frame, then the moment
-                idx += [bx + v0 + i, by + v0 + i, fc + 3 * i + 2]
-        self._obs_idx = np.asarray(idx)
-        p = self.p
-        # kinetic energy weights on w = (x', y', theta', phi_1', beta_1', ..., phi_n', beta_n')
-        self._k_w = kinetic_weights(p)
-        cfg = self.cfg
-        self._lims = np.array([cfg.max_position_error, cfg.max_speed, cfg.max_yaw_rate])
-        self._wts = np.array([cfg.posture_weight, cfg.force_weight, cfg.energy_weight])
-        # for the kernel: limits, weights, kinetic weights, obs bounds, pool indices
-        hi = self.obs_high if cfg.observation_mode == "default" else np.zeros(0)
-        idx = self._obs_idx if cfg.observation_mode == "default" else np.zeros(0)
-        self._prm = np.concatenate([self._lims, self._wts, self._k_w, hi, idx]).astype(float)
-        self._flags = (
-            (1 if self.tracking else 0)
-            | (2 if cfg.observe_force else 0)
-            | (4 if cfg.observation_mode == "default" else 0)
-        )
-        self._otau = 3 + 2 * n + 3 + 2 * n + 3 * n  # tau_prev in the full observation
-
-    #: columns of the per-row result array ``res`` of :meth:`_measure`
-    RES = ("posture_error x", "y", "theta", "posture_error_norm", "f_cs_norm", "energy_index",
-           "kinetic_energy", "reward_posture", "reward_force", "reward_energy", "reward",
-           "code")  # fmt: skip
 
     def _measure(self, rows: np.ndarray | None, tau: np.ndarray | None = None) -> dict[str, Any]:
         """Observation, posture error, forces, energy, rewards and safe-set check at the
@@ -665,17 +314,18 @@ class EnvCore:
         observation's tau_prev; ``tau is None`` marks a reset (rewards 0).
 
         Returns {"obs": (N, D) float32 or None (full mode), "full_obs": (N, 15+9n),
-        "res": (N, 12) with columns :attr:`RES` (code: 0 safe, 1 position_error,
-        2 speed, 3 yaw_rate, -1 numerical_error; nonzero = terminated),
-        "reason": None (nobody terminated) or an (N,) object array of strings}.
-        One numba call when available (see :mod:`owmr_gym.envs._kernels`), else numpy.
+        "f_cs": (N, 3n), "res": (N, 12) with columns :attr:`RES` (code: 0 safe,
+        1 position_error, 2 speed, 3 yaw_rate, -1 numerical_error, -2 reference_error;
+        nonzero = terminated), "reason": None (nobody terminated) or an (N,) object
+        array of strings}. One numba call when available (see
+        :mod:`owmr_gym.envs._kernels`), else :func:`~owmr_gym.envs.measure.measure_numpy`.
         """
         fo = self.full_obs() if rows is None else self.full_obs()[rows]
         fcs = self.f_cs if rows is None else self.f_cs[rows]
         N = len(fo)
         default = self.cfg.observation_mode == "default"
         if self._kernel is None:
-            obs, res = self._measure_numpy(fo, fcs)
+            obs, res = measure_numpy(fo, fcs, self.lay)
         else:
             obs = np.empty((N, self.obs_dim if default else 0), dtype=np.float32)
             res = np.empty((N, 12))
@@ -683,66 +333,10 @@ class EnvCore:
         if tau is None:
             res[:, 7:11] = 0.0  # no step yet: no reward
         reason = self.reasons(res) if res[:, 11].max() > 0 else None
-        return {"obs": obs if default else None, "full_obs": fo, "res": res, "reason": reason}
-
-    def _measure_numpy(self, fo: np.ndarray, fcs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """The numpy reference of the numba kernel: (obs (N, D) float32, res (N, 12))."""
-        m, n, cfg = self.m, self.n, self.cfg
-        N = len(fo)
-        S = fo[:, : self.p.state_dim]
-        ozd = self.p.state_dim
-        zd = fo[:, ozd : ozd + 2 * n]
-        tau = fo[:, self._otau : self._otau + 2 * n]
-        oxr = self._otau + 2 * n
-        xr, xrd, xrdd = fo[:, oxr : oxr + 3], fo[:, oxr + 3 : oxr + 6], fo[:, oxr + 6 : oxr + 9]
-        ang = np.empty((N, 2 + n))
-        ang[:, 0] = S[:, 2]
-        ang[:, 1] = S[:, 2] - xr[:, 2]
-        ang[:, 2:] = S[:, 4:m:2]
-        sn, cn = np.sin(ang), np.cos(ang)
-        V = np.empty((N, self._nvec, 2))  # world-frame planar vectors
-        V[:, 0] = S[:, :2] - xr[:, :2]  # position error
-        V[:, 1] = S[:, m : m + 2]  # velocity
-        if self.tracking:
-            V[:, 2] = xrd[:, :2]
-            V[:, 3] = xrdd[:, :2]
-        if self.cfg.observe_force:
-            V[:, self._nvec - n :] = fcs.reshape(N, n, 3)[:, :, :2]
-        c, s = cn[:, 0:1], sn[:, 0:1]
-        bx = c * V[..., 0] + s * V[..., 1]  # rotated by -theta: body frame
-        by = c * V[..., 1] - s * V[..., 0]
-        perr = np.empty((N, 3))
-        perr[:, :2] = V[:, 0]
-        perr[:, 2] = np.arctan2(sn[:, 1], cn[:, 1])  # wrapped to (-pi, pi]
-        if cfg.observation_mode == "default":
-            pool = np.concatenate(
-                [bx, by, sn, cn, zd, S[:, m + 2 :], xrd[:, 2:], xrdd[:, 2:], fcs], axis=-1
-            )
-            obs = pool[:, self._obs_idx]
-            np.minimum(obs, self.obs_high, out=obs)  # ufuncs: cheaper than np.clip
-            np.maximum(obs, self.obs_low, out=obs)
-            obs = obs.astype(np.float32)
-        else:
-            obs = np.empty((N, 0), dtype=np.float32)
-        res = np.empty((N, 12))
-        res[:, :3] = perr
-        g = np.empty((N, 3))  # safe set: ||position error||, ||(x', y')||, |theta'|
-        g[:, 0] = np.hypot(V[:, 0, 0], V[:, 0, 1])
-        g[:, 1] = np.hypot(V[:, 1, 0], V[:, 1, 1])
-        g[:, 2] = np.abs(S[:, m + 2])
-        viol = g > self._lims
-        res[:, 11] = np.where(viol.any(axis=-1), 1 + np.argmax(viol, axis=-1), 0)
-        res[:, 3] = np.sqrt(np.add.reduce(perr * perr, axis=-1))
-        res[:, 4] = np.sqrt(np.add.reduce(fcs * fcs, axis=-1))
-        res[:, 5] = np.add.reduce(tau * tau, axis=-1)  # eq. (21): tau^T tau
-        w = np.concatenate([S[:, m:], zd], axis=-1)
-        w[:, 4::2] += S[:, m + 2 : m + 3]  # eta_i' -> beta_i' = eta_i' + theta'
-        res[:, 6] = np.add.reduce(w * w * self._k_w, axis=-1)  # not @: BLAS rounding depends on N
-        res[:, 7] = -cfg.posture_weight * res[:, 3]
-        res[:, 8] = -cfg.force_weight * res[:, 4]
-        res[:, 9] = -cfg.energy_weight * res[:, 5]
-        res[:, 10] = res[:, 7] + res[:, 8] + res[:, 9]
-        return obs, res
+        return {
+            "obs": obs if default else None, "full_obs": fo, "f_cs": fcs, "res": res,
+            "reason": reason,
+        }  # fmt: skip
 
     def reset_measure(self, rows: np.ndarray | None = None) -> dict[str, Any]:
         """Like :meth:`step_rows`' output, for a freshly reset state (no torque yet, rewards 0)."""

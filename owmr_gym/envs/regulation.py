@@ -2,14 +2,21 @@
 
 from __future__ import annotations
 
+from typing import Any
+
 from . import _docs
 from .base import OWMREnv
+from .config import args_table, env_signature
 
 __all__ = ["RegulationEnv"]
 
 
 class RegulationEnv(OWMREnv):
     _task = "regulation"
+
+    @env_signature("regulation")
+    def __init__(self, render_mode: str | None = None, **kwargs: Any) -> None:
+        super().__init__(render_mode, **kwargs)
 
 
 RegulationEnv.__doc__ = (
@@ -53,10 +60,8 @@ RegulationEnv.__doc__ = (
     + """    The registered time limit is 1000 steps (20 s at dt = 0.02 s).
 """
     + _docs.INFO
-    + _docs.ARGS
-    + """    | ``start_radius`` | 2.0 | radius of the random start disc around the goal [m] |
-
-    The residual reference controller defaults to PD+ (eq. 13).
+    + args_table("regulation")
+    + """    The residual reference controller defaults to PD+ (eq. 13).
 
 """
     + _docs.VERSIONS

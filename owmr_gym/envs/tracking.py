@@ -1,16 +1,23 @@
-# ruff: noqa: E501  (Markdown tables in the docstring)
+
 """``owmr_gym/Tracking-v1``: follow a moving posture reference with little internal force."""
 
 from __future__ import annotations
 
+from typing import Any
+
 from . import _docs
 from .base import OWMREnv
+from .config import args_table, env_signature
 
 __all__ = ["TrackingEnv"]
 
 
 class TrackingEnv(OWMREnv):
     _task = "tracking"
+
+    @env_signature("tracking")
+    def __init__(self, render_mode: str | None = None, **kwargs: Any) -> None:
+        super().__init__(render_mode, **kwargs)
 
 
 TrackingEnv.__doc__ = (
@@ -58,11 +65,8 @@ TrackingEnv.__doc__ = (
     + """    The registered time limit is 1000 steps (20 s at dt = 0.02 s).
 """
     + _docs.INFO
-    + _docs.ARGS
-    + """    | ``start_offset`` | 0.5 | start offset from the reference [m] (and [rad] for the heading) |
-    | ``reference_kinds`` | ("sines", "circle", "figure8") | kinds of random references |
-
-    The residual reference controller defaults to inverse dynamics (eq. 17).
+    + args_table("tracking")
+    + """    The residual reference controller defaults to inverse dynamics (eq. 17).
 
 """
     + _docs.VERSIONS

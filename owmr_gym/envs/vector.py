@@ -6,32 +6,42 @@ same :class:`~owmr_gym.envs.core.EnvCore` as the single env, with N rows, so
 its trajectories equal those of N single envs seeded ``seed, seed + 1, ...``
 (what :class:`gymnasium.vector.SyncVectorEnv` does with an int seed).
 
-Autoreset: Gymnasium 1.x's default, ``AutoresetMode.NEXT_STEP`` (also the
-default of ``SyncVectorEnv`` in gymnasium 1.4, and declared in
-``metadata["autoreset_mode"]``). When robot i terminates or is truncated at
-step t, step t returns its final observation and info as usual; at step t + 1
-its action is ignored, it is reset (from its own RNG, no options), and that
-step returns the reset observation and info with reward 0 and
-terminated = truncated = False. Truncation is the time limit only
-(``max_episode_steps``, as the ``TimeLimit`` wrapper of ``gym.make``).
+Autoreset (``autoreset_mode=``, declared in ``metadata["autoreset_mode"]``), the
+two common modes of Gymnasium 1.x's ``SyncVectorEnv``, with the same results:
 
-Infos are batched like ``SyncVectorEnv``'s: every key holds an array with a
-leading robot axis, plus a boolean mask ``"_key"`` (all True: every robot
-reports every key on every step).
+- ``AutoresetMode.NEXT_STEP`` (the default, as ``SyncVectorEnv``'s): when robot i
+  terminates or is truncated at step t, step t returns its final observation and
+  info as usual; at step t + 1 its action is ignored, it is reset (from its own RNG,
+  no options), and that step returns the reset observation and info with reward 0
+  and terminated = truncated = False.
+- ``AutoresetMode.SAME_STEP``: robot i is reset within step t, which returns the
+  step's reward, terminated and truncated, the reset observation and info, and the
+  final observation and info in ``info["final_obs"]`` (an object array, None for
+  the other robots) and ``info["final_info"]`` (batched, masked to the ended robots).
+
+Truncation is the time limit only (``max_episode_steps``, as the ``TimeLimit``
+wrapper of ``gym.make``). Infos are batched like ``SyncVectorEnv``'s: every key
+holds an array with a leading robot axis, plus a boolean mask ``"_key"`` (all True:
+every robot reports every key on every step). ``render()`` returns a tuple of N
+frames. Stepping before ``reset`` (or after a rejected ``reset``) raises
+``gymnasium.error.ResetNeeded``.
 """
 
 from __future__ import annotations
 
 from typing import Any, ClassVar
 
+import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
-from .base import build_infos
+from .config import vector_signature
 from .core import EnvCore, make_config
+from .info import build_info
+from .reset import check_seeds
 
 __all__ = ["OWMRVectorEnv", "make_regulation_vec", "make_tracking_vec"]
 
@@ -43,7 +53,9 @@ class OWMRVectorEnv(VectorEnv):
         task: ``"regulation"`` or ``"tracking"``
         num_envs: number of robots N
         max_episode_steps: time limit in control periods (None: no time limit)
-        render_mode: ``"rgb_array"`` renders robot 0, or None
+        render_mode: ``"rgb_array"`` (``render()`` gives N frames) or None
+        autoreset_mode: ``AutoresetMode.NEXT_STEP`` (default) or ``SAME_STEP`` (or their
+            string values); see the module docstring
         **kwargs: the keyword arguments of the single env (same defaults, same checks)
     """
 
@@ -58,6 +70,7 @@ class OWMRVectorEnv(VectorEnv):
         num_envs: int = 1,
         max_episode_steps: int | None = None,
         render_mode: str | None = None,
+        autoreset_mode: str | AutoresetMode = AutoresetMode.NEXT_STEP,
         **kwargs: Any,
     ) -> None:
         if isinstance(num_envs, bool) or not isinstance(num_envs, int | np.integer) or num_envs < 1:
@@ -72,6 +85,7 @@ class OWMRVectorEnv(VectorEnv):
             )
         if render_mode not in (None, "rgb_array"):
             raise ValueError(f"unknown render_mode {render_mode!r}; allowed: None, 'rgb_array'")
+        mode = _check_autoreset_mode(autoreset_mode)
         cfg = make_config(task, kwargs)
         self.cfg = cfg
         self.params = cfg.params
@@ -81,7 +95,12 @@ class OWMRVectorEnv(VectorEnv):
         self.num_envs = int(num_envs)
         self.max_episode_steps = None if max_episode_steps is None else int(max_episode_steps)
         self.render_mode = render_mode
-        self.metadata = {**type(self).metadata, "render_fps": max(1, round(1.0 / cfg.dt))}
+        self.autoreset_mode = mode
+        self.metadata = {
+            **type(self).metadata,
+            "render_fps": max(1, round(1.0 / cfg.dt)),
+            "autoreset_mode": mode,
+        }
         self._core = EnvCore(cfg, self.num_envs)
         A = self._core.act_dim
         self.single_action_space = spaces.Box(-1.0, 1.0, shape=(A,), dtype=np.float32)
@@ -94,42 +113,41 @@ class OWMRVectorEnv(VectorEnv):
         self._autoreset = np.zeros(self.num_envs, dtype=bool)
         self._masks: dict[str, np.ndarray] | None = None  # built on the first _infos call
         self._has_reset = False
-        self._renderer = None
-        self._path: list[tuple[float, float]] = []
+        self._renderers: list | None = None
+        self._paths: list[list[tuple[float, float]]] = [[] for _ in range(self.num_envs)]
 
     def reset(
         self, *, seed: int | list[int | None] | None = None, options: dict[str, Any] | None = None
     ) -> tuple[np.ndarray, dict[str, Any]]:
         N = self.num_envs
         core = self._core
-        opts = core.check_options(options)  # before touching the RNGs or the state
-        if seed is None:
-            seeds: list[int | None] = [None] * N
-        elif isinstance(seed, int | np.integer) and not isinstance(seed, bool):
-            seeds = [int(seed) + i for i in range(N)]
-        else:
-            seeds = list(seed)
-            if len(seeds) != N:
-                raise ValueError(f"seed list must have num_envs = {N} entries, got {len(seeds)}")
+        try:  # every argument checked before any RNG or row changes
+            opts = core.check_options(options)
+            seeds = check_seeds(seed, N)
+        except ValueError:
+            self._has_reset = False  # a rejected reset leaves the env needing one
+            raise
         for i, sd in enumerate(seeds):
-            if sd is not None or not self._has_reset:
+            if sd is not None:
                 self._rngs[i] = seeding.np_random(sd)[0]
         rows = np.arange(N)
         core.reset_rows(rows, self._rngs, opts)
         self._autoreset[:] = False
         self._has_reset = True
-        self._path = [(float(core.S[0, 0]), float(core.S[0, 1]))]
         out = core.reset_measure()
+        self._track(np.ones(N, dtype=bool))
         return self._obs(out), self._infos(out)
 
     def step(
         self, actions: object
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
         if not self._has_reset:
-            raise RuntimeError("call reset() before step()")
+            raise gym.error.ResetNeeded("call reset() before step()")
         core = self._core
         N = self.num_envs
         a = core.check_action(actions, (N, core.act_dim))  # before any state changes
+        if self.autoreset_mode is AutoresetMode.SAME_STEP:
+            return self._step_same(a)
         rs = self._autoreset
         if rs.any():  # NEXT_STEP autoreset of the robots whose episode ended last step
             reset_rows = np.flatnonzero(rs)
@@ -144,54 +162,143 @@ class OWMRVectorEnv(VectorEnv):
             out = core.step_rows(a)
         rew = out["res"][:, 10].copy()
         term = out["res"][:, 11] != 0.0
-        if self.max_episode_steps is not None:
-            trunc = core.steps >= self.max_episode_steps
-        else:
-            trunc = np.zeros(N, dtype=bool)
+        trunc = self._truncated()
         trunc &= ~rs
         self._autoreset = term | trunc
-        if self.render_mode is not None:
-            if rs[0]:
-                self._path = []
-            self._path.append((float(core.S[0, 0]), float(core.S[0, 1])))
+        self._track(rs)
         return self._obs(out), rew, term, trunc, self._infos(out)
+
+    def _step_same(
+        self, a: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
+        """SAME_STEP: step every robot, then reset the ended ones within this step."""
+        core, N = self._core, self.num_envs
+        out = core.step_rows(a)
+        rew = out["res"][:, 10].copy()
+        term = out["res"][:, 11] != 0.0
+        trunc = self._truncated()
+        ended = term | trunc
+        if not ended.any():
+            self._track(ended)
+            return self._obs(out), rew, term, trunc, self._infos(out)
+        rows = np.flatnonzero(ended)
+        final_obs = np.full(N, None, dtype=object)
+        obs = self._obs(out)
+        for i in rows:
+            final_obs[i] = obs[i].copy()
+        final_info = _masked(self._infos(out, masks=False), rows, N)
+        core.reset_rows(rows, [self._rngs[i] for i in rows], {})
+        live = np.flatnonzero(~ended)
+        parts = [(rows, core.reset_measure(rows))]
+        if live.size:
+            parts.append((live, {k: (None if v is None else v[live]) for k, v in out.items()}))
+        out = _merge(N, *parts)
+        self._track(ended)
+        info = self._infos(out)
+        mask = ended.copy()
+        mask.flags.writeable = False
+        info.update(final_obs=final_obs, _final_obs=mask, final_info=final_info, _final_info=mask)
+        return self._obs(out), rew, term, trunc, info
+
+    def _truncated(self) -> np.ndarray:
+        if self.max_episode_steps is not None:
+            return self._core.steps >= self.max_episode_steps
+        return np.zeros(self.num_envs, dtype=bool)
+
+    def _track(self, restarted: np.ndarray) -> None:
+        """The rendered paths: restart those of the ``restarted`` rows, extend the others."""
+        if self.render_mode is None:
+            return
+        S = self._core.S
+        for i in range(self.num_envs):
+            pt = (float(S[i, 0]), float(S[i, 1]))
+            if restarted[i]:
+                self._paths[i] = [pt]
+            else:
+                self._paths[i].append(pt)
 
     def _obs(self, out: dict[str, np.ndarray]) -> np.ndarray:
         if out["obs"] is not None:
             return out["obs"]
         return out["full_obs"]
 
-    def _infos(self, out: dict[str, np.ndarray]) -> dict[str, Any]:
-        info = build_infos(self._core, out)
+    def _infos(self, out: dict[str, Any], masks: bool = True) -> dict[str, Any]:
+        core = self._core
+        res, reason = out["res"], out["reason"]
+        info = build_info(
+            dict, core.lay.fo, out["full_obs"], out["f_cs"], res, res.T,
+            out["saturation_count"], out["action_clipped"],
+            np.full(len(res), "", dtype=object) if reason is None else reason,
+            core.steps * self.dt,
+        )  # fmt: skip
+        if not masks:
+            return info
         if self._masks is None:  # every entry is set for every robot: one shared, read-only mask
             ones = np.ones(self.num_envs, dtype=bool)
             ones.flags.writeable = False
             self._masks = {f"_{k}": ones for k in info}
         return {**info, **self._masks}
 
-    def render(self) -> np.ndarray | None:
+    def render(self) -> tuple[np.ndarray, ...] | None:
+        """A tuple of N frames (H, W, 3) uint8, one per robot (as ``SyncVectorEnv``)."""
         if self.render_mode is None:
             return None
         from .rendering import Renderer
 
-        if self._renderer is None:
-            self._renderer = Renderer(self.params, self.dt, "rgb_array")
+        if self._renderers is None:
+            self._renderers = [
+                Renderer(self.params, self.dt, "rgb_array") for _ in range(self.num_envs)
+            ]
         core = self._core
-        return self._renderer.draw(
-            core.S[0], core.f_cs[0], core.refs[0], core.steps[0] * self.dt, self._path
+        return tuple(
+            r.draw(core.S[i], core.f_cs[i], core.refs[i], core.steps[i] * self.dt, self._paths[i])
+            for i, r in enumerate(self._renderers)
         )
 
     def close_extras(self, **kwargs: Any) -> None:
-        self._renderer = None
+        self._renderers = None
 
 
+def _check_autoreset_mode(mode: object) -> AutoresetMode:
+    allowed = (AutoresetMode.NEXT_STEP, AutoresetMode.SAME_STEP)
+    try:
+        m = mode if isinstance(mode, AutoresetMode) else AutoresetMode(mode)
+    except ValueError:
+        m = None
+    if m not in allowed:
+        raise ValueError(
+            f"autoreset_mode must be AutoresetMode.NEXT_STEP or AutoresetMode.SAME_STEP "
+            f"(or {allowed[0].value!r}, {allowed[1].value!r}), got {mode!r}"
+        )
+    return m
+
+
+def _masked(info: dict[str, Any], rows: np.ndarray, N: int) -> dict[str, Any]:
+    """``info`` restricted to ``rows`` the way SyncVectorEnv batches a sub-env's info:
+    every key an array over all N robots (zeros, or None for objects, elsewhere) and a
+    mask ``_key`` True on ``rows``."""
+    mask = np.zeros(N, dtype=bool)
+    mask[rows] = True
+    out: dict[str, Any] = {}
+    for k, v in info.items():
+        if v.dtype == object:
+            a = np.full(N, None, dtype=object)
+        else:
+            a = np.zeros(v.shape, dtype=v.dtype)
+        a[rows] = v[rows]
+        out[k], out[f"_{k}"] = a, mask.copy()
+    return out
+
+
+@vector_signature("regulation", OWMRVectorEnv.__init__)
 def make_regulation_vec(num_envs: int = 1, **kwargs: Any) -> OWMRVectorEnv:
-    """Vector entry point of ``owmr_gym/Regulation-v1``."""
+    """Vector entry point of ``owmr_gym/Regulation-v1`` (see :class:`OWMRVectorEnv`)."""
     return OWMRVectorEnv("regulation", num_envs, **kwargs)
 
 
+@vector_signature("tracking", OWMRVectorEnv.__init__)
 def make_tracking_vec(num_envs: int = 1, **kwargs: Any) -> OWMRVectorEnv:
-    """Vector entry point of ``owmr_gym/Tracking-v1``."""
+    """Vector entry point of ``owmr_gym/Tracking-v1`` (see :class:`OWMRVectorEnv`)."""
     return OWMRVectorEnv("tracking", num_envs, **kwargs)
 
 
@@ -199,7 +306,7 @@ def _merge(N: int, *parts: tuple[np.ndarray, dict[str, Any]]) -> dict[str, Any]:
     """One step_rows-style dict for all N rows from dicts of disjoint row sets."""
     o0 = parts[0][1]
     out: dict[str, Any] = {"reason": None}
-    for key in ("obs", "full_obs", "res", "action_clipped", "saturation_count"):
+    for key in ("obs", "full_obs", "f_cs", "res", "action_clipped", "saturation_count"):
         if o0[key] is None:
             out[key] = None
             continue

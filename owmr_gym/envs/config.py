@@ -1,0 +1,477 @@
+"""The env's options: ONE declaration per ``gym.make`` keyword, and what derives from it.
+
+Each option is a field of the frozen :class:`EnvConfig` declared with
+:func:`_option`: its default (the field default), its check (a function that
+returns the validated, normalised value), its documentation (one line, with the
+unit) and the task it applies to (None: both). From these fields derive
+
+- the defaults and :func:`valid_kwargs` (``dataclasses.fields``),
+- the validation (:meth:`EnvConfig.__post_init__` runs the checks in field order,
+  so a check may use the fields above it, e.g. ``params.n``),
+- the "Arguments" table of the env docstrings (:func:`args_table`),
+- the typed keyword signature of the env classes and the vector entry points
+  (:func:`env_signature`, :func:`vector_signature`), which ``help`` and ``inspect``
+  show instead of ``**kwargs``.
+
+The residual mode's controller options are checked by
+:mod:`owmr_gym.envs.controller` (its ``check_controller``, ``check_controller_kwargs``,
+``check_ifc``); this module only calls them.
+"""
+
+from __future__ import annotations
+
+import functools
+import inspect
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field, fields
+from typing import Any
+
+import numpy as np
+
+from ..checks import check_choice, check_positive
+from ..dynamics import DISTURBANCES, PLANTS
+from ..integrate import DEFAULT_RTOL, MAX_STEPS_PER_PERIOD, METHODS, _check_integration
+from ..integrate import _check_substeps as _integrate_substeps
+from ..params import RobotParams
+from ._refgen import REFERENCE_KINDS
+from .controller import check_controller, check_controller_kwargs, check_ifc
+
+__all__ = [
+    "ACTION_MODES",
+    "MAX_LIMIT",
+    "OBSERVATION_MODES",
+    "TASKS",
+    "EnvConfig",
+    "args_table",
+    "env_signature",
+    "make_config",
+    "real_array",
+    "valid_kwargs",
+    "vector_signature",
+]
+
+TASKS = ("regulation", "tracking")
+ACTION_MODES = ("torque", "wrench", "residual")
+OBSERVATION_MODES = ("default", "full")
+#: [N m, N] largest torque / wrench / null-space limit: its square times 2n stays far from
+#: float overflow, so tau^T tau (eq. 21) and the reward are finite for any reachable torque
+MAX_LIMIT = 1e150
+
+
+# ----------------------------------------------------------------------------- checks
+def _describe(x: object) -> str:
+    r = repr(x)
+    return f"{type(x).__name__} {r if len(r) <= 80 else r[:77] + '...'}"
+
+
+def real_array(x: object, what: str) -> np.ndarray:
+    """``x`` as a float64 array; ``ValueError`` naming ``what`` for strings, complex
+    values (never silently dropped to their real part) and other non-numbers."""
+    if isinstance(x, np.ndarray) and x.dtype.kind not in "biuf":
+        raise ValueError(f"{what} must be real numbers, got a {x.dtype} array")
+    try:
+        return np.asarray(x, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"{what} must be real numbers, got {_describe(x)}") from exc
+
+
+def _not_bool(v: object, name: str, what: str) -> None:
+    """Booleans (and strings) are not numbers here: ``dt=True`` must not mean 1 s."""
+    if isinstance(v, bool | np.bool_ | str | bytes) or (
+        isinstance(v, np.ndarray) and v.dtype.kind in "bUS"
+    ):
+        raise ValueError(f"{name} must be {what}, got {v!r}")
+    if isinstance(v, list | tuple) and any(isinstance(x, bool | np.bool_ | str | bytes) for x in v):
+        raise ValueError(f"{name} must be {what}, got {v!r}")
+
+
+def _number(*, zero: bool = False, unit: str = "") -> Callable[[object, str, Any], float]:
+    def check(v: object, name: str, cfg: Any) -> float:
+        _not_bool(v, name, f"a real number{unit}")
+        return check_positive(v, name, allow_zero=zero)
+
+    return check
+
+
+def _limit(unit: str) -> Callable[[object, str, Any], float]:
+    def check(v: object, name: str, cfg: Any) -> float:
+        _not_bool(v, name, f"a real number [{unit}]")
+        x = check_positive(v, name)
+        if x > MAX_LIMIT:
+            raise ValueError(f"{name} must be <= {MAX_LIMIT:g} {unit}, got {v!r}")
+        return x
+
+    return check
+
+
+def _vec(v: object, name: str, sizes: dict[int, Any], what: str, unit: str) -> np.ndarray:
+    _not_bool(v, name, what)
+    try:
+        a = np.asarray(v, dtype=float).reshape(-1)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"{name} must be {what}, got {v!r}") from exc
+    if a.size not in sizes:
+        raise ValueError(f"{name} must be {what}, got {a.size} values")
+    if not np.all(np.isfinite(a)) or np.any(a <= 0):
+        raise ValueError(f"{name} must be finite and > 0, got {a.tolist()}")
+    if np.any(a > MAX_LIMIT):
+        raise ValueError(
+            f"{name} must be <= {MAX_LIMIT:g} {unit} (tau^T tau and the reward must stay "
+            f"finite), got {a.tolist()}"
+        )
+    return sizes[a.size](a)
+
+
+def _params(v: object, name: str, cfg: Any) -> RobotParams:
+    p = RobotParams() if v is None else v
+    if not isinstance(p, RobotParams):
+        raise ValueError(f"params must be an owmr_gym.RobotParams, got {type(p).__name__}")
+    return p
+
+
+def _choice(allowed: tuple[str, ...]) -> Callable[[object, str, Any], str]:
+    def check(v: object, name: str, cfg: Any) -> str:
+        return check_choice(v, name, allowed)
+
+    return check
+
+
+def _dt(v: object, name: str, cfg: Any) -> float:
+    _not_bool(v, name, "a real number [s]")
+    return check_positive(v, "dt (control period)")
+
+
+def _substeps(v: object, name: str, cfg: Any) -> int:
+    return _integrate_substeps(v)
+
+
+def _rtol(v: object, name: str, cfg: Any) -> float:
+    return _check_integration(cfg.integrator, v, None, MAX_STEPS_PER_PERIOD)[1]
+
+
+def _torque_limit(v: object, name: str, cfg: Any) -> np.ndarray:
+    n = cfg.params.n
+    return _vec(
+        v,
+        name,
+        {1: lambda a: np.full(2 * n, a[0]), 2: lambda a: np.tile(a, n), 2 * n: lambda a: a},
+        f"a positive number [N m], a pair (rolling, steering) or {2 * n} per-motor limits",
+        "N m",
+    )
+
+
+def _wrench_limit(v: object, name: str, cfg: Any) -> np.ndarray:
+    return _vec(v, name, {3: lambda a: a}, "three limits (F_x, F_y, M_z)", "N, N m")
+
+
+def _residual_only(check: Callable[..., Any], unset: object) -> Callable[..., Any]:
+    """A residual-mode option: given in another action mode it is an error, not ignored."""
+
+    def wrapped(v: object, name: str, cfg: Any) -> Any:
+        given = v is not None if unset is None else not (isinstance(v, bool | np.bool_) and not v)
+        if cfg.action_mode != "residual" and given:
+            raise ValueError(
+                f"{name}={v!r} applies to action_mode='residual' only; the env has "
+                f"action_mode={cfg.action_mode!r} (drop {name} or use action_mode='residual')"
+            )
+        return check(v, name, cfg)
+
+    return wrapped
+
+
+def _controller(v: object, name: str, cfg: Any) -> str:
+    return check_controller(v, cfg.task)
+
+
+def _controller_kwargs(v: object, name: str, cfg: Any) -> dict:
+    return check_controller_kwargs(v)
+
+
+def _ifc(v: object, name: str, cfg: Any) -> object:
+    return check_ifc(v)
+
+
+def _bool(v: object, name: str, cfg: Any) -> bool:
+    if not isinstance(v, bool | np.bool_):
+        raise ValueError(f"{name} must be True or False, got {v!r}")
+    return bool(v)
+
+
+def _kinds(v: object, name: str, cfg: Any) -> tuple[str, ...]:
+    kinds = (v,) if isinstance(v, str) else v
+    try:
+        kinds = tuple(kinds)  # type: ignore[arg-type]
+    except TypeError:
+        raise ValueError(
+            f"reference_kinds must be a kind or a sequence of kinds from {REFERENCE_KINDS}, "
+            f"got {kinds!r}"
+        ) from None
+    if not kinds:
+        raise ValueError(f"reference_kinds must not be empty; allowed: {REFERENCE_KINDS}")
+    for kd in kinds:
+        check_choice(kd, "reference kind", REFERENCE_KINDS)
+    return kinds
+
+
+def _option(
+    default: object,
+    check: Callable[[object, str, Any], Any],
+    doc: str,
+    *,
+    task: str | None = None,
+    shown: str | None = None,
+) -> Any:
+    """One env keyword: default, check (value, name, config so far) -> value, doc line,
+    the task it applies to (None: both), and the default as the docs show it."""
+    return field(
+        default=default, metadata={"check": check, "doc": doc, "task": task, "shown": shown}
+    )
+
+
+# ----------------------------------------------------------------------------- schema
+@dataclass(frozen=True)
+class EnvConfig:
+    """Validated environment configuration: the ``gym.make`` keyword arguments.
+
+    ``EnvConfig(task, **options)`` checks every option (``ValueError`` naming it) and
+    stores the normalised value (e.g. ``torque_limit`` as a (2n,) array [N m],
+    ``params`` as a :class:`~owmr_gym.RobotParams`, ``controller`` as the name).
+    Defaults are measured; see the README "Environments" section.
+    """
+
+    task: str  #: "regulation" | "tracking"
+    params: RobotParams | None = _option(  # noqa: RUF009 (a field())
+        None, _params, "physical parameters (Table I)", shown="``RobotParams()``"
+    )
+    plant: str = _option(
+        "full",
+        _choice(PLANTS),
+        '``"full"`` eq. (5) (energy-conserving) or ``"compact"`` eq. (6)-(7)',
+    )
+    disturbance: str = _option(
+        "deadzone",
+        _choice(DISTURBANCES),
+        '``"none"``, ``"deadzone"`` (eq. 20 as a dead zone) or ``"eq20-literal"``',
+    )
+    dt: float = _option(0.02, _dt, "control period [s] (``env.unwrapped.dt``)")
+    substeps: int = _option(
+        1,
+        _substeps,
+        '``"rk4"``: steps per control period (v0: 4, h = 5 ms); ``"dop853"``: the first '
+        "trial step is dt/substeps",
+    )
+    integrator: str = _option(
+        "dop853",
+        _choice(METHODS),
+        '``"dop853"``: adaptive Dormand-Prince 8(5,3) within each control period (error '
+        'control, rtol); ``"rk4"``: ``substeps`` fixed RK4 steps (v0)',
+    )
+    rtol: float = _option(
+        DEFAULT_RTOL,
+        _rtol,
+        '``"dop853"`` relative tolerance (atol = 1e-3 rtol); zero-torque energy drift '
+        "2.3e-7 over 10 s at the defaults",
+    )
+    torque_limit: float | tuple[float, ...] | np.ndarray = _option(  # noqa: RUF009 (a field())
+        (1.0, 0.5),
+        _torque_limit,
+        f"[N m]: one number, (rolling, steering), or 2n values; each <= {MAX_LIMIT:g}",
+    )
+    posture_weight: float = _option(1.0, _number(zero=True), "reward weight of the posture error")
+    force_weight: float = _option(
+        0.01, _number(zero=True), "reward weight of the internal force ||f_cs||"
+    )
+    energy_weight: float = _option(
+        0.1, _number(zero=True), "reward weight of the energy index tau^T tau"
+    )
+    action_mode: str = _option(
+        "torque", _choice(ACTION_MODES), '``"torque"``, ``"wrench"``, ``"residual"``'
+    )
+    controller: str | None = _option(
+        None,
+        _residual_only(_controller, None),
+        'residual mode: ``"pdplus"`` (eq. 13) or ``"inverse_dynamics"`` (eq. 17); '
+        "an error in another mode",
+        shown="per env",
+    )
+    ifc: bool | object = _option(
+        False,
+        _residual_only(_ifc, False),
+        "residual mode: add the integral internal-force control (eq. 19, paper gains), "
+        "or a ``baselines.IFCGains``",
+    )
+    controller_kwargs: dict | None = _option(  # noqa: RUF009 (a field())
+        None,
+        _residual_only(_controller_kwargs, None),
+        "residual mode: more constructor arguments of the controller (gains, force_source)",
+    )
+    residual_scale: float = _option(
+        1.0, _number(), "residual mode: residual range as a fraction of torque_limit"
+    )
+    wrench_limit: float | tuple[float, ...] | np.ndarray = _option(  # noqa: RUF009 (a field())
+        (30.0, 30.0, 6.0),
+        _wrench_limit,
+        "wrench mode: (F_x, F_y, M_z) at a = 1 [N, N, N m]",
+    )
+    null_limit: float = _option(
+        0.5, _limit("N m"), "wrench mode: null-space command at nu = 1 [N m]"
+    )
+    observation_mode: str = _option(
+        "default",
+        _choice(OBSERVATION_MODES),
+        '``"default"`` (table above) or ``"full"``',
+    )
+    observe_force: bool = _option(False, _bool, "append f_cs to the default observation")
+    force_obs_limit: float = _option(500.0, _number(), "f_cs sensor saturation [N, N m]")
+    max_position_error: float = _option(10.0, _number(), "safe set: position error [m]")
+    max_speed: float = _option(3.0, _number(), "safe set: speed ||(x', y')|| [m/s]")
+    max_yaw_rate: float = _option(
+        2.0 * math.pi, _number(), "safe set: yaw rate |theta'| [rad/s]", shown="2 pi"
+    )
+    start_radius: float = _option(
+        2.0,
+        _number(zero=True),
+        "radius of the random start disc around the goal [m]",
+        task="regulation",
+    )
+    start_offset: float = _option(
+        0.5,
+        _number(zero=True),
+        "start offset from the reference [m] (and [rad] for the heading)",
+        task="tracking",
+    )
+    reference_kinds: str | tuple[str, ...] = _option(
+        REFERENCE_KINDS, _kinds, "kinds of random references", task="tracking"
+    )
+
+    def __post_init__(self) -> None:
+        check_choice(self.task, "task", TASKS)
+        for f in _OPTIONS:
+            v = getattr(self, f.name)
+            t = f.metadata["task"]
+            if t is not None and t != self.task and v is not f.default:
+                raise ValueError(f"{f.name} applies to the {t} env only, not {self.task}")
+            object.__setattr__(self, f.name, f.metadata["check"](v, f.name, self))
+        # the worst energy term of the reward, -energy_weight * tau^T tau at the limits
+        tl = self.torque_limit
+        if not math.isfinite(self.energy_weight * float(np.add.reduce(tl * tl))):
+            raise ValueError(
+                "energy_weight * sum(torque_limit^2) overflows: the reward would be -inf; "
+                f"lower torque_limit or energy_weight (got {self.energy_weight!r})"
+            )
+        if not math.isfinite(self.residual_scale * float(tl.max())):
+            raise ValueError(
+                f"residual_scale * torque_limit overflows (residual_scale={self.residual_scale!r})"
+            )
+
+
+_OPTIONS = tuple(f for f in fields(EnvConfig) if f.name != "task")
+
+
+def valid_kwargs(task: str) -> tuple[str, ...]:
+    """Keyword arguments accepted by the env of ``task`` (besides ``render_mode``)."""
+    return tuple(f.name for f in _OPTIONS if f.metadata["task"] in (None, task))
+
+
+def defaults(task: str) -> dict[str, Any]:
+    """{keyword: default} of the env of ``task`` (the field defaults)."""
+    return {f.name: f.default for f in _OPTIONS if f.metadata["task"] in (None, task)}
+
+
+def make_config(task: str, kwargs: dict[str, Any]) -> EnvConfig:
+    """Check the env keyword arguments, fill in the defaults; ``ValueError`` says what is wrong."""
+    check_choice(task, "task", TASKS)
+    allowed = valid_kwargs(task)
+    unknown = sorted(set(kwargs) - set(allowed))
+    if unknown:
+        raise ValueError(
+            f"unknown keyword argument(s) {', '.join(map(repr, unknown))} for the {task} env; "
+            f"valid ones: render_mode, {', '.join(allowed)}"
+        )
+    return EnvConfig(task, **kwargs)
+
+
+# ----------------------------------------------------------------------------- derived
+def _shown(f: Any, task: str) -> str:
+    if f.metadata["shown"] is not None:
+        if f.name == "controller":
+            return f'``"{check_controller(None, task)}"``'
+        return f.metadata["shown"]
+    d = f.default
+    if isinstance(d, str):
+        return f'``"{d}"``'
+    if isinstance(d, tuple) and all(isinstance(x, str) for x in d):
+        return "(" + ", ".join(f'"{x}"' for x in d) + ")"
+    return repr(d)
+
+
+def args_table(task: str) -> str:
+    """The "Arguments" section of the env docstring: one row per option of ``task``."""
+    rows = [
+        "",
+        "    ## Arguments",
+        "",
+        "    ``gym.make(id, **kwargs)``; an unknown keyword raises ``ValueError`` listing the "
+        "valid ones.",
+        "",
+        "    | keyword | default | meaning |",
+        "    |---|---|---|",
+    ]
+    for f in _OPTIONS:
+        if f.metadata["task"] in (None, task):
+            rows.append(f"    | ``{f.name}`` | {_shown(f, task)} | {f.metadata['doc']} |")
+    rows.append('    | ``render_mode`` | None | ``"rgb_array"`` or ``"human"`` |')
+    return "\n".join(rows) + "\n\n"
+
+
+def _keyword_params(task: str) -> list[inspect.Parameter]:
+    K = inspect.Parameter.KEYWORD_ONLY
+    return [
+        inspect.Parameter(f.name, K, default=f.default, annotation=f.type)
+        for f in _OPTIONS
+        if f.metadata["task"] in (None, task)
+    ]
+
+
+def env_signature(task: str) -> Callable[[Callable], Callable]:
+    """Decorator: give an env ``__init__(self, render_mode=None, **kwargs)`` the explicit
+    signature (self, render_mode, *, every option of ``task`` with its default)."""
+    P = inspect.Parameter
+    sig = inspect.Signature(
+        [
+            P("self", P.POSITIONAL_OR_KEYWORD),
+            P("render_mode", P.POSITIONAL_OR_KEYWORD, default=None, annotation="str | None"),
+            *_keyword_params(task),
+        ],
+        return_annotation="None",
+    )
+
+    def deco(fn: Callable) -> Callable:
+        fn.__signature__ = sig  # type: ignore[attr-defined]
+        return fn
+
+    return deco
+
+
+def vector_signature(task: str, head: Callable) -> Callable[[Callable], Callable]:
+    """Decorator: a vector entry point's signature = ``head``'s (minus ``**kwargs``) plus
+    every option of ``task`` as a keyword with its default."""
+    own = [
+        p
+        for p in inspect.signature(head).parameters.values()
+        if p.kind is not inspect.Parameter.VAR_KEYWORD and p.name not in ("self", "task")
+    ]
+    sig = inspect.Signature(
+        [*own, *_keyword_params(task)], return_annotation=inspect.signature(head).return_annotation
+    )
+
+    def deco(fn: Callable) -> Callable:
+        @functools.wraps(fn)
+        def wrapper(*a: Any, **kw: Any) -> Any:
+            return fn(*a, **kw)
+
+        wrapper.__signature__ = sig  # type: ignore[attr-defined]
+        return wrapper
+
+    return deco

@@ -1,0 +1,103 @@
+"""The measurement at the end of a step: observation, posture error, forces, energy,
+rewards and the safe set, as numpy; the reference of the numba kernel
+:func:`owmr_gym.envs._envjit.measure` (tests/test_env_physics.py checks they agree).
+
+Result record ``res`` (N, 12), columns :data:`RES`; its last column is the
+termination code, named by :data:`TERMINATION_REASONS`.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .layout import ObsLayout
+
+__all__ = ["RES", "TERMINATION_REASONS", "NUMERICAL_ERROR", "REFERENCE_ERROR", "measure_numpy",
+           "reasons"]  # fmt: skip
+
+#: columns of the per-row result array ``res``
+RES = ("posture_error x", "y", "theta", "posture_error_norm", "f_cs_norm", "energy_index",
+       "kinetic_energy", "reward_posture", "reward_force", "reward_energy", "reward",
+       "code")  # fmt: skip
+NUMERICAL_ERROR = -1  #: code: the plant blew up (owmr_gym.NumericalError)
+REFERENCE_ERROR = -2  #: code: the reference xi_r(t) or its derivatives turned non-finite
+#: termination code -> reason (0: not terminated); 1-3 are the kernel's safe-set codes
+TERMINATION_REASONS = {
+    0: "",
+    1: "position_error",
+    2: "speed",
+    3: "yaw_rate",
+    NUMERICAL_ERROR: "numerical_error",
+    REFERENCE_ERROR: "reference_error",
+}
+
+
+def reasons(res: np.ndarray) -> np.ndarray:
+    """(N,) object array of termination reasons ("" for none) from res[:, 11]."""
+    reason = np.full(len(res), "", dtype=object)
+    code = res[:, 11]
+    for j in np.flatnonzero(code):
+        reason[j] = TERMINATION_REASONS[int(code[j])]
+    return reason
+
+
+def measure_numpy(fo: np.ndarray, fcs: np.ndarray, lay: ObsLayout) -> tuple[np.ndarray, np.ndarray]:
+    """(obs (N, D) float32, res (N, 12)) at full observations fo (N, 15+9n) and
+    corrected internal forces f_cs (N, 3n) (world frame); the step's torques are fo's
+    tau_prev. The same numbers as the kernel to rounding."""
+    L = lay.fo
+    n, m = lay.n, L.xi_dot.start
+    N = len(fo)
+    S = fo[:, L.state]
+    zd = fo[:, L.zeta_dot]
+    tau = fo[:, L.tau_prev]
+    xr, xrd, xrdd = fo[:, L.xi_r], fo[:, L.xi_r_dot], fo[:, L.xi_r_ddot]
+    ang = np.empty((N, 2 + n))
+    ang[:, 0] = S[:, 2]
+    ang[:, 1] = S[:, 2] - xr[:, 2]
+    ang[:, 2:] = S[:, 4:m:2]
+    sn, cn = np.sin(ang), np.cos(ang)
+    V = np.empty((N, lay.nvec, 2))  # world-frame planar vectors
+    V[:, 0] = S[:, :2] - xr[:, :2]  # position error
+    V[:, 1] = S[:, m : m + 2]  # velocity
+    if lay.tracking:
+        V[:, 2] = xrd[:, :2]
+        V[:, 3] = xrdd[:, :2]
+    if lay.observe_force:
+        V[:, lay.nvec - n :] = fcs.reshape(N, n, 3)[:, :, :2]
+    c, s = cn[:, 0:1], sn[:, 0:1]
+    bx = c * V[..., 0] + s * V[..., 1]  # rotated by -theta: body frame
+    by = c * V[..., 1] - s * V[..., 0]
+    perr = np.empty((N, 3))
+    perr[:, :2] = V[:, 0]
+    perr[:, 2] = np.arctan2(sn[:, 1], cn[:, 1])  # wrapped to (-pi, pi]
+    if lay.default_obs:
+        pool = np.concatenate(
+            [bx, by, sn, cn, zd, S[:, m + 2 :], xrd[:, 2:], xrdd[:, 2:], fcs], axis=-1
+        )
+        obs = pool[:, lay.obs_idx]
+        np.minimum(obs, lay.obs_high, out=obs)  # ufuncs: cheaper than np.clip
+        np.maximum(obs, lay.obs_low, out=obs)
+        obs = obs.astype(np.float32)
+    else:
+        obs = np.empty((N, 0), dtype=np.float32)
+    res = np.empty((N, 12))
+    res[:, :3] = perr
+    g = np.empty((N, 3))  # safe set: ||position error||, ||(x', y')||, |theta'|
+    g[:, 0] = np.hypot(V[:, 0, 0], V[:, 0, 1])
+    g[:, 1] = np.hypot(V[:, 1, 0], V[:, 1, 1])
+    g[:, 2] = np.abs(S[:, m + 2])
+    viol = g > lay.lims
+    res[:, 11] = np.where(viol.any(axis=-1), 1 + np.argmax(viol, axis=-1), 0)
+    res[:, 3] = np.sqrt(np.add.reduce(perr * perr, axis=-1))
+    res[:, 4] = np.sqrt(np.add.reduce(fcs * fcs, axis=-1))
+    res[:, 5] = np.add.reduce(tau * tau, axis=-1)  # eq. (21): tau^T tau
+    w = np.concatenate([S[:, m:], zd], axis=-1)
+    w[:, 4::2] += S[:, m + 2 : m + 3]  # eta_i' -> beta_i' = eta_i' + theta'
+    res[:, 6] = np.add.reduce(w * w * lay.k_w, axis=-1)  # not @: BLAS rounding depends on N
+    posture_weight, force_weight, energy_weight = lay.wts
+    res[:, 7] = -posture_weight * res[:, 3]
+    res[:, 8] = -force_weight * res[:, 4]
+    res[:, 9] = -energy_weight * res[:, 5]
+    res[:, 10] = res[:, 7] + res[:, 8] + res[:, 9]
+    return obs, res

@@ -1,0 +1,191 @@
+"""Reset: the ``reset(options=...)`` checks, the initial-state and reference draws, and
+the per-row cache of reference samples.
+
+Everything here is checked before the caller touches an RNG or a state row
+(:func:`check_options`), so a rejected reset changes nothing.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from ..checks import check_choice
+from ..dynamics import make_state
+from ..references import SinusoidalReference
+from ..scenarios import regulation_goal, regulation_start, tracking_reference, tracking_start
+from ._refgen import draw_reference
+from .config import EnvConfig, real_array
+
+__all__ = [
+    "MAX_FREQ_DT",
+    "REF_CHUNK",
+    "RESET_OPTIONS",
+    "SCENARIOS",
+    "ReferenceCache",
+    "check_options",
+    "check_reference",
+    "check_seed",
+    "check_seeds",
+    "draw",
+]
+
+RESET_OPTIONS = ("scenario", "xi", "zeta", "xi_dot", "reference")
+SCENARIOS = ("random", "paper")
+#: [rad] largest |freq| * dt of a reference: above pi (Nyquist) the control period cannot
+#: resolve the reference, and its derivatives amp * freq^2 head for overflow
+MAX_FREQ_DT = math.pi
+REF_CHUNK = 256  #: reference samples evaluated per call (one vectorised call per chunk)
+
+
+def check_reference(ref: object, dt: float, what: str = "reset option 'reference'") -> None:
+    """``ValueError`` unless ``ref`` is a SinusoidalReference with finite parameters,
+    |freq| * dt <= :data:`MAX_FREQ_DT`, and finite values and derivatives at t = 0."""
+    if not isinstance(ref, SinusoidalReference):
+        raise ValueError(f"{what} must be an owmr_gym.references.SinusoidalReference")
+    for name in ("offset", "amp", "freq", "phase"):
+        a = np.asarray(getattr(ref, name), dtype=float)
+        if not np.all(np.isfinite(a)):
+            raise ValueError(f"{what}: {name} must be finite, got {a.tolist()}")
+    fmax = float(np.max(np.abs(ref.freq), initial=0.0))
+    if fmax * dt > MAX_FREQ_DT:
+        raise ValueError(
+            f"{what}: |freq| <= pi / dt = {MAX_FREQ_DT / dt:g} rad/s (the control period "
+            f"dt = {dt} s cannot resolve a faster reference), got {fmax:g} rad/s"
+        )
+    try:
+        vals = ref(0.0)
+    except Exception as exc:  # a user subclass: say where it failed
+        raise ValueError(f"{what}: evaluating it at t = 0 failed: {exc!r}") from exc
+    if not all(np.all(np.isfinite(np.asarray(v, dtype=float))) for v in vals):
+        raise ValueError(f"{what}: xi_r(0) and its derivatives must be finite")
+
+
+def check_seed(seed: object, what: str = "seed") -> int | None:
+    """``seed`` as an int >= 0 or None; ``ValueError`` otherwise (bools and floats too)."""
+    if seed is None:
+        return None
+    if isinstance(seed, bool | np.bool_) or not isinstance(seed, int | np.integer) or seed < 0:
+        raise ValueError(f"{what} must be None or an integer >= 0, got {seed!r}")
+    return int(seed)
+
+
+def check_seeds(seed: object, N: int) -> list[int | None]:
+    """The vector env's per-row seeds: None (keep every row's RNG), an int s (rows get
+    s, s + 1, ..., as SyncVectorEnv) or a sequence of N ints/None; all checked first."""
+    if seed is None:
+        return [None] * N
+    if isinstance(seed, int | np.integer) and not isinstance(seed, bool | np.bool_):
+        s0 = check_seed(seed)
+        return [s0 + i for i in range(N)]
+    if not isinstance(seed, list | tuple | np.ndarray):
+        raise ValueError(
+            f"seed must be None, an integer >= 0 or a list of num_envs = {N} integers/None, "
+            f"got {seed!r}"
+        )
+    seeds = list(seed)
+    if len(seeds) != N:
+        raise ValueError(f"seed list must have num_envs = {N} entries, got {len(seeds)}")
+    return [check_seed(sd, f"seed[{i}]") for i, sd in enumerate(seeds)]
+
+
+def check_options(options: object, cfg: EnvConfig) -> dict:
+    """The reset options as a dict of checked values; ``ValueError`` naming the option."""
+    if options is None:
+        return {}
+    if not isinstance(options, dict):
+        raise ValueError(f"reset options must be a dict or None, got {type(options).__name__}")
+    tracking = cfg.task == "tracking"
+    allowed = RESET_OPTIONS if tracking else RESET_OPTIONS[:-1]
+    unknown = sorted(set(options) - set(allowed), key=str)
+    if unknown:
+        raise ValueError(
+            f"unknown reset option(s) {', '.join(map(repr, unknown))}; "
+            f"valid ones: {', '.join(allowed)}"
+        )
+    o = dict(options)
+    if "scenario" in o:
+        check_choice(o["scenario"], "scenario", SCENARIOS)
+    for key, size in (("xi", 3), ("zeta", 2 * cfg.params.n), ("xi_dot", 3)):
+        if key in o:
+            a = real_array(o[key], f"reset option {key!r}")
+            if a.shape != (size,) or not np.all(np.isfinite(a)):
+                raise ValueError(
+                    f"reset option {key!r} must be {size} finite numbers, got {o[key]!r}"
+                )
+            o[key] = a
+    if "reference" in o:
+        check_reference(o["reference"], cfg.dt)
+    return o
+
+
+def draw(
+    rng: np.random.Generator, o: dict, cfg: EnvConfig
+) -> tuple[np.ndarray, SinusoidalReference]:
+    """Initial state (2n+6,) and reference; every random draw happens, then options override."""
+    p, n = cfg.params, cfg.params.n
+    m = 3 + 2 * n
+    tracking = cfg.task == "tracking"
+    if tracking:
+        ref = draw_reference(rng, cfg.reference_kinds)
+        xr0 = ref(0.0)[0]
+        rad = cfg.start_offset * math.sqrt(rng.random())
+        ang = rng.uniform(-math.pi, math.pi)
+        xi = xr0 + np.array([rad * math.cos(ang), rad * math.sin(ang), 0.0])
+        xi[2] += rng.uniform(-cfg.start_offset, cfg.start_offset)
+    else:
+        ref = regulation_goal()
+        rad = cfg.start_radius * math.sqrt(rng.random())
+        ang = rng.uniform(-math.pi, math.pi)
+        th = rng.uniform(-math.pi, math.pi)
+        xi = np.array([rad * math.cos(ang), rad * math.sin(ang), th])
+    zeta = rng.uniform(-math.pi, math.pi, 2 * n)
+    xi_dot = np.zeros(3)
+    if o.get("scenario") == "paper":
+        s = regulation_start(p) if not tracking else tracking_start(p)
+        xi, zeta, xi_dot = s[:3], s[3:m], s[m:]
+        ref = tracking_reference() if tracking else regulation_goal()
+    if "reference" in o:
+        ref = o["reference"]
+    xi = o.get("xi", xi)
+    zeta = o.get("zeta", zeta)
+    xi_dot = o.get("xi_dot", xi_dot)
+    return make_state(xi, zeta, xi_dot, p), ref
+
+
+class ReferenceCache:
+    """Per row: :data:`REF_CHUNK` samples of (xi_r, xi_r', xi_r'') from the control period
+    k0 on, evaluated in one vectorised call (``ref(t)`` with t of shape (C, 1, 1): the same
+    elementwise arithmetic as a scalar call, so the values are identical), and the first
+    sample that is not finite (a reference can turn NaN or overflow later in time)."""
+
+    def __init__(self, N: int, dt: float) -> None:
+        self.dt = dt
+        self.entries: list[tuple | None] = [None] * N
+
+    def clear(self, i: int) -> None:
+        self.entries[i] = None
+
+    def write(self, refs, steps, rows, ahead, xr, xrd, xrdd) -> list[int] | None:
+        """xr[i], xrd[i], xrdd[i] = the reference of row i at t = (steps[i] + ahead) * dt
+        for i in ``rows``. A row whose sample is not finite keeps its last values and is
+        returned (None: every row was finite)."""
+        C, bad = REF_CHUNK, None
+        for i in rows:
+            k = int(steps[i]) + ahead
+            c = self.entries[i]
+            if c is None or not (c[0] <= k < c[0] + C):
+                ts = (np.arange(k, k + C) * self.dt)[:, None, None]
+                vals = refs[i](ts)
+                fin = np.isfinite(vals[0]) & np.isfinite(vals[1]) & np.isfinite(vals[2])
+                ok = fin.reshape(C, -1).all(axis=1)
+                first_bad = k + int(np.argmin(ok)) if not ok.all() else k + C
+                c = (k, *vals, first_bad)
+                self.entries[i] = c
+            if k >= c[4]:
+                bad = [i] if bad is None else [*bad, i]
+                continue
+            j = k - c[0]
+            xr[i], xrd[i], xrdd[i] = c[1][j], c[2][j], c[3][j]
+        return bad
