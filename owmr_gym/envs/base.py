@@ -14,7 +14,7 @@ import numpy as np
 from gymnasium import spaces
 
 from .core import EnvCore, make_config
-from .info import build_info
+from .info import build_info, info_index
 from .reset import check_seed
 
 __all__ = ["OWMREnv", "StepInfo"]
@@ -73,6 +73,7 @@ class OWMREnv(gym.Env):
         self.render_mode = render_mode
         self.metadata = {**type(self).metadata, "render_fps": max(1, round(1.0 / cfg.dt))}
         self._core = EnvCore(cfg, 1)
+        self._ix = info_index(self._core.lay.fo, batch=False)
         A = self._core.act_dim
         self.action_space = spaces.Box(-1.0, 1.0, shape=(A,), dtype=np.float32)
         self.observation_space = spaces.Box(
@@ -152,7 +153,7 @@ class OWMREnv(gym.Env):
         core = self._core
         r = res.tolist()
         info = build_info(
-            StepInfo, core.lay.fo, fo, f_cs, res, r, saturated, clipped, reason,
+            StepInfo, self._ix, fo, f_cs, res, r, saturated, clipped, reason,
             core.steps.item(0) * self.dt,
         )  # fmt: skip
         self._last = (r[10], r[11] != 0.0)

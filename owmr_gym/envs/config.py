@@ -147,6 +147,7 @@ def _substeps(v: object, name: str, cfg: Any) -> int:
 
 
 def _rtol(v: object, name: str, cfg: Any) -> float:
+    _not_bool(v, name, "a real number in (0, 1)")
     return _check_integration(cfg.integrator, v, None, MAX_STEPS_PER_PERIOD)[1]
 
 

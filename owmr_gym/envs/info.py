@@ -6,13 +6,14 @@ The keys and their meaning are documented in :data:`owmr_gym.envs._docs.INFO`.
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
 from ..fullobs import FullObsLayout
 
-__all__ = ["INFO_KEYS", "build_info"]
+__all__ = ["INFO_KEYS", "InfoIndex", "build_info", "info_index"]
 
 INFO_KEYS = ("posture_error", "f_cs", "f_cs_norm", "tau", "energy_index", "kinetic_energy",
              "saturation_count", "action_clipped", "reward_posture", "reward_force",
@@ -20,9 +21,28 @@ INFO_KEYS = ("posture_error", "f_cs", "f_cs_norm", "tau", "energy_index", "kinet
              "termination_reason")  # fmt: skip
 
 
+@dataclass(frozen=True)
+class InfoIndex:
+    """Index keys into fo / res for one robot (1-D rows) or a batch (leading robot axis):
+    precomputed once, so the builder does plain indexing (no ``...``) on the hot path."""
+
+    perr: Any  #: res columns 0-2, the posture error
+    tau: Any
+    xi: Any
+    zeta: Any
+    xi_dot: Any
+    zeta_dot: Any
+
+
+def info_index(L: FullObsLayout, batch: bool) -> InfoIndex:
+    """The :class:`InfoIndex` of full-observation layout ``L``, for a batch or one row."""
+    keys = (slice(0, 3), L.tau_prev, L.xi, L.zeta, L.xi_dot, L.zeta_dot)
+    return InfoIndex(*((slice(None), k) if batch else k for k in keys))
+
+
 def build_info(
     make: Callable[..., Any],
-    L: FullObsLayout,
+    ix: InfoIndex,
     fo: np.ndarray,
     f_cs: np.ndarray,
     res: np.ndarray,
@@ -34,18 +54,19 @@ def build_info(
 ) -> Any:
     """``make(**info)`` for one robot or a batch, over arrays of any leading shape.
 
-    fo (..., 15+9n) full observation (layout ``L``), f_cs (..., 3n), res (..., 12) the
-    measurement record (columns :data:`owmr_gym.envs.measure.RES`) and ``cols`` its
-    columns (``res.tolist()`` for one robot: Python floats; ``res.T`` for a batch:
-    (N,) views); saturated, clipped, reason and t as the info holds them (int / str /
-    float for one robot, (N,) arrays for a batch). The arrays are views of the step's
-    fresh arrays (the env core never writes into an array it has handed out).
+    fo (..., 15+9n) full observation (indexed by ``ix``, :func:`info_index`),
+    f_cs (..., 3n), res (..., 12) the measurement record (columns
+    :data:`owmr_gym.envs.measure.RES`) and ``cols`` its columns (``res.tolist()`` for
+    one robot: Python floats; ``res.T`` for a batch: (N,) views); saturated, clipped,
+    reason and t as the info holds them (int / str / float for one robot, (N,) arrays
+    for a batch). The arrays are views of the step's fresh arrays (the env core never
+    writes into an array it has handed out).
     """
     return make(
-        posture_error=res[..., :3],
+        posture_error=res[ix.perr],
         f_cs=f_cs,
         f_cs_norm=cols[4],
-        tau=fo[..., L.tau_prev],
+        tau=fo[ix.tau],
         energy_index=cols[5],
         kinetic_energy=cols[6],
         saturation_count=saturated,
@@ -53,10 +74,10 @@ def build_info(
         reward_posture=cols[7],
         reward_force=cols[8],
         reward_energy=cols[9],
-        xi=fo[..., L.xi],
-        zeta=fo[..., L.zeta],
-        xi_dot=fo[..., L.xi_dot],
-        zeta_dot=fo[..., L.zeta_dot],
+        xi=fo[ix.xi],
+        zeta=fo[ix.zeta],
+        xi_dot=fo[ix.xi_dot],
+        zeta_dot=fo[ix.zeta_dot],
         full_obs=fo,
         t=t,
         termination_reason=reason,

@@ -68,12 +68,12 @@ def _bounds(cfg: EnvConfig, tracking: bool) -> tuple[int, type, np.ndarray, np.n
         hi += [2 * V_MAX, 2 * V_MAX, 2 * W_MAX, 2 * V_MAX, 2 * V_MAX, 2 * W_MAX]
     if cfg.observe_force:
         hi += [cfg.force_obs_limit] * (3 * n)
-    high = np.asarray(hi, dtype=np.float32)
-    if not np.all(np.isfinite(high)):
+    if not max(hi) <= float(np.finfo(np.float32).max):
         raise ValueError(
             "the observation bounds overflow float32: lower max_position_error, max_speed, "
             f"max_yaw_rate or force_obs_limit (got {e!r}, {v!r}, {w!r}, {cfg.force_obs_limit!r})"
         )
+    high = np.asarray(hi, dtype=np.float32)
     return high.size, np.float32, -high, high
 
 

@@ -1,4 +1,3 @@
-
 """``owmr_gym/Tracking-v1``: follow a moving posture reference with little internal force."""
 
 from __future__ import annotations

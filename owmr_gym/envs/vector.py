@@ -40,7 +40,7 @@ from gymnasium.vector.utils import batch_space
 
 from .config import vector_signature
 from .core import EnvCore, make_config
-from .info import build_info
+from .info import build_info, info_index
 from .reset import check_seeds
 
 __all__ = ["OWMRVectorEnv", "make_regulation_vec", "make_tracking_vec"]
@@ -102,6 +102,7 @@ class OWMRVectorEnv(VectorEnv):
             "autoreset_mode": mode,
         }
         self._core = EnvCore(cfg, self.num_envs)
+        self._ix = info_index(self._core.lay.fo, batch=True)
         A = self._core.act_dim
         self.single_action_space = spaces.Box(-1.0, 1.0, shape=(A,), dtype=np.float32)
         self.single_observation_space = spaces.Box(
@@ -226,7 +227,7 @@ class OWMRVectorEnv(VectorEnv):
         core = self._core
         res, reason = out["res"], out["reason"]
         info = build_info(
-            dict, core.lay.fo, out["full_obs"], out["f_cs"], res, res.T,
+            dict, self._ix, out["full_obs"], out["f_cs"], res, res.T,
             out["saturation_count"], out["action_clipped"],
             np.full(len(res), "", dtype=object) if reason is None else reason,
             core.steps * self.dt,
