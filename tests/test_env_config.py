@@ -155,7 +155,7 @@ class _NaNLater(SinusoidalReference):
     def __call__(self, t):
         xr, xrd, xrdd = super().__call__(t)
         ta = np.asarray(t, dtype=float)
-        bad = (ta.reshape(ta.shape[:-2] + (1,)) if ta.ndim >= 2 else ta) >= self.T
+        bad = (ta.reshape((*ta.shape[:-2], 1)) if ta.ndim >= 2 else ta) >= self.T
         return tuple(np.where(bad, np.nan, v) for v in (xr, xrd, xrdd))
 
 

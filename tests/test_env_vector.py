@@ -67,7 +67,8 @@ def test_vector_env_equals_sync_vector_env_through_autoresets(mode, env_id, kw):
     for k in range(30):
         a = rng.choice([-1.0, 1.0], (N, 6)).astype(np.float32)
         rv, rs = venv.step(a), sync.step(a)
-        for x, y, name in zip(rv[:4], rs[:4], ("obs", "reward", "terminated", "truncated")):
+        names = ("obs", "reward", "terminated", "truncated")
+        for x, y, name in zip(rv[:4], rs[:4], names, strict=True):
             np.testing.assert_array_equal(x, y, err_msg=f"step {k}: {name}")
         _same_info(rv[4], rs[4], f"step {k}")
         ended += int(np.sum(rv[2] | rv[3]))
@@ -126,7 +127,7 @@ def test_bad_vector_seeds_are_clear_value_errors(seed, match):
 
 @pytest.mark.parametrize("mode", ["Disabled", "nope", 3])
 def test_unsupported_autoreset_modes_are_rejected(mode):
-    with pytest.raises(ValueError, match="autoreset_mode must be AutoresetMode.NEXT_STEP"):
+    with pytest.raises(ValueError, match=r"autoreset_mode must be AutoresetMode\.NEXT_STEP"):
         _vec(REG, 2, mode)
 
 

@@ -90,7 +90,7 @@ class OWMREnv(gym.Env):
     ) -> tuple[np.ndarray, dict[str, Any]]:
         try:  # every check before the RNG or the state changes
             opts = self._core.check_options(options)
-            check_seed(seed)
+            seed = check_seed(seed)
         except ValueError:
             # rejected: the env needs a reset (gym.make's TimeLimit has already zeroed its
             # counter, so carrying on would run the old episode past its time limit)

@@ -12,7 +12,7 @@ import math
 import numpy as np
 
 from ..checks import check_choice
-from ..dynamics import make_state
+from ..dynamics import make_state, split_state
 from ..references import SinusoidalReference
 from ..scenarios import regulation_goal, regulation_start, tracking_reference, tracking_start
 from ._refgen import draw_reference
@@ -125,7 +125,6 @@ def draw(
 ) -> tuple[np.ndarray, SinusoidalReference]:
     """Initial state (2n+6,) and reference; every random draw happens, then options override."""
     p, n = cfg.params, cfg.params.n
-    m = 3 + 2 * n
     tracking = cfg.task == "tracking"
     if tracking:
         ref = draw_reference(rng, cfg.reference_kinds)
@@ -144,7 +143,7 @@ def draw(
     xi_dot = np.zeros(3)
     if o.get("scenario") == "paper":
         s = regulation_start(p) if not tracking else tracking_start(p)
-        xi, zeta, xi_dot = s[:3], s[3:m], s[m:]
+        xi, zeta, xi_dot = split_state(s, p)
         ref = tracking_reference() if tracking else regulation_goal()
     if "reference" in o:
         ref = o["reference"]
