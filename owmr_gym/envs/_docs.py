@@ -85,7 +85,7 @@ INFO = """
     | ``xi``, ``zeta``, ``xi_dot``, ``zeta_dot`` | (3,), (2n,), (3,), (2n,) | full state, world frame |
     | ``full_obs`` | (15+9n,) | the :mod:`owmr_gym.fullobs` observation (what controllers read) |
     | ``t`` | float | time [s] |
-    | ``termination_reason`` | str | "" or one of numerical_error, position_error, speed, yaw_rate |
+    | ``termination_reason`` | str | "" or one of numerical_error, reference_error, position_error, speed, yaw_rate |
 
     After ``reset`` the same keys are present (tau = 0, rewards 0).
 """
@@ -99,7 +99,8 @@ END = """
     ``speed``: ||(x', y')|| > max_speed (3 m/s); ``yaw_rate``: |theta'| > max_yaw_rate
     (2 pi rad/s); ``numerical_error``: the
     integration blew up (:class:`owmr_gym.NumericalError`; the state is kept at its
-    last finite value). The speed bounds also bound the castor mode (~v/d), which
+    last finite value); ``reference_error``: the reference xi_r(t) or a derivative
+    turned non-finite (the observation keeps the last finite reference). The speed bounds also bound the castor mode (~v/d), which
     the adaptive integrator resolves (its step shrinks when the castors swing fast).
     Truncation: only by the time limit (``max_episode_steps`` of the registration,
     a ``gym.make`` argument).
