@@ -41,6 +41,7 @@ __all__ = [
     "ACTION_MODES",
     "MAX_LIMIT",
     "OBSERVATION_MODES",
+    "RESIDUAL_ONLY",
     "TASKS",
     "EnvConfig",
     "args_table",
@@ -166,21 +167,6 @@ def _wrench_limit(v: object, name: str, cfg: Any) -> np.ndarray:
     return _vec(v, name, {3: lambda a: a}, "three limits (F_x, F_y, M_z)", "N, N m")
 
 
-def _residual_only(check: Callable[..., Any], unset: object) -> Callable[..., Any]:
-    """A residual-mode option: given in another action mode it is an error, not ignored."""
-
-    def wrapped(v: object, name: str, cfg: Any) -> Any:
-        given = v is not None if unset is None else not (isinstance(v, bool | np.bool_) and not v)
-        if cfg.action_mode != "residual" and given:
-            raise ValueError(
-                f"{name}={v!r} applies to action_mode='residual' only; the env has "
-                f"action_mode={cfg.action_mode!r} (drop {name} or use action_mode='residual')"
-            )
-        return check(v, name, cfg)
-
-    return wrapped
-
-
 def _controller(v: object, name: str, cfg: Any) -> str:
     return check_controller(v, cfg.task)
 
@@ -221,13 +207,14 @@ def _option(
     doc: str,
     *,
     task: str | None = None,
+    mode: str | None = None,
     shown: str | None = None,
 ) -> Any:
     """One env keyword: default, check (value, name, config so far) -> value, doc line,
-    the task it applies to (None: both), and the default as the docs show it."""
-    return field(
-        default=default, metadata={"check": check, "doc": doc, "task": task, "shown": shown}
-    )
+    the task and the action mode it applies to (None: all; given elsewhere it is an
+    error, not ignored), and the default as the docs show it."""
+    meta = {"check": check, "doc": doc, "task": task, "mode": mode, "shown": shown}
+    return field(default=default, metadata=meta)
 
 
 # ----------------------------------------------------------------------------- schema
@@ -291,21 +278,24 @@ class EnvConfig:
     )
     controller: str | None = _option(
         None,
-        _residual_only(_controller, None),
+        _controller,
         'residual mode: ``"pdplus"`` (eq. 13) or ``"inverse_dynamics"`` (eq. 17); '
         "an error in another mode",
         shown="per env",
+        mode="residual",
     )
     ifc: bool | object = _option(
         False,
-        _residual_only(_ifc, False),
+        _ifc,
         "residual mode: add the integral internal-force control (eq. 19, paper gains), "
         "or a ``baselines.IFCGains``",
+        mode="residual",
     )
     controller_kwargs: dict | None = _option(  # noqa: RUF009 (a field())
         None,
-        _residual_only(_controller_kwargs, None),
+        _controller_kwargs,
         "residual mode: more constructor arguments of the controller (gains, force_source)",
+        mode="residual",
     )
     residual_scale: float = _option(
         1.0, _number(), "residual mode: residual range as a fraction of torque_limit"
@@ -353,6 +343,13 @@ class EnvConfig:
             t = f.metadata["task"]
             if t is not None and t != self.task and v is not f.default:
                 raise ValueError(f"{f.name} applies to the {t} env only, not {self.task}")
+            mode = f.metadata["mode"]
+            if mode is not None and mode != self.action_mode and not _unset(v):
+                raise ValueError(
+                    f"{f.name}={v!r} applies to action_mode={mode!r} only; the env has "
+                    f"action_mode={self.action_mode!r} (drop {f.name} or use action_mode="
+                    f"{mode!r})"
+                )
             object.__setattr__(self, f.name, f.metadata["check"](v, f.name, self))
         # the worst energy term of the reward, -energy_weight * tau^T tau at the limits
         tl = self.torque_limit
@@ -368,6 +365,13 @@ class EnvConfig:
 
 
 _OPTIONS = tuple(f for f in fields(EnvConfig) if f.name != "task")
+#: the options that apply to action_mode="residual" only (an error in another mode)
+RESIDUAL_ONLY = tuple(f.name for f in _OPTIONS if f.metadata["mode"] == "residual")
+
+
+def _unset(v: object) -> bool:
+    """None or False: a mode-specific option left at its default."""
+    return v is None or (isinstance(v, bool | np.bool_) and not v)
 
 
 def valid_kwargs(task: str) -> tuple[str, ...]:
