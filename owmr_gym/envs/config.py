@@ -87,9 +87,9 @@ def _not_bool(v: object, name: str, what: str) -> None:
         raise ValueError(f"{name} must be {what}, got {v!r}")
 
 
-def _number(*, zero: bool = False, unit: str = "") -> Callable[[object, str, Any], float]:
+def _number(*, zero: bool = False) -> Callable[[object, str, Any], float]:
     def check(v: object, name: str, cfg: Any) -> float:
-        _not_bool(v, name, f"a real number{unit}")
+        _not_bool(v, name, "a real number")
         return check_positive(v, name, allow_zero=zero)
 
     return check
@@ -108,10 +108,7 @@ def _limit(unit: str) -> Callable[[object, str, Any], float]:
 
 def _vec(v: object, name: str, sizes: dict[int, Any], what: str, unit: str) -> np.ndarray:
     _not_bool(v, name, what)
-    try:
-        a = np.asarray(v, dtype=float).reshape(-1)
-    except (TypeError, ValueError) as exc:
-        raise ValueError(f"{name} must be {what}, got {v!r}") from exc
+    a = real_array(v, f"{name} ({what})").reshape(-1)
     if a.size not in sizes:
         raise ValueError(f"{name} must be {what}, got {a.size} values")
     if not np.all(np.isfinite(a)) or np.any(a <= 0):
