@@ -164,7 +164,7 @@ def _wrench_limit(v: object, name: str, cfg: Any) -> np.ndarray:
     return _vec(v, name, {3: lambda a: a}, "three limits (F_x, F_y, M_z)", "N, N m")
 
 
-def _controller(v: object, name: str, cfg: Any) -> str:
+def _controller(v: object, name: str, cfg: Any) -> object:
     return check_controller(v, cfg.task)
 
 
@@ -273,11 +273,12 @@ class EnvConfig:
     action_mode: str = _option(
         "torque", _choice(ACTION_MODES), '``"torque"``, ``"wrench"``, ``"residual"``'
     )
-    controller: str | None = _option(
+    controller: str | object | None = _option(
         None,
         _controller,
-        'residual mode: ``"pdplus"`` (eq. 13) or ``"inverse_dynamics"`` (eq. 17); '
-        "an error in another mode",
+        'residual mode: a name of the controller grammar (``"pdplus"`` eq. 13, ``"invdyn"`` '
+        'eq. 17, with a modifier such as ``"+ifc-est"``) or a controller object; an error '
+        "in another mode",
         shown="per env",
         mode="residual",
     )
