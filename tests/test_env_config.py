@@ -54,6 +54,20 @@ def test_signature_docs_table_and_config_agree(task):
         np.testing.assert_array_equal(getattr(explicit, f.name), getattr(implicit, f.name))
 
 
+def test_task_only_options_of_the_registry_are_declared_options():
+    """The task registry names which options are task-only; each one is an EnvConfig
+    field, accepted by its task's env only."""
+    from owmr_gym.tasks import TASKS as SPECS
+
+    names = {f.name for f in dataclasses.fields(EnvConfig)}
+    for task, spec in SPECS.items():
+        assert set(spec.options) <= names and set(spec.options) <= set(valid_kwargs(task))
+        for other in set(SPECS) - {task}:
+            assert not set(spec.options) & set(valid_kwargs(other))
+            with pytest.raises(ValueError, match="unknown keyword"):
+                gym.make(TASKS[other], **{spec.options[0]: defaults(task)[spec.options[0]]})
+
+
 @pytest.mark.parametrize(
     "name",
     [

@@ -3,7 +3,9 @@
 Each option is a field of the frozen :class:`EnvConfig` declared with
 :func:`_option`: its default (the field default), its check (a function that
 returns the validated, normalised value), its documentation (one line, with the
-unit) and the task it applies to (None: both). From these fields derive
+unit) and the action mode it applies to (None: all). Which options only one task's
+env accepts is the task registry's (``owmr_gym.tasks.TaskSpec.options``). From these
+fields derive
 
 - the defaults and :func:`valid_kwargs` (``dataclasses.fields``),
 - the validation (:meth:`EnvConfig.__post_init__` runs the checks in field order,
@@ -34,6 +36,7 @@ from ..dynamics import DISTURBANCES, PLANTS
 from ..integrate import DEFAULT_RTOL, MAX_STEPS_PER_PERIOD, METHODS, _check_integration
 from ..integrate import _check_substeps as _integrate_substeps
 from ..params import RobotParams
+from ..tasks import TASK_NAMES, TASKS
 from ._refgen import REFERENCE_KINDS
 from .controller import check_controller, check_controller_kwargs, check_ifc
 
@@ -42,7 +45,6 @@ __all__ = [
     "MAX_LIMIT",
     "OBSERVATION_MODES",
     "RESIDUAL_ONLY",
-    "TASKS",
     "EnvConfig",
     "args_table",
     "env_signature",
@@ -52,7 +54,6 @@ __all__ = [
     "vector_signature",
 ]
 
-TASKS = ("regulation", "tracking")
 ACTION_MODES = ("torque", "wrench", "residual")
 OBSERVATION_MODES = ("default", "full")
 #: [N m, N] largest torque / wrench / null-space limit: its square times 2n stays far from
@@ -203,14 +204,14 @@ def _option(
     check: Callable[[object, str, Any], Any],
     doc: str,
     *,
-    task: str | None = None,
     mode: str | None = None,
     shown: str | None = None,
 ) -> Any:
     """One env keyword: default, check (value, name, config so far) -> value, doc line,
-    the task and the action mode it applies to (None: all; given elsewhere it is an
-    error, not ignored), and the default as the docs show it."""
-    meta = {"check": check, "doc": doc, "task": task, "mode": mode, "shown": shown}
+    the action mode it applies to (None: all; given in another mode it is an error, not
+    ignored), and the default as the docs show it. Which task's env accepts a task-only
+    keyword is the task registry's (``owmr_gym.tasks.TaskSpec.options``)."""
+    meta = {"check": check, "doc": doc, "mode": mode, "shown": shown}
     return field(default=default, metadata=meta)
 
 
@@ -322,25 +323,22 @@ class EnvConfig:
         2.0,
         _number(zero=True),
         "radius of the random start disc around the goal [m]",
-        task="regulation",
     )
     start_offset: float = _option(
         0.5,
         _number(zero=True),
         "start offset from the reference [m] (and [rad] for the heading)",
-        task="tracking",
     )
     reference_kinds: str | tuple[str, ...] = _option(
-        REFERENCE_KINDS, _kinds, "kinds of random references", task="tracking"
+        REFERENCE_KINDS, _kinds, "kinds of random references"
     )
 
     def __post_init__(self) -> None:
-        check_choice(self.task, "task", TASKS)
+        check_choice(self.task, "task", TASK_NAMES)
         for f in _OPTIONS:
             v = getattr(self, f.name)
-            t = f.metadata["task"]
-            if t is not None and t != self.task and v is not f.default:
-                raise ValueError(f"{f.name} applies to the {t} env only, not {self.task}")
+            if not _applies(f.name, self.task) and v is not f.default:
+                raise ValueError(f"{f.name} is not an option of the {self.task} env")
             mode = f.metadata["mode"]
             if mode is not None and mode != self.action_mode and not _unset(v):
                 raise ValueError(
@@ -367,6 +365,15 @@ _OPTIONS = tuple(f for f in fields(EnvConfig) if f.name != "task")
 RESIDUAL_ONLY = tuple(f.name for f in _OPTIONS if f.metadata["mode"] == "residual")
 
 
+_TASK_ONLY = frozenset(o for spec in TASKS.values() for o in spec.options)
+
+
+def _applies(name: str, task: str) -> bool:
+    """Whether the env of ``task`` accepts the option ``name`` (the task registry says
+    which options are task-only)."""
+    return name not in _TASK_ONLY or name in TASKS[task].options
+
+
 def _unset(v: object) -> bool:
     """None or False: a mode-specific option left at its default."""
     return v is None or (isinstance(v, bool | np.bool_) and not v)
@@ -374,17 +381,17 @@ def _unset(v: object) -> bool:
 
 def valid_kwargs(task: str) -> tuple[str, ...]:
     """Keyword arguments accepted by the env of ``task`` (besides ``render_mode``)."""
-    return tuple(f.name for f in _OPTIONS if f.metadata["task"] in (None, task))
+    return tuple(f.name for f in _OPTIONS if _applies(f.name, task))
 
 
 def defaults(task: str) -> dict[str, Any]:
     """{keyword: default} of the env of ``task`` (the field defaults)."""
-    return {f.name: f.default for f in _OPTIONS if f.metadata["task"] in (None, task)}
+    return {f.name: f.default for f in _OPTIONS if _applies(f.name, task)}
 
 
 def make_config(task: str, kwargs: dict[str, Any]) -> EnvConfig:
     """Check the env keyword arguments, fill in the defaults; ``ValueError`` says what is wrong."""
-    check_choice(task, "task", TASKS)
+    check_choice(task, "task", TASK_NAMES)
     allowed = valid_kwargs(task)
     unknown = sorted(set(kwargs) - set(allowed))
     if unknown:
@@ -422,7 +429,7 @@ def args_table(task: str) -> str:
         "    |---|---|---|",
     ]
     for f in _OPTIONS:
-        if f.metadata["task"] in (None, task):
+        if _applies(f.name, task):
             rows.append(f"    | ``{f.name}`` | {_shown(f, task)} | {f.metadata['doc']} |")
     rows.append('    | ``render_mode`` | None | ``"rgb_array"`` or ``"human"`` |')
     return "\n".join(rows) + "\n\n"
@@ -433,7 +440,7 @@ def _keyword_params(task: str) -> list[inspect.Parameter]:
     return [
         inspect.Parameter(f.name, K, default=f.default, annotation=f.type)
         for f in _OPTIONS
-        if f.metadata["task"] in (None, task)
+        if _applies(f.name, task)
     ]
 
 
