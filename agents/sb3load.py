@@ -103,8 +103,10 @@ def safe_objects(
             out[key] = RolloutBuffer
         elif key == "replay_buffer_class" and algo == "sac":
             out[key] = ReplayBuffer
-        elif key in ("lr_schedule", "clip_range", "clip_range_vf"):
-            out[key] = 0.0  # constant: not used for prediction
+        elif key in ("learning_rate", "lr_schedule", "clip_range", "clip_range_vf"):
+            out[key] = 0.0  # schedules (e.g. lin_<x>): constants, not used for prediction
+        elif key == "action_noise":
+            out[key] = None  # exploration noise: not used for deterministic prediction
         elif key == "train_freq" and algo == "sac":
             out[key] = TrainFreq(1, TrainFrequencyUnit.STEP)
         elif key == "policy_kwargs" and policy_kwargs is not None:
