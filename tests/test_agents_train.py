@@ -263,7 +263,10 @@ def test_cli_train_then_evaluate(tmp_path, capsys):
 
 def test_rl_zoo3_trains_with_the_same_yaml(tmp_path):
     """The documented zoo command with agents/hyperparams/ppo.yml (one PPO iteration)."""
-    pytest.importorskip("rl_zoo3")
+    import importlib.util
+
+    if importlib.util.find_spec("rl_zoo3") is None:  # not imported here: it patches gymnasium
+        pytest.skip("rl_zoo3 is not installed")
     cmd = [
         sys.executable,
         "-m",

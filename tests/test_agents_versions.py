@@ -4,7 +4,6 @@ hyperparameter files keyed by every registered id (read as rl_zoo3 reads them)."
 from __future__ import annotations
 
 import json
-from types import SimpleNamespace
 
 import pytest
 
@@ -38,32 +37,47 @@ def test_defaults_are_the_latest_registered_versions():
         evaluate("pd-plus", "regulation", 1, env_id="owmr_gym/Tracking-v1")
 
 
+#: rl_zoo3's own reader, run in a subprocess: importing rl_zoo3 patches gymnasium's
+#: TimeLimit for the whole process (its gym_patches), which would leak into other tests
+ZOO_READER = """
+import json, sys
+from types import SimpleNamespace
+from rl_zoo3.exp_manager import ExperimentManager
+from rl_zoo3.utils import EnvironmentName
+out = {}
+for env_id in sys.argv[3:]:
+    mgr = SimpleNamespace(
+        config=sys.argv[1], env_name=EnvironmentName(env_id), algo=sys.argv[2],
+        _is_atari=False, storage=None, study_name=None, trial_id=None,
+        custom_hyperparams=None, env_kwargs={}, _eval_env_kwargs_args=None,
+    )
+    out[env_id] = ExperimentManager.read_hyperparameters(mgr)[0]
+print("ZOO " + json.dumps(out))
+"""
+
+
 @pytest.mark.parametrize("algo", ["ppo", "sac"])
 def test_rl_zoo3_finds_hyperparameters_for_every_registered_id(algo):
     """rl_zoo3's own ExperimentManager.read_hyperparameters on agents/hyperparams/ALGO.yml."""
-    rl_zoo3 = pytest.importorskip("rl_zoo3")
-    from rl_zoo3.exp_manager import ExperimentManager
-    from rl_zoo3.utils import EnvironmentName
+    import importlib.util
+    import subprocess
+    import sys
 
+    if importlib.util.find_spec("rl_zoo3") is None:
+        pytest.skip("rl_zoo3 is not installed")
     ids = env_ids("regulation") + env_ids("tracking")
     assert set(LATEST.values()) < set(ids)
-    for env_id in ids:
-        mgr = SimpleNamespace(
-            config=str(HYPERPARAMS_DIR / f"{algo}.yml"),
-            env_name=EnvironmentName(env_id),
-            algo=algo,
-            _is_atari=False,
-            storage=None,
-            study_name=None,
-            trial_id=None,
-            custom_hyperparams=None,
-            env_kwargs={},
-            _eval_env_kwargs_args=None,
-        )
-        hp, _ = ExperimentManager.read_hyperparameters(mgr)
-        assert hp["env_kwargs"]["action_mode"] == "residual", (rl_zoo3.__version__, env_id)
+    conf = str(HYPERPARAMS_DIR / f"{algo}.yml")
+    r = subprocess.run(
+        [sys.executable, "-c", ZOO_READER, conf, algo, *ids], capture_output=True, text=True
+    )
+    assert r.returncode == 0, r.stderr[-2000:]
+    found = json.loads(r.stdout.split("ZOO ", 1)[1])
+    assert sorted(found) == sorted(ids)
+    for env_id, hp in found.items():
+        assert hp["env_kwargs"]["action_mode"] == "residual", env_id
         cfg = make_config(task_of(env_id), algo, env_id=env_id)
-        assert cfg["env_id"] == env_id and cfg["hyperparams"] == json.loads(json.dumps(hp))
+        assert cfg["env_id"] == env_id and cfg["hyperparams"] == hp
 
 
 def test_make_config_records_the_env_and_rejects_another_tasks_id():

@@ -36,7 +36,7 @@ def test_score_equals_the_controller_policy_in_torque_mode(task, base, cls, gain
     env_id = {"regulation": "owmr_gym/Regulation-v0", "tracking": "owmr_gym/Tracking-v0"}[task]
     seeds = (5, 6, 7)
     got = score(task, base, gains, ifc, seeds, env_id=env_id)
-    ref = evaluate(cls(gains=gains, ifc=ifc, dt=0.02), task, len(seeds), seeds[0])
+    ref = evaluate(cls(gains=gains, ifc=ifc, dt=0.02), task, len(seeds), seeds[0], env_id=env_id)
     assert ref.env_id == env_id
     np.testing.assert_allclose(got["return"], [e["return"] for e in ref.episodes], rtol=1e-12)
     np.testing.assert_array_equal(got["failed"], [bool(e["failures"]) for e in ref.episodes])
