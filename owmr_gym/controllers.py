@@ -1,12 +1,14 @@
 """The one controller grammar and the controller registry.
 
-**Grammar.** A reference controller is named ``<motion>[+<modifier>]``:
+**Grammar.** A reference controller is named ``<motion>[+<modifier>][@<gains>]``:
 
 - motion: ``pdplus`` (PD+, eq. 13) or ``invdyn`` (inverse dynamics, eq. 17), or a
   motion another package registered; left out (``"+ifc"``, ``""``), it is the
   task's default (:attr:`owmr_gym.tasks.TaskSpec.controller`);
 - modifier (at most one): see :data:`MODIFIERS` (``ifc``, ``ifc-est``, ``ifc-dec``,
-  ``nsa``).
+  ``nsa``);
+- gains: the gain set, ``paper`` (the default, Section V's values) or ``tuned`` (the
+  same law with gains searched for the env's return, see :data:`GAIN_SETS`).
 
 ``pdplus+ifc`` is the canonical spelling. The spellings of earlier releases
 (``inverse_dynamics`` of the env keyword, ``pd-plus-ifc`` and ``null-space`` of
@@ -43,6 +45,7 @@ from .tasks import check_task
 __all__ = [
     "ALIASES",
     "ENTRY_POINT_GROUP",
+    "GAIN_SETS",
     "MODIFIERS",
     "MOTIONS",
     "ControllerSpec",
@@ -67,6 +70,12 @@ MODIFIERS: dict[str, str] = {
     "ifc-dec": "with the IFC, integral on the controllable subspace and tau_s in Ker(Jbar^T)",
     "nsa": "null-space allocation of the motion command (notes, section 5)",
 }
+#: gain sets (the part after "@") -> what they are; "paper" is the default and not spelled
+GAIN_SETS: dict[str, str] = {
+    "paper": "the paper's Section V gains",
+    "tuned": "gains tuned for the env's return under its torque limits (owmr tune; "
+    "baselines/tuned.json)",
+}
 #: old spellings -> canonical grammar ("" motion = the task's default motion controller)
 ALIASES: dict[str, str] = {
     # env keyword controller= (v0, v1)
@@ -77,6 +86,10 @@ ALIASES: dict[str, str] = {
     "inverse-dynamics": "invdyn",
     "inverse-dynamics-ifc": "invdyn+ifc",
     "null-space": "+nsa",
+    "pd-plus-tuned": "pdplus@tuned",
+    "pd-plus-ifc-tuned": "pdplus+ifc@tuned",
+    "inverse-dynamics-tuned": "invdyn@tuned",
+    "inverse-dynamics-ifc-tuned": "invdyn+ifc@tuned",
 }
 ENTRY_POINT_GROUP = "owmr_gym.controllers"
 
@@ -89,15 +102,18 @@ _entry_points_loaded = False
 
 @dataclass(frozen=True)
 class ControllerSpec:
-    """A parsed controller name: ``motion`` and at most one ``modifier`` ("" for none)."""
+    """A parsed controller name: ``motion``, at most one ``modifier`` ("" for none) and
+    the gain set ``gains`` (a key of :data:`GAIN_SETS`)."""
 
     motion: str
     modifier: str = ""
+    gains: str = "paper"
 
     @property
     def name(self) -> str:
-        """The canonical spelling, e.g. ``"pdplus+ifc"``."""
-        return self.motion + (f"+{self.modifier}" if self.modifier else "")
+        """The canonical spelling, e.g. ``"pdplus+ifc"`` or ``"invdyn@tuned"``."""
+        mod = f"+{self.modifier}" if self.modifier else ""
+        return self.motion + mod + ("" if self.gains == "paper" else f"@{self.gains}")
 
     @property
     def ifc(self) -> bool:
@@ -109,15 +125,21 @@ def _motions() -> dict[str, str]:
     return {**MOTIONS, **_EXTRA_MOTIONS}
 
 
-def names() -> tuple[str, ...]:
-    """Every canonical controller name: each motion alone and with each modifier."""
-    return tuple(m + v for m in _motions() for v in ("", *(f"+{k}" for k in MODIFIERS)))
+def names(gain_sets: bool = False) -> tuple[str, ...]:
+    """Every canonical controller name: each motion alone and with each modifier, with
+    the paper's gains; with ``gain_sets``, also the tuned ones (each motion alone and
+    with ``+ifc``, ``@tuned``: the combinations :mod:`baselines.tuning` searched)."""
+    out = tuple(m + v for m in _motions() for v in ("", *(f"+{k}" for k in MODIFIERS)))
+    if gain_sets:
+        out += tuple(m + v + "@tuned" for m in MOTIONS for v in ("", "+ifc"))
+    return out
 
 
 def _allowed() -> str:
     return (
         f"<motion>[+<modifier>] with motion in {', '.join(map(repr, _motions()))} "
-        f"(or left out: the task's default) and modifier in {', '.join(map(repr, MODIFIERS))}; "
+        f"(or left out: the task's default), modifier in {', '.join(map(repr, MODIFIERS))} "
+        f"and gains in {', '.join(map(repr, GAIN_SETS))}; "
         f"aliases: {', '.join(map(repr, ALIASES))}"
     )
 
@@ -131,6 +153,9 @@ def parse(name: object, task: str | None = None) -> ControllerSpec:
     if not isinstance(name, str):
         raise ValueError(f"a controller name must be a string, got {name!r}; allowed: {_allowed()}")
     text = ALIASES.get(name, name)
+    text, at, gains = text.partition("@")
+    if at and gains not in GAIN_SETS:
+        raise ValueError(f"unknown gain set {gains!r} in {name!r}; allowed: {_allowed()}")
     motion, plus, modifier = text.partition("+")
     motion = ALIASES.get(motion, motion)
     if plus and not modifier:
@@ -150,7 +175,7 @@ def parse(name: object, task: str | None = None) -> ControllerSpec:
         _load_entry_points()
         if motion not in _motions():
             raise ValueError(f"unknown controller {name!r}; allowed: {_allowed()}")
-    return ControllerSpec(motion, modifier)
+    return ControllerSpec(motion, modifier, gains or "paper")
 
 
 def canonical(name: object, task: str | None = None) -> str:

@@ -91,3 +91,38 @@ def test_tuned_gains_round_trip(tmp_path):
     f.write_text(json.dumps({"results": {"regulation": {"pdplus+ifc": rec}}}))
     g2, om2 = tuned_gains("regulation", "pdplus", True, path=f)
     assert g2 == g and om2 == om
+
+
+@pytest.mark.parametrize("alias", ["inverse-dynamics-ifc-tuned", "invdyn+ifc@tuned"])
+def test_tuned_controllers_through_the_grammar(alias):
+    """The `@tuned` gain set builds the law with the frozen gains of tuned.json, and the
+    env's residual mode (zero residual) with it scores what the search scored."""
+    import gymnasium as gym
+
+    from owmr_gym import controllers
+
+    spec = controllers.parse(alias, "tracking")
+    assert spec.name == "invdyn+ifc@tuned" and spec.gains == "tuned"
+    g, om = tuned_gains("tracking", "invdyn", True)
+    ctrl = controllers.make(alias, task="tracking", dt=0.02)
+    assert ctrl.gains == g
+    np.testing.assert_array_equal(ctrl._ifc.omega, np.asarray(om.Omega))
+    want = score("tracking", "invdyn", g, om, (11,))["return"][0]
+    env = gym.make("owmr_gym/Tracking-v1", action_mode="residual", controller=alias)
+    env.reset(seed=11)
+    total, done = 0.0, False
+    while not done:
+        _, r, term, trunc, _ = env.step(np.zeros(6))
+        total, done = total + r, term or trunc
+    assert total == pytest.approx(want, rel=1e-12)
+
+
+def test_tuned_gain_set_errors():
+    from owmr_gym import controllers
+
+    with pytest.raises(ValueError, match="unknown gain set 'fast'"):
+        controllers.parse("invdyn@fast")
+    with pytest.raises(ValueError, match="not 'invdyn\\+nsa@tuned'"):
+        controllers.make("invdyn+nsa@tuned", task="tracking", dt=0.02)
+    with pytest.raises(ValueError, match="give no gains"):
+        controllers.make("pdplus@tuned", task="regulation", dt=0.02, gains=PDPlusGains())

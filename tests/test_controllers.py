@@ -35,7 +35,9 @@ MOTION = {"regulation": PDPlus, "tracking": InverseDynamics}  # Sections V-A, V-
 def test_every_alias_resolves_to_the_canonical_spec(alias, task):
     spec = parse(alias, task)
     assert spec == parse(ALIASES[alias], task)
-    assert spec.name in names() and parse(spec.name) == spec  # canonical is a fixed point
+    assert (
+        spec.name in names(gain_sets=True) and parse(spec.name) == spec
+    )  # canonical is a fixed point
 
 
 def test_the_old_spellings_mean_what_they_meant():
