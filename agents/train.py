@@ -38,6 +38,7 @@ import platform
 from pathlib import Path
 from typing import Any
 
+from owmr_gym.envs.config import RESIDUAL_ONLY
 from owmr_gym.envs.core import ACTION_MODES
 
 from ._learn import (
@@ -235,6 +236,10 @@ def make_config(
     if action_mode is not None:
         ekw["action_mode"] = action_mode
     ekw.setdefault("action_mode", "torque")
+    if ekw["action_mode"] != "residual":  # the YAML's residual settings do not apply
+        for k in RESIDUAL_ONLY:
+            if k not in (env_kwargs or {}):
+                ekw.pop(k, None)
     if timesteps is not None:
         if isinstance(timesteps, bool) or not isinstance(timesteps, int) or timesteps < 1:
             raise ValueError(f"timesteps must be a positive integer, got {timesteps!r}")

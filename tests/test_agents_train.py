@@ -351,3 +351,23 @@ def test_publish_rejects_bad_runs_with_clear_errors(tmp_path):
         publish(tmp_path, "regulation", "x", which="final")
     with pytest.raises(ValueError, match="no model with its VecNormalize statistics"):
         publish(tmp_path, "regulation", "x", which="select")
+
+
+@pytest.mark.parametrize("mode", ["torque", "wrench"])
+def test_yaml_residual_settings_do_not_leak_into_other_modes(mode):
+    """ppo.yml's residual entries name a controller; overriding the action mode must drop
+    them (the env rejects controller= outside residual mode); a user's own is kept, and
+    rejected with the env's reason."""
+    from agents.train import make_config
+    from owmr_gym.envs.config import RESIDUAL_ONLY
+
+    cfg = make_config("regulation", "ppo", action_mode=mode, timesteps=64)
+    assert cfg["env_kwargs"]["action_mode"] == mode
+    assert not set(cfg["env_kwargs"]) & set(RESIDUAL_ONLY)
+    res = make_config("regulation", "ppo", action_mode="residual", timesteps=64)
+    assert (
+        res["env_kwargs"]["controller"]
+        == load_hyperparams("ppo", res["env_id"])["env_kwargs"]["controller"]
+    )
+    with pytest.raises(ValueError, match="applies to action_mode='residual' only"):
+        make_config("regulation", "ppo", mode, 64, env_kwargs={"controller": "pdplus"})
