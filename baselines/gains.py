@@ -141,12 +141,24 @@ class IFCGains:
     ("controllable", "null") the force loop on the controllable subspace is
     exactly df_cs/dt = -Omega f_cs (checked in the tests).
     ``f_cs_des`` is 0 for the OWMR (Section IV-C) and is not a field.
+
+    ``row_scale``: ``None`` (default), or one factor >= 0 per robot of a batch of B
+    (a sequence of B floats): row b uses ``row_scale[b] * Omega``, e.g. (1, 0) runs
+    "with IFC" and "without IFC" (Omega = 0 gives F_cs = 0 and tau_s = 0 exactly) in
+    one batched controller. A controller built with it accepts only batches of B.
+
+    Only the force entries of Omega act: the IFC torque is P^T Qhat^-T F_cs and the
+    third column of each P_i^T(1:2, :) is zero while Q_i^-T leaves the x, y parts of
+    F_cs,i unchanged, so the moment entries (every third, the 2 of Section V-A and the
+    10 of Section V-B) do not change tau_s (tested).
     """
 
     #: [1/s] Section V-A: diag[10, 10, 2, 10, 10, 2, 10, 10, 2] (per wheel: x, y, torque)
     Omega: float | tuple[float, ...] = (10.0, 10.0, 2.0, 10.0, 10.0, 2.0, 10.0, 10.0, 2.0)
     integral_subspace: str = field(default="all")  #: "all" (eq. 19) or "controllable"
     torque_subspace: str = field(default="all")  #: "all" (eq. 19) or "null"
+    #: [-] per-robot factor on Omega for a batch of B robots (None: the same Omega for all)
+    row_scale: tuple[float, ...] | None = field(default=None)
 
     def __post_init__(self) -> None:
         om = diag_gain(self.Omega, "Omega")
@@ -157,6 +169,14 @@ class IFCGains:
         object.__setattr__(self, "Omega", om)
         check_choice(self.integral_subspace, "IFCGains.integral_subspace", INTEGRAL_SUBSPACES)
         check_choice(self.torque_subspace, "IFCGains.torque_subspace", TORQUE_SUBSPACES)
+        if self.row_scale is not None:
+            rs = diag_gain(self.row_scale, "row_scale")
+            if isinstance(rs, float):
+                raise ValueError(
+                    "IFCGains.row_scale must be one factor per robot of the batch (a sequence "
+                    f"of B >= 1 floats) or None, got the scalar {self.row_scale!r}"
+                )
+            object.__setattr__(self, "row_scale", rs)
 
     @classmethod
     def regulation(cls, **kw: object) -> IFCGains:

@@ -116,6 +116,8 @@ class InternalForceFeedback:
         self.params = p
         self.force_source = check_choice(force_source, "force_source", FORCE_SOURCES)
         self.omega = expand_gain(gains.Omega, "Omega", 3 * p.n, tile=3)  # (3n,)
+        if gains.row_scale is not None:  # one Omega per robot of a batch: (B, 3n)
+            self.omega = np.asarray(gains.row_scale)[:, None] * self.omega
 
     def force(
         self,
@@ -149,6 +151,11 @@ class InternalForceFeedback:
         I_k = I_{k-1} + f_cs,k dt) and tau_k uses I_k.
         """
         p = self.params
+        if self.omega.ndim == 2 and integral.shape[:-1] != self.omega.shape[:1]:
+            raise ValueError(
+                f"this IFC has one Omega per robot (IFCGains.row_scale, B = "
+                f"{self.omega.shape[0]}) but the batch has shape {integral.shape[:-1]}"
+            )
         controllable = self.gains.integral_subspace == "controllable"
         null = self.gains.torque_subspace == "null"
         # the state and the Ker(Jbar^T) basis at most once per step
@@ -165,7 +172,9 @@ class InternalForceFeedback:
             f_cs = np.einsum("...ij,...j->...i", Pc, f_cs)
         integral = integral + f_cs * dt
         F_cs = -self.omega * integral  # Eq. (19), f_cs_des = 0
-        # Eq. (19): tau_s = P^T Qhat^-T F_cs, block by block (both are block-diagonal)
+        # Eq. (19): tau_s = P^T Qhat^-T F_cs, block by block (both are block-diagonal).
+        # Q_i^-T keeps the x, y parts of F_cs,i and the third column of P_i^T(1:2, :)
+        # is zero, so tau_s uses only the x, y parts: Omega's moment entries have no effect.
         lead = F_cs.shape[:-1]
         QiT = np.swapaxes(q_matrices(xi, p), -1, -2)  # (..., n, 3, 3) blocks of Qhat^T
         q = np.linalg.solve(QiT, F_cs.reshape(*lead, p.n, 3, 1))  # Qhat^-T F_cs

@@ -30,6 +30,49 @@ def default_alpha(n: int) -> tuple[float, ...]:
     return tuple(out)
 
 
+#: [-] d within this fraction of D counts as d = D (the singular geometry)
+SINGULAR_RTOL = 1e-9
+
+
+def _jbar_singular(d: float, D: float, alpha: tuple[float, ...]) -> str | None:
+    """Why Jbar (eq. 3) loses rank at some configuration, or None if it never does.
+
+    Jbar xi' = 0 with xi' != 0 means no wheel rolls or steers, so the body turns rigidly
+    about every wheel centre O_i at once: all O_i must coincide. O_i lies at distance d
+    from its steering axis F_i, and every F_i at distance D from C. Three or more distinct
+    F_i on that circle have one common equidistant point, C itself, at distance D: so the
+    geometry is singular iff d = D (every castor turned towards C, eta_i = pi). Two
+    distinct F_i (chord c apart) admit a common O_i iff d >= c / 2; one F_i always does.
+    Property 1 of the paper (d/D <= 1/2) is sufficient, not necessary (measured: the
+    smallest singular value of Jbar over 20000 random configurations is 1.17 at d/D = 0.6
+    and 0.49 at d/D = 2, against 1.74 at the bound d/D = 1/2; tests/test_params.py).
+    """
+    pts: list[tuple[float, float]] = []
+    for a in alpha:
+        q = (D * math.cos(a), D * math.sin(a))
+        if all(math.hypot(q[0] - u, q[1] - v) > 1e-12 * D for u, v in pts):
+            pts.append(q)
+    if len(pts) == 1:
+        return "all steering axes F_i coincide (equal mount angles alpha_i)"
+    if len(pts) == 2:
+        c = math.hypot(pts[0][0] - pts[1][0], pts[0][1] - pts[1][1])
+        if d >= c / 2.0 * (1.0 - SINGULAR_RTOL):
+            return (
+                f"two distinct steering axes {c:.4g} m apart and castor offset d = {d} m >= "
+                f"half that distance: both wheel centres O_i can meet, where the body turns "
+                f"about them without moving any wheel; allowed: d < {c / 2.0:.4g} m"
+            )
+        return None
+    if abs(d - D) <= SINGULAR_RTOL * D:
+        return (
+            f"castor offset d = {d} m equals the mount radius D = {D} m: every wheel centre O_i "
+            "can sit at C (eta_i = pi), where the body turns without moving any wheel; "
+            "allowed: any d != D (the paper's Property 1, d/D <= 1/2, is sufficient, "
+            "not necessary)"
+        )
+    return None
+
+
 @dataclass(frozen=True)
 class RobotParams:
     """Robot model parameters (SI units).
@@ -76,11 +119,6 @@ class RobotParams:
             if not math.isfinite(v) or v < 0.0:
                 raise ValueError(f"RobotParams.{name} must be finite and >= 0, got {v!r}")
             object.__setattr__(self, name, float(v))
-        if self.d / self.D > 0.5:
-            raise ValueError(
-                f"RobotParams requires d/D <= 1/2 (Property 1, full rank of Jbar), "
-                f"got d/D = {self.d}/{self.D} = {self.d / self.D:.4g}"
-            )
         if self.alpha is not None:  # None stays None: evenly spaced for whatever n is
             try:
                 a = tuple(float(x) for x in self.alpha)
@@ -94,6 +132,9 @@ class RobotParams:
             if not all(math.isfinite(x) for x in a):
                 raise ValueError(f"RobotParams.alpha must be finite, got {a}")
             object.__setattr__(self, "alpha", a)
+        reason = _jbar_singular(self.d, self.D, self.mount_angles)
+        if reason is not None:
+            raise ValueError(f"RobotParams: Jbar is singular at some configurations ({reason})")
 
     # ----- derived arrays (cached; the dataclass is frozen) -----
     @property

@@ -1,80 +1,273 @@
-"""``owmr reproduce``: metrics, step-size insensitivity, outputs (short horizons)."""
+"""``owmr reproduce``: runner, metrics, claims as data, loose ends, outputs (short horizons)."""
 
 from __future__ import annotations
 
 import json
+import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
 
 from baselines import reproduce as rp
+from baselines.gains import IFCGains
+from baselines.ifc import InternalForceFeedback
+from baselines.pdplus import PDPlus
+from baselines.reproduction import claims as C
+from baselines.reproduction import convergence as CV
+from baselines.reproduction import loose_ends as L
+from baselines.reproduction import runner as R
+from baselines.reproduction.metrics import posture_error, settle
 from owmr_gym.cli import build_parser
+from owmr_gym.dynamics import internal_force
+from owmr_gym.kinematics import qhat_t, qt_matrix
+from owmr_gym.params import RobotParams
+from owmr_gym.scenarios import regulation_goal, regulation_start
+from owmr_gym.simulate import simulate
 
 
 def test_settle_definition():
     t = np.arange(6.0)
-    assert rp._settle(t, np.array([5, 3, 0.5, 2, 0.1, 0.05]), 1.0) == 4.0
-    assert rp._settle(t, np.array([0.1] * 6), 1.0) == 0.0
-    assert rp._settle(t, np.array([0.1, 0.1, 0.1, 0.1, 0.1, 2]), 1.0) is None
+    assert settle(t, np.array([5, 3, 0.5, 2, 0.1, 0.05]), 1.0) == 4.0
+    assert settle(t, np.array([0.1] * 6), 1.0) == 0.0
+    assert settle(t, np.array([0.1, 0.1, 0.1, 0.1, 0.1, 2]), 1.0) is None
 
 
 @pytest.fixture(scope="module")
 def short_runs():
-    """The paper's rows on the full plant for 20 s with 1 and 2 RK4 substeps per period."""
-    rows = rp.PAPER_ROWS
-    out = {}
-    for sub in (1, 2):
-        res = rp.run_batch(rows, "full", 0.01, [20.0] * len(rows), substeps=sub)
-        out[sub] = {("full", *k): v for k, v in zip(rows, res, strict=True)}
-    return out
+    """The paper's six rows (both force sources) on the full plant for 20 s at dt = 0.01 s."""
+    res = R.run_batch(R.PAPER_ROWS, "full", 0.01, [20.0] * len(R.PAPER_ROWS))
+    return dict(zip(R.PAPER_ROWS, res, strict=True))
 
 
 def test_metrics_add_up_from_the_trajectory(short_runs):
-    tr, m = short_runs[1][("full", "regulation", "pdplus+ifc")]
+    tr, m = short_runs[("regulation", "pdplus+ifc")]
     assert m["energy_integral"] == pytest.approx(np.sum(np.sum(tr.tau**2, -1)) * 0.01)
     fn = np.linalg.norm(tr.f_cs, axis=-1)
     assert m["f_cs_integral"] == pytest.approx(np.sum(fn) * 0.01)
     assert m["f_cs_peak"] == pytest.approx(np.max(fn))
-    e = rp.posture_error(tr, rp.TASKS["regulation"].reference())
+    assert m["f_cs_settling_time"] == settle(tr.t[1:], fn, 0.01 * np.max(fn))
+    e = posture_error(tr, R.TASKS["regulation"].reference())
     assert m["final_error"] == pytest.approx(np.linalg.norm(e[-1]))
+    assert m["initial_error"] == pytest.approx(math.hypot(5.0, 4.0, math.pi))
     assert m["rms_error"] <= np.max(np.linalg.norm(e, axis=-1))
     assert m["peak_speed"] == pytest.approx(np.max(np.hypot(tr.xi_dot[:, 0], tr.xi_dot[:, 1])))
+    assert m["peak_torque"] == pytest.approx(np.max(np.abs(tr.tau)))
+    late = tr.f_cs[len(tr.t) // 2 :]
+    assert m["f_cs_rms_second_half"] == pytest.approx(np.sqrt(np.mean(np.sum(late**2, -1))))
     assert m["duration"] == pytest.approx(20.0)
 
 
-def test_halving_the_step_changes_no_reported_number_by_more_than_1_percent(short_runs):
-    """The RK4 step halved at the same control period (0.01 s): every metric within 1 %,
-    including the tracking transient (speeds over 2 m/s) of the first 20 s."""
-    sc = rp.step_check(short_runs[1], short_runs[2])
-    assert set(sc["per_metric"]) <= set(rp.REPORTED)
-    assert sc["max_rel_change"] < 0.01, sc
+@pytest.mark.parametrize(
+    "row", [("regulation", "pdplus"), ("regulation", "pdplus+ifc"), ("tracking", "invdyn+ifc-est")]
+)
+def test_batched_rows_equal_single_runs(short_runs, row):
+    """A row that shares a batched controller (IFCGains.row_scale 0 for "without IFC")
+    has the torques of its own single run."""
+    tr, _ = R.run_scenario(*row, duration=20.0)
+    np.testing.assert_allclose(short_runs[row][0].tau, tr.tau, rtol=1e-11, atol=1e-12)
 
 
-def test_reproduce_writes_json_markdown_and_figures(tmp_path, monkeypatch):
-    short = {k: rp.Task(**{**v.__dict__, "duration": 2.0}) for k, v in rp.TASKS.items()}
-    monkeypatch.setattr(rp, "TASKS", short)
-    data = rp.reproduce(tmp_path, dt=0.01, check_step=False, extras=False, plots=True)
-    js = json.loads((tmp_path / "reproduction.json").read_text())
-    assert len(js["runs"]) == 8  # 4 rows x 2 plants
-    assert {(r["plant"], r["task"], r["controller"]) for r in js["runs"]} == {
-        (p, t, c) for p in ("full", "compact") for t, c in rp.PAPER_ROWS
+def test_force_sources_differ_on_the_full_plant(short_runs):
+    a = short_runs[("tracking", "invdyn+ifc")][0].tau
+    b = short_runs[("tracking", "invdyn+ifc-est")][0].tau
+    assert np.max(np.abs(a - b)) > 1e-3
+
+
+def test_integration_within_the_period_is_converged(short_runs):
+    """DOP853 at rtol RTOL vs 1e-12 (same control period): every metric within 1e-6."""
+    rows = [("tracking", "invdyn"), ("tracking", "invdyn+ifc")]  # the fast transient
+    tight = R.run_batch(rows, "full", 0.01, [20.0, 20.0], rtol=1e-12)
+    for row, (_, m) in zip(rows, tight, strict=True):
+        for k in rp.REPORTED:
+            from baselines.reproduction.metrics import relative_change
+
+            assert relative_change(short_runs[row][1][k], m[k]) < 1e-6, (row, k)
+
+
+# --------------------------------------------------------------------------- claims as data
+def _m(**kw):
+    base = {"energy_integral": 1.0, "f_cs_integral": 1.0, "f_cs_peak": 1.0}
+    return {**base, **kw}
+
+
+def test_claim_check_inequality_margin_and_borderline():
+    lt = C.Claim("X", "regulation", "s", "q", lambda a, b: b["energy_integral"] /
+                 a["energy_integral"], "<", 0.95, lambda a, b: "")  # fmt: skip
+    r = lt.check(_m(), _m(energy_integral=0.5))
+    assert r["holds"] and r["value"] == 0.5
+    assert r["margin"] == pytest.approx((0.95 - 0.5) / 0.95) and not r["borderline"]
+    r = lt.check(_m(), _m(energy_integral=0.96))
+    assert not r["holds"] and r["margin"] < 0 and r["borderline"]
+    gt = replace(lt, inequality=">", threshold=0.1)
+    r = gt.check(_m(), _m(energy_integral=0.3))
+    assert r["holds"] and r["margin"] == pytest.approx(2.0)
+    nan = replace(lt, value=lambda a, b: math.nan)
+    assert nan.check(_m(), _m())["holds"] is False
+    with pytest.raises(ValueError, match="inequality"):
+        replace(lt, inequality="<=")
+
+
+def test_a_never_settled_run_fails_a_settling_claim():
+    cl = next(c for c in C.CLAIMS if c.id == "V-A.5")
+    r = cl.check({"f_cs_settling_time": 10.0}, {"f_cs_settling_time": None})
+    assert not r["holds"] and r["value"] == math.inf
+    assert cl.check({"f_cs_settling_time": 10.0}, {"f_cs_settling_time": 5.0})["holds"]
+
+
+def test_evaluate_pairs_rows_by_force_source():
+    """Each (plant, force source) column compares the right two rows."""
+    runs = {
+        ("full", "regulation", "pdplus"): _m(),
+        ("full", "regulation", "pdplus+ifc"): _m(energy_integral=0.5),
+        ("full", "regulation", "pdplus+ifc-est"): _m(energy_integral=2.0),
     }
-    assert len(js["claims"]) == len(data["claims"]) == 20
+    only = tuple(c for c in C.CLAIMS if c.id == "V-A.3")
+    meas = C.evaluate(runs, "full", "measured", only)
+    est = C.evaluate(runs, "full", "estimated", only)
+    assert meas[0]["value"] == 0.5 and meas[0]["holds"]
+    assert est[0]["value"] == 2.0 and not est[0]["holds"]
+    assert C.evaluate(runs, "compact", "measured", only) == []  # rows missing: skipped
+
+
+def test_every_claim_evaluates_on_a_run(short_runs):
+    runs = {("full", *k): v[1] for k, v in short_runs.items()}
+    out = C.evaluate_all(runs)
+    assert len(out) == 2 * len(C.CLAIMS)
+    assert {c["force_source"] for c in out} == {"measured", "estimated"}
+    for c in out:
+        assert c["holds"] == (c["margin"] > 0)
+        assert math.isfinite(c["value"]) or not c["holds"]
+
+
+def test_convergence_table_and_verdicts(short_runs):
+    m = short_runs[("regulation", "pdplus")][1]
+
+    def runs(e):
+        return {("full", "regulation", "pdplus"): m,
+                ("full", "regulation", "pdplus+ifc"): {**m, "energy_integral": e * m[
+                    "energy_integral"]}}  # fmt: skip
+
+    rows = CV.table({0.01: runs(0.9), 0.005: runs(0.99)}, keys=("energy_integral",))
+    r = next(x for x in rows if x["controller"] == "pdplus+ifc")
+    assert r["values"] == [0.9 * m["energy_integral"], 0.99 * m["energy_integral"]]
+    assert r["change"] == pytest.approx(0.09 / 0.99)
+    vd = CV.verdicts({0.01: runs(0.9), 0.005: runs(0.99)})
+    assert vd[("V-A.3", "full", "measured")] == [True, False]  # the verdict flips with dt
+
+
+# --------------------------------------------------------------------------- per-row Omega
+def test_row_scale_gives_one_omega_per_robot(short_runs):
+    p = RobotParams()
+    tr = short_runs[("regulation", "pdplus+ifc")][0]
+    k = [50, 120]
+    args = (tr.xi[k], tr.zeta[k], tr.xi_dot[k], tr.f[k], tr.tau[k], np.ones((2, 9)), 0.01)
+    plain = InternalForceFeedback(IFCGains(), p).torque(*args)[0]
+    rows = InternalForceFeedback(IFCGains(row_scale=(1.0, 0.0)), p).torque(*args)[0]
+    np.testing.assert_array_equal(rows[0], plain[0])
+    np.testing.assert_array_equal(rows[1], 0.0)  # Omega = 0: no IFC torque at all
+    with pytest.raises(ValueError, match="one Omega per robot"):
+        InternalForceFeedback(IFCGains(row_scale=(1.0, 0.0, 1.0)), p).torque(*args)
+    with pytest.raises(ValueError, match="row_scale must be one factor per robot"):
+        IFCGains(row_scale=1.0)
+    with pytest.raises(ValueError, match="row_scale must be >= 0"):
+        IFCGains(row_scale=(1.0, -1.0))
+    with pytest.raises(ValueError, match="row_scale needs an IFC"):
+        R.make_controller("pdplus", "regulation", row_scale=(1.0,))
+
+
+def test_omega_moment_entries_have_no_effect():
+    """The third column of P_i^T(1:2, :) is zero: Omega's moment entries (every third) do
+    not change tau_s, so a closed loop with them at 0 or x100 has the same torques."""
+    p = RobotParams()
+    taus = []
+    for m in (2.0, 0.0, 200.0):
+        ifc = IFCGains(Omega=(10.0, 10.0, m) * 3)
+        law = PDPlus(params=p, ifc=ifc).as_law(regulation_goal())
+        tr = simulate(law, regulation_start(p), 2.0, p, plant="full", disturbance="deadzone")
+        taus.append(tr.tau)
+    np.testing.assert_allclose(taus[1], taus[0], rtol=1e-12, atol=1e-15)
+    np.testing.assert_allclose(taus[2], taus[0], rtol=1e-12, atol=1e-15)
+    # the force entries do act
+    law = PDPlus(params=p, ifc=IFCGains(Omega=(5.0, 10.0, 2.0) * 3)).as_law(regulation_goal())
+    tr = simulate(law, regulation_start(p), 2.0, p, plant="full", disturbance="deadzone")
+    assert np.max(np.abs(tr.tau - taus[0])) > 1e-4
+
+
+# --------------------------------------------------------------------------- loose ends
+def test_eq8_and_eq11_agree_on_internal_forces_and_differ_by_the_motion_part(rng):
+    p = RobotParams()
+    xi = rng.normal(size=(50, 3))
+    f = rng.normal(size=(50, 9))
+    QT = qt_matrix(xi, p)
+    Q = np.swapaxes(QT, -1, -2)
+    f_m = (Q @ np.linalg.solve(QT @ Q, QT @ f[..., None]))[..., 0]
+    f_s = f - f_m
+    # f in Ker(Q^T): both readings are Qhat^T f
+    np.testing.assert_allclose(L.fcs_eq8(f_s, xi, p), internal_force(f_s, xi, p)[2], atol=1e-12)
+    # in general: f_cs(11) - f_cs(8) = Pr_s Qhat^T f_m, not zero
+    fc_m = np.einsum("...ij,...j->...i", qhat_t(xi, p), f_m)
+    prs_fcm = fc_m - np.tile(fc_m.reshape(50, 3, 3).mean(axis=1), 3)
+    d = internal_force(f, xi, p)[2] - L.fcs_eq8(f, xi, p)
+    np.testing.assert_allclose(d, prs_fcm, atol=1e-12)
+    assert np.median(np.linalg.norm(d, axis=-1)) > 1e-3
+    # both lie in Ker(Q_c^T): the wheel sum of f_cs is zero
+    np.testing.assert_allclose(L.fcs_eq8(f, xi, p).reshape(50, 3, 3).sum(axis=1), 0, atol=1e-12)
+
+
+def test_third_force_component_is_minus_the_net_steering_torque(short_runs):
+    for row in (("regulation", "pdplus+ifc"), ("tracking", "invdyn")):
+        assert L.steering_reaction(short_runs[row][0], "deadzone") < 1e-9
+    checks = L.row_checks("full", "regulation", "pdplus+ifc", short_runs[("regulation",
+                                                                          "pdplus+ifc")][0])  # fmt: skip
+    assert checks["omega_moment_effect"] < 1e-12
+    assert 0.0 < checks["eq8_vs_eq11"]["median"] <= checks["eq8_vs_eq11"]["max"]
+
+
+# --------------------------------------------------------------------------- outputs
+@pytest.fixture
+def short_tasks(monkeypatch):
+    short = {k: R.Task(**{**v.__dict__, "duration": 2.0}) for k, v in R.TASKS.items()}
+    monkeypatch.setattr(R, "TASKS", short)
+    monkeypatch.setattr(rp, "TASKS", short)
+
+
+def test_reproduce_writes_json_markdown_and_figures(tmp_path, short_tasks):
+    data = rp.reproduce(tmp_path, dts=(0.01,), plots=True)
+    js = json.loads((tmp_path / "reproduction.json").read_text())
+    assert {(r["plant"], r["task"], r["controller"]) for r in js["runs"]} == {
+        (p, t, c) for p in ("full", "compact") for t, c in R.PAPER_ROWS
+    }
+    assert len(js["claims"]) == len(data["claims"]) == 4 * len(C.CLAIMS)
     md = (tmp_path / "reproduction.md").read_text()
-    for c in js["claims"]:
-        assert c["id"] in md
-    for r in js["runs"]:  # every number of the JSON table is in the Markdown table
-        assert rp._fmt(r["energy_integral"]) in md
+    for c in C.CLAIMS:
+        assert f"| {c.id} |" in md
+    for col in ("full, true f", "full, eq. (7) f", "compact, true f", "compact, eq. (7) f"):
+        assert col in md
+    assert "Not converged in dt" in md
     for name in ("regulation_full.png", "tracking_compact.png"):
         png = tmp_path / "figures" / name
         assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
         assert f"figures/{name}" in md
+    # the gains are quoted from the run's settings (baselines/gains.py), not restated
+    assert "diag(25, 25, 10) per wheel" in md
+    js["settings"]["gains"]["ifc_tracking"]["Omega"] = [30.0, 30.0, 10.0] * 3
+    # the claims are re-evaluated from the JSON's numbers
+    for r in js["runs"]:
+        if r["controller"] == "pdplus+ifc":
+            r["energy_integral"] = 1e-9
+    (tmp_path / "reproduction.json").write_text(json.dumps(js))
+    again = rp.render_from_json(tmp_path)
+    md = (tmp_path / "reproduction.md").read_text()
+    assert "diag(30, 30, 10) per wheel" in md and "diag(25, 25, 10)" not in md
+    v = [c for c in again["claims"] if c["id"] == "V-A.3" and c["force_source"] == "measured"]
+    assert all(c["holds"] and c["value"] < 1e-8 for c in v)
 
 
 def test_cli_registers_reproduce_and_rejects_bad_options():
     parser = build_parser()
-    args = parser.parse_args(["reproduce", "--out", "x", "--check-step"])
-    assert args.func is rp.main and args.check_step and args.out == "x"
+    args = parser.parse_args(["reproduce", "--out", "x", "--convergence"])
+    assert args.func is rp.main and args.convergence and args.out == "x"
     with pytest.raises(SystemExit):
         parser.parse_args(["reproduce", "--bogus"])
 
