@@ -107,8 +107,16 @@ def test_reproduction(monkeypatch):
         # regulation is under way from ||e(0)|| = |(5, 4, pi)| = 7.13, tracking has converged
         assert g("regulation/pdplus/final_error") < math.hypot(5.0, 4.0, math.pi)
         assert g("tracking/invdyn/final_error") < 0.1
-        # the claims list is the claims module's output for this plant
-        assert {"V-A.3", "V-A.4"} <= set(g("claims_holding"))
+        # the claims lists are the claims module's output for this plant, per force source
+        assert {"V-A.3", "V-A.4"} <= set(g("measured/claims_holding"))
+        assert {"V-A.3", "V-A.4"} <= set(g("estimated/claims_holding"))
+        # the eq. (7) estimate also cuts the regulation internal force (measured ~5x)
+        ifc_est = g("regulation/pdplus+ifc-est/f_cs_integral")
+        assert ifc_est < 0.5 * g("regulation/pdplus/f_cs_integral")
+    # on the full plant the two readings of the IFC's force are different controllers
+    a = r["full/tracking/invdyn+ifc/energy_integral"]
+    b = r["full/tracking/invdyn+ifc-est/energy_integral"]
+    assert abs(a - b) > 1e-3 * a
 
 
 def test_train_ppo(monkeypatch):

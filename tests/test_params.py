@@ -46,8 +46,8 @@ def test_frozen_and_replace_is_validated():
         p.d = 0.02  # type: ignore[misc]
     q = dataclasses.replace(p, d=0.02)
     assert q.d == 0.02 and p.d == 0.015
-    with pytest.raises(ValueError, match=r"d/D <= 1/2"):
-        dataclasses.replace(p, d=0.11)
+    with pytest.raises(ValueError, match=r"Jbar is singular"):
+        dataclasses.replace(p, d=p.D)
     with pytest.raises(ValueError, match=r"RobotParams\.m0"):
         dataclasses.replace(p, m0=-1.0)
     # alpha=None (the default) means evenly spaced for whatever n is, so changing n
@@ -86,11 +86,41 @@ def test_dead_zone_bounds(name, value):
     assert getattr(RobotParams(**{name: 0.0}), name) == 0.0  # zero dead zone is allowed
 
 
-def test_property_one_bound():
-    RobotParams(d=0.1, D=0.2)  # d/D = 1/2 exactly is allowed
-    with pytest.raises(ValueError, match=r"d/D <= 1/2 \(Property 1") as exc:
-        RobotParams(d=0.1000001, D=0.2)
-    assert "d/D = 0.1000001/0.2" in str(exc.value)
+def test_property_one_is_sufficient_not_necessary():
+    """Property 1 (d/D <= 1/2) is not enforced: Jbar stays full rank beyond it (smallest
+    singular value over random configurations as params.py states), so those geometries
+    are accepted; only d = D is singular (every O_i at C with eta_i = pi)."""
+    from owmr_gym.kinematics import jbar
+
+    rng = np.random.default_rng(0)
+    N = 20000
+    xi = np.zeros((N, 3))
+    xi[:, 2] = rng.uniform(-math.pi, math.pi, N)
+    zeta = np.zeros((N, 6))
+    zeta[:, 1::2] = rng.uniform(-math.pi, math.pi, (N, 3))
+    for ratio, lo in ((0.5, 1.7), (0.6, 1.15), (2.0, 0.45)):
+        p = RobotParams(d=ratio * 0.2, D=0.2)
+        smin = np.linalg.svd(jbar(xi, zeta, p), compute_uv=False)[:, -1].min()
+        assert lo < smin < lo * 1.1, (ratio, smin)
+    RobotParams(d=0.1000001, D=0.2)  # just beyond d/D = 1/2: accepted now
+
+
+def test_singular_geometry_is_rejected_with_the_reason():
+    with pytest.raises(ValueError, match=r"d = 0\.2 m equals the mount radius D = 0\.2 m") as e:
+        RobotParams(d=0.2, D=0.2)
+    assert "eta_i = pi" in str(e.value) and "allowed: any d != D" in str(e.value)
+    # the reason holds: at d = D with every castor towards C, Jbar loses rank
+    from owmr_gym.kinematics import jbar
+
+    q = RobotParams(d=0.2 * (1 + 1e-6), D=0.2)  # near d = D: accepted, nearly singular
+    Jb = jbar(np.array([0.0, 0.0, 0.4]), np.array([0, math.pi, 0, math.pi, 0, math.pi]), q)
+    assert np.linalg.svd(Jb, compute_uv=False)[-1] < 1e-5
+    # two distinct steering axes: singular once d reaches half their distance
+    RobotParams(n=2, d=0.19, D=0.2)
+    with pytest.raises(ValueError, match=r"two distinct steering axes 0\.4 m apart"):
+        RobotParams(n=2, d=0.2, D=0.2)
+    with pytest.raises(ValueError, match=r"all steering axes F_i coincide"):
+        RobotParams(alpha=(0.5, 0.5, 0.5))
 
 
 @pytest.mark.parametrize("n", [1, 0, -3])
