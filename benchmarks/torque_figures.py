@@ -78,7 +78,7 @@ def main() -> None:
     for name in pk[0.01]:
         a, b = pk[0.01][name], pk[0.001][name]
         for part, sl in (("rolling", slice(0, None, 2)), ("steering", slice(1, None, 2))):
-            print(f"| peak |tau| of {name}, {part} motors (max / median over motors) [N m] | "
+            print(f"| peak abs(tau_k) of {name}, {part} motors (max / median over motors) [N m] | "
                   f"{a[sl].max():.3g} / {np.median(a[sl]):.3g} | "
                   f"{b[sl].max():.3g} / {np.median(b[sl]):.3g} |")  # fmt: skip
     print()

@@ -43,6 +43,7 @@ from owmr_gym.simulate import Measurement, Trajectory, simulate
 
 from ..base import Controller
 from ..gains import IFCGains
+from ..ifc import InternalForceFeedback
 from ..inverse_dynamics import InverseDynamics
 from ..nullspace import NullSpaceAllocation
 from ..pdplus import PDPlus
@@ -184,38 +185,54 @@ def _row(traj: Trajectory, i: int, steps: int) -> Trajectory:
     )
 
 
+def _estimated_force(law: Any, ifc: InternalForceFeedback, est: np.ndarray) -> Any:
+    """``law`` with the rows ``est`` of its measurement's f replaced by ``ifc.force`` (an
+    IFC with ``force_source="estimated"``: the eq. (7) estimate from the compact model,
+    the controller's parameters, the measured state and the previous torque), i.e. what a
+    controller with that force source feeds its IFC."""
+
+    def wrapped(m: Measurement) -> np.ndarray:
+        f = m.f.copy()
+        f[est] = ifc.force(m.xi[est], m.zeta[est], m.xi_dot[est], m.f[est], m.tau_prev[est],
+                           state=m.state[est])  # fmt: skip
+        return law(replace(m, f=f))
+
+    return wrapped
+
+
 def _groups(
     rows: list[tuple[str, str]], cp: RobotParams, dt: float, refs: list[Any]
 ) -> list[tuple[np.ndarray, Any]]:
     """Torque laws for sub-batches of rows: [(row indices, law)].
 
-    Rows of one task with the same motion controller and the paper's IFC fed the same
-    force (``"+ifc"`` or ``"+ifc-est"``) share one batched controller; a row without
-    IFC (``""``) joins one of them with ``IFCGains.row_scale`` 0 for its row: then
-    F_cs = 0 and tau_s = 0 exactly, so its torque is the motion torque alone (checked
-    against single runs in the tests). Every other row gets its own controller.
+    The paper's rows of one task and motion controller (``""``, ``"+ifc"``,
+    ``"+ifc-est"``) share one batched controller with one Omega per row
+    (``IFCGains.row_scale``): 0 for the row without IFC (then F_cs = 0 and tau_s = 0
+    exactly, so its torque is the motion torque alone), and the ``"+ifc-est"`` rows
+    are fed the eq. (7) estimate by :func:`_estimated_force`. Each row's torques equal
+    those of its own single run (tested). Every other row gets its own controller.
     """
     out: list[tuple[np.ndarray, Any]] = []
-    bare: dict[tuple[str, str], list[int]] = {}
-    ifc: dict[tuple[str, str, str], list[int]] = {}
+    shared: dict[tuple[str, str], list[int]] = {}
     for i, (task, name) in enumerate(rows):
         motion, suffix = _split(name)
-        if suffix == "":
-            bare.setdefault((task, motion), []).append(i)
-        elif suffix in FORCE_SOURCE:
-            ifc.setdefault((task, motion, suffix), []).append(i)
+        if suffix == "" or suffix in FORCE_SOURCE:
+            shared.setdefault((task, motion), []).append(i)
         else:
             out.append((np.array([i]), make_controller(name, task, cp, dt).as_law(refs[i])))
-    for (task, motion), idx in bare.items():
-        host = next((k for k in ("+ifc", "+ifc-est") if (task, motion, k) in ifc), None)
-        if host is None:
+    for (task, motion), idx in shared.items():
+        suffixes = [_split(rows[i][1])[1] for i in idx]
+        if all(s == "" for s in suffixes):
             out.append((np.array(idx), make_controller(motion, task, cp, dt).as_law(refs[idx[0]])))
-        else:
-            ifc[(task, motion, host)] = idx + ifc[(task, motion, host)]
-    for (task, motion, suffix), idx in ifc.items():
-        scale = tuple(0.0 if rows[i][1] == motion else 1.0 for i in idx)
-        ctrl = make_controller(motion + suffix, task, cp, dt, row_scale=scale)
-        out.append((np.array(idx), ctrl.as_law(refs[idx[0]])))
+            continue
+        scale = tuple(0.0 if s == "" else 1.0 for s in suffixes)
+        ctrl = make_controller(motion + "+ifc", task, cp, dt, row_scale=scale)
+        law = ctrl.as_law(refs[idx[0]])
+        est = np.array([s == "+ifc-est" for s in suffixes])
+        if est.any():
+            ifc = InternalForceFeedback(TASKS[task].ifc(), cp, force_source="estimated")
+            law = _estimated_force(law, ifc, est)
+        out.append((np.array(idx), law))
     return out
 
 
