@@ -218,8 +218,8 @@ def test_eq8_and_eq11_agree_on_internal_forces_and_differ_by_the_motion_part(rng
 def test_third_force_component_is_minus_the_net_steering_torque(short_runs):
     for row in (("regulation", "pdplus+ifc"), ("tracking", "invdyn")):
         assert L.steering_reaction(short_runs[row][0], "deadzone") < 1e-9
-    checks = L.row_checks("full", "regulation", "pdplus+ifc", short_runs[("regulation",
-                                                                          "pdplus+ifc")][0])  # fmt: skip
+    tr = short_runs[("regulation", "pdplus+ifc")][0]
+    checks = L.row_checks("full", "regulation", "pdplus+ifc", tr)
     assert checks["omega_moment_effect"] < 1e-12
     assert 0.0 < checks["eq8_vs_eq11"]["median"] <= checks["eq8_vs_eq11"]["max"]
 

@@ -260,7 +260,8 @@ def _convergence(data: dict) -> list[str]:
     ]
     big = sorted((r for r in rows if r["change"] >= CONVERGED), key=lambda r: -r["change"])
     if big:
-        out[-1] += " Those that change more: " + "; ".join(_change(r) for r in big) + "."
+        more = f" (and {len(big) - 12} more, in the table below)" if len(big) > 12 else ""
+        out[-1] += " The largest changes: " + "; ".join(_change(r) for r in big[:12]) + more + "."
     out += [
         "",
         "### Verdicts at each control period",
@@ -484,7 +485,9 @@ def render(data: dict[str, Any], figs: list[str]) -> str:
     out += _beyond(data)
     out += [f"## All numbers at dt = {main:g} s", "", *_all_numbers(data, main), ""]
     if figs:
-        out += ["## Figures", "", f"Control period dt = {main:g} s.", ""]
+        out += ["## Figures", ""]
         for f in figs:
-            out += [f"![{f.removesuffix('.png').replace('_', ', ')}](figures/{f})", ""]
+            at = var if f.startswith("pareto") else main
+            cap = f"{f.removesuffix('.png').replace('_', ', ')}, dt = {at:g} s"
+            out += [f"![{cap}](figures/{f})", ""]
     return "\n".join(out) + "\n"
