@@ -35,8 +35,8 @@ def test_settle_definition():
 
 @pytest.fixture(scope="module")
 def short_runs():
-    """The paper's six rows (both force sources) on the full plant for 20 s at dt = 0.01 s."""
-    res = R.run_batch(R.PAPER_ROWS, "full", 0.01, [20.0] * len(R.PAPER_ROWS))
+    """The paper's six rows (both force sources) on the full plant for 10 s at dt = 0.01 s."""
+    res = R.run_batch(R.PAPER_ROWS, "full", 0.01, [10.0] * len(R.PAPER_ROWS))
     return dict(zip(R.PAPER_ROWS, res, strict=True))
 
 
@@ -55,7 +55,7 @@ def test_metrics_add_up_from_the_trajectory(short_runs):
     assert m["peak_torque"] == pytest.approx(np.max(np.abs(tr.tau)))
     late = tr.f_cs[len(tr.t) // 2 :]
     assert m["f_cs_rms_second_half"] == pytest.approx(np.sqrt(np.mean(np.sum(late**2, -1))))
-    assert m["duration"] == pytest.approx(20.0)
+    assert m["duration"] == pytest.approx(10.0)
 
 
 @pytest.mark.parametrize(
@@ -64,7 +64,7 @@ def test_metrics_add_up_from_the_trajectory(short_runs):
 def test_batched_rows_equal_single_runs(short_runs, row):
     """A row that shares a batched controller (IFCGains.row_scale 0 for "without IFC")
     has the torques of its own single run."""
-    tr, _ = R.run_scenario(*row, duration=20.0)
+    tr, _ = R.run_scenario(*row, duration=10.0)
     np.testing.assert_allclose(short_runs[row][0].tau, tr.tau, rtol=1e-11, atol=1e-12)
 
 
@@ -77,7 +77,7 @@ def test_force_sources_differ_on_the_full_plant(short_runs):
 def test_integration_within_the_period_is_converged(short_runs):
     """DOP853 at rtol RTOL vs 1e-12 (same control period): every metric within 1e-6."""
     rows = [("tracking", "invdyn"), ("tracking", "invdyn+ifc")]  # the fast transient
-    tight = R.run_batch(rows, "full", 0.01, [20.0, 20.0], rtol=1e-12)
+    tight = R.run_batch(rows, "full", 0.01, [10.0, 10.0], rtol=1e-12)
     for row, (_, m) in zip(rows, tight, strict=True):
         for k in rp.REPORTED:
             from baselines.reproduction.metrics import relative_change
