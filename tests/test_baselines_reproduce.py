@@ -9,6 +9,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
+from agents.cli import build_parser
 from baselines import reproduce as rp
 from baselines.gains import IFCGains
 from baselines.ifc import InternalForceFeedback
@@ -18,7 +19,6 @@ from baselines.reproduction import convergence as CV
 from baselines.reproduction import loose_ends as L
 from baselines.reproduction import runner as R
 from baselines.reproduction.metrics import posture_error, settle
-from owmr_gym.cli import build_parser
 from owmr_gym.dynamics import internal_force
 from owmr_gym.kinematics import qhat_t, qt_matrix
 from owmr_gym.params import RobotParams
@@ -282,7 +282,7 @@ def test_unknown_task_or_controller_raise():
 
 
 def test_from_json_bad_files_exit_2_without_traceback(tmp_path, capsys):
-    from owmr_gym import cli
+    from agents import cli
 
     assert cli.main(["reproduce", "--out", str(tmp_path), "--from-json"]) == 2
     assert "cannot read" in capsys.readouterr().err
