@@ -30,6 +30,8 @@ from typing import Any
 
 import numpy as np
 
+from owmr_gym import controllers
+from owmr_gym import tasks as task_registry
 from owmr_gym.checks import check_choice, check_positive
 from owmr_gym.dynamics import DISTURBANCES, PLANTS
 from owmr_gym.params import RobotParams
@@ -44,10 +46,9 @@ from owmr_gym.simulate import Measurement, Trajectory, simulate
 from ..base import Controller
 from ..gains import IFCGains
 from ..ifc import InternalForceFeedback
-from ..inverse_dynamics import InverseDynamics
 from ..nullspace import NullSpaceAllocation
 from ..pdplus import PDPlus
-from ..tasks import ifc_gains, motion_controller
+from ..tasks import ifc_gains
 from .metrics import metrics
 
 __all__ = [
@@ -92,7 +93,8 @@ class Task:
 
 
 def _motion(task: str) -> str:
-    return "pdplus" if motion_controller(task) is PDPlus else "invdyn"
+    """The task's default motion controller (:data:`owmr_gym.tasks.TASKS`)."""
+    return task_registry.TASKS[task].controller
 
 
 TASKS: dict[str, Task] = {
@@ -148,27 +150,23 @@ def make_controller(
     dt: float = 0.01,
     row_scale: tuple[float, ...] | None = None,
 ) -> Controller:
-    """The controller ``name`` (one of :data:`CONTROLLERS`) with the gains of ``task``'s section.
+    """The controller ``name`` (one of :data:`CONTROLLERS`) with the gains of ``task``'s section,
+    built through the one controller grammar (:func:`owmr_gym.controllers.make`).
 
     ``row_scale``: per-row factors on the IFC's Omega (``IFCGains.row_scale``) for a
     batched controller; only with an IFC variant.
     """
     check_choice(name, "controller", CONTROLLERS)
     tk = TASKS[check_choice(task, "task", tuple(TASKS))]
-    motion, suffix = _split(name)
-    cls = PDPlus if motion == "pdplus" else InverseDynamics
-    ifc = None
+    _, suffix = _split(name)
+    opts: dict[str, Any] = {}
     if suffix.startswith("+ifc"):
-        ifc = replace(tk.ifc(), row_scale=row_scale)
-        if suffix == "+ifc-dec":
-            ifc = replace(ifc, integral_subspace="controllable", torque_subspace="null")
+        opts["ifc"] = replace(tk.ifc(), row_scale=row_scale)
     elif row_scale is not None:
         raise ValueError(f"row_scale needs an IFC variant, got controller {name!r}")
-    force_source = FORCE_SOURCE.get(suffix, "measured")
-    ctrl = cls(params=params, ifc=ifc, force_source=force_source, dt=dt)
     if suffix == "+nsa":
-        return NullSpaceAllocation(ctrl, lam=NSA_LAMBDA)
-    return ctrl
+        opts["lam"] = NSA_LAMBDA
+    return controllers.make(name, task=task, params=params, dt=dt, **opts)
 
 
 def _row(traj: Trajectory, i: int, steps: int) -> Trajectory:
