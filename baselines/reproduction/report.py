@@ -280,7 +280,7 @@ def _convergence(data: dict) -> list[str]:
         "",
         "### Every metric at each control period",
         "",
-        f"| plant | task | controller | metric | {head} | change, last halving |",
+        f"| plant | task | controller | metric | {head} | change between the two finest |",
         "|---|---|---|---|" + "---|" * len(dts) + "---|",
     ]
     for r in rows:
