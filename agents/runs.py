@@ -23,12 +23,12 @@ A model is always scored with the statistics and config saved with it
 
 from __future__ import annotations
 
-import os
 import re
 import shutil
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
+
+from owmr_gym.checks import check_writable
 
 from .vecnorm import LEGACY_STATS_FILE, STATS_FILE
 
@@ -43,7 +43,7 @@ __all__ = [
     "checkpoint",
     "checkpoints",
     "model_files",
-    "check_writable",
+    "check_writable",  # from owmr_gym.checks (re-exported)
     "check_out",
     "prepare_out",
 ]
@@ -148,31 +148,6 @@ def model_files(path: Path) -> tuple[Path, Path | None, Path | None]:
     stats = next((f for f in cands if f.is_file()), None)
     cfg = d / CONFIG_FILE if (d / CONFIG_FILE).is_file() else None
     return model, stats, cfg
-
-
-def check_writable(path: str | Path, what: str = "--out") -> Path:
-    """``path`` if it is (or can be created as) a writable directory; else ``ValueError``.
-
-    Tests the nearest existing ancestor by creating and removing a temporary file
-    (so read-only file systems and permissions are caught, even for root), and
-    creates nothing else.
-    """
-    path = Path(path)
-    anc = path
-    while not anc.exists() and anc != anc.parent:
-        anc = anc.parent
-    if not anc.is_dir():
-        raise ValueError(f"{what} {path}: {anc} is a file, not a directory")
-    try:
-        fd, tmp = tempfile.mkstemp(dir=anc, prefix=".owmr-write-test-")
-        os.close(fd)
-        os.unlink(tmp)
-    except OSError as exc:
-        raise ValueError(
-            f"{what} {path} is not writable ({anc}: {exc.strerror or exc}); choose another "
-            "directory"
-        ) from None
-    return path
 
 
 def is_run(path: Path) -> bool:

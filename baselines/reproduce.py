@@ -24,6 +24,7 @@ from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
+from owmr_gym.checks import check_writable
 from owmr_gym.dynamics import PLANTS
 
 from .gains import IFCGains, InverseDynamicsGains, PDPlusGains
@@ -207,6 +208,7 @@ def main(args: argparse.Namespace) -> int:
         render_from_json(Path(args.out))
         print(f"owmr reproduce: re-rendered {args.out}/reproduction.md from reproduction.json")
         return 0
+    check_writable(args.out)  # before any work
     flags = (" --convergence" if args.convergence else "") + (" --extras" if args.extras else "")
     data = reproduce(Path(args.out), args.convergence, args.extras, True, args.workers,
                      command=f"owmr reproduce --out {args.out}{flags}",

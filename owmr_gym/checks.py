@@ -7,11 +7,14 @@ reported as :class:`NumericalError`.
 
 from __future__ import annotations
 
+import os
+import tempfile
 from collections.abc import Sequence
+from pathlib import Path
 
 import numpy as np
 
-__all__ = ["NumericalError", "as_array", "check_choice", "check_positive"]
+__all__ = ["NumericalError", "as_array", "check_choice", "check_positive", "check_writable"]
 
 
 class NumericalError(FloatingPointError):
@@ -59,3 +62,28 @@ def check_positive(value: object, name: str, *, allow_zero: bool = False) -> flo
         bound = ">= 0" if allow_zero else "> 0"
         raise ValueError(f"{name} must be finite and {bound}, got {value!r}")
     return v
+
+
+def check_writable(path: str | Path, what: str = "--out") -> Path:
+    """``path`` if it is (or can be created as) a writable directory; else ``ValueError``.
+
+    Tests the nearest existing ancestor by creating and removing a temporary file
+    (so read-only file systems and permissions are caught, even for root), and
+    creates nothing else.
+    """
+    path = Path(path)
+    anc = path
+    while not anc.exists() and anc != anc.parent:
+        anc = anc.parent
+    if not anc.is_dir():
+        raise ValueError(f"{what} {path}: {anc} is a file, not a directory")
+    try:
+        fd, tmp = tempfile.mkstemp(dir=anc, prefix=".owmr-write-test-")
+        os.close(fd)
+        os.unlink(tmp)
+    except OSError as exc:
+        raise ValueError(
+            f"{what} {path} is not writable ({anc}: {exc.strerror or exc}); choose another "
+            "directory"
+        ) from None
+    return path

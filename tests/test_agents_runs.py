@@ -191,12 +191,16 @@ def test_unwritable_out_is_an_error_before_any_work(tmp_path, monkeypatch, capsy
 
     monkeypatch.setattr(agents.train, "make_config", no_work)
     monkeypatch.setattr(agents.compare, "evaluate", no_work)
-    monkeypatch.setattr(runs_mod.tempfile, "mkstemp", denied)  # a read-only directory
+    import owmr_gym.checks
+
+    monkeypatch.setattr(owmr_gym.checks.tempfile, "mkstemp", denied)  # a read-only directory
     out = tmp_path / "ro" / "run"
     assert main(["train", "--task", "regulation", "--out", str(out)]) == 2
     err = capsys.readouterr().err
     assert "not writable" in err and "Permission denied" in err and "\n" not in err.strip()
     assert main(["compare", "--task", "tracking", "--seeds", "1", "--out", str(out)]) == 2
+    assert "not writable" in capsys.readouterr().err
+    assert main(["reproduce", "--out", str(out)]) == 2
     assert "not writable" in capsys.readouterr().err
     assert not out.exists() and not (tmp_path / "ro").exists()
 

@@ -290,3 +290,15 @@ def test_from_json_bad_files_exit_2_without_traceback(tmp_path, capsys):
     assert cli.main(["reproduce", "--out", str(tmp_path), "--from-json"]) == 2
     err = capsys.readouterr().err
     assert "not a complete `owmr reproduce` result" in err and "Traceback" not in err
+
+
+def test_unwritable_out_fails_before_any_work(tmp_path, capsys):
+    """A file where --out's directory should be: one-line error, nothing computed."""
+    from agents import cli
+
+    blocker = tmp_path / "file"
+    blocker.write_text("x")
+    rc = cli.main(["reproduce", "--out", str(blocker / "out")])
+    err = capsys.readouterr().err
+    assert rc == 2 and "is a file, not a directory" in err
+    assert "wrote" not in capsys.readouterr().out
