@@ -30,6 +30,7 @@ COMMANDS: dict[str, str] = {
     "evaluate": "agents.evaluate",
     "train": "agents.train",
     "compare": "agents.compare",
+    "plot": "agents.plot",
     "bench": "agents.bench",
 }
 #: packages whose ValueErrors are input checks (the project's rule: bad input raises a

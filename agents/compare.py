@@ -49,7 +49,12 @@ from .policies import MODEL_FILE, PRETRAINED_DIR, TASKS, AgentPolicy, check_task
 from .runs import check_writable
 
 __all__ = [
+    "PAPER_POLICIES",
+    "TUNED_POLICIES",
     "REFERENCE_POLICIES",
+    "best_reference",
+    "paired_statistics",
+    "seed_statistics",
     "DEFAULT_LAMBDAS",
     "Row",
     "CompareResult",
@@ -60,7 +65,12 @@ __all__ = [
     "add_parser",
 ]
 
-REFERENCE_POLICIES = ("pd-plus", "pd-plus-ifc", "inverse-dynamics", "inverse-dynamics-ifc")
+PAPER_POLICIES = ("pd-plus", "pd-plus-ifc", "inverse-dynamics", "inverse-dynamics-ifc")
+#: the same control laws with the gains of ``baselines/tuned.json`` (``owmr tune``)
+TUNED_POLICIES = tuple(f"{n}-tuned" for n in PAPER_POLICIES)
+REFERENCE_POLICIES = PAPER_POLICIES + TUNED_POLICIES
+#: the row kinds that are reference policies (the best of them is the paired baseline)
+REFERENCE_KINDS = ("controller", "null-space")
 #: lambda [(N / (N m))^2] of the null-space sweep: 0 = least ||f_cs||, large = min-norm torque
 DEFAULT_LAMBDAS = (0.0, 1.0, 10.0, 100.0, 1e3, 1e4, 1e5)
 HEADERS = {
@@ -86,6 +96,17 @@ class Row:
     ci95: dict[str, tuple[float, float]]
     lam: float | None = None
     detail: str = ""
+    gains: str = ""  # reference controllers: "paper gains" or "tuned"
+    #: paired per-episode difference of the return against the best reference
+    #: (:func:`agents.stats.paired_difference`; None for the best reference itself)
+    vs_best: dict[str, Any] | None = None
+    #: agent-aggregate rows: IQM and probability of improvement across training seeds
+    across_seeds: dict[str, Any] | None = None
+
+    @property
+    def label(self) -> str:
+        """The name with the gain set of a reference controller."""
+        return f"{self.name} ({self.gains})" if self.gains else self.name
 
 
 @dataclass
@@ -97,6 +118,7 @@ class CompareResult:
     results: dict[str, EvalResult]
     files: list[Path] = field(default_factory=list)
     env_id: str = ""
+    best_reference: str = ""
 
 
 def pareto_front(points: np.ndarray) -> np.ndarray:
@@ -127,6 +149,96 @@ def _aggregate(name: str, rows: list[Row]) -> Row:
         mean[k], ci[k] = m, (lo, hi)
     detail = "mean over training seeds of " + ", ".join(r.name for r in rows)
     return Row(name, "agent-aggregate", len(rows), mean, ci, detail=detail)
+
+
+def _returns(res: EvalResult) -> np.ndarray:
+    """(E,) per-episode returns, in seed order."""
+    return np.array([float(e["return"]) for e in res.episodes])
+
+
+def best_reference(rows: Sequence[Row]) -> Row:
+    """The reference policy (a row of kind :data:`REFERENCE_KINDS`) with the best mean return."""
+    refs = [r for r in rows if r.kind in REFERENCE_KINDS]
+    if not refs:
+        raise ValueError("no reference policy among the rows: cannot pick the best reference")
+    return max(refs, key=lambda r: r.mean["return"])
+
+
+def paired_statistics(
+    rows: Sequence[Row],
+    results: dict[str, EvalResult],
+    members: dict[str, list[str]] | None = None,
+    reps: int = 5000,
+) -> str:
+    """Set ``vs_best`` of every row: the paired per-episode return difference (row minus
+    the best reference, :func:`best_reference`) with 95 % Student-t and bootstrap
+    intervals (:func:`agents.stats.paired_difference`). An agent-aggregate row is paired
+    through its per-episode return averaged over its training seeds (``members``: the
+    aggregate's name -> its per-seed row names). The upper bounds are clipped to what is
+    possible: a return is never positive, so the difference is at most -mean(best).
+    Every row must have been scored on the same episodes (same seeds). Returns the best
+    reference's name."""
+    from .stats import paired_difference
+
+    best = best_reference(rows)
+    b = _returns(results[best.name])
+    seeds_b = [e["seed"] for e in results[best.name].episodes]
+    cap = -float(b.mean())  # mean(a - b) <= 0 - mean(b)
+    members = members or {}
+    for r in rows:
+        if r.name == best.name:
+            r.vs_best = None
+            continue
+        names = members.get(r.name, [r.name])
+        for n in names:
+            if [e["seed"] for e in results[n].episodes] != seeds_b:
+                raise ValueError(
+                    f"{n!r} was not scored on the episodes of {best.name!r}: cannot pair them"
+                )
+        if len(b) < 2:
+            r.vs_best = None
+            continue
+        a = np.mean([_returns(results[n]) for n in names], axis=0)
+        d = paired_difference(a, b, reps=reps)
+        for k in ("t_high", "boot_high"):
+            d[k] = min(d[k], cap)
+        d["mean"] = min(d["mean"], cap)
+        d["against"] = best.name
+        r.vs_best = d
+    return best.name
+
+
+def seed_statistics(
+    agent_runs: Sequence[EvalResult], best: EvalResult, reps: int = 5000
+) -> dict[str, Any]:
+    """Across training seeds (the rliable methodology, :mod:`agents.stats`): the IQM of the
+    returns, scores (seeds, episodes), with its stratified-bootstrap 95 % interval
+    (training seeds resampled within each episode; clipped at 0, a return is never
+    positive), and the probability of improvement P(agent > best reference) per episode,
+    averaged over episodes, with its interval. With one training seed the intervals are
+    NaN (there is no spread across seeds to resample)."""
+    from .stats import iqm, probability_of_improvement, stratified_bootstrap
+
+    x = np.array([_returns(r) for r in agent_runs])  # (seeds, episodes)
+    y = _returns(best)[None, :]  # (1, episodes): a deterministic controller, one run
+    n = x.shape[0]
+    if n >= 2:
+        point, lo, hi = stratified_bootstrap(iqm, x, reps=reps, upper=0.0)
+        p, plo, phi = probability_of_improvement(x, y, reps=reps)
+    else:
+        point, lo, hi = min(iqm(x), 0.0), math.nan, math.nan
+        p, plo, phi = probability_of_improvement(x, y, reps=100)[0], math.nan, math.nan
+    return {
+        "seeds": n,
+        "episodes": x.shape[1],
+        "iqm": point,
+        "iqm_low": lo,
+        "iqm_high": hi,
+        "poi": p,
+        "poi_low": plo,
+        "poi_high": phi,
+        "against": best.policy,
+    }
 
 
 def compare(
@@ -199,7 +311,7 @@ def compare(
     eid = check_env_id(task, env_id or (recorded[0] if recorded else None))
     say(f"{task} on {eid}: {seeds} evaluation episode(s) per policy")
     for name in REFERENCE_POLICIES:
-        run(name, name, "controller")
+        run(name, name, "controller").gains = "tuned" if name in TUNED_POLICIES else "paper gains"
     for lam in lams:
         run(f"null-space λ={lam:g}", "null-space", "null-space", lam)
     labels = [_agent_label(pol, task, eid) for pol in loaded]
@@ -214,10 +326,18 @@ def compare(
         r = run(label, pol, "agent")
         algo = label.split(" (")[0]
         by_algo.setdefault(algo, []).append(r)
+    members: dict[str, list[str]] = {}
     for algo, rs in by_algo.items():
         if len(rs) > 1:
-            rows.append(_aggregate(f"{algo}, {len(rs)} training seeds", rs))
-    res = CompareResult(task, rows, results, env_id=eid)
+            agg = _aggregate(f"{algo}, {len(rs)} training seeds", rs)
+            rows.append(agg)
+            members[agg.name] = [r.name for r in rs]
+    best = paired_statistics(rows, results, members) if seeds >= 2 else best_reference(rows).name
+    for rs in by_algo.values():  # across training seeds, on the aggregate (or only) row
+        agg_name = next((a for a, m in members.items() if m[0] == rs[0].name), None)
+        target = next((r for r in rows if r.name == agg_name), rs[0])
+        target.across_seeds = seed_statistics([results[r.name] for r in rs], results[best])
+    res = CompareResult(task, rows, results, env_id=eid, best_reference=best)
     if out is not None:
         res.files = write_outputs(res, Path(out), seeds, env_kwargs, scenario, plots)
     return res
@@ -262,23 +382,37 @@ SUMMARY_COLUMNS = (
 )
 
 
+def _vs(r: Row) -> str:
+    """The paired difference against the best reference: mean [t low, t high]."""
+    d = r.vs_best
+    if d is None:
+        return "best ref" if r.kind in REFERENCE_KINDS else "-"
+    return f"{d['mean']:+.1f} [{d['t_low']:+.1f}, {d['t_high']:+.1f}]"
+
+
+def _ret(r: Row) -> str:
+    m, (lo, hi) = r.mean["return"], r.ci95["return"]
+    if not math.isfinite(lo):
+        return f"{m:.1f}"
+    return f"{m:.1f} [{lo:.1f}, {min(hi, 0.0):.1f}]"  # a return is never positive
+
+
 def summary_table(rows: list[Row]) -> str:
-    """A compact plain-text table, best return first: policy, return with its 95%
-    interval, final posture error, energy index, internal-force integral (means)."""
+    """A compact plain-text table, best return first: policy (with its gain set),
+    return with its 95% interval, the paired difference against the best reference with
+    its 95% t interval ("vs best ref"), final posture error, energy index,
+    internal-force integral (means)."""
 
     def g(x: float) -> str:
         return f"{x:.4g}" if abs(x) < 1e5 else f"{x:.3e}"
 
-    def ret(r: Row) -> str:
-        m, (lo, hi) = r.mean["return"], r.ci95["return"]
-        if not math.isfinite(lo):
-            return f"{m:.1f}"
-        return f"{m:.1f} [{lo:.1f}, {min(hi, 0.0):.1f}]"  # a return is never positive
-
     ranked = sorted(rows, key=lambda r: -r.mean["return"])
-    table = [("#", "policy", *(h for _, h in SUMMARY_COLUMNS))]
+    heads = [h for _, h in SUMMARY_COLUMNS]
+    table = [("#", "policy", heads[0], "vs best ref [95% CI]", *heads[1:])]
     for i, r in enumerate(ranked, 1):
-        table.append((str(i), r.name, ret(r), *(g(r.mean[k]) for k, _ in SUMMARY_COLUMNS[1:])))
+        table.append(
+            (str(i), r.label, _ret(r), _vs(r), *(g(r.mean[k]) for k, _ in SUMMARY_COLUMNS[1:]))
+        )
     w = [max(len(row[j]) for row in table) for j in range(len(table[0]))]
     lines = []
     for n, row in enumerate(table):
@@ -297,9 +431,52 @@ def markdown_table(rows: list[Row]) -> str:
     sep = "|---|---|" + "---|" * len(METRICS)
     lines = [head, sep]
     for r in rows:
-        name = f"**{r.name}**" if r.kind == "agent-aggregate" else r.name
+        name = f"**{r.label}**" if r.kind == "agent-aggregate" else r.label
         cells = " | ".join(_fmt(r.mean[k], r.ci95[k], k) for k in METRICS)
         lines.append(f"| {name} | {r.n} | {cells} |")
+    return "\n".join(lines)
+
+
+def paired_table(rows: list[Row], best: str) -> str:
+    """Markdown: every policy's paired return difference against the best reference."""
+    lines = [
+        f"| policy | mean difference vs {best} | 95% t interval | 95% bootstrap interval "
+        "| episodes won | interval excludes 0 |",
+        "|---|---|---|---|---|---|",
+    ]
+    for r in sorted(rows, key=lambda r: -r.mean["return"]):
+        d = r.vs_best
+        if d is None:
+            lines.append(f"| {r.label} | (the best reference) | | | | |")
+            continue
+        lines.append(
+            f"| {r.label} | {d['mean']:+.2f} | [{d['t_low']:+.2f}, {d['t_high']:+.2f}] "
+            f"| [{d['boot_low']:+.2f}, {d['boot_high']:+.2f}] | {d['wins']}/{d['n']} "
+            f"| {'yes' if d['excludes_zero'] else 'no'} |"
+        )
+    return "\n".join(lines)
+
+
+def seeds_table(rows: list[Row]) -> str:
+    """Markdown: IQM and probability of improvement across training seeds per algorithm."""
+    lines = [
+        "| agent | training seeds | episodes | IQM of the return [95% stratified bootstrap] "
+        "| P(agent > best reference) [95%] |",
+        "|---|---|---|---|---|",
+    ]
+
+    def iv(lo: float, hi: float, f: str) -> str:
+        return "n/a (one training seed)" if not math.isfinite(lo) else f"[{lo:{f}}, {hi:{f}}]"
+
+    for r in rows:
+        a = r.across_seeds
+        if a is None:
+            continue
+        lines.append(
+            f"| {r.label} | {a['seeds']} | {a['episodes']} | {a['iqm']:.1f} "
+            f"{iv(a['iqm_low'], a['iqm_high'], '.1f')} | {a['poi']:.3f} "
+            f"{iv(a['poi_low'], a['poi_high'], '.3f')} |"
+        )
     return "\n".join(lines)
 
 
@@ -318,25 +495,47 @@ def write_outputs(
         f"{res.env_id}, env_kwargs={env_kwargs or {}}, scenario={scenario}, "
         f"evaluation seeds 0..{seeds - 1}"
     )
-    md.write_text(
+    text = (
         f"# Benchmark: {res.task}\n\n{cfg}. Mean ± half-width of the 95% interval "
         "(Student t over episodes; over training seeds for the bold aggregate rows).\n\n"
         + markdown_table(res.rows)
         + "\n"
     )
+    if any(r.vs_best is not None for r in res.rows):
+        text += (
+            f"\n## Paired differences against the best reference ({res.best_reference})\n\n"
+            "Per-episode return of the policy minus that of the best reference policy (best "
+            "mean return among the reference controllers and the null-space sweep) on the "
+            "same episodes; an aggregate row pairs the per-episode return averaged over its "
+            "training seeds. Upper bounds clipped to what is possible (a return is never "
+            "positive).\n\n" + paired_table(res.rows, res.best_reference) + "\n"
+        )
+    if any(r.across_seeds is not None for r in res.rows):
+        text += (
+            "\n## Across training seeds\n\n"
+            "Scores (training seeds, episodes); IQM = mean of the middle 50 % of all "
+            "scores, interval from resampling the training seeds within each episode "
+            "(stratified bootstrap, 5000 resamples, clipped at 0); P(agent > best "
+            "reference) = the chance that a training seed's agent scores above the best "
+            "reference on an episode, averaged over episodes.\n\n" + seeds_table(res.rows) + "\n"
+        )
+    md.write_text(text)
     files.append(md)
     cs = out / "results.csv"
     with cs.open("w", newline="") as fh:
         w = csv.writer(fh)
+        paired = ("mean", "t_low", "t_high", "boot_low", "boot_high")
         w.writerow(
-            ["policy", "kind", "n", "lambda"]
+            ["policy", "kind", "gains", "n", "lambda"]
             + [f"{k}_{s}" for k in METRICS for s in ("mean", "ci95_low", "ci95_high")]
+            + [f"vs_best_{k}" for k in paired]
         )
         for r in res.rows:
             vals = []
             for k in METRICS:
                 vals += [r.mean[k], r.ci95[k][0], r.ci95[k][1]]
-            w.writerow([r.name, r.kind, r.n, "" if r.lam is None else r.lam, *vals])
+            vals += [r.vs_best[k] if r.vs_best else "" for k in paired]
+            w.writerow([r.name, r.kind, r.gains, r.n, "" if r.lam is None else r.lam, *vals])
     files.append(cs)
     js = out / "results.json"
     js.write_text(
@@ -347,15 +546,19 @@ def write_outputs(
                     "env_id": res.env_id,
                     "seeds": seeds,
                     "scenario": scenario,
+                    "best_reference": res.best_reference,
                     "rows": [
                         {
                             "policy": r.name,
                             "kind": r.kind,
+                            "gains": r.gains,
                             "n": r.n,
                             "lambda": r.lam,
                             "detail": r.detail,
                             "mean": r.mean,
                             "ci95": r.ci95,
+                            "vs_best_reference": r.vs_best,
+                            "across_seeds": r.across_seeds,
                         }
                         for r in res.rows
                     ],
@@ -411,11 +614,11 @@ def make_plots(res: CompareResult, out: Path) -> list[Path]:
         y,
         m,
         xerr=np.vstack([m - lo, hi - m]),
-        color=[colors[r.kind] for r in rows],
+        color=[colors[r.kind] if r.gains != "tuned" else "tab:green" for r in rows],
         alpha=0.8,
         capsize=3,
     )
-    ax.set_yticks(y, [r.name for r in rows], fontsize=8)
+    ax.set_yticks(y, [r.label for r in rows], fontsize=8)
     ax.invert_yaxis()
     ax.set_xscale("log")
     ax.set_xlabel("energy index ∫ τᵀτ dt [N² m² s] (mean, 95% CI)")
@@ -443,7 +646,7 @@ def make_plots(res: CompareResult, out: Path) -> list[Path]:
                 dt = float(tr[0]["t"][0])  # first recorded time = one control period
             t, v = _mean_series(tr, key, cum, dt)
             ls = "--" if r.kind == "null-space" else ("-" if r.kind == "controller" else "-.")
-            ax.plot(t, v, ls, label=r.name, lw=1.3)
+            ax.plot(t, v, ls, label=r.label, lw=1.3)
         ax.set_xlabel("t [s]")
         ax.set_ylabel(ylabel)
         if key != "energy_index":
@@ -457,7 +660,7 @@ def make_plots(res: CompareResult, out: Path) -> list[Path]:
         plt.close(fig)
 
     # 5. internal-force / energy plane with the Pareto front of the sweep
-    fig, ax = plt.subplots(figsize=(7, 5.5))
+    fig, ax = plt.subplots(figsize=(11, 5.5))
     if sweep:
         P = np.array([[r.mean["internal_force_integral"], r.mean["energy_index"]] for r in sweep])
         ax.plot(
@@ -470,24 +673,26 @@ def make_plots(res: CompareResult, out: Path) -> list[Path]:
                 f"λ={r.lam:g}", (x, yv), fontsize=6, xytext=(3, 3), textcoords="offset points"
             )
     marks = {"controller": "s", "agent": "^", "agent-aggregate": "*"}
-    k_agent = 0
-    for r in rows:
-        if r.kind == "null-space":
-            continue
+    others = [r for r in rows if r.kind != "null-space"]
+    for i, r in enumerate(others, 1):  # numbered markers, the names in the legend
         x, yv = r.mean["internal_force_integral"], r.mean["energy_index"]
-        ax.plot(x, yv, marks[r.kind], color=colors[r.kind], ms=8 if r.kind != "agent" else 6)
-        label, off = r.name, (4, -8)
-        if r.kind != "controller":  # short labels, staggered: agents sit close together
-            label = label.replace("residual on ", "res/").replace("training seeds", "seeds")
-            off = (6, -12 - 9 * k_agent)
-            k_agent += 1
-        ax.annotate(label, (x, yv), fontsize=6.5, xytext=off, textcoords="offset points")
+        color = colors[r.kind] if r.gains != "tuned" else "tab:green"
+        ax.plot(
+            x,
+            yv,
+            marks[r.kind],
+            color=color,
+            ms=13 if r.kind != "agent-aggregate" else 16,
+            alpha=0.75,
+            label=f"{i}: {r.label}",
+        )
+        ax.annotate(str(i), (x, yv), fontsize=7, ha="center", va="center", color="white")
     ax.set_xscale("log")
     ax.set_yscale("log")
     ax.set_xlabel("internal force ∫ ‖f_cs‖ dt [N s]")
     ax.set_ylabel("energy index ∫ τᵀτ dt [N² m² s]")
     ax.set_title(f"{task}: internal force vs energy (means over episodes)")
-    ax.legend(fontsize=7)
+    ax.legend(fontsize=6.5, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0)
     ax.grid(alpha=0.3, which="both")
     fig.tight_layout()
     files.append(out / "pareto.png")

@@ -50,6 +50,7 @@ from .policies import (
     check_task,
     env_ids,
     gym_make,
+    is_nsa,
     resolve_policy,
     task_of,
 )
@@ -60,6 +61,7 @@ __all__ = [
     "EvalResult",
     "make_env",
     "evaluate",
+    "evaluate_stream",
     "summarize",
     "add_parser",
 ]
@@ -198,6 +200,68 @@ def _merge_kwargs(base: dict[str, Any], policy: Policy) -> dict[str, Any]:
     return kw
 
 
+def _play(
+    env: Any, pol: Policy, obs: np.ndarray, info: dict[str, Any], dt: float, record: bool
+) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
+    """Play one episode of ``pol`` from the env state just reset (``obs``, ``info``);
+    the episode's metrics (METRICS + EXTRA + termination_reason) and, with ``record``, its
+    traces (see :class:`EvalResult`)."""
+    pol.reset()
+    nmot = env.action_space.shape[0]
+    start = True
+    rew, rp, rf, re, e2, en, fi, fpk, sat, k = (0.0,) * 9 + (0,)
+    tr: dict[str, list] = {
+        "t": [],
+        "energy_index": [],
+        "f_cs_norm": [],
+        "posture_error_norm": [],
+        "tau": [],
+        "xi": [],
+    }
+    terminated = False
+    pe = 0.0
+    while True:
+        a = pol.act(obs, info, start)
+        start = False
+        obs, r, terminated, truncated, info = env.step(a)
+        k += 1
+        rew += r
+        rp += info["reward_posture"]
+        rf += info["reward_force"]
+        re += info["reward_energy"]
+        pe = float(np.linalg.norm(info["posture_error"]))
+        e2 += pe * pe
+        en += info["energy_index"]
+        fi += info["f_cs_norm"]
+        fpk = max(fpk, info["f_cs_norm"])
+        sat += info["saturation_count"]
+        if record:
+            tr["t"].append(info["t"])
+            tr["energy_index"].append(info["energy_index"])
+            tr["f_cs_norm"].append(info["f_cs_norm"])
+            tr["posture_error_norm"].append(pe)
+            tr["tau"].append(info["tau"])
+            tr["xi"].append(info["xi"])
+        if terminated or truncated:
+            break
+    ep = {
+        "return": rew,
+        "posture_error_rms": math.sqrt(e2 / k),
+        "posture_error_final": pe,
+        "energy_index": en * dt,
+        "internal_force_integral": fi * dt,
+        "internal_force_peak": fpk,
+        "saturation": sat / (k * nmot),
+        "failures": int(bool(terminated)),
+        "return_posture": rp,
+        "return_force": rf,
+        "return_energy": re,
+        "length": k,
+        "termination_reason": info.get("termination_reason", ""),
+    }
+    return ep, ({key: np.asarray(v) for key, v in tr.items()} if record else {})
+
+
 def evaluate(
     policy: object,
     task: str,
@@ -214,7 +278,8 @@ def evaluate(
     """Run ``policy`` on ``task`` for ``episodes`` episodes; per-episode and summary metrics.
 
     policy: a name (``pd-plus``, ``pd-plus-ifc``, ``inverse-dynamics``,
-        ``inverse-dynamics-ifc``, ``null-space``, ``ppo``, ``sac``), a path to a saved
+        ``inverse-dynamics-ifc``, ``null-space``, the ``-tuned`` twins, any name of the
+        controller grammar, ``ppo``, ``sac``), a path to a saved
         model, a :class:`~agents.policies.Policy`, a :mod:`baselines` controller
         (built with ``dt=`` the env's control period) or an SB3 model.
     task: ``"regulation"`` or ``"tracking"``. seed: episode i resets with seed + i.
@@ -253,66 +318,13 @@ def evaluate(
         pol.check_env(env)
         eps, traces = [], []
         options = {"scenario": "paper"} if scenario == "paper" else None
-        nmot = env.action_space.shape[0]
         for i in range(int(episodes)):
             ep_seed = int(seed) + i
             obs, info = env.reset(seed=ep_seed, options=options)
-            pol.reset()
-            start = True
-            rew, rp, rf, re, e2, en, fi, fpk, sat, k = (0.0,) * 9 + (0,)
-            tr: dict[str, list] = {
-                "t": [],
-                "energy_index": [],
-                "f_cs_norm": [],
-                "posture_error_norm": [],
-                "tau": [],
-                "xi": [],
-            }
-            terminated = False
-            while True:
-                a = pol.act(obs, info, start)
-                start = False
-                obs, r, terminated, truncated, info = env.step(a)
-                k += 1
-                rew += r
-                rp += info["reward_posture"]
-                rf += info["reward_force"]
-                re += info["reward_energy"]
-                pe = float(np.linalg.norm(info["posture_error"]))
-                e2 += pe * pe
-                en += info["energy_index"]
-                fi += info["f_cs_norm"]
-                fpk = max(fpk, info["f_cs_norm"])
-                sat += info["saturation_count"]
-                if record:
-                    tr["t"].append(info["t"])
-                    tr["energy_index"].append(info["energy_index"])
-                    tr["f_cs_norm"].append(info["f_cs_norm"])
-                    tr["posture_error_norm"].append(pe)
-                    tr["tau"].append(info["tau"])
-                    tr["xi"].append(info["xi"])
-                if terminated or truncated:
-                    break
-            eps.append(
-                {
-                    "seed": ep_seed,
-                    "return": rew,
-                    "posture_error_rms": math.sqrt(e2 / k),
-                    "posture_error_final": pe,
-                    "energy_index": en * dt,
-                    "internal_force_integral": fi * dt,
-                    "internal_force_peak": fpk,
-                    "saturation": sat / (k * nmot),
-                    "failures": int(bool(terminated)),
-                    "return_posture": rp,
-                    "return_force": rf,
-                    "return_energy": re,
-                    "length": k,
-                    "termination_reason": info.get("termination_reason", ""),
-                }
-            )
+            ep, tr = _play(env, pol, obs, info, dt, record)
+            eps.append({"seed": ep_seed, **ep})
             if record:
-                traces.append({key: np.asarray(v) for key, v in tr.items()})
+                traces.append(tr)
     finally:
         env.close()
     summary, ci = summarize(eps)
@@ -328,6 +340,58 @@ def evaluate(
         ci95=ci,
         traces=traces,
     )
+
+
+def evaluate_stream(
+    policy: object,
+    task: str,
+    first_seed: int,
+    evaluations: int,
+    episodes: int,
+    env_kwargs: dict[str, Any] | None = None,
+    *,
+    env_id: str | None = None,
+) -> list[list[dict[str, Any]]]:
+    """The episodes a stable-baselines3 ``EvalCallback`` plays, for another policy.
+
+    The callback's env (``make_vec_env(..., n_envs=1, seed=first_seed)``, a DummyVecEnv)
+    resets with ``seed=first_seed`` once, then continues its generator: each evaluation
+    (``evaluate_policy``) resets the env, plays ``episodes`` episodes (the next starts from
+    the DummyVecEnv's automatic reset) and leaves one automatic reset unused. This plays
+    ``policy`` (a controller name or a :class:`~agents.policies.Policy`) on the same
+    episode starts. Returns ``evaluations`` lists of ``episodes`` episode metric dicts
+    (as :func:`evaluate`'s ``episodes``, ``seed`` None but for the first episode).
+    """
+    check_task(task)
+    for v, n, low in (
+        (first_seed, "first_seed", 0),
+        (evaluations, "evaluations", 1),
+        (episodes, "episodes", 1),
+    ):
+        if isinstance(v, bool) or not isinstance(v, int | np.integer) or v < low:
+            raise ValueError(f"{n} must be an integer >= {low}, got {v!r}")
+    base = dict(env_kwargs or {})
+    probe = make_env(task, {k: v for k, v in base.items() if k not in INTERFACE_KEYS}, env_id)
+    dt, params = probe.unwrapped.dt, probe.unwrapped.params
+    probe.close()
+    pol = resolve_policy(policy, task, dt, params)
+    env = make_env(task, _merge_kwargs(base, pol), check_env_id(task, env_id))
+    out: list[list[dict[str, Any]]] = []
+    try:
+        pol.check_env(env)
+        seed: int | None = int(first_seed)
+        for _ in range(int(evaluations)):
+            block = []
+            for _ in range(int(episodes)):
+                obs, info = env.reset(seed=seed)
+                ep, _ = _play(env, pol, obs, info, dt, False)
+                block.append({"seed": seed, **ep})
+                seed = None  # only the first reset is seeded
+            env.reset()  # the automatic reset after the last episode, unused
+            out.append(block)
+    finally:
+        env.close()
+    return out
 
 
 # ----------------------------------------------------------------------------- CLI
@@ -355,8 +419,8 @@ def _run(args: argparse.Namespace) -> int:
         raise UsageError(f"--episodes must be >= 1, got {args.episodes}")
     if args.seed < 0:
         raise UsageError(f"--seed must be >= 0, got {args.seed}")
-    if args.lam is not None and args.policy != "null-space":
-        raise UsageError("--lambda applies only to --policy null-space")
+    if args.lam is not None and not is_nsa(args.policy):
+        raise UsageError("--lambda applies only to --policy null-space (a +nsa controller)")
     res = evaluate(
         args.policy,
         args.task,

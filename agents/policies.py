@@ -14,8 +14,10 @@ all policies run on the same env configuration.
   ``VecNormalize`` statistics and acts on the observation (deterministic).
 
 :func:`resolve_policy` turns a name (``pd-plus``, ``pd-plus-ifc``,
-``inverse-dynamics``, ``inverse-dynamics-ifc``, ``null-space``, ``ppo``, ``sac``)
-or a path to a saved model into a policy. Torch and stable-baselines3 are
+``inverse-dynamics``, ``inverse-dynamics-ifc``, ``null-space``, their tuned twins
+``pd-plus-tuned`` ... ``inverse-dynamics-ifc-tuned``, any other name of the controller
+grammar of :mod:`owmr_gym.controllers` such as ``invdyn+ifc-est@tuned``, ``ppo``,
+``sac``) or a path to a saved model into a policy. Torch and stable-baselines3 are
 imported only when an agent is loaded.
 """
 
@@ -95,6 +97,10 @@ CONTROLLER_NAMES = (
     "inverse-dynamics",
     "inverse-dynamics-ifc",
     "null-space",
+    "pd-plus-tuned",
+    "pd-plus-ifc-tuned",
+    "inverse-dynamics-tuned",
+    "inverse-dynamics-ifc-tuned",
 )
 AGENT_NAMES = ("ppo", "sac")
 POLICY_NAMES = CONTROLLER_NAMES + AGENT_NAMES
@@ -114,6 +120,28 @@ INTERFACE_KEYS = (
     "force_obs_limit",
 )
 VECNORM_FILE = STATS_FILE  # the statistics file beside a model (JSON, agents.vecnorm)
+
+
+def is_controller_name(name: str) -> bool:
+    """Whether ``name`` is a name of the controller grammar (or one of its aliases)."""
+    import baselines  # noqa: F401  (registers the reference controllers)
+    from owmr_gym import controllers
+
+    if name in CONTROLLER_NAMES:
+        return True
+    try:
+        controllers.parse(name, "regulation")  # the task only fills a left-out motion
+    except ValueError:
+        return False
+    return True
+
+
+def is_nsa(policy: object) -> bool:
+    from owmr_gym import controllers
+
+    if not isinstance(policy, str) or not is_controller_name(policy):
+        return False
+    return controllers.parse(policy, "regulation").modifier == "nsa"
 
 
 def check_task(task: object) -> str:
@@ -184,7 +212,8 @@ class ControllerPolicy(Policy):
 
 
 def make_controller(name: str, task: str, dt: float, params: Any = None, lam: float = 1.0) -> Any:
-    """The reference controller ``name`` for ``task`` (paper gains; IFC Omega of the task).
+    """The reference controller ``name`` for ``task`` (the name's gain set: paper gains
+    unless it ends in ``-tuned`` / ``@tuned``; the IFC Omega of the task or the tuned one).
 
     ``name``: one of :data:`CONTROLLER_NAMES` (the CLI's spellings, aliases in
     :data:`owmr_gym.controllers.ALIASES`) or any name of the controller grammar
@@ -467,15 +496,15 @@ def resolve_policy(
     check_task(task)
     if isinstance(policy, Policy):
         return policy
-    if lam is not None and policy != "null-space":
-        raise ValueError("--lambda (lam) applies only to the null-space policy")
+    if lam is not None and not is_nsa(policy):
+        raise ValueError("--lambda (lam) applies only to the null-space policy (+nsa)")
     if isinstance(policy, str | Path):
         s = str(policy)
-        if s in CONTROLLER_NAMES:
+        if s in AGENT_NAMES or Path(s).exists():
+            pass
+        elif is_controller_name(s):
             ctrl = make_controller(s, task, dt, params, 1.0 if lam is None else lam)
-            label = (
-                s if s != "null-space" else f"null-space(lambda={1.0 if lam is None else lam:g})"
-            )
+            label = s if not is_nsa(s) else f"{s}(lambda={1.0 if lam is None else lam:g})"
             return ControllerPolicy(ctrl, label)
         if s in AGENT_NAMES:
             d = PRETRAINED_DIR / task / s
@@ -488,7 +517,8 @@ def resolve_policy(
         looks_like_path = any(c in s for c in "/\\.") or Path(s).exists()
         if not looks_like_path:
             raise ValueError(
-                f"unknown policy {s!r}; allowed: {', '.join(POLICY_NAMES)} "
+                f"unknown policy {s!r}; allowed: {', '.join(POLICY_NAMES)}, any name of "
+                "the controller grammar (<motion>[+<modifier>][@tuned], e.g. invdyn+ifc@tuned) "
                 "or a path to a saved model"
             )
         return load_agent(s, allow_pickle=allow_pickle)

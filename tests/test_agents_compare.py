@@ -56,7 +56,7 @@ def test_compare_writes_table_csv_plots(tmp_path):
         for k in METRICS:
             assert float(t[f"{k}_mean"]) == pytest.approx(r.mean[k], rel=1e-12, abs=1e-15)
     md = (tmp_path / "results.md").read_text()
-    assert all(f"| {n} |" in md for n in names)
+    assert all(f"| {r.label} |" in md for r in res.rows)
     js = json.loads((tmp_path / "results.json").read_text())
     assert len(js["episodes"]["pd-plus"]) == 2
     # the sweep: lambda = 0 gives less internal force than min-norm-like lambda = 1e4
@@ -121,7 +121,8 @@ def test_terminal_summary_is_compact_and_sorted_by_return(tmp_path, capsys):
     lines = out.strip().splitlines()
     head = next(i for i, ln in enumerate(lines) if ln.lstrip().startswith("#"))
     body = lines[head + 2 : head + 2 + len(rows)]
-    assert [ln.split("  ")[1].strip() for ln in body] == [r["policy"] for r in rows]
+    labels = [f"{r['policy']} ({r['gains']})" if r["gains"] else r["policy"] for r in rows]
+    assert [ln.split("  ")[1].strip() for ln in body] == labels
     for ln, r in zip(body, rows, strict=True):
         m, (lo, hi) = r["mean"]["return"], r["ci95"]["return"]
         assert f"{m:.1f} [{lo:.1f}, {min(hi, 0.0):.1f}]" in ln  # mean with its 95% interval
@@ -136,3 +137,71 @@ def test_terminal_summary_is_compact_and_sorted_by_return(tmp_path, capsys):
     r = Row("x", "controller", 2, {k: -1.0 for k in js["rows"][0]["mean"]}, {})
     r.ci95 = {k: (-3.0, 1.0) for k in r.mean}
     assert "-1.0 [-3.0, 0.0]" in summary_table([r])
+
+
+def test_paired_statistics_against_the_best_reference(tmp_path):
+    """vs_best is paired_difference of the per-episode returns against the best reference
+    (the best mean return among the reference rows), its upper bounds clipped; the tuned
+    rows are there, labelled; the tables and JSON carry it."""
+    from agents.compare import TUNED_POLICIES, summary_table
+    from agents.stats import paired_difference
+
+    kw = {"max_episode_steps": 20}
+    res = compare(
+        "tracking",
+        seeds=4,
+        out=tmp_path,
+        lambdas=(0.0,),
+        agents=[],
+        env_kwargs=kw,
+        log=None,
+        plots=False,
+    )
+    names = [r.name for r in res.rows]
+    assert all(t in names for t in TUNED_POLICIES)
+    assert {r.gains for r in res.rows if r.kind == "controller"} == {"paper gains", "tuned"}
+    best = max(res.rows, key=lambda r: r.mean["return"])  # all rows are references here
+    assert res.best_reference == best.name and best.vs_best is None
+    b = np.array([e["return"] for e in res.results[best.name].episodes])
+    for r in res.rows:
+        if r is best:
+            continue
+        a = np.array([e["return"] for e in res.results[r.name].episodes])
+        d = paired_difference(a, b)
+        assert r.vs_best["mean"] == pytest.approx(d["mean"], rel=1e-12)
+        assert r.vs_best["t_low"] == pytest.approx(d["t_low"], rel=1e-12)
+        assert r.vs_best["t_high"] == pytest.approx(min(d["t_high"], -b.mean()), rel=1e-12)
+        assert r.vs_best["mean"] <= 0.0  # nothing beats the best reference
+    js = json.loads((tmp_path / "results.json").read_text())
+    assert js["best_reference"] == best.name
+    row = next(x for x in js["rows"] if x["policy"] == TUNED_POLICIES[0])
+    assert row["gains"] == "tuned" and "t_low" in row["vs_best_reference"]
+    md = (tmp_path / "results.md").read_text()
+    assert f"Paired differences against the best reference ({best.name})" in md
+    assert "pd-plus-tuned (tuned)" in md and "pd-plus (paper gains)" in md
+    table = summary_table(res.rows)
+    assert "vs best ref" in table and "best ref" in table.splitlines()[2]
+
+
+def test_seed_statistics_are_the_rliable_aggregates():
+    """IQM over (seeds, episodes) and P(agent > reference) per episode, by hand."""
+    from scipy.stats import trim_mean
+
+    from agents.compare import seed_statistics
+
+    kw = {"max_episode_steps": 12}
+    runs = [
+        evaluate(n, "tracking", episodes=4, seed=0, env_kwargs=kw)
+        for n in ("inverse-dynamics", "inverse-dynamics-tuned", "pd-plus-tuned")
+    ]
+    ref = evaluate("pd-plus", "tracking", episodes=4, seed=0, env_kwargs=kw)
+    st = seed_statistics(runs, ref, reps=200)
+    x = np.array([[e["return"] for e in r.episodes] for r in runs])
+    y = np.array([e["return"] for e in ref.episodes])
+    assert st["iqm"] == pytest.approx(min(trim_mean(x, 0.25, axis=None), 0.0), rel=1e-12)
+    assert st["iqm_low"] <= st["iqm"] <= st["iqm_high"] <= 0.0
+    poi = np.mean((x > y).mean(axis=0) + 0.5 * (x == y).mean(axis=0))
+    assert st["poi"] == pytest.approx(poi, rel=1e-12)
+    assert st["seeds"] == 3 and st["episodes"] == 4
+    one = seed_statistics(runs[:1], ref, reps=200)
+    assert np.isnan(one["iqm_low"]) and np.isnan(one["poi_high"])

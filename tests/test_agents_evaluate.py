@@ -302,3 +302,21 @@ def test_pretrained_ppo_is_shipped_and_evaluates(task, capsys):
     assert main(["evaluate", "--task", task, "--policy", "ppo", "--episodes", "1", "--json"]) == 0
     out = json.loads(capsys.readouterr().out)
     assert set(METRICS) <= set(out["summary"])
+
+
+def test_tuned_and_grammar_names_are_policies():
+    """The tuned aliases and any grammar name resolve; the alias and its canonical spelling
+    are the same controller; tuned gains are not the paper's."""
+    from agents.evaluate import evaluate as ev
+
+    kw = {"max_episode_steps": 15}
+    a = ev("inverse-dynamics-tuned", "tracking", 2, env_kwargs=kw)
+    b = ev("invdyn@tuned", "tracking", 2, env_kwargs=kw)
+    c = ev("inverse-dynamics", "tracking", 2, env_kwargs=kw)
+    assert a.summary == b.summary
+    assert a.summary["return"] != c.summary["return"]
+    ev("pdplus+ifc-est", "regulation", 1, env_kwargs=kw)
+    with pytest.raises(ValueError, match="controller grammar"):
+        ev("pd-plus-fast", "regulation", 1, env_kwargs=kw)
+    with pytest.raises(ValueError, match="null-space"):
+        ev("pd-plus-tuned", "regulation", 1, env_kwargs=kw, lam=1.0)

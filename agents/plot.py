@@ -1,0 +1,321 @@
+"""Learning curves of ``owmr train`` runs against the reference policies; ``owmr plot``.
+
+A run directory of ``owmr train`` holds ``config.json`` and ``evaluations.npz``
+(stable-baselines3's ``EvalCallback`` log: ``timesteps`` (T,) env steps and
+``results`` (T, E) the return of each of the E evaluation episodes at each point).
+:func:`learning_curve` takes the mean return of each evaluation point per run,
+then the mean over the runs (training seeds) with a 95 % Student-t interval across
+seeds (clipped at 0: a return is never positive; NaN with one run).
+
+:func:`reference_lines` scores reference controllers on *the same evaluation
+episodes* the runs' callbacks played: the run's evaluation env is
+``make_vec_env(env_id, n_envs=1, seed=10**6 + seed)`` (``agents._learn.make_vec_envs``;
+after the k-th resume, seed + 100000 k), whose episodes
+:func:`agents.evaluate.evaluate_stream` replays. A line is the mean return over
+every evaluation episode of every run, with the run's env id and keywords (the
+residual interface keywords dropped: a controller acts in torque mode).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ._learn import EVAL_SEED_OFFSET, RESUME_SEED_STRIDE
+from .policies import INTERFACE_KEYS, TASKS
+from .runs import CONFIG_FILE, EVAL_FILE
+
+__all__ = [
+    "DEFAULT_REFERENCES",
+    "Run",
+    "LearningCurve",
+    "load_run",
+    "load_runs",
+    "learning_curve",
+    "reference_lines",
+    "plot_learning_curve",
+    "add_parser",
+]
+
+#: the reference controllers drawn by default: paper gains and tuned, with and without IFC
+DEFAULT_REFERENCES = (
+    "pd-plus",
+    "pd-plus-ifc",
+    "inverse-dynamics",
+    "inverse-dynamics-ifc",
+    "pd-plus-tuned",
+    "pd-plus-ifc-tuned",
+    "inverse-dynamics-tuned",
+    "inverse-dynamics-ifc-tuned",
+)
+
+
+@dataclass
+class Run:
+    """One run: its directory, config, ``timesteps`` (T,) and ``results`` (T, E)."""
+
+    path: Path
+    config: dict[str, Any]
+    timesteps: np.ndarray
+    results: np.ndarray
+
+
+@dataclass
+class LearningCurve:
+    """Mean evaluation return over runs: ``timesteps`` (T,), ``per_run`` (R, T) (each run's
+    mean over its evaluation episodes), ``mean``, ``low``, ``high`` (T,) (95 % t interval
+    across runs, clipped at 0; NaN for one run), and ``references`` (name -> mean return on
+    the same evaluation episodes)."""
+
+    task: str
+    env_id: str
+    runs: list[Path]
+    timesteps: np.ndarray
+    per_run: np.ndarray
+    mean: np.ndarray
+    low: np.ndarray
+    high: np.ndarray
+    references: dict[str, float] = field(default_factory=dict)
+
+
+def load_run(path: str | Path) -> Run:
+    """Read a run directory's ``config.json`` and ``evaluations.npz``.
+
+    ``FileNotFoundError`` for a missing directory or file; ``ValueError`` for a file that
+    is not an EvalCallback log (keys, shapes, non-finite returns)."""
+    d = Path(path)
+    if not d.is_dir():
+        raise FileNotFoundError(f"no such run directory: {d}")
+    cfg_file, ev_file = d / CONFIG_FILE, d / EVAL_FILE
+    if not cfg_file.is_file():
+        raise FileNotFoundError(f"{d} is not an owmr train run directory: no {CONFIG_FILE}")
+    if not ev_file.is_file():
+        raise FileNotFoundError(
+            f"no {EVAL_FILE} in {d}: the run has no evaluation log (EvalCallback writes it "
+            "at every evaluation; was the run evaluated at least once?)"
+        )
+    try:
+        config = json.loads(cfg_file.read_text())
+    except (ValueError, OSError) as exc:
+        raise ValueError(f"corrupt run config {cfg_file}: {exc}") from exc
+    if not isinstance(config, dict) or not {"task", "env_id", "seed"} <= set(config):
+        raise ValueError(f"run config {cfg_file} lacks task, env_id or seed")
+    try:
+        with np.load(ev_file, allow_pickle=False) as z:
+            t, r = np.asarray(z["timesteps"]), np.asarray(z["results"], dtype=float)
+    except (KeyError, ValueError, OSError) as exc:
+        raise ValueError(
+            f"{ev_file} is not an EvalCallback log (needs arrays timesteps and results): {exc}"
+        ) from exc
+    t = t.reshape(-1)
+    if r.ndim != 2 or r.shape[0] != t.size or t.size < 1 or r.shape[1] < 1:
+        raise ValueError(
+            f"{ev_file}: results must be (evaluations, episodes) with one row per timestep, "
+            f"got timesteps {t.shape} and results {r.shape}"
+        )
+    if not np.all(np.isfinite(r)) or np.any(np.diff(t) <= 0):
+        raise ValueError(f"{ev_file}: returns must be finite and timesteps increasing")
+    return Run(d, config, t.astype(np.int64), r)
+
+
+def load_runs(paths: Sequence[str | Path], task: str | None = None) -> list[Run]:
+    """Load runs that can be averaged: at least one, all of ``task`` (when given), the same
+    env id, env keywords and evaluation episodes, and the same evaluation timesteps."""
+    if not paths:
+        raise ValueError("no runs given: pass one or more owmr train run directories")
+    if task is not None and task not in TASKS:
+        raise ValueError(f"unknown task {task!r}; allowed: {', '.join(TASKS)}")
+    runs = [load_run(p) for p in paths]
+    first = runs[0]
+    for r in runs:
+        if task is not None and r.config["task"] != task:
+            raise ValueError(f"{r.path} is a {r.config['task']} run, not {task}")
+        for key in ("task", "env_id", "env_kwargs"):
+            if r.config.get(key) != first.config.get(key):
+                raise ValueError(
+                    f"runs differ in {key}: {first.path} has {first.config.get(key)!r}, "
+                    f"{r.path} has {r.config.get(key)!r}; plot one configuration at a time"
+                )
+        if r.results.shape[1] != first.results.shape[1]:
+            raise ValueError(
+                f"runs differ in evaluation episodes: {first.path} has "
+                f"{first.results.shape[1]}, {r.path} has {r.results.shape[1]}"
+            )
+        if not np.array_equal(r.timesteps, first.timesteps):
+            raise ValueError(
+                f"runs have different evaluation timesteps: {first.path} "
+                f"{first.timesteps.tolist()}, {r.path} {r.timesteps.tolist()}; "
+                "average runs with the same eval_freq and budget"
+            )
+    seeds = [r.config["seed"] for r in runs]
+    if len(set(seeds)) != len(seeds):
+        raise ValueError(f"two runs have the same training seed ({seeds}): pass each run once")
+    return runs
+
+
+def learning_curve(runs: Sequence[Run]) -> LearningCurve:
+    """Mean and 95 % Student-t interval across runs of the mean evaluation return."""
+    from scipy import stats
+
+    if not runs:
+        raise ValueError("no runs given")
+    per_run = np.array([r.results.mean(axis=1) for r in runs])  # (R, T)
+    n = per_run.shape[0]
+    mean = per_run.mean(axis=0)
+    if n >= 2:
+        half = stats.t.ppf(0.975, n - 1) * per_run.std(axis=0, ddof=1) / math.sqrt(n)
+        low, high = mean - half, np.minimum(mean + half, 0.0)  # a return is never positive
+    else:
+        low = high = np.full_like(mean, np.nan)
+    c = runs[0].config
+    return LearningCurve(
+        c["task"], c["env_id"], [r.path for r in runs], runs[0].timesteps, per_run, mean, low, high
+    )
+
+
+def _segments(run: Run) -> list[tuple[int, int]]:
+    """(first seed of the evaluation env, number of evaluation points) per training segment
+    (a resumed run rebuilds its evaluation env with seed + 100000 k at the k-th resume)."""
+    bounds = [int(b) for b in run.config.get("resumed_at", [])]
+    seed = int(run.config["seed"])
+    out, lo = [], -1
+    for k, hi in enumerate([*bounds, int(run.timesteps[-1])]):
+        n = int(np.sum((run.timesteps > lo) & (run.timesteps <= hi)))
+        if n:
+            out.append((EVAL_SEED_OFFSET + seed + RESUME_SEED_STRIDE * k, n))
+        lo = hi
+    return out
+
+
+def reference_lines(
+    runs: Sequence[Run], policies: Sequence[str] = DEFAULT_REFERENCES
+) -> dict[str, float]:
+    """Mean return of each reference policy over every evaluation episode the runs'
+    callbacks played (:func:`agents.evaluate.evaluate_stream`), on the runs' env id and
+    physics keywords."""
+    from .evaluate import evaluate_stream
+
+    out = {}
+    for name in policies:
+        returns = []
+        for r in runs:
+            kw = {k: v for k, v in (r.config.get("env_kwargs") or {}).items()}
+            kw = {k: v for k, v in kw.items() if k not in INTERFACE_KEYS}
+            for first, n in _segments(r):
+                blocks = evaluate_stream(
+                    name,
+                    r.config["task"],
+                    first,
+                    n,
+                    r.results.shape[1],
+                    kw,
+                    env_id=r.config["env_id"],
+                )
+                returns += [e["return"] for b in blocks for e in b]
+        out[name] = float(np.mean(returns))
+    return out
+
+
+def plot_learning_curve(curve: LearningCurve, out: str | Path, label: str | None = None) -> Path:
+    """Write the curve (mean and interval over runs, each run thin) with a horizontal line
+    per reference policy as PNG ``out``; returns the path."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    out = Path(out)
+    fig, ax = plt.subplots(figsize=(9, 5))
+    t = curve.timesteps
+    for pr in curve.per_run:
+        ax.plot(t, pr, "-", color="tab:red", lw=0.6, alpha=0.35)
+    n = len(curve.runs)
+    name = label or "agent"
+    ax.plot(t, curve.mean, "o-", color="tab:red", lw=2, ms=4, label=f"{name} (mean of {n} run(s))")
+    if n >= 2:
+        ax.fill_between(
+            t, curve.low, curve.high, color="tab:red", alpha=0.2, label="95% t interval"
+        )
+    styles = ["-", "--", "-.", ":"]
+    for i, (ref, v) in enumerate(sorted(curve.references.items(), key=lambda kv: -kv[1])):
+        ax.axhline(v, ls=styles[i % 4], lw=1.2, color=f"C{(i % 9) + 1}", label=f"{ref}: {v:.1f}")
+    ax.set_xlabel("env steps")
+    ax.set_ylabel("evaluation return (mean over episodes)")
+    ax.set_title(f"{curve.task} ({curve.env_id}): learning curve vs reference policies")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0)
+    fig.tight_layout()
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out, dpi=110)
+    plt.close(fig)
+    return out
+
+
+# ----------------------------------------------------------------------------- CLI
+def _run(args: argparse.Namespace) -> int:
+    from owmr_gym.cli import UsageError
+
+    from .runs import check_writable
+
+    if not args.runs:
+        raise UsageError("--runs needs at least one run directory")
+    out = check_writable(Path(args.out))  # before any work
+    runs = load_runs(args.runs, args.task)
+    curve = learning_curve(runs)
+    refs = [] if args.references == ["none"] else (args.references or list(DEFAULT_REFERENCES))
+    curve.references = reference_lines(runs, refs) if refs else {}
+    label = args.label or f"{runs[0].config.get('algo', 'agent')}".upper()
+    stem = args.name or f"learning_curve_{curve.task}"
+    png = plot_learning_curve(curve, out / f"{stem}.png", label)
+    data = {
+        "task": curve.task,
+        "env_id": curve.env_id,
+        "runs": [str(p) for p in curve.runs],
+        "timesteps": curve.timesteps.tolist(),
+        "per_run": curve.per_run.tolist(),
+        "mean": curve.mean.tolist(),
+        "low": [None if not math.isfinite(x) else x for x in curve.low.tolist()],
+        "high": [None if not math.isfinite(x) else x for x in curve.high.tolist()],
+        "references": curve.references,
+    }
+    (out / f"{stem}.json").write_text(json.dumps(data, indent=1))
+    best = float(np.max(curve.mean))
+    print(f"{curve.task} on {curve.env_id}: {len(runs)} run(s), {len(curve.timesteps)} points")
+    print(f"  best mean evaluation return {best:.1f}")
+    for k, v in sorted(curve.references.items(), key=lambda kv: -kv[1]):
+        print(f"  {k:<28} {v:10.1f}")
+    print(f"wrote {png} and {out / f'{stem}.json'}")
+    return 0
+
+
+def add_parser(subparsers: Any) -> None:
+    """Register ``owmr plot``."""
+    p = subparsers.add_parser(
+        "plot",
+        help="learning curves of owmr train runs against the reference policies",
+        description="Plot evaluation return vs env steps of one configuration's runs (mean "
+        "and 95%% interval over training seeds, from each run's evaluations.npz) with each "
+        "reference policy's mean return on the same evaluation episodes as a horizontal "
+        "line; PNG and JSON.",
+    )
+    p.add_argument("--runs", nargs="+", required=True, metavar="DIR", help="run directories")
+    p.add_argument("--task", choices=TASKS, default=None, help="check the runs are this task's")
+    p.add_argument("--out", required=True, help="output directory")
+    p.add_argument(
+        "--references",
+        nargs="+",
+        default=None,
+        metavar="NAME",
+        help="reference controllers to draw (default: paper-gain and tuned PD+ and inverse "
+        "dynamics, with and without IFC; 'none': no lines)",
+    )
+    p.add_argument("--label", default=None, help="legend label of the runs (default: the algo)")
+    p.add_argument("--name", default=None, help="file stem (default learning_curve_TASK)")
+    p.set_defaults(func=_run)

@@ -1,0 +1,143 @@
+"""agents.plot (owmr plot): learning curves from evaluations.npz and the reference lines on
+the same evaluation episodes the runs' EvalCallback played."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+from scipy import stats
+
+from agents.cli import main
+from agents.evaluate import evaluate_stream
+from agents.plot import _segments, learning_curve, load_run, load_runs, reference_lines
+
+ENV = "owmr_gym/Regulation-v1"
+KW = {"action_mode": "residual", "max_episode_steps": 5}
+
+
+def fake_run(d, seed, timesteps=(100, 200, 300), episodes=2, **extra):
+    d.mkdir(parents=True)
+    cfg = {"task": "regulation", "env_id": ENV, "seed": seed, "algo": "ppo", "env_kwargs": KW}
+    (d / "config.json").write_text(json.dumps({**cfg, **extra}))
+    rng = np.random.default_rng(seed)
+    res = -rng.uniform(1.0, 50.0, size=(len(timesteps), episodes))
+    np.savez(
+        d / "evaluations.npz",
+        timesteps=np.array(timesteps),
+        results=res,
+        ep_lengths=np.full(res.shape, 5),
+    )
+    return d, res
+
+
+def test_evaluate_stream_replays_the_eval_callback_episodes():
+    """SB3's evaluate_policy on the callback's env (make_vec_env, n_envs=1, seeded once),
+    called twice, scores a controller exactly as evaluate_stream does."""
+    from stable_baselines3.common.env_util import make_vec_env
+    from stable_baselines3.common.evaluation import evaluate_policy
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    from agents.policies import gym_make, make_controller
+
+    kw = {"observation_mode": "full", "max_episode_steps": 15}  # obs = the controller's input
+    eid = "owmr_gym/Tracking-v1"
+    venv = make_vec_env(
+        lambda **_: gym_make(eid, **kw), n_envs=1, seed=1234, vec_env_cls=DummyVecEnv
+    )
+    u = venv.envs[0].unwrapped
+    ctrl = make_controller("inverse-dynamics-tuned", "tracking", u.dt, u.params)
+    lim = np.asarray(u.cfg.torque_limit)
+
+    class Model:
+        def predict(self, obs, state=None, episode_start=None, deterministic=True):
+            tau, _ = ctrl.predict(obs, episode_start=episode_start)
+            return tau / lim, None
+
+    sb3 = [
+        evaluate_policy(Model(), venv, n_eval_episodes=3, return_episode_rewards=True)[0]
+        for _ in range(2)
+    ]
+    ours = evaluate_stream("inverse-dynamics-tuned", "tracking", 1234, 2, 3, kw, env_id=eid)
+    got = [[e["return"] for e in b] for b in ours]
+    np.testing.assert_allclose(got, sb3, rtol=0, atol=1e-5)  # Monitor rounds to 6 digits
+    assert len({round(x, 3) for b in got for x in b}) == 6  # six different episodes
+    with pytest.raises(ValueError, match="evaluations must be an integer >= 1"):
+        evaluate_stream("pd-plus", "tracking", 0, 0, 3)
+
+
+def test_learning_curve_and_reference_lines_equal_a_hand_computation(tmp_path):
+    (a, ra), (b, rb) = fake_run(tmp_path / "s0", 0), fake_run(tmp_path / "s1", 1)
+    runs = load_runs([a, b], "regulation")
+    c = learning_curve(runs)
+    per = np.array([ra.mean(axis=1), rb.mean(axis=1)])
+    np.testing.assert_array_equal(c.timesteps, [100, 200, 300])
+    np.testing.assert_allclose(c.per_run, per, rtol=1e-15)
+    np.testing.assert_allclose(c.mean, (per[0] + per[1]) / 2, rtol=1e-15)
+    half = stats.t.ppf(0.975, 1) * np.abs(per[0] - per[1]) / 2  # sd of two = |d| / sqrt 2
+    np.testing.assert_allclose(c.low, c.mean - half, rtol=1e-12)
+    np.testing.assert_allclose(c.high, np.minimum(c.mean + half, 0.0), rtol=1e-12)
+    assert np.all(c.high <= 0.0)
+    one = learning_curve(runs[:1])
+    assert np.all(np.isnan(one.low)) and np.all(np.isnan(one.high))
+
+    refs = reference_lines(runs, ["pd-plus"])
+    hand = [
+        e["return"]
+        for s in (0, 1)
+        for blk in evaluate_stream(
+            "pd-plus", "regulation", 10**6 + s, 3, 2, {"max_episode_steps": 5}, env_id=ENV
+        )
+        for e in blk
+    ]
+    assert len(hand) == 12
+    assert refs["pd-plus"] == pytest.approx(np.mean(hand), rel=1e-14)
+
+
+def test_a_resumed_run_has_one_eval_stream_per_segment(tmp_path):
+    d, _ = fake_run(tmp_path / "r", 3, timesteps=(100, 200, 300, 400), resumed_at=[200])
+    assert _segments(load_run(d)) == [(10**6 + 3, 2), (10**6 + 3 + 100_000, 2)]
+
+
+def test_plot_command_writes_png_and_json(tmp_path, capsys):
+    pytest.importorskip("matplotlib")
+    (a, ra), (b, rb) = fake_run(tmp_path / "s0", 0), fake_run(tmp_path / "s1", 1)
+    out = tmp_path / "out"
+    args = ["plot", "--runs", str(a), str(b), "--out", str(out), "--references", "pd-plus"]
+    assert main(args) == 0
+    png = out / "learning_curve_regulation.png"
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    data = json.loads((out / "learning_curve_regulation.json").read_text())
+    np.testing.assert_allclose(data["mean"], (ra.mean(axis=1) + rb.mean(axis=1)) / 2)
+    assert set(data["references"]) == {"pd-plus"}
+    assert "pd-plus" in capsys.readouterr().out
+
+
+def test_bad_input_gives_clear_errors(tmp_path, capsys):
+    a, _ = fake_run(tmp_path / "s0", 0)
+    b, _ = fake_run(tmp_path / "s1", 1, timesteps=(100, 250, 300))
+    with pytest.raises(ValueError, match="no runs given"):
+        load_runs([])
+    with pytest.raises(ValueError, match="different evaluation timesteps"):
+        load_runs([a, b])
+    c, _ = fake_run(tmp_path / "s2", 2)
+    (c / "evaluations.npz").unlink()
+    with pytest.raises(FileNotFoundError, match=r"no evaluations\.npz in"):
+        load_runs([a, c])
+    with pytest.raises(FileNotFoundError, match="no such run directory"):
+        load_run(tmp_path / "nope")
+    with pytest.raises(ValueError, match="is a regulation run, not tracking"):
+        load_runs([a], "tracking")
+    with pytest.raises(ValueError, match="same training seed"):
+        load_runs([a, a])
+    d, _ = fake_run(tmp_path / "s3", 3)
+    np.savez(d / "evaluations.npz", timesteps=np.array([1, 2]), results=np.zeros((3, 2)))
+    with pytest.raises(ValueError, match="one row per timestep"):
+        load_run(d)
+    # the CLI: one line, exit code 2, no traceback, nothing written
+    out = tmp_path / "out"
+    assert main(["plot", "--runs", str(a), str(b), "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert "different evaluation timesteps" in err and "Traceback" not in err
+    assert not (out / "learning_curve_regulation.png").exists()
