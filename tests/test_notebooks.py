@@ -143,6 +143,11 @@ def test_train_ppo(monkeypatch):
     # residual starts at ~0): a wrong base controller or action scaling would show here
     ppo, ref = s["PPO (trained here)"]["return"], s[base]["return"]
     assert abs(ppo - ref) < 0.1 * abs(ref)
+    # the learning curve is the evaluation log's mean per point; a line per reference
+    assert r["curve_timesteps"] == [2048, 4096, 6144, 8192]
+    assert r["curve_mean"] == pytest.approx(r["eval_log_mean"], rel=1e-12)
+    lines = r["reference_lines"]
+    assert base.split(" (")[0] in lines and all(math.isfinite(v) and v < 0 for v in lines.values())
 
 
 def test_energy_comparison(monkeypatch):
