@@ -1,0 +1,327 @@
+"""stable-baselines3 on the native vector env: :class:`OWMRVecEnv` and :func:`make_vec_env`.
+
+``make_vec_env("owmr_gym/Regulation-v1", n_envs=64, seed=0)`` is the drop-in for
+SB3's own ``stable_baselines3.common.env_util.make_vec_env`` (same signature): it
+builds ONE :class:`~owmr_gym.envs.OWMRVectorEnv` (``gym.make_vec(...,
+vectorization_mode="vector_entry_point")``) instead of a ``DummyVecEnv`` of N single
+envs, and gives what that ``DummyVecEnv`` of Monitor-wrapped single envs gives for
+the same seeds (tested through autoresets, torque and residual mode):
+
+- the same observations (reset on done: the step returns the reset observation,
+  the final one is ``infos[i]["terminal_observation"]``), float32 rewards and dones;
+- per-env info dicts with the single env's entries, ``"TimeLimit.truncated"``
+  (truncated and not terminated) and, at the end of an episode, ``"episode"`` =
+  ``{"r": return rounded to 1e-6, "l": length, "t": seconds since creation}`` exactly
+  as SB3's ``Monitor`` writes it (``t`` is wall time, so it differs); with
+  ``monitor_dir`` also Monitor's CSV files ``monitor_dir/RANK.monitor.csv``;
+- ``reset_infos`` after every (auto)reset; seeds and options consumed by the next
+  ``reset()`` as SB3's ``VecEnv.seed`` / ``set_options`` define it.
+
+The built-in monitor counts as a ``Monitor`` wrapper for ``env_is_wrapped`` (so
+``evaluate_policy`` reads its episode infos, as it does with Monitor-wrapped envs).
+Autoreset: if the vector env runs Gymnasium's ``AutoresetMode.SAME_STEP`` its
+``final_obs`` / ``final_info`` are used; under ``NEXT_STEP`` (the vector env's
+default) the ended robots are reset in the same step through the vector env's
+own row reset, so the agent never sees NEXT_STEP's dead step.
+
+This module imports stable-baselines3; ``import owmr_gym`` does not import it.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Iterable, Sequence
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium.vector import AutoresetMode
+from stable_baselines3.common.monitor import Monitor, ResultsWriter
+from stable_baselines3.common.vec_env import VecEnv
+
+__all__ = ["OWMRVecEnv", "make_vec_env"]
+
+_MONITOR_KEYS = ("allow_early_resets", "info_keywords", "override_existing")
+
+
+class OWMRVecEnv(VecEnv):
+    """A stable-baselines3 ``VecEnv`` over one Gymnasium vector env of N robots.
+
+    Args:
+        vector_env: an :class:`~owmr_gym.envs.OWMRVectorEnv` (or any Gymnasium
+            ``VectorEnv`` of Box spaces in ``NEXT_STEP`` mode with the same row reset,
+            or in ``SAME_STEP`` mode)
+        monitor: keep Monitor's per-episode statistics (``info["episode"]``)
+        monitor_dir: directory of Monitor's CSV files (one per env, ``RANK.monitor.csv``)
+        start_index: rank of env 0 (names the CSV files, as SB3's make_vec_env)
+        info_keywords: info entries copied into ``info["episode"]`` (Monitor's keyword)
+        override_existing: Monitor's keyword for the CSV files
+    """
+
+    def __init__(
+        self,
+        vector_env: gym.vector.VectorEnv,
+        *,
+        monitor: bool = True,
+        monitor_dir: str | Path | None = None,
+        start_index: int = 0,
+        info_keywords: Sequence[str] = (),
+        override_existing: bool = True,
+    ) -> None:
+        if not isinstance(vector_env, gym.vector.VectorEnv):
+            raise ValueError(
+                f"OWMRVecEnv wraps a gymnasium VectorEnv (e.g. gym.make_vec(id, num_envs=N, "
+                f"vectorization_mode='vector_entry_point')), got {type(vector_env).__name__}"
+            )
+        mode = vector_env.metadata.get("autoreset_mode", AutoresetMode.NEXT_STEP)
+        if isinstance(mode, str):
+            mode = AutoresetMode(mode)
+        if mode not in (AutoresetMode.NEXT_STEP, AutoresetMode.SAME_STEP):
+            raise ValueError(f"autoreset mode {mode} is not supported; use NEXT_STEP or SAME_STEP")
+        self.vector_env = vector_env
+        self.autoreset_mode = mode
+        self.monitor = bool(monitor)
+        self.info_keywords = tuple(info_keywords)
+        N = vector_env.num_envs
+        self._start = time.time()
+        self._ep_return = np.zeros(N)  # float64 sums in step order, as Monitor's sum()
+        self._ep_length = np.zeros(N, dtype=np.int64)
+        self._writers: list[ResultsWriter] = []
+        if monitor_dir is not None and self.monitor:
+            d = Path(monitor_dir)
+            d.mkdir(parents=True, exist_ok=True)
+            spec = getattr(vector_env, "spec", None)
+            header = {"t_start": self._start, "env_id": str(spec.id if spec else None)}
+            self._writers = [
+                ResultsWriter(
+                    str(d / str(start_index + i)),
+                    header=header,
+                    extra_keys=self.info_keywords,
+                    override_existing=override_existing,
+                )
+                for i in range(N)
+            ]
+        self._actions: np.ndarray | None = None
+        super().__init__(N, vector_env.single_observation_space, vector_env.single_action_space)
+
+    # ------------------------------------------------------------------ stepping
+    def reset(self) -> np.ndarray:
+        seeds = self._seeds
+        seed = None if all(s is None for s in seeds) else list(seeds)
+        opts = self._options
+        if any(o != opts[0] for o in opts):
+            raise ValueError(
+                "OWMRVecEnv.reset: the native vector env takes one options dict for all "
+                f"robots, got different options per env: {opts}"
+            )
+        obs, info = self.vector_env.reset(seed=seed, options=opts[0] or None)
+        self._reset_seeds()
+        self._reset_options()
+        self._ep_return[:] = 0.0
+        self._ep_length[:] = 0
+        self.reset_infos = _split(info, self.num_envs)
+        return np.array(obs)
+
+    def step_async(self, actions: np.ndarray) -> None:
+        self._actions = np.asarray(actions)
+
+    def step_wait(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[dict[str, Any]]]:
+        if self._actions is None:
+            raise RuntimeError("step_wait() called without step_async()")
+        actions, self._actions = self._actions, None
+        obs, rew, term, trunc, info = self.vector_env.step(actions)
+        obs = np.array(obs)
+        term = np.asarray(term, dtype=bool)
+        trunc = np.asarray(trunc, dtype=bool)
+        dones = term | trunc
+        done_rows = np.flatnonzero(dones)
+        if self.autoreset_mode == AutoresetMode.SAME_STEP and done_rows.size:
+            final_obs, final_info = info["final_obs"], info["final_info"]
+            reset_part = _split(info, self.num_envs, done_rows)
+            infos = _split(info, self.num_envs)
+            fin = _split(final_info, self.num_envs, done_rows)
+            terminal = {i: np.array(final_obs[i]) for i in done_rows}
+            for i in done_rows:
+                infos[i] = fin[i]
+        else:
+            infos = _split(info, self.num_envs)
+            reset_part: dict[int, dict[str, Any]] = {}
+            terminal = {}
+            if done_rows.size:  # NEXT_STEP: reset the ended rows now, as DummyVecEnv does
+                terminal = {i: obs[i].copy() for i in done_rows}
+                r_obs, r_info = _reset_rows(self.vector_env, done_rows)
+                obs[done_rows] = r_obs
+                reset_part = dict(zip(done_rows.tolist(), r_info, strict=True))
+        rew64 = np.asarray(rew, dtype=np.float64)
+        if self.monitor:
+            self._ep_return += rew64
+            self._ep_length += 1
+        now = time.time()
+        for i, inf in enumerate(infos):
+            inf["TimeLimit.truncated"] = bool(trunc[i] and not term[i])
+        for i in done_rows.tolist():
+            inf = infos[i]
+            inf["terminal_observation"] = terminal[i]
+            if self.monitor:
+                ep = {
+                    "r": round(float(self._ep_return[i]), 6),
+                    "l": int(self._ep_length[i]),
+                    "t": round(now - self._start, 6),
+                }
+                for key in self.info_keywords:
+                    ep[key] = inf[key]
+                if self._writers:
+                    self._writers[i].write_row(ep)
+                inf["episode"] = ep
+                self._ep_return[i] = 0.0
+                self._ep_length[i] = 0
+            self.reset_infos[i] = reset_part[i]
+        return obs, rew64.astype(np.float32), dones, infos
+
+    def close(self) -> None:
+        self.vector_env.close()
+        for w in self._writers:
+            w.close()
+
+    # ------------------------------------------------------------------ attributes
+    def _all(self, indices: Any, what: str) -> list[int]:
+        idx = list(self._get_indices(indices))
+        if sorted(idx) != list(range(self.num_envs)):
+            raise ValueError(
+                f"OWMRVecEnv.{what}: the N robots share one vector env, so it applies to all "
+                f"envs at once; got indices {idx}"
+            )
+        return idx
+
+    def get_attr(self, attr_name: str, indices: Any = None) -> list[Any]:
+        """The vector env's attribute, once per index (per-env spaces for the space names)."""
+        name = {"observation_space": "single_observation_space"}.get(attr_name, attr_name)
+        name = {"action_space": "single_action_space"}.get(name, name)
+        value = getattr(self.vector_env, name)
+        return [value for _ in self._get_indices(indices)]
+
+    def set_attr(self, attr_name: str, value: Any, indices: Any = None) -> None:
+        """Set an attribute of the vector env (all indices only)."""
+        self._all(indices, "set_attr")
+        setattr(self.vector_env, attr_name, value)
+
+    def env_method(
+        self, method_name: str, *method_args: Any, indices: Any = None, **method_kwargs: Any
+    ) -> list[Any]:
+        """Call a method of the vector env once (all indices only); its result per env."""
+        idx = self._all(indices, "env_method")
+        out = getattr(self.vector_env, method_name)(*method_args, **method_kwargs)
+        return [out for _ in idx]
+
+    def env_is_wrapped(self, wrapper_class: type[gym.Wrapper], indices: Any = None) -> list[bool]:
+        """True for ``Monitor`` when the built-in monitor is on (it writes the same infos)."""
+        wrapped = self.monitor and issubclass(Monitor, wrapper_class)
+        return [wrapped for _ in self._get_indices(indices)]
+
+    def get_images(self) -> Sequence[np.ndarray | None]:
+        frames = self.vector_env.render()
+        if isinstance(frames, tuple | list):
+            return list(frames)
+        return [frames] + [None] * (self.num_envs - 1)  # a vector env that draws robot 0
+
+
+def _split(
+    info: dict[str, Any], n: int, rows: Iterable[int] | None = None
+) -> list[dict[str, Any]] | dict[int, dict[str, Any]]:
+    """Per-env dicts from a batched Gymnasium info (masks ``_key`` say who has ``key``).
+
+    rows None: a list of n dicts; else a dict row -> dict for those rows. Scalars come
+    out as Python numbers, arrays as per-row arrays."""
+    keys = [k for k in info if not k.startswith("_") and k not in ("final_obs", "final_info")]
+    cols = []
+    for k in keys:
+        v = info[k]
+        if isinstance(v, dict):  # a nested info, batched recursively
+            cols.append(_split(v, n))
+            continue
+        a = np.asarray(v)
+        cols.append(a.tolist() if a.ndim == 1 and a.dtype != object else list(a))
+    masks = [info.get(f"_{k}") for k in keys]
+    sel = range(n) if rows is None else [int(i) for i in rows]
+    out = {}
+    for i in sel:
+        out[i] = {k: c[i] for k, c, m in zip(keys, cols, masks, strict=True) if m is None or m[i]}
+    return [out[i] for i in range(n)] if rows is None else out
+
+
+def _reset_rows(venv: Any, rows: np.ndarray) -> tuple[np.ndarray, list[dict[str, Any]]]:
+    """Reset robots ``rows`` of an :class:`OWMRVectorEnv` in NEXT_STEP mode now, as its own
+    next step would (their RNGs, no options); returns their reset observations and infos.
+
+    The vector env's next step then steps them normally (their autoreset flags cleared)."""
+    core = getattr(venv, "_core", None)
+    if core is None:
+        raise ValueError(
+            f"{type(venv).__name__} runs NEXT_STEP autoreset and has no row reset; make it "
+            "with autoreset_mode=AutoresetMode.SAME_STEP for OWMRVecEnv"
+        )
+    core.reset_rows(rows, [venv._rngs[i] for i in rows], {})
+    venv._autoreset[rows] = False
+    out = core.reset_measure()  # every row measured at its current state: keep `rows` only
+    obs = venv._obs(out)[rows]
+    infos = _split(venv._infos(out), venv.num_envs, rows)
+    return obs, [infos[int(i)] for i in rows]
+
+
+def make_vec_env(
+    env_id: str,
+    n_envs: int = 1,
+    seed: int | None = None,
+    start_index: int = 0,
+    monitor_dir: str | None = None,
+    wrapper_class: Callable[[gym.Env], gym.Env] | None = None,
+    env_kwargs: dict[str, Any] | None = None,
+    vec_env_cls: type[OWMRVecEnv] | None = None,
+    vec_env_kwargs: dict[str, Any] | None = None,
+    monitor_kwargs: dict[str, Any] | None = None,
+    wrapper_kwargs: dict[str, Any] | None = None,
+) -> OWMRVecEnv:
+    """SB3's ``make_vec_env`` (same arguments) on the native vector env of ``env_id``.
+
+    Like SB3's: ``render_mode="rgb_array"`` unless env_kwargs sets it, the action space
+    seeded ``seed + start_index``, the envs seeded ``seed, seed + 1, ...`` at the first
+    ``reset()`` (a random seed if None), Monitor statistics in the infos (CSV files in
+    ``monitor_dir``). env_kwargs go to ``gym.make_vec`` (``max_episode_steps`` included).
+    Not applicable to one batched env, so a ValueError: a callable ``env_id``,
+    ``wrapper_class`` / ``wrapper_kwargs`` (single-env wrappers), a ``vec_env_cls`` that
+    is not an OWMRVecEnv, Monitor's ``reset_keywords``.
+    """
+    if not isinstance(env_id, str):
+        raise ValueError(
+            "owmr_gym.sb3.make_vec_env takes a registered env id with a vector entry point "
+            f"(e.g. 'owmr_gym/Regulation-v1'), got {env_id!r}; for a callable use SB3's "
+            "make_vec_env"
+        )
+    if isinstance(n_envs, bool) or not isinstance(n_envs, int) or n_envs < 1:
+        raise ValueError(f"n_envs must be an integer >= 1, got {n_envs!r}")
+    if wrapper_class is not None or wrapper_kwargs:
+        raise ValueError(
+            "wrapper_class / wrapper_kwargs wrap single envs; the native vector env has none "
+            "(wrap the returned VecEnv with a VecEnvWrapper instead, or use SB3's make_vec_env)"
+        )
+    cls = OWMRVecEnv if vec_env_cls is None else vec_env_cls
+    if not (isinstance(cls, type) and issubclass(cls, OWMRVecEnv)):
+        raise ValueError(f"vec_env_cls must be OWMRVecEnv or a subclass, got {vec_env_cls!r}")
+    mon = dict(monitor_kwargs or {})
+    bad = sorted(set(mon) - set(_MONITOR_KEYS))
+    if bad:
+        raise ValueError(f"monitor_kwargs {bad} not supported; allowed: {', '.join(_MONITOR_KEYS)}")
+    if mon.pop("allow_early_resets", True) is not True:
+        raise ValueError("monitor_kwargs allow_early_resets=False is not supported")
+    if env_id not in gym.registry:
+        import owmr_gym  # noqa: F401  (registers the ids)
+    kwargs = {"render_mode": "rgb_array", **(env_kwargs or {})}
+    venv = gym.make_vec(env_id, num_envs=n_envs, vectorization_mode="vector_entry_point", **kwargs)
+    env = cls(
+        venv, monitor_dir=monitor_dir, start_index=start_index, **mon, **(vec_env_kwargs or {})
+    )
+    if seed is not None:
+        env.action_space.seed(seed + start_index)
+    env.seed(seed)
+    return env

@@ -1,0 +1,249 @@
+"""owmr_gym.sb3: the native vector env as an SB3 VecEnv equals DummyVecEnv over single envs.
+
+Every comparison is against SB3's own ``make_vec_env`` (DummyVecEnv of Monitor-wrapped
+``gym.make`` envs) with the same seeds; short time limits and a small speed bound force
+truncations and terminations at different steps in different envs.
+"""
+
+from __future__ import annotations
+
+import csv
+import subprocess
+import sys
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+pytest.importorskip("stable_baselines3")
+
+from stable_baselines3 import PPO
+from stable_baselines3.common import env_util
+from stable_baselines3.common.callbacks import EvalCallback
+from stable_baselines3.common.evaluation import evaluate_policy
+from stable_baselines3.common.monitor import Monitor
+from stable_baselines3.common.vec_env import DummyVecEnv, VecMonitor, VecNormalize
+
+import owmr_gym  # noqa: F401
+from owmr_gym.sb3 import OWMRVecEnv, make_vec_env
+
+REG = "owmr_gym/Regulation-v1"
+TRK = "owmr_gym/Tracking-v1"
+#: short episodes; max_speed small enough that random torques leave the safe set early
+MODES = {
+    "torque": (REG, {"max_episode_steps": 13, "max_speed": 0.01}),
+    "residual": (TRK, {"max_episode_steps": 7, "max_speed": 0.02, "action_mode": "residual"}),
+}
+
+
+def _pair(env_id, kw, n=3, seed=11, **mk):
+    ref = env_util.make_vec_env(env_id, n_envs=n, seed=seed, env_kwargs=kw, **mk)
+    ours = make_vec_env(env_id, n_envs=n, seed=seed, env_kwargs=kw, **mk)
+    return ref, ours
+
+
+def _same(a, b, where):
+    assert type(a) is type(b) or np.isscalar(a), f"{where}: {type(a)} vs {type(b)}"
+    np.testing.assert_array_equal(np.asarray(a), np.asarray(b), err_msg=where)
+
+
+def _same_info(a: dict, b: dict, where: str) -> None:
+    assert set(a) == set(b), f"{where}: keys {sorted(set(a) ^ set(b))} differ"
+    for k in a:
+        if k == "episode":
+            assert a[k]["r"] == b[k]["r"] and a[k]["l"] == b[k]["l"], (where, a[k], b[k])
+            assert set(a[k]) == set(b[k]) == {"r", "l", "t"}
+        else:
+            np.testing.assert_array_equal(
+                np.asarray(a[k]), np.asarray(b[k]), err_msg=f"{where} {k}"
+            )
+
+
+def _rollout_equal(ref, ours, steps=30, seed=0):
+    rng = np.random.default_rng(seed)
+    o1, o2 = ref.reset(), ours.reset()
+    _same(o1, o2, "reset obs")
+    for i in range(ref.num_envs):
+        _same_info(ref.reset_infos[i], ours.reset_infos[i], f"reset info {i}")
+    counts = {"term": 0, "trunc": 0}
+    for t in range(steps):
+        a = rng.uniform(-1.5, 1.5, size=(ref.num_envs, *ref.action_space.shape))
+        a = a.astype(np.float32)
+        o1, r1, d1, i1 = ref.step(a)
+        o2, r2, d2, i2 = ours.step(a)
+        _same(o1, o2, f"obs at {t}")
+        _same(r1, r2, f"reward at {t}")
+        assert r1.dtype == r2.dtype and d1.dtype == d2.dtype
+        _same(d1, d2, f"dones at {t}")
+        for i in range(ref.num_envs):
+            _same_info(i1[i], i2[i], f"info of env {i} at step {t}")
+            if d1[i]:
+                counts["trunc" if i1[i]["TimeLimit.truncated"] else "term"] += 1
+                _same_info(ref.reset_infos[i], ours.reset_infos[i], f"reset info {i} at {t}")
+    return counts
+
+
+@pytest.mark.parametrize("mode", sorted(MODES))
+def test_equals_dummy_vec_env_through_autoresets(mode):
+    env_id, kw = MODES[mode]
+    ref, ours = _pair(env_id, kw)
+    counts = _rollout_equal(ref, ours)
+    assert counts["term"] > 0 and counts["trunc"] > 0, counts  # both kinds of episode end
+    # a second reset (no new seed) continues every env's RNG as the single envs do
+    counts = _rollout_equal(ref, ours, steps=12, seed=1)
+    assert ours.env_is_wrapped(Monitor) == [True] * 3
+    ref.close()
+    ours.close()
+
+
+def test_same_step_vector_env_equals_dummy_vec_env():
+    """The SAME_STEP path (final_obs / final_info), over Gymnasium's SyncVectorEnv."""
+    env_id, kw = MODES["torque"]
+    ref = env_util.make_vec_env(env_id, n_envs=3, seed=11, env_kwargs=kw)
+    sync = gym.vector.SyncVectorEnv(
+        [lambda: gym.make(env_id, **kw) for _ in range(3)],
+        autoreset_mode=gym.vector.AutoresetMode.SAME_STEP,
+    )
+    ours = OWMRVecEnv(sync)
+    ours.seed(11)
+    counts = _rollout_equal(ref, ours)
+    assert counts["term"] > 0 and counts["trunc"] > 0
+
+
+def test_monitor_files_and_vec_monitor(tmp_path):
+    env_id, kw = MODES["torque"]
+    ref, ours = _pair(env_id, kw, seed=3, start_index=2)
+    ref.close()
+    ref = env_util.make_vec_env(
+        env_id, n_envs=3, seed=3, env_kwargs=kw, start_index=2, monitor_dir=str(tmp_path / "a")
+    )
+    ours = make_vec_env(
+        env_id, n_envs=3, seed=3, env_kwargs=kw, start_index=2, monitor_dir=str(tmp_path / "b")
+    )
+    _rollout_equal(ref, ours, steps=20)
+    ref.close()
+    ours.close()
+    for rank in (2, 3, 4):
+        rows = []
+        for d in "ab":
+            with open(tmp_path / d / f"{rank}.monitor.csv") as fh:
+                head = fh.readline()
+                assert head.startswith("#") and env_id in head
+                rows.append([(r["r"], r["l"]) for r in csv.DictReader(fh)])
+        assert rows[0] == rows[1] and rows[0], rank
+    # VecMonitor over it (built-in monitor off) writes what it writes over DummyVecEnv
+    a = VecMonitor(DummyVecEnv([lambda: gym.make(env_id, **kw) for _ in range(3)]))
+    b = VecMonitor(make_vec_env(env_id, 3, env_kwargs=kw, vec_env_kwargs={"monitor": False}))
+    assert b.venv.env_is_wrapped(Monitor) == [False] * 3
+    a.seed(8)
+    b.seed(8)
+    a.reset()
+    b.reset()
+    ends = 0
+    for _ in range(20):
+        act = np.full((3, 6), 0.7, dtype=np.float32)
+        _, _, d, ia = a.step(act)
+        _, _, _, ib = b.step(act)
+        for i in np.flatnonzero(d):
+            ends += 1
+            assert (ia[i]["episode"]["r"], ia[i]["episode"]["l"]) == (
+                ib[i]["episode"]["r"],
+                ib[i]["episode"]["l"],
+            )
+    assert ends >= 3
+
+
+def _learn(venv, eval_env, tmp, name):
+    model = PPO(
+        "MlpPolicy",
+        venv,
+        n_steps=32,
+        batch_size=32,
+        n_epochs=1,
+        seed=4,
+        device="cpu",
+        policy_kwargs={"net_arch": [8]},
+    )
+    cb = EvalCallback(eval_env, n_eval_episodes=2, eval_freq=16, log_path=str(tmp / name))
+    model.learn(96, callback=cb)
+    return model
+
+
+def test_ppo_vecnormalize_evalcallback_save_load_equal_to_dummy(tmp_path):
+    """Same seeds: PPO under VecNormalize learns the same weights, EvalCallback logs the
+    same evaluations, evaluate_policy gives the same returns, and a saved model reloads."""
+    import torch
+
+    torch.set_num_threads(1)
+    env_id, kw = MODES["residual"]
+    models, evals = [], []
+    for name, mk in (("ref", env_util.make_vec_env), ("ours", make_vec_env)):
+        venv = VecNormalize(mk(env_id, n_envs=2, seed=0, env_kwargs=kw), gamma=0.99)
+        ev = VecNormalize(mk(env_id, n_envs=1, seed=99, env_kwargs=kw), training=False)
+        models.append(_learn(venv, ev, tmp_path, name))
+        evals.append(np.load(tmp_path / name / "evaluations.npz"))
+    for p, q in zip(models[0].policy.parameters(), models[1].policy.parameters(), strict=True):
+        torch.testing.assert_close(p, q, rtol=0, atol=0)
+    np.testing.assert_array_equal(evals[0]["results"], evals[1]["results"])
+    np.testing.assert_array_equal(evals[0]["ep_lengths"], evals[1]["ep_lengths"])
+    vn = [m.get_vec_normalize_env() for m in models]
+    np.testing.assert_array_equal(vn[0].obs_rms.mean, vn[1].obs_rms.mean)
+    np.testing.assert_array_equal(vn[0].ret_rms.var, vn[1].ret_rms.var)
+
+    res = [
+        evaluate_policy(models[0], mk(env_id, n_envs=2, seed=7, env_kwargs=kw), 5)
+        for mk in (env_util.make_vec_env, make_vec_env)
+    ]
+    assert res[0] == res[1]
+
+    models[1].save(tmp_path / "m.zip")
+    vn[1].save(str(tmp_path / "vn.pkl"))
+    env = VecNormalize.load(str(tmp_path / "vn.pkl"), make_vec_env(env_id, 2, 7, env_kwargs=kw))
+    env.training = False
+    loaded = PPO.load(tmp_path / "m.zip", env=env, device="cpu")
+    obs = env.reset()
+    np.testing.assert_array_equal(
+        loaded.predict(obs, deterministic=True)[0], models[1].predict(obs, deterministic=True)[0]
+    )
+    loaded.learn(32)  # the reloaded model trains on it
+
+
+def test_attributes_and_bad_input():
+    env = make_vec_env(REG, n_envs=2, seed=0)
+    assert env.get_attr("dt") == [0.02, 0.02]
+    assert env.get_attr("action_space")[0] == env.action_space
+    assert env.get_attr("render_mode") == ["rgb_array"] * 2
+    env.set_attr("foo", 1)
+    assert env.vector_env.foo == 1
+    with pytest.raises(ValueError, match="all envs at once"):
+        env.set_attr("foo", 2, indices=[0])
+    with pytest.raises(ValueError, match="all envs at once"):
+        env.env_method("render", indices=0)
+    env.reset()
+    imgs = env.get_images()
+    assert len(imgs) == 2 and imgs[0].ndim == 3
+    env.set_options([{}, {"x": 1}])
+    with pytest.raises(ValueError, match="one options dict"):
+        env.reset()
+    with pytest.raises(ValueError, match="registered env id"):
+        make_vec_env(lambda: gym.make(REG))
+    with pytest.raises(ValueError, match="wrapper_class"):
+        make_vec_env(REG, wrapper_class=Monitor)
+    with pytest.raises(ValueError, match="vec_env_cls"):
+        make_vec_env(REG, vec_env_cls=DummyVecEnv)
+    with pytest.raises(ValueError, match="reset_keywords"):
+        make_vec_env(REG, monitor_kwargs={"reset_keywords": ("a",)})
+    with pytest.raises(ValueError, match="n_envs"):
+        make_vec_env(REG, n_envs=0)
+    with pytest.raises(ValueError, match="VectorEnv"):
+        OWMRVecEnv(gym.make(REG))
+
+
+def test_owmr_gym_does_not_import_sb3():
+    code = (
+        "import sys, gymnasium as gym, owmr_gym; "
+        "gym.make_vec('owmr_gym/Regulation-v1', 2, vectorization_mode='vector_entry_point'); "
+        "assert 'stable_baselines3' not in sys.modules; import owmr_gym.sb3; "
+        "assert 'stable_baselines3' in sys.modules"
+    )
+    subprocess.run([sys.executable, "-c", code], check=True)
