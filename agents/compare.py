@@ -127,13 +127,16 @@ def compare(
     scenario: str = "random",
     plots: bool = True,
     log: Callable[[str], None] | None = print,
+    ray: dict[str, Any] | None = None,
 ) -> CompareResult:
     """Run the benchmark on ``task`` over evaluation seeds 0..seeds-1; write table and plots.
 
     agents: model directories / files, or names ``ppo`` / ``sac``; default: every
     pretrained model of the task. env_kwargs: the env configuration (the same for
     every policy; may hold ``max_episode_steps``). out: output directory (None:
-    nothing written). Returns the rows and the full evaluation results.
+    nothing written). ray: None (serial) or ``{"address": ..., "num_cpus": ...}`` to run
+    the evaluations as parallel Ray tasks (same results, tested). Returns the rows and
+    the full evaluation results.
     """
     check_task(task)
     if isinstance(seeds, bool) or not isinstance(seeds, int) or seeds < 1:
@@ -145,15 +148,8 @@ def compare(
     say = log or (lambda s: None)
     rows: list[Row] = []
     results: dict[str, EvalResult] = {}
-
-    def run(name: str, policy: object, kind: str, lam: float | None = None) -> Row:
-        t0 = time.time()
-        res = evaluate(policy, task, seeds, 0, scenario, env_kwargs, lam=lam, record=True)
-        results[name] = res
-        r = _row(name, kind, res, lam)
-        rows.append(r)
-        say(f"  {name:<28} return {r.mean['return']:10.2f}  ({time.time() - t0:.1f} s)")
-        return r
+    # (name, policy, kind, lambda, what a Ray worker loads: the policy name or model path)
+    jobs: list[tuple[str, object, str, float | None, str]] = []
 
     # load the agents first: a bad model path fails before any evaluation runs
     loaded = [
@@ -162,9 +158,9 @@ def compare(
     ]
     say(f"{task}: {seeds} evaluation episode(s) per policy")
     for name in REFERENCE_POLICIES:
-        run(name, name, "controller")
+        jobs.append((name, name, "controller", None, name))
     for lam in lams:
-        run(f"null-space λ={lam:g}", "null-space", "null-space", lam)
+        jobs.append((f"null-space λ={lam:g}", "null-space", "null-space", lam, "null-space"))
     labels = [_agent_label(pol, task) for pol in loaded]
     dup = sorted({lb for lb in labels if labels.count(lb) > 1})
     if dup:  # results are keyed by label: a duplicate would silently overwrite a run
@@ -172,11 +168,29 @@ def compare(
             f"two agents have the same label {dup[0]!r} (same algorithm, mode and seed); "
             "pass each trained model once"
         )
+    for a, pol, label in zip(agent_list, loaded, labels, strict=True):
+        jobs.append((label, pol, "agent", None, str(a)))
+    if ray is None:
+
+        def one(job: tuple) -> tuple[EvalResult, float]:
+            t0 = time.time()
+            res = evaluate(job[1], task, seeds, 0, scenario, env_kwargs, lam=job[3], record=True)
+            return res, time.time() - t0
+
+        evaluated = map(one, jobs)
+    else:  # the same evaluate() calls as Ray tasks, results in the same order
+        from ._ray import evaluate_parallel
+
+        srcs = [(j[4], j[3]) for j in jobs]
+        evaluated = iter(evaluate_parallel(srcs, task, seeds, scenario, env_kwargs, **ray))
     by_algo: dict[str, list[Row]] = {}
-    for pol, label in zip(loaded, labels, strict=True):
-        r = run(label, pol, "agent")
-        algo = label.split(" (")[0]
-        by_algo.setdefault(algo, []).append(r)
+    for (name, _, kind, lam, _), (res, dt) in zip(jobs, evaluated, strict=True):
+        results[name] = res
+        r = _row(name, kind, res, lam)
+        rows.append(r)
+        say(f"  {name:<28} return {r.mean['return']:10.2f}  ({dt:.1f} s)")
+        if kind == "agent":
+            by_algo.setdefault(name.split(" (")[0], []).append(r)
     for algo, rs in by_algo.items():
         if len(rs) > 1:
             rows.append(_aggregate(f"{algo}, {len(rs)} training seeds", rs))
@@ -432,6 +446,7 @@ def _run(args: argparse.Namespace) -> int:
             lambdas=args.lambdas if args.lambdas is not None else DEFAULT_LAMBDAS,
             agents=args.agents,
             plots=not args.no_plots,
+            ray=({"address": args.address, "num_cpus": args.num_cpus} if args.ray else None),
         )
         print(markdown_table(res.rows))
         print(f"wrote {', '.join(str(f) for f in res.files)}")
@@ -470,4 +485,9 @@ def add_parser(subparsers: Any) -> None:
         help="model directories/files (default: every pretrained agent of the task)",
     )
     p.add_argument("--no-plots", action="store_true", help="table only")
+    p.add_argument(
+        "--ray", action="store_true", help="evaluate the policies in parallel on Ray (same results)"
+    )
+    p.add_argument("--num-cpus", type=int, default=None, help="--ray: CPUs of the local Ray")
+    p.add_argument("--address", default=None, help="--ray: join the Ray cluster at HOST:PORT")
     p.set_defaults(func=_run)

@@ -24,6 +24,7 @@ COMMANDS: dict[str, str] = {
     "evaluate": "agents.evaluate",
     "train": "agents.train",
     "compare": "agents.compare",
+    "sweep": "agents.sweep",
     "bench": "owmr_gym.bench",
 }
 

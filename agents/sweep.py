@@ -1,0 +1,557 @@
+"""Training sweeps as Ray Tune trials, and the ``owmr sweep`` command.
+
+A sweep is a grid: tasks x algorithms x action modes x training seeds x
+hyperparameter files (rl-zoo3 YAML). Each trial is one :func:`agents.train.train`
+run (what ``owmr train`` runs) executed as a Ray Tune trial, on a local Ray
+started in-process (``num_cpus`` caps it) or on the cluster at ``address``.
+
+Sweep directory::
+
+    OUT/sweep.json              manifest: the grid, its hash, the trial ids
+    OUT/runs/TRIAL/             the trial's ``owmr train`` run directory (config.json,
+                                model.zip, vecnormalize.pkl, best/, checkpoints/, ...)
+    OUT/runs/TRIAL/trial.json   the trial's status: done (with its result) or failed (error)
+    OUT/summary.json            every trial's status after the last (resumed) run
+    OUT/ray/                    Ray Tune's experiment state and logs (storage_path)
+
+TRIAL is ``TASK_ALGO_MODE_sSEED`` (plus ``_HPFILE`` when the grid has several
+hyperparameter files). ``owmr evaluate --policy OUT/runs/TRIAL``, ``owmr compare
+--agents OUT/runs/*`` and :mod:`agents.publish` read the runs unchanged.
+
+Resume: ``owmr sweep --resume OUT`` reruns only the trials without a ``done``
+status (a trial interrupted mid-run starts again from scratch); the grid comes from
+the manifest, and grid options that give another grid hash are refused, so runs of
+different configurations never mix. A failing trial is recorded with its error and
+the other trials go on.
+
+Hyperparameter search (:func:`search`, ``owmr sweep --search``): Optuna's TPE
+sampler through Ray Tune's ``OptunaSearch``, early stopping by ASHA on the periodic
+evaluation's mean return; the best configuration is written as an rl-zoo3 YAML
+entry (``OUT/best_hyperparams.yml``) that ``owmr train --hyperparams`` and
+``python -m rl_zoo3.train --conf-file`` read.
+"""
+
+from __future__ import annotations
+
+import argparse
+import hashlib
+import itertools
+import json
+import shutil
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+from owmr_gym.envs.core import ACTION_MODES
+
+from .policies import ENV_IDS, MODEL_FILE, TASKS
+from .train import ALGOS, load_hyperparams
+
+__all__ = [
+    "MANIFEST",
+    "TRIAL_FILE",
+    "Grid",
+    "TrialSpec",
+    "SweepResult",
+    "make_grid",
+    "sweep",
+    "search",
+    "SEARCH_SPACES",
+    "add_parser",
+]
+
+MANIFEST = "sweep.json"
+TRIAL_FILE = "trial.json"
+SUMMARY = "summary.json"
+MANIFEST_VERSION = 1
+
+
+@dataclass(frozen=True)
+class TrialSpec:
+    """One trial: the arguments of one :func:`agents.train.train` call."""
+
+    id: str
+    task: str
+    algo: str
+    action_mode: str
+    seed: int
+    hyperparams: str | None  # zoo YAML path (None: agents/hyperparams/ALGO.yml)
+
+
+@dataclass(frozen=True)
+class Grid:
+    """A sweep's grid and the train options shared by its trials (see :func:`make_grid`)."""
+
+    tasks: tuple[str, ...]
+    algos: tuple[str, ...]
+    action_modes: tuple[str | None, ...]  # None: the YAML's env_kwargs, else torque
+    seeds: tuple[int, ...]
+    hyperparams: tuple[str | None, ...]
+    timesteps: int | None = None
+    env_kwargs: dict[str, Any] = field(default_factory=dict)
+    n_envs: int | None = None
+    eval_freq: int | None = None
+    eval_episodes: int = 10
+
+    def trials(self) -> list[TrialSpec]:
+        out = []
+        several = len(self.hyperparams) > 1
+        for task, algo, mode, hp, seed in itertools.product(
+            self.tasks, self.algos, self.action_modes, self.hyperparams, self.seeds
+        ):
+            m = mode if mode is not None else _yaml_mode(algo, task, hp)
+            tid = f"{task}_{algo}_{m}_s{seed}"
+            if several:
+                tid += f"_{Path(hp).stem if hp else 'default'}"
+            out.append(TrialSpec(tid, task, algo, m, seed, hp))
+        ids = [t.id for t in out]
+        if len(set(ids)) != len(ids):
+            dup = sorted({i for i in ids if ids.count(i) > 1})
+            raise ValueError(f"two trials have the same id {dup[0]!r}; use distinct file names")
+        return out
+
+    def to_json(self) -> dict[str, Any]:
+        d = asdict(self)
+        d["hyperparams_sha256"] = [_file_hash(h) for h in self.hyperparams]
+        return json.loads(json.dumps(d))
+
+    @property
+    def hash(self) -> str:
+        return hashlib.sha256(json.dumps(self.to_json(), sort_keys=True).encode()).hexdigest()[:16]
+
+    @classmethod
+    def from_json(cls, d: dict[str, Any]) -> Grid:
+        d = {k: v for k, v in d.items() if k != "hyperparams_sha256"}
+        for k in ("tasks", "algos", "action_modes", "seeds", "hyperparams"):
+            d[k] = tuple(d[k])
+        return cls(**d)
+
+
+@dataclass
+class SweepResult:
+    """After :func:`sweep`: trial ids done (this run or before), failed (id -> error),
+    not run (interrupted), and where everything is."""
+
+    out: Path
+    done: list[str]
+    failed: dict[str, str]
+    pending: list[str]
+    skipped: list[str]  # finished before this run, not retrained
+
+    @property
+    def runs(self) -> list[Path]:
+        return [self.out / "runs" / t for t in self.done]
+
+
+def _file_hash(path: str | None) -> str | None:
+    """sha256 of a hyperparameter file (None: the packaged defaults, which a version pins)."""
+    return None if path is None else hashlib.sha256(Path(path).read_bytes()).hexdigest()
+
+
+def _yaml_mode(algo: str, task: str, hp: str | None) -> str:
+    """The action mode ``owmr train`` uses when none is given: the YAML's, else torque."""
+    entry = load_hyperparams(algo, ENV_IDS[task], hp)
+    return (entry.get("env_kwargs") or {}).get("action_mode", "torque")
+
+
+def _as_tuple(v: Any, what: str) -> tuple:
+    if v is None:
+        raise ValueError(f"{what}: give at least one")
+    t = (v,) if isinstance(v, str | int) else tuple(v)
+    return t
+
+
+def make_grid(
+    tasks: str | Sequence[str],
+    algos: str | Sequence[str] = "ppo",
+    action_modes: str | Sequence[str | None] | None = None,
+    seeds: int | Sequence[int] = 1,
+    *,
+    hyperparams: str | Path | Sequence[str | Path | None] | None = None,
+    timesteps: int | None = None,
+    env_kwargs: dict[str, Any] | None = None,
+    n_envs: int | None = None,
+    eval_freq: int | None = None,
+    eval_episodes: int = 10,
+) -> Grid:
+    """A validated :class:`Grid`. seeds: a count N (seeds 0..N-1) or the list of seeds.
+
+    ValueError for an unknown task, algorithm or action mode, a missing hyperparameter
+    file or entry, bad budgets, or a grid of zero trials."""
+    ts = _as_tuple(tasks, "tasks")
+    bad = [t for t in ts if t not in TASKS]
+    if bad:
+        raise ValueError(f"unknown task {bad[0]!r} in the grid; allowed: {', '.join(TASKS)}")
+    al = _as_tuple(algos, "algos")
+    bad = [a for a in al if a not in ALGOS]
+    if bad:
+        raise ValueError(f"unknown algorithm {bad[0]!r} in the grid; allowed: {', '.join(ALGOS)}")
+    modes = (None,) if action_modes is None else _as_tuple(action_modes, "action modes")
+    bad = [m for m in modes if m is not None and m not in ACTION_MODES]
+    if bad:
+        raise ValueError(
+            f"unknown action mode {bad[0]!r} in the grid; allowed: {', '.join(ACTION_MODES)}"
+        )
+    if isinstance(seeds, bool):
+        raise ValueError(f"seeds must be a count or a list of seeds, got {seeds!r}")
+    sd = tuple(range(seeds)) if isinstance(seeds, int) else tuple(seeds)
+    if any(isinstance(s, bool) or not isinstance(s, int) or s < 0 for s in sd):
+        raise ValueError(f"seeds must be non-negative integers, got {list(sd)}")
+    hps: tuple[str | None, ...]
+    if hyperparams is None:
+        hps = (None,)
+    elif isinstance(hyperparams, str | Path):
+        hps = (str(Path(hyperparams).resolve()),)
+    else:
+        hps = tuple(None if h is None else str(Path(h).resolve()) for h in hyperparams)
+    for name, v in (("timesteps", timesteps), ("n_envs", n_envs), ("eval_freq", eval_freq)):
+        if v is not None and (isinstance(v, bool) or not isinstance(v, int) or v < 1):
+            raise ValueError(f"{name} must be a positive integer, got {v!r}")
+    if isinstance(eval_episodes, bool) or not isinstance(eval_episodes, int) or eval_episodes < 1:
+        raise ValueError(f"eval_episodes must be a positive integer, got {eval_episodes!r}")
+    grid = Grid(ts, al, modes, sd, hps, timesteps, dict(env_kwargs or {}), n_envs, eval_freq,
+                eval_episodes)  # fmt: skip
+    n = len(ts) * len(al) * len(modes) * len(sd) * len(hps)
+    if n == 0:
+        raise ValueError(
+            f"the grid has zero trials ({len(ts)} tasks x {len(al)} algorithms x {len(modes)} "
+            f"action modes x {len(sd)} seeds x {len(hps)} hyperparameter files)"
+        )
+    for algo, task, hp in itertools.product(al, ts, hps):  # a missing file / entry fails now
+        load_hyperparams(algo, ENV_IDS[task], hp)
+    grid.trials()
+    return grid
+
+
+# ----------------------------------------------------------------------------- trials
+def _status(run: Path, grid_hash: str) -> dict[str, Any] | None:
+    f = run / TRIAL_FILE
+    if not f.is_file():
+        return None
+    try:
+        st = json.loads(f.read_text())
+    except json.JSONDecodeError:
+        return None
+    return st if st.get("grid_hash") == grid_hash else None
+
+
+def _is_done(run: Path, grid_hash: str) -> bool:
+    st = _status(run, grid_hash)
+    return bool(st and st.get("status") == "done" and (run / MODEL_FILE).is_file())
+
+
+def _train_trial(spec: dict[str, Any], grid: dict[str, Any], run: Path, **extra: Any) -> Any:
+    from .train import train
+
+    return train(
+        spec["task"],
+        spec["algo"],
+        spec["action_mode"],
+        grid["timesteps"],
+        spec["seed"],
+        run,
+        hyperparams=spec["hyperparams"],
+        env_kwargs=grid["env_kwargs"],
+        n_envs=grid["n_envs"],
+        eval_freq=grid["eval_freq"],
+        eval_episodes=grid["eval_episodes"],
+        progress_bar=False,
+        **extra,
+    )
+
+
+def _grid_trainable(config: dict[str, Any]) -> None:
+    """Ray Tune function trainable: one ``owmr train`` run into OUT/runs/TRIAL."""
+    from ray import tune
+
+    spec, grid, h = config["trial"], config["grid"], config["grid_hash"]
+    run = Path(config["out"]) / "runs" / spec["id"]
+    if run.exists():  # a run interrupted earlier, or failed: start it again from scratch
+        shutil.rmtree(run)
+    t0 = time.time()
+    try:
+        res = _train_trial(spec, grid, run)
+    except BaseException as exc:
+        run.mkdir(parents=True, exist_ok=True)
+        err = f"{type(exc).__name__}: {exc}"
+        st = {"status": "failed", "error": err, "trial": spec, "grid_hash": h}
+        (run / TRIAL_FILE).write_text(json.dumps(st, indent=1))
+        raise
+    c = res.config
+    result = {"num_timesteps": c["num_timesteps"], "wall_time_s": round(time.time() - t0, 1)}
+    st = {"status": "done", "trial": spec, "grid_hash": h, "result": result}
+    (run / TRIAL_FILE).write_text(json.dumps(st, indent=1))
+    tune.report({"num_timesteps": c["num_timesteps"], "trial_done": 1})
+
+
+def _progress_callback(total: int, skipped: int, log: Callable[[str], None]) -> Any:
+    from ray.tune import Callback
+
+    class Progress(Callback):
+        """One line per change: trials done / running / failed / pending."""
+
+        def __init__(self) -> None:
+            self.done, self.running, self.failed = skipped, set(), set()
+
+        def _say(self) -> None:
+            pending = total - self.done - len(self.running) - len(self.failed)
+            log(
+                f"sweep: {self.done} done, {len(self.running)} running, {len(self.failed)} "
+                f"failed, {pending} pending (of {total})"
+            )
+
+        def on_trial_start(self, iteration, trials, trial, **info):
+            self.running.add(trial.trial_id)
+            self._say()
+
+        def on_trial_complete(self, iteration, trials, trial, **info):
+            self.running.discard(trial.trial_id)
+            self.done += 1
+            self._say()
+
+        def on_trial_error(self, iteration, trials, trial, **info):
+            self.running.discard(trial.trial_id)
+            self.failed.add(trial.trial_id)
+            self._say()
+
+    return Progress()
+
+
+def _manifest(out: Path, grid: Grid | None, resume: bool) -> Grid:
+    """The sweep's grid; writes the manifest of a new sweep; refuses to mix sweeps."""
+    f = out / MANIFEST
+    if resume:
+        if not f.is_file():
+            raise ValueError(f"--resume {out}: not a sweep directory (no {MANIFEST})")
+        m = json.loads(f.read_text())
+        stored = Grid.from_json(m["grid"])
+        if stored.hash != m.get("grid_hash"):
+            raise ValueError(
+                f"{f}: its hyperparameter files changed since the sweep started (grid hash "
+                f"{stored.hash}, manifest {m.get('grid_hash')}); start a new sweep"
+            )
+        if grid is not None and grid.hash != stored.hash:
+            raise ValueError(
+                f"--resume {out}: that directory holds another sweep (grid hash "
+                f"{stored.hash}, the options given make {grid.hash}); drop the grid options "
+                "to resume it, or use a new --out"
+            )
+        return stored
+    if grid is None:
+        raise ValueError("a new sweep needs a grid (tasks, algorithms, ...)")
+    if f.is_file():
+        m = json.loads(f.read_text())
+        same = m.get("grid_hash") == grid.hash
+        raise ValueError(
+            f"{out} already holds "
+            + ("this sweep: resume it with --resume" if same else "another sweep")
+            + f" (grid hash {m.get('grid_hash')}); use --resume {out} or a new --out"
+        )
+    out.mkdir(parents=True, exist_ok=True)
+    m = {
+        "version": MANIFEST_VERSION,
+        "grid": grid.to_json(),
+        "grid_hash": grid.hash,
+        "trials": [t.id for t in grid.trials()],
+        "created": time.strftime("%Y-%m-%dT%H:%M:%S"),
+    }
+    f.write_text(json.dumps(m, indent=1))
+    return grid
+
+
+def sweep(
+    grid: Grid | None,
+    out: str | Path,
+    *,
+    resume: bool = False,
+    address: str | None = None,
+    num_cpus: int | None = None,
+    cpus_per_trial: float = 1.0,
+    log: Callable[[str], None] | None = print,
+) -> SweepResult:
+    """Run (or with ``resume=True`` continue) the sweep of ``grid`` in ``out``.
+
+    grid may be None with resume (the manifest's). Returns a :class:`SweepResult`;
+    trials that fail are in ``failed`` with their error, the others still run."""
+    from ._ray import ray_session
+
+    say = log or (lambda s: None)
+    out = Path(out).resolve()
+    if not isinstance(cpus_per_trial, int | float) or cpus_per_trial <= 0:
+        raise ValueError(f"cpus_per_trial must be > 0, got {cpus_per_trial!r}")
+    g = _manifest(out, grid, resume)
+    h = g.hash
+    trials = g.trials()
+    skipped = [t.id for t in trials if _is_done(out / "runs" / t.id, h)]
+    todo = [t for t in trials if t.id not in skipped]
+    if skipped:
+        say(f"sweep: {len(skipped)} trial(s) already done, not retrained: {', '.join(skipped)}")
+    if todo:
+        with ray_session(address, num_cpus) as _:
+            from ray import tune
+
+            cfg = {"grid": g.to_json(), "grid_hash": h, "out": str(out)}
+            space = {**cfg, "trial": tune.grid_search([asdict(t) for t in todo])}
+            attempt = len(list((out / "ray").glob("run*"))) if (out / "ray").is_dir() else 0
+            tuner = tune.Tuner(
+                tune.with_resources(_grid_trainable, {"cpu": cpus_per_trial}),
+                param_space=space,
+                tune_config=tune.TuneConfig(
+                    trial_name_creator=lambda tr: tr.config["trial"]["id"],
+                    trial_dirname_creator=lambda tr: tr.config["trial"]["id"],
+                ),
+                run_config=tune.RunConfig(
+                    name=f"run{attempt}",
+                    storage_path=str(out / "ray"),
+                    verbose=0,
+                    failure_config=tune.FailureConfig(max_failures=0, fail_fast=False),
+                    callbacks=[_progress_callback(len(trials), len(skipped), say)],
+                ),
+            )
+            errors = {
+                r.config["trial"]["id"]: f"{type(r.error).__name__}: {r.error}"
+                for r in tuner.fit()
+                if r.error is not None
+            }
+    else:
+        errors = {}
+    return _collect(out, trials, h, skipped, errors, say)
+
+
+def _collect(
+    out: Path,
+    trials: list[TrialSpec],
+    h: str,
+    skipped: list[str],
+    errors: dict[str, str],
+    say: Callable[[str], None],
+) -> SweepResult:
+    """Every trial's status from its trial.json (Tune's error for a trial that died before
+    writing one, e.g. a lost node); writes OUT/summary.json."""
+    done, failed, pending = [], {}, []
+    for t in trials:
+        st = _status(out / "runs" / t.id, h)
+        if st and st["status"] == "done" and (out / "runs" / t.id / MODEL_FILE).is_file():
+            done.append(t.id)
+        elif st and st["status"] == "failed":
+            failed[t.id] = st["error"]
+        elif t.id in errors:
+            failed[t.id] = errors[t.id]
+        else:
+            pending.append(t.id)
+    summary = {
+        "grid_hash": h,
+        "done": done,
+        "failed": failed,
+        "pending": pending,
+        "updated": time.strftime("%Y-%m-%dT%H:%M:%S"),
+    }
+    (out / SUMMARY).write_text(json.dumps(summary, indent=1))
+    say(f"sweep: {len(done)} done, {len(failed)} failed, {len(pending)} not run (of {len(trials)})")
+    for tid, err in failed.items():
+        say(f"  failed {tid}: {err}")
+    return SweepResult(out, done, failed, pending, skipped)
+
+
+# ----------------------------------------------------------------------------- CLI
+def _env_kwargs(items: Sequence[str] | None) -> dict[str, Any]:
+    """``--env-kwargs KEY:VALUE ...`` as ``owmr train`` reads them (values parsed as YAML)."""
+    import yaml
+
+    from owmr_gym.cli import UsageError
+
+    extra = {}
+    for item in items or []:
+        key, sep, val = item.partition(":")
+        if not sep or not key:
+            raise UsageError(f"--env-kwargs takes KEY:VALUE pairs (as rl_zoo3), got {item!r}")
+        try:
+            extra[key] = yaml.safe_load(val)
+        except yaml.YAMLError as exc:
+            raise UsageError(f"--env-kwargs {item!r}: cannot parse the value ({exc})") from exc
+    return extra
+
+
+def _run(args: argparse.Namespace) -> int:
+    from owmr_gym.cli import UsageError
+
+    extra = _env_kwargs(args.env_kwargs)
+    grid_given = args.task is not None
+    if args.search:
+        if args.resume:
+            raise UsageError("--search cannot be resumed; start a new search with a new --out")
+        if not grid_given or len(args.task) != 1 or len(args.algo) != 1:
+            raise UsageError("--search takes one --task and one --algo")
+        if args.timesteps is None:
+            raise UsageError("--search needs --timesteps (the budget of each trial)")
+        search(
+            args.task[0], args.algo[0], args.samples, args.out or "sweeps/search",
+            timesteps=args.timesteps, action_mode=(args.action_mode or [None])[0],
+            seed=args.first_seed, hyperparams=(args.hyperparams or [None])[0],
+            env_kwargs=extra, n_envs=args.n_envs, eval_freq=args.eval_freq,
+            eval_episodes=args.eval_episodes, address=args.address, num_cpus=args.num_cpus,
+        )  # fmt: skip
+        return 0
+    if args.resume and args.out and Path(args.out) != Path(args.resume):
+        raise UsageError("give the sweep directory once: --resume DIR (without --out)")
+    if not args.resume and not grid_given:
+        raise UsageError("give --task (and --algo, --seeds, ...) for a new sweep, or --resume DIR")
+    grid = None
+    if grid_given:
+        grid = make_grid(
+            args.task, args.algo, args.action_mode, list(range(args.first_seed,
+            args.first_seed + args.seeds)), hyperparams=args.hyperparams,
+            timesteps=args.timesteps, env_kwargs=extra, n_envs=args.n_envs,
+            eval_freq=args.eval_freq, eval_episodes=args.eval_episodes,
+        )  # fmt: skip
+    out = args.resume or args.out or "sweeps/sweep"
+    res = sweep(
+        grid,
+        out,
+        resume=bool(args.resume),
+        address=args.address,
+        num_cpus=args.num_cpus,
+        cpus_per_trial=args.cpus_per_trial,
+    )
+    print(f"runs: {res.out / 'runs'}; evaluate: owmr compare --task TASK --agents {res.out}/runs/*")
+    if res.pending:
+        print(f"not run: {len(res.pending)}; continue with: owmr sweep --resume {res.out}")
+        return 130
+    return 1 if res.failed else 0
+
+
+def add_parser(subparsers: Any) -> None:
+    """Register ``owmr sweep``."""
+    p = subparsers.add_parser(
+        "sweep",
+        help="train a grid of agents (tasks x algos x modes x seeds) as Ray Tune trials",
+        description="Run every combination as one `owmr train` run (a Ray Tune trial) on a "
+        "local Ray or a Ray cluster; resumable; --search tunes PPO/SAC hyperparameters "
+        "with Optuna and early stopping. Needs the `distributed` extra (ray).",
+    )
+    p.add_argument("--task", nargs="+", default=None, help=f"tasks ({', '.join(TASKS)})")
+    p.add_argument("--algo", nargs="+", default=["ppo"], help=f"algorithms ({', '.join(ALGOS)})")
+    p.add_argument(
+        "--action-mode", nargs="+", default=None, help="action modes (default: the YAML's)"
+    )
+    p.add_argument("--seeds", type=int, default=1, help="training seeds per cell (default 1)")
+    p.add_argument("--first-seed", type=int, default=0, help="seeds first..first+N-1")
+    p.add_argument("--hyperparams", nargs="+", default=None, help="zoo YAML file(s), a grid axis")
+    p.add_argument("--timesteps", type=int, default=None, help="budget per trial (default YAML)")
+    p.add_argument("--n-envs", type=int, default=None, help="envs per trial (default YAML)")
+    p.add_argument("--eval-freq", type=int, default=None, help="env steps between evaluations")
+    p.add_argument("--eval-episodes", type=int, default=10, help="episodes per evaluation")
+    p.add_argument("--env-kwargs", nargs="+", default=None, metavar="KEY:VALUE")
+    p.add_argument("--out", default=None, help="sweep directory (default sweeps/sweep)")
+    p.add_argument("--resume", default=None, metavar="DIR", help="continue the sweep in DIR")
+    p.add_argument("--num-cpus", type=int, default=None, help="CPUs of the local Ray")
+    p.add_argument("--cpus-per-trial", type=float, default=1.0)
+    p.add_argument("--address", default=None, help="join the Ray cluster at HOST:PORT")
+    p.add_argument("--search", action="store_true", help="hyperparameter search (Optuna+ASHA)")
+    p.add_argument("--samples", type=int, default=8, help="--search: number of trials")
+    p.set_defaults(func=_run)
+
+
+from ._ray_search import SEARCH_SPACES, search  # noqa: E402  (uses this module's names)
