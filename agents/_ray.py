@@ -56,6 +56,8 @@ def ray_session(address: str | None = None, num_cpus: int | None = None) -> Iter
     """A local Ray started in-process (``num_cpus`` caps it), or the cluster at ``address``.
 
     Yields the ``ray`` module and shuts Ray down afterwards (a joined cluster keeps running).
+    Inside a session already running in this process (``ray.init`` called before, e.g. by
+    an outer ``ray_session``), that session is used as it is and left running.
     The local Ray's workers import this checkout's packages (PYTHONPATH); on a cluster
     every node needs owmr-gym installed (docs/distributed.md)."""
     if num_cpus is not None and (isinstance(num_cpus, bool) or int(num_cpus) < 1):
@@ -63,6 +65,9 @@ def ray_session(address: str | None = None, num_cpus: int | None = None) -> Iter
     if address is not None:
         check_address(address)
     ray = import_ray()
+    if ray.is_initialized():
+        yield ray
+        return
     os.environ.setdefault("RAY_DEDUP_LOGS", "0")
     kw: dict[str, Any] = {"log_to_driver": False, "configure_logging": False}
     if address is None:

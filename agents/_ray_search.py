@@ -18,7 +18,6 @@ from pathlib import Path
 from typing import Any
 
 from .policies import ENV_IDS
-from .sweep import MANIFEST, _progress_callback, _train_trial, make_grid
 from .train import load_hyperparams
 
 __all__ = ["SEARCH_SPACES", "METRIC", "BEST_YAML", "search"]
@@ -64,6 +63,8 @@ def _search_trainable(config: dict[str, Any]) -> None:
     import numpy as np
     import yaml
     from ray import tune
+
+    from .sweep import _train_trial
 
     base, env_id = config["base"], config["env_id"]
     hp = {k: config[k] for k in SEARCH_SPACES[config["trial"]["algo"]]}
@@ -141,6 +142,7 @@ def search(
     import yaml
 
     from ._ray import ray_session
+    from .sweep import MANIFEST, _progress_callback, make_grid
 
     say = log or (lambda s: None)
     if algo not in SEARCH_SPACES:
@@ -185,6 +187,7 @@ def search(
                     reduction_factor=2,
                 ),
                 num_samples=samples,
+                trial_dirname_creator=lambda tr: f"trial_{tr.trial_id}",
             ),
             run_config=tune.RunConfig(
                 name="search",

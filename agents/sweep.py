@@ -399,6 +399,7 @@ def sweep(
                 tune.with_resources(_grid_trainable, {"cpu": cpus_per_trial}),
                 param_space=space,
                 tune_config=tune.TuneConfig(
+                    reuse_actors=True,  # a worker's imports and kernels serve its next trial
                     trial_name_creator=lambda tr: tr.config["trial"]["id"],
                     trial_dirname_creator=lambda tr: tr.config["trial"]["id"],
                 ),

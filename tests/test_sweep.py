@@ -1,0 +1,208 @@
+"""owmr sweep on a real local Ray: tiny trials, a failing trial, resume after an interruption,
+compare --ray equal to the serial run, the hyperparameter search, bad input.
+
+Budgets are tiny (1024 steps, 2 envs, 40-step episodes, 1 evaluation episode) and Ray gets
+at most 2 CPUs: the machine is shared.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import socket
+import threading
+import time
+
+import numpy as np
+import pytest
+
+pytest.importorskip("ray")
+pytest.importorskip("stable_baselines3")
+
+from agents.compare import compare
+from agents.policies import MODEL_FILE, load_agent
+from agents.sweep import MANIFEST, TRIAL_FILE, make_grid, search, sweep
+from agents.train import load_hyperparams, train
+from owmr_gym.cli import main
+
+TINY = """
+owmr_gym/Regulation-v0: &tiny
+  n_envs: 2
+  n_timesteps: 512
+  policy: 'MlpPolicy'
+  env_kwargs:
+    action_mode: torque
+    max_episode_steps: 40
+  normalize: "{'norm_obs': True, 'norm_reward': True}"
+  n_steps: 128
+  batch_size: 128
+  n_epochs: 1
+  policy_kwargs: "dict(net_arch=[8])"
+owmr_gym/Tracking-v0: *tiny
+"""
+GRID = {"timesteps": 512, "eval_freq": 256, "eval_episodes": 1}
+
+
+@pytest.fixture(scope="module")
+def files(tmp_path_factory):
+    d = tmp_path_factory.mktemp("hp")
+    (d / "tiny.yml").write_text(TINY)
+    (d / "broken.yml").write_text(TINY.replace("n_envs: 2", "n_envs: 0"))
+    return d
+
+
+@pytest.fixture(scope="module")
+def local_ray():
+    """One local Ray of 2 CPUs for the in-process tests (each sweep / compare uses it)."""
+    from agents._ray import ray_session
+
+    with ray_session(num_cpus=2) as ray:
+        yield ray
+
+
+@pytest.fixture(scope="module")
+def swept(files, tmp_path_factory, local_ray):
+    """2 good + 2 failing trials (n_envs: 0 in the second YAML) on a local Ray of 2 CPUs."""
+    out = tmp_path_factory.mktemp("sweep") / "s"
+    grid = make_grid(
+        "regulation", "ppo", None, 2, hyperparams=[files / "tiny.yml", files / "broken.yml"],
+        **GRID,
+    )  # fmt: skip
+    lines: list[str] = []
+    res = sweep(grid, out, num_cpus=2, log=lines.append)
+    return grid, out, res, lines
+
+
+def test_sweep_runs_trials_records_failures(swept, files, tmp_path):
+    _, out, res, lines = swept
+    good = ["regulation_ppo_torque_s0_tiny", "regulation_ppo_torque_s1_tiny"]
+    bad = ["regulation_ppo_torque_s0_broken", "regulation_ppo_torque_s1_broken"]
+    assert sorted(res.done) == good and sorted(res.failed) == bad and not res.pending
+    for tid in bad:
+        assert "n_envs must be a positive integer" in res.failed[tid]
+        assert f"failed {tid}: ValueError: n_envs must be" in "\n".join(lines)
+    assert any("2 done, 0 running, 2 failed, 0 pending (of 4)" in s for s in lines), lines
+    summary = json.loads((out / "summary.json").read_text())
+    assert sorted(summary["done"]) == good and sorted(summary["failed"]) == bad
+    # each run is an `owmr train` run directory: the same model as train() with those args
+    for tid, seed in zip(good, (0, 1), strict=True):
+        run = out / "runs" / tid
+        cfg = json.loads((run / "config.json").read_text())
+        assert (cfg["task"], cfg["algo"], cfg["seed"], cfg["timesteps"]) == (
+            "regulation", "ppo", seed, 512,
+        )  # fmt: skip
+        assert cfg["env_kwargs"]["action_mode"] == "torque"
+        assert (run / "vecnormalize.pkl").is_file() and (run / "evaluations.npz").is_file()
+        assert load_agent(run).config["seed"] == seed
+    ref = train(
+        "regulation", "ppo", "torque", 512, 1, tmp_path / "direct", hyperparams=files / "tiny.yml",
+        eval_freq=256, eval_episodes=1, progress_bar=False,
+    )  # fmt: skip
+    a = load_agent(ref.out).model.policy.state_dict()
+    b = load_agent(out / "runs" / good[1]).model.policy.state_dict()
+    for k in a:
+        np.testing.assert_array_equal(a[k].numpy(), b[k].numpy(), err_msg=k)
+
+
+def test_compare_ray_equals_serial(swept, local_ray):
+    res = swept[2]
+    kw = dict(lambdas=(0.0, 1e3), agents=res.runs, env_kwargs={"max_episode_steps": 60})
+    ser = compare("regulation", 2, plots=False, log=None, **kw)
+    par = compare("regulation", 2, plots=False, log=None, ray={"num_cpus": 2}, **kw)
+    assert [r.name for r in ser.rows] == [r.name for r in par.rows]
+    assert len(ser.rows) == 4 + 2 + 2 + 1  # controllers, sweep, two agents, their aggregate
+    for r, q in zip(ser.rows, par.rows, strict=True):
+        assert r.mean == q.mean and r.ci95 == q.ci95, r.name
+    for name, e in ser.results.items():
+        assert e.episodes == par.results[name].episodes, name
+        for t1, t2 in zip(e.traces, par.results[name].traces, strict=True):
+            for k in t1:
+                np.testing.assert_array_equal(t1[k], t2[k], err_msg=f"{name} {k}")
+
+
+def test_resume_after_interruption(files, tmp_path, local_ray):
+    """Ctrl-C (SIGINT) after the first of three one-at-a-time trials; resume trains only
+    the trials that did not finish, and refuses the options of another grid."""
+    out = tmp_path / "s"
+    grid = make_grid("regulation", "ppo", None, 3, hyperparams=files / "tiny.yml", **GRID)
+    first = out / "runs" / "regulation_ppo_torque_s0" / TRIAL_FILE
+
+    def interrupt() -> None:  # as Ctrl-C in the terminal, once the first trial is done
+        t0 = time.time()
+        while not first.is_file() and time.time() - t0 < 150:
+            time.sleep(0.1)
+        os.kill(os.getpid(), signal.SIGINT)
+
+    th = threading.Thread(target=interrupt, daemon=True)
+    th.start()
+    res = sweep(grid, out, cpus_per_trial=2, log=None)  # 2 CPUs per trial: one at a time
+    th.join()
+    assert "regulation_ppo_torque_s0" in res.done and res.pending, res
+    model0 = out / "runs" / "regulation_ppo_torque_s0" / MODEL_FILE
+    stamp = (model0.stat().st_mtime_ns, model0.read_bytes())
+    assert main(["sweep", "--resume", str(out), "--task", "tracking"]) == 2
+    assert main(["sweep", "--task", "regulation", "--out", str(out)]) == 2  # no silent mixing
+    res2 = sweep(None, out, resume=True, log=None)
+    assert sorted(res2.done) == [f"regulation_ppo_torque_s{i}" for i in range(3)]
+    assert res2.skipped == res.done and not res2.failed
+    assert (model0.stat().st_mtime_ns, model0.read_bytes()) == stamp  # not retrained
+    assert sweep(None, out, resume=True, log=None).skipped == res2.done  # nothing left to run
+
+
+def test_search_writes_best_zoo_entry(files, tmp_path, local_ray):
+    entry = search(
+        "regulation", "ppo", 2, tmp_path / "h", timesteps=512, hyperparams=files / "tiny.yml",
+        eval_freq=256, eval_episodes=1, num_cpus=2, log=None,
+    )  # fmt: skip
+    f = tmp_path / "h" / "best_hyperparams.yml"
+    loaded = load_hyperparams("ppo", "owmr_gym/Regulation-v0", f)
+    assert loaded == entry
+    assert loaded["policy_kwargs"] == "dict(net_arch=[8])" and loaded["n_envs"] == 2
+    rec = json.loads((tmp_path / "h" / "search.json").read_text())
+    assert len(rec["trials"]) == 2 and rec["score"] == max(t["best"] for t in rec["trials"])
+    assert {k: loaded[k] for k in rec["best"]} == rec["best"]
+    assert 1e-5 <= loaded["learning_rate"] <= 1e-3 and loaded["n_steps"] in (128, 256, 512, 1024)
+
+
+def _closed_port() -> int:
+    s = socket.socket()
+    s.bind(("127.0.0.1", 0))
+    port = s.getsockname()[1]
+    s.close()
+    return port
+
+
+def test_bad_input(swept, files, tmp_path, capsys):
+    _, out, _, _ = swept
+    hp = str(files / "tiny.yml")
+    with pytest.raises(ValueError, match="unknown algorithm 'td3' in the grid; allowed: ppo"):
+        make_grid("regulation", ["ppo", "td3"])
+    with pytest.raises(ValueError, match="unknown task 'parking' in the grid"):
+        make_grid(["regulation", "parking"])
+    with pytest.raises(ValueError, match="unknown action mode 'force'"):
+        make_grid("regulation", "ppo", "force")
+    with pytest.raises(ValueError, match="zero trials"):
+        make_grid("regulation", "ppo", None, 0)
+    with pytest.raises(ValueError, match="zero trials"):
+        make_grid("regulation", [])
+    port = _closed_port()
+    grid = make_grid("regulation", "ppo", None, 1, hyperparams=hp, **GRID)
+    with pytest.raises(ValueError, match=f"cannot reach a Ray cluster at '127.0.0.1:{port}'"):
+        sweep(grid, tmp_path / "a", address=f"127.0.0.1:{port}", log=None)
+    assert main(["sweep", "--task", "regulation", "--address", f"127.0.0.1:{port}",
+                 "--out", str(tmp_path / "b")]) == 2  # fmt: skip
+    assert "cannot reach a Ray cluster" in capsys.readouterr().err
+    # a directory of another sweep: neither resumed with other options nor overwritten
+    with pytest.raises(ValueError, match="holds another sweep"):
+        sweep(grid, out, resume=True, log=None)
+    with pytest.raises(ValueError, match="holds another sweep"):
+        sweep(grid, out, log=None)
+    with pytest.raises(ValueError, match="not a sweep directory"):
+        sweep(None, tmp_path, resume=True, log=None)
+    m = json.loads((out / MANIFEST).read_text())
+    assert len(m["trials"]) == 4 and m["grid_hash"] == swept[0].hash
+    assert main(["sweep", "--task", "regulation", "--algo", "a2c", "--out", str(tmp_path)]) == 2
+    assert "unknown algorithm 'a2c'" in capsys.readouterr().err
+    assert main(["sweep", "--task", "regulation", "--seeds", "0"]) == 2
+    assert "zero trials" in capsys.readouterr().err
