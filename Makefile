@@ -23,7 +23,7 @@ reproduce: install
 # Whole test suite on a fresh machine: install everything the tests need, then run them.
 # The plant tests run a second time on the numpy reference path (the default is numba).
 test:
-	$(PIP_INSTALL) -e ".[dev,rl,plot,fast,zoo]"
+	$(PIP_INSTALL) -e ".[dev,rl,plot,fast,zoo,distributed]"
 	$(PY) -m pytest -q
 	OWMR_BACKEND=numpy $(PY) -m pytest -q tests/test_dynamics.py tests/test_integrate.py \
 		tests/test_simulate.py tests/test_env_physics.py
