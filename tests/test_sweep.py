@@ -20,11 +20,11 @@ import pytest
 pytest.importorskip("ray")
 pytest.importorskip("stable_baselines3")
 
+from agents.cli import main
 from agents.compare import compare
 from agents.policies import MODEL_FILE, load_agent
 from agents.sweep import MANIFEST, TRIAL_FILE, make_grid, search, sweep
 from agents.train import load_hyperparams, train
-from owmr_gym.cli import main
 
 TINY = """
 owmr_gym/Regulation-v0: &tiny
