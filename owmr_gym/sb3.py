@@ -244,6 +244,9 @@ def _split(
         cols.append(a.tolist() if a.ndim == 1 and a.dtype != object else list(a))
     masks = [info.get(f"_{k}") for k in keys]
     sel = range(n) if rows is None else [int(i) for i in rows]
+    if all(m is None or bool(np.all(m)) for m in masks):  # every env has every key
+        per = [dict(zip(keys, r, strict=False)) for r in zip(*cols, strict=False)]  # hot
+        return per if rows is None else {i: per[i] for i in sel}
     out = {}
     for i in sel:
         out[i] = {k: c[i] for k, c, m in zip(keys, cols, masks, strict=True) if m is None or m[i]}
