@@ -211,6 +211,11 @@ def make_grid(
             raise ValueError(f"{name} must be a positive integer, got {v!r}")
     if isinstance(eval_episodes, bool) or not isinstance(eval_episodes, int) or eval_episodes < 1:
         raise ValueError(f"eval_episodes must be a positive integer, got {eval_episodes!r}")
+    try:  # the manifest and the trials carry the grid as JSON
+        json.dumps(env_kwargs or {})
+    except TypeError as exc:
+        raise ValueError(f"env_kwargs of a sweep must be JSON values (numbers, strings, "
+                         f"lists, dicts), got {env_kwargs!r}: {exc}") from None  # fmt: skip
     grid = Grid(ts, al, modes, sd, hps, timesteps, dict(env_kwargs or {}), n_envs, eval_freq,
                 eval_episodes)  # fmt: skip
     n = len(ts) * len(al) * len(modes) * len(sd) * len(hps)

@@ -206,3 +206,7 @@ def test_bad_input(swept, files, tmp_path, capsys):
     assert "unknown algorithm 'a2c'" in capsys.readouterr().err
     assert main(["sweep", "--task", "regulation", "--seeds", "0"]) == 2
     assert "zero trials" in capsys.readouterr().err
+    assert main(["sweep", "--search", "--task", "regulation", "--algo", "ppo"]) == 2
+    assert "--search needs --timesteps" in capsys.readouterr().err
+    with pytest.raises(ValueError, match="JSON values"):
+        make_grid("regulation", env_kwargs={"params": object()})
