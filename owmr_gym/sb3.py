@@ -19,10 +19,11 @@ the same seeds (tested through autoresets, torque and residual mode):
 
 The built-in monitor counts as a ``Monitor`` wrapper for ``env_is_wrapped`` (so
 ``evaluate_policy`` reads its episode infos, as it does with Monitor-wrapped envs).
-Autoreset: if the vector env runs Gymnasium's ``AutoresetMode.SAME_STEP`` its
-``final_obs`` / ``final_info`` are used; under ``NEXT_STEP`` (the vector env's
-default) the ended robots are reset in the same step through the vector env's
-own row reset, so the agent never sees NEXT_STEP's dead step.
+Autoreset: :func:`make_vec_env` asks the vector env for Gymnasium's
+``AutoresetMode.SAME_STEP`` and uses its ``final_obs`` / ``final_info``; a vector env
+without that mode runs ``NEXT_STEP``, and then the ended robots are reset in the same
+step through the vector env's own row reset (its ``_core`` / ``_rngs`` /
+``_autoreset``, in :func:`_reset_rows`), so the agent never sees NEXT_STEP's dead step.
 
 This module imports stable-baselines3; ``import owmr_gym`` does not import it.
 """
@@ -74,7 +75,9 @@ class OWMRVecEnv(VecEnv):
                 f"OWMRVecEnv wraps a gymnasium VectorEnv (e.g. gym.make_vec(id, num_envs=N, "
                 f"vectorization_mode='vector_entry_point')), got {type(vector_env).__name__}"
             )
-        mode = vector_env.metadata.get("autoreset_mode", AutoresetMode.NEXT_STEP)
+        mode = getattr(vector_env, "autoreset_mode", None) or vector_env.metadata.get(
+            "autoreset_mode", AutoresetMode.NEXT_STEP
+        )
         if isinstance(mode, str):
             mode = AutoresetMode(mode)
         if mode not in (AutoresetMode.NEXT_STEP, AutoresetMode.SAME_STEP):
@@ -137,6 +140,11 @@ class OWMRVecEnv(VecEnv):
         dones = term | trunc
         done_rows = np.flatnonzero(dones)
         if self.autoreset_mode == AutoresetMode.SAME_STEP and done_rows.size:
+            if "final_obs" not in info or "final_info" not in info:
+                raise RuntimeError(
+                    f"{type(self.vector_env).__name__} declares SAME_STEP autoreset but its "
+                    "step infos lack 'final_obs' / 'final_info' for the ended envs"
+                )
             final_obs, final_info = info["final_obs"], info["final_info"]
             reset_part = _split(info, self.num_envs, done_rows)
             infos = _split(info, self.num_envs)

@@ -165,6 +165,14 @@ def test_search_writes_best_zoo_entry(files, tmp_path, local_ray):
     assert 1e-5 <= loaded["learning_rate"] <= 1e-3 and loaded["n_steps"] in (128, 256, 512, 1024)
 
 
+def test_compare_cli_ray_flags():
+    from agents.cli import build_parser
+
+    a = build_parser().parse_args(["compare", "--task", "regulation", "--ray", "--num-cpus", "2"])
+    assert (a.ray, a.num_cpus, a.address) == (True, 2, None)
+    assert build_parser().parse_args(["compare", "--task", "regulation"]).ray is False
+
+
 def _closed_port() -> int:
     s = socket.socket()
     s.bind(("127.0.0.1", 0))
