@@ -193,7 +193,7 @@ def search(
                 name="search",
                 storage_path=str(out / "ray"),
                 verbose=0,
-                callbacks=[_progress_callback(samples, 0, say)],
+                callbacks=[_progress_callback(samples, 0, say, "search")],
             ),
         )
         res = tuner.fit()

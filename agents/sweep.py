@@ -291,7 +291,9 @@ def _grid_trainable(config: dict[str, Any]) -> None:
     tune.report({"num_timesteps": c["num_timesteps"], "trial_done": 1})
 
 
-def _progress_callback(total: int, skipped: int, log: Callable[[str], None]) -> Any:
+def _progress_callback(
+    total: int, skipped: int, log: Callable[[str], None], what: str = "sweep"
+) -> Any:
     from ray.tune import Callback
 
     class Progress(Callback):
@@ -303,7 +305,7 @@ def _progress_callback(total: int, skipped: int, log: Callable[[str], None]) -> 
         def _say(self) -> None:
             pending = total - self.done - len(self.running) - len(self.failed)
             log(
-                f"sweep: {self.done} done, {len(self.running)} running, {len(self.failed)} "
+                f"{what}: {self.done} done, {len(self.running)} running, {len(self.failed)} "
                 f"failed, {pending} pending (of {total})"
             )
 
