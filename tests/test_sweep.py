@@ -11,8 +11,11 @@ import json
 import os
 import signal
 import socket
+import subprocess
+import sys
 import threading
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -163,6 +166,14 @@ def test_search_writes_best_zoo_entry(files, tmp_path, local_ray):
     assert len(rec["trials"]) == 2 and rec["score"] == max(t["best"] for t in rec["trials"])
     assert {k: loaded[k] for k in rec["best"]} == rec["best"]
     assert 1e-5 <= loaded["learning_rate"] <= 1e-3 and loaded["n_steps"] in (128, 256, 512, 1024)
+
+
+def test_ray_imported_only_by_the_commands_that_use_it():
+    code = (
+        "import sys, agents.cli, agents.sweep, agents.compare; agents.cli.build_parser(); "
+        "assert 'ray' not in sys.modules, 'ray imported'"
+    )
+    subprocess.run([sys.executable, "-c", code], check=True, cwd=Path(__file__).parents[1])
 
 
 def test_compare_cli_ray_flags():
