@@ -19,11 +19,9 @@ the same seeds (tested through autoresets, torque and residual mode):
 
 The built-in monitor counts as a ``Monitor`` wrapper for ``env_is_wrapped`` (so
 ``evaluate_policy`` reads its episode infos, as it does with Monitor-wrapped envs).
-Autoreset: :func:`make_vec_env` asks the vector env for Gymnasium's
-``AutoresetMode.SAME_STEP`` and uses its ``final_obs`` / ``final_info``; a vector env
-without that mode runs ``NEXT_STEP``, and then the ended robots are reset in the same
-step through the vector env's own row reset (its ``_core`` / ``_rngs`` /
-``_autoreset``, in :func:`_reset_rows`), so the agent never sees NEXT_STEP's dead step.
+Autoreset: SB3's reset on done is Gymnasium's ``AutoresetMode.SAME_STEP``;
+:func:`make_vec_env` makes the vector env in that mode and :class:`OWMRVecEnv` reads
+its ``final_obs`` / ``final_info`` (a vector env in another mode is refused).
 
 This module imports stable-baselines3; ``import owmr_gym`` does not import it.
 """
@@ -50,9 +48,9 @@ class OWMRVecEnv(VecEnv):
     """A stable-baselines3 ``VecEnv`` over one Gymnasium vector env of N robots.
 
     Args:
-        vector_env: an :class:`~owmr_gym.envs.OWMRVectorEnv` (or any Gymnasium
-            ``VectorEnv`` of Box spaces in ``NEXT_STEP`` mode with the same row reset,
-            or in ``SAME_STEP`` mode)
+        vector_env: an :class:`~owmr_gym.envs.OWMRVectorEnv` made with
+            ``autoreset_mode=AutoresetMode.SAME_STEP`` (or any Gymnasium ``VectorEnv`` of
+            Box spaces in that mode, e.g. ``SyncVectorEnv``)
         monitor: keep Monitor's per-episode statistics (``info["episode"]``)
         monitor_dir: directory of Monitor's CSV files (one per env, ``RANK.monitor.csv``)
         start_index: rank of env 0 (names the CSV files, as SB3's make_vec_env)
@@ -80,8 +78,12 @@ class OWMRVecEnv(VecEnv):
         )
         if isinstance(mode, str):
             mode = AutoresetMode(mode)
-        if mode not in (AutoresetMode.NEXT_STEP, AutoresetMode.SAME_STEP):
-            raise ValueError(f"autoreset mode {mode} is not supported; use NEXT_STEP or SAME_STEP")
+        if mode != AutoresetMode.SAME_STEP:
+            raise ValueError(
+                f"OWMRVecEnv needs a vector env in AutoresetMode.SAME_STEP (SB3's reset on done), "
+                f"got {mode}; make it with gym.make_vec(..., autoreset_mode="
+                "AutoresetMode.SAME_STEP), or use owmr_gym.sb3.make_vec_env"
+            )
         self.vector_env = vector_env
         self.autoreset_mode = mode
         self.monitor = bool(monitor)
@@ -139,28 +141,20 @@ class OWMRVecEnv(VecEnv):
         trunc = np.asarray(trunc, dtype=bool)
         dones = term | trunc
         done_rows = np.flatnonzero(dones)
-        if self.autoreset_mode == AutoresetMode.SAME_STEP and done_rows.size:
+        infos = _split(info, self.num_envs)
+        reset_part: dict[int, dict[str, Any]] = {}
+        terminal: dict[int, np.ndarray] = {}
+        if done_rows.size:  # SAME_STEP: obs and info are the reset ones, the final ones aside
             if "final_obs" not in info or "final_info" not in info:
                 raise RuntimeError(
                     f"{type(self.vector_env).__name__} declares SAME_STEP autoreset but its "
                     "step infos lack 'final_obs' / 'final_info' for the ended envs"
                 )
-            final_obs, final_info = info["final_obs"], info["final_info"]
-            reset_part = _split(info, self.num_envs, done_rows)
-            infos = _split(info, self.num_envs)
-            fin = _split(final_info, self.num_envs, done_rows)
-            terminal = {i: np.array(final_obs[i]) for i in done_rows}
-            for i in done_rows:
-                infos[i] = fin[i]
-        else:
-            infos = _split(info, self.num_envs)
-            reset_part: dict[int, dict[str, Any]] = {}
-            terminal = {}
-            if done_rows.size:  # NEXT_STEP: reset the ended rows now, as DummyVecEnv does
-                terminal = {i: obs[i].copy() for i in done_rows}
-                r_obs, r_info = _reset_rows(self.vector_env, done_rows)
-                obs[done_rows] = r_obs
-                reset_part = dict(zip(done_rows.tolist(), r_info, strict=True))
+            final_obs = info["final_obs"]
+            fin = _split(info["final_info"], self.num_envs, done_rows)
+            for i in done_rows.tolist():
+                reset_part[i], infos[i] = infos[i], fin[i]
+                terminal[i] = np.array(final_obs[i])
         rew64 = np.asarray(rew, dtype=np.float64)
         if self.monitor:
             self._ep_return += rew64
@@ -261,25 +255,6 @@ def _split(
     return [out[i] for i in range(n)] if rows is None else out
 
 
-def _reset_rows(venv: Any, rows: np.ndarray) -> tuple[np.ndarray, list[dict[str, Any]]]:
-    """Reset robots ``rows`` of an :class:`OWMRVectorEnv` in NEXT_STEP mode now, as its own
-    next step would (their RNGs, no options); returns their reset observations and infos.
-
-    The vector env's next step then steps them normally (their autoreset flags cleared)."""
-    core = getattr(venv, "_core", None)
-    if core is None:
-        raise ValueError(
-            f"{type(venv).__name__} runs NEXT_STEP autoreset and has no row reset; make it "
-            "with autoreset_mode=AutoresetMode.SAME_STEP for OWMRVecEnv"
-        )
-    core.reset_rows(rows, [venv._rngs[i] for i in rows], {})
-    venv._autoreset[rows] = False
-    out = core.reset_measure()  # every row measured at its current state: keep `rows` only
-    obs = venv._obs(out)[rows]
-    infos = _split(venv._infos(out), venv.num_envs, rows)
-    return obs, [infos[int(i)] for i in rows]
-
-
 def make_vec_env(
     env_id: str,
     n_envs: int = 1,
@@ -328,7 +303,13 @@ def make_vec_env(
     if env_id not in gym.registry:
         import owmr_gym  # noqa: F401  (registers the ids)
     kwargs = {"render_mode": "rgb_array", **(env_kwargs or {})}
-    venv = gym.make_vec(env_id, num_envs=n_envs, vectorization_mode="vector_entry_point", **kwargs)
+    venv = gym.make_vec(  # SB3's reset on done is Gymnasium's SAME_STEP autoreset
+        env_id,
+        num_envs=n_envs,
+        vectorization_mode="vector_entry_point",
+        autoreset_mode=AutoresetMode.SAME_STEP,
+        **kwargs,
+    )
     env = cls(
         venv, monitor_dir=monitor_dir, start_index=start_index, **mon, **(vec_env_kwargs or {})
     )

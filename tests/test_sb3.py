@@ -96,8 +96,8 @@ def test_equals_dummy_vec_env_through_autoresets(mode):
     ours.close()
 
 
-def test_same_step_vector_env_equals_dummy_vec_env():
-    """The SAME_STEP path (final_obs / final_info), over Gymnasium's SyncVectorEnv."""
+def test_over_sync_vector_env_equals_dummy_vec_env():
+    """Any SAME_STEP vector env works: Gymnasium's SyncVectorEnv of single envs."""
     env_id, kw = MODES["torque"]
     ref = env_util.make_vec_env(env_id, n_envs=3, seed=11, env_kwargs=kw)
     sync = gym.vector.SyncVectorEnv(
@@ -237,6 +237,8 @@ def test_attributes_and_bad_input():
         make_vec_env(REG, n_envs=0)
     with pytest.raises(ValueError, match="VectorEnv"):
         OWMRVecEnv(gym.make(REG))
+    with pytest.raises(ValueError, match=r"needs a vector env in AutoresetMode\.SAME_STEP"):
+        OWMRVecEnv(gym.make_vec(REG, 2, vectorization_mode="vector_entry_point"))  # NEXT_STEP
 
 
 def test_owmr_gym_does_not_import_sb3():
