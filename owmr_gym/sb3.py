@@ -160,8 +160,8 @@ class OWMRVecEnv(VecEnv):
             self._ep_return += rew64
             self._ep_length += 1
         now = time.time()
-        for i, inf in enumerate(infos):
-            inf["TimeLimit.truncated"] = bool(trunc[i] and not term[i])
+        for inf, tl in zip(infos, (trunc & ~term).tolist(), strict=True):
+            inf["TimeLimit.truncated"] = tl
         for i in done_rows.tolist():
             inf = infos[i]
             inf["terminal_observation"] = terminal[i]
@@ -246,7 +246,8 @@ def _split(
         cols.append(a.tolist() if a.ndim == 1 and a.dtype != object else list(a))
     masks = [info.get(f"_{k}") for k in keys]
     sel = range(n) if rows is None else [int(i) for i in rows]
-    if all(m is None or bool(np.all(m)) for m in masks):  # every env has every key
+    distinct = {id(m): m for m in masks if m is not None}.values()  # often one shared mask
+    if all(bool(np.all(m)) for m in distinct):  # every env has every key
         per = [dict(zip(keys, r, strict=False)) for r in zip(*cols, strict=False)]  # hot
         return per if rows is None else {i: per[i] for i in sel}
     out = {}
