@@ -93,35 +93,44 @@ def ray_session(address: str | None = None, num_cpus: int | None = None) -> Iter
 
 
 def _evaluate_one(
-    src: str, lam: float | None, task: str, seeds: int, scenario: str, env_kwargs: Any
+    src: Any,
+    lam: float | None,
+    task: str,
+    seeds: int,
+    scenario: str,
+    env_kwargs: Any,
+    env_id: str,
 ) -> tuple[Any, float]:
-    """One :func:`agents.evaluate.evaluate` as ``compare`` runs it; the policy loaded here
-    from its name or model path (as ``compare`` loads it)."""
+    """One :func:`agents.evaluate.evaluate` as ``compare`` runs it, the policy loaded here:
+    ``src`` is a policy name or an agent's (model path, label name, allow_pickle)."""
     import time
 
     from .evaluate import evaluate
-    from .policies import POLICY_NAMES, load_agent
+    from .policies import load_agent
 
     t0 = time.time()
-    policy = src if src in POLICY_NAMES else load_agent(src, name=Path(src).name)
-    res = evaluate(policy, task, seeds, 0, scenario, env_kwargs, lam=lam, record=True)
+    policy = src if isinstance(src, str) else load_agent(src[0], name=src[1], allow_pickle=src[2])
+    res = evaluate(
+        policy, task, seeds, 0, scenario, env_kwargs, lam=lam, record=True, env_id=env_id
+    )
     return res, time.time() - t0
 
 
 def evaluate_parallel(
-    jobs: list[tuple[str, float | None]],
+    jobs: list[tuple[Any, float | None]],
     task: str,
     seeds: int,
     scenario: str,
     env_kwargs: dict[str, Any] | None,
+    env_id: str,
     *,
     address: str | None = None,
     num_cpus: int | None = None,
 ) -> list[tuple[Any, float]]:
-    """``compare``'s evaluations as Ray tasks, one per (policy name or model path, lambda);
-    returns (EvalResult, seconds) in the order of ``jobs``. Each task runs the same
-    seeded episodes as the serial run, so the results are the same."""
+    """``compare``'s evaluations as Ray tasks, one per (policy source, lambda) on ``env_id``;
+    returns (EvalResult, seconds) in the order of ``jobs``. Each task runs the same seeded
+    episodes as the serial run, so the results are the same."""
     with ray_session(address, num_cpus) as ray:
         fn = ray.remote(num_cpus=1)(_evaluate_one)
-        refs = [fn.remote(src, lam, task, seeds, scenario, env_kwargs) for src, lam in jobs]
+        refs = [fn.remote(src, lam, task, seeds, scenario, env_kwargs, env_id) for src, lam in jobs]
         return ray.get(refs)

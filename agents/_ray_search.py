@@ -9,7 +9,6 @@ Tune while it trains, so ASHA can stop a poor trial at its next evaluation.
 from __future__ import annotations
 
 import json
-import shutil
 import threading
 import time
 from collections.abc import Callable
@@ -70,18 +69,18 @@ def _search_trainable(config: dict[str, Any]) -> None:
     hp = {k: config[k] for k in SEARCH_SPACES[config["trial"]["algo"]]}
     if "train_freq" in hp:
         hp["gradient_steps"] = hp["train_freq"]
-    run = Path(config["out"]) / "runs" / f"trial_{tune.get_context().get_trial_id()}"
-    if run.exists():
-        shutil.rmtree(run)
-    run.mkdir(parents=True)
-    yml = run / "hyperparams.yml"
+    runs = Path(config["out"]) / "runs"
+    name = f"trial_{tune.get_context().get_trial_id()}"
+    run = runs / name
+    runs.mkdir(parents=True, exist_ok=True)
+    yml = runs / f"{name}.hyperparams.yml"
     yml.write_text(yaml.safe_dump({env_id: {**base, **hp}}, sort_keys=False))
     spec = {**config["trial"], "hyperparams": str(yml)}
     box: dict[str, Any] = {}
 
     def work() -> None:
         try:
-            box["res"] = _train_trial(spec, config["grid"], run)
+            box["res"] = _train_trial(spec, config["grid"], run, resume=False)
         except BaseException as exc:  # surfaced by the reporting loop
             box["exc"] = exc
 

@@ -19,7 +19,8 @@ hyperparameter files). ``owmr evaluate --policy OUT/runs/TRIAL``, ``owmr compare
 --agents OUT/runs/*`` and :mod:`agents.publish` read the runs unchanged.
 
 Resume: ``owmr sweep --resume OUT`` reruns only the trials without a ``done``
-status (a trial interrupted mid-run starts again from scratch); the grid comes from
+status; a trial interrupted mid-run continues from its run's latest checkpoint
+(``owmr train --resume``), or starts again if it has none yet; the grid comes from
 the manifest, and grid options that give another grid hash are refused, so runs of
 different configurations never mix. A failing trial is recorded with its error and
 the other trials go on.
@@ -37,7 +38,6 @@ import argparse
 import hashlib
 import itertools
 import json
-import shutil
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field
@@ -247,24 +247,44 @@ def _is_done(run: Path, grid_hash: str) -> bool:
     return bool(st and st.get("status") == "done" and (run / MODEL_FILE).is_file())
 
 
-def _train_trial(spec: dict[str, Any], grid: dict[str, Any], run: Path, **extra: Any) -> Any:
-    from .train import train
+def _train_trial(
+    spec: dict[str, Any], grid: dict[str, Any], run: Path, *, resume: bool = True
+) -> tuple[Any, str]:
+    """One ``owmr train`` run of ``spec`` into ``run`` through agents' make_config and
+    train_run; returns (TrainResult, how): how is "trained", "resumed" (an interrupted run
+    of the same configuration continued from its latest checkpoint) or "finished" (the
+    run had completed; nothing trained)."""
+    from .runs import CONFIG_FILE
+    from .train import SAME_ON_RESUME, TrainResult, make_config, train_run
 
-    return train(
+    config = make_config(
         spec["task"],
         spec["algo"],
         spec["action_mode"],
         grid["timesteps"],
         spec["seed"],
-        run,
         hyperparams=spec["hyperparams"],
         env_kwargs=grid["env_kwargs"],
         n_envs=grid["n_envs"],
         eval_freq=grid["eval_freq"],
         eval_episodes=grid["eval_episodes"],
-        progress_bar=False,
-        **extra,
     )
+    kw: dict[str, Any] = {"progress_bar": False, "handle_sigint": False, "log": None}
+    try:
+        stored = json.loads((run / CONFIG_FILE).read_text())
+    except (OSError, ValueError):
+        stored = None
+    same = isinstance(stored, dict) and all(
+        stored.get(k) == config[k] for k in (*SAME_ON_RESUME, "timesteps")
+    )
+    if resume and same:
+        if stored.get("status") == "finished" and (run / MODEL_FILE).is_file():
+            return TrainResult(out=run, model=run / MODEL_FILE, config=stored), "finished"
+        try:
+            return train_run(None, run, resume=True, **kw), "resumed"
+        except ValueError:  # no complete checkpoint yet: train it afresh
+            pass
+    return train_run(config, run, overwrite=True, **kw), "trained"
 
 
 def _grid_trainable(config: dict[str, Any]) -> None:
@@ -273,22 +293,21 @@ def _grid_trainable(config: dict[str, Any]) -> None:
 
     spec, grid, h = config["trial"], config["grid"], config["grid_hash"]
     run = Path(config["out"]) / "runs" / spec["id"]
-    if run.exists():  # a run interrupted earlier, or failed: start it again from scratch
-        shutil.rmtree(run)
+    (run / TRIAL_FILE).unlink(missing_ok=True)  # a failed attempt's status
     t0 = time.time()
     try:
-        res = _train_trial(spec, grid, run)
+        res, how = _train_trial(spec, grid, run)
     except BaseException as exc:
         run.mkdir(parents=True, exist_ok=True)
         err = f"{type(exc).__name__}: {exc}"
         st = {"status": "failed", "error": err, "trial": spec, "grid_hash": h}
         (run / TRIAL_FILE).write_text(json.dumps(st, indent=1))
         raise
-    c = res.config
-    result = {"num_timesteps": c["num_timesteps"], "wall_time_s": round(time.time() - t0, 1)}
+    n = int(res.config.get("num_timesteps", 0))
+    result = {"num_timesteps": n, "wall_time_s": round(time.time() - t0, 1), "how": how}
     st = {"status": "done", "trial": spec, "grid_hash": h, "result": result}
     (run / TRIAL_FILE).write_text(json.dumps(st, indent=1))
-    tune.report({"num_timesteps": c["num_timesteps"], "trial_done": 1})
+    tune.report({"num_timesteps": n, "trial_done": 1})
 
 
 def _progress_callback(

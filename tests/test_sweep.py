@@ -26,11 +26,12 @@ pytest.importorskip("stable_baselines3")
 from agents.cli import main
 from agents.compare import compare
 from agents.policies import MODEL_FILE, load_agent
+from agents.runs import STATS_FILE
 from agents.sweep import MANIFEST, TRIAL_FILE, make_grid, search, sweep
 from agents.train import load_hyperparams, train
 
 TINY = """
-owmr_gym/Regulation-v0: &tiny
+owmr_gym/Regulation-v1: &tiny
   n_envs: 2
   n_timesteps: 512
   policy: 'MlpPolicy'
@@ -42,7 +43,7 @@ owmr_gym/Regulation-v0: &tiny
   batch_size: 128
   n_epochs: 1
   policy_kwargs: "dict(net_arch=[8])"
-owmr_gym/Tracking-v0: *tiny
+owmr_gym/Tracking-v1: *tiny
 """
 GRID = {"timesteps": 512, "eval_freq": 256, "eval_episodes": 1}
 
@@ -96,7 +97,7 @@ def test_sweep_runs_trials_records_failures(swept, files, tmp_path):
             "regulation", "ppo", seed, 512,
         )  # fmt: skip
         assert cfg["env_kwargs"]["action_mode"] == "torque"
-        assert (run / "vecnormalize.pkl").is_file() and (run / "evaluations.npz").is_file()
+        assert (run / STATS_FILE).is_file() and (run / "evaluations.npz").is_file()
         assert load_agent(run).config["seed"] == seed
     ref = train(
         "regulation", "ppo", "torque", 512, 1, tmp_path / "direct", hyperparams=files / "tiny.yml",
@@ -159,7 +160,7 @@ def test_search_writes_best_zoo_entry(files, tmp_path, local_ray):
         eval_freq=256, eval_episodes=1, num_cpus=2, log=None,
     )  # fmt: skip
     f = tmp_path / "h" / "best_hyperparams.yml"
-    loaded = load_hyperparams("ppo", "owmr_gym/Regulation-v0", f)
+    loaded = load_hyperparams("ppo", "owmr_gym/Regulation-v1", f)
     assert loaded == entry
     assert loaded["policy_kwargs"] == "dict(net_arch=[8])" and loaded["n_envs"] == 2
     rec = json.loads((tmp_path / "h" / "search.json").read_text())
