@@ -112,20 +112,42 @@ def make_vec_envs(config: dict[str, Any], env_seed: int) -> tuple[Any, Any]:
     """The training VecEnv (``n_envs`` copies of ``config["env_id"]``, seeded env_seed + i)
     and the evaluation VecEnv (one copy, seeded EVAL_SEED_OFFSET + env_seed), each
     wrapped in VecNormalize when the config normalises (evaluation: frozen, no reward
-    scaling). The one place that builds the envs of a run."""
+    scaling). The one place that builds the envs of a run.
+
+    ``config["vec_env"]``: ``"native"`` (default: one native vector env per VecEnv,
+    :mod:`owmr_gym.sb3`) or ``"dummy"`` (SB3's DummyVecEnv of single envs); both give the
+    same trajectories, rewards and infos for the same seeds, hence the same model."""
+    import warnings
+
     from stable_baselines3.common.env_util import make_vec_env
     from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
 
+    kind = config.get("vec_env", "native")
+    if kind not in ("native", "dummy"):
+        raise ValueError(f"vec_env must be 'native' or 'dummy', got {kind!r}")
     mk = dict(config["env_kwargs"])
     mes = mk.pop("max_episode_steps", None)
+    kw = {**({"max_episode_steps": mes} if mes else {}), **mk}
+    if kind == "native":
+        from owmr_gym.sb3 import make_vec_env as native
 
-    def make_one(**_: Any):
-        return gym_make(config["env_id"], **({"max_episode_steps": mes} if mes else {}), **mk)
+        with warnings.catch_warnings():  # v0 on purpose, as gym_make
+            warnings.filterwarnings("ignore", ".*is out of date", DeprecationWarning)
+            venv = native(config["env_id"], config["n_envs"], env_seed,
+                          env_kwargs={"render_mode": None, **kw})  # fmt: skip
+            eval_env = native(config["env_id"], 1, EVAL_SEED_OFFSET + env_seed,
+                              env_kwargs={"render_mode": None, **kw})  # fmt: skip
+    else:
 
-    venv = make_vec_env(make_one, n_envs=config["n_envs"], seed=env_seed, vec_env_cls=DummyVecEnv)
-    eval_env = make_vec_env(
-        make_one, n_envs=1, seed=EVAL_SEED_OFFSET + env_seed, vec_env_cls=DummyVecEnv
-    )
+        def make_one(**_: Any):
+            return gym_make(config["env_id"], **kw)
+
+        venv = make_vec_env(
+            make_one, n_envs=config["n_envs"], seed=env_seed, vec_env_cls=DummyVecEnv
+        )
+        eval_env = make_vec_env(
+            make_one, n_envs=1, seed=EVAL_SEED_OFFSET + env_seed, vec_env_cls=DummyVecEnv
+        )
     norm = config["normalize"]
     if norm is not False:
         venv = VecNormalize(venv, **norm)

@@ -249,3 +249,37 @@ def test_owmr_gym_does_not_import_sb3():
         "assert 'stable_baselines3' in sys.modules"
     )
     subprocess.run([sys.executable, "-c", code], check=True)
+
+
+def test_owmr_train_default_native_equals_dummy(tmp_path, monkeypatch):
+    """owmr train builds its envs with owmr_gym.sb3 by default: the same model as with the
+    DummyVecEnv of single envs (config vec_env="dummy"), through resets and evaluations."""
+    import torch
+
+    from agents.policies import load_agent
+    from agents.train import make_config, train_run
+
+    yml = tmp_path / "tiny.yml"
+    yml.write_text(
+        "owmr_gym/Tracking-v1:\n  n_envs: 2\n  n_timesteps: 256\n  policy: MlpPolicy\n"
+        "  env_kwargs: {action_mode: residual, max_episode_steps: 30, max_speed: 0.05}\n"
+        "  normalize: \"{'norm_obs': True, 'norm_reward': True}\"\n  n_steps: 64\n"
+        "  batch_size: 64\n  n_epochs: 1\n  policy_kwargs: 'dict(net_arch=[8])'\n"
+    )
+    cfg = make_config("tracking", "ppo", None, 256, 2, hyperparams=yml, eval_freq=64,
+                      eval_episodes=2)  # fmt: skip
+    import owmr_gym.sb3 as sb3
+
+    made = []
+    spy = lambda *a, **k: made.append(a) or make_vec_env(*a, **k)  # noqa: E731
+    monkeypatch.setattr(sb3, "make_vec_env", spy)
+    runs = {}
+    for kind in ("native", "dummy"):
+        c = dict(cfg) if kind == "native" else {**cfg, "vec_env": "dummy"}
+        runs[kind] = train_run(c, tmp_path / kind, progress_bar=False, handle_sigint=False)
+    assert len(made) == 2  # the default run's training and evaluation envs, none for dummy
+    a, b = (load_agent(runs[k].out).model.policy.state_dict() for k in ("native", "dummy"))
+    for k in a:
+        torch.testing.assert_close(a[k], b[k], rtol=0, atol=0)
+    ev = [np.load(tmp_path / k / "evaluations.npz") for k in ("native", "dummy")]
+    np.testing.assert_array_equal(ev[0]["results"], ev[1]["results"])
