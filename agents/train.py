@@ -216,9 +216,9 @@ def make_config(
     hyperparameter file must have an entry for it. action_mode overrides the YAML's
     ``env_kwargs['action_mode']``; timesteps its ``n_timesteps``; env_kwargs
     (``gym.make`` arguments, plus ``max_episode_steps``) are merged over the YAML's.
-    eval_freq / checkpoint_freq are in total env steps (default: a tenth / a quarter
-    of the budget). Checks everything, including the env keywords (by making the env
-    once), and writes nothing.
+    eval_freq / checkpoint_freq are in total env steps (default: a tenth / a quarter of
+    the budget, for PPO at least one rollout of n_steps x n_envs). Checks everything,
+    including the env keywords (by making the env once), and writes nothing.
     """
     from .evaluate import check_env_id, make_env
 
@@ -247,11 +247,19 @@ def make_config(
     if n_envs is not None:
         cfg["n_envs"] = _positive_int(n_envs, "n_envs")
     total = cfg["n_timesteps"]
-    ef = _positive_int(eval_freq, "eval_freq") if eval_freq is not None else max(total // 10, 1)
+    # PPO learns once per rollout (n_steps x n_envs env steps): by default, evaluate and
+    # checkpoint no more often than that (earlier ones would all score the initial policy)
+    hp_steps = raw.get("n_steps", 2048) if algo == "ppo" else 1
+    rollout = _positive_int(hp_steps, "n_steps") * cfg["n_envs"]
+    ef = (
+        _positive_int(eval_freq, "eval_freq")
+        if eval_freq is not None
+        else max(total // 10, rollout)
+    )
     cf = (
         _positive_int(checkpoint_freq, "checkpoint_freq")
         if checkpoint_freq is not None
-        else max(total // 4, 1)
+        else max(total // 4, rollout)
     )
     make_env(task, ekw, eid).close()  # the env keywords, before anything is written
     return {

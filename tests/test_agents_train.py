@@ -371,3 +371,17 @@ def test_yaml_residual_settings_do_not_leak_into_other_modes(mode):
     )
     with pytest.raises(ValueError, match="applies to action_mode='residual' only"):
         make_config("regulation", "ppo", mode, 64, env_kwargs={"controller": "pdplus"})
+
+
+def test_default_evaluation_waits_for_a_ppo_rollout():
+    """The default periodic evaluation and checkpoint never come before PPO's first update
+    (n_steps x n_envs env steps): earlier ones would all score the initial policy."""
+    from agents.train import make_config
+
+    cfg = make_config("regulation", "ppo", timesteps=4096)
+    rollout = cfg["hyperparams"]["n_steps"] * cfg["n_envs"]
+    assert cfg["eval_freq"] >= rollout and cfg["checkpoint_freq"] >= rollout
+    big = make_config("regulation", "ppo", timesteps=100 * rollout)
+    assert big["eval_freq"] == 10 * rollout  # a tenth of a long budget
+    own = make_config("regulation", "ppo", timesteps=4096, eval_freq=64, checkpoint_freq=32)
+    assert (own["eval_freq"], own["checkpoint_freq"]) == (64, 32)  # explicit values kept
