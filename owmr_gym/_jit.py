@@ -1,60 +1,187 @@
-"""numba kernels: the fast path of the full plant (issue 6).
+"""numba kernels: the fast path of the plant (issue 6).
 
-This module is the ONE sanctioned second implementation of the full plant's
-hot path. It transcribes, operation for operation, the numpy reference in
-:mod:`owmr_gym.dynamics` (``_zeta_dot_and_a``, ``_accel_full``,
-``_force_full``, ``_internal``, ``_tau_d``) and :mod:`owmr_gym.integrate`
-(``_rk4`` and ``_dop853``, the zero-order hold and the work quadrature) as
-scalar code, so that one robot pays no numpy per-call overhead. The compact plant (``_compact``,
-eq. 6-7) has a kernel too (Cholesky of A A^T instead of LAPACK's LU; it agrees
-with the reference to eps * cond(A A^T), so ``backend="auto"`` does not use it).
-``tests/test_fast.py`` and ``tests/test_adaptive.py`` check that both paths agree to
-1e-12 (relative) on random batches (compact: to eps * cond); the numpy code stays
-the reference and the documentation of the equations.
+This module is the ONE sanctioned second implementation of the plant's hot path. It
+restates the numpy reference in :mod:`owmr_gym.dynamics` (``_zeta_dot_and_a``,
+``_accel_full``, ``_force_full``, ``_internal``, ``_tau_d``) and :mod:`owmr_gym.integrate`
+(``_rk4`` and ``_dop853``, the zero-order hold and the work quadrature) as scalar code,
+so that one robot pays no numpy per-call overhead. It is not a bitwise transcription:
+it takes cos/sin of beta_i by the addition formulas, multiplies by reciprocals and sums
+in its own order, so on the full plant it agrees with the reference to 1e-12 (relative),
+which ``tests/test_fast.py`` and ``tests/test_adaptive.py`` check on random batches. The
+compact plant (``_compact``, eq. 6-7) has a kernel too (Cholesky of A A^T instead of
+LAPACK's LU; it agrees with the reference to eps * cond(A A^T), so ``backend="auto"``
+does not use it). The numpy code stays the reference and the documentation of the
+equations; each equation has one function here (:func:`_wheel`: eq. 3 and its time
+derivative, and the rows of Jbar; :func:`_accel`: eq. 5; :func:`_accel_compact`:
+eq. 6-7; :func:`_forces`: eq. 5 per wheel and eq. 9-11; :func:`_net_torque`: eq. 20).
 
-Nothing here validates shapes or options: the dispatch in
-:mod:`owmr_gym.backend` does. The kernels do check finiteness and report it
-as an integer status (``OK``, ``BAD_INPUT``, ``BLOWUP``, ``BAD_ACCEL``,
-``BAD_FORCE``) that the caller turns into ``ValueError`` / ``NumericalError``.
+Nothing here validates shapes or options: :class:`owmr_gym._spec.PlantSpec` and the
+dispatch in :mod:`owmr_gym.backend` do. The kernels do check finiteness and report it
+as an integer status (:class:`owmr_gym._spec.Status`) that the caller turns into
+``ValueError`` / ``NumericalError``.
 
 Layouts (one robot, n wheels, S = 2n + 6):
 
 - ``prm`` (7 + 5n,): r, d, D, m0, I0, I_wb, I_bw, alpha_1..alpha_n, tau_L (2n),
   cos alpha_i (n), sin alpha_i (n)
-- ``dist``: 0 "none", 1 "deadzone", 2 "eq20-literal"
-- step output row (S + 10n + 1,): state (S) | f (3n) | f_cs (3n) |
-  zeta' (2n) | tau_d (2n) | work (1)
-- method: 0 "rk4" (:func:`_step1`), 1 "dop853" (:func:`_step1_dop853`, adaptive,
+- ``dist``, ``plant``, ``method``: the codes of :class:`~owmr_gym._spec.Disturbance`,
+  :class:`~owmr_gym._spec.Plant`, :class:`~owmr_gym._spec.Method`
+- step output row: :func:`owmr_gym._spec.step_row_offsets` (state | f | f_cs | zeta' |
+  tau_d | work), the same function compiled here as :func:`_step_offsets`
+- method RK4: :func:`_step1`; DOP853: :func:`_step1_dop853` (adaptive,
   integrate._dop853 is its reference)
 
-Importing this module imports numba; the kernels compile on first call
-(``cache=True``: later processes load them from ``__pycache__``).
+Importing this module imports numba; the kernels compile on first call and are cached
+on disk (``cache=True``: later processes load them). Where the cache goes: numba's
+own choice (``NUMBA_CACHE_DIR``, else ``__pycache__`` beside this file, else numba's
+user-wide cache directory); when none of those is writable (a read-only install with
+a read-only home) this module points ``NUMBA_CACHE_DIR`` at a per-user directory under
+the system's temporary directory, and when even that fails it compiles without a
+cache. Either fallback is said once on stderr; caching never makes an import fail.
+The first compilation in a process that finds no cache prints one line on stderr.
 """
 
 from __future__ import annotations
 
 import math
+import os
+import sys
+import tempfile
 
 import numpy as np
-from numba import njit, prange
 
-from . import integrate as _ig
-from .integrate import _dop853_tableau
+from ._spec import (
+    BLOWUP_LIMIT,
+    ERR_EXP,
+    LAST_STRETCH,
+    MAX_FACTOR,
+    MIN_FACTOR,
+    MIN_STEP_FRACTION,
+    SAFETY,
+    Disturbance,
+    Method,
+    Plant,
+    Status,
+    dop853_tableau,
+    eval_row_offsets,
+    step_row_offsets,
+)
 
-OK, BAD_INPUT, BLOWUP, BAD_ACCEL, BAD_FORCE = 0, 1, 2, 3, 4
-MAX_STEPS, STEP_UNDERFLOW = 5, 6  # method "dop853": step cap reached / step below _MIN_FRAC dt
-BLOWUP_LIMIT = 1e12  # |state| above this is a blow-up (as integrate._check_blowup)
-RK4, DOP853 = 0, 1  # method codes (integrate.METHODS)
+__all__ = [
+    "CACHE",
+    "pack_params",
+    "scratch",
+    "step_dispatch",
+    "step_one",
+    "step_one_dop853",
+    "step_batch",
+    "step_batch_parallel",
+    "eval_batch",
+]
 
-# DOP853 tableau and step control: the ONE definition is in owmr_gym.integrate
+
+def _say(msg: str) -> None:
+    print(f"owmr_gym: {msg}", file=sys.stderr, flush=True)
+
+
+def _can_cache_here() -> bool:
+    """Whether numba finds a writable cache location for this file by itself (its
+    locators in order: NUMBA_CACHE_DIR, __pycache__ beside the file, the user-wide
+    cache directory), tried by decorating a probe with cache=True."""
+    from numba import njit
+
+    def _probe():  # pragma: no cover - never called
+        return 0
+
+    try:
+        njit(cache=True)(_probe)
+    except RuntimeError:  # "cannot cache function ...: no locator available"
+        return False
+    return True
+
+
+def _setup_cache() -> bool:
+    """Make caching work or switch it off (module docstring); True if kernels cache."""
+    if _can_cache_here():
+        return True
+    if not os.environ.get("NUMBA_CACHE_DIR"):
+        uid = os.getuid() if hasattr(os, "getuid") else os.getpid()
+        d = os.path.join(tempfile.gettempdir(), f"owmr_gym-numba-cache-{uid}")
+        try:
+            os.makedirs(d, mode=0o700, exist_ok=True)
+        except OSError:
+            pass
+        else:
+            import numba.core.config as ncfg
+
+            os.environ["NUMBA_CACHE_DIR"] = d
+            ncfg.CACHE_DIR = d
+            if _can_cache_here():
+                _say(
+                    "neither the package directory nor the user cache directory is "
+                    f"writable; caching the compiled kernels in {d} (NUMBA_CACHE_DIR)"
+                )
+                return True
+            del os.environ["NUMBA_CACHE_DIR"]
+            ncfg.CACHE_DIR = ""
+    _say(
+        "no writable cache directory for the compiled kernels (set NUMBA_CACHE_DIR to a "
+        "writable one); compiling them without a cache, in every process"
+    )
+    return False
+
+
+#: whether the kernels are cached on disk (see the module docstring)
+CACHE = _setup_cache()
+
+
+def _announce_compilation() -> None:
+    """Print one line when numba first compiles (not loads from cache) a kernel of
+    owmr_gym in this process: a listener on numba's public ``numba:compile`` event."""
+    from numba.core import event
+
+    class _Once(event.Listener):
+        done = False
+
+        def on_start(self, ev):
+            if self.done:
+                return
+            disp = ev.data.get("dispatcher") if isinstance(ev.data, dict) else None
+            mod = getattr(getattr(disp, "py_func", None), "__module__", "") or ""
+            if mod.startswith("owmr_gym"):
+                self.done = True
+                where = "cached for later runs" if CACHE else "not cached (see above)"
+                _say(
+                    f"compiling the plant kernels, once, (about 20 s on 2 busy cores; {where}) ..."
+                )
+
+        def on_end(self, ev):
+            pass
+
+    event.register("numba:compile", _Once())
+
+
+_announce_compilation()
+
+from numba import njit, prange  # noqa: E402  (after the cache set-up)
+
+OK, BAD_INPUT, BLOWUP, BAD_ACCEL, BAD_FORCE, MAX_STEPS, STEP_UNDERFLOW = (int(c) for c in Status)
+RK4, DOP853 = int(Method.RK4), int(Method.DOP853)
+FULL = int(Plant.FULL)
+NO_DIST, DEADZONE = int(Disturbance.NONE), int(Disturbance.DEADZONE)
+
+# DOP853 tableau and step control: the ONE definition is in owmr_gym._spec
 # (scipy.integrate.DOP853's public attributes); numba freezes them as constants.
-_DA, _DB, _DC, _DE3, _DE5 = _dop853_tableau()
-_SAFETY, _MIN_FACTOR, _MAX_FACTOR = _ig._SAFETY, _ig._MIN_FACTOR, _ig._MAX_FACTOR
-_ERR_EXP = _ig._ERR_EXP
-_MIN_FRAC = _ig._MIN_STEP_FRACTION
-_LAST_STRETCH = _ig._LAST_STRETCH
+_DA, _DB, _DC, _DE3, _DE5 = dop853_tableau()
 
-_opts = {"cache": True, "nogil": True, "error_model": "numpy"}
+_opts = {"cache": CACHE, "nogil": True, "error_model": "numpy"}
+#: the options of every kernel here and in owmr_gym.envs._envjit
+NJIT_OPTS = dict(_opts)
+
+#: step_row_offsets, eval_row_offsets (owmr_gym._spec) compiled: the one definition of
+#: the output rows' layouts
+_step_offsets = njit(inline="always", **_opts)(step_row_offsets)
+_eval_offsets = njit(inline="always", **_opts)(eval_row_offsets)
 
 
 def pack_params(p) -> np.ndarray:
@@ -75,14 +202,49 @@ def _net_torque(tau, prm, n, dist, u, tau_d):
     for k in range(2 * n):
         t = tau[k]
         sg = 1.0 if t > 0.0 else (-1.0 if t < 0.0 else 0.0)
-        if dist == 0:
+        if dist == NO_DIST:
             td = 0.0
-        elif dist == 1:
+        elif dist == DEADZONE:
             td = sg * min(abs(t), prm[off + k])  # dead zone
         else:
             td = -sg * prm[off + k]  # eq. (20) as printed
         tau_d[k] = td
         u[k] = t - td
+
+
+@njit(inline="always", **_opts)
+def _wheel(s, i, prm, n, ct, st, xd, yd, td, ir, id_, D, Dr, Dd):
+    """Wheel i at state s: (cb, sb, phi_d, eta_d, a_phi, a_eta, p0, p1, p2, b0, b1, b2).
+
+    cos/sin of beta_i = alpha_i + eta_i + theta by the addition formulas (cos/sin
+    alpha_i are in prm; ct, st = cos/sin theta): 2n + 2 trig calls instead of 4n.
+    phi_i', eta_i' (eq. 3) and a = Jbar' xi' (its time derivative), as
+    kinematics._zeta_dot_and_a; (p0, p1, p2) = j_phi_i and (b0, b1, b2) = j_beta_i =
+    j_eta_i + e_3, the rows of Jbar (eq. 2-3, kinematics._wheel_rows). ir, id_ = 1/r,
+    1/d, Dr, Dd = D/r, D/d: reciprocals, since multiplications are cheaper."""
+    eta = s[4 + 2 * i]
+    ce = math.cos(eta)
+    se = math.sin(eta)
+    ca = prm[7 + 3 * n + i]
+    sa = prm[7 + 4 * n + i]
+    cat = ca * ct - sa * st
+    sat = sa * ct + ca * st
+    cb = cat * ce - sat * se
+    sb = sat * ce + cat * se
+    u_par = cb * xd + sb * yd
+    u_perp = sb * xd - cb * yd
+    phi_d = -(u_par + D * se * td) * ir
+    beta_d = (u_perp - D * ce * td) * id_
+    eta_d = beta_d - td
+    a_phi = (u_perp * beta_d - D * ce * eta_d * td) * ir
+    a_eta = (u_par * beta_d + D * se * eta_d * td) * id_
+    p0 = -cb * ir
+    p1 = -sb * ir
+    p2 = -Dr * se
+    b0 = sb * id_
+    b1 = -cb * id_
+    b2 = -Dd * ce
+    return cb, sb, phi_d, eta_d, a_phi, a_eta, p0, p1, p2, b0, b1, b2
 
 
 @njit(**_opts)
@@ -113,38 +275,15 @@ def _accel(s, u, prm, n, ds, wk):
     r1 = 0.0
     r2 = 0.0
     for i in range(n):
-        eta = s[4 + 2 * i]
-        ce = math.cos(eta)
-        se = math.sin(eta)
-        # cos/sin of beta_i = alpha_i + eta_i + theta by the addition formulas
-        # (cos/sin alpha_i are in prm): 2n + 2 trig calls instead of 4n
-        ca = prm[7 + 3 * n + i]
-        sa = prm[7 + 4 * n + i]
-        cat = ca * ct - sa * st
-        sat = sa * ct + ca * st
-        cb = cat * ce - sat * se
-        sb = sat * ce + cat * se
-        # eq. (3) and its time derivative (kinematics._zeta_dot_and_a)
-        u_par = cb * xd + sb * yd
-        u_perp = sb * xd - cb * yd
-        phi_d = -(u_par + D * se * td) * ir
-        beta_d = (u_perp - D * ce * td) * id_
-        eta_d = beta_d - td
-        a_phi = (u_perp * beta_d - D * ce * eta_d * td) * ir
-        a_eta = (u_par * beta_d + D * se * eta_d * td) * id_
+        cb, sb, phi_d, eta_d, a_phi, a_eta, p0, p1, p2, b0, b1, b2 = _wheel(
+            s, i, prm, n, ct, st, xd, yd, td, ir, id_, D, Dr, Dd
+        )
         ds[3 + 2 * i] = phi_d
         ds[4 + 2 * i] = eta_d
         wk[i, 0] = cb
         wk[i, 1] = sb
         wk[i, 2] = a_phi
         wk[i, 3] = a_eta
-        # rows j_phi, j_beta = j_eta + e_3 of Jbar
-        p0 = -cb * ir
-        p1 = -sb * ir
-        p2 = -Dr * se
-        b0 = sb * id_
-        b1 = -cb * id_
-        b2 = -Dd * ce
         M00 += I_wb * (p0 * p0) + I_bw * (b0 * b0)
         M01 += I_wb * (p0 * p1) + I_bw * (b0 * b1)
         M02 += I_wb * (p0 * p2) + I_bw * (b0 * b2)
@@ -188,6 +327,10 @@ def _accel_compact(s, u, prm, n, ds, wk, cw):
     I_wb, I_bw = prm[5], prm[6]
     im0 = 1.0 / prm[3]
     iI0 = 1.0 / prm[4]
+    ir = 1.0 / r
+    id_ = 1.0 / d
+    Dr = D / r
+    Dd = D / d
     m = 3 + 2 * n
     theta = s[2]
     xd, yd, td = s[m], s[m + 1], s[m + 2]
@@ -199,35 +342,22 @@ def _accel_compact(s, u, prm, n, ds, wk, cw):
         for k in range(nf):
             cw[j, k] = 0.0
     for i in range(n):
-        eta = s[4 + 2 * i]
-        ce = math.cos(eta)
-        se = math.sin(eta)
-        ca = prm[7 + 3 * n + i]
-        sa = prm[7 + 4 * n + i]
-        cat = ca * ct - sa * st  # cos(alpha_i + theta)
-        sat = sa * ct + ca * st
-        cb = cat * ce - sat * se
-        sb = sat * ce + cat * se
-        u_par = cb * xd + sb * yd
-        u_perp = sb * xd - cb * yd
-        phi_d = -(u_par + D * se * td) / r
-        beta_d = (u_perp - D * ce * td) / d
-        eta_d = beta_d - td
-        a_phi = (u_perp * beta_d - D * ce * eta_d * td) / r
-        a_eta = (u_par * beta_d + D * se * eta_d * td) / d
+        cb, sb, phi_d, eta_d, a_phi, a_eta, j0, j1, j2, k0, k1, k2 = _wheel(
+            s, i, prm, n, ct, st, xd, yd, td, ir, id_, D, Dr, Dd
+        )
         ds[3 + 2 * i] = phi_d
         ds[4 + 2 * i] = eta_d
         wk[i, 0] = cb
         wk[i, 1] = sb
         wk[i, 2] = a_phi
         wk[i, 3] = a_eta
-        # rows of M_zeta Jbar for this wheel
-        p0 = I_wb * (-cb / r)
-        p1 = I_wb * (-sb / r)
-        p2 = I_wb * (-D / r * se)
-        e0 = I_bw * (sb / d)
-        e1 = I_bw * (-cb / d)
-        e2 = I_bw * (-D / d * ce - 1.0)
+        # rows of M_zeta Jbar for this wheel (j_eta = j_beta - e_3)
+        p0 = I_wb * j0
+        p1 = I_wb * j1
+        p2 = I_wb * j2
+        e0 = I_bw * k0
+        e1 = I_bw * k1
+        e2 = I_bw * (k2 - 1.0)
         # times M_C^-1 Q_j^T for every wheel j (columns 3j..3j+2)
         for jw in range(n):
             caj = prm[7 + 3 * n + jw]
@@ -315,7 +445,7 @@ def _accel_compact(s, u, prm, n, ds, wk, cw):
 @njit(**_opts)
 def _deriv(s, u, prm, n, ds, wk, cw, plant):
     """ds/dt of ``plant`` (0 full, 1 compact) into ``ds``."""
-    if plant == 0:
+    if plant == FULL:
         _accel(s, u, prm, n, ds, wk)
     else:
         _accel_compact(s, u, prm, n, ds, wk, cw)
@@ -344,7 +474,7 @@ def _forces(s, u, prm, n, ds, wk, f, fcs, fc, zdd, fcm, plant):
         se = math.sin(eta)
         phi_dd = (-cb / r) * x0 + (-sb / r) * x1 + (-D / r * se) * x2 + a_phi
         beta_dd = (sb / d) * x0 + (-cb / d) * x1 + (-D / d * ce) * x2 + a_eta
-        if plant == 0:
+        if plant == FULL:
             b1 = u[2 * i] - I_wb * phi_dd
             b2 = u[2 * i + 1] - I_bw * beta_dd
             fx = -cb * b1 / r + sb * b2 / d
@@ -404,7 +534,7 @@ def _begin(s0, tau, prm, n, dist, out, u):
     S = s0.shape[0]
     if not (_finite(s0) and _finite(tau)):
         return False
-    o_td = S + 8 * n
+    o_td = _step_offsets(n)[3]
     _net_torque(tau, prm, n, dist, u, out[o_td : o_td + 2 * n])
     for j in range(S):
         out[j] = s0[j]
@@ -425,8 +555,7 @@ def _blown(s):
 def _end_forces(s, u, prm, n, ds, wk, out, plant):
     """End of a control period: zeta', f and f_cs at the end state s from the plant
     evaluation ds (and wk) there, into the out row; the status (OK or BAD_FORCE)."""
-    S = s.shape[0]
-    o_f, o_fcs, o_zd = S, S + 3 * n, S + 6 * n
+    o_f, o_fcs, o_zd = _step_offsets(n)[:3]
     for k in range(2 * n):
         out[o_zd + k] = ds[3 + k]
     none = out[:0]
@@ -450,7 +579,7 @@ def _step1(s0, tau, prm, h, substeps, dist, forces, plant, out, sc, wk, cw):
     u = sc[5, : 2 * n]
     if not _begin(s0, tau, prm, n, dist, out, u):
         return BAD_INPUT
-    o_w = S + 10 * n
+    o_w = _step_offsets(n)[4]
     s = out[:S]
     k1, k2, k3, k4, tmp = sc[0], sc[1], sc[2], sc[3], sc[4]
     work = 0.0
@@ -508,7 +637,7 @@ def _step1_dop853(s0, tau, prm, dt, h0, rtol, atol, max_steps, dist, forces, pla
     u = sc[15, : 2 * n]
     if not _begin(s0, tau, prm, n, dist, out, u):
         return BAD_INPUT
-    o_w = S + 10 * n
+    o_w = _step_offsets(n)[4]
     y = out[:S]
     tmp = sc[13]
     yn = sc[14]
@@ -527,10 +656,10 @@ def _step1_dop853(s0, tau, prm, dt, h0, rtol, atol, max_steps, dist, forces, pla
             cnt[0] = n_acc
             cnt[1] = n_rej
             return MAX_STEPS
-        last = t + _LAST_STRETCH * h >= dt
+        last = t + LAST_STRETCH * h >= dt
         if last:
             h = dt - t  # the last step lands on dt
-        if h < _MIN_FRAC * dt:
+        if h < MIN_STEP_FRACTION * dt:
             cnt[0] = n_acc
             cnt[1] = n_rej
             return STEP_UNDERFLOW
@@ -585,8 +714,8 @@ def _step1_dop853(s0, tau, prm, dt, h0, rtol, atol, max_steps, dist, forces, pla
         if not finite:
             err = math.nan
         if err < 1.0:
-            g = math.inf if err == 0.0 else _SAFETY * err**_ERR_EXP
-            fac = g if g < _MAX_FACTOR else _MAX_FACTOR
+            g = math.inf if err == 0.0 else SAFETY * err**ERR_EXP
+            fac = g if g < MAX_FACTOR else MAX_FACTOR
             if rejected and fac > 1.0:
                 fac = 1.0  # no growth right after a rejection
             work = work + h * pw
@@ -600,8 +729,8 @@ def _step1_dop853(s0, tau, prm, dt, h0, rtol, atol, max_steps, dist, forces, pla
             t = t + h
             h = h * fac
         else:
-            g = _SAFETY * err**_ERR_EXP
-            fac = g if g > _MIN_FACTOR else _MIN_FACTOR  # NaN -> the smallest factor
+            g = SAFETY * err**ERR_EXP
+            fac = g if g > MIN_FACTOR else MIN_FACTOR  # NaN -> the smallest factor
             h = h * fac
             rejected = True
             n_rej += 1
@@ -620,7 +749,7 @@ def _step1_dop853(s0, tau, prm, dt, h0, rtol, atol, max_steps, dist, forces, pla
 # Entry points called by owmr_gym.backend
 # --------------------------------------------------------------------------- #
 @njit(**_opts)
-def _step_dispatch(s0, tau, prm, h, substeps, dist, forces, plant, method, dt, rtol, atol,
+def step_dispatch(s0, tau, prm, h, substeps, dist, forces, plant, method, dt, rtol, atol,
                    max_steps, out, sc, wk, cw, cnt):  # fmt: skip
     """_step1 (method RK4: h, substeps) or _step1_dop853 (DOP853: dt, first step h, rtol,
     atol, max_steps); sc (16, max(S, 3n)) serves both."""
@@ -631,17 +760,26 @@ def _step_dispatch(s0, tau, prm, h, substeps, dist, forces, plant, method, dt, r
     )
 
 
+@njit(inline="always", **_opts)
+def scratch(S, n):
+    """The plant kernels' work space for one robot of S = 2n + 6 states: (row, sc, wk, cw,
+    cnt), the out row (step_row_offsets width), the stages sc (16, max(S, 3n)) (RK4 uses
+    the first 7 rows), wk (n, 7), cw (2n, 5n + 1) and the step counts cnt (2,) int64."""
+    row = np.empty(_step_offsets(n)[5])
+    sc = np.empty((16, max(S, 3 * n)))
+    wk = np.empty((n, 7))
+    cw = np.empty((2 * n, 5 * n + 1))
+    cnt = np.zeros(2, dtype=np.int64)
+    return row, sc, wk, cw, cnt
+
+
 @njit(**_opts)
 def step_one(s0, tau, prm, h, substeps, dist, forces, plant):
     """One robot by RK4: returns (out row, status); see _step1. plant: 0 full, 1 compact.
     (Kept to the RK4 arguments: numba's dispatch cost grows with the argument count and
     this is the single-env hot path; :func:`step_one_dop853` is the adaptive twin.)"""
     S = s0.shape[0]
-    n = (S - 6) // 2
-    out = np.empty(S + 10 * n + 1)
-    sc = np.empty((7, max(S, 3 * n)))
-    wk = np.empty((n, 7))
-    cw = np.empty((2 * n, 5 * n + 1))
+    out, sc, wk, cw, _cnt = scratch(S, (S - 6) // 2)
     st = _step1(s0, tau, prm, h, substeps, dist, forces, plant, out, sc, wk, cw)
     return out, st
 
@@ -651,12 +789,7 @@ def step_one_dop853(s0, tau, prm, dt, h0, rtol, atol, max_steps, dist, forces, p
     """One robot by DOP853: returns (out row, status, cnt (2,) accepted/rejected steps);
     see _step1_dop853."""
     S = s0.shape[0]
-    n = (S - 6) // 2
-    out = np.empty(S + 10 * n + 1)
-    sc = np.empty((16, max(S, 3 * n)))
-    wk = np.empty((n, 7))
-    cw = np.empty((2 * n, 5 * n + 1))
-    cnt = np.zeros(2, dtype=np.int64)
+    out, sc, wk, cw, cnt = scratch(S, (S - 6) // 2)
     st = _step1_dop853(
         s0, tau, prm, dt, h0, rtol, atol, max_steps, dist, forces, plant, out, sc, wk, cw, cnt
     )
@@ -666,16 +799,13 @@ def step_one_dop853(s0, tau, prm, dt, h0, rtol, atol, max_steps, dist, forces, p
 @njit(**_opts)
 def step_batch(s0, tau, prm, h, substeps, dist, forces, plant, method, dt, rtol, atol,
                max_steps, out, cnt):  # fmt: skip
-    """B robots: s0 (B, S), tau (B, 2n), out (B, S + 10n + 1), cnt (B, 2) int64.
+    """B robots: s0 (B, S), tau (B, 2n), out (B, width), cnt (B, 2) int64.
     Returns (status, row) of the first failing robot (status OK, row -1 if none);
     rows after a failure are not computed."""
     B, S = s0.shape
-    n = (S - 6) // 2
-    sc = np.empty((16, max(S, 3 * n)))
-    wk = np.empty((n, 7))
-    cw = np.empty((2 * n, 5 * n + 1))
+    _row, sc, wk, cw, _cnt = scratch(S, (S - 6) // 2)
     for b in range(B):
-        st = _step_dispatch(
+        st = step_dispatch(
             s0[b], tau[b], prm, h, substeps, dist, forces, plant, method, dt, rtol, atol,
             max_steps, out[b], sc, wk, cw, cnt[b],
         )  # fmt: skip
@@ -696,15 +826,9 @@ def eval_batch(s, tau, prm, dist, want_forces, plant, out):
     B, S = s.shape
     n = (S - 6) // 2
     m = 3 + 2 * n
-    wk = np.empty((n, 7))
-    cw = np.empty((2 * n, 5 * n + 1))
+    _r, _sc, wk, cw, _cnt = scratch(S, n)
     u = np.empty(2 * n)
-    o_zdd = S
-    o_f = S + 2 * n
-    o_fc = o_f + 3 * n
-    o_fcs = o_fc + 3 * n
-    o_fcm = o_fcs + 3 * n
-    o_td = o_fcm + 3 * n
+    o_zdd, o_f, o_fc, o_fcs, o_fcm, o_td, _w = _eval_offsets(n)
     for b in range(B):
         sb_ = s[b]
         row = out[b]
@@ -735,7 +859,7 @@ def eval_batch(s, tau, prm, dist, want_forces, plant, out):
     return OK, -1
 
 
-@njit(parallel=True, cache=True, nogil=True, error_model="numpy")
+@njit(parallel=True, **_opts)
 def step_batch_parallel(s0, tau, prm, h, substeps, dist, forces, plant, method, dt, rtol, atol,
                         max_steps, out, cnt, status):  # fmt: skip
     """step_batch over numba threads (prange); every robot is computed and its
@@ -744,10 +868,8 @@ def step_batch_parallel(s0, tau, prm, h, substeps, dist, forces, plant, method, 
     B, S = s0.shape
     n = (S - 6) // 2
     for b in prange(B):
-        sc = np.empty((16, max(S, 3 * n)))
-        wk = np.empty((n, 7))
-        cw = np.empty((2 * n, 5 * n + 1))
-        status[b] = _step_dispatch(
+        _row, sc, wk, cw, _cnt = scratch(S, n)
+        status[b] = step_dispatch(
             s0[b], tau[b], prm, h, substeps, dist, forces, plant, method, dt, rtol, atol,
             max_steps, out[b], sc, wk, cw, cnt[b],
         )  # fmt: skip

@@ -2,7 +2,7 @@
 
 The public plant functions (:func:`owmr_gym.integrate.control_step`,
 :func:`~owmr_gym.integrate.plant_step`, :func:`~owmr_gym.integrate.rk4_step`,
-:func:`owmr_gym.dynamics.forward_dynamics`,
+:class:`~owmr_gym.integrate.PlantStepper`, :func:`owmr_gym.dynamics.forward_dynamics`,
 :func:`~owmr_gym.dynamics.state_derivative`) take a keyword ``backend=``:
 
 ``None`` (default)
@@ -28,26 +28,42 @@ with :func:`set_backend`. On the full plant both paths agree to 1e-12
 Batches can also run on numba's threads: :func:`set_parallel` or
 ``OWMR_PARALLEL=1`` (default off).
 
-numba is imported, and the kernels compiled (or loaded from the on-disk
-cache), only on the first fast call, so ``import owmr_gym`` stays cheap.
+numba is a dependency, but it is imported, and the kernels compiled (or loaded from the
+on-disk cache, see :mod:`owmr_gym._jit`), only on the first fast call, so
+``import owmr_gym`` stays cheap and ``OWMR_BACKEND=numpy`` never imports it.
 
-Both integration methods (``method="rk4"`` / ``"dop853"``, see
-:mod:`owmr_gym.integrate`) have kernels: ``_jit.step_one`` (RK4, one robot),
-``_jit.step_one_dop853`` (DOP853, one robot) and ``_jit.step_batch`` /
-``step_batch_parallel`` (either, by a method code).
-
-For the lowest per-call overhead (an env calling the plant once per step),
-build a :class:`PlantStepper` once: it resolves options, parameters and the
-backend up front and keeps only the finiteness checks per call.
+This module is the layer between the two implementations: it imports
+:mod:`owmr_gym._spec` (options, codes, messages) and, lazily, :mod:`owmr_gym._jit`; the
+numpy reference modules import it to dispatch, never the other way round. It calls the
+kernels (``_jit.step_one`` (RK4, one robot), ``_jit.step_one_dop853`` (DOP853, one
+robot), ``_jit.step_batch`` / ``step_batch_parallel`` (either, by a method code),
+``_jit.eval_batch``) and turns their status codes into the reference's exceptions.
 """
 
 from __future__ import annotations
 
 import math
 import os
+from typing import NamedTuple
 
 import numpy as np
 
+from ._spec import (
+    BLOWUP_MESSAGE,
+    Disturbance,
+    Method,
+    Plant,
+    PlantSpec,
+    Status,
+    broadcast_batch,
+    check_state,
+    check_torque,
+    eval_row_offsets,
+    max_steps_message,
+    nonfinite_message,
+    step_row_offsets,
+    underflow_message,
+)
 from .checks import NumericalError, check_choice
 
 __all__ = [
@@ -58,13 +74,11 @@ __all__ = [
     "set_parallel",
     "resolve",
     "numba_available",
-    "PlantStepper",
+    "KernelArgs",
+    "kernel_args",
 ]
 
 BACKENDS = ("auto", "numpy", "numba")
-_DIST_CODE = {"none": 0, "deadzone": 1, "eq20-literal": 2}
-_PLANT_CODE = {"full": 0, "compact": 1}
-_METHOD_CODE = {"rk4": 0, "dop853": 1}
 
 _setting: str = os.environ.get("OWMR_BACKEND", "auto").strip().lower() or "auto"
 _parallel: bool = os.environ.get("OWMR_PARALLEL", "0").strip().lower() in ("1", "true", "yes", "on")
@@ -120,7 +134,7 @@ def _load(required: bool):
             _jit = mod
     if _jit is None and required:
         raise ImportError(
-            "backend 'numba' needs numba (pip install 'owmr-gym[fast]'); "
+            "backend 'numba' needs numba (a dependency of owmr-gym: pip install numba); "
             f"importing it failed: {_jit_failed}"
         )
     return _jit
@@ -164,8 +178,6 @@ def _prepare(s, tau, p, name_s="state", name_tau="tau"):
     Shapes are checked here; finiteness is checked by the kernels (cheaply).
     Anything that is not already a float64 ndarray goes through the reference
     validation (owmr_gym.checks.as_array)."""
-    from .dynamics import broadcast_batch, check_state, check_torque
-
     S, nu = p.state_dim, 2 * p.n
     s_ = _as_float(s)
     if s_ is None or s_.ndim == 0 or s_.shape[-1] != S:
@@ -179,98 +191,77 @@ def _prepare(s, tau, p, name_s="state", name_tau="tau"):
 
 
 def _raise_bad_input(s, tau, p, name_s="state", name_tau="tau"):
-    from .dynamics import check_state, check_torque
-
     check_state(s, p, name_s)
     check_torque(tau, p, name_tau)
     raise ValueError(f"{name_s} and {name_tau} must be finite (no NaN or inf)")
 
 
-def _raise_status(st, s, tau, p, name_s="state", name_tau="tau", ctx=None):
-    """Raise the error of kernel status ``st``; ctx = (dt, rtol, atol, max_steps) of a
-    "dop853" call (for its step-count / step-size messages)."""
-    if st == _jit.BAD_INPUT:
+def raise_status(st, s, tau, p, name_s="state", name_tau="tau", spec=None):
+    """Raise the error of kernel status ``st`` (:class:`~owmr_gym._spec.Status`); ``spec``
+    the PlantSpec of a "dop853" call (for its step-count / step-size messages)."""
+    if st == Status.BAD_INPUT:
         _raise_bad_input(s, tau, p, name_s, name_tau)
-    if st == _jit.BLOWUP:
-        raise NumericalError(
-            "integration blew up (non-finite or |state| > 1e12); the torque or the "
-            "step is too large for this state: use more substeps"
-        )
-    if st in (_jit.MAX_STEPS, _jit.STEP_UNDERFLOW):
-        from .integrate import _max_steps_message, _underflow_message
-
-        dt, rtol, atol, max_steps = ctx
-        if st == _jit.MAX_STEPS:
-            raise NumericalError(_max_steps_message(max_steps, dt, rtol, atol))
-        raise NumericalError(_underflow_message(dt, rtol, atol))
-    what = "xi_ddot" if st == _jit.BAD_ACCEL else "interactive force f"
+    if st == Status.BLOWUP:
+        raise NumericalError(BLOWUP_MESSAGE)
+    if st == Status.MAX_STEPS:
+        raise NumericalError(max_steps_message(spec.max_steps, spec.dt, spec.rtol, spec.atol))
+    if st == Status.STEP_UNDERFLOW:
+        raise NumericalError(underflow_message(spec.dt, spec.rtol, spec.atol))
     raise NumericalError(
-        f"the plant produced a non-finite {what} (numerical blow-up); "
-        "reduce the step or the torque, or check the state"
+        nonfinite_message("xi_ddot" if st == Status.BAD_ACCEL else "interactive force f")
     )
 
 
-def _period(dt, substeps, dt_name):
-    """(h, substeps) after cheap checks; the reference checkers give the messages."""
-    if not (type(dt) is float and 0.0 < dt < math.inf):
-        from .checks import check_positive
+class KernelArgs(NamedTuple):
+    """The plant kernel's fixed arguments for one robot model and one :class:`PlantSpec`
+    (what :func:`owmr_gym._jit.step_dispatch` takes besides the state and the torque):
 
-        dt = check_positive(dt, dt_name)
-    if not (type(substeps) is int and substeps >= 1):
-        from .integrate import _check_substeps
+    prm: (7 + 5n,) float64, the packed RobotParams (:func:`owmr_gym._jit.pack_params`)
+    fpar: (4,) float64, (h, dt, rtol, atol) [s, s, -, state units]
+    ipar: (5,) int64, (substeps, disturbance code, plant code, method code, max_steps)
+    """
 
-        substeps = _check_substeps(substeps)
-    return dt / substeps, substeps
+    prm: np.ndarray
+    fpar: np.ndarray
+    ipar: np.ndarray
 
 
-def step(
-    s,
-    tau,
-    p,
-    dt,
-    substeps,
-    disturbance,
-    forces,
-    *,
-    plant="full",
-    name_tau="tau",
-    dt_name="dt (control period)",
-    method="rk4",
-    rtol=math.nan,
-    atol=math.nan,
-    max_steps=0,
-):
+def kernel_args(p, spec: PlantSpec) -> KernelArgs:
+    """:class:`KernelArgs` of robot ``p`` under ``spec`` (loads the kernels)."""
+    _load(required=True)
+    pc, dc, mc = spec.codes
+    fpar = np.array([spec.h, spec.dt, spec.rtol, spec.atol], dtype=np.float64)
+    ipar = np.array([spec.substeps, dc, pc, mc, spec.max_steps], dtype=np.int64)
+    return KernelArgs(_params(p), fpar, ipar)
+
+
+def step(s, tau, p, spec: PlantSpec, forces: bool, *, name_tau: str = "tau"):
     """Fast control period: (state, work, f, f_cs, zeta_dot, tau_d) with batch shape.
 
-    Validates dt, substeps, shapes and finiteness (``ValueError``) and raises
-    ``NumericalError`` on blow-up, like the reference. Called by
-    integrate.control_step / plant_step / rk4_step after the option checks
-    (method, rtol, atol, max_steps come validated from there; the last three are
-    used by method "dop853" only, which must be given them);
-    ``forces`` False leaves f, f_cs, zeta_dot as None."""
-    h, substeps = _period(dt, substeps, dt_name)
-    dt = float(dt)  # validated by _period (as check_positive does it: float(dt))
+    ``spec`` is validated already (a PlantSpec); shapes and finiteness of s and tau are
+    checked here (``ValueError``) and ``NumericalError`` raised on blow-up, like the
+    reference. ``forces`` False leaves f, f_cs, zeta_dot as None."""
     prm = p.__dict__.get(_PRM_KEY)
     if prm is None:
         prm = _params(p)
     n = p.n
     S = 2 * n + 6
-    dist = _DIST_CODE[disturbance]
-    pc = _PLANT_CODE[plant]
-    mc = _METHOD_CODE[method]
-    ctx = (dt, rtol, atol, max_steps)
-    if _one_robot(s, tau, S, 2 * n):  # the common case of an env: no reshaping at all
+    pc, dist, mc = spec.codes
+    h, substeps, dt = spec.h, spec.substeps, spec.dt
+    rtol, atol, max_steps = spec.rtol, spec.atol, spec.max_steps
+    if one_robot(s, tau, S, 2 * n):  # the common case of an env: no reshaping at all
         s2, t2 = s, tau
     else:
         s2, t2, lead = _prepare(s, tau, p, "state", name_tau)
     if s2.ndim == 1:
-        out, st = _step_one(s2, t2, prm, h, substeps, dist, forces, pc, mc, dt, rtol, atol,
+        out, st = step_one(s2, t2, prm, h, substeps, dist, forces, pc, mc, dt, rtol, atol,
                             max_steps)  # fmt: skip
         if st:
-            _raise_status(st, s, tau, p, "state", name_tau, ctx)
+            raise_status(st, s, tau, p, "state", name_tau, spec)
     else:
         B = math.prod(lead)
-        out = np.empty((B, S + 10 * n + 1))
+        width = step_row_offsets(n)[-1]
+        out = np.empty((B, width))
         cnt = np.zeros((B, 2), dtype=np.int64)
         args = (
             s2.reshape(B, S), t2.reshape(B, 2 * n), prm, h, substeps, dist, forces, pc, mc, dt,
@@ -284,22 +275,22 @@ def step(
         else:
             st, _row = _jit.step_batch(*args)
         if st:
-            _raise_status(st, s, tau, p, "state", name_tau, ctx)
-        out = out.reshape((*lead, S + 10 * n + 1))
-    return _split_step(out, S, n, forces)
+            raise_status(st, s, tau, p, "state", name_tau, spec)
+        out = out.reshape((*lead, width))
+    return split_step(out, n, forces)
 
 
-def _step_one(s, tau, prm, h, substeps, dist, forces, pc, mc, dt, rtol, atol, max_steps):
-    """One robot's control period by method code ``mc`` (0 RK4, 1 DOP853): (out row, status).
+def step_one(s, tau, prm, h, substeps, dist, forces, pc, mc, dt, rtol, atol, max_steps):
+    """One robot's control period by method code ``mc``: (out row, status).
     Two kernels, not one with a method argument: RK4's is the lighter call (_jit.step_one)."""
-    if mc == 0:
+    if mc == Method.RK4:
         return _jit.step_one(s, tau, prm, h, substeps, dist, forces, pc)
     out, st, _cnt = _jit.step_one_dop853(s, tau, prm, dt, h, rtol, atol, max_steps, dist,
                                          forces, pc)  # fmt: skip
     return out, st
 
 
-def _one_robot(s: object, tau: object, S: int, nu: int) -> bool:
+def one_robot(s: object, tau: object, S: int, nu: int) -> bool:
     """True for one robot given as 1-D float64 arrays of the right sizes (any strides):
     the kernel can take them as they are (finiteness is checked inside it)."""
     return (
@@ -314,17 +305,17 @@ def _one_robot(s: object, tau: object, S: int, nu: int) -> bool:
     )
 
 
-def _split_step(out, S, n, forces):
-    a = S + 3 * n
-    b = a + 3 * n
-    c = b + 2 * n
-    e = c + 2 * n
-    state = out[..., :S]
-    work = out[..., e]
-    tau_d = out[..., c:e]
+def split_step(out, n, forces):
+    """(state, work, f, f_cs, zeta_dot, tau_d) views of step output rows (..., width)
+    (layout: :func:`owmr_gym._spec.step_row_offsets`); f, f_cs, zeta_dot None
+    unless ``forces``."""
+    o_f, o_fcs, o_zd, o_td, o_w, _ = step_row_offsets(n)
+    state = out[..., :o_f]
+    work = out[..., o_w]
+    tau_d = out[..., o_td:o_w]
     if not forces:
         return state, work, None, None, None, tau_d
-    return state, work, out[..., S:a], out[..., a:b], out[..., b:c], tau_d
+    return state, work, out[..., o_f:o_fcs], out[..., o_fcs:o_zd], out[..., o_zd:o_td], tau_d
 
 
 def evaluate(s, tau, p, disturbance, forces, plant="full"):
@@ -337,109 +328,19 @@ def evaluate(s, tau, p, disturbance, forces, plant="full"):
     n = p.n
     S = 2 * n + 6
     B = math.prod(lead)
-    K = S + 16 * n
-    out = np.empty((B, K))
+    o_zdd, o_f, o_fc, o_fcs, o_fcm, o_td, width = eval_row_offsets(n)
+    out = np.empty((B, width))
     st, _row = _jit.eval_batch(
-        s2.reshape(B, S), t2.reshape(B, 2 * n), prm, _DIST_CODE[disturbance], forces,
-        _PLANT_CODE[plant], out,
+        s2.reshape(B, S), t2.reshape(B, 2 * n), prm, Disturbance.code(disturbance), forces,
+        Plant.code(plant), out,
     )  # fmt: skip
     if st:
-        _raise_status(st, s, tau, p)
-    out = out.reshape((*lead, K))
-    a, b, c, d, e = S + 2 * n, S + 5 * n, S + 8 * n, S + 11 * n, S + 14 * n
-    ds, tau_d = out[..., :S], out[..., e:]
+        raise_status(st, s, tau, p)
+    out = out.reshape((*lead, width))
+    ds, tau_d = out[..., :S], out[..., o_td:]
     if not forces:
         return ds, None, None, None, None, None, tau_d
-    return ds, out[..., S:a], out[..., a:b], out[..., b:c], out[..., c:d], out[..., d:e], tau_d
-
-
-class PlantStepper:
-    """``plant_step`` with its options bound once: the lowest-overhead entry point.
-
-    ``stepper = PlantStepper(p, dt, substeps, plant, disturbance, backend=None,
-    method="rk4", rtol=DEFAULT_RTOL, atol=None, max_steps=MAX_STEPS_PER_PERIOD)``;
-    ``stepper(s, tau)`` returns the same :class:`~owmr_gym.integrate.StepResult`
-    as ``plant_step(s, tau, p, dt, substeps, plant, disturbance, method=..., ...)``
-    (same errors: ``ValueError`` for a wrong shape or NaN/inf input, ``NumericalError``
-    on blow-up). s: (..., 2n+6), tau: (..., 2n) [N m]. See
-    :func:`owmr_gym.integrate.control_step` for ``method``, ``rtol``, ``atol``,
-    ``max_steps``.
-    """
-
-    def __init__(
-        self,
-        p,
-        dt: float,
-        substeps: int = 1,
-        plant: str = "full",
-        disturbance: str = "none",
-        *,
-        backend: str | None = None,
-        method: str = "rk4",
-        rtol: float | None = None,
-        atol: float | None = None,
-        max_steps: int | None = None,
-    ) -> None:
-        from .dynamics import DISTURBANCES, PLANTS
-        from .integrate import (
-            DEFAULT_RTOL,
-            MAX_STEPS_PER_PERIOD,
-            StepResult,
-            _check_integration,
-            _check_substeps,
-            check_positive,
-            plant_step,
-        )
-
-        self._result, self._plant_step = StepResult, plant_step
-
-        check_choice(plant, "plant", PLANTS)
-        check_choice(disturbance, "disturbance", DISTURBANCES)
-        self.p = p
-        self.dt = check_positive(dt, "dt (control period)")
-        self.substeps = _check_substeps(substeps)
-        self.plant = plant
-        self.disturbance = disturbance
-        self.method, self.rtol, self.atol, self.max_steps = _check_integration(
-            method,
-            DEFAULT_RTOL if rtol is None else rtol,
-            atol,
-            MAX_STEPS_PER_PERIOD if max_steps is None else max_steps,
-        )
-        self._opts = {
-            "method": self.method,
-            "rtol": self.rtol,
-            "atol": self.atol,
-            "max_steps": self.max_steps,
-        }
-        self.backend = resolve(backend, plant)
-        if self.backend == "numba":
-            self._prm = _params(p)
-            self._h = self.dt / self.substeps
-            self._dist = _DIST_CODE[disturbance]
-            self._pc = _PLANT_CODE[plant]
-            self._mc = _METHOD_CODE[self.method]
-            self._S = p.state_dim
-            self._nu = 2 * p.n
-            self._ctx = (self.dt, self.rtol, self.atol, self.max_steps)
-
-    def __call__(self, s, tau):
-        if self.backend != "numba":
-            return self._plant_step(
-                s, tau, self.p, self.dt, self.substeps, self.plant, self.disturbance,
-                backend="numpy", **self._opts,
-            )  # fmt: skip
-        if _one_robot(s, tau, self._S, self._nu):  # straight to the kernel, options checked
-            out, st = _step_one(
-                s, tau, self._prm, self._h, self.substeps, self._dist, True, self._pc, self._mc,
-                self.dt, self.rtol, self.atol, self.max_steps,
-            )  # fmt: skip
-            if st:
-                _raise_status(st, s, tau, self.p, ctx=self._ctx)
-            return self._result(*_split_step(out, self._S, self.p.n, True))
-        return self._result(
-            *step(
-                s, tau, self.p, self.dt, self.substeps, self.disturbance, True, plant=self.plant,
-                **self._opts,
-            )
-        )  # fmt: skip
+    return (
+        ds, out[..., o_zdd:o_f], out[..., o_f:o_fc], out[..., o_fc:o_fcs],
+        out[..., o_fcs:o_fcm], out[..., o_fcm:o_td], tau_d,
+    )  # fmt: skip

@@ -11,7 +11,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-__all__ = ["NumericalError", "as_array", "check_choice", "check_positive"]
+__all__ = ["NumericalError", "as_array", "check_choice", "check_int", "check_positive"]
 
 
 class NumericalError(FloatingPointError):
@@ -59,3 +59,13 @@ def check_positive(value: object, name: str, *, allow_zero: bool = False) -> flo
         bound = ">= 0" if allow_zero else "> 0"
         raise ValueError(f"{name} must be finite and {bound}, got {value!r}")
     return v
+
+
+def check_int(value: object, name: str, *, minimum: int = 1) -> int:
+    """Return ``value`` as an int >= ``minimum``, else raise ``ValueError``.
+
+    Python and numpy integers are accepted; booleans, floats (even ``2.0``) and strings
+    are not."""
+    if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < minimum:
+        raise ValueError(f"{name} must be an integer >= {minimum}, got {value!r}")
+    return int(value)

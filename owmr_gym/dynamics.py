@@ -55,8 +55,24 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import backend as _backend
+from ._spec import (
+    DISTURBANCES,
+    PLANTS,
+    broadcast_batch,
+    check_state,
+    check_torque,
+    nonfinite_message,
+)
 from .checks import NumericalError, as_array, check_choice
-from .kinematics import _block_diag, _inv3_sym, _jbar, _p_mats, _q_mats, _zeta_dot_and_a
+from .kinematics import (
+    _block_diag,
+    _inv3_sym,
+    _jbar,
+    _p_mats,
+    _q_mats,
+    _wheel_rows,
+    _zeta_dot_and_a,
+)
 from .params import RobotParams
 
 __all__ = [
@@ -74,8 +90,8 @@ __all__ = [
     "motor_power",
 ]
 
-PLANTS = ("full", "compact")
-DISTURBANCES = ("none", "deadzone", "eq20-literal")
+# PLANTS, DISTURBANCES (the option strings) and check_state, check_torque,
+# broadcast_batch are defined in owmr_gym._spec, shared with the kernels' dispatch.
 
 
 def split_state(s: np.ndarray, p: RobotParams) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -92,34 +108,6 @@ def make_state(xi: object, zeta: object, xi_dot: object, p: RobotParams) -> np.n
     lead = np.broadcast_shapes(xi.shape[:-1], zeta.shape[:-1], xi_dot.shape[:-1])
     parts = [np.broadcast_to(a, lead + a.shape[-1:]) for a in (xi, zeta, xi_dot)]
     return np.concatenate(parts, axis=-1)
-
-
-def check_state(s: object, p: RobotParams, name: str = "state") -> np.ndarray:
-    """Validated state array, shape (..., 2n + 6)."""
-    return as_array(s, name, p.state_dim)
-
-
-def check_torque(tau: object, p: RobotParams, name: str = "tau") -> np.ndarray:
-    """Validated torque array, shape (..., 2n)."""
-    return as_array(tau, name, 2 * p.n)
-
-
-def broadcast_batch(s: np.ndarray, tau: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Broadcast the batch axes of a state (..., 2n+6) and a torque (..., 2n).
-
-    Raises ``ValueError`` naming both shapes when they do not broadcast.
-    """
-    ls, lt = s.shape[:-1], tau.shape[:-1]
-    if ls == lt:
-        return s, tau
-    try:
-        lead = np.broadcast_shapes(ls, lt)
-    except ValueError:
-        raise ValueError(
-            f"the batch shape {ls} of the state and {lt} of the torque do not broadcast; "
-            f"give tau shape {(*ls, tau.shape[-1])} or a single torque ({tau.shape[-1]},)"
-        ) from None
-    return np.broadcast_to(s, (*lead, s.shape[-1])), np.broadcast_to(tau, (*lead, tau.shape[-1]))
 
 
 def disturbance_torque(tau: object, p: RobotParams, disturbance: str = "none") -> np.ndarray:
@@ -146,9 +134,7 @@ def _tau_d(tau, p, disturbance):
 def _full_terms(theta, eta, xi_dot, p):
     """Per-wheel rows and bias terms shared by the full-plant functions."""
     zd, a, (cb, sb, ce, se) = _zeta_dot_and_a(theta, eta, xi_dot, p)
-    r, d, D = p.r, p.d, p.D
-    j_phi = np.stack([-cb / r, -sb / r, -D / r * se], axis=-1)  # (..., n, 3)
-    j_beta = np.stack([sb / d, -cb / d, -D / d * ce], axis=-1)  # j_eta + e_3
+    j_phi, j_beta = _wheel_rows(cb, sb, ce, se, p)  # (..., n, 3) each; j_beta = j_eta + e_3
     return zd, a, cb, sb, j_phi, j_beta
 
 
@@ -383,7 +369,4 @@ def motor_power(s: object, tau: object, p: RobotParams, disturbance: str = "none
 
 def _check_finite(x: np.ndarray, what: str) -> None:
     if not np.all(np.isfinite(x)):
-        raise NumericalError(
-            f"the plant produced a non-finite {what} (numerical blow-up); "
-            "reduce the step or the torque, or check the state"
-        )
+        raise NumericalError(nonfinite_message(what))

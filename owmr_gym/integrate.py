@@ -28,18 +28,36 @@ loops are accurate at h = 1e-2 s.
 
 from __future__ import annotations
 
-import functools
 import math
 from dataclasses import dataclass
 
 import numpy as np
 
 from . import backend as _backend
-from .backend import PlantStepper
+from ._spec import (
+    ATOL_PER_RTOL,
+    BLOWUP_LIMIT,
+    BLOWUP_MESSAGE,
+    DEFAULT_RTOL,
+    ERR_EXP,
+    LAST_STRETCH,
+    MAX_FACTOR,
+    MAX_STEPS_PER_PERIOD,
+    METHODS,
+    MIN_FACTOR,
+    MIN_STEP_FRACTION,
+    PLANTS,
+    SAFETY,
+    PlantSpec,
+    check_integration,
+    check_substeps,
+    dop853_tableau,
+    max_steps_message,
+    nonfinite_message,
+    underflow_message,
+)
 from .checks import NumericalError, check_choice, check_positive
 from .dynamics import (
-    DISTURBANCES,
-    PLANTS,
     _derivative,
     _tau_d,
     broadcast_batch,
@@ -55,6 +73,8 @@ __all__ = [
     "ATOL_PER_RTOL",
     "MAX_STEPS_PER_PERIOD",
     "DEFAULT_MAX_STEP",
+    "PlantSpec",
+    "as_spec",
     "default_substeps",
     "substeps_for",
     "rk4_step",
@@ -72,37 +92,13 @@ __all__ = [
 #: PD+ regulation is 3e-9 already at 10 ms.
 DEFAULT_MAX_STEP = 2.5e-3
 
+# METHODS, DEFAULT_RTOL, ATOL_PER_RTOL, MAX_STEPS_PER_PERIOD and the DOP853 constants are
+# defined (with their measurements) in owmr_gym._spec, shared with the numba kernels.
 
-#: integration methods of :func:`control_step` / :func:`plant_step` (module docstring)
-METHODS = ("rk4", "dop853")
-
-#: relative tolerance of ``method="dop853"``. Measured at the env period dt = 0.02 s with 4
-#: substeps (first trial step 5 ms), atol = ATOL_PER_RTOL * rtol, numba kernel (issue 6):
-#: zero-torque energy drift from the notes' start (bench.energy_drift), max over 10 s, is
-#: 5.9e-7 / 2.7e-7 / 6.3e-8 / 1.6e-8 / 1.3e-8 at rtol 1e-6 / 3e-7 / 1e-7 / 3e-8 / 1e-8, at
-#: 25.6 / 25.9 / 26.2 / 26.8 / 28.7 evaluations per period (about 2.1 steps; RK4 x 4 takes
-#: 17 and drifts 2.4e-4). The paper's closed loops (PD+ regulation, inverse-dynamics
-#: tracking, dead zone, 10 s) stay within 3e-11 of solve_ivp at all of them. 1e-7 is the
-#: cheapest with a wide (16x) margin on the 1e-6 drift goal; tighter costs ~1-10% more.
-#: With 1 substep (first trial step = dt) at 1e-7: 17.8 evaluations, drift 2.3e-7.
-DEFAULT_RTOL = 1e-7
-
-#: default absolute tolerance of ``method="dop853"`` is ``ATOL_PER_RTOL * rtol``, in state
-#: units (m, rad, m/s, rad/s): it only matters for components near zero (velocities
-#: ~0.1-1 m/s, angles ~1 rad), where it keeps the control relative down to 1e-3 of them.
-#: (Measured at rtol 1e-7: atol = rtol, 1e-3 rtol, 1e-6 rtol give drift 1.0e-7, 6.3e-8,
-#: 6.0e-8 at the same 26.2 evaluations per period.)
-ATOL_PER_RTOL = 1e-3
-
-#: cap on the DOP853 steps (accepted + rejected) in one control period; beyond it
-#: NumericalError (the state is blowing up or the tolerance is out of reach)
-MAX_STEPS_PER_PERIOD = 10_000
-
-# DOP853 step-size control (Hairer, Norsett, Wanner, Solving ODEs I, sec. II.4, II.10)
-_SAFETY, _MIN_FACTOR, _MAX_FACTOR = 0.9, 0.2, 10.0
-_ERR_EXP = -1.0 / 8.0  # the error estimate is of order 8 in h (7 + 1)
-_MIN_STEP_FRACTION = 1e-12  # a step below this fraction of dt is an underflow: NumericalError
-_LAST_STRETCH = 1.01  # Hairer's DOP853: take the rest of the period if t + 1.01 h >= dt
+# names other modules used before owmr_gym._spec existed (envs.core, the tests)
+_check_integration = check_integration
+_check_substeps = check_substeps
+_dop853_tableau = dop853_tableau
 
 
 def default_substeps(dt: float, h_max: float = DEFAULT_MAX_STEP) -> int:
@@ -128,103 +124,6 @@ def substeps_for(dt: float, h: float, *, tol: float = 1e-9) -> int:
     return int(k)
 
 
-def _check_substeps(substeps: object) -> int:
-    if isinstance(substeps, bool) or not isinstance(substeps, int | np.integer) or substeps < 1:
-        raise ValueError(f"substeps must be an integer >= 1, got {substeps!r}")
-    return int(substeps)
-
-
-def _check_method(method: object) -> str:
-    return check_choice(method, "method", METHODS)
-
-
-def _check_tols(rtol: object, atol: object) -> tuple[float, float]:
-    """(rtol, atol) as floats: rtol finite in (0, 1), atol finite > 0 or None
-    (then ATOL_PER_RTOL * rtol)."""
-    if type(rtol) is float and 0.0 < rtol < 1.0:  # the common case, no conversion
-        r = rtol
-    else:
-        r = math.nan
-        if not isinstance(rtol, bool):
-            try:
-                r = float(rtol)  # type: ignore[arg-type]
-            except (TypeError, ValueError):
-                pass
-        if not (0.0 < r < 1.0):
-            raise ValueError(
-                f"rtol (relative tolerance of method 'dop853') must be a finite number in "
-                f"(0, 1), got {rtol!r}"
-            )
-    if atol is None:
-        return r, ATOL_PER_RTOL * r
-    a = math.nan
-    if not isinstance(atol, bool):
-        try:
-            a = float(atol)  # type: ignore[arg-type]
-        except (TypeError, ValueError):
-            pass
-    if not (0.0 < a < math.inf):
-        raise ValueError(
-            f"atol (absolute tolerance of method 'dop853') must be a finite number > 0 "
-            f"or None (ATOL_PER_RTOL * rtol), got {atol!r}"
-        )
-    return r, a
-
-
-def _check_max_steps(max_steps: object) -> int:
-    if isinstance(max_steps, bool) or not isinstance(max_steps, int | np.integer) or max_steps < 1:
-        raise ValueError(f"max_steps must be an integer >= 1, got {max_steps!r}")
-    return int(max_steps)
-
-
-def _check_integration(method, rtol, atol, max_steps) -> tuple[str, float, float, int]:
-    """Validated (method, rtol, atol, max_steps); the tolerances are checked for every
-    method (so a bad value never passes silently), used only by "dop853"."""
-    return _check_method(method), *_check_tols(rtol, atol), _check_max_steps(max_steps)
-
-
-def _max_steps_message(max_steps: int, dt: float, rtol: float, atol: float) -> str:
-    return (
-        f"method 'dop853' needed more than max_steps = {max_steps} steps in one control "
-        f"period dt = {dt} s (rtol = {rtol}, atol = {atol}): the state is blowing up or the "
-        "tolerance is out of reach; reduce the torque, loosen rtol/atol or raise max_steps"
-    )
-
-
-def _underflow_message(dt: float, rtol: float, atol: float) -> str:
-    return (
-        f"method 'dop853': the step fell below {_MIN_STEP_FRACTION:g} of the control period "
-        f"dt = {dt} s (rtol = {rtol}, atol = {atol}): the integration is blowing up "
-        "(non-finite or exploding state); reduce the torque or check the state"
-    )
-
-
-_ACCEL_MESSAGE = (
-    "the plant produced a non-finite xi_ddot (numerical blow-up); "
-    "reduce the step or the torque, or check the state"
-)
-
-
-@functools.cache
-def _dop853_tableau() -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """(A (12, 12), B (12,), C (12,), E3 (13,), E5 (13,)) of Dormand-Prince 8(5,3)
-    (Hairer, Norsett, Wanner, Solving ODEs I, sec. II.10), read from scipy's public
-    class attributes scipy.integrate.DOP853.A/.B/.C/.E3/.E5. E3/E5 weigh the 12
-    stages and, as 13th entry, f at the new point (FSAL); read-only copies."""
-    from scipy.integrate import DOP853
-
-    arrs = tuple(
-        np.array(getattr(DOP853, k), dtype=np.float64, order="C")
-        for k in ("A", "B", "C", "E3", "E5")
-    )
-    for a in arrs:
-        a.setflags(write=False)
-    A, B, C, E3, E5 = arrs
-    if A.shape != (12, 12) or B.shape != (12,) or E3.shape != (13,) or E5.shape != (13,):
-        raise ImportError("scipy.integrate.DOP853 has an unexpected tableau layout")
-    return A, B, C, E3, E5
-
-
 def _dop853(s, u, p, plant, dt, h0, rtol, atol, max_steps):
     """Adaptive DOP853 over one control period [0, dt] with net torque u held
     (numpy reference of owmr_gym._jit._step1_dop853, same operations in the same order).
@@ -240,7 +139,7 @@ def _dop853(s, u, p, plant, dt, h0, rtol, atol, max_steps):
 
 def _dop853_impl(s, u, p, plant, dt, h0, rtol, atol, max_steps):
     """Body of :func:`_dop853` (floating-point warnings not yet silenced)."""
-    A, Bw, _C, E3, E5 = _dop853_tableau()
+    A, Bw, _C, E3, E5 = dop853_tableau()
     S, nu = s.shape[-1], u.shape[-1]
     lead = s.shape[:-1]
     y = np.array(s, dtype=np.float64).reshape(-1, S)  # a copy: the input is never modified
@@ -255,18 +154,18 @@ def _dop853_impl(s, u, p, plant, dt, h0, rtol, atol, max_steps):
     done = np.zeros(R, dtype=bool)
     f = _derivative(y, uu, p, plant)[0]  # FSAL: stage 1 of every step
     if not np.all(np.isfinite(f)):
-        raise NumericalError(_ACCEL_MESSAGE)
+        raise NumericalError(nonfinite_message("xi_ddot"))
     while True:
         i = np.flatnonzero(~done)
         if i.size == 0:
             break
         if np.any(n_acc[i] + n_rej[i] >= max_steps):
-            raise NumericalError(_max_steps_message(max_steps, dt, rtol, atol))
+            raise NumericalError(max_steps_message(max_steps, dt, rtol, atol))
         yi, ui, ti, hi = y[i], uu[i], t[i], h[i]
-        last = ti + _LAST_STRETCH * hi >= dt
+        last = ti + LAST_STRETCH * hi >= dt
         hi = np.where(last, dt - ti, hi)  # the last step lands on dt
-        if np.any(hi < _MIN_STEP_FRACTION * dt):
-            raise NumericalError(_underflow_message(dt, rtol, atol))
+        if np.any(hi < MIN_STEP_FRACTION * dt):
+            raise NumericalError(underflow_message(dt, rtol, atol))
         hc = hi[:, None]
         K = [f[i]]
         for st in range(1, 12):  # stages 2..12
@@ -304,8 +203,8 @@ def _dop853_impl(s, u, p, plant, dt, h0, rtol, atol, max_steps):
         finite = np.all(np.isfinite(y_new), axis=-1) & np.all(np.isfinite(f_new), axis=-1)
         err = np.where(finite, err, np.nan)
         ok = err < 1.0
-        g = _SAFETY * err**_ERR_EXP  # err 0 -> inf, NaN -> NaN
-        fac = np.where(ok, np.minimum(_MAX_FACTOR, g), np.fmax(_MIN_FACTOR, g))
+        g = SAFETY * err**ERR_EXP  # err 0 -> inf, NaN -> NaN
+        fac = np.where(ok, np.minimum(MAX_FACTOR, g), np.fmax(MIN_FACTOR, g))
         fac = np.where(ok & rejected[i], np.minimum(1.0, fac), fac)  # no growth after a rejection
         a = i[ok]
         y[a] = y_new[ok]
@@ -332,6 +231,38 @@ def _rk4(s, u, p, plant, h):
     return s_new, work
 
 
+_OPTION_DEFAULTS = (1, "full", "none", "rk4", DEFAULT_RTOL, None, MAX_STEPS_PER_PERIOD)
+
+
+def as_spec(
+    dt: float | PlantSpec,
+    substeps: int = 1,
+    plant: str = "full",
+    disturbance: str = "none",
+    method: str = "rk4",
+    rtol: float = DEFAULT_RTOL,
+    atol: float | None = None,
+    max_steps: int = MAX_STEPS_PER_PERIOD,
+) -> PlantSpec:
+    """The :class:`PlantSpec` of the keyword form of the plant functions: ``dt`` itself if
+    it is one (then every other option must be left at its default; ``ValueError``
+    otherwise), else ``PlantSpec(dt=dt, substeps=substeps, ...)`` (validated)."""
+    if type(dt) is PlantSpec:
+        given = (substeps, plant, disturbance, method, rtol, atol, max_steps)
+        for v, d in zip(given, _OPTION_DEFAULTS, strict=True):
+            if not (v is d or (type(v) is type(d) and v == d)):
+                raise ValueError(
+                    "give the plant options either as a PlantSpec or as keywords "
+                    f"(substeps, plant, disturbance, method, rtol, atol, max_steps), not both; "
+                    f"got a PlantSpec and {v!r}"
+                )
+        return dt
+    return PlantSpec(
+        dt=dt, substeps=substeps, plant=plant, disturbance=disturbance, method=method,
+        rtol=rtol, atol=atol, max_steps=max_steps,
+    )  # fmt: skip
+
+
 def rk4_step(
     s: object,
     u: object,
@@ -348,9 +279,10 @@ def rk4_step(
     """
     check_choice(plant, "plant", PLANTS)
     if _backend.resolve(backend, plant) == "numba":
-        return _backend.step(
-            s, u, p, h, 1, "none", False, plant=plant, name_tau="u", dt_name="h (integration step)"
-        )[0]
+        if not (type(h) is float and 0.0 < h < math.inf):
+            h = check_positive(h, "h (integration step)")
+        spec = PlantSpec(dt=h, plant=plant)
+        return _backend.step(s, u, p, spec, False, name_tau="u")[0]
     s, u = broadcast_batch(check_state(s, p), check_torque(u, p, "u"))
     h = check_positive(h, "h (integration step)")
     with np.errstate(all="ignore"):
@@ -359,11 +291,29 @@ def rk4_step(
     return out
 
 
+def _control_numpy(s: object, tau: object, p: RobotParams, spec: PlantSpec):
+    """The numpy reference of one control period: (new state (..., S), work (...))."""
+    s, tau = broadcast_batch(check_state(s, p), check_torque(tau, p))
+    plant = spec.plant
+    u = tau - _tau_d(tau, p, spec.disturbance)
+    h = spec.h
+    with np.errstate(all="ignore"):
+        if spec.method == "dop853":
+            s, work = _dop853(s, u, p, plant, spec.dt, h, spec.rtol, spec.atol, spec.max_steps)[:2]
+        else:
+            work = np.zeros(s.shape[:-1])
+            for _ in range(spec.substeps):
+                s, w = _rk4(s, u, p, plant, h)
+                work = work + w
+    _check_blowup(s)
+    return s, work
+
+
 def control_step(
     s: object,
     tau: object,
     p: RobotParams,
-    dt: float,
+    dt: float | PlantSpec,
     substeps: int = 1,
     plant: str = "full",
     disturbance: str = "none",
@@ -377,15 +327,16 @@ def control_step(
 ) -> np.ndarray | tuple[np.ndarray, np.ndarray]:
     """Advance the state by one control period ``dt`` [s] with tau held (zero-order hold).
 
-    s: (..., 2n+6); tau: (..., 2n) commanded motor torques [N m]. ``method``
-    (:data:`METHODS`): ``"rk4"`` splits the period into ``substeps`` RK4 steps
-    (``rtol``, ``atol``, ``max_steps`` unused); ``"dop853"`` integrates it adaptively
-    from a first trial step dt / substeps to the local error tolerance
-    ``atol + rtol * |y|`` per state component (``atol`` None: ATOL_PER_RTOL * rtol),
-    at most ``max_steps`` steps per period. With ``return_work`` also returns the
-    work done by the net motor torques over the period, shape (...) [J], by the
-    method's own quadrature (on the full plant it equals the change of kinetic
-    energy to integration accuracy).
+    s: (..., 2n+6); tau: (..., 2n) commanded motor torques [N m]. The options are a
+    :class:`PlantSpec` given in place of ``dt`` (``control_step(s, tau, p, spec)``) or,
+    equivalently, the keywords: ``method`` (:data:`METHODS`): ``"rk4"`` splits the
+    period into ``substeps`` RK4 steps (``rtol``, ``atol``, ``max_steps`` unused);
+    ``"dop853"`` integrates it adaptively from a first trial step dt / substeps to the
+    local error tolerance ``atol + rtol * |y|`` per state component (``atol`` None:
+    ATOL_PER_RTOL * rtol), at most ``max_steps`` steps per period. With
+    ``return_work`` also returns the work done by the net motor torques over the
+    period, shape (...) [J], by the method's own quadrature (on the full plant it
+    equals the change of kinetic energy to integration accuracy).
 
     Raises ``ValueError`` for bad input (state unchanged: the input is never
     modified) and :class:`NumericalError` if the result is not finite (or, for
@@ -394,29 +345,11 @@ def control_step(
     :mod:`owmr_gym.backend`; on the full plant the numba kernels agree with the numpy
     reference to 1e-12 (relative).
     """
-    check_choice(plant, "plant", PLANTS)
-    check_choice(disturbance, "disturbance", DISTURBANCES)
-    method, rtol, atol, max_steps = _check_integration(method, rtol, atol, max_steps)
-    if _backend.resolve(backend, plant) == "numba":
-        s, work = _backend.step(
-            s, tau, p, dt, substeps, disturbance, False, plant=plant, method=method,
-            rtol=rtol, atol=atol, max_steps=max_steps,
-        )[:2]  # fmt: skip
-        return (s, work) if return_work else s
-    s, tau = broadcast_batch(check_state(s, p), check_torque(tau, p))
-    dt = check_positive(dt, "dt (control period)")
-    substeps = _check_substeps(substeps)
-    u = tau - _tau_d(tau, p, disturbance)
-    h = dt / substeps
-    with np.errstate(all="ignore"):
-        if method == "dop853":
-            s, work = _dop853(s, u, p, plant, dt, h, rtol, atol, max_steps)[:2]
-        else:
-            work = np.zeros(s.shape[:-1])
-            for _ in range(substeps):
-                s, w = _rk4(s, u, p, plant, h)
-                work = work + w
-    _check_blowup(s)
+    spec = as_spec(dt, substeps, plant, disturbance, method, rtol, atol, max_steps)
+    if _backend.resolve(backend, spec.plant) == "numba":
+        s, work = _backend.step(s, tau, p, spec, False)[:2]
+    else:
+        s, work = _control_numpy(s, tau, p, spec)
     return (s, work) if return_work else s
 
 
@@ -441,11 +374,18 @@ class StepResult:
     tau_d: np.ndarray
 
 
+def _plant_numpy(s: object, tau: object, p: RobotParams, spec: PlantSpec) -> StepResult:
+    """The numpy reference of :func:`plant_step`."""
+    s_new, work = _control_numpy(s, tau, p, spec)
+    out = forward_dynamics(s_new, tau, p, spec.plant, spec.disturbance, backend="numpy")
+    return StepResult(s_new, work, out.f, out.f_cs, out.zeta_dot, out.tau_d)
+
+
 def plant_step(
     s: object,
     tau: object,
     p: RobotParams,
-    dt: float,
+    dt: float | PlantSpec,
     substeps: int = 1,
     plant: str = "full",
     disturbance: str = "none",
@@ -458,33 +398,90 @@ def plant_step(
 ) -> StepResult:
     """One control period with tau held, plus the forces at its end: the env's step.
 
-    Same arguments and errors as :func:`control_step`. ``f`` is f(s_{k+1}, tau_k),
-    what a force sensor reads at the end of the period (and the next
-    controller input). For many calls with the same options,
-    :class:`owmr_gym.backend.PlantStepper` (also exported here) skips the
-    per-call option checks.
+    Same arguments (a :class:`PlantSpec` or the keywords) and errors as
+    :func:`control_step`. ``f`` is f(s_{k+1}, tau_k), what a force sensor reads at the
+    end of the period (and the next controller input). For many calls with the same
+    options, :class:`PlantStepper` skips the per-call option checks.
     """
-    check_choice(plant, "plant", PLANTS)
-    check_choice(disturbance, "disturbance", DISTURBANCES)
-    method, rtol, atol, max_steps = _check_integration(method, rtol, atol, max_steps)
-    if _backend.resolve(backend, plant) == "numba":
-        return StepResult(
-            *_backend.step(
-                s, tau, p, dt, substeps, disturbance, True, plant=plant, method=method,
-                rtol=rtol, atol=atol, max_steps=max_steps,
-            )
+    spec = as_spec(dt, substeps, plant, disturbance, method, rtol, atol, max_steps)
+    if _backend.resolve(backend, spec.plant) == "numba":
+        return StepResult(*_backend.step(s, tau, p, spec, True))
+    return _plant_numpy(s, tau, p, spec)
+
+
+class PlantStepper:
+    """``plant_step`` with its options bound once: the lowest-overhead entry point.
+
+    ``stepper = PlantStepper(p, spec)`` with a :class:`PlantSpec`, or with the keywords
+    ``PlantStepper(p, dt, substeps, plant, disturbance, method="rk4", rtol=DEFAULT_RTOL,
+    atol=None, max_steps=MAX_STEPS_PER_PERIOD)``, and ``backend=None`` in both forms;
+    ``stepper(s, tau)`` returns the same :class:`StepResult` as ``plant_step(s, tau, p,
+    spec)`` (same errors: ``ValueError`` for a wrong shape or NaN/inf input,
+    ``NumericalError`` on blow-up). s: (..., 2n+6), tau: (..., 2n) [N m].
+
+    Attributes: ``p``, ``spec``, ``backend`` (the resolved one, "numba" or "numpy"),
+    and the spec's fields (``dt``, ``substeps``, ``plant``, ``disturbance``, ``method``,
+    ``rtol``, ``atol``, ``max_steps``) for convenience.
+    """
+
+    def __init__(
+        self,
+        p: RobotParams,
+        dt: float | PlantSpec,
+        substeps: int = 1,
+        plant: str = "full",
+        disturbance: str = "none",
+        *,
+        backend: str | None = None,
+        method: str = "rk4",
+        rtol: float | None = None,
+        atol: float | None = None,
+        max_steps: int | None = None,
+    ) -> None:
+        spec = as_spec(
+            dt, substeps, plant, disturbance, method,
+            DEFAULT_RTOL if rtol is None else rtol, atol,
+            MAX_STEPS_PER_PERIOD if max_steps is None else max_steps,
         )  # fmt: skip
-    s_new, work = control_step(
-        s, tau, p, dt, substeps, plant, disturbance, return_work=True, backend="numpy",
-        method=method, rtol=rtol, atol=atol, max_steps=max_steps,
-    )  # fmt: skip
-    out = forward_dynamics(s_new, tau, p, plant, disturbance, backend="numpy")
-    return StepResult(s_new, work, out.f, out.f_cs, out.zeta_dot, out.tau_d)
+        self.p = p
+        self.spec = spec
+        self.dt, self.substeps = spec.dt, spec.substeps
+        self.plant, self.disturbance = spec.plant, spec.disturbance
+        self.method, self.rtol, self.atol, self.max_steps = (
+            spec.method, spec.rtol, spec.atol, spec.max_steps,
+        )  # fmt: skip
+        self.backend = _backend.resolve(backend, spec.plant)
+        if self.backend == "numba":
+            self._args = _backend.kernel_args(p, spec)
+            pc, dc, mc = spec.codes
+            self._one = (self._args.prm, spec.h, spec.substeps, dc, True, pc, mc, spec.dt,
+                         spec.rtol, spec.atol, spec.max_steps)  # fmt: skip
+            self._S, self._nu = p.state_dim, 2 * p.n
+
+    def kernel_args(self) -> _backend.KernelArgs:
+        """The kernel's fixed arguments (:class:`owmr_gym.backend.KernelArgs`: packed
+        parameters ``prm``, ``fpar`` = (h, dt, rtol, atol), ``ipar`` = (substeps,
+        disturbance, plant, method codes, max_steps)) for code that calls the plant kernel
+        itself (the envs' fused step). Fresh arrays each call. ``ValueError`` unless the
+        stepper runs on the numba backend."""
+        if self.backend != "numba":
+            raise ValueError(
+                f"kernel_args() needs the numba backend; this stepper runs on {self.backend!r}"
+            )
+        a = self._args
+        return _backend.KernelArgs(a.prm, a.fpar.copy(), a.ipar.copy())
+
+    def __call__(self, s: object, tau: object) -> StepResult:
+        if self.backend != "numba":
+            return _plant_numpy(s, tau, self.p, self.spec)
+        if _backend.one_robot(s, tau, self._S, self._nu):  # straight to the kernel
+            out, st = _backend.step_one(s, tau, *self._one)
+            if st:
+                _backend.raise_status(st, s, tau, self.p, spec=self.spec)
+            return StepResult(*_backend.split_step(out, self.p.n, True))
+        return StepResult(*_backend.step(s, tau, self.p, self.spec, True))
 
 
-def _check_blowup(s: np.ndarray, limit: float = 1e12) -> None:
+def _check_blowup(s: np.ndarray, limit: float = BLOWUP_LIMIT) -> None:
     if not np.all(np.isfinite(s)) or np.max(np.abs(s), initial=0.0) > limit:
-        raise NumericalError(
-            "integration blew up (non-finite or |state| > 1e12); the torque or the "
-            "step is too large for this state: use more substeps"
-        )
+        raise NumericalError(BLOWUP_MESSAGE)

@@ -64,12 +64,21 @@ def beta(xi: object, zeta: object, p: RobotParams) -> np.ndarray:
     return p.alpha_arr + zeta[..., 1::2] + xi[..., 2:3]
 
 
-def _jbar_rows(theta, eta, p):
-    """Rows of Jbar per wheel: (j_phi, j_eta), each shape (..., n, 3) (eq. 2-3)."""
-    cb, sb, ce, se = _trig(theta, eta, p)
+def _wheel_rows(cb, sb, ce, se, p):
+    """(j_phi, j_beta), each shape (..., n, 3), from cos/sin of beta_i and eta_i (..., n):
+    the rows of Jbar for phi_i and for beta_i = alpha_i + eta_i + theta (eq. 2-3);
+    the row of eta_i is j_eta = j_beta - e_3. The one numpy definition of these rows
+    (the numba one is owmr_gym._jit._wheel)."""
     r, d, D = p.r, p.d, p.D
     j_phi = np.stack([-cb / r, -sb / r, -D / r * se], axis=-1)
-    j_eta = np.stack([sb / d, -cb / d, -D / d * ce - 1.0], axis=-1)
+    j_beta = np.stack([sb / d, -cb / d, -D / d * ce], axis=-1)
+    return j_phi, j_beta
+
+
+def _jbar_rows(theta, eta, p):
+    """Rows of Jbar per wheel: (j_phi, j_eta), each shape (..., n, 3) (eq. 2-3)."""
+    j_phi, j_eta = _wheel_rows(*_trig(theta, eta, p), p)
+    j_eta[..., 2] -= 1.0  # j_eta = j_beta - e_3
     return j_phi, j_eta
 
 

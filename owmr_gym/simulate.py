@@ -18,6 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ._spec import PlantSpec, check_integration, check_substeps
 from .checks import as_array, check_choice, check_positive
 from .dynamics import (
     DISTURBANCES,
@@ -30,8 +31,6 @@ from .dynamics import (
 from .integrate import (
     DEFAULT_RTOL,
     PlantStepper,
-    _check_integration,
-    _check_substeps,
     default_substeps,
 )
 from .params import RobotParams
@@ -132,6 +131,7 @@ def simulate(
     method: str = "dop853",
     rtol: float = DEFAULT_RTOL,
     atol: float | None = None,
+    spec: PlantSpec | None = None,
 ) -> Trajectory:
     """Run ``law`` in closed loop on ``plant`` from ``state0`` for ``duration`` [s].
 
@@ -147,30 +147,50 @@ def simulate(
     ``"rk4"``: steps per control period, ``None`` taking the fewest with
     h <= :data:`~owmr_gym.integrate.DEFAULT_MAX_STEP` (2.5 ms; 4 at dt = 0.01 s),
     the step at which the paper's closed loops stay within 1e-6 of solve_ivp.
+    ``spec``: all of these (dt, substeps, plant, disturbance, method, rtol, atol and
+    max_steps) as one :class:`~owmr_gym.integrate.PlantSpec`, instead of the keywords
+    (which must then be left at their defaults).
     ``backend`` selects the plant implementation (:mod:`owmr_gym.backend`; None: the
     module setting).
     Raises ``ValueError`` for bad input (or a law returning a bad torque) and
     :class:`~owmr_gym.checks.NumericalError` on blow-up.
     """
     p = p or RobotParams()
-    check_choice(plant, "plant", PLANTS)
-    check_choice(disturbance, "disturbance", DISTURBANCES)
-    method, rtol, atol, _ = _check_integration(method, rtol, atol, 1)
+    if spec is None:
+        check_choice(plant, "plant", PLANTS)
+        check_choice(disturbance, "disturbance", DISTURBANCES)
+        method, rtol, atol, _ = check_integration(method, rtol, atol, 1)
+    elif type(spec) is not PlantSpec:
+        raise ValueError(f"spec must be a PlantSpec or None, got {type(spec).__name__}")
+    else:
+        given = (dt, substeps, plant, disturbance, method, rtol, atol)
+        if given != (0.01, None, "full", "none", "dop853", DEFAULT_RTOL, None):
+            raise ValueError(
+                "give simulate's plant options either as spec= or as keywords (dt, "
+                "substeps, plant, disturbance, method, rtol, atol), not both"
+            )
     s = check_state(state0, p, "state0").copy()
-    dt = check_positive(dt, "dt (control period)")
+    if spec is None:
+        dt = check_positive(dt, "dt (control period)")
+    else:
+        dt = spec.dt
     duration = check_positive(duration, "duration", allow_zero=True)
-    if substeps is None:
-        substeps = 1 if method == "dop853" else default_substeps(dt)
-    substeps = _check_substeps(substeps)
+    if spec is None:
+        if substeps is None:
+            substeps = 1 if method == "dop853" else default_substeps(dt)
+        substeps = check_substeps(substeps)
+        spec = PlantSpec(
+            dt=dt, substeps=substeps, plant=plant, disturbance=disturbance, method=method,
+            rtol=rtol, atol=atol,
+        )  # fmt: skip
     steps = round(duration / dt)
     if abs(steps * dt - duration) > 1e-9 * max(duration, dt):
         raise ValueError(
             f"duration = {duration} s must be a whole number of control periods dt = {dt} s"
         )
     # plant_step with the options checked once (same results and errors per call)
-    stepper = PlantStepper(
-        p, dt, substeps, plant, disturbance, backend=backend, method=method, rtol=rtol, atol=atol
-    )
+    stepper = PlantStepper(p, spec, backend=backend)
+    plant, disturbance = spec.plant, spec.disturbance
     batch = s.shape[:-1]
     nf = 3 * p.n
     T = steps

@@ -3,7 +3,7 @@
 :meth:`owmr_gym.envs.core.EnvCore._measure_numpy` is the reference of :func:`measure`
 (observation, reward, safe set), which removes ~40 small numpy calls from every
 single-env step. :func:`step_torque` fuses, for the default torque action mode,
-the action clip, the plant step (:func:`owmr_gym._jit._step_dispatch`, the plant's own
+the action clip, the plant step (:func:`owmr_gym._jit.step_dispatch`, the plant's own
 kernel: no physics is written here) and :func:`measure` into ONE call, so a
 single-robot step pays numba's dispatch once instead of three times plus the
 Python between them. It computes exactly what the unfused path computes (the
@@ -17,20 +17,35 @@ import math
 import numpy as np
 from numba import njit, prange
 
-from .._jit import _step_dispatch
+from .._jit import CACHE, scratch, step_dispatch
+from ._kernels import (
+    RES_ENERGY_INDEX,
+    RES_ETHETA,
+    RES_EX,
+    RES_EY,
+    RES_F_CS_NORM,
+    RES_KINETIC_ENERGY,
+    RES_POSTURE_ERROR_NORM,
+    RES_REWARD,
+    RES_REWARD_ENERGY,
+    RES_REWARD_FORCE,
+    RES_REWARD_POSTURE,
+    RES_TERMINATION,
+)
 
 __all__ = ["measure", "clip_actions", "step_torque", "step_torque_parallel", "BAD_ACTION"]
 
 BAD_ACTION = -1  #: status of step_torque: a non-finite action (nothing computed)
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=CACHE, nogil=True)
 def measure(fo, fcs, n, flags, prm, obs, res):
     """Per row j of the full observation fo (N, 15+9n) (owmr_gym.fullobs layout) and
-    f_cs (N, 3n): obs[j] (float32, clipped to +-hi), res[j] = (posture error (3),
-    ||perr||, ||f_cs||, tau^T tau, kinetic energy, reward_posture, reward_force,
-    reward_energy, reward, code), code 0 inside the safe set, 1 position error,
-    2 speed, 3 yaw rate. flags: 1 tracking, 2 observe_force, 4 default observation.
+    f_cs (N, 3n): obs[j] (float32, clipped to +-hi), res[j] (columns RES_* of
+    owmr_gym.envs._kernels: posture error (3), ||perr||, ||f_cs||, tau^T tau, kinetic
+    energy, reward_posture, reward_force, reward_energy, reward, termination code),
+    code 0 inside the safe set, 1 position error, 2 speed, 3 yaw rate.
+    flags: 1 tracking, 2 observe_force, 4 default observation.
     prm = (3 safe-set limits, 3 reward weights, 3 + 2n kinetic-energy weights,
     D observation bounds hi, D pool indices)."""
     D = obs.shape[1]
@@ -52,16 +67,16 @@ def measure(fo, fcs, n, flags, prm, obs, res):
         de = th - fo[j, oxr + 2]
         se, ce = math.sin(de), math.cos(de)
         eth = math.atan2(se, ce)
-        res[j, 0], res[j, 1], res[j, 2] = e0, e1, eth
-        res[j, 3] = math.sqrt(e0 * e0 + e1 * e1 + eth * eth)
+        res[j, RES_EX], res[j, RES_EY], res[j, RES_ETHETA] = e0, e1, eth
+        res[j, RES_POSTURE_ERROR_NORM] = math.sqrt(e0 * e0 + e1 * e1 + eth * eth)
         acc = 0.0
         for i in range(3 * n):
             acc += fcs[j, i] * fcs[j, i]
-        res[j, 4] = math.sqrt(acc)
+        res[j, RES_F_CS_NORM] = math.sqrt(acc)
         acc = 0.0
         for i in range(2 * n):
             acc += fo[j, otau + i] * fo[j, otau + i]
-        res[j, 5] = acc  # eq. (21)
+        res[j, RES_ENERGY_INDEX] = acc  # eq. (21)
         # kinetic energy: sum kw * w^2, w = (x', y', theta', phi_i', eta_i' + theta')
         acc = 0.0
         for i in range(3):
@@ -69,21 +84,23 @@ def measure(fo, fcs, n, flags, prm, obs, res):
         for i in range(n):
             bd = fo[j, ozd + 2 * i + 1] + fo[j, m + 2]
             acc += fo[j, ozd + 2 * i] ** 2 * prm[9 + 2 * i] + bd * bd * prm[10 + 2 * i]
-        res[j, 6] = acc
-        res[j, 7] = -prm[3] * res[j, 3]
-        res[j, 8] = -prm[4] * res[j, 4]
-        res[j, 9] = -prm[5] * res[j, 5]
-        res[j, 10] = res[j, 7] + res[j, 8] + res[j, 9]
+        res[j, RES_KINETIC_ENERGY] = acc
+        res[j, RES_REWARD_POSTURE] = -prm[3] * res[j, RES_POSTURE_ERROR_NORM]
+        res[j, RES_REWARD_FORCE] = -prm[4] * res[j, RES_F_CS_NORM]
+        res[j, RES_REWARD_ENERGY] = -prm[5] * res[j, RES_ENERGY_INDEX]
+        res[j, RES_REWARD] = (
+            res[j, RES_REWARD_POSTURE] + res[j, RES_REWARD_FORCE] + res[j, RES_REWARD_ENERGY]
+        )
         vx, vy, w = fo[j, m], fo[j, m + 1], fo[j, m + 2]
         dist = math.hypot(e0, e1)
         if dist > prm[0]:
-            res[j, 11] = 1.0
+            res[j, RES_TERMINATION] = 1.0
         elif math.hypot(vx, vy) > prm[1]:
-            res[j, 11] = 2.0
+            res[j, RES_TERMINATION] = 2.0
         elif abs(w) > prm[2]:
-            res[j, 11] = 3.0
+            res[j, RES_TERMINATION] = 3.0
         else:
-            res[j, 11] = 0.0
+            res[j, RES_TERMINATION] = 0.0
         if not default_obs:
             continue
         V[0, 0], V[0, 1], V[1, 0], V[1, 1] = e0, e1, vx, vy
@@ -121,7 +138,7 @@ def measure(fo, fcs, n, flags, prm, obs, res):
             obs[j, i] = v
 
 
-@njit(cache=True, nogil=True, inline="always")
+@njit(cache=CACHE, nogil=True, inline="always")
 def _clip_row(a, j, lim, out, k0):
     """out[k0 + i] = clip(a[j, i], -1, 1) * lim[i]; returns (clipped entries, all finite).
     A NaN passes the clip unchanged (the caller rejects the row)."""
@@ -139,7 +156,7 @@ def _clip_row(a, j, lim, out, k0):
     return c, finite
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=CACHE, nogil=True)
 def clip_actions(a, lim):
     """(tau = clip(a, -1, 1) * lim, nclip[j] = clipped entries of row j, all finite)."""
     tau = np.empty_like(a)
@@ -152,7 +169,7 @@ def clip_actions(a, lim):
     return tau, nclip, finite
 
 
-@njit(cache=True, nogil=True, inline="always")
+@njit(cache=CACHE, nogil=True, inline="always")
 def _row(j, a, S0, lim, pprm, fpar, ipar, xr, xrd, xrdd, fo, fcs, nclip, row, sc, wk, cw, cnt):
     """Row j of :func:`step_torque`: clip its action into fo's tau, step the plant
     (scratch row, sc, wk, cw, cnt), copy state, zeta', f, f_cs and the reference into
@@ -169,7 +186,7 @@ def _row(j, a, S0, lim, pprm, fpar, ipar, xr, xrd, xrdd, fo, fcs, nclip, row, sc
     if not finite:
         return BAD_ACTION
     nclip[j] = c
-    st = _step_dispatch(
+    st = step_dispatch(
         S0[j], fo[j, otau : otau + nq], pprm, h, substeps, dist, True, plant, method, dt,
         rtol, atol, max_steps, row, sc, wk, cw, cnt,
     )  # fmt: skip
@@ -189,18 +206,7 @@ def _row(j, a, S0, lim, pprm, fpar, ipar, xr, xrd, xrdd, fo, fcs, nclip, row, sc
     return 0
 
 
-@njit(cache=True, nogil=True, inline="always")
-def _scratch(Sd, n):
-    """The plant kernel's work space for one robot: (row, sc, wk, cw, cnt)."""
-    row = np.empty(Sd + 10 * n + 1)
-    sc = np.empty((16, max(Sd, 3 * n)))
-    wk = np.empty((n, 7))
-    cw = np.empty((2 * n, 5 * n + 1))
-    cnt = np.empty(2, dtype=np.int64)
-    return row, sc, wk, cw, cnt
-
-
-@njit(cache=True, nogil=True, inline="always")
+@njit(cache=CACHE, nogil=True, inline="always")
 def _close(n, flags, mprm, fo, fcs, obs, res, steps, starting):
     """After every row succeeded: observation, reward and safe set (:func:`measure`),
     steps += 1, starting = False; returns the number of rows that left the safe set."""
@@ -209,12 +215,12 @@ def _close(n, flags, mprm, fo, fcs, obs, res, steps, starting):
     for j in range(fo.shape[0]):
         steps[j] += 1
         starting[j] = False
-        if res[j, 11] != 0.0:
+        if res[j, RES_TERMINATION] != 0.0:
             ended += 1
     return ended
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=CACHE, nogil=True)
 def step_torque(a, S0, lim, pprm, fpar, ipar, xr, xrd, xrdd, mprm, fo, fcs, obs, res, nclip,
                 steps, starting):  # fmt: skip
     """One control period of N robots in the torque action mode, into fresh outputs.
@@ -222,7 +228,7 @@ def step_torque(a, S0, lim, pprm, fpar, ipar, xr, xrd, xrdd, mprm, fo, fcs, obs,
     a (N, 2n) actions in [-1, 1] (clipped as :func:`clip_actions`), S0 (N, 2n+6)
     states, lim (2n,) torque limits [N m]; pprm the plant parameters and
     fpar = (h, dt, rtol, atol), ipar = (substeps, dist, plant, method, max_steps,
-    n, flags) the arguments of :func:`owmr_gym._jit._step_dispatch` (packed: fewer
+    n, flags) the arguments of :func:`owmr_gym._jit.step_dispatch` (packed: fewer
     arguments to dispatch per call) and of :func:`measure` (n, flags, mprm); xr,
     xrd, xrdd (N, 3) the reference at the END of the period.
 
@@ -238,7 +244,7 @@ def step_torque(a, S0, lim, pprm, fpar, ipar, xr, xrd, xrdd, mprm, fo, fcs, obs,
     before writing it and writes nothing else, so on failure the caller's
     state is untouched.
     """
-    row, sc, wk, cw, cnt = _scratch(S0.shape[1], ipar[5])
+    row, sc, wk, cw, cnt = scratch(S0.shape[1], ipar[5])
     for j in range(S0.shape[0]):
         st = _row(j, a, S0, lim, pprm, fpar, ipar, xr, xrd, xrdd, fo, fcs, nclip, row, sc, wk, cw,
                   cnt)  # fmt: skip
@@ -247,7 +253,7 @@ def step_torque(a, S0, lim, pprm, fpar, ipar, xr, xrd, xrdd, mprm, fo, fcs, obs,
     return 0, _close(ipar[5], ipar[6], mprm, fo, fcs, obs, res, steps, starting)
 
 
-@njit(parallel=True, cache=True, nogil=True)
+@njit(parallel=True, cache=CACHE, nogil=True)
 def step_torque_parallel(a, S0, lim, pprm, fpar, ipar, xr, xrd, xrdd, mprm, fo, fcs, obs, res,
                          nclip, steps, starting):  # fmt: skip
     """:func:`step_torque` with the rows on numba's threads (prange): the same results
@@ -256,7 +262,7 @@ def step_torque_parallel(a, S0, lim, pprm, fpar, ipar, xr, xrd, xrdd, mprm, fo, 
     N, Sd = S0.shape
     status = np.zeros(N, dtype=np.int64)
     for j in prange(N):
-        row, sc, wk, cw, cnt = _scratch(Sd, ipar[5])
+        row, sc, wk, cw, cnt = scratch(Sd, ipar[5])
         status[j] = _row(j, a, S0, lim, pprm, fpar, ipar, xr, xrd, xrdd, fo, fcs, nclip, row,
                          sc, wk, cw, cnt)  # fmt: skip
     for j in range(N):

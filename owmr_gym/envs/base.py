@@ -13,6 +13,17 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
+from ._kernels import (
+    RES_ENERGY_INDEX,
+    RES_F_CS_NORM,
+    RES_KINETIC_ENERGY,
+    RES_POSTURE_ERROR,
+    RES_REWARD,
+    RES_REWARD_ENERGY,
+    RES_REWARD_FORCE,
+    RES_REWARD_POSTURE,
+    RES_TERMINATION,
+)
 from .core import EnvCore, make_config
 
 __all__ = ["OWMREnv", "StepInfo", "build_infos"]
@@ -58,17 +69,17 @@ def build_infos(core: EnvCore, out: dict[str, Any]) -> dict:
     m, res, fo = core.m, out["res"], out["full_obs"]
     reason = out["reason"]
     return {
-        "posture_error": res[:, :3],
+        "posture_error": res[:, RES_POSTURE_ERROR],
         "f_cs": core.f_cs,
-        "f_cs_norm": res[:, 4],
+        "f_cs_norm": res[:, RES_F_CS_NORM],
         "tau": fo[:, core._otau : core._otau + core.nq],
-        "energy_index": res[:, 5],
-        "kinetic_energy": res[:, 6],
+        "energy_index": res[:, RES_ENERGY_INDEX],
+        "kinetic_energy": res[:, RES_KINETIC_ENERGY],
         "saturation_count": out["saturation_count"],
         "action_clipped": out["action_clipped"],
-        "reward_posture": res[:, 7],
-        "reward_force": res[:, 8],
-        "reward_energy": res[:, 9],
+        "reward_posture": res[:, RES_REWARD_POSTURE],
+        "reward_force": res[:, RES_REWARD_FORCE],
+        "reward_energy": res[:, RES_REWARD_ENERGY],
         "xi": S[:, :3],
         "zeta": S[:, 3:m],
         "xi_dot": S[:, m:],
@@ -177,17 +188,17 @@ class OWMREnv(gym.Env):
         r = res.tolist()
         m, ot, nq = core.m, core._otau, core.nq
         info = StepInfo(
-            posture_error=res[:3],
+            posture_error=res[RES_POSTURE_ERROR],
             f_cs=f_cs,
-            f_cs_norm=r[4],
+            f_cs_norm=r[RES_F_CS_NORM],
             tau=fo[ot : ot + nq],
-            energy_index=r[5],
-            kinetic_energy=r[6],
+            energy_index=r[RES_ENERGY_INDEX],
+            kinetic_energy=r[RES_KINETIC_ENERGY],
             saturation_count=saturated,
             action_clipped=clipped,
-            reward_posture=r[7],
-            reward_force=r[8],
-            reward_energy=r[9],
+            reward_posture=r[RES_REWARD_POSTURE],
+            reward_force=r[RES_REWARD_FORCE],
+            reward_energy=r[RES_REWARD_ENERGY],
             xi=fo[:3],
             zeta=fo[3:m],
             xi_dot=fo[m : m + 3],
@@ -196,7 +207,7 @@ class OWMREnv(gym.Env):
             t=core.steps.item(0) * self.dt,
             termination_reason=reason,
         )
-        self._last = (r[10], r[11] != 0.0)
+        self._last = (r[RES_REWARD], r[RES_TERMINATION] != 0.0)
         return (obs if obs is not None else fo.copy()), info
 
     def render(self) -> np.ndarray | None:

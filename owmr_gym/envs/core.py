@@ -18,7 +18,7 @@ from typing import Any
 
 import numpy as np
 
-from ..backend import PARALLEL_MIN_BATCH, PlantStepper, get_parallel
+from ..backend import PARALLEL_MIN_BATCH, get_parallel
 from ..checks import NumericalError, check_choice, check_positive
 from ..dynamics import DISTURBANCES, PLANTS, forward_dynamics, kinetic_weights, make_state
 from ..fullobs import full_obs_dim
@@ -26,6 +26,7 @@ from ..integrate import (
     DEFAULT_RTOL,
     MAX_STEPS_PER_PERIOD,
     METHODS,
+    PlantStepper,
     _check_integration,
     _check_substeps,
 )
@@ -33,7 +34,21 @@ from ..kinematics import allocation
 from ..params import RobotParams
 from ..references import SinusoidalReference
 from ..scenarios import regulation_goal, regulation_start, tracking_reference, tracking_start
-from ._kernels import get_kernel
+from ._kernels import (
+    RES_ENERGY_INDEX,
+    RES_F_CS_NORM,
+    RES_KINETIC_ENERGY,
+    RES_POSTURE_ERROR,
+    RES_POSTURE_ERROR_NORM,
+    RES_REWARD,
+    RES_REWARD_ENERGY,
+    RES_REWARD_FORCE,
+    RES_REWARD_POSTURE,
+    RES_REWARDS,
+    RES_TERMINATION,
+    RES_WIDTH,
+    get_kernel,
+)
 from ._refgen import REFERENCE_KINDS, V_MAX, W_MAX, draw_reference
 from .controller import (
     CONTROLLERS,
@@ -271,18 +286,14 @@ class EnvCore:
         self.xrdd = np.zeros((N, 3))
         self.episode_start = np.ones(N, dtype=bool)
         if self._fused:  # arrays the fused step allocates, and its fixed arguments
-            st = self._stepper
             D = self.obs_dim if self._default_obs else 0
-            self._fused_shapes = ((N, full_obs_dim(p)), (N, 3 * n), (N, 12), (N, D))
+            self._fused_shapes = ((N, full_obs_dim(p)), (N, 3 * n), (N, RES_WIDTH), (N, D))
             self._of = slice(self.m + 3 + 2 * n, self.m + 3 + 5 * n)  # f in the fullobs layout
             # xr, xrd, xrdd are only ever written in place, so the tuple stays valid
-            fpar = np.array([st._h, st.dt, st.rtol, st.atol])
-            ipar = np.array(
-                [st.substeps, st._dist, st._pc, st._mc, st.max_steps, n, self._flags],
-                dtype=np.int64,
-            )
+            prm, fpar, ipar = self._stepper.kernel_args()
+            ipar = np.concatenate([ipar, np.array([n, self._flags], dtype=np.int64)])
             self._fused_args = (
-                cfg.torque_limit, st._prm, fpar, ipar, self.xr, self.xrd, self.xrdd, self._prm
+                cfg.torque_limit, prm, fpar, ipar, self.xr, self.xrd, self.xrdd, self._prm
             )  # fmt: skip
 
     # ------------------------------------------------------------------ pickling
@@ -597,9 +608,10 @@ class EnvCore:
 
     @staticmethod
     def reasons(res: np.ndarray) -> np.ndarray:
-        """(N,) object array of termination reasons ("" for none) from res[:, 11]."""
+        """(N,) object array of termination reasons ("" for none) from the termination
+        column of res."""
         reason = np.full(len(res), "", dtype=object)
-        code = res[:, 11]
+        code = res[:, RES_TERMINATION]
         for j in np.flatnonzero(code):
             reason[j] = TERMINATION_REASONS[int(code[j])]
         return reason
@@ -678,11 +690,11 @@ class EnvCore:
             obs, res = self._measure_numpy(fo, fcs)
         else:
             obs = np.empty((N, self.obs_dim if default else 0), dtype=np.float32)
-            res = np.empty((N, 12))
+            res = np.empty((N, RES_WIDTH))
             self._kernel.measure(fo, fcs, self.n, self._flags, self._prm, obs, res)
         if tau is None:
-            res[:, 7:11] = 0.0  # no step yet: no reward
-        reason = self.reasons(res) if res[:, 11].max() > 0 else None
+            res[:, RES_REWARDS] = 0.0  # no step yet: no reward
+        reason = self.reasons(res) if res[:, RES_TERMINATION].max() > 0 else None
         return {"obs": obs if default else None, "full_obs": fo, "res": res, "reason": reason}
 
     def _measure_numpy(self, fo: np.ndarray, fcs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -724,30 +736,33 @@ class EnvCore:
             obs = obs.astype(np.float32)
         else:
             obs = np.empty((N, 0), dtype=np.float32)
-        res = np.empty((N, 12))
-        res[:, :3] = perr
+        res = np.empty((N, RES_WIDTH))
+        res[:, RES_POSTURE_ERROR] = perr
         g = np.empty((N, 3))  # safe set: ||position error||, ||(x', y')||, |theta'|
         g[:, 0] = np.hypot(V[:, 0, 0], V[:, 0, 1])
         g[:, 1] = np.hypot(V[:, 1, 0], V[:, 1, 1])
         g[:, 2] = np.abs(S[:, m + 2])
         viol = g > self._lims
-        res[:, 11] = np.where(viol.any(axis=-1), 1 + np.argmax(viol, axis=-1), 0)
-        res[:, 3] = np.sqrt(np.add.reduce(perr * perr, axis=-1))
-        res[:, 4] = np.sqrt(np.add.reduce(fcs * fcs, axis=-1))
-        res[:, 5] = np.add.reduce(tau * tau, axis=-1)  # eq. (21): tau^T tau
+        res[:, RES_TERMINATION] = np.where(viol.any(axis=-1), 1 + np.argmax(viol, axis=-1), 0)
+        res[:, RES_POSTURE_ERROR_NORM] = np.sqrt(np.add.reduce(perr * perr, axis=-1))
+        res[:, RES_F_CS_NORM] = np.sqrt(np.add.reduce(fcs * fcs, axis=-1))
+        res[:, RES_ENERGY_INDEX] = np.add.reduce(tau * tau, axis=-1)  # eq. (21): tau^T tau
         w = np.concatenate([S[:, m:], zd], axis=-1)
         w[:, 4::2] += S[:, m + 2 : m + 3]  # eta_i' -> beta_i' = eta_i' + theta'
-        res[:, 6] = np.add.reduce(w * w * self._k_w, axis=-1)  # not @: BLAS rounding depends on N
-        res[:, 7] = -cfg.posture_weight * res[:, 3]
-        res[:, 8] = -cfg.force_weight * res[:, 4]
-        res[:, 9] = -cfg.energy_weight * res[:, 5]
-        res[:, 10] = res[:, 7] + res[:, 8] + res[:, 9]
+        # not @: BLAS rounding depends on N
+        res[:, RES_KINETIC_ENERGY] = np.add.reduce(w * w * self._k_w, axis=-1)
+        res[:, RES_REWARD_POSTURE] = -cfg.posture_weight * res[:, RES_POSTURE_ERROR_NORM]
+        res[:, RES_REWARD_FORCE] = -cfg.force_weight * res[:, RES_F_CS_NORM]
+        res[:, RES_REWARD_ENERGY] = -cfg.energy_weight * res[:, RES_ENERGY_INDEX]
+        res[:, RES_REWARD] = (
+            res[:, RES_REWARD_POSTURE] + res[:, RES_REWARD_FORCE] + res[:, RES_REWARD_ENERGY]
+        )
         return obs, res
 
     def reset_measure(self, rows: np.ndarray | None = None) -> dict[str, Any]:
         """Like :meth:`step_rows`' output, for a freshly reset state (no torque yet, rewards 0)."""
         out = self._measure(rows)
-        out["res"][:, 11] = 0.0  # a reset terminates nothing (the next step may)
+        out["res"][:, RES_TERMINATION] = 0.0  # a reset terminates nothing (the next step may)
         out["reason"] = None
         k = len(out["res"])
         out["action_clipped"] = np.zeros(k, dtype=np.int64)
