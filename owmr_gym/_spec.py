@@ -148,9 +148,11 @@ DEFAULT_RTOL = 1e-7
 ATOL_PER_RTOL = 1e-3
 
 #: smallest rtol: 100 float64 epsilons (2.2e-14), the floor scipy.integrate.solve_ivp
-#: applies too. The local error estimate of a step cannot resolve less than the rounding of
-#: the state itself (eps |y|, summed over 12 stages); asking for less makes every step fail
-#: the error test until the step cap or the step-size floor is hit.
+#: applies too. Below it the tolerance asks for more than the rounding of the state
+#: itself (eps |y|, summed over 12 stages) lets the local error estimate resolve: that
+#: estimate is rounding noise, and from about rtol 1e-20 the steps fail outright (measured
+#: on 50 random states and torques at dt = 0.02 s: 10/50 periods hit the step cap at
+#: 1e-20, 50/50 at 1e-25; rtol 1e-30 ended every period in a step underflow).
 MIN_RTOL = 100.0 * float(np.finfo(np.float64).eps)
 
 #: smallest atol: the smallest normal float64 (2.2e-308); below it the error scale is
@@ -279,20 +281,31 @@ def check_tolerances(rtol: object, atol: object) -> tuple[float, float]:
         r = rtol
     else:
         r = _real(rtol)
-        if not (MIN_RTOL <= r < 1.0):
+        if not (0.0 < r < 1.0):
             raise ValueError(
                 f"rtol (relative tolerance of method 'dop853') must be a finite number in "
-                f"[{MIN_RTOL:.3g}, 1), got {rtol!r} (below {MIN_RTOL:.3g} = 100 float64 "
-                "epsilons the error estimate is rounding noise and no step can pass it)"
+                f"(0, 1), got {rtol!r}"
+            )
+        if r < MIN_RTOL:
+            raise ValueError(
+                f"rtol (relative tolerance of method 'dop853') = {rtol!r} is below "
+                f"{MIN_RTOL:.3g} = 100 float64 epsilons, the smallest tolerance float64 "
+                "arithmetic can deliver (below it the error estimate is rounding noise; far "
+                f"below, every step ends in NumericalError); use rtol >= {MIN_RTOL:.3g}"
             )
     if atol is None:
         return r, ATOL_PER_RTOL * r
     a = _real(atol)
-    if not (MIN_ATOL <= a < math.inf):
+    if not (0.0 < a < math.inf):
         raise ValueError(
-            f"atol (absolute tolerance of method 'dop853') must be a finite number "
-            f">= {MIN_ATOL:.3g} (the smallest normal float64) or None "
-            f"(ATOL_PER_RTOL * rtol), got {atol!r}"
+            f"atol (absolute tolerance of method 'dop853') must be a finite number > 0 "
+            f"or None (ATOL_PER_RTOL * rtol), got {atol!r}"
+        )
+    if a < MIN_ATOL:
+        raise ValueError(
+            f"atol (absolute tolerance of method 'dop853') = {atol!r} is below "
+            f"{MIN_ATOL:.3g}, the smallest normal float64 (the error scale would be "
+            "subnormal); use a larger atol or None (ATOL_PER_RTOL * rtol)"
         )
     return r, a
 
