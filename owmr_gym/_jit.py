@@ -77,6 +77,11 @@ __all__ = [
     "step_batch",
     "step_batch_parallel",
     "eval_batch",
+    "STEP_ONE",
+    "STEP_ONE_DOP853",
+    "STEP_BATCH",
+    "STEP_BATCH_PARALLEL",
+    "EVAL_BATCH",
 ]
 
 
@@ -167,7 +172,7 @@ from numba import njit, prange  # noqa: E402  (after the cache set-up)
 
 OK, BAD_INPUT, BLOWUP, BAD_ACCEL, BAD_FORCE, MAX_STEPS, STEP_UNDERFLOW = (int(c) for c in Status)
 RK4, DOP853 = int(Method.RK4), int(Method.DOP853)
-FULL = int(Plant.FULL)
+FULL, COMPACT = int(Plant.FULL), int(Plant.COMPACT)
 NO_DIST, DEADZONE = int(Disturbance.NONE), int(Disturbance.DEADZONE)
 
 # DOP853 tableau and step control: the ONE definition is in owmr_gym._spec
@@ -248,11 +253,12 @@ def _wheel(s, i, prm, n, ct, st, xd, yd, td, ir, id_, D, Dr, Dd):
 
 
 @njit(**_opts)
-def _accel(s, u, prm, n, ds, wk):
+def _accel(s, u, prm, n, ds, wk, cw):
     """Full plant (eq. 5, all three rows): ds = (xi', zeta', xi'') into ``ds``.
 
     Also leaves per wheel in ``wk`` (n, 6): cos b, sin b, a_phi, a_eta, and
-    returns nothing; xi'' is ds[S-3:].
+    returns nothing; xi'' is ds[S-3:]. ``cw`` is unused: the signature of
+    :func:`_accel_compact`, so that either can be the ``deriv`` of the integrators.
     """
     r, d, D = prm[0], prm[1], prm[2]
     I_wb, I_bw = prm[5], prm[6]
@@ -443,18 +449,9 @@ def _accel_compact(s, u, prm, n, ds, wk, cw):
 
 
 @njit(**_opts)
-def _deriv(s, u, prm, n, ds, wk, cw, plant):
-    """ds/dt of ``plant`` (0 full, 1 compact) into ``ds``."""
-    if plant == FULL:
-        _accel(s, u, prm, n, ds, wk)
-    else:
-        _accel_compact(s, u, prm, n, ds, wk, cw)
-
-
-@njit(**_opts)
 def _forces(s, u, prm, n, ds, wk, f, fcs, fc, zdd, fcm, plant):
-    """After _deriv at (s, u): f (full: eq. 5 per wheel, closed-form P_i^-T;
-    compact: the eq. (7) solution left in wk[:, 4:7]),
+    """After the plant evaluation (_accel or _accel_compact) at (s, u): f (full: eq. 5
+    per wheel, closed-form P_i^-T; compact: the eq. (7) solution left in wk[:, 4:7]),
     f_c = Q_hat^T f, f_cs = Pr_s f_c (eq. 9-11), zeta'' = Jbar xi'' + a; all into outputs.
     ``fc``, ``zdd`` and ``fcm`` (f_cm = Pr_m f_c) may be length-0 arrays (not wanted).
     Returns False if not finite."""
@@ -566,8 +563,8 @@ def _end_forces(s, u, prm, n, ds, wk, out, plant):
     return OK if ok else BAD_FORCE
 
 
-@njit(**_opts)
-def _step1(s0, tau, prm, h, substeps, dist, forces, plant, out, sc, wk, cw):
+@njit(inline="always", **_opts)
+def _step1(s0, tau, prm, h, substeps, dist, forces, plant, deriv, out, sc, wk, cw):
     """One control period of one robot: RK4 with u held, work, end-of-period forces.
 
     s0 (S,), tau (2n,), out row (S + 10n + 1,) as in the module docstring,
@@ -585,16 +582,16 @@ def _step1(s0, tau, prm, h, substeps, dist, forces, plant, out, sc, wk, cw):
     work = 0.0
     for _ in range(substeps):
         # integrate._rk4: classical RK4, zero-order hold on u
-        _deriv(s, u, prm, n, k1, wk, cw, plant)
+        deriv(s, u, prm, n, k1, wk, cw)
         for j in range(S):
             tmp[j] = s[j] + 0.5 * h * k1[j]
-        _deriv(tmp, u, prm, n, k2, wk, cw, plant)
+        deriv(tmp, u, prm, n, k2, wk, cw)
         for j in range(S):
             tmp[j] = s[j] + 0.5 * h * k2[j]
-        _deriv(tmp, u, prm, n, k3, wk, cw, plant)
+        deriv(tmp, u, prm, n, k3, wk, cw)
         for j in range(S):
             tmp[j] = s[j] + h * k3[j]
-        _deriv(tmp, u, prm, n, k4, wk, cw, plant)
+        deriv(tmp, u, prm, n, k4, wk, cw)
         pw = 0.0
         for k in range(2 * n):
             pw += (k1[3 + k] + 2.0 * k2[3 + k] + 2.0 * k3[3 + k] + k4[3 + k]) * u[k]
@@ -606,15 +603,15 @@ def _step1(s0, tau, prm, h, substeps, dist, forces, plant, out, sc, wk, cw):
         return BLOWUP
     if not forces:
         return OK
-    _deriv(s, u, prm, n, k1, wk, cw, plant)
+    deriv(s, u, prm, n, k1, wk, cw)
     if not (math.isfinite(k1[m]) and math.isfinite(k1[m + 1]) and math.isfinite(k1[m + 2])):
         return BAD_ACCEL
     return _end_forces(s, u, prm, n, k1, wk, out, plant)
 
 
-@njit(**_opts)
-def _step1_dop853(s0, tau, prm, dt, h0, rtol, atol, max_steps, dist, forces, plant, out, sc,
-                  wk, cw, cnt):  # fmt: skip
+@njit(inline="always", **_opts)
+def _step1_dop853(s0, tau, prm, dt, h0, rtol, atol, max_steps, dist, forces, plant, deriv,
+                  out, sc, wk, cw, cnt):  # fmt: skip
     """One control period of one robot by adaptive DOP853, u held; work; end-of-period forces.
 
     Transcribes integrate._dop853 (the reference: same operations in the same order).
@@ -641,7 +638,7 @@ def _step1_dop853(s0, tau, prm, dt, h0, rtol, atol, max_steps, dist, forces, pla
     y = out[:S]
     tmp = sc[13]
     yn = sc[14]
-    _deriv(y, u, prm, n, sc[0], wk, cw, plant)  # stage 1 (FSAL afterwards)
+    deriv(y, u, prm, n, sc[0], wk, cw)  # stage 1 (FSAL afterwards)
     for j in range(S):
         if not math.isfinite(sc[0, j]):
             return BAD_ACCEL
@@ -673,7 +670,7 @@ def _step1_dop853(s0, tau, prm, dt, h0, rtol, atol, max_steps, dist, forces, pla
                         tmp[j] = tmp[j] + a * sc[q, j]
             for j in range(S):
                 tmp[j] = y[j] + h * tmp[j]
-            _deriv(tmp, u, prm, n, sc[st], wk, cw, plant)
+            deriv(tmp, u, prm, n, sc[st], wk, cw)
         for j in range(S):
             tmp[j] = 0.0
         for q in range(12):
@@ -686,7 +683,7 @@ def _step1_dop853(s0, tau, prm, dt, h0, rtol, atol, max_steps, dist, forces, pla
         pw = 0.0
         for k in range(2 * n):
             pw += tmp[3 + k] * u[k]  # B-weighted zeta'^T u
-        _deriv(yn, u, prm, n, sc[12], wk, cw, plant)
+        deriv(yn, u, prm, n, sc[12], wk, cw)
         # combined 5th/3rd-order error estimate, RMS norm scaled by atol + rtol |y|
         n5 = 0.0
         n3 = 0.0
@@ -746,18 +743,50 @@ def _step1_dop853(s0, tau, prm, dt, h0, rtol, atol, max_steps, dist, forces, pla
 
 
 # --------------------------------------------------------------------------- #
-# Entry points called by owmr_gym.backend
+# Entry points called by owmr_gym.backend (and owmr_gym.envs._envjit)
 # --------------------------------------------------------------------------- #
-@njit(**_opts)
-def step_dispatch(s0, tau, prm, h, substeps, dist, forces, plant, method, dt, rtol, atol,
-                   max_steps, out, sc, wk, cw, cnt):  # fmt: skip
+# The integrators above take the plant evaluation as an argument (``deriv``: _accel or
+# _accel_compact) and are inlined into the entry points below (inline="always"), so
+# ``deriv`` is a compile-time constant there: each entry point exists once per plant and
+# numba compiles only the plant that is used (the envs and backend="auto" never compile
+# the compact plant), and every entry point stays cacheable (a function value passed to
+# a call that is not inlined would be a "dynamic global", which numba cannot cache). The
+# tuples at the end index the entry points by Plant code.
+
+
+@njit(inline="always", **_opts)
+def _dispatch(s0, tau, prm, h, substeps, dist, forces, plant, deriv, method, dt, rtol, atol,
+              max_steps, out, sc, wk, cw, cnt):  # fmt: skip
     """_step1 (method RK4: h, substeps) or _step1_dop853 (DOP853: dt, first step h, rtol,
     atol, max_steps); sc (16, max(S, 3n)) serves both."""
     if method == RK4:
-        return _step1(s0, tau, prm, h, substeps, dist, forces, plant, out, sc, wk, cw)
+        return _step1(s0, tau, prm, h, substeps, dist, forces, plant, deriv, out, sc, wk, cw)
     return _step1_dop853(
-        s0, tau, prm, dt, h, rtol, atol, max_steps, dist, forces, plant, out, sc, wk, cw, cnt
-    )
+        s0, tau, prm, dt, h, rtol, atol, max_steps, dist, forces, plant, deriv, out, sc, wk,
+        cw, cnt,
+    )  # fmt: skip
+
+
+@njit(**_opts)
+def step_dispatch(s0, tau, prm, h, substeps, dist, forces, method, dt, rtol, atol, max_steps,
+                  out, sc, wk, cw, cnt):  # fmt: skip
+    """One control period of one robot on the FULL plant by method code (the env's fused
+    step calls this; it fuses only plant "full"), scratch from :func:`scratch`; the
+    status."""
+    return _dispatch(
+        s0, tau, prm, h, substeps, dist, forces, FULL, _accel, method, dt, rtol, atol,
+        max_steps, out, sc, wk, cw, cnt,
+    )  # fmt: skip
+
+
+@njit(**_opts)
+def _step_dispatch_compact(s0, tau, prm, h, substeps, dist, forces, method, dt, rtol, atol,
+                           max_steps, out, sc, wk, cw, cnt):  # fmt: skip
+    """:func:`step_dispatch` on the compact plant (for the batch loops)."""
+    return _dispatch(
+        s0, tau, prm, h, substeps, dist, forces, COMPACT, _accel_compact, method, dt, rtol,
+        atol, max_steps, out, sc, wk, cw, cnt,
+    )  # fmt: skip
 
 
 @njit(inline="always", **_opts)
@@ -774,40 +803,57 @@ def scratch(S, n):
 
 
 @njit(**_opts)
-def step_one(s0, tau, prm, h, substeps, dist, forces, plant):
-    """One robot by RK4: returns (out row, status); see _step1. plant: 0 full, 1 compact.
+def step_one(s0, tau, prm, h, substeps, dist, forces):
+    """One robot by RK4 on the full plant: returns (out row, status); see _step1.
     (Kept to the RK4 arguments: numba's dispatch cost grows with the argument count and
     this is the single-env hot path; :func:`step_one_dop853` is the adaptive twin.)"""
     S = s0.shape[0]
     out, sc, wk, cw, _cnt = scratch(S, (S - 6) // 2)
-    st = _step1(s0, tau, prm, h, substeps, dist, forces, plant, out, sc, wk, cw)
+    st = _step1(s0, tau, prm, h, substeps, dist, forces, FULL, _accel, out, sc, wk, cw)
     return out, st
 
 
 @njit(**_opts)
-def step_one_dop853(s0, tau, prm, dt, h0, rtol, atol, max_steps, dist, forces, plant):
-    """One robot by DOP853: returns (out row, status, cnt (2,) accepted/rejected steps);
-    see _step1_dop853."""
+def step_one_compact(s0, tau, prm, h, substeps, dist, forces):
+    """:func:`step_one` on the compact plant."""
+    S = s0.shape[0]
+    out, sc, wk, cw, _cnt = scratch(S, (S - 6) // 2)
+    st = _step1(s0, tau, prm, h, substeps, dist, forces, COMPACT, _accel_compact, out, sc, wk,
+                cw)  # fmt: skip
+    return out, st
+
+
+@njit(**_opts)
+def step_one_dop853(s0, tau, prm, dt, h0, rtol, atol, max_steps, dist, forces):
+    """One robot by DOP853 on the full plant: returns (out row, status, cnt (2,)
+    accepted/rejected steps); see _step1_dop853."""
     S = s0.shape[0]
     out, sc, wk, cw, cnt = scratch(S, (S - 6) // 2)
-    st = _step1_dop853(
-        s0, tau, prm, dt, h0, rtol, atol, max_steps, dist, forces, plant, out, sc, wk, cw, cnt
-    )
+    st = _step1_dop853(s0, tau, prm, dt, h0, rtol, atol, max_steps, dist, forces, FULL, _accel,
+                       out, sc, wk, cw, cnt)  # fmt: skip
     return out, st, cnt
 
 
 @njit(**_opts)
-def step_batch(s0, tau, prm, h, substeps, dist, forces, plant, method, dt, rtol, atol,
-               max_steps, out, cnt):  # fmt: skip
-    """B robots: s0 (B, S), tau (B, 2n), out (B, width), cnt (B, 2) int64.
-    Returns (status, row) of the first failing robot (status OK, row -1 if none);
-    rows after a failure are not computed."""
+def step_one_dop853_compact(s0, tau, prm, dt, h0, rtol, atol, max_steps, dist, forces):
+    """:func:`step_one_dop853` on the compact plant."""
+    S = s0.shape[0]
+    out, sc, wk, cw, cnt = scratch(S, (S - 6) // 2)
+    st = _step1_dop853(s0, tau, prm, dt, h0, rtol, atol, max_steps, dist, forces, COMPACT,
+                       _accel_compact, out, sc, wk, cw, cnt)  # fmt: skip
+    return out, st, cnt
+
+
+@njit(inline="always", **_opts)
+def _batch(one, s0, tau, prm, h, substeps, dist, forces, method, dt, rtol, atol, max_steps, out,
+           cnt):  # fmt: skip
+    """B robots through ``one`` (step_dispatch or its compact twin), in order."""
     B, S = s0.shape
     _row, sc, wk, cw, _cnt = scratch(S, (S - 6) // 2)
     for b in range(B):
-        st = step_dispatch(
-            s0[b], tau[b], prm, h, substeps, dist, forces, plant, method, dt, rtol, atol,
-            max_steps, out[b], sc, wk, cw, cnt[b],
+        st = one(
+            s0[b], tau[b], prm, h, substeps, dist, forces, method, dt, rtol, atol, max_steps,
+            out[b], sc, wk, cw, cnt[b],
         )  # fmt: skip
         if st != OK:
             return st, b
@@ -815,14 +861,25 @@ def step_batch(s0, tau, prm, h, substeps, dist, forces, plant, method, dt, rtol,
 
 
 @njit(**_opts)
-def eval_batch(s, tau, prm, dist, want_forces, plant, out):
-    """Plant evaluation of B robots at (s, tau) (dynamics.forward_dynamics).
+def step_batch(s0, tau, prm, h, substeps, dist, forces, method, dt, rtol, atol, max_steps, out,
+               cnt):  # fmt: skip
+    """B robots on the full plant: s0 (B, S), tau (B, 2n), out (B, width), cnt (B, 2)
+    int64. Returns (status, row) of the first failing robot (status OK, row -1 if none);
+    rows after a failure are not computed."""
+    return _batch(step_dispatch, s0, tau, prm, h, substeps, dist, forces, method, dt, rtol,
+                  atol, max_steps, out, cnt)  # fmt: skip
 
-    out (B, S + 16n) row layout: ds (S) | zeta'' (2n) | f (3n) | f_c (3n) |
-    f_cs (3n) | f_cm (3n) | tau_d (2n); with ``want_forces`` False only ds and tau_d
-    are filled.
-    Returns (status, row) as step_batch.
-    """
+
+@njit(**_opts)
+def step_batch_compact(s0, tau, prm, h, substeps, dist, forces, method, dt, rtol, atol,
+                       max_steps, out, cnt):  # fmt: skip
+    """:func:`step_batch` on the compact plant."""
+    return _batch(_step_dispatch_compact, s0, tau, prm, h, substeps, dist, forces, method, dt,
+                  rtol, atol, max_steps, out, cnt)  # fmt: skip
+
+
+@njit(inline="always", **_opts)
+def _eval(s, tau, prm, dist, want_forces, plant, deriv, out):
     B, S = s.shape
     n = (S - 6) // 2
     m = 3 + 2 * n
@@ -836,31 +893,41 @@ def eval_batch(s, tau, prm, dist, want_forces, plant, out):
             return BAD_INPUT, b
         _net_torque(tau[b], prm, n, dist, u, row[o_td : o_td + 2 * n])
         ds = row[:S]
-        _deriv(sb_, u, prm, n, ds, wk, cw, plant)
+        deriv(sb_, u, prm, n, ds, wk, cw)
         if not (math.isfinite(ds[m]) and math.isfinite(ds[m + 1]) and math.isfinite(ds[m + 2])):
             return BAD_ACCEL, b
         if want_forces:
             ok = _forces(
-                sb_,
-                u,
-                prm,
-                n,
-                ds,
-                wk,
-                row[o_f : o_f + 3 * n],
-                row[o_fcs : o_fcs + 3 * n],
-                row[o_fc : o_fc + 3 * n],
-                row[o_zdd : o_zdd + 2 * n],
-                row[o_fcm : o_fcm + 3 * n],
-                plant,
-            )
+                sb_, u, prm, n, ds, wk, row[o_f : o_f + 3 * n], row[o_fcs : o_fcs + 3 * n],
+                row[o_fc : o_fc + 3 * n], row[o_zdd : o_zdd + 2 * n],
+                row[o_fcm : o_fcm + 3 * n], plant,
+            )  # fmt: skip
             if not ok:
                 return BAD_FORCE, b
     return OK, -1
 
 
+@njit(**_opts)
+def eval_batch(s, tau, prm, dist, want_forces, out):
+    """Plant evaluation of B robots at (s, tau) on the full plant
+    (dynamics.forward_dynamics).
+
+    out (B, width) row layout (:func:`owmr_gym._spec.eval_row_offsets`): ds (S) |
+    zeta'' (2n) | f (3n) | f_c (3n) | f_cs (3n) | f_cm (3n) | tau_d (2n); with
+    ``want_forces`` False only ds and tau_d are filled.
+    Returns (status, row) as step_batch.
+    """
+    return _eval(s, tau, prm, dist, want_forces, FULL, _accel, out)
+
+
+@njit(**_opts)
+def eval_batch_compact(s, tau, prm, dist, want_forces, out):
+    """:func:`eval_batch` on the compact plant."""
+    return _eval(s, tau, prm, dist, want_forces, COMPACT, _accel_compact, out)
+
+
 @njit(parallel=True, **_opts)
-def step_batch_parallel(s0, tau, prm, h, substeps, dist, forces, plant, method, dt, rtol, atol,
+def step_batch_parallel(s0, tau, prm, h, substeps, dist, forces, method, dt, rtol, atol,
                         max_steps, out, cnt, status):  # fmt: skip
     """step_batch over numba threads (prange); every robot is computed and its
     status written to ``status`` (B,). The result of each robot is the same as
@@ -870,6 +937,28 @@ def step_batch_parallel(s0, tau, prm, h, substeps, dist, forces, plant, method, 
     for b in prange(B):
         _row, sc, wk, cw, _cnt = scratch(S, n)
         status[b] = step_dispatch(
-            s0[b], tau[b], prm, h, substeps, dist, forces, plant, method, dt, rtol, atol,
-            max_steps, out[b], sc, wk, cw, cnt[b],
+            s0[b], tau[b], prm, h, substeps, dist, forces, method, dt, rtol, atol, max_steps,
+            out[b], sc, wk, cw, cnt[b],
         )  # fmt: skip
+
+
+@njit(parallel=True, **_opts)
+def step_batch_parallel_compact(s0, tau, prm, h, substeps, dist, forces, method, dt, rtol,
+                                atol, max_steps, out, cnt, status):  # fmt: skip
+    """:func:`step_batch_parallel` on the compact plant."""
+    B, S = s0.shape
+    n = (S - 6) // 2
+    for b in prange(B):
+        _row, sc, wk, cw, _cnt = scratch(S, n)
+        status[b] = _step_dispatch_compact(
+            s0[b], tau[b], prm, h, substeps, dist, forces, method, dt, rtol, atol, max_steps,
+            out[b], sc, wk, cw, cnt[b],
+        )  # fmt: skip
+
+
+#: the entry points by Plant code (owmr_gym._spec.Plant: 0 full, 1 compact)
+STEP_ONE = (step_one, step_one_compact)
+STEP_ONE_DOP853 = (step_one_dop853, step_one_dop853_compact)
+STEP_BATCH = (step_batch, step_batch_compact)
+STEP_BATCH_PARALLEL = (step_batch_parallel, step_batch_parallel_compact)
+EVAL_BATCH = (eval_batch, eval_batch_compact)

@@ -264,16 +264,16 @@ def step(s, tau, p, spec: PlantSpec, forces: bool, *, name_tau: str = "tau"):
         out = np.empty((B, width))
         cnt = np.zeros((B, 2), dtype=np.int64)
         args = (
-            s2.reshape(B, S), t2.reshape(B, 2 * n), prm, h, substeps, dist, forces, pc, mc, dt,
+            s2.reshape(B, S), t2.reshape(B, 2 * n), prm, h, substeps, dist, forces, mc, dt,
             rtol, atol, max_steps, out, cnt,
         )  # fmt: skip
         if _parallel and B >= PARALLEL_MIN_BATCH:
             status = np.zeros(B, dtype=np.int64)
-            _jit.step_batch_parallel(*args, status)
+            _jit.STEP_BATCH_PARALLEL[pc](*args, status)
             bad = np.flatnonzero(status)
             st = int(status[bad[0]]) if bad.size else 0
         else:
-            st, _row = _jit.step_batch(*args)
+            st, _row = _jit.STEP_BATCH[pc](*args)
         if st:
             raise_status(st, s, tau, p, "state", name_tau, spec)
         out = out.reshape((*lead, width))
@@ -281,12 +281,13 @@ def step(s, tau, p, spec: PlantSpec, forces: bool, *, name_tau: str = "tau"):
 
 
 def step_one(s, tau, prm, h, substeps, dist, forces, pc, mc, dt, rtol, atol, max_steps):
-    """One robot's control period by method code ``mc``: (out row, status).
-    Two kernels, not one with a method argument: RK4's is the lighter call (_jit.step_one)."""
+    """One robot's control period by plant code ``pc`` and method code ``mc``: (out row,
+    status). Two kernels per plant, not one with a method argument: RK4's is the lighter
+    call (_jit.step_one)."""
     if mc == Method.RK4:
-        return _jit.step_one(s, tau, prm, h, substeps, dist, forces, pc)
-    out, st, _cnt = _jit.step_one_dop853(s, tau, prm, dt, h, rtol, atol, max_steps, dist,
-                                         forces, pc)  # fmt: skip
+        return _jit.STEP_ONE[pc](s, tau, prm, h, substeps, dist, forces)
+    out, st, _cnt = _jit.STEP_ONE_DOP853[pc](s, tau, prm, dt, h, rtol, atol, max_steps, dist,
+                                             forces)  # fmt: skip
     return out, st
 
 
@@ -330,10 +331,9 @@ def evaluate(s, tau, p, disturbance, forces, plant="full"):
     B = math.prod(lead)
     o_zdd, o_f, o_fc, o_fcs, o_fcm, o_td, width = eval_row_offsets(n)
     out = np.empty((B, width))
-    st, _row = _jit.eval_batch(
-        s2.reshape(B, S), t2.reshape(B, 2 * n), prm, Disturbance.code(disturbance), forces,
-        Plant.code(plant), out,
-    )  # fmt: skip
+    st, _row = _jit.EVAL_BATCH[Plant.code(plant)](
+        s2.reshape(B, S), t2.reshape(B, 2 * n), prm, Disturbance.code(disturbance), forces, out
+    )
     if st:
         raise_status(st, s, tau, p)
     out = out.reshape((*lead, width))

@@ -154,10 +154,9 @@ def test_kernel_args_drive_the_kernel_to_the_steppers_result():
         substeps, dist, plant, mcode, max_steps = ipar
         out = np.empty((3, step_row_offsets(p.n)[-1]))
         cnt = np.zeros((3, 2), dtype=np.int64)
-        status, _row = _jit.step_batch(
-            s, tau, prm, h, substeps, dist, True, plant, mcode, dt, rtol, atol, max_steps,
-            out, cnt,
-        )  # fmt: skip
+        status, _row = _jit.STEP_BATCH[plant](
+            s, tau, prm, h, substeps, dist, True, mcode, dt, rtol, atol, max_steps, out, cnt
+        )
         assert status == Status.OK
         ref = st(s, tau)
         state, work, f, f_cs, zd, tau_d = bk.split_step(out, p.n, True)

@@ -175,7 +175,7 @@ def _row(j, a, S0, lim, pprm, fpar, ipar, xr, xrd, xrdd, fo, fcs, nclip, row, sc
     (scratch row, sc, wk, cw, cnt), copy state, zeta', f, f_cs and the reference into
     fo / fcs. Returns the status (0, BAD_ACTION or the plant kernel's)."""
     h, dt, rtol, atol = fpar[0], fpar[1], fpar[2], fpar[3]
-    substeps, dist, plant, method = ipar[0], ipar[1], ipar[2], ipar[3]
+    substeps, dist, method = ipar[0], ipar[1], ipar[3]  # ipar[2], the plant, is FULL
     max_steps, n = ipar[4], ipar[5]
     Sd = S0.shape[1]
     nq = 2 * n
@@ -187,8 +187,8 @@ def _row(j, a, S0, lim, pprm, fpar, ipar, xr, xrd, xrdd, fo, fcs, nclip, row, sc
         return BAD_ACTION
     nclip[j] = c
     st = step_dispatch(
-        S0[j], fo[j, otau : otau + nq], pprm, h, substeps, dist, True, plant, method, dt,
-        rtol, atol, max_steps, row, sc, wk, cw, cnt,
+        S0[j], fo[j, otau : otau + nq], pprm, h, substeps, dist, True, method, dt, rtol,
+        atol, max_steps, row, sc, wk, cw, cnt,
     )  # fmt: skip
     if st != 0:
         return st
@@ -228,8 +228,10 @@ def step_torque(a, S0, lim, pprm, fpar, ipar, xr, xrd, xrdd, mprm, fo, fcs, obs,
     a (N, 2n) actions in [-1, 1] (clipped as :func:`clip_actions`), S0 (N, 2n+6)
     states, lim (2n,) torque limits [N m]; pprm the plant parameters and
     fpar = (h, dt, rtol, atol), ipar = (substeps, dist, plant, method, max_steps,
-    n, flags) the arguments of :func:`owmr_gym._jit.step_dispatch` (packed: fewer
-    arguments to dispatch per call) and of :func:`measure` (n, flags, mprm); xr,
+    n, flags): the first five of each are ``PlantStepper.kernel_args()`` (the plant must
+    be "full": :func:`owmr_gym._jit.step_dispatch` steps the full plant), packed (fewer
+    arguments to dispatch per call), then the arguments of :func:`measure` (n, flags,
+    mprm); xr,
     xrd, xrdd (N, 3) the reference at the END of the period.
 
     Writes fo (N, 15+9n) (owmr_gym.fullobs layout: new state, zeta', f, tau,

@@ -270,6 +270,7 @@ class EnvCore:
             self._stepper.backend == "numba"
             and self._kernel is not None
             and cfg.action_mode == "torque"
+            and cfg.plant == "full"  # the fused kernel steps the full plant only
         )
         self._default_obs = cfg.observation_mode == "default"
         N = self.N
