@@ -157,7 +157,7 @@ def _announce_compilation() -> None:
                 self.done = True
                 where = "cached for later runs" if CACHE else "not cached (see above)"
                 _say(
-                    f"compiling the plant kernels, once, (about 20 s on 2 busy cores; {where}) ..."
+                    f"compiling the plant kernels, once, (about 25 s on 2 busy cores; {where}) ..."
                 )
 
         def on_end(self, ev):
