@@ -218,7 +218,7 @@ def _net_torque(tau, prm, n, dist, u, tau_d):
 
 
 @njit(inline="always", **_opts)
-def _wheel(s, i, prm, n, ct, st, xd, yd, td, ir, id_, D, Dr, Dd):
+def _wheel(s, i, prm, n, ct, st, xd, yd, td, ir, id_, D, Dr, Dd, div):
     """Wheel i at state s: (cb, sb, phi_d, eta_d, a_phi, a_eta, p0, p1, p2, b0, b1, b2).
 
     cos/sin of beta_i = alpha_i + eta_i + theta by the addition formulas (cos/sin
@@ -226,7 +226,10 @@ def _wheel(s, i, prm, n, ct, st, xd, yd, td, ir, id_, D, Dr, Dd):
     phi_i', eta_i' (eq. 3) and a = Jbar' xi' (its time derivative), as
     kinematics._zeta_dot_and_a; (p0, p1, p2) = j_phi_i and (b0, b1, b2) = j_beta_i =
     j_eta_i + e_3, the rows of Jbar (eq. 2-3, kinematics._wheel_rows). ir, id_ = 1/r,
-    1/d, Dr, Dd = D/r, D/d: reciprocals, since multiplications are cheaper."""
+    1/d, Dr, Dd = D/r, D/d: reciprocals, since multiplications are cheaper (the full
+    plant, ``div`` False); ``div`` True divides by r and d instead, the rounding the
+    compact plant's kernel has always had (owmr reproduce's compact rows are pinned to
+    it to 1e-12). The same equations either way; the branch folds away when inlined."""
     eta = s[4 + 2 * i]
     ce = math.cos(eta)
     se = math.sin(eta)
@@ -238,6 +241,15 @@ def _wheel(s, i, prm, n, ct, st, xd, yd, td, ir, id_, D, Dr, Dd):
     sb = sat * ce + cat * se
     u_par = cb * xd + sb * yd
     u_perp = sb * xd - cb * yd
+    if div:
+        r, d = prm[0], prm[1]
+        phi_d = -(u_par + D * se * td) / r
+        beta_d = (u_perp - D * ce * td) / d
+        eta_d = beta_d - td
+        a_phi = (u_perp * beta_d - D * ce * eta_d * td) / r
+        a_eta = (u_par * beta_d + D * se * eta_d * td) / d
+        return (cb, sb, phi_d, eta_d, a_phi, a_eta, -cb / r, -sb / r, -D / r * se, sb / d,
+                -cb / d, -D / d * ce)  # fmt: skip
     phi_d = -(u_par + D * se * td) * ir
     beta_d = (u_perp - D * ce * td) * id_
     eta_d = beta_d - td
@@ -282,7 +294,7 @@ def _accel(s, u, prm, n, ds, wk, cw):
     r2 = 0.0
     for i in range(n):
         cb, sb, phi_d, eta_d, a_phi, a_eta, p0, p1, p2, b0, b1, b2 = _wheel(
-            s, i, prm, n, ct, st, xd, yd, td, ir, id_, D, Dr, Dd
+            s, i, prm, n, ct, st, xd, yd, td, ir, id_, D, Dr, Dd, False
         )
         ds[3 + 2 * i] = phi_d
         ds[4 + 2 * i] = eta_d
@@ -349,7 +361,7 @@ def _accel_compact(s, u, prm, n, ds, wk, cw):
             cw[j, k] = 0.0
     for i in range(n):
         cb, sb, phi_d, eta_d, a_phi, a_eta, j0, j1, j2, k0, k1, k2 = _wheel(
-            s, i, prm, n, ct, st, xd, yd, td, ir, id_, D, Dr, Dd
+            s, i, prm, n, ct, st, xd, yd, td, ir, id_, D, Dr, Dd, True
         )
         ds[3 + 2 * i] = phi_d
         ds[4 + 2 * i] = eta_d
