@@ -306,11 +306,17 @@ def one_robot(s: object, tau: object, S: int, nu: int) -> bool:
     )
 
 
+_STEP_OFFSETS: dict[int, tuple[int, ...]] = {}  # step_row_offsets(n) by n (a per-call cost)
+
+
 def split_step(out, n, forces):
     """(state, work, f, f_cs, zeta_dot, tau_d) views of step output rows (..., width)
     (layout: :func:`owmr_gym._spec.step_row_offsets`); f, f_cs, zeta_dot None
     unless ``forces``."""
-    o_f, o_fcs, o_zd, o_td, o_w, _ = step_row_offsets(n)
+    offs = _STEP_OFFSETS.get(n)
+    if offs is None:
+        offs = _STEP_OFFSETS[n] = step_row_offsets(n)
+    o_f, o_fcs, o_zd, o_td, o_w, _ = offs
     state = out[..., :o_f]
     work = out[..., o_w]
     tau_d = out[..., o_td:o_w]
