@@ -156,9 +156,7 @@ def _announce_compilation() -> None:
             if mod.startswith("owmr_gym"):
                 self.done = True
                 where = "cached for later runs" if CACHE else "not cached (see above)"
-                _say(
-                    f"compiling the plant kernels, once, (about 25 s on 2 busy cores; {where}) ..."
-                )
+                _say(f"compiling the plant kernels, once, (10-30 s on 2 cores; {where}) ...")
 
         def on_end(self, ev):
             pass
