@@ -22,14 +22,15 @@ from typing import Any
 
 import numpy as np
 
-from ..backend import PARALLEL_MIN_BATCH, PlantStepper, get_parallel
+from ..backend import PARALLEL_MIN_BATCH, get_parallel
 from ..checks import NumericalError
 from ..dynamics import forward_dynamics
 from ..fullobs import full_obs_dim
+from ..integrate import PlantStepper
 from ..references import SinusoidalReference
 from ..scenarios import regulation_goal
 from . import actions, reset
-from ._kernels import get_kernel
+from ._kernels import RES_REWARDS, RES_TERMINATION, RES_WIDTH, get_kernel
 from .config import ACTION_MODES, OBSERVATION_MODES, EnvConfig, make_config, valid_kwargs
 from .controller import CONTROLLERS, make_controller
 from .layout import obs_layout
@@ -80,6 +81,7 @@ class EnvCore:
             self._stepper.backend == "numba"
             and self._kernel is not None
             and cfg.action_mode == "torque"
+            and cfg.plant == "full"  # the fused kernel steps the full plant only
         )
         self._default_obs = cfg.observation_mode == "default"
         N = self.N
@@ -97,17 +99,13 @@ class EnvCore:
         self.xrdd = np.zeros((N, 3))
         self.episode_start = np.ones(N, dtype=bool)
         if self._fused:  # arrays the fused step allocates, and its fixed arguments
-            st = self._stepper
             D = self.obs_dim if self._default_obs else 0
-            self._fused_shapes = ((N, full_obs_dim(p)), (N, 3 * n), (N, 12), (N, D))
+            self._fused_shapes = ((N, full_obs_dim(p)), (N, 3 * n), (N, RES_WIDTH), (N, D))
             # xr, xrd, xrdd are only ever written in place, so the tuple stays valid
-            fpar = np.array([st._h, st.dt, st.rtol, st.atol])
-            ipar = np.array(
-                [st.substeps, st._dist, st._pc, st._mc, st.max_steps, n, self._flags],
-                dtype=np.int64,
-            )
+            prm, fpar, ipar = self._stepper.kernel_args()
+            ipar = np.concatenate([ipar, np.array([n, self._flags], dtype=np.int64)])
             self._fused_args = (
-                cfg.torque_limit, st._prm, fpar, ipar, self.xr, self.xrd, self.xrdd, self._prm
+                cfg.torque_limit, prm, fpar, ipar, self.xr, self.xrd, self.xrdd, self._prm
             )  # fmt: skip
 
     # ------------------------------------------------------------------ pickling
@@ -328,11 +326,11 @@ class EnvCore:
             obs, res = measure_numpy(fo, fcs, self.lay)
         else:
             obs = np.empty((N, self.obs_dim if default else 0), dtype=np.float32)
-            res = np.empty((N, 12))
+            res = np.empty((N, RES_WIDTH))
             self._kernel.measure(fo, fcs, self.n, self._flags, self._prm, obs, res)
         if tau is None:
-            res[:, 7:11] = 0.0  # no step yet: no reward
-        reason = self.reasons(res) if res[:, 11].max() > 0 else None
+            res[:, RES_REWARDS] = 0.0  # no step yet: no reward
+        reason = self.reasons(res) if res[:, RES_TERMINATION].max() > 0 else None
         return {
             "obs": obs if default else None, "full_obs": fo, "f_cs": fcs, "res": res,
             "reason": reason,
