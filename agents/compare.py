@@ -254,6 +254,7 @@ def compare(
     log: Callable[[str], None] | None = print,
     env_id: str | None = None,
     allow_pickle: bool = False,
+    ray: dict[str, Any] | None = None,
 ) -> CompareResult:
     """Run the benchmark on ``task`` over evaluation seeds 0..seeds-1; write table and plots.
 
@@ -265,7 +266,9 @@ def compare(
     agree (the pretrained agents: v0), else the task's latest version. An agent
     trained on another version of the task is then scored on ``env_id`` and its
     label says what it was trained on. allow_pickle: legacy VecNormalize pickles.
-    Returns the rows and the full evaluation results.
+    ray: None (serial) or ``{"address": ..., "num_cpus": ...}`` to run the evaluations
+    as parallel Ray tasks (same results, tested). Returns the rows and the full
+    evaluation results.
     """
     check_task(task)
     if isinstance(seeds, bool) or not isinstance(seeds, int) or seeds < 1:
@@ -282,26 +285,15 @@ def compare(
     rows: list[Row] = []
     results: dict[str, EvalResult] = {}
 
-    def run(name: str, policy: object, kind: str, lam: float | None = None) -> Row:
-        t0 = time.time()
-        res = evaluate(
-            policy, task, seeds, 0, scenario, env_kwargs, lam=lam, record=True, env_id=eid
-        )
-        results[name] = res
-        r = _row(name, kind, res, lam)
-        rows.append(r)
-        say(f"  {name:<28} return {r.mean['return']:10.2f}  ({time.time() - t0:.1f} s)")
-        return r
+    # (name, policy, kind, lambda, what a Ray worker loads: a policy name or agent source)
+    jobs: list[tuple[str, object, str, float | None, object]] = []
 
     # load the agents first: a bad model path fails before any evaluation runs
-    loaded = [
-        load_agent(
-            PRETRAINED_DIR / task / str(a) if str(a) in ("ppo", "sac") else a,
-            name=Path(a).name,
-            allow_pickle=allow_pickle,
-        )
+    sources = [
+        (str(PRETRAINED_DIR / task / str(a) if str(a) in ("ppo", "sac") else a), Path(a).name)
         for a in agent_list
     ]
+    loaded = [load_agent(src, name=nm, allow_pickle=allow_pickle) for src, nm in sources]
     recorded = sorted({pol.env_id for pol in loaded if pol.env_id})
     if env_id is None and len(recorded) > 1:
         raise ValueError(
@@ -311,9 +303,9 @@ def compare(
     eid = check_env_id(task, env_id or (recorded[0] if recorded else None))
     say(f"{task} on {eid}: {seeds} evaluation episode(s) per policy")
     for name in REFERENCE_POLICIES:
-        run(name, name, "controller").gains = "tuned" if name in TUNED_POLICIES else "paper gains"
+        jobs.append((name, name, "controller", None, name))
     for lam in lams:
-        run(f"null-space λ={lam:g}", "null-space", "null-space", lam)
+        jobs.append((f"null-space λ={lam:g}", "null-space", "null-space", lam, "null-space"))
     labels = [_agent_label(pol, task, eid) for pol in loaded]
     dup = sorted({lb for lb in labels if labels.count(lb) > 1})
     if dup:  # results are keyed by label: a duplicate would silently overwrite a run
@@ -321,11 +313,33 @@ def compare(
             f"two agents have the same label {dup[0]!r} (same algorithm, mode and seed); "
             "pass each trained model once"
         )
+    for (src, nm), pol, label in zip(sources, loaded, labels, strict=True):
+        jobs.append((label, pol, "agent", None, (src, nm, allow_pickle)))
+    if ray is None:
+
+        def one(job: tuple) -> tuple[EvalResult, float]:
+            t0 = time.time()
+            res = evaluate(
+                job[1], task, seeds, 0, scenario, env_kwargs, lam=job[3], record=True, env_id=eid
+            )
+            return res, time.time() - t0
+
+        evaluated = map(one, jobs)
+    else:  # the same evaluate() calls as Ray tasks, results in the same order
+        from ._ray import evaluate_parallel
+
+        srcs = [(j[4], j[3]) for j in jobs]
+        evaluated = iter(evaluate_parallel(srcs, task, seeds, scenario, env_kwargs, eid, **ray))
     by_algo: dict[str, list[Row]] = {}
-    for pol, label in zip(loaded, labels, strict=True):
-        r = run(label, pol, "agent")
-        algo = label.split(" (")[0]
-        by_algo.setdefault(algo, []).append(r)
+    for (name, _, kind, lam, _), (res, dt) in zip(jobs, evaluated, strict=True):
+        results[name] = res
+        r = _row(name, kind, res, lam)
+        if kind == "controller":
+            r.gains = "tuned" if name in TUNED_POLICIES else "paper gains"
+        rows.append(r)
+        say(f"  {r.label:<34} return {r.mean['return']:10.2f}  ({dt:.1f} s)")
+        if kind == "agent":
+            by_algo.setdefault(name.split(" (")[0], []).append(r)
     members: dict[str, list[str]] = {}
     for algo, rs in by_algo.items():
         if len(rs) > 1:
@@ -722,6 +736,7 @@ def _run(args: argparse.Namespace) -> int:
             plots=not args.no_plots,
             env_id=args.env_id,
             allow_pickle=args.allow_pickle,
+            ray=({"address": args.address, "num_cpus": args.num_cpus} if args.ray else None),
         )
         print(f"\n{task} on {res.env_id}, {args.seeds} episode(s) per policy, best return first")
         print(summary_table(res.rows))
@@ -770,4 +785,9 @@ def add_parser(subparsers: Any) -> None:
     )
     add_trust_arguments(p)
     p.add_argument("--no-plots", action="store_true", help="table only")
+    p.add_argument(
+        "--ray", action="store_true", help="evaluate the policies in parallel on Ray (same results)"
+    )
+    p.add_argument("--num-cpus", type=int, default=None, help="--ray: CPUs of the local Ray")
+    p.add_argument("--address", default=None, help="--ray: join the Ray cluster at HOST:PORT")
     p.set_defaults(func=_run)
