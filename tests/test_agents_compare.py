@@ -205,3 +205,23 @@ def test_seed_statistics_are_the_rliable_aggregates():
     assert st["seeds"] == 3 and st["episodes"] == 4
     one = seed_statistics(runs[:1], ref, reps=200)
     assert np.isnan(one["iqm_low"]) and np.isnan(one["poi_high"])
+
+
+def test_pareto_labels_never_overlap_and_stay_inside():
+    """Crowded markers (coinciding policies) get labels that overlap neither each other nor
+    a marker, inside the axes box."""
+    from agents.compare import _spread
+
+    rng = np.random.default_rng(1)
+    pts = np.vstack([rng.normal(300, 4, (10, 2)), rng.uniform(50, 550, (6, 2))])
+    sizes = np.column_stack([rng.uniform(8, 30, len(pts)), np.full(len(pts), 12.0)])
+    box = (0.0, 0.0, 600.0, 600.0)
+    lab = _spread(pts, sizes, box, 15.0)
+    boxes = [(x, y, x + w, y + h) for (x, y), (w, h) in zip(lab, sizes, strict=True)]
+    for i, a in enumerate(boxes):
+        assert box[0] <= a[0] and a[2] <= box[2] and box[1] <= a[1] and a[3] <= box[3]
+        for b in boxes[i + 1 :]:
+            assert not (a[0] < b[2] and b[0] < a[2] and a[1] < b[3] and b[1] < a[3])
+        for x, y in pts:  # no label over a marker (half-size 0.45 * 15)
+            m = 0.45 * 15.0
+            assert not (a[0] < x + m and x - m < a[2] and a[1] < y + m and y - m < a[3])
