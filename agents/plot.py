@@ -30,7 +30,7 @@ import numpy as np
 
 from ._learn import EVAL_SEED_OFFSET, RESUME_SEED_STRIDE
 from .policies import INTERFACE_KEYS, TASKS
-from .runs import CONFIG_FILE, EVAL_FILE
+from .runs import CONFIG_FILE, EVAL_FILE, checkpoints
 
 __all__ = [
     "DEFAULT_REFERENCES",
@@ -94,8 +94,14 @@ def load_run(path: str | Path) -> Run:
     if not d.is_dir():
         raise FileNotFoundError(f"no such run directory: {d}")
     cfg_file, ev_file = d / CONFIG_FILE, d / EVAL_FILE
-    if not cfg_file.is_file():
-        raise FileNotFoundError(f"{d} is not an owmr train run directory: no {CONFIG_FILE}")
+    if not cfg_file.is_file():  # a run still going (or interrupted): its newest checkpoint's
+        cks = [c for c in checkpoints(d) if c.config.is_file()]
+        if not cks:
+            raise FileNotFoundError(
+                f"{d} is not an owmr train run directory: no {CONFIG_FILE} (nor a checkpoint "
+                "config)"
+            )
+        cfg_file = cks[-1].config
     if not ev_file.is_file():
         raise FileNotFoundError(
             f"no {EVAL_FILE} in {d}: the run has no evaluation log (EvalCallback writes it "

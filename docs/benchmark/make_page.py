@@ -1,0 +1,117 @@
+"""Write docs/benchmark.md from the runs' outputs in docs/benchmark/TASK/ (results.md,
+results.json, figures) and the explanatory text below.
+
+    python docs/benchmark/make_page.py
+
+Every number on the page is read from a results.json / results.md that ``owmr compare``
+wrote, or from ``baselines/tuned.json`` (``owmr tune``), and says which; the prose
+sections are explanations and are marked as such.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[2]
+DOCS = ROOT / "docs"
+TASKS = ("regulation", "tracking")
+FIGURES = (
+    ("pareto.png", "internal force / energy plane (numbered markers, names in the legend)"),
+    ("energy_index.png", "energy index per policy"),
+    ("cumulative_energy.png", "cumulative energy"),
+    ("internal_force.png", "internal force over time"),
+    ("posture_error.png", "posture error over time"),
+)
+PAPER = ("pd-plus", "pd-plus-ifc", "inverse-dynamics", "inverse-dynamics-ifc")
+
+
+def _rows(task: str) -> dict:
+    return json.loads((DOCS / "benchmark" / task / "results.json").read_text())
+
+
+def _iv(d: dict, lo: str, hi: str) -> str:
+    return f"[{d[lo]:+.1f}, {d[hi]:+.1f}]"
+
+
+def headline(task: str, js: dict) -> str:
+    rows = {r["policy"]: r for r in js["rows"]}
+    best = js["best_reference"]
+    out = [
+        f"Best reference policy (highest mean return among the reference controllers and the "
+        f"null-space sweep): **{best}**, return {rows[best]['mean']['return']:.1f}.",
+        "",
+        "| control law | paper gains: return | tuned: return | tuned minus paper (means) |",
+        "|---|---|---|---|",
+    ]
+    for p in PAPER:
+        a, b = rows[p]["mean"]["return"], rows[f"{p}-tuned"]["mean"]["return"]
+        out.append(f"| {p} | {a:.1f} | {b:.1f} | {b - a:+.1f} |")
+    out += [
+        "",
+        f"| agent | return | paired difference vs {best} [95% t] [95% bootstrap] | episodes "
+        "won | IQM across seeds [95%] | P(agent > best ref) [95%] |",
+        "|---|---|---|---|---|---|",
+    ]
+    for r in js["rows"]:
+        if r["kind"] not in ("agent", "agent-aggregate") or r["vs_best_reference"] is None:
+            continue
+        d, a = r["vs_best_reference"], r.get("across_seeds")
+        if r["kind"] == "agent" and a is None and any(
+            x["kind"] == "agent-aggregate" and r["policy"] in x["detail"] for x in js["rows"]
+        ):
+            seeds = "(see the aggregate row)"
+            poi = ""
+        elif a is None:
+            seeds = poi = ""
+        elif a["iqm_low"] is None:
+            seeds = f"{a['iqm']:.1f} (1 seed: no interval)"
+            poi = f"{a['poi']:.2f} (1 seed)"
+        else:
+            seeds = f"{a['iqm']:.1f} [{a['iqm_low']:.1f}, {a['iqm_high']:.1f}]"
+            poi = f"{a['poi']:.2f} [{a['poi_low']:.2f}, {a['poi_high']:.2f}]"
+        name = f"**{r['policy']}**" if r["kind"] == "agent-aggregate" else r["policy"]
+        out.append(
+            f"| {name} | {r['mean']['return']:.1f} | {d['mean']:+.1f} "
+            f"{_iv(d, 't_low', 't_high')} {_iv(d, 'boot_low', 'boot_high')} | "
+            f"{d['wins']}/{d['n']} | {seeds} | {poi} |"
+        )
+    return "\n".join(out)
+
+
+def tuned_table() -> str:
+    tj = json.loads((ROOT / "baselines" / "tuned.json").read_text())
+    out = [
+        f"From `baselines/tuned.json` (`{tj['command']}`; {tj['note']}):",
+        "",
+        "| task | control law | validation return, paper gains | validation return, tuned |",
+        "|---|---|---|---|",
+    ]
+    for task, laws in tj["results"].items():
+        for law, r in laws.items():
+            out.append(
+                f"| {task} | {law} | {r['paper_validation_return']:.1f} "
+                f"| {r['validation_return']:.1f} |"
+            )
+    return "\n".join(out)
+
+
+def main() -> None:
+    parts = [(DOCS / "benchmark" / "intro.md").read_text().rstrip()]
+    for task in TASKS:
+        js = _rows(task)
+        md = (DOCS / "benchmark" / task / "results.md").read_text()
+        body = md.split("\n", 2)[2].strip()  # drop the results.md title line
+        parts.append(f"## {task.capitalize()} (`{js['env_id']}`, {js['seeds']} episodes)")
+        parts.append("### Headline (read from `results.json`)\n\n" + headline(task, js))
+        parts.append("### Full tables (`docs/benchmark/" + task + "/results.md`)\n\n" + body)
+        figs = "\n".join(f"![{cap}](benchmark/{task}/{f})" for f, cap in FIGURES)
+        parts.append("### Figures\n\n" + figs)
+    parts.append("## Tuned gains: the search's own validation\n\n" + tuned_table())
+    parts.append((DOCS / "benchmark" / "discussion.md").read_text().rstrip())
+    (DOCS / "benchmark.md").write_text("\n\n".join(parts) + "\n")
+    print(f"wrote {DOCS / 'benchmark.md'}")
+
+
+if __name__ == "__main__":
+    main()
