@@ -57,8 +57,12 @@ def headline(task: str, js: dict) -> str:
         if r["kind"] not in ("agent", "agent-aggregate") or r["vs_best_reference"] is None:
             continue
         d, a = r["vs_best_reference"], r.get("across_seeds")
-        if r["kind"] == "agent" and a is None and any(
-            x["kind"] == "agent-aggregate" and r["policy"] in x["detail"] for x in js["rows"]
+        if (
+            r["kind"] == "agent"
+            and a is None
+            and any(
+                x["kind"] == "agent-aggregate" and r["policy"] in x["detail"] for x in js["rows"]
+            )
         ):
             seeds = "(see the aggregate row)"
             poi = ""
