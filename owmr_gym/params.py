@@ -30,6 +30,17 @@ def default_alpha(n: int) -> tuple[float, ...]:
     return tuple(out)
 
 
+def _check_friction_fields(p: RobotParams) -> None:
+    """mu, v_slip, g finite and > 0 (issue 14); stored as floats."""
+    for name in ("mu", "v_slip", "g"):
+        v = getattr(p, name)
+        if not isinstance(v, int | float | np.floating | np.integer) or isinstance(v, bool):
+            raise ValueError(f"RobotParams.{name} must be a real number, got {v!r}")
+        if not math.isfinite(v) or v <= 0.0:
+            raise ValueError(f"RobotParams.{name} must be finite and > 0, got {v!r}")
+        object.__setattr__(p, name, float(v))
+
+
 @dataclass(frozen=True)
 class RobotParams:
     """Robot model parameters (SI units).
@@ -52,6 +63,17 @@ class RobotParams:
     alpha: tuple[float, ...] | None = field(default=None)
     tau_Lr: float = 0.02  #: [N m] dead-zone bound of each rolling motor (Section V, eq. 20)
     tau_Ls: float = 0.01  #: [N m] dead-zone bound of each steering motor (Section V, eq. 20)
+    # ----- friction-limited contact (issue 14; used only by owmr_gym.contact) -----
+    #: [-] Coulomb friction coefficient wheel/floor, |F_i| <= mu N_i. Not in the paper;
+    #: 0.8 is dry concrete under a rubber castor, 0.3 a dusty or polished floor (issue 14).
+    mu: float = 0.8
+    #: [m/s] regularisation speed of the friction law F_i = -mu N_i v_i / sqrt(|v_i|^2 +
+    #: v_slip^2) (owmr_gym.contact): the slip speed at which a sliding contact carries
+    #: mu N_i / sqrt(2). Numerical, not from the paper; the rigid plant is the limit
+    #: v_slip -> 0. 0.02 keeps adaptive DOP853 at about 10 steps per 20 ms period (README).
+    v_slip: float = 0.02
+    #: [m/s^2] gravity, for the normal loads N_i = static share of m0 g (owmr_gym.contact)
+    g: float = 9.81
 
     def __post_init__(self) -> None:
         if isinstance(self.n, bool) or not isinstance(self.n, int | np.integer):
@@ -94,6 +116,7 @@ class RobotParams:
             if not all(math.isfinite(x) for x in a):
                 raise ValueError(f"RobotParams.alpha must be finite, got {a}")
             object.__setattr__(self, "alpha", a)
+        _check_friction_fields(self)
 
     # ----- derived arrays (cached; the dataclass is frozen) -----
     @property
