@@ -70,7 +70,7 @@ class RobotParams:
     #: [m/s] regularisation speed of the friction law F_i = -mu N_i v_i / sqrt(|v_i|^2 +
     #: v_slip^2) (owmr_gym.contact): the slip speed at which a sliding contact carries
     #: mu N_i / sqrt(2). Numerical, not from the paper; the rigid plant is the limit
-    #: v_slip -> 0. 0.02 keeps adaptive DOP853 at about 10 steps per 20 ms period (README).
+    #: v_slip -> 0. At 0.02 adaptive DOP853 takes 16-22 steps (median) per 20 ms period (README).
     v_slip: float = 0.02
     #: [m/s^2] gravity, for the normal loads N_i = static share of m0 g (owmr_gym.contact)
     g: float = 9.81

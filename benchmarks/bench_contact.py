@@ -1,0 +1,194 @@
+"""Measurements of the friction plant (issue 14): steps per period, rigid limit, energy
+balance and the cost per control period against the rigid plant.
+
+    python benchmarks/bench_contact.py            # a few minutes on a loaded 2-core box
+    python benchmarks/bench_contact.py --quick    # smoke run
+
+Everything printed is computed by this run (numba kernels for the friction plant and the
+rigid plant, both by adaptive DOP853 at the env's period dt = 0.02 s with 4 substeps as
+the first trial step, rtol = integrate.DEFAULT_RTOL). Timings are medians of repeated
+batches of single-robot calls; on a shared machine read the ratio, not the microseconds.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import statistics
+import sys
+import time
+from dataclasses import replace
+
+import numpy as np
+
+sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+
+from owmr_gym import RobotParams
+from owmr_gym.backend import PlantStepper
+from owmr_gym.contact import (
+    friction_kinetic_energy,
+    friction_utilisation,
+    to_friction_state,
+)
+from owmr_gym.contact_step import friction_step
+from owmr_gym.kinematics import allocation, null_space_jbar_t
+from owmr_gym.scenarios import coasting_start, tracking_start
+
+DT, SUB = 0.02, 4
+LIMIT = np.tile([1.0, 0.5], 3)  # the envs' default torque_limit [N m]
+
+
+def rest_state(p):
+    s = np.zeros(p.state_dim)
+    s[4 : 3 + 2 * p.n : 2] = np.linspace(-0.5, 1.0, p.n)
+    return s
+
+
+def scenarios(p, periods, seed=0):
+    """name -> (rigid start state, torques (periods, 2n))."""
+    rng = np.random.default_rng(seed)
+    s_rest = rest_state(p)
+    N = null_space_jbar_t(s_rest[:3], s_rest[3:9], p)
+    sq = N @ np.ones(N.shape[-1])
+    sq /= np.linalg.norm(sq)
+    JT, _ = allocation(s_rest[:3], s_rest[3:9], p)
+    return {
+        "random env torques (tracking start)": (
+            tracking_start(p),
+            rng.uniform(-LIMIT, LIMIT, size=(periods, 6)),
+        ),
+        "coasting, zero torque": (coasting_start(p), np.zeros((periods, 6))),
+        "body wrench (30, -15, 2) from rest": (
+            s_rest,
+            np.tile(JT @ np.array([30.0, -15.0, 2.0]), (periods, 1)),
+        ),
+        "squeeze 60 N m in Ker(Jbar^T)": (s_rest, np.tile(60.0 * sq, (periods, 1))),
+    }
+
+
+def run_friction(p, s0, taus, disturbance="deadzone"):
+    s = to_friction_state(s0, p)
+    K0 = friction_kinetic_energy(s, p)
+    m = 3 + 2 * p.n
+    steps, states, slip_frac = [], [], []
+    motor = slip = dead = flow = 0.0
+    for tau in taus:
+        r = friction_step(s, tau, p, DT, SUB, disturbance, backend="numba")
+        dz = r.state[3:m] - s[3:m]
+        motor += tau @ dz
+        dead += r.tau_d @ dz
+        flow += abs(tau @ dz) + abs(float(r.tau_d @ dz))
+        slip += float(r.slip_work)
+        steps.append(int(r.steps.sum()))
+        slip_frac.append(float(np.max(r.slip_speed)) > p.v_slip)
+        s = r.state
+        states.append(s[:3].copy())
+    dK = float(friction_kinetic_energy(s, p) - K0)
+    # relative to the energy that flowed: |motor work| + |dead-zone loss| + slip + |delta K|
+    bal = abs(motor - (dK + slip + dead)) / (flow + slip + abs(dK))
+    return np.array(steps), np.array(states), bal, slip, float(np.mean(slip_frac))
+
+
+def run_rigid(p, s0, taus, disturbance="deadzone"):
+    stepper = PlantStepper(p, DT, SUB, "full", disturbance, method="dop853")
+    s, states, util = s0.copy(), [], []
+    for tau in taus:
+        r = stepper(s, tau)
+        s = r.state
+        states.append(s[:3].copy())
+        util.append(float(np.max(friction_utilisation(r.f, p))))
+    return np.array(states), np.array(util)
+
+
+def table_steps(p, periods):
+    print(f"\n### Steps per period (accepted + rejected), mu = {p.mu}, dt = {DT} s\n")
+    vss = (0.005, 0.01, 0.02, 0.05)
+    print("| scenario | rigid: max utilisation | " + " | ".join(
+        f"v_slip {v}: median / max steps, energy err" for v in vss) + " |")  # fmt: skip
+    print("|---|---|" + "---|" * len(vss))
+    for name, (s0, taus) in scenarios(p, periods).items():
+        _, util = run_rigid(p, s0, taus)
+        cells = []
+        for vs in vss:
+            st, _, bal, _, frac = run_friction(replace(p, v_slip=vs), s0, taus)
+            cells.append(f"{np.median(st):.0f} / {st.max()}, {bal:.1e} (slip {frac:.0%})")
+        print(f"| {name} | {util.max():.2f} | " + " | ".join(cells) + " |")
+
+
+def table_limit(p, periods):
+    print(f"\n### Rigid limit: max |xi_friction - xi_rigid| over {periods} periods [m, rad]\n")
+    s0, taus = scenarios(p, periods)["body wrench (30, -15, 2) from rest"]
+    rig, util = run_rigid(p, s0, taus, "none")
+    print(f"(body wrench from rest; rigid plant's max utilisation at mu = {p.mu}: "
+          f"{util.max():.2f})\n")  # fmt: skip
+    print("| mu | v_slip | max diff | median steps/period |")
+    print("|---|---|---|---|")
+    for mu, vs in ((0.8, 0.02), (1.6, 0.02), (3.2, 0.02), (6.4, 0.02), (0.8, 0.01),
+                   (0.8, 0.005)):  # fmt: skip
+        st, fr, _, _, _ = run_friction(replace(p, mu=mu, v_slip=vs), s0, taus, "none")
+        print(f"| {mu} | {vs} | {np.max(np.abs(fr - rig)):.2e} | {np.median(st):.0f} |")
+
+
+def _medians_us(fns, calls, repeats):
+    """Median [us] per call of each callable, the callables interleaved in every repeat
+    (so a change of the machine's load hits all of them alike)."""
+    out = [[] for _ in fns]
+    for _ in range(repeats):
+        for k, fn in enumerate(fns):
+            t0 = time.perf_counter()
+            for _ in range(calls):
+                fn()
+            out[k].append((time.perf_counter() - t0) / calls * 1e6)
+    return [statistics.median(o) for o in out]
+
+
+def table_cost(p, calls, repeats):
+    print(f"\n### Cost per control period, one robot (median of {repeats} x {calls} calls)\n")
+    from owmr_gym import _contact_jit as cj
+
+    s0, taus = scenarios(p, 1)["random env torques (tracking start)"]
+    tau = taus[0]
+    stepper = PlantStepper(p, DT, SUB, "full", "deadzone", method="dop853")
+    sf = to_friction_state(s0, p)
+    prm = cj.pack(p)
+    s2, t2 = sf[None].copy(), tau[None].copy()
+    out = np.empty((1, 18 + 11 * 3 + 2))
+    cnt = np.zeros((1, 2), dtype=np.int64)
+    stepper(s0, tau)
+    friction_step(sf, tau, p, DT, SUB, "deadzone", backend="numba")
+    rig, fr, ker = _medians_us(
+        [
+            lambda: stepper(s0, tau),
+            lambda: friction_step(sf, tau, p, DT, SUB, "deadzone", backend="numba"),
+            lambda: cj.step_batch(s2, t2, prm, DT / SUB, SUB, 1, 1, DT, 1e-7, 1e-10, 10_000,
+                                  out, cnt),
+        ],
+        calls,
+        repeats,
+    )  # fmt: skip
+    rsteps = cnt.sum()
+    print(f"(tracking start, one random torque; friction kernel took {rsteps} steps; rigid "
+          "PlantStepper is the env's path)\n")  # fmt: skip
+    print("| path | us / period | ratio to rigid |")
+    print("|---|---|---|")
+    print(f"| rigid, PlantStepper (dop853, numba) | {rig:.1f} | 1 |")
+    print(f"| friction, friction_step (numba, validated) | {fr:.1f} | {fr / rig:.1f} |")
+    print(f"| friction, kernel step_batch (B = 1) | {ker:.1f} | {ker / rig:.1f} |")
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__)
+    ap.add_argument("--quick", action="store_true")
+    a = ap.parse_args(argv)
+    p = RobotParams()
+    periods = 10 if a.quick else 100
+    print(f"load average at start: {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores")
+    table_steps(p, periods)
+    table_limit(p, 10 if a.quick else 25)
+    table_cost(p, 50 if a.quick else 300, 3 if a.quick else 7)
+    print(f"\nload average at end: {os.getloadavg()[0]:.2f}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
