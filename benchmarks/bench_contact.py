@@ -176,13 +176,41 @@ def table_cost(p, calls, repeats):
     print(f"| friction, kernel step_batch (B = 1) | {ker:.1f} | {ker / rig:.1f} |")
 
 
+def table_paper(p, quick):
+    """Share of the paper's runs (Section V, rigid full plant, dead zone, dt = 0.01 s, one
+    RK4 step per period as ``owmr reproduce``) in which the no-slip constraint needs more
+    than the floor gives: friction utilisation > 1 on some wheel."""
+    from baselines.reproduce import run_batch
+
+    rows = [("regulation", "pdplus"), ("regulation", "pdplus+ifc")]
+    rows += [("tracking", "invdyn"), ("tracking", "invdyn+ifc")]
+    durations = [5.0] * len(rows) if quick else None
+    print("\n### The paper's runs on the rigid plant: time above the friction cone\n")
+    print(f"({'first 5 s only (--quick)' if quick else 'full horizons'}; share of control "
+          "periods with max_i |f_i(1:2)| / (mu N_i) > 1, and its peak)\n")  # fmt: skip
+    print("| task | controller | peak utilisation at mu = 0.8 | time above 1, mu = 0.8 | "
+          "mu = 0.5 | mu = 0.3 |")  # fmt: skip
+    print("|---|---|---|---|---|---|")
+    for (task, ctrl), (traj, _m) in zip(rows, run_batch(rows, durations=durations), strict=True):
+        cells = []
+        for mu in (0.8, 0.5, 0.3):
+            rho = np.max(friction_utilisation(traj.f, replace(p, mu=mu)), axis=-1)
+            cells.append(f"{np.mean(rho > 1.0):.2%}")
+        peak = np.max(friction_utilisation(traj.f, p))
+        print(f"| {task} | {ctrl} | {peak:.2f} | " + " | ".join(cells) + " |")
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--quick", action="store_true")
+    ap.add_argument("--paper", action="store_true", help="only the paper's runs (rigid plant)")
     a = ap.parse_args(argv)
     p = RobotParams()
     periods = 10 if a.quick else 100
     print(f"load average at start: {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores")
+    if a.paper:
+        table_paper(p, a.quick)
+        return 0
     table_steps(p, periods)
     table_limit(p, 10 if a.quick else 25)
     table_cost(p, 50 if a.quick else 300, 3 if a.quick else 7)
