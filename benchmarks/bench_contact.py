@@ -23,7 +23,7 @@ import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
-from owmr_gym import RobotParams
+from owmr_gym import NumericalError, RobotParams
 from owmr_gym.backend import PlantStepper
 from owmr_gym.contact import (
     friction_kinetic_energy,
@@ -200,16 +200,122 @@ def table_paper(p, quick):
         print(f"| {task} | {ctrl} | {peak:.2f} | " + " | ".join(cells) + " |")
 
 
+def _closed_loop(law, s0, steps, p, dt, disturbance):
+    """The simulate() loop (zero-order hold, law sees f(s_k, tau_{k-1})) on the friction
+    plant: the law's Measurement holds the rigid part (xi, zeta, xi') of the state, the true
+    wheel rates and the friction plant's f = (F_x, F_y, -u_s). Returns the postures (T+1, 3),
+    max slip speed per period (T,), slip work (T,) and steps per period (T,), and None; or
+    None and the time [s] at which the loop diverged (NumericalError)."""
+    from owmr_gym.contact import friction_forces
+    from owmr_gym.simulate import Measurement
+
+    n = p.n
+    m = 3 + 2 * n
+    s = to_friction_state(s0, p)
+    tau_prev = np.zeros(2 * n)
+    f, f_cs = friction_forces(s, tau_prev, p, disturbance)
+    xi, slipv, slipw, nst = [s[:3].copy()], [], [], []
+    for k in range(steps):
+        meas = Measurement(
+            t=k * dt, dt=dt, state=s[:m + 3], xi=s[:3], zeta=s[3:m], xi_dot=s[m : m + 3],
+            zeta_dot=s[m + 3 :], f=f, f_cs=f_cs, tau_prev=tau_prev,
+        )  # fmt: skip
+        tau = np.asarray(law(meas), dtype=float)
+        try:
+            r = friction_step(s, tau, p, dt, SUB, disturbance, backend="numba")
+        except NumericalError:
+            return None, k * dt  # the closed loop diverged at t_k
+        s, f, f_cs, tau_prev = r.state, r.f, r.f_cs, tau
+        xi.append(s[:3].copy())
+        slipv.append(float(np.max(r.slip_speed)))
+        slipw.append(float(r.slip_work))
+        nst.append(int(r.steps.sum()))
+    return (np.array(xi), np.array(slipv), np.array(slipw), np.array(nst)), None
+
+
+def table_closed_loop(p, quick, env_limits):
+    """The paper's controllers on the friction plant: the paper's setting (dt = 0.01 s, no
+    torque limit) or the envs' (dt = 0.02 s, torques clipped to the default torque_limit)."""
+    from baselines.reproduce import TASKS, make_controller
+    from owmr_gym.kinematics import wrap_angle
+    from owmr_gym.simulate import simulate
+
+    runs = [("regulation", "pdplus"), ("regulation", "pdplus+ifc"), ("tracking", "invdyn"),
+            ("tracking", "invdyn+ifc")]  # fmt: skip
+    dur = {"regulation": 10.0, "tracking": 10.0} if quick else {"regulation": 200.0,
+                                                                "tracking": 252.0}  # fmt: skip
+    dt = 0.02 if env_limits else 0.01
+    setting = "envs' setting: dt = 0.02 s, torques clipped to +-(1, 0.5) N m" if env_limits \
+        else "paper's setting: dt = 0.01 s, no torque limit"  # fmt: skip
+    print(f"\n### The paper's controllers on the friction plant ({setting}, dead zone)\n")
+    print(f"({'first 10 s (--quick)' if quick else 'full horizons'}; controllers keep their "
+          "rigid model; slip: share of periods with max |v_i| > v_slip = "
+          f"{p.v_slip} m/s)\n")  # fmt: skip
+    print("| run | plant | final error | RMS error | slip periods | peak slip [m/s] | "
+          "slip energy [J] | steps / period |")  # fmt: skip
+    print("|---|---|---|---|---|---|---|---|")
+    for task, name in runs:
+        tk = TASKS[task]
+        ref = tk.reference()
+        steps = round(dur[task] / dt)
+        t = np.arange(steps + 1) * dt
+        xr = np.asarray(ref(t[:, None, None])[0], dtype=float).reshape(steps + 1, 3)
+
+        def err(xi, xr=xr):
+            e = xi - xr
+            e[:, 2] = wrap_angle(e[:, 2])
+            en = np.linalg.norm(e, axis=-1)
+            return en[-1], float(np.sqrt(np.mean(en**2)))
+
+        def make_law(name=name, task=task, ref=ref):
+            law = make_controller(name, task, p, dt).as_law(ref)  # nominal model, fresh state
+            if not env_limits:
+                return law
+            return lambda m: np.clip(law(m), -LIMIT, LIMIT)
+
+        law = make_law()
+        try:
+            tr = simulate(law, tk.start(p), steps * dt, p, dt=dt, substeps=SUB,
+                          disturbance="deadzone", method="dop853")  # fmt: skip
+        except NumericalError:
+            print(f"| {task}, {name} | rigid | diverged | | | | | |")
+        else:
+            fe, rms = err(tr.xi)
+            util = np.max(friction_utilisation(tr.f, p), axis=-1)
+            print(f"| {task}, {name} | rigid (above cone {np.mean(util > 1):.2%}) | {fe:.3g} | "
+                  f"{rms:.3g} | - | - | - | - |")  # fmt: skip
+        for mu in (0.8, 0.5, 0.3):
+            pm = replace(p, mu=mu)
+            law = make_law()
+            res, t_div = _closed_loop(law, tk.start(p), steps, pm, dt, "deadzone")
+            if res is None:
+                print(f"| {task}, {name} | friction, mu = {mu} | diverged at t = {t_div:.2f} s "
+                      "| | | | | |")  # fmt: skip
+                continue
+            xi, sv, sw, ns = res
+            fe, rms = err(xi)
+            print(f"| {task}, {name} | friction, mu = {mu} | {fe:.3g} | {rms:.3g} | "
+                  f"{np.mean(sv > p.v_slip):.2%} | {sv.max():.3g} | {sw.sum():.3g} | "
+                  f"{np.mean(ns):.1f} |")  # fmt: skip
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--paper", action="store_true", help="only the paper's runs (rigid plant)")
+    ap.add_argument("--closed-loop", action="store_true",
+                    help="only the paper's controllers on the friction plant")  # fmt: skip
+    ap.add_argument("--env-limits", action="store_true",
+                    help="--closed-loop at the envs' dt = 0.02 s and torque limits")  # fmt: skip
     a = ap.parse_args(argv)
     p = RobotParams()
     periods = 10 if a.quick else 100
     print(f"load average at start: {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores")
     if a.paper:
         table_paper(p, a.quick)
+        return 0
+    if a.closed_loop:
+        table_closed_loop(p, a.quick, a.env_limits)
         return 0
     table_steps(p, periods)
     table_limit(p, 10 if a.quick else 25)
