@@ -299,6 +299,26 @@ def table_closed_loop(p, quick, env_limits):
                   f"{np.mean(ns):.1f} |")  # fmt: skip
 
 
+def table_divergence(p):
+    """Is the inverse-dynamics divergence the friction limit or the regularisation? 3 s of
+    the tracking transient (paper's setting) at a cone wide enough for the rigid plant's
+    forces (mu = 5) and at mu = 0.8 with three v_slip."""
+    from baselines.reproduce import TASKS, make_controller
+
+    tk = TASKS["tracking"]
+    dt = 0.01
+    print("\n### Inverse-dynamics tracking, first 3 s, paper's setting\n")
+    print("| mu | v_slip | outcome |")
+    print("|---|---|---|")
+    for mu, vs in ((5.0, 0.02), (0.8, 0.005), (0.8, 0.02), (0.8, 0.05)):
+        law = make_controller("invdyn", "tracking", p, dt).as_law(tk.reference())
+        pm = replace(p, mu=mu, v_slip=vs)
+        res, t_div = _closed_loop(law, tk.start(p), 300, pm, dt, "deadzone")
+        out = f"diverged at t = {t_div:.2f} s" if res is None else (
+            f"bounded, peak slip {res[1].max():.3g} m/s")  # fmt: skip
+        print(f"| {mu} | {vs} | {out} |")
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--quick", action="store_true")
@@ -316,6 +336,8 @@ def main(argv=None) -> int:
         return 0
     if a.closed_loop:
         table_closed_loop(p, a.quick, a.env_limits)
+        if not a.env_limits:
+            table_divergence(p)
         return 0
     table_steps(p, periods)
     table_limit(p, 10 if a.quick else 25)
