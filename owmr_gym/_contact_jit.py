@@ -23,7 +23,9 @@ from numba import njit
 
 from . import _jit as _j
 from ._jit import BAD_ACCEL, BAD_INPUT, BLOWUP, DOP853, MAX_STEPS, OK, STEP_UNDERFLOW
-from .contact import normal_loads
+from .backend import _raise_status
+from .contact import _check_fstate, normal_loads
+from .dynamics import broadcast_batch, check_torque
 
 _DA, _DB, _DE3, _DE5 = _j._DA, _j._DB, _j._DE3, _j._DE5
 _SAFETY, _MIN_FACTOR, _MAX_FACTOR = _j._SAFETY, _j._MIN_FACTOR, _j._MAX_FACTOR
@@ -325,25 +327,35 @@ def eval_batch(s, tau, prm, dist, out, power):
         power[b] = _fderiv(s[b], u, prm, n, out[b], wk)
 
 
+_F64 = np.dtype(np.float64)
+
+
+def _ready(x: object, size: int) -> bool:
+    """x is a float64 ndarray with last axis ``size`` (the kernel checks finiteness)."""
+    return type(x) is np.ndarray and x.dtype == _F64 and x.ndim >= 1 and x.shape[-1] == size
+
+
 def step(s, tau, p, dt, substeps, disturbance, method, rtol, atol, max_steps):
     """Validated fast control period: the fields of
-    :class:`owmr_gym.contact_step.FrictionStepResult`, in order (options come validated)."""
-    from .backend import _raise_status
-    from .contact import _check_fstate
-    from .dynamics import broadcast_batch, check_torque
-
-    s, tau = broadcast_batch(_check_fstate(s, p), check_torque(tau, p))
-    lead = s.shape[:-1]
+    :class:`owmr_gym.contact_step.FrictionStepResult`, in order (options come validated).
+    Float64 arrays of the right sizes and equal batch shapes go to the kernel as they are
+    (it checks finiteness; a non-finite input then gets the reference's ValueError)."""
     n = p.n
     S = 4 * n + 6
+    if not (_ready(s, S) and _ready(tau, 2 * n) and s.shape[:-1] == tau.shape[:-1]):
+        s, tau = broadcast_batch(_check_fstate(s, p), check_torque(tau, p))
+    lead = s.shape[:-1]
     B = math.prod(lead)
-    s2 = np.ascontiguousarray(s, dtype=np.float64).reshape(B, S)
-    t2 = np.ascontiguousarray(tau, dtype=np.float64).reshape(B, 2 * n)
+    s2 = np.ascontiguousarray(s).reshape(B, S)
+    t2 = np.ascontiguousarray(tau).reshape(B, 2 * n)
     out = np.empty((B, S + 11 * n + 2))
-    cnt = np.zeros((B, 2), dtype=np.int64)
+    cnt = np.empty((B, 2), dtype=np.int64)
     st, _row = step_batch(s2, t2, pack(p), dt / substeps, substeps, _DIST_CODE[disturbance],
                           _METHOD_CODE[method], dt, rtol, atol, max_steps, out, cnt)  # fmt: skip
     if st:
+        if st == BAD_INPUT:
+            _check_fstate(s, p)
+            check_torque(tau, p)
         _raise_status(st, s, tau, p, ctx=(dt, rtol, atol, max_steps))
     out = out.reshape((*lead, S + 11 * n + 2))
     o = [S, S + 1, S + 2, S + 2 + 3 * n, S + 2 + 6 * n, S + 2 + 8 * n, S + 2 + 9 * n]
