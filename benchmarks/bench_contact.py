@@ -129,9 +129,10 @@ def table_limit(p, periods):
         print(f"| {mu} | {vs} | {np.max(np.abs(fr - rig)):.2e} | {np.median(st):.0f} |")
 
 
-def _medians_us(fns, calls, repeats):
-    """Median [us] per call of each callable, the callables interleaved in every repeat
-    (so a change of the machine's load hits all of them alike)."""
+def _times_us(fns, calls, repeats):
+    """Per-call times [us] of each callable, one list per callable (``repeats`` entries),
+    the callables interleaved in every repeat (a change of the machine's load hits all
+    of them alike)."""
     out = [[] for _ in fns]
     for _ in range(repeats):
         for k, fn in enumerate(fns):
@@ -139,11 +140,11 @@ def _medians_us(fns, calls, repeats):
             for _ in range(calls):
                 fn()
             out[k].append((time.perf_counter() - t0) / calls * 1e6)
-    return [statistics.median(o) for o in out]
+    return out
 
 
 def table_cost(p, calls, repeats):
-    print(f"\n### Cost per control period, one robot (median of {repeats} x {calls} calls)\n")
+    print(f"\n### Cost per control period, one robot ({repeats} repeats of {calls} calls)\n")
     from owmr_gym import _contact_jit as cj
 
     s0, taus = scenarios(p, 1)["random env torques (tracking start)"]
@@ -156,7 +157,7 @@ def table_cost(p, calls, repeats):
     cnt = np.zeros((1, 2), dtype=np.int64)
     stepper(s0, tau)
     friction_step(sf, tau, p, DT, SUB, "deadzone", backend="numba")
-    rig, fr, ker = _medians_us(
+    rig, fr, ker = _times_us(
         [
             lambda: stepper(s0, tau),
             lambda: friction_step(sf, tau, p, DT, SUB, "deadzone", backend="numba"),
@@ -169,11 +170,13 @@ def table_cost(p, calls, repeats):
     rsteps = cnt.sum()
     print(f"(tracking start, one random torque; friction kernel took {rsteps} steps; rigid "
           "PlantStepper is the env's path)\n")  # fmt: skip
-    print("| path | us / period | ratio to rigid |")
-    print("|---|---|---|")
-    print(f"| rigid, PlantStepper (dop853, numba) | {rig:.1f} | 1 |")
-    print(f"| friction, friction_step (numba, validated) | {fr:.1f} | {fr / rig:.1f} |")
-    print(f"| friction, kernel step_batch (B = 1) | {ker:.1f} | {ker / rig:.1f} |")
+    print("| path | median us / period | best of | median ratio to rigid (per repeat) |")
+    print("|---|---|---|---|")
+    for name, t in (("rigid, PlantStepper (dop853, numba)", rig),
+                    ("friction, friction_step (numba, validated)", fr),
+                    ("friction, kernel step_batch (B = 1)", ker)):  # fmt: skip
+        ratio = statistics.median(a / b for a, b in zip(t, rig, strict=True))
+        print(f"| {name} | {statistics.median(t):.1f} | {min(t):.1f} | {ratio:.1f} |")
 
 
 def table_paper(p, quick):
