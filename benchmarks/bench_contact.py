@@ -167,9 +167,12 @@ def table_cost(p, calls, repeats):
         calls,
         repeats,
     )  # fmt: skip
-    rsteps = cnt.sum()
-    print(f"(tracking start, one random torque; friction kernel took {rsteps} steps; rigid "
-          "PlantStepper is the env's path)\n")  # fmt: skip
+    from owmr_gym import _jit
+
+    rc = _jit.step_one_dop853(s0, tau, _jit.pack_params(p), DT, DT / SUB, 1e-7, 1e-10, 10_000,
+                              1, True, 0)[2]  # fmt: skip
+    print(f"(tracking start, one random torque; DOP853 steps (accepted + rejected): friction "
+          f"{cnt.sum()}, rigid {rc.sum()}; rigid PlantStepper is the envs' path)\n")  # fmt: skip
     print("| path | median us / period | best of | median ratio to rigid (per repeat) |")
     print("|---|---|---|---|")
     for name, t in (("rigid, PlantStepper (dop853, numba)", rig),
