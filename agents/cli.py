@@ -3,7 +3,7 @@
 It lives in the application layer because it names every layer's commands:
 ``demo`` (the plant, :mod:`owmr_gym.demo`), ``reproduce`` and ``tune`` (the
 reference controllers, :mod:`baselines.reproduce`, :mod:`baselines.tuning`),
-``train`` / ``evaluate`` / ``compare`` (the agents) and ``bench``
+``train`` / ``evaluate`` / ``compare`` / ``sweep`` (the agents) and ``bench``
 (:mod:`agents.bench`). Each subcommand
 module exposes ``add_parser(subparsers)``, which registers the subcommand and
 sets ``func`` (taking the parsed args and returning an exit code); bad input
@@ -30,6 +30,7 @@ COMMANDS: dict[str, str] = {
     "evaluate": "agents.evaluate",
     "train": "agents.train",
     "compare": "agents.compare",
+    "sweep": "agents.sweep",
     "bench": "agents.bench",
 }
 #: packages whose ValueErrors are input checks (the project's rule: bad input raises a

@@ -24,13 +24,13 @@ import numpy as np
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 from owmr_gym import NumericalError, RobotParams
-from owmr_gym.backend import PlantStepper
 from owmr_gym.contact import (
     friction_kinetic_energy,
     friction_utilisation,
     to_friction_state,
 )
 from owmr_gym.contact_step import friction_step
+from owmr_gym.integrate import PlantStepper
 from owmr_gym.kinematics import allocation, null_space_jbar_t
 from owmr_gym.scenarios import coasting_start, tracking_start
 
@@ -169,8 +169,9 @@ def table_cost(p, calls, repeats):
     )  # fmt: skip
     from owmr_gym import _jit
 
-    rc = _jit.step_one_dop853(s0, tau, _jit.pack_params(p), DT, DT / SUB, 1e-7, 1e-10, 10_000,
-                              1, True, 0)[2]  # fmt: skip
+    rc = _jit.step_one_dop853(
+        s0, tau, _jit.pack_params(p), DT, DT / SUB, 1e-7, 1e-10, 10_000, 1, True
+    )[2]
     print(f"(tracking start, one random torque; DOP853 steps (accepted + rejected): friction "
           f"{cnt.sum()}, rigid {rc.sum()}; rigid PlantStepper is the envs' path)\n")  # fmt: skip
     print("| path | median us / period | best of | median ratio to rigid (per repeat) |")

@@ -3,8 +3,9 @@
 Scalar transcriptions of the numpy reference (:func:`owmr_gym.contact._fderiv`, Eq. C1-C3,
 and the RK4 / DOP853 periods of :mod:`owmr_gym.contact_step`); they agree with it to
 1e-12 (relative), which ``tests/test_contact_jit.py`` checks. The step control, the
-DOP853 tableau, the net torque (eq. 20), the status codes and the finiteness checks are
-those of :mod:`owmr_gym._jit` (imported, not restated).
+DOP853 tableau, the net torque (eq. 20) and the finiteness checks are those of
+:mod:`owmr_gym._jit`, the codes and constants those of :mod:`owmr_gym._spec` (imported,
+not restated).
 
 Layouts (one robot, n wheels, S = 4n + 6):
 
@@ -22,19 +23,35 @@ import numpy as np
 from numba import njit
 
 from . import _jit as _j
-from ._jit import BAD_ACCEL, BAD_INPUT, BLOWUP, DOP853, MAX_STEPS, OK, STEP_UNDERFLOW
-from .backend import _raise_status
+from ._jit import _blown, _finite, _net_torque
+from ._spec import (
+    BLOWUP_MESSAGE,
+    ERR_EXP,
+    LAST_STRETCH,
+    MAX_FACTOR,
+    MIN_FACTOR,
+    MIN_STEP_FRACTION,
+    SAFETY,
+    Disturbance,
+    Method,
+    Status,
+    broadcast_batch,
+    check_torque,
+    dop853_tableau,
+    max_steps_message,
+    nonfinite_message,
+    underflow_message,
+)
+from .checks import NumericalError
 from .contact import _check_fstate, normal_loads
-from .dynamics import broadcast_batch, check_torque
 
-_DA, _DB, _DE3, _DE5 = _j._DA, _j._DB, _j._DE3, _j._DE5
-_SAFETY, _MIN_FACTOR, _MAX_FACTOR = _j._SAFETY, _j._MIN_FACTOR, _j._MAX_FACTOR
-_ERR_EXP, _MIN_FRAC, _LAST_STRETCH = _j._ERR_EXP, _j._MIN_FRAC, _j._LAST_STRETCH
-_net_torque, _finite, _blown = _j._net_torque, _j._finite, _j._blown
+OK, BAD_INPUT, BLOWUP, BAD_ACCEL = (int(Status.OK), int(Status.BAD_INPUT), int(Status.BLOWUP),
+                                    int(Status.BAD_ACCEL))  # fmt: skip
+MAX_STEPS, STEP_UNDERFLOW = int(Status.MAX_STEPS), int(Status.STEP_UNDERFLOW)
+DOP853 = int(Method.DOP853)
 
-_opts = {"cache": True, "nogil": True, "error_model": "numpy"}
-_METHOD_CODE = {"rk4": _j.RK4, "dop853": DOP853}
-_DIST_CODE = {"none": 0, "deadzone": 1, "eq20-literal": 2}  # as backend._DIST_CODE
+_DA, _DB, _DC, _DE3, _DE5 = dop853_tableau()
+_opts = _j.NJIT_OPTS
 _PRM_KEY = "_owmr_contact_prm"
 
 
@@ -193,10 +210,10 @@ def _dop853(y, u, prm, n, dt, h0, rtol, atol, max_steps, sc, pk, wk, cnt):
         if n_acc + n_rej >= max_steps:
             status = MAX_STEPS
             break
-        last = t + _LAST_STRETCH * h >= dt
+        last = t + LAST_STRETCH * h >= dt
         if last:
             h = dt - t
-        if h < _MIN_FRAC * dt:
+        if h < MIN_STEP_FRACTION * dt:
             status = STEP_UNDERFLOW
             break
         for st in range(1, 12):
@@ -251,8 +268,8 @@ def _dop853(y, u, prm, n, dt, h0, rtol, atol, max_steps, sc, pk, wk, cnt):
         if not finite:
             err = math.nan
         if err < 1.0:
-            g = math.inf if err == 0.0 else _SAFETY * err**_ERR_EXP
-            fac = g if g < _MAX_FACTOR else _MAX_FACTOR
+            g = math.inf if err == 0.0 else SAFETY * err**ERR_EXP
+            fac = g if g < MAX_FACTOR else MAX_FACTOR
             if rejected and fac > 1.0:
                 fac = 1.0
             work = work + h * pw
@@ -268,8 +285,8 @@ def _dop853(y, u, prm, n, dt, h0, rtol, atol, max_steps, sc, pk, wk, cnt):
             t = t + h
             h = h * fac
         else:
-            g = _SAFETY * err**_ERR_EXP
-            fac = g if g > _MIN_FACTOR else _MIN_FACTOR
+            g = SAFETY * err**ERR_EXP
+            fac = g if g > MIN_FACTOR else MIN_FACTOR
             h = h * fac
             rejected = True
             n_rej += 1
@@ -350,13 +367,13 @@ def step(s, tau, p, dt, substeps, disturbance, method, rtol, atol, max_steps):
     t2 = np.ascontiguousarray(tau).reshape(B, 2 * n)
     out = np.empty((B, S + 11 * n + 2))
     cnt = np.empty((B, 2), dtype=np.int64)
-    st, _row = step_batch(s2, t2, pack(p), dt / substeps, substeps, _DIST_CODE[disturbance],
-                          _METHOD_CODE[method], dt, rtol, atol, max_steps, out, cnt)  # fmt: skip
+    st, _row = step_batch(s2, t2, pack(p), dt / substeps, substeps, Disturbance.code(disturbance),
+                          Method.code(method), dt, rtol, atol, max_steps, out, cnt)  # fmt: skip
     if st:
         if st == BAD_INPUT:
             _check_fstate(s, p)
             check_torque(tau, p)
-        _raise_status(st, s, tau, p, ctx=(dt, rtol, atol, max_steps))
+        _raise(st, dt, rtol, atol, max_steps)
     out = out.reshape((*lead, S + 11 * n + 2))
     o = [S, S + 1, S + 2, S + 2 + 3 * n, S + 2 + 6 * n, S + 2 + 8 * n, S + 2 + 9 * n]
     return (
@@ -364,3 +381,17 @@ def step(s, tau, p, dt, substeps, disturbance, method, rtol, atol, max_steps):
         out[..., o[3] : o[4]], out[..., S - 2 * n : S].copy(), out[..., o[4] : o[5]],
         out[..., o[5] : o[6]], cnt.reshape((*lead, 2)),
     )  # fmt: skip
+
+
+def _raise(st, dt, rtol, atol, max_steps):
+    """The exception of a kernel status (step() has turned a BAD_INPUT into the reference's
+    ValueError already; the last branch here is a fallback)."""
+    if st == BLOWUP:
+        raise NumericalError(BLOWUP_MESSAGE)
+    if st == MAX_STEPS:
+        raise NumericalError(max_steps_message(max_steps, dt, rtol, atol))
+    if st == STEP_UNDERFLOW:
+        raise NumericalError(underflow_message(dt, rtol, atol))
+    if st == BAD_INPUT:
+        raise ValueError("state and tau must be finite (no NaN or inf)")
+    raise NumericalError(nonfinite_message("state derivative"))

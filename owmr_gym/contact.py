@@ -82,15 +82,9 @@ import math
 
 import numpy as np
 
+from ._spec import CONTACTS, DISTURBANCES, broadcast_batch, check_torque
 from .checks import as_array, check_choice
-from .dynamics import (
-    DISTURBANCES,
-    _internal,
-    _tau_d,
-    broadcast_batch,
-    check_torque,
-    kinetic_weights,
-)
+from .dynamics import _internal, _tau_d, kinetic_weights
 from .kinematics import _zeta_dot_and_a
 from .params import RobotParams
 
@@ -111,8 +105,7 @@ __all__ = [
     "creep_speed",
 ]
 
-#: contact models: "rigid" (no slip, eq. 3; owmr_gym.dynamics) and "friction" (this module)
-CONTACTS = ("rigid", "friction")
+# CONTACTS ("rigid", "friction") is defined in owmr_gym._spec (PlantSpec.contact)
 
 
 def normal_loads(p: RobotParams) -> np.ndarray:

@@ -32,26 +32,30 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import backend as _backend
+from ._spec import (
+    BLOWUP_LIMIT,
+    BLOWUP_MESSAGE,
+    DEFAULT_RTOL,
+    DISTURBANCES,
+    ERR_EXP,
+    LAST_STRETCH,
+    MAX_FACTOR,
+    MAX_STEPS_PER_PERIOD,
+    MIN_FACTOR,
+    MIN_STEP_FRACTION,
+    SAFETY,
+    broadcast_batch,
+    check_integration,
+    check_substeps,
+    check_torque,
+    dop853_tableau,
+    max_steps_message,
+    nonfinite_message,
+    underflow_message,
+)
 from .checks import NumericalError, check_choice, check_positive
 from .contact import _check_fstate, _fderiv, _interactive, _law, _slip
-from .dynamics import DISTURBANCES, _internal, _tau_d, broadcast_batch, check_torque
-from .integrate import (
-    _ACCEL_MESSAGE,
-    _ERR_EXP,
-    _LAST_STRETCH,
-    _MAX_FACTOR,
-    _MIN_FACTOR,
-    _MIN_STEP_FRACTION,
-    _SAFETY,
-    DEFAULT_RTOL,
-    MAX_STEPS_PER_PERIOD,
-    _check_blowup,
-    _check_integration,
-    _check_substeps,
-    _dop853_tableau,
-    _max_steps_message,
-    _underflow_message,
-)
+from .dynamics import _internal, _tau_d
 from .params import RobotParams
 
 __all__ = ["FrictionStepResult", "friction_step"]
@@ -104,7 +108,7 @@ def _dop853(s, u, p, dt, h0, rtol, atol, max_steps):
     (same operations in the same order) on the friction plant, plus the slip quadrature.
 
     s (B, S), u (B, 2n). Returns (state, work, slip_work, accepted, rejected)."""
-    A, Bw, _C, E3, E5 = _dop853_tableau()
+    A, Bw, _C, E3, E5 = dop853_tableau()
     S, nu = s.shape[-1], u.shape[-1]
     y = np.array(s, dtype=np.float64)  # a copy: the input is never modified
     uu = np.ascontiguousarray(u, dtype=np.float64)
@@ -119,18 +123,18 @@ def _dop853(s, u, p, dt, h0, rtol, atol, max_steps):
     done = np.zeros(R, dtype=bool)
     f, pw = _fderiv(y, uu, p)[:2]  # FSAL: stage 1 of every step
     if not (np.all(np.isfinite(f)) and np.all(np.isfinite(pw))):
-        raise NumericalError(_ACCEL_MESSAGE)
+        raise NumericalError(nonfinite_message("state derivative"))
     while True:
         i = np.flatnonzero(~done)
         if i.size == 0:
             break
         if np.any(n_acc[i] + n_rej[i] >= max_steps):
-            raise NumericalError(_max_steps_message(max_steps, dt, rtol, atol))
+            raise NumericalError(max_steps_message(max_steps, dt, rtol, atol))
         yi, ui, ti, hi = y[i], uu[i], t[i], h[i]
-        last = ti + _LAST_STRETCH * hi >= dt
+        last = ti + LAST_STRETCH * hi >= dt
         hi = np.where(last, dt - ti, hi)
-        if np.any(hi < _MIN_STEP_FRACTION * dt):
-            raise NumericalError(_underflow_message(dt, rtol, atol))
+        if np.any(hi < MIN_STEP_FRACTION * dt):
+            raise NumericalError(underflow_message(dt, rtol, atol))
         hc = hi[:, None]
         K = [f[i]]
         P = [pw[i]]
@@ -173,8 +177,8 @@ def _dop853(s, u, p, dt, h0, rtol, atol, max_steps):
         finite = np.all(np.isfinite(y_new), axis=-1) & np.all(np.isfinite(f_new), axis=-1)
         err = np.where(finite & np.isfinite(p_new), err, np.nan)
         ok = err < 1.0
-        g = _SAFETY * err**_ERR_EXP
-        fac = np.where(ok, np.minimum(_MAX_FACTOR, g), np.fmax(_MIN_FACTOR, g))
+        g = SAFETY * err**ERR_EXP
+        fac = np.where(ok, np.minimum(MAX_FACTOR, g), np.fmax(MIN_FACTOR, g))
         fac = np.where(ok & rejected[i], np.minimum(1.0, fac), fac)
         a = i[ok]
         y[a] = y_new[ok]
@@ -215,9 +219,9 @@ def friction_step(
     :class:`~owmr_gym.checks.NumericalError` on blow-up or when the step bounds run out.
     """
     check_choice(disturbance, "disturbance", DISTURBANCES)
-    method, rtol, atol, max_steps = _check_integration(method, rtol, atol, max_steps)
+    method, rtol, atol, max_steps = check_integration(method, rtol, atol, max_steps)
     dt = check_positive(dt, "dt (control period)")
-    substeps = _check_substeps(substeps)
+    substeps = check_substeps(substeps)
     if _backend.resolve(backend, "full") == "numba":
         from ._contact_jit import step as _fast_step
 
@@ -241,7 +245,8 @@ def friction_step(
                 work, slip = work + w, slip + sw
             n_acc = np.full(y.shape[0], substeps, dtype=np.int64)
             n_rej = np.zeros(y.shape[0], dtype=np.int64)
-    _check_blowup(y)
+    if not np.all(np.isfinite(y)) or np.max(np.abs(y), initial=0.0) > BLOWUP_LIMIT:
+        raise NumericalError(BLOWUP_MESSAGE)
     vx, vy = _slip(y, p)[:2]
     f = _interactive(*_law(vx, vy, p)[:2], u)
     f_cs = _internal(f, y[:, 2], p)[2]
