@@ -429,6 +429,10 @@ def plant_step(
     :func:`control_step`. ``f`` is f(s_{k+1}, tau_k), what a force sensor reads at the
     end of the period (and the next controller input). For many calls with the same
     options, :class:`PlantStepper` skips the per-call option checks.
+    ``contact="friction"`` (or a PlantSpec with it): the friction plant of
+    :mod:`owmr_gym.contact` (s: (..., 4n+6), :func:`owmr_gym.contact.to_friction_state`
+    makes one); the result also carries ``slip_work`` and ``slip_speed``. It is stiff:
+    use ``method="dop853"`` (RK4 at the envs' 5 ms substep is unstable there).
     """
     spec = as_spec(dt, substeps, plant, disturbance, method, rtol, atol, max_steps, contact)
     if spec.contact == "friction":
