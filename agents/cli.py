@@ -1,7 +1,7 @@
 """The ``owmr`` command line (console script ``owmr = "agents.cli:main"``).
 
 It lives in the application layer because it names every layer's commands:
-``demo`` (the plant, :mod:`owmr_gym.demo`), ``reproduce`` and ``tune`` (the
+``demo`` (the plant, :mod:`baselines.demo`), ``reproduce`` and ``tune`` (the
 reference controllers, :mod:`baselines.reproduce`, :mod:`baselines.tuning`),
 ``train`` / ``evaluate`` / ``compare`` / ``sweep`` (the agents) and ``bench``
 (:mod:`agents.bench`). Each subcommand
@@ -24,7 +24,7 @@ __all__ = ["COMMANDS", "UsageError", "build_parser", "main"]
 
 #: subcommand name -> module that implements it (imported when the parser is built)
 COMMANDS: dict[str, str] = {
-    "demo": "owmr_gym.demo",
+    "demo": "baselines.demo",
     "reproduce": "baselines.reproduce",
     "tune": "baselines.tuning",
     "evaluate": "agents.evaluate",

@@ -1,7 +1,7 @@
 """The library's side of the ``owmr`` command line: the subcommand interface.
 
 The command itself is ``agents.cli`` (the application layer, which may import
-every layer). A subcommand module anywhere (this package's :mod:`owmr_gym.demo`,
+every layer). A subcommand module anywhere (:mod:`baselines.demo`,
 the reproduction, the agents, the bench) exposes::
 
     def add_parser(subparsers: argparse._SubParsersAction) -> None:

@@ -120,14 +120,27 @@ PARAM_VARIANTS = [
 
 
 def pd_law(p, ref, kp=2.5, kd=0.5, g=0.5):
-    """Smooth test law law(state, t): tau = -J^T (kp (xi - xi_r) + kd (xi' - xi_r')) - g zeta'."""
+    """Smooth test law law(state, t): PD+ (eq. 13, ``baselines.PDPlus``, scalar gains, no
+    angle wrapping) toward the reference posture ref(t)[0]:
+    tau = -J^T (kp (xi - xi_r) + kd xi') - g zeta'."""
+    from baselines import PDPlus, PDPlusGains
     from owmr_gym.dynamics import split_state
-    from owmr_gym.kinematics import j_pinv, zeta_dot
+    from owmr_gym.fullobs import FullObs
+    from owmr_gym.kinematics import zeta_dot
+
+    ctrl = PDPlus(gains=PDPlusGains(Kp=kp, Kd=kd, G=g), params=p, wrap_angle=False)
+    n = p.n
 
     def law(state, t):
         xi, zeta, xi_dot = split_state(state, p)
-        xr, xrd, _ = ref(t)
-        Jt = np.swapaxes(j_pinv(xi, zeta, p), -1, -2)
-        return -Jt @ (kp * (xi - xr) + kd * (xi_dot - xrd)) - g * zeta_dot(xi, zeta, xi_dot, p)
+        xr, xrd, xrdd = ref(t)
+        b = xi.shape[:-1]
+        fo = FullObs(
+            xi=xi, zeta=zeta, xi_dot=xi_dot, zeta_dot=zeta_dot(xi, zeta, xi_dot, p),
+            f=np.zeros((*b, 3 * n)), tau_prev=np.zeros((*b, 2 * n)),
+            xi_r=np.broadcast_to(xr, (*b, 3)), xi_r_dot=np.broadcast_to(xrd, (*b, 3)),
+            xi_r_ddot=np.broadcast_to(xrdd, (*b, 3)),
+        )  # fmt: skip
+        return ctrl(fo, 0.01)
 
     return law

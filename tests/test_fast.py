@@ -19,6 +19,7 @@ import pytest
 from conftest import PARAM_VARIANTS
 
 import owmr_gym
+from baselines.demo import pd_law
 from owmr_gym import (
     DISTURBANCES,
     NumericalError,
@@ -31,7 +32,6 @@ from owmr_gym import (
     state_derivative,
 )
 from owmr_gym import backend as bk
-from owmr_gym.demo import pd_law
 from owmr_gym.integrate import PlantStepper
 from owmr_gym.scenarios import coasting_start, regulation_start
 

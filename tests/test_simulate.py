@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 from conftest import random_states
 
+from baselines.demo import pd_law
 from owmr_gym import Measurement, RobotParams, forward_dynamics, kinetic_energy, simulate
-from owmr_gym.demo import pd_law
 from owmr_gym.scenarios import regulation_start, tracking_start
 
 

@@ -15,6 +15,7 @@ import numpy as np
 import pytest
 
 import owmr_gym  # noqa: F401  (registers the ids)
+from baselines.demo import pd_law
 from owmr_gym import RobotParams, control_step, plant_step, simulate
 from owmr_gym import backend as bk
 from owmr_gym._spec import (
@@ -32,7 +33,6 @@ from owmr_gym._spec import (
     step_row_offsets,
 )
 from owmr_gym.checks import check_int
-from owmr_gym.demo import pd_law
 from owmr_gym.integrate import ATOL_PER_RTOL, DEFAULT_RTOL, PlantStepper
 from owmr_gym.scenarios import regulation_start
 

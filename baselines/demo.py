@@ -1,4 +1,4 @@
-"""``owmr demo``: the paper's regulation start under a simple PD law on the full plant.
+"""``owmr demo``: the paper's regulation start under PD+ (eq. 13) on the full plant.
 
 Prints a short summary, including the energy check K(T) - K(0) = integral of
 the net motor power (which holds on the full plant to integration accuracy).
@@ -11,21 +11,21 @@ import time
 
 import numpy as np
 
-from .integrate import METHODS, default_substeps
-from .kinematics import j_pinv, wrap_angle
-from .params import RobotParams
-from .scenarios import regulation_start
-from .simulate import Measurement, simulate
+from owmr_gym.integrate import METHODS, default_substeps
+from owmr_gym.kinematics import wrap_angle
+from owmr_gym.params import RobotParams
+from owmr_gym.scenarios import regulation_start
+from owmr_gym.simulate import simulate
+
+from .gains import PDPlusGains
+from .pdplus import PDPlus
 
 
-def pd_law(p: RobotParams, kp: float = 2.5, kd: float = 0.5, g: float = 0.5):
-    """tau = -J^T (kp xi + kd xi') - g zeta' toward xi_r = 0 (the form of eq. 13)."""
-
-    def law(m: Measurement) -> np.ndarray:
-        Jt = np.swapaxes(j_pinv(m.xi, m.zeta, p), -1, -2)
-        return -(Jt @ (kp * m.xi + kd * m.xi_dot)[..., None])[..., 0] - g * m.zeta_dot
-
-    return law
+def pd_law(p: RobotParams, kp: float = 2.5, kd: float = 0.5, g: float = 0.5, dt: float = 0.01):
+    """PD+ (eq. 13) toward xi_r = 0 with scalar gains, as a law for ``simulate``:
+    tau = -J^T (kp xi + kd xi') - g zeta' (no angle wrapping, no IFC)."""
+    gains = PDPlusGains(Kp=kp, Kd=kd, G=g)
+    return PDPlus(gains=gains, params=p, dt=dt, wrap_angle=False).as_law((0.0, 0.0, 0.0))
 
 
 def run(
@@ -38,7 +38,7 @@ def run(
     p = RobotParams()
     t0 = time.perf_counter()
     tr = simulate(
-        pd_law(p), regulation_start(p), duration, p, dt=dt, substeps=substeps, plant="full",
+        pd_law(p, dt=dt), regulation_start(p), duration, p, dt=dt, substeps=substeps, plant="full",
         disturbance=disturbance, method=method,
     )  # fmt: skip
     wall = time.perf_counter() - t0
@@ -68,7 +68,7 @@ def run(
 
 def main(args: argparse.Namespace) -> int:
     r = run(args.duration, args.dt, args.disturbance, args.substeps, args.method)
-    print("owmr demo: PD law (form of eq. 13, no IFC) from the paper's regulation start")
+    print("owmr demo: PD+ (eq. 13, no IFC) from the paper's regulation start")
     print(
         f"  plant=full  disturbance={r['disturbance']}  dt={r['dt_s']} s  "
         f"{r['method']}  substeps={r['substeps']}  T={r['duration_s']} s"
@@ -96,7 +96,7 @@ def main(args: argparse.Namespace) -> int:
 
 
 def add_parser(sub) -> None:
-    ap = sub.add_parser("demo", help="simulate the paper's regulation start under a PD law")
+    ap = sub.add_parser("demo", help="simulate the paper's regulation start under PD+")
     ap.add_argument("--duration", type=float, default=60.0, help="simulated time [s]")
     ap.add_argument("--dt", type=float, default=0.01, help="control period [s]")
     ap.add_argument(
