@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import sys
 from types import TracebackType
 
@@ -70,6 +71,9 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         return int(args.func(args) or 0)
+    except BrokenPipeError:  # e.g. `owmr evaluate ... | head`: the reader left; no traceback
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())  # Python docs' recipe
+        return 141  # 128 + SIGPIPE, as a shell reports it
     except (UsageError, FileNotFoundError, NumericalError, ValueError) as exc:
         if isinstance(exc, ValueError) and not _raised_by_own_code(exc.__traceback__):
             raise

@@ -138,3 +138,16 @@ def test_every_subcommand_registers_and_the_library_names_none():
     assert set(sub.choices) == set(cli.COMMANDS)
     packages = {m.split(".")[0] for m in cli.COMMANDS.values()}
     assert packages <= {"owmr_gym", "baselines", "agents"}
+
+
+def test_a_closed_pipe_is_no_traceback():
+    """`owmr ... | head`: the reader closes the pipe early; no BrokenPipeError traceback."""
+    import subprocess
+    import sys
+
+    cmd = (
+        f"{sys.executable} -m agents.cli evaluate --task regulation --policy pd-plus "
+        "--episodes 1 --json | head -c 1"
+    )
+    r = subprocess.run(["bash", "-o", "pipefail", "-c", cmd], capture_output=True, text=True)
+    assert "Traceback" not in r.stderr and "BrokenPipeError" not in r.stderr, r.stderr
