@@ -23,15 +23,19 @@ import numpy as np
 from numba import njit
 
 from . import _jit as _j
-from ._jit import _blown, _finite, _net_torque
+from ._jit import (
+    _blown,
+    _finite,
+    _net_torque,
+    dop853_error,
+    dop853_factor,
+    dop853_solution,
+    dop853_stage_input,
+)
 from ._spec import (
     BLOWUP_MESSAGE,
-    ERR_EXP,
     LAST_STRETCH,
-    MAX_FACTOR,
-    MIN_FACTOR,
     MIN_STEP_FRACTION,
-    SAFETY,
     Disturbance,
     Method,
     Status,
@@ -217,61 +221,23 @@ def _dop853(y, u, prm, n, dt, h0, rtol, atol, max_steps, sc, pk, wk, cnt):
             status = STEP_UNDERFLOW
             break
         for st in range(1, 12):
-            for j in range(S):
-                tmp[j] = 0.0
-            for q in range(st):
-                a = _DA[st, q]
-                if a != 0.0:
-                    for j in range(S):
-                        tmp[j] = tmp[j] + a * sc[q, j]
-            for j in range(S):
-                tmp[j] = y[j] + h * tmp[j]
+            dop853_stage_input(y, h, sc, st, tmp)
             pk[st] = _fderiv(tmp, u, prm, n, sc[st], wk)
-        for j in range(S):
-            tmp[j] = 0.0
+        dop853_solution(y, h, sc, tmp, yn)
         pacc = 0.0
         for q in range(12):
             b = _DB[q]
             if b != 0.0:
-                for j in range(S):
-                    tmp[j] = tmp[j] + b * sc[q, j]
                 pacc = pacc + b * pk[q]
-        for j in range(S):
-            yn[j] = y[j] + h * tmp[j]
         pw = 0.0
         for k in range(2 * n):
             pw += tmp[3 + k] * u[k]
         pk[12] = _fderiv(yn, u, prm, n, sc[12], wk)
-        n5 = 0.0
-        n3 = 0.0
-        finite = math.isfinite(pk[12])
-        for j in range(S):
-            e5 = 0.0
-            e3 = 0.0
-            for q in range(13):
-                c5 = _DE5[q]
-                if c5 != 0.0:
-                    e5 = e5 + c5 * sc[q, j]
-                c3 = _DE3[q]
-                if c3 != 0.0:
-                    e3 = e3 + c3 * sc[q, j]
-            ay = abs(y[j])
-            ayn = abs(yn[j])
-            scale = atol + rtol * (ay if ay >= ayn else ayn)
-            a5 = e5 / scale
-            a3 = e3 / scale
-            n5 = n5 + a5 * a5
-            n3 = n3 + a3 * a3
-            finite = finite and math.isfinite(yn[j]) and math.isfinite(sc[12, j])
-        den = n5 + 0.01 * n3
-        err = 0.0 if den == 0.0 else h * n5 / math.sqrt(den * S)
-        if not finite:
+        err = dop853_error(y, yn, sc, h, rtol, atol)
+        if not math.isfinite(pk[12]):
             err = math.nan
+        fac = dop853_factor(err, rejected)
         if err < 1.0:
-            g = math.inf if err == 0.0 else SAFETY * err**ERR_EXP
-            fac = g if g < MAX_FACTOR else MAX_FACTOR
-            if rejected and fac > 1.0:
-                fac = 1.0
             work = work + h * pw
             slip = slip + h * pacc
             for j in range(S):
@@ -283,13 +249,10 @@ def _dop853(y, u, prm, n, dt, h0, rtol, atol, max_steps, sc, pk, wk, cnt):
             if last:
                 break
             t = t + h
-            h = h * fac
         else:
-            g = SAFETY * err**ERR_EXP
-            fac = g if g > MIN_FACTOR else MIN_FACTOR
-            h = h * fac
             rejected = True
             n_rej += 1
+        h = h * fac
     cnt[0] = n_acc
     cnt[1] = n_rej
     return status, work, slip

@@ -620,6 +620,81 @@ def _step1(s0, tau, prm, h, substeps, dist, forces, plant, deriv, out, sc, wk, c
 
 
 @njit(inline="always", **_opts)
+def dop853_stage_input(y, h, sc, st, tmp):
+    """tmp = y + h sum_q a[st, q] sc[q] (q < st): the input of DOP853 stage st + 1."""
+    S = y.shape[0]
+    for j in range(S):
+        tmp[j] = 0.0
+    for q in range(st):
+        a = _DA[st, q]
+        if a != 0.0:
+            for j in range(S):
+                tmp[j] = tmp[j] + a * sc[q, j]
+    for j in range(S):
+        tmp[j] = y[j] + h * tmp[j]
+
+
+@njit(inline="always", **_opts)
+def dop853_solution(y, h, sc, tmp, yn):
+    """tmp = sum_q b_q sc[q] (the B-weighted slope), yn = y + h tmp: the 8th-order step."""
+    S = y.shape[0]
+    for j in range(S):
+        tmp[j] = 0.0
+    for q in range(12):
+        b = _DB[q]
+        if b != 0.0:
+            for j in range(S):
+                tmp[j] = tmp[j] + b * sc[q, j]
+    for j in range(S):
+        yn[j] = y[j] + h * tmp[j]
+
+
+@njit(inline="always", **_opts)
+def dop853_error(y, yn, sc, h, rtol, atol):
+    """Hairer's combined 5th/3rd-order error estimate of the step y -> yn (RMS norm scaled
+    by atol + rtol max(|y|, |yn|)); NaN if yn or the FSAL slope sc[12] is not finite."""
+    S = y.shape[0]
+    n5 = 0.0
+    n3 = 0.0
+    finite = True
+    for j in range(S):
+        e5 = 0.0
+        e3 = 0.0
+        for q in range(13):
+            c5 = _DE5[q]
+            if c5 != 0.0:
+                e5 = e5 + c5 * sc[q, j]
+            c3 = _DE3[q]
+            if c3 != 0.0:
+                e3 = e3 + c3 * sc[q, j]
+        ay = abs(y[j])
+        ayn = abs(yn[j])
+        scale = atol + rtol * (ay if ay >= ayn else ayn)
+        a5 = e5 / scale
+        a3 = e3 / scale
+        n5 = n5 + a5 * a5
+        n3 = n3 + a3 * a3
+        finite = finite and math.isfinite(yn[j]) and math.isfinite(sc[12, j])
+    den = n5 + 0.01 * n3
+    err = 0.0 if den == 0.0 else h * n5 / math.sqrt(den * S)
+    return err if finite else math.nan
+
+
+@njit(inline="always", **_opts)
+def dop853_factor(err, rejected):
+    """Step-size factor after a step with error ``err``: growth capped (none right after a
+    rejection) when accepted (err < 1), shrink floored otherwise (NaN -> the floor)."""
+    if err < 1.0:
+        g = math.inf if err == 0.0 else SAFETY * err**ERR_EXP
+        fac = g if g < MAX_FACTOR else MAX_FACTOR
+        if rejected and fac > 1.0:
+            fac = 1.0
+        return fac
+    g = SAFETY * err**ERR_EXP
+    return g if g > MIN_FACTOR else MIN_FACTOR
+
+
+@njit(inline="always", **_opts)
 def _step1_dop853(s0, tau, prm, dt, h0, rtol, atol, max_steps, dist, forces, plant, deriv,
                   out, sc, wk, cw, cnt):  # fmt: skip
     """One control period of one robot by adaptive DOP853, u held; work; end-of-period forces.
@@ -671,60 +746,16 @@ def _step1_dop853(s0, tau, prm, dt, h0, rtol, atol, max_steps, dist, forces, pla
             cnt[1] = n_rej
             return STEP_UNDERFLOW
         for st in range(1, 12):  # stages 2..12
-            for j in range(S):
-                tmp[j] = 0.0
-            for q in range(st):
-                a = _DA[st, q]
-                if a != 0.0:
-                    for j in range(S):
-                        tmp[j] = tmp[j] + a * sc[q, j]
-            for j in range(S):
-                tmp[j] = y[j] + h * tmp[j]
+            dop853_stage_input(y, h, sc, st, tmp)
             deriv(tmp, u, prm, n, sc[st], wk, cw)
-        for j in range(S):
-            tmp[j] = 0.0
-        for q in range(12):
-            b = _DB[q]
-            if b != 0.0:
-                for j in range(S):
-                    tmp[j] = tmp[j] + b * sc[q, j]
-        for j in range(S):
-            yn[j] = y[j] + h * tmp[j]
+        dop853_solution(y, h, sc, tmp, yn)
         pw = 0.0
         for k in range(2 * n):
             pw += tmp[3 + k] * u[k]  # B-weighted zeta'^T u
         deriv(yn, u, prm, n, sc[12], wk, cw)
-        # combined 5th/3rd-order error estimate, RMS norm scaled by atol + rtol |y|
-        n5 = 0.0
-        n3 = 0.0
-        finite = True
-        for j in range(S):
-            e5 = 0.0
-            e3 = 0.0
-            for q in range(13):
-                c5 = _DE5[q]
-                if c5 != 0.0:
-                    e5 = e5 + c5 * sc[q, j]
-                c3 = _DE3[q]
-                if c3 != 0.0:
-                    e3 = e3 + c3 * sc[q, j]
-            ay = abs(y[j])
-            ayn = abs(yn[j])
-            scale = atol + rtol * (ay if ay >= ayn else ayn)
-            a5 = e5 / scale
-            a3 = e3 / scale
-            n5 = n5 + a5 * a5
-            n3 = n3 + a3 * a3
-            finite = finite and math.isfinite(yn[j]) and math.isfinite(sc[12, j])
-        den = n5 + 0.01 * n3
-        err = 0.0 if den == 0.0 else h * n5 / math.sqrt(den * S)
-        if not finite:
-            err = math.nan
+        err = dop853_error(y, yn, sc, h, rtol, atol)
+        fac = dop853_factor(err, rejected)
         if err < 1.0:
-            g = math.inf if err == 0.0 else SAFETY * err**ERR_EXP
-            fac = g if g < MAX_FACTOR else MAX_FACTOR
-            if rejected and fac > 1.0:
-                fac = 1.0  # no growth right after a rejection
             work = work + h * pw
             for j in range(S):
                 y[j] = yn[j]
@@ -734,13 +765,10 @@ def _step1_dop853(s0, tau, prm, dt, h0, rtol, atol, max_steps, dist, forces, pla
             if last:
                 break
             t = t + h
-            h = h * fac
         else:
-            g = SAFETY * err**ERR_EXP
-            fac = g if g > MIN_FACTOR else MIN_FACTOR  # NaN -> the smallest factor
-            h = h * fac
             rejected = True
             n_rej += 1
+        h = h * fac
     cnt[0] = n_acc
     cnt[1] = n_rej
     out[o_w] = work
