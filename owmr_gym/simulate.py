@@ -20,6 +20,7 @@ import numpy as np
 
 from ._spec import PlantSpec, check_integration, check_substeps
 from .checks import as_array, check_choice, check_positive
+from .contact import friction_forces, friction_kinetic_energy, to_friction_state
 from .dynamics import (
     DISTURBANCES,
     PLANTS,
@@ -75,6 +76,11 @@ class Trajectory:
         kinetic_energy: (T+1, ...) [J]
         work: (T, ...) net motor work zeta'^T (tau - tau_d) over step k [J] (the
             integration method's own quadrature)
+        contact "friction" only (None on the rigid plant), where ``state`` holds the
+        rigid part (xi, zeta, xi') of the friction state (owmr_gym.contact):
+        wheel_rates: (T+1, ..., 2n) the true zeta' [rad/s]
+        slip_speed: (T, ..., n) |v_i| at the end of step k [m/s]
+        slip_work: (T, ...) energy dissipated by slip over step k [J]
     """
 
     t: np.ndarray
@@ -86,6 +92,9 @@ class Trajectory:
     kinetic_energy: np.ndarray
     work: np.ndarray
     params: RobotParams
+    wheel_rates: np.ndarray | None = None
+    slip_speed: np.ndarray | None = None
+    slip_work: np.ndarray | None = None
 
     @property
     def xi(self) -> np.ndarray:
@@ -132,6 +141,7 @@ def simulate(
     rtol: float = DEFAULT_RTOL,
     atol: float | None = None,
     spec: PlantSpec | None = None,
+    contact: str = "rigid",
 ) -> Trajectory:
     """Run ``law`` in closed loop on ``plant`` from ``state0`` for ``duration`` [s].
 
@@ -150,6 +160,10 @@ def simulate(
     ``spec``: all of these (dt, substeps, plant, disturbance, method, rtol, atol and
     max_steps) as one :class:`~owmr_gym.integrate.PlantSpec`, instead of the keywords
     (which must then be left at their defaults).
+    ``contact``: "rigid" (default, no slip) or "friction" (:mod:`owmr_gym.contact`; state0
+    may be a rigid state (..., 2n+6), which then starts rolling without slip, or a friction
+    state (..., 4n+6); the law's Measurement holds the rigid part and the true zeta');
+    a field of ``spec`` when that is given.
     ``backend`` selects the plant implementation (:mod:`owmr_gym.backend`; None: the
     module setting).
     Raises ``ValueError`` for bad input (or a law returning a bad torque) and
@@ -163,13 +177,18 @@ def simulate(
     elif type(spec) is not PlantSpec:
         raise ValueError(f"spec must be a PlantSpec or None, got {type(spec).__name__}")
     else:
-        given = (dt, substeps, plant, disturbance, method, rtol, atol)
-        if given != (0.01, None, "full", "none", "dop853", DEFAULT_RTOL, None):
+        given = (dt, substeps, plant, disturbance, method, rtol, atol, contact)
+        if given != (0.01, None, "full", "none", "dop853", DEFAULT_RTOL, None, "rigid"):
             raise ValueError(
                 "give simulate's plant options either as spec= or as keywords (dt, "
-                "substeps, plant, disturbance, method, rtol, atol), not both"
+                "substeps, plant, disturbance, method, rtol, atol, contact), not both"
             )
-    s = check_state(state0, p, "state0").copy()
+    friction = (spec.contact if spec is not None else contact) == "friction"
+    if friction:
+        s0 = as_array(state0, "state0", _friction_tail(state0, p))
+        s = (to_friction_state(s0, p) if s0.shape[-1] == p.state_dim else s0).copy()
+    else:
+        s = check_state(state0, p, "state0").copy()
     if spec is None:
         dt = check_positive(dt, "dt (control period)")
     else:
@@ -181,8 +200,10 @@ def simulate(
         substeps = check_substeps(substeps)
         spec = PlantSpec(
             dt=dt, substeps=substeps, plant=plant, disturbance=disturbance, method=method,
-            rtol=rtol, atol=atol,
+            rtol=rtol, atol=atol, contact=contact,
         )  # fmt: skip
+    if friction:
+        return _simulate_friction(law, s, duration, dt, p, spec, backend)
     steps = round(duration / dt)
     if abs(steps * dt - duration) > 1e-9 * max(duration, dt):
         raise ValueError(
@@ -231,4 +252,67 @@ def simulate(
         kinetic_energy=_kinetic(states, p),
         work=works,
         params=p,
+    )
+
+
+def _friction_tail(state0: object, p: RobotParams) -> int:
+    """The last-axis size a friction run accepts for state0: 2n+6 (rigid) or 4n+6."""
+    shape = np.shape(state0)
+    return 4 * p.n + 6 if shape and shape[-1] == 4 * p.n + 6 else p.state_dim
+
+
+def _simulate_friction(law, s, duration, dt, p, spec, backend) -> Trajectory:
+    """simulate() on the friction plant: s (..., 4n+6) friction state, spec validated."""
+    stepper = PlantStepper(p, spec, backend=backend)
+    steps = round(duration / dt)
+    if abs(steps * dt - duration) > 1e-9 * max(duration, dt):
+        raise ValueError(
+            f"duration = {duration} s must be a whole number of control periods dt = {dt} s"
+        )
+    batch = s.shape[:-1]
+    n, S = p.n, p.state_dim
+    m = 3 + 2 * n
+    T = steps
+    full = np.empty((T + 1, *batch, s.shape[-1]))
+    taus = np.empty((T, *batch, 2 * n))
+    fs = np.empty((T, *batch, 3 * n))
+    fcss = np.empty((T, *batch, 3 * n))
+    works = np.empty((T, *batch))
+    slips = np.empty((T, *batch, n))
+    slipw = np.empty((T, *batch))
+    full[0] = s
+    tau_prev = np.zeros((*batch, 2 * n))
+    f, f_cs = friction_forces(s, tau_prev, p, spec.disturbance)
+    for k in range(T):
+        meas = Measurement(
+            t=k * dt, dt=dt, state=s[..., :S], xi=s[..., :3], zeta=s[..., 3:m],
+            xi_dot=s[..., m : m + 3], zeta_dot=s[..., m + 3 :], f=f, f_cs=f_cs,
+            tau_prev=tau_prev,
+        )  # fmt: skip
+        tau = as_array(law(meas), f"torque returned by the law at t = {k * dt:g} s", 2 * n)
+        try:
+            tau = np.broadcast_to(tau, (*batch, 2 * n))
+        except ValueError as exc:
+            raise ValueError(
+                f"torque returned by the law at t = {k * dt:g} s must broadcast to shape "
+                f"{(*batch, 2 * n)} (the batch of state0), got shape {tau.shape}"
+            ) from exc
+        out = stepper(s, tau)
+        s, f, f_cs = out.state, out.f, out.f_cs
+        full[k + 1], taus[k], fs[k], fcss[k], works[k] = s, tau, f, f_cs, out.work
+        slips[k], slipw[k] = out.slip_speed, out.slip_work
+        tau_prev = tau
+    return Trajectory(
+        t=np.arange(T + 1) * dt,
+        state=np.ascontiguousarray(full[..., :S]),
+        tau=taus,
+        f=fs,
+        f_cs=fcss,
+        energy_index=np.sum(taus**2, axis=-1),
+        kinetic_energy=friction_kinetic_energy(full, p),
+        work=works,
+        params=p,
+        wheel_rates=np.ascontiguousarray(full[..., m + 3 :]),
+        slip_speed=slips,
+        slip_work=slipw,
     )
