@@ -106,6 +106,7 @@ def main() -> None:
         js = _rows(task)
         md = (DOCS / "benchmark" / task / "results.md").read_text()
         body = md.split("\n", 2)[2].strip()  # drop the results.md title line
+        body = body.replace("\n## ", "\n#### ")  # its sections sit under this page's ###
         parts.append(f"## {task.capitalize()} (`{js['env_id']}`, {js['seeds']} episodes)")
         parts.append("### Headline (read from `results.json`)\n\n" + headline(task, js))
         parts.append("### Full tables (`docs/benchmark/" + task + "/results.md`)\n\n" + body)
