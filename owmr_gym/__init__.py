@@ -48,6 +48,6 @@ __all__ = [
     "substeps_for",
 ]
 
-# Register the Gymnasium ids owmr_gym/Regulation-v1 and owmr_gym/Tracking-v1 (and their v0)
+# Register the Gymnasium ids owmr_gym/Regulation-v2 and owmr_gym/Tracking-v2 (and their v1, v0)
 # (string entry points: no env module is imported here).
 from .envs import _registration as _env_registration  # noqa: F401

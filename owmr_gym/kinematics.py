@@ -37,6 +37,8 @@ __all__ = [
     "pr_s",
     "null_space_jbar_t",
     "allocation",
+    "null_projector",
+    "smooth_allocation",
     "wrap_angle",
 ]
 
@@ -292,3 +294,32 @@ def allocation(xi: object, zeta: object, p: RobotParams) -> tuple[np.ndarray, np
     equal to ``j_pinv(...)^T`` and :func:`null_space_jbar_t`."""
     Jb = jbar(xi, zeta, p)
     return np.swapaxes(_j_of(Jb), -1, -2), _null_of(Jb)
+
+
+def _projector_of(Jb: np.ndarray, Jt: np.ndarray) -> np.ndarray:
+    """N = 1 - J^T Jbar^T from Jbar (..., 2n, 3) and J^T = Jbar (Jbar^T Jbar)^-1 (..., 2n, 3)."""
+    eye = np.eye(Jb.shape[-2])
+    return eye - Jt @ np.swapaxes(Jb, -1, -2)
+
+
+def null_projector(xi: object, zeta: object, p: RobotParams) -> np.ndarray:
+    """Orthogonal projector onto Ker(Jbar^T), shape (..., 2n, 2n) (eq. 2-3).
+
+    N = 1 - Jbar (Jbar^T Jbar)^-1 Jbar^T: symmetric, N N = N, Jbar^T N = 0, rank 2n - 3.
+    Unlike the SVD basis of :func:`null_space_jbar_t` it is a smooth function of the
+    state (Jbar has full column rank everywhere), so a torque-space command u (2n,)
+    [N m] gives null-space torques N u that change continuously along a trajectory:
+    the parametrisation of the wrench mode (v2) and of the null-space residual mode.
+    """
+    Jb = jbar(xi, zeta, p)
+    return _projector_of(Jb, np.swapaxes(_j_of(Jb), -1, -2))
+
+
+def smooth_allocation(xi: object, zeta: object, p: RobotParams) -> tuple[np.ndarray, np.ndarray]:
+    """(J^T, N) from one Jbar: the min-norm allocation J^T = Jbar (Jbar^T Jbar)^-1
+    (..., 2n, 3) (eq. 4) and the projector N onto Ker(Jbar^T) (..., 2n, 2n) of
+    :func:`null_projector`. Torques J^T w + N u apply the world-frame wrench w (3,)
+    [N, N, N m] to the body and, through N u (u (2n,) [N m]), only internal force."""
+    Jb = jbar(xi, zeta, p)
+    Jt = np.swapaxes(_j_of(Jb), -1, -2)
+    return Jt, _projector_of(Jb, Jt)

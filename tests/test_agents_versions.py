@@ -22,11 +22,15 @@ def test_defaults_are_the_latest_registered_versions():
         ENV_IDS
         == LATEST
         == {
-            "regulation": "owmr_gym/Regulation-v1",
-            "tracking": "owmr_gym/Tracking-v1",
+            "regulation": "owmr_gym/Regulation-v2",
+            "tracking": "owmr_gym/Tracking-v2",
         }
     )
-    assert env_ids("regulation") == ("owmr_gym/Regulation-v0", "owmr_gym/Regulation-v1")
+    assert env_ids("regulation") == (
+        "owmr_gym/Regulation-v0",
+        "owmr_gym/Regulation-v1",
+        "owmr_gym/Regulation-v2",
+    )
     assert task_of("owmr_gym/Tracking-v0") == "tracking"
     with pytest.raises(ValueError, match="unknown env id 'Pendulum-v1'; registered: owmr_gym/"):
         task_of("Pendulum-v1")

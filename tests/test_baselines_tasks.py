@@ -24,7 +24,11 @@ def test_each_task_has_its_sections_gains_controller_and_envs(task):
     np.testing.assert_array_equal(ifc_gains(task).Omega, OMEGA[task])
     assert motion_controller(task) is MOTION[task] and spec.section == SECTION[task]
     assert spec.env_id == LATEST[task] and spec.env_id in spec.env_ids
-    assert spec.env_ids == (spec.env_id.replace("-v1", "-v0"), spec.env_id)
+    assert spec.env_ids == (
+        spec.env_id.replace("-v2", "-v0"),
+        spec.env_id.replace("-v2", "-v1"),
+        spec.env_id,
+    )
     # the residual env mode's default controller is the task's, with its Omega
     env = gym.make(spec.env_id, action_mode="residual", ifc=True)
     ctrl = env.unwrapped._core.ctrl

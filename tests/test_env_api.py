@@ -1,4 +1,4 @@
-"""Gymnasium API of owmr_gym/Regulation-v1 and owmr_gym/Tracking-v1: registration,
+"""Gymnasium API of owmr_gym/Regulation-v2 and owmr_gym/Tracking-v2 (the latest): registration,
 both env checkers in every action mode (warnings are errors), bad input, pickling, rendering."""
 
 from __future__ import annotations
@@ -12,7 +12,7 @@ import pytest
 
 import owmr_gym
 
-IDS = ("owmr_gym/Regulation-v1", "owmr_gym/Tracking-v1")
+IDS = ("owmr_gym/Regulation-v2", "owmr_gym/Tracking-v2")
 MODES = ("torque", "wrench", "residual")
 
 
@@ -96,7 +96,7 @@ def test_unknown_or_bad_reset_options_raise_and_keep_state(env_id):
     with pytest.raises(ValueError, match="'zeta'"):
         env.reset(options={"zeta": [np.nan] * 6})
     np.testing.assert_array_equal(env.unwrapped._core.S, s)
-    if env_id.endswith("Regulation-v1"):
+    if env_id.endswith("Regulation-v2"):
         with pytest.raises(ValueError, match=r"unknown reset option.*'reference'"):
             env.reset(options={"reference": None})
 
@@ -104,17 +104,14 @@ def test_unknown_or_bad_reset_options_raise_and_keep_state(env_id):
 @pytest.mark.parametrize("mode", MODES)
 def test_bad_actions_raise_and_leave_state_unchanged(mode):
     env = gym.make(IDS[1], action_mode=mode)
+    A = env.action_space.shape[0]  # 2n; 3 + 2n in v2's wrench mode
     env.reset(seed=3)
-    env.step(np.zeros(6, np.float32))
+    env.step(np.zeros(A, np.float32))
     core = env.unwrapped._core
     before = (core.S.copy(), core.f.copy(), core.tau_prev.copy(), core.steps.copy())
-    bad = [
-        np.zeros(5),
-        np.zeros((1, 6)),
-        np.array([0, 0, np.nan, 0, 0, 0]),
-        np.array([0, np.inf, 0, 0, 0, 0]),
-        "abc",
-    ]
+    nan, inf = np.zeros(A), np.zeros(A)
+    nan[2], inf[1] = np.nan, np.inf
+    bad = [np.zeros(A - 1), np.zeros((1, A)), nan, inf, "abc"]
     for a in bad:
         with pytest.raises(ValueError, match="action"):
             env.step(a)
@@ -124,8 +121,8 @@ def test_bad_actions_raise_and_leave_state_unchanged(mode):
     # the episode continues exactly as an untouched twin's
     twin = gym.make(IDS[1], action_mode=mode)
     twin.reset(seed=3)
-    twin.step(np.zeros(6, np.float32))
-    a = np.full(6, 0.3, np.float32)
+    twin.step(np.zeros(A, np.float32))
+    a = np.full(A, 0.3, np.float32)
     np.testing.assert_array_equal(env.step(a)[0], twin.step(a)[0])
 
 
@@ -145,7 +142,7 @@ def test_out_of_range_actions_are_clipped_and_counted():
 def test_wrench_and_residual_torques_saturate_at_the_limit():
     env = gym.make(IDS[0], action_mode="wrench", torque_limit=0.2)
     env.reset(seed=0)
-    _, _, _, _, info = env.step(np.ones(6, np.float32))
+    _, _, _, _, info = env.step(np.ones(9, np.float32))
     assert np.all(np.abs(info["tau"]) <= 0.2)
     assert info["saturation_count"] > 0 and info["action_clipped"] == 0
 
@@ -284,8 +281,8 @@ def test_info_deepcopy_is_deep_and_independent():
 def test_v0_is_v1_with_the_fixed_rk4_step(task):
     """v0 = v1 with integrator="rk4", substeps=4 (single and vector env), bit for bit."""
     v0, v1 = f"owmr_gym/{task}-v0", f"owmr_gym/{task}-v1"
-    assert gym.spec(v0).kwargs == {"integrator": "rk4", "substeps": 4}
-    assert gym.spec(v1).kwargs == {}
+    assert gym.spec(v0).kwargs == {"null_space": "svd", "integrator": "rk4", "substeps": 4}
+    assert gym.spec(v1).kwargs == {"null_space": "svd"}
     e0, e1 = gym.make(v0), gym.make(v1, integrator="rk4", substeps=4)
     assert (e0.unwrapped.integrator, e0.unwrapped.substeps) == ("rk4", 4)
     assert (gym.make(v1).unwrapped.integrator, gym.make(v1).unwrapped.substeps) == ("dop853", 1)

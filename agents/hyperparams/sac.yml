@@ -1,5 +1,5 @@
 # SAC hyperparameters for the owmr_gym envs, rl-baselines3-zoo format (keyed by env id: every
-# registered id, v1 (the latest, the default of `owmr train`) and v0).
+# registered id, v2 (the latest, the default of `owmr train`), v1 and v0).
 # Used by `owmr train --algo sac` and by
 #   python -m rl_zoo3.train --algo sac --env owmr_gym/Tracking-v1 --gym-packages owmr_gym \
 #       --conf-file agents/hyperparams/sac.yml
@@ -43,3 +43,6 @@ owmr_gym/Tracking-v1: &tracking
 # v0 (RK4 x 4; the pretrained agents were trained on it): the same entries
 owmr_gym/Regulation-v0: *regulation
 owmr_gym/Tracking-v0: *tracking
+# v2 (wrench mode's smooth null space; torque and residual mode as v1): the same entries
+owmr_gym/Regulation-v2: *regulation
+owmr_gym/Tracking-v2: *tracking

@@ -1,4 +1,5 @@
-"""Gymnasium environments: ``owmr_gym/Regulation-v1`` and ``owmr_gym/Tracking-v1``.
+"""Gymnasium environments: ``owmr_gym/Regulation-v2`` and ``owmr_gym/Tracking-v2``
+(and their v1, v0).
 
 ``import owmr_gym`` registers both ids (``gymnasium.register_envs(owmr_gym)`` for
 linters), so ``gym.make("owmr_gym/Regulation-v1")`` and

@@ -4,16 +4,19 @@
 ACTIONS = """
     ## Action Space
 
-    ``Box(-1, 1, (2n,), float32)``; n = 3 wheels gives 6. Out-of-range entries are
-    clipped to [-1, 1] and counted in ``info["action_clipped"]``; NaN/inf or a wrong
-    shape raise ``ValueError`` (the state is unchanged). ``action_mode=``:
+    ``Box(-1, 1, (A,), float32)``: A = 2n (6 for n = 3 wheels), except in v2's
+    ``"wrench"`` mode, A = 3 + 2n (9). Out-of-range entries are clipped to [-1, 1] and
+    counted in ``info["action_clipped"]``; NaN/inf or a wrong shape raise ``ValueError``
+    (the state is unchanged). ``action_mode=``:
 
     | mode | entries | meaning | unit after scaling |
     |---|---|---|---|
     | ``"torque"`` (default) | 0..2n-1 | motor torques (tau_1r, tau_1s, ..., tau_nr, tau_ns) = a * torque_limit | N m |
     | ``"wrench"`` | 0, 1, 2 | body wrench (F_x, F_y, M_z) in the BODY frame = a * wrench_limit, rotated to the world frame and mapped by the min-norm allocation J^T = Jbar (Jbar^T Jbar)^-1 (eq. 4) | N, N, N m |
-    | | 3..2n-1 | null-space command nu: tau += N(s) (nu * null_limit), N an orthonormal basis of Ker(Jbar^T) (``kinematics.null_space_jbar_t``): changes the internal force, not the motion | N m |
-    | ``"residual"`` | 0..2n-1 | tau = tau_ref + a * residual_scale * torque_limit, tau_ref from the reference controller (``controller=``, ``ifc=``) acting on ``info["full_obs"]`` | N m |
+    | | 3..2n+2 (v2) | null-space command u = a * null_limit in torque space (same order as the torques): tau += N(s) u, N = 1 - Jbar (Jbar^T Jbar)^-1 Jbar^T the orthogonal projector onto Ker(Jbar^T) (``kinematics.null_projector``, ``null_space="projector"``): changes the internal force, not the motion | N m |
+    | | 3..2n-1 (v0, v1) | ``null_space="svd"``: nu: tau += B(s) (nu * null_limit), B an orthonormal SVD basis of Ker(Jbar^T) (``kinematics.null_space_jbar_t``) | N m |
+    | ``"residual"`` | 0..2n-1 | tau = tau_ref + u, u = a * residual_scale * torque_limit, tau_ref from the reference controller (``controller=``, ``ifc=``) acting on ``info["full_obs"]`` | N m |
+    | ``"residual"``, ``residual_space="null"`` | 0..2n-1 | tau = tau_ref + alpha N(s) u: the residual acts only in Ker(Jbar^T), reshaping the internal force and the energy but not the motion; alpha in [0, 1] is the largest with abs(tau_ref + alpha N u) <= torque_limit on every motor (alpha = 1 when it fits; alpha = 0 when tau_ref itself saturates) | N m |
 
     In every mode the applied torque is then clipped to +-torque_limit per motor;
     ``info["saturation_count"]`` counts the motors that hit their limit this step
@@ -22,10 +25,23 @@ ACTIONS = """
     Wrench-mode scale: with the default ``wrench_limit`` (30 N, 30 N, 6 N m) a
     full-scale wrench on ONE axis needs up to ~0.7 N m rolling and ~0.5 N m
     steering (95th percentile over random wheel angles), so it mostly fits the
-    default torque limits; full scale on all three axes saturates. The null-space
-    basis comes from an SVD: orthonormal at every state, but not continuous: along
-    random smooth paths one of its columns flips sign about once per 400 small steps,
-    which changes the meaning of nu there.
+    default torque limits; full scale on all three axes saturates.
+
+    The null-space parametrisations: the projector N (v2) is a smooth function of the
+    state, so a constant action gives torques that change only as much as the state
+    does (measured along random smooth paths of (theta, eta): a jump of N u per step of
+    at most 3.2 ||u|| per rad of state change; the SVD basis: up to 1.9e3). It has 2n entries for
+    the 2n - 3 null directions (N u ignores the part of u in Im(Jbar)). The SVD basis
+    of v0/v1 is orthonormal at every state but not continuous: along random smooth
+    paths one of its columns flips sign about once per 400 small steps, which
+    changes the meaning of nu there.
+
+    Purity of the null space: without the dead zone (``disturbance="none"``) and
+    below the torque limits, null-space torques leave xi'' unchanged to round-off
+    (1e-12). The dead zone (the default ``disturbance="deadzone"``, eq. 20) subtracts
+    sign(tau) tau_L per motor, which is not in Ker(Jbar^T): null torques that change
+    a motor's sign or move it in or out of the dead band move the body (measured in
+    the CHANGELOG, v2).
 """
 
 OBS_COMMON = """
@@ -111,11 +127,17 @@ END = """
 VERSIONS = """
     ## Version History
 
+    - v2: the wrench mode's null-space command is a torque-space command u (2n
+      entries, action 3 + 2n) through the projector N onto Ker(Jbar^T), continuous
+      in the state (was 2n - 3 coefficients on an SVD basis that flips sign along
+      trajectories). New: ``residual_space="null"`` in residual mode (also accepted
+      by v0/v1, which never had it). Torque and residual mode are v1, bit for bit.
     - v1: the default integration is adaptive: ``integrator="dop853"``,
       ``substeps=1``, ``rtol=1e-7`` (was 4 fixed RK4 steps, h = 5 ms). The
       zero-torque energy drift over 10 s drops from 2.4e-4 to 2.3e-7 (the plant
       tests' 1e-6), at about the same cost per step. The info dict is a
-      ``StepInfo`` (a ``dict`` with a cheap deepcopy). Everything else as v0.
+      ``StepInfo`` (a ``dict`` with a cheap deepcopy). ``gym.make("owmr_gym/...-v1")``
+      is v2 with ``null_space="svd"``.
     - v0: initial version (``gym.make("owmr_gym/...-v0")`` is v1 with
       ``integrator="rk4", substeps=4``; the pretrained agents and the agent
       benchmark use it).

@@ -10,21 +10,27 @@ from gymnasium.envs.registration import register, registry
 
 MAX_EPISODE_STEPS = 1000  #: 20 s at the default control period dt = 0.02 s
 
-#: v0 integrated with 4 fixed RK4 steps per period (h = 5 ms); v1 (the env defaults) with
-#: the adaptive DOP853 of owmr_gym.integrate (rtol 1e-7). Nothing else differs.
-V0_KWARGS = {"integrator": "rk4", "substeps": 4}
+#: v1 = v2 (the env defaults) with wrench mode's null-space command on the SVD basis of
+#: Ker(Jbar^T) (2n - 3 coefficients, discontinuous in the state) instead of the projector
+#: (2n entries, continuous). Nothing else differs.
+V1_KWARGS = {"null_space": "svd"}
+#: v0 = v1 integrated with 4 fixed RK4 steps per period (h = 5 ms) instead of the adaptive
+#: DOP853 of owmr_gym.integrate (rtol 1e-7).
+V0_KWARGS = {**V1_KWARGS, "integrator": "rk4", "substeps": 4}
 
 _IDS = {
-    "owmr_gym/Regulation-v1": ("RegulationEnv", "make_regulation_vec", {}),
-    "owmr_gym/Tracking-v1": ("TrackingEnv", "make_tracking_vec", {}),
+    "owmr_gym/Regulation-v2": ("RegulationEnv", "make_regulation_vec", {}),
+    "owmr_gym/Tracking-v2": ("TrackingEnv", "make_tracking_vec", {}),
+    "owmr_gym/Regulation-v1": ("RegulationEnv", "make_regulation_vec", V1_KWARGS),
+    "owmr_gym/Tracking-v1": ("TrackingEnv", "make_tracking_vec", V1_KWARGS),
     "owmr_gym/Regulation-v0": ("RegulationEnv", "make_regulation_vec", V0_KWARGS),
     "owmr_gym/Tracking-v0": ("TrackingEnv", "make_tracking_vec", V0_KWARGS),
 }
-LATEST = {"regulation": "owmr_gym/Regulation-v1", "tracking": "owmr_gym/Tracking-v1"}
+LATEST = {"regulation": "owmr_gym/Regulation-v2", "tracking": "owmr_gym/Tracking-v2"}
 
 
 def register_envs() -> None:
-    """Register ``owmr_gym/Regulation-v1``, ``owmr_gym/Tracking-v1`` and their v0
+    """Register ``owmr_gym/Regulation-v2``, ``owmr_gym/Tracking-v2`` and their v1 and v0
     (idempotent)."""
     for env_id, (cls, vec, kwargs) in _IDS.items():
         if env_id in registry:

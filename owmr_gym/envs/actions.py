@@ -6,8 +6,14 @@ maps it to torques tau (N, 2n) [N m] and clips tau to +-torque_limit
 
 - :class:`TorqueMap`: tau = a * torque_limit;
 - :class:`WrenchMap`: a body-frame wrench through the min-norm allocation (eq. 4)
-  plus a null-space command (``kinematics.allocation``);
-- :class:`ResidualMap`: the reference controller's torque plus a residual.
+  plus a null-space command: v2 (``null_space="projector"``) a torque-space command u
+  (2n,) through the projector N onto Ker(Jbar^T) (``kinematics.smooth_allocation``),
+  v0/v1 (``"svd"``) 2n - 3 coefficients on an SVD basis (``kinematics.allocation``);
+- :class:`ResidualMap`: the reference controller's torque plus a residual, on every
+  motor (``residual_space="full"``) or through N only (``"null"``, scaled by
+  :func:`null_alpha` so that the torque limits never clip it).
+
+Each map has ``dim``, the length of its action (2n, or 3 + 2n in v2's wrench mode).
 
 Nothing here writes the env state (a ``ValueError`` leaves the env unchanged); the
 residual map only flags rows whose controller torque was not finite
@@ -20,10 +26,19 @@ from typing import Any
 
 import numpy as np
 
-from ..kinematics import allocation
+from ..kinematics import allocation, null_projector, smooth_allocation
 from .config import EnvConfig, real_array
 
-__all__ = ["ACTION_MAPS", "ResidualMap", "TorqueMap", "WrenchMap", "check_action", "torques"]
+__all__ = [
+    "ACTION_MAPS",
+    "ResidualMap",
+    "TorqueMap",
+    "WrenchMap",
+    "action_dim",
+    "check_action",
+    "null_alpha",
+    "torques",
+]
 
 
 def check_action(a: object, shape: tuple[int, ...], finite: bool = True) -> np.ndarray:
@@ -45,6 +60,7 @@ class TorqueMap:
 
     def __init__(self, cfg: EnvConfig) -> None:
         self.lim = cfg.torque_limit
+        self.dim = 2 * cfg.params.n
 
     def __call__(self, core: Any, ac: np.ndarray) -> np.ndarray:
         return ac * self.lim
@@ -53,11 +69,17 @@ class TorqueMap:
 class WrenchMap:
     """a[:, :3] * wrench_limit: body-frame wrench (F_x, F_y, M_z), rotated to the world
     frame and mapped by J^T = Jbar (Jbar^T Jbar)^-1 (eq. 4); a[:, 3:] * null_limit: the
-    coefficients on an orthonormal basis of Ker(Jbar^T)."""
+    null-space command. ``null_space="projector"`` (v2): u (N, 2n) [N m], torques N u with
+    N = 1 - J^T Jbar^T (continuous in the state; action (N, 3 + 2n)). ``"svd"`` (v0, v1):
+    the coefficients (N, 2n - 3) on an orthonormal SVD basis of Ker(Jbar^T) (action
+    (N, 2n)), whose columns flip sign along trajectories."""
 
     def __init__(self, cfg: EnvConfig) -> None:
         self.cfg = cfg
-        self.m = 3 + 2 * cfg.params.n
+        n = cfg.params.n
+        self.m = 3 + 2 * n
+        self.svd = cfg.null_space == "svd"
+        self.dim = 2 * n if self.svd else 3 + 2 * n
 
     def __call__(self, core: Any, ac: np.ndarray) -> np.ndarray:
         cfg = self.cfg
@@ -66,26 +88,64 @@ class WrenchMap:
         c, s = np.cos(S[:, 2]), np.sin(S[:, 2])
         wb = ac[:, :3] * cfg.wrench_limit  # body-frame wrench (F_x, F_y, M_z)
         w = np.stack([c * wb[:, 0] - s * wb[:, 1], s * wb[:, 0] + c * wb[:, 1], wb[:, 2]], -1)
-        Jt, Nb = allocation(xi, zeta, cfg.params)  # J^T (N, 2n, 3), Ker(Jbar^T) (N, 2n, 2n-3)
+        if self.svd:  # v0 / v1, unchanged
+            Jt, Nb = allocation(xi, zeta, cfg.params)  # J^T (N, 2n, 3), basis (N, 2n, 2n-3)
+        else:  # v2: J^T (N, 2n, 3), projector N (N, 2n, 2n)
+            Jt, Nb = smooth_allocation(xi, zeta, cfg.params)
         return np.einsum("nij,nj->ni", Jt, w) + np.einsum(
             "nij,nj->ni", Nb, ac[:, 3:] * cfg.null_limit
         )
 
 
+def null_alpha(tau_ref: np.ndarray, v: np.ndarray, limit: np.ndarray) -> np.ndarray:
+    """The largest alpha in [0, 1] per robot with |tau_ref + alpha v| <= limit on every motor.
+
+    tau_ref (N, 2n) [N m] the reference torque, v (N, 2n) [N m] the null-space torque,
+    limit (2n,) [N m]. Returns (N,). alpha = 0 where tau_ref itself exceeds a limit (the
+    clip then disturbs the motion anyway) or is not finite; alpha = 1 where the whole v
+    fits. One alpha scales the whole v, so alpha v stays in Ker(Jbar^T)."""
+    with np.errstate(divide="ignore", invalid="ignore"):
+        room = np.where(v > 0, limit - tau_ref, limit + tau_ref)  # >= 0 within the limits
+        ratio = np.where(v != 0, room / np.abs(v), np.inf)
+        alpha = np.minimum(1.0, ratio.min(axis=-1))
+    inside = (np.abs(tau_ref) <= limit).all(axis=-1)  # False for NaN too
+    return np.where(inside & (alpha > 0), alpha, 0.0)
+
+
 class ResidualMap:
-    """tau = tau_ref + a * residual_scale * torque_limit, tau_ref from the core's reference
-    controller on the full observation; a row whose torque is not finite gets zero torque
-    and is flagged in ``core._ctrl_bad`` (the step terminates it)."""
+    """tau = tau_ref + u with u = a * residual_scale * torque_limit (N, 2n) [N m], tau_ref
+    from the core's reference controller on the full observation. ``residual_space="null"``:
+    tau = tau_ref + alpha N u instead, N the projector onto Ker(Jbar^T) at the current
+    state and alpha = :func:`null_alpha` (so the clip to torque_limit never cuts the null
+    part and, without the dead zone, the residual leaves xi'' unchanged). A row whose
+    torque is not finite gets zero torque and is flagged in ``core._ctrl_bad`` (the step
+    terminates it)."""
 
     def __init__(self, cfg: EnvConfig) -> None:
         self.scale = cfg.residual_scale * cfg.torque_limit
+        self.null = cfg.residual_space == "null"
+        self.lim = cfg.torque_limit
+        self.params = cfg.params
+        self.m = 3 + 2 * cfg.params.n
+        self.dim = 2 * cfg.params.n
 
     def __call__(self, core: Any, ac: np.ndarray) -> np.ndarray:
         fo = core.full_obs()
         tau0 = np.asarray(
             core.ctrl.predict(fo, episode_start=core.episode_start.copy())[0], dtype=float
         )
-        tau = tau0 + ac * self.scale
+        if self.null:
+            S = core.S
+            Np = null_projector(S[:, :3], S[:, 3 : self.m], self.params)  # (N, 2n, 2n)
+            v = np.einsum("nij,nj->ni", Np, ac * self.scale)
+            alpha = null_alpha(tau0, v, self.lim)
+            tau = tau0 + alpha[:, None] * v
+            # round-off of tau_ref + alpha v may pass a limit by an ulp: clip those rows
+            # (not the ones whose tau_ref saturates: the step counts and clips them)
+            room = (np.abs(tau0) <= self.lim).all(axis=-1)[:, None]
+            tau = np.where(room, np.maximum(np.minimum(tau, self.lim), -self.lim), tau)
+        else:
+            tau = tau0 + ac * self.scale
         ok = np.isfinite(tau).all(axis=-1)
         if not ok.all():  # the controller blew up on some robot: zero torque, terminate
             core._ctrl_bad = ~ok
@@ -94,6 +154,12 @@ class ResidualMap:
 
 
 ACTION_MAPS = {"torque": TorqueMap, "wrench": WrenchMap, "residual": ResidualMap}
+
+
+def action_dim(cfg: EnvConfig) -> int:
+    """The action length of ``cfg``'s action mode: 2n, or 3 + 2n in wrench mode with the
+    projector (v2)."""
+    return ACTION_MAPS[cfg.action_mode](cfg).dim
 
 
 def torques(core: Any, a: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

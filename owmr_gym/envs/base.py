@@ -1,4 +1,5 @@
-"""The single-robot Gymnasium environment shared by Regulation-v1 and Tracking-v1.
+"""The single-robot Gymnasium environment shared by Regulation-v2 and Tracking-v2
+(and their v1, v0).
 
 The physics, observation, reward and safe set live in :class:`~owmr_gym.envs.core.EnvCore`
 (batched; here with one robot), which the native vector env uses too.

@@ -43,8 +43,10 @@ from .controller import check_controller, check_controller_kwargs, check_ifc
 __all__ = [
     "ACTION_MODES",
     "MAX_LIMIT",
+    "NULL_SPACES",
     "OBSERVATION_MODES",
     "RESIDUAL_ONLY",
+    "RESIDUAL_SPACES",
     "EnvConfig",
     "args_table",
     "env_signature",
@@ -55,6 +57,11 @@ __all__ = [
 ]
 
 ACTION_MODES = ("torque", "wrench", "residual")
+#: wrench mode's null-space parametrisation: the projector onto Ker(Jbar^T) (v2) or the
+#: SVD basis of v0/v1 (discontinuous in the state; kept for those versions)
+NULL_SPACES = ("projector", "svd")
+#: residual mode: the residual acts on every motor ("full") or only in Ker(Jbar^T) ("null")
+RESIDUAL_SPACES = ("full", "null")
 OBSERVATION_MODES = ("default", "full")
 #: [N m, N] largest torque / wrench / null-space limit: its square times 2n stays far from
 #: float overflow, so tau^T tau (eq. 21) and the reward are finite for any reachable torque
@@ -299,6 +306,15 @@ class EnvConfig:
     residual_scale: float = _option(
         1.0, _number(), "residual mode: residual range as a fraction of torque_limit"
     )
+    residual_space: str = _option(
+        "full",
+        _choice(RESIDUAL_SPACES),
+        'residual mode: ``"full"`` tau = tau_ref + u, or ``"null"`` tau = tau_ref + alpha N u '
+        "with N the projector onto Ker(Jbar^T) (the residual cannot move the body; alpha in "
+        "[0, 1] the largest that keeps every motor within torque_limit); u = a * "
+        "residual_scale * torque_limit",
+        mode="residual",
+    )
     wrench_limit: float | tuple[float, ...] | np.ndarray = _option(  # noqa: RUF009 (a field())
         (30.0, 30.0, 6.0),
         _wrench_limit,
@@ -306,6 +322,14 @@ class EnvConfig:
     )
     null_limit: float = _option(
         0.5, _limit("N m"), "wrench mode: null-space command at nu = 1 [N m]"
+    )
+    null_space: str = _option(
+        "projector",
+        _choice(NULL_SPACES),
+        'wrench mode\'s null-space command: ``"projector"`` (v2: 2n entries u, torques N u, '
+        'N = 1 - Jbar (Jbar^T Jbar)^-1 Jbar^T, continuous in the state) or ``"svd"`` (v0, '
+        "v1, registered with it: 2n - 3 coefficients on an SVD basis of Ker(Jbar^T), which "
+        "flips sign along trajectories); no effect in the other modes",
     )
     observation_mode: str = _option(
         "default",
@@ -340,7 +364,7 @@ class EnvConfig:
             if not _applies(f.name, self.task) and v is not f.default:
                 raise ValueError(f"{f.name} is not an option of the {self.task} env")
             mode = f.metadata["mode"]
-            if mode is not None and mode != self.action_mode and not _unset(v):
+            if mode is not None and mode != self.action_mode and not _unset(v, f.default):
                 raise ValueError(
                     f"{f.name}={v!r} applies to action_mode={mode!r} only; the env has "
                     f"action_mode={self.action_mode!r} (drop {f.name} or use action_mode="
@@ -374,8 +398,10 @@ def _applies(name: str, task: str) -> bool:
     return name not in _TASK_ONLY or name in TASKS[task].options
 
 
-def _unset(v: object) -> bool:
-    """None or False: a mode-specific option left at its default."""
+def _unset(v: object, default: object = None) -> bool:
+    """None, False or the option's string default: a mode-specific option left unset."""
+    if isinstance(default, str) and isinstance(v, str) and v == default:
+        return True
     return v is None or (isinstance(v, bool | np.bool_) and not v)
 
 

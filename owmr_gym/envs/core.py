@@ -12,8 +12,8 @@ the same code. The rooms around it, one job each:
 - :mod:`.measure` observation, reward and safe set (numpy reference of the kernel),
 - :mod:`.info` the info dict of the single and the vector env.
 
-Shapes: N robots, n wheels, A = 2n actions, state (N, 2n+6), torques (N, 2n),
-forces (N, 3n). World frame unless a name says ``body``.
+Shapes: N robots, n wheels, A = 2n actions (3 + 2n in v2's wrench mode), state
+(N, 2n+6), torques (N, 2n), forces (N, 3n). World frame unless a name says ``body``.
 """
 
 from __future__ import annotations
@@ -63,13 +63,13 @@ class EnvCore:
         self.nq = 2 * n
         self.m = 3 + 2 * n
         self.tracking = cfg.task == "tracking"
-        self.act_dim = 2 * n
         self.ctrl = make_controller(cfg) if cfg.action_mode == "residual" else None
         lay = self.lay = obs_layout(cfg)  # ValueError before anything else is built
         self.obs_dim, self.obs_dtype = lay.obs_dim, lay.obs_dtype
         self.obs_low, self.obs_high = lay.obs_low, lay.obs_high
         self._prm, self._flags = lay.prm, lay.flags
         self.action_map = actions.ACTION_MAPS[cfg.action_mode](cfg)
+        self.act_dim = self.action_map.dim  # 2n; 3 + 2n in v2's wrench mode
         self._kernel = get_kernel()
         self._ctrl_bad: np.ndarray | None = None  # rows whose controller torque was not finite
         self._stepper = PlantStepper(

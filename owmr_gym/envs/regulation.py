@@ -1,4 +1,4 @@
-"""``owmr_gym/Regulation-v1``: drive the OWMR to a goal posture with little internal force."""
+"""``owmr_gym/Regulation-v2`` (and v1, v0): reach a goal posture with little internal force."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""``owmr_gym/Tracking-v1``: follow a moving posture reference with little internal force."""
+"""``owmr_gym/Tracking-v2`` (and v1, v0): follow a moving posture with little internal force."""
 
 from __future__ import annotations
 
@@ -25,7 +25,7 @@ TrackingEnv.__doc__ = (
 
     ## Description
 
-    Same robot and plant as ``owmr_gym/Regulation-v1``; the goal moves. Each
+    Same robot and plant as ``owmr_gym/Regulation-v2``; the goal moves. Each
     episode draws a reference: a random sum of sinusoids, a circle or a
     figure-eight (``owmr_gym.references.SinusoidalReference``, derivatives in
     closed form; linear speed <= 0.5 m/s, yaw rate <= 0.5 rad/s), or the paper's
