@@ -253,7 +253,7 @@ def evaluate(
         pol.check_env(env)
         eps, traces = [], []
         options = {"scenario": "paper"} if scenario == "paper" else None
-        nmot = env.action_space.shape[0]
+        nmot = 2 * env.unwrapped.params.n  # motors (v2 wrench actions have 3 + 2n entries)
         for i in range(int(episodes)):
             ep_seed = int(seed) + i
             obs, info = env.reset(seed=ep_seed, options=options)

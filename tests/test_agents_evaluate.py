@@ -206,7 +206,7 @@ def test_cli_json_has_every_metric(capsys):
         assert out["summary"][k] == pytest.approx(np.mean([e[k] for e in out["episodes"]]))
         assert len(out["ci95"][k]) == 2
     assert [e["seed"] for e in out["episodes"]] == [4, 5]
-    assert out["env_id"] == "owmr_gym/Regulation-v1"  # a controller: the latest version
+    assert out["env_id"] == "owmr_gym/Regulation-v2"  # a controller: the latest version
 
 
 def test_cli_text_and_lambda(capsys):

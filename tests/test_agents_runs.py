@@ -25,7 +25,7 @@ from agents.train import make_config, train_run
 from agents.vecnorm import load_stats
 
 TINY = """
-owmr_gym/Regulation-v1:
+owmr_gym/Regulation-v2:
   n_envs: 2
   n_timesteps: 1024
   policy: 'MlpPolicy'
@@ -102,7 +102,7 @@ def test_an_interrupted_checkpoint_is_scored_with_its_own_interface_and_statisti
         load_agent(snap)  # the run directory itself: points to its checkpoints
     ck = checkpoint(snap, 256)
     pol = load_agent(ck.model)
-    assert pol.env_kwargs["action_mode"] == "residual" and pol.env_id == "owmr_gym/Regulation-v1"
+    assert pol.env_kwargs["action_mode"] == "residual" and pol.env_id == "owmr_gym/Regulation-v2"
     assert pol.vecnorm.to_json() == load_stats(ck.stats).to_json()
     ev = evaluate(ck.model, "regulation", 1, seed=4, env_kwargs=SHORT)
     assert ev.env_kwargs["action_mode"] == "residual"
@@ -268,7 +268,7 @@ def test_a_sac_config_beside_a_ppo_model_is_a_clear_error(tmp_path):
 def test_sac_resumes_with_its_replay_buffer(tmp_path):
     hp = tmp_path / "sac.yml"
     hp.write_text(
-        "owmr_gym/Tracking-v1:\n  n_timesteps: 200\n  policy: 'MlpPolicy'\n"
+        "owmr_gym/Tracking-v2:\n  n_timesteps: 200\n  policy: 'MlpPolicy'\n"
         "  env_kwargs: {action_mode: residual, max_episode_steps: 50}\n"
         "  normalize: true\n  learning_starts: 50\n  batch_size: 16\n  buffer_size: 1000\n"
         "  policy_kwargs: 'dict(net_arch=[8, 8])'\n"
@@ -312,9 +312,9 @@ def test_publish_copies_a_models_own_files_and_records_their_checksums(
     ]
     assert (dst / "vecnormalize.json").read_bytes() == (run / "best/vecnormalize.json").read_bytes()
     (entry,) = json.loads((root / "MANIFEST.json").read_text())
-    assert entry["path"] == "regulation/mine" and entry["env_id"] == "owmr_gym/Regulation-v1"
+    assert entry["path"] == "regulation/mine" and entry["env_id"] == "owmr_gym/Regulation-v2"
     assert entry["files"] == {f.name: manifest.sha256(f) for f in dst.iterdir()}
-    assert load_agent(dst).env_id == "owmr_gym/Regulation-v1"  # verified against the manifest
+    assert load_agent(dst).env_id == "owmr_gym/Regulation-v2"  # verified against the manifest
     (dst / "config.json").write_text((dst / "config.json").read_text() + " ")
     with pytest.raises(ValueError, match="checksum mismatch"):
         load_agent(dst)

@@ -88,13 +88,13 @@ def test_a_hyperparameter_file_cannot_run_code(tmp_path):
     marker = tmp_path / "ran"
     hp = tmp_path / "evil.yml"
     hp.write_text(
-        "owmr_gym/Regulation-v1:\n  policy: 'MlpPolicy'\n  policy_kwargs: \"dict(net_arch="
+        "owmr_gym/Regulation-v2:\n  policy: 'MlpPolicy'\n  policy_kwargs: \"dict(net_arch="
         f"nn.__builtins__['__import__']('os').system('touch {marker}'))\"\n"
     )
     with pytest.raises(ValueError, match=r"policy_kwargs .*`nn\.__builtins__\['__import__'\]"):
         train("regulation", hyperparams=hp, out=tmp_path / "run", progress_bar=False)
     assert not marker.exists() and not (tmp_path / "run").exists()
-    hp.write_text("owmr_gym/Regulation-v1:\n  normalize: \"__import__('os')\"\n")
+    hp.write_text("owmr_gym/Regulation-v2:\n  normalize: \"__import__('os')\"\n")
     with pytest.raises(ValueError, match=r"normalize .*`__import__`"):
         train("regulation", hyperparams=hp, out=tmp_path / "run", progress_bar=False)
 

@@ -24,7 +24,7 @@ from agents.vecnorm import load_stats
 
 REPO = Path(__file__).resolve().parents[1]
 TINY = """
-owmr_gym/Regulation-v1: &tiny
+owmr_gym/Regulation-v2: &tiny
   n_envs: 2
   n_timesteps: 512
   policy: 'MlpPolicy'
@@ -37,7 +37,7 @@ owmr_gym/Regulation-v1: &tiny
   n_epochs: 2
   learning_rate: lin_3e-4
   policy_kwargs: "dict(log_std_init=-1.0, net_arch=[16, 16])"
-owmr_gym/Tracking-v1: *tiny
+owmr_gym/Tracking-v2: *tiny
 owmr_gym/Regulation-v0: *tiny
 owmr_gym/Tracking-v0: *tiny
 """
@@ -92,7 +92,7 @@ def test_ppo_smoke_saves_loads_and_evaluates(runs, task):
     assert list((out / "tb").rglob("events.out.tfevents.*"))
     cfg = json.loads((out / "config.json").read_text())
     assert cfg["task"] == task and cfg["algo"] == "ppo" and cfg["num_timesteps"] >= 512
-    assert cfg["env_id"] == f"owmr_gym/{task.capitalize()}-v1"  # the latest version
+    assert cfg["env_id"] == f"owmr_gym/{task.capitalize()}-v2"  # the latest version
     assert cfg["status"] == "finished"
     assert cfg["env_kwargs"]["action_mode"] == "residual"
     assert cfg["torch_threads"] == 1
@@ -153,7 +153,7 @@ def test_bad_models_are_one_line_errors(runs, tmp_path, capsys):
     # a model trained for another env
     assert main(["evaluate", "--task", "tracking", "--policy", str(reg), "--episodes", "1"]) == 2
     err = capsys.readouterr().err.strip()
-    assert "trained for owmr_gym/Regulation-v1" in err and "\n" not in err
+    assert "trained for owmr_gym/Regulation-v2" in err and "\n" not in err
     # the same model without its config: caught by the observation space
     bare = tmp_path / "bare"
     bare.mkdir()
@@ -187,8 +187,8 @@ def test_train_bad_arguments(tmp_path, capsys):
         train("regulation", hyperparams=tmp_path / "none.yml")
     other = tmp_path / "other.yml"
     other.write_text("Pendulum-v1:\n  n_timesteps: 10\n")
-    with pytest.raises(ValueError, match="no entry for owmr_gym/Regulation-v1"):
-        load_hyperparams("ppo", "owmr_gym/Regulation-v1", other)
+    with pytest.raises(ValueError, match="no entry for owmr_gym/Regulation-v2"):
+        load_hyperparams("ppo", "owmr_gym/Regulation-v2", other)
     with pytest.raises(ValueError, match="unknown keyword"):
         train("regulation", env_kwargs={"colour": 1}, out=tmp_path / "x")
     assert not (tmp_path / "x").exists()  # nothing written for a bad configuration
@@ -205,7 +205,7 @@ def test_train_bad_arguments(tmp_path, capsys):
         ("clip_range: fast", "clip_range"),
     ]:
         bad = tmp_path / "bad.yml"
-        bad.write_text(f"owmr_gym/Regulation-v1:\n  policy: 'MlpPolicy'\n  {body}\n")
+        bad.write_text(f"owmr_gym/Regulation-v2:\n  policy: 'MlpPolicy'\n  {body}\n")
         with pytest.raises(ValueError, match=key):
             train("regulation", hyperparams=bad, out=tmp_path / "y")
     for kw, key in [({"n_envs": 0}, "n_envs"), ({"eval_episodes": 0}, "eval_episodes")]:
@@ -250,7 +250,7 @@ def test_cli_train_then_evaluate(tmp_path, capsys):
         ]
     )
     assert rc == 0
-    assert "trained PPO on owmr_gym/Tracking-v1 (wrench mode)" in capsys.readouterr().out
+    assert "trained PPO on owmr_gym/Tracking-v2 (wrench mode)" in capsys.readouterr().out
     kw = json.loads((out / "config.json").read_text())["env_kwargs"]
     assert kw["action_mode"] == "wrench" and kw["observe_force"] is True
     assert load_agent(out).model.observation_space.shape == (34,)  # 25 + f_cs (9)
@@ -274,7 +274,7 @@ def test_rl_zoo3_trains_with_the_same_yaml(tmp_path):
         "--algo",
         "ppo",
         "--env",
-        "owmr_gym/Regulation-v1",
+        "owmr_gym/Regulation-v2",
         "--gym-packages",
         "owmr_gym",
         "--conf-file",
@@ -291,25 +291,25 @@ def test_rl_zoo3_trains_with_the_same_yaml(tmp_path):
     r = subprocess.run(cmd, capture_output=True, text=True, cwd=REPO, timeout=600)
     assert r.returncode == 0, r.stderr[-2000:]
     assert "env_kwargs={'action_mode': 'residual'" in r.stdout  # the YAML's env_kwargs
-    model = next(tmp_path.glob("ppo/owmr_gym-Regulation-v1_*/owmr_gym-Regulation-v1.zip"))
+    model = next(tmp_path.glob("ppo/owmr_gym-Regulation-v2_*/owmr_gym-Regulation-v2.zip"))
     with pytest.raises(ValueError, match="allow-pickle"):  # rl_zoo3 pickles its statistics
         load_agent(model)
     pol = load_agent(model, allow_pickle=True)
     assert pol.config["source"] == "rl_zoo3" and pol.env_kwargs["action_mode"] == "residual"
     assert pol.env_kwargs["controller"] == "inverse_dynamics"  # read back from the zoo's config
     assert pol.vecnorm is not None
-    assert pol.env_id == "owmr_gym/Regulation-v1"
+    assert pol.env_id == "owmr_gym/Regulation-v2"
     ev = evaluate(
         model, "regulation", episodes=1, env_kwargs={"max_episode_steps": 20}, allow_pickle=True
     )
-    assert ev.env_id == "owmr_gym/Regulation-v1"
+    assert ev.env_id == "owmr_gym/Regulation-v2"
     assert ev.env_kwargs["action_mode"] == "residual" and ev.episodes[0]["length"] == 20
 
 
 def test_sac_smoke_through_the_same_evaluation(tmp_path):
     hp = tmp_path / "tiny_sac.yml"
     hp.write_text(
-        "owmr_gym/Tracking-v1:\n  n_timesteps: 300\n  policy: 'MlpPolicy'\n"
+        "owmr_gym/Tracking-v2:\n  n_timesteps: 300\n  policy: 'MlpPolicy'\n"
         "  env_kwargs: {action_mode: residual, max_episode_steps: 100}\n"
         "  normalize: true\n  learning_starts: 100\n  batch_size: 32\n"
         "  policy_kwargs: 'dict(net_arch=[16, 16], activation_fn=nn.Tanh)'\n"

@@ -27,8 +27,8 @@ from stable_baselines3.common.vec_env import DummyVecEnv, VecMonitor, VecNormali
 import owmr_gym  # noqa: F401
 from owmr_gym.sb3 import OWMRVecEnv, make_vec_env
 
-REG = "owmr_gym/Regulation-v1"
-TRK = "owmr_gym/Tracking-v1"
+REG = "owmr_gym/Regulation-v2"
+TRK = "owmr_gym/Tracking-v2"
 #: short episodes; max_speed small enough that random torques leave the safe set early
 MODES = {
     "torque": (REG, {"max_episode_steps": 13, "max_speed": 0.01}),
@@ -244,7 +244,7 @@ def test_attributes_and_bad_input():
 def test_owmr_gym_does_not_import_sb3():
     code = (
         "import sys, gymnasium as gym, owmr_gym; "
-        "gym.make_vec('owmr_gym/Regulation-v1', 2, vectorization_mode='vector_entry_point'); "
+        "gym.make_vec('owmr_gym/Regulation-v2', 2, vectorization_mode='vector_entry_point'); "
         "assert 'stable_baselines3' not in sys.modules; import owmr_gym.sb3; "
         "assert 'stable_baselines3' in sys.modules"
     )
@@ -261,7 +261,7 @@ def test_owmr_train_default_native_equals_dummy(tmp_path, monkeypatch):
 
     yml = tmp_path / "tiny.yml"
     yml.write_text(
-        "owmr_gym/Tracking-v1:\n  n_envs: 2\n  n_timesteps: 256\n  policy: MlpPolicy\n"
+        "owmr_gym/Tracking-v2:\n  n_envs: 2\n  n_timesteps: 256\n  policy: MlpPolicy\n"
         "  env_kwargs: {action_mode: residual, max_episode_steps: 30, max_speed: 0.05}\n"
         "  normalize: \"{'norm_obs': True, 'norm_reward': True}\"\n  n_steps: 64\n"
         "  batch_size: 64\n  n_epochs: 1\n  policy_kwargs: 'dict(net_arch=[8])'\n"

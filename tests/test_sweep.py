@@ -31,7 +31,7 @@ from agents.sweep import MANIFEST, TRIAL_FILE, make_grid, search, sweep
 from agents.train import load_hyperparams, train
 
 TINY = """
-owmr_gym/Regulation-v1: &tiny
+owmr_gym/Regulation-v2: &tiny
   n_envs: 2
   n_timesteps: 512
   policy: 'MlpPolicy'
@@ -43,7 +43,7 @@ owmr_gym/Regulation-v1: &tiny
   batch_size: 128
   n_epochs: 1
   policy_kwargs: "dict(net_arch=[8])"
-owmr_gym/Tracking-v1: *tiny
+owmr_gym/Tracking-v2: *tiny
 """
 GRID = {"timesteps": 512, "eval_freq": 256, "eval_episodes": 1}
 
@@ -160,7 +160,7 @@ def test_search_writes_best_zoo_entry(files, tmp_path, local_ray):
         eval_freq=256, eval_episodes=1, num_cpus=2, log=None,
     )  # fmt: skip
     f = tmp_path / "h" / "best_hyperparams.yml"
-    loaded = load_hyperparams("ppo", "owmr_gym/Regulation-v1", f)
+    loaded = load_hyperparams("ppo", "owmr_gym/Regulation-v2", f)
     assert loaded == entry
     assert loaded["policy_kwargs"] == "dict(net_arch=[8])" and loaded["n_envs"] == 2
     rec = json.loads((tmp_path / "h" / "search.json").read_text())
