@@ -37,6 +37,7 @@ __all__ = [
     "PLANTS",
     "DISTURBANCES",
     "METHODS",
+    "CONTACTS",
     "PlantSpec",
     "DEFAULT_RTOL",
     "ATOL_PER_RTOL",
@@ -125,6 +126,8 @@ class Status(IntEnum):
 PLANTS = Plant.labels()  #: ("full", "compact")
 DISTURBANCES = Disturbance.labels()  #: ("none", "deadzone", "eq20-literal")
 METHODS = Method.labels()  #: ("rk4", "dop853")
+#: ``contact=``: "rigid" (no slip, eq. 3) or "friction" (friction cones, owmr_gym.contact)
+CONTACTS = ("rigid", "friction")
 
 # --------------------------------------------------------------------------- #
 # Constants
@@ -337,6 +340,8 @@ class PlantSpec:
         atol: [state units] absolute tolerance of "dop853", finite >= MIN_ATOL; None
             (default) is stored as ATOL_PER_RTOL * rtol
         max_steps: int >= 1, cap on the "dop853" steps per period (MAX_STEPS_PER_PERIOD)
+        contact: one of :data:`CONTACTS` (default "rigid"); "friction" is the friction
+            plant of :mod:`owmr_gym.contact` (state (..., 4n + 6), full plant only)
 
     The tolerances are checked for every method, used by "dop853" only. A new plant
     option (e.g. a contact model) is one more field here with its code enum above.
@@ -350,9 +355,16 @@ class PlantSpec:
     rtol: float = DEFAULT_RTOL
     atol: float | None = None
     max_steps: int = MAX_STEPS_PER_PERIOD
+    contact: str = "rigid"
 
     def __post_init__(self) -> None:
         check_choice(self.plant, "plant", PLANTS)
+        check_choice(self.contact, "contact", CONTACTS)
+        if self.contact == "friction" and self.plant != "full":
+            raise ValueError(
+                f"contact 'friction' is the full plant (eq. 5) with friction cones; it needs "
+                f"plant 'full', got plant {self.plant!r}"
+            )
         check_choice(self.disturbance, "disturbance", DISTURBANCES)
         if not (type(self.dt) is float and 0.0 < self.dt < math.inf):
             object.__setattr__(self, "dt", check_positive(self.dt, "dt (control period)"))

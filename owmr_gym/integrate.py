@@ -57,6 +57,7 @@ from ._spec import (
     underflow_message,
 )
 from .checks import NumericalError, check_choice, check_positive
+from .contact_step import friction_step
 from .dynamics import (
     _derivative,
     _tau_d,
@@ -231,7 +232,7 @@ def _rk4(s, u, p, plant, h):
     return s_new, work
 
 
-_OPTION_DEFAULTS = (1, "full", "none", "rk4", DEFAULT_RTOL, None, MAX_STEPS_PER_PERIOD)
+_OPTION_DEFAULTS = (1, "full", "none", "rk4", DEFAULT_RTOL, None, MAX_STEPS_PER_PERIOD, "rigid")
 
 
 def as_spec(
@@ -243,23 +244,25 @@ def as_spec(
     rtol: float = DEFAULT_RTOL,
     atol: float | None = None,
     max_steps: int = MAX_STEPS_PER_PERIOD,
+    contact: str = "rigid",
 ) -> PlantSpec:
     """The :class:`PlantSpec` of the keyword form of the plant functions: ``dt`` itself if
     it is one (then every other option must be left at its default; ``ValueError``
     otherwise), else ``PlantSpec(dt=dt, substeps=substeps, ...)`` (validated)."""
     if type(dt) is PlantSpec:
-        given = (substeps, plant, disturbance, method, rtol, atol, max_steps)
+        given = (substeps, plant, disturbance, method, rtol, atol, max_steps, contact)
         for v, d in zip(given, _OPTION_DEFAULTS, strict=True):
             if not (v is d or (type(v) is type(d) and v == d)):
                 raise ValueError(
                     "give the plant options either as a PlantSpec or as keywords "
-                    f"(substeps, plant, disturbance, method, rtol, atol, max_steps), not both; "
+                    f"(substeps, plant, disturbance, method, rtol, atol, max_steps, contact), not "
+                    "both; "
                     f"got a PlantSpec and {v!r}"
                 )
         return dt
     return PlantSpec(
         dt=dt, substeps=substeps, plant=plant, disturbance=disturbance, method=method,
-        rtol=rtol, atol=atol, max_steps=max_steps,
+        rtol=rtol, atol=atol, max_steps=max_steps, contact=contact,
     )  # fmt: skip
 
 
@@ -324,6 +327,7 @@ def control_step(
     rtol: float = DEFAULT_RTOL,
     atol: float | None = None,
     max_steps: int = MAX_STEPS_PER_PERIOD,
+    contact: str = "rigid",
 ) -> np.ndarray | tuple[np.ndarray, np.ndarray]:
     """Advance the state by one control period ``dt`` [s] with tau held (zero-order hold).
 
@@ -345,7 +349,10 @@ def control_step(
     :mod:`owmr_gym.backend`; on the full plant the numba kernels agree with the numpy
     reference to 1e-12 (relative).
     """
-    spec = as_spec(dt, substeps, plant, disturbance, method, rtol, atol, max_steps)
+    spec = as_spec(dt, substeps, plant, disturbance, method, rtol, atol, max_steps, contact)
+    if spec.contact == "friction":
+        r = _friction(s, tau, p, spec, backend)
+        return (r.state, r.work) if return_work else r.state
     if _backend.resolve(backend, spec.plant) == "numba":
         s, work = _backend.step(s, tau, p, spec, False)[:2]
     else:
@@ -364,6 +371,13 @@ class StepResult:
         f_cs: (..., 3n) its corrected internal part (eq. 11)
         zeta_dot: (..., 2n) wheel rates at the end of the period
         tau_d: (..., 2n) disturbance torque applied during the period (eq. 20)
+        slip_work: (...) energy dissipated by slip over the period [J]; contact
+            "friction" only (None on the rigid plant, which does not slip)
+        slip_speed: (..., n) |v_i| at the end of the period [m/s]; contact "friction"
+            only (None on the rigid plant)
+
+    With contact "friction" the state is the friction plant's (..., 4n+6) (xi, zeta, xi',
+    zeta') and f = (F_ix, F_iy, -u_is) (:mod:`owmr_gym.contact`).
     """
 
     state: np.ndarray
@@ -372,6 +386,18 @@ class StepResult:
     f_cs: np.ndarray
     zeta_dot: np.ndarray
     tau_d: np.ndarray
+    slip_work: np.ndarray | None = None
+    slip_speed: np.ndarray | None = None
+
+
+def _friction(s: object, tau: object, p: RobotParams, spec: PlantSpec, backend) -> StepResult:
+    """One period of the friction plant (contact "friction"), as a StepResult."""
+    r = friction_step(
+        s, tau, p, spec.dt, spec.substeps, spec.disturbance, backend=backend,
+        method=spec.method, rtol=spec.rtol, atol=spec.atol, max_steps=spec.max_steps,
+    )  # fmt: skip
+    return StepResult(r.state, r.work, r.f, r.f_cs, r.zeta_dot, r.tau_d, r.slip_work,
+                      r.slip_speed)  # fmt: skip
 
 
 def _plant_numpy(s: object, tau: object, p: RobotParams, spec: PlantSpec) -> StepResult:
@@ -395,6 +421,7 @@ def plant_step(
     rtol: float = DEFAULT_RTOL,
     atol: float | None = None,
     max_steps: int = MAX_STEPS_PER_PERIOD,
+    contact: str = "rigid",
 ) -> StepResult:
     """One control period with tau held, plus the forces at its end: the env's step.
 
@@ -402,8 +429,14 @@ def plant_step(
     :func:`control_step`. ``f`` is f(s_{k+1}, tau_k), what a force sensor reads at the
     end of the period (and the next controller input). For many calls with the same
     options, :class:`PlantStepper` skips the per-call option checks.
+    ``contact="friction"`` (or a PlantSpec with it): the friction plant of
+    :mod:`owmr_gym.contact` (s: (..., 4n+6), :func:`owmr_gym.contact.to_friction_state`
+    makes one); the result also carries ``slip_work`` and ``slip_speed``. It is stiff:
+    use ``method="dop853"`` (RK4 at the envs' 5 ms substep is unstable there).
     """
-    spec = as_spec(dt, substeps, plant, disturbance, method, rtol, atol, max_steps)
+    spec = as_spec(dt, substeps, plant, disturbance, method, rtol, atol, max_steps, contact)
+    if spec.contact == "friction":
+        return _friction(s, tau, p, spec, backend)
     if _backend.resolve(backend, spec.plant) == "numba":
         return StepResult(*_backend.step(s, tau, p, spec, True))
     return _plant_numpy(s, tau, p, spec)
@@ -437,11 +470,12 @@ class PlantStepper:
         rtol: float | None = None,
         atol: float | None = None,
         max_steps: int | None = None,
+        contact: str = "rigid",
     ) -> None:
         spec = as_spec(
             dt, substeps, plant, disturbance, method,
             DEFAULT_RTOL if rtol is None else rtol, atol,
-            MAX_STEPS_PER_PERIOD if max_steps is None else max_steps,
+            MAX_STEPS_PER_PERIOD if max_steps is None else max_steps, contact,
         )  # fmt: skip
         self.p = p
         self.spec = spec
@@ -450,8 +484,10 @@ class PlantStepper:
         self.method, self.rtol, self.atol, self.max_steps = (
             spec.method, spec.rtol, spec.atol, spec.max_steps,
         )  # fmt: skip
+        self.contact = spec.contact
+        self._backend_arg = backend
         self.backend = _backend.resolve(backend, spec.plant)
-        if self.backend == "numba":
+        if self.backend == "numba" and spec.contact == "rigid":
             self._args = _backend.kernel_args(p, spec)
             pc, dc, mc = spec.codes
             self._one = (self._args.prm, spec.h, spec.substeps, dc, True, pc, mc, spec.dt,
@@ -464,14 +500,17 @@ class PlantStepper:
         disturbance, plant, method codes, max_steps)) for code that calls the plant kernel
         itself (the envs' fused step). Fresh arrays each call. ``ValueError`` unless the
         stepper runs on the numba backend."""
-        if self.backend != "numba":
+        if self.backend != "numba" or self.contact != "rigid":
             raise ValueError(
-                f"kernel_args() needs the numba backend; this stepper runs on {self.backend!r}"
+                "kernel_args() needs the numba backend and the rigid contact; this stepper "
+                f"runs on {self.backend!r} with contact {self.contact!r}"
             )
         a = self._args
         return _backend.KernelArgs(a.prm, a.fpar.copy(), a.ipar.copy())
 
     def __call__(self, s: object, tau: object) -> StepResult:
+        if self.contact == "friction":
+            return _friction(s, tau, self.p, self.spec, self._backend_arg)
         if self.backend != "numba":
             return _plant_numpy(s, tau, self.p, self.spec)
         if _backend.one_robot(s, tau, self._S, self._nu):  # straight to the kernel

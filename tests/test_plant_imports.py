@@ -17,7 +17,8 @@ from pathlib import Path
 import pytest
 
 PKG = Path(__file__).resolve().parents[1] / "owmr_gym"
-PLANT = ("_spec", "kinematics", "dynamics", "_jit", "backend", "integrate", "simulate")
+PLANT = ("_spec", "kinematics", "dynamics", "_jit", "backend", "integrate", "simulate",
+         "contact", "_contact_jit", "contact_step")  # fmt: skip
 #: what each plant module may import from owmr_gym (the layering)
 ALLOWED = {
     "_spec": {"checks"},
@@ -25,8 +26,20 @@ ALLOWED = {
     "_jit": {"_spec"},
     "backend": {"_spec", "checks", "_jit"},
     "dynamics": {"_spec", "checks", "kinematics", "params", "backend"},
-    "integrate": {"_spec", "checks", "dynamics", "params", "backend"},
-    "simulate": {"_spec", "checks", "dynamics", "integrate", "params"},
+    "integrate": {"_spec", "checks", "dynamics", "params", "backend", "contact_step"},
+    "simulate": {"_spec", "checks", "dynamics", "integrate", "params", "contact"},
+    # the friction plant (issue 14): numpy reference, its kernels, its control period
+    "contact": {"_spec", "checks", "dynamics", "kinematics", "params"},
+    "_contact_jit": {"_spec", "checks", "_jit", "contact"},
+    "contact_step": {
+        "_spec",
+        "checks",
+        "contact",
+        "dynamics",
+        "params",
+        "backend",
+        "_contact_jit",
+    },
 }
 
 
@@ -96,5 +109,6 @@ def test_plant_modules_form_no_import_circle():
 
 def test_numpy_reference_never_imports_the_kernels():
     """The numpy reference modules reach numba only through the dispatch (backend)."""
-    for m in ("_spec", "kinematics", "dynamics", "integrate", "simulate"):
+    for m in ("_spec", "kinematics", "dynamics", "integrate", "simulate", "contact"):
         assert "_jit" not in GRAPH[m], m
+        assert "_contact_jit" not in GRAPH[m], m
