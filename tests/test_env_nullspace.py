@@ -349,3 +349,16 @@ def test_bad_input_raises_clear_errors(env_id):
         with pytest.raises(ValueError, match="residual_space='null' applies to action_mode="):
             gym.make(env_id, action_mode=mode, residual_space="null")
     gym.make(env_id, action_mode="torque", residual_space="full")  # the default: accepted
+
+
+@pytest.mark.parametrize("env_id", V2)
+def test_env_checkers_pass_in_null_residual_mode(env_id):
+    import warnings
+
+    from gymnasium.utils.env_checker import check_env
+    from stable_baselines3.common.env_checker import check_env as sb3_check_env
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        check_env(gym.make(env_id, action_mode="residual", residual_space="null").unwrapped)
+        sb3_check_env(gym.make(env_id, action_mode="residual", residual_space="null"))
