@@ -16,7 +16,7 @@ ACTIONS = """
     | | 3..2n+2 (v2) | null-space command u = a * null_limit in torque space (same order as the torques): tau += N(s) u, N = 1 - Jbar (Jbar^T Jbar)^-1 Jbar^T the orthogonal projector onto Ker(Jbar^T) (``kinematics.null_projector``, ``null_space="projector"``): changes the internal force, not the motion | N m |
     | | 3..2n-1 (v0, v1) | ``null_space="svd"``: nu: tau += B(s) (nu * null_limit), B an orthonormal SVD basis of Ker(Jbar^T) (``kinematics.null_space_jbar_t``) | N m |
     | ``"residual"`` | 0..2n-1 | tau = tau_ref + u, u = a * residual_scale * torque_limit, tau_ref from the reference controller (``controller=``, ``ifc=``) acting on ``info["full_obs"]`` | N m |
-    | ``"residual"``, ``residual_space="null"`` | 0..2n-1 | tau = tau_ref + alpha N(s) u: the residual acts only in Ker(Jbar^T), reshaping the internal force and the energy but not the motion; alpha in [0, 1] is the largest with abs(tau_ref + alpha N u) <= torque_limit on every motor (alpha = 1 when it fits; alpha = 0 when tau_ref itself saturates) | N m |
+    | ``"residual"``, ``residual_space="null"`` | 0..2n-1 | tau = tau_ref + alpha N(s) u: the residual acts only in Ker(Jbar^T), reshaping the internal force and the energy but not the motion (exactly in the full plant without the dead zone; see below); alpha in [0, 1] is the largest with abs(tau_ref + alpha N u) <= torque_limit on every motor (alpha = 1 when it fits; alpha = 0 when tau_ref itself saturates) | N m |
 
     In every mode the applied torque is then clipped to +-torque_limit per motor;
     ``info["saturation_count"]`` counts the motors that hit their limit this step
@@ -38,7 +38,10 @@ ACTIONS = """
 
     Purity of the null space: without the dead zone (``disturbance="none"``) and
     below the torque limits, null-space torques leave xi'' unchanged to round-off
-    (1e-12). The dead zone (the default ``disturbance="deadzone"``, eq. 20) subtracts
+    (1e-12) at the state they were computed for; held over the control period while
+    Jbar turns (zero-order hold) they leak a little (measured: position within ~3e-5 m
+    over 10 s). The compact plant (``plant="compact"``) does not have this property.
+    The dead zone (the default ``disturbance="deadzone"``, eq. 20) subtracts
     sign(tau) tau_L per motor, which is not in Ker(Jbar^T): null torques that change
     a motor's sign or move it in or out of the dead band move the body (measured in
     the CHANGELOG, v2).

@@ -310,7 +310,8 @@ class EnvConfig:
         "full",
         _choice(RESIDUAL_SPACES),
         'residual mode: ``"full"`` tau = tau_ref + u, or ``"null"`` tau = tau_ref + alpha N u '
-        "with N the projector onto Ker(Jbar^T) (the residual cannot move the body; alpha in "
+        "with N the projector onto Ker(Jbar^T) (no effect on the motion in the full plant "
+        "without the dead zone; a small one with it, see the Action Space; alpha in "
         "[0, 1] the largest that keeps every motor within torque_limit); u = a * "
         "residual_scale * torque_limit",
         mode="residual",
