@@ -2,14 +2,28 @@
 rewards and the safe set, as numpy; the reference of the numba kernel
 :func:`owmr_gym.envs._envjit.measure` (tests/test_env_physics.py checks they agree).
 
-Result record ``res`` (N, 12), columns :data:`RES`; its last column is the
-termination code, named by :data:`TERMINATION_REASONS`.
+Result record ``res`` (N, RES_WIDTH), columns named once in
+:mod:`owmr_gym.envs._kernels` (``RES_*``, shared with the kernel; :data:`RES` gives them
+as labels); its last column is the termination code, named by :data:`TERMINATION_REASONS`.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
+from ._kernels import (
+    RES_ENERGY_INDEX,
+    RES_F_CS_NORM,
+    RES_KINETIC_ENERGY,
+    RES_POSTURE_ERROR,
+    RES_POSTURE_ERROR_NORM,
+    RES_REWARD,
+    RES_REWARD_ENERGY,
+    RES_REWARD_FORCE,
+    RES_REWARD_POSTURE,
+    RES_TERMINATION,
+    RES_WIDTH,
+)
 from .layout import ObsLayout
 
 __all__ = ["RES", "TERMINATION_REASONS", "NUMERICAL_ERROR", "REFERENCE_ERROR", "measure_numpy",
@@ -33,9 +47,9 @@ TERMINATION_REASONS = {
 
 
 def reasons(res: np.ndarray) -> np.ndarray:
-    """(N,) object array of termination reasons ("" for none) from res[:, 11]."""
+    """(N,) object array of termination reasons ("" for none) from the termination column."""
     reason = np.full(len(res), "", dtype=object)
-    code = res[:, 11]
+    code = res[:, RES_TERMINATION]
     for j in np.flatnonzero(code):
         reason[j] = TERMINATION_REASONS[int(code[j])]
     return reason
@@ -81,23 +95,23 @@ def measure_numpy(fo: np.ndarray, fcs: np.ndarray, lay: ObsLayout) -> tuple[np.n
         obs = obs.astype(np.float32)
     else:
         obs = np.empty((N, 0), dtype=np.float32)
-    res = np.empty((N, 12))
-    res[:, :3] = perr
+    res = np.empty((N, RES_WIDTH))
+    res[:, RES_POSTURE_ERROR] = perr
     g = np.empty((N, 3))  # safe set: ||position error||, ||(x', y')||, |theta'|
     g[:, 0] = np.hypot(V[:, 0, 0], V[:, 0, 1])
     g[:, 1] = np.hypot(V[:, 1, 0], V[:, 1, 1])
     g[:, 2] = np.abs(S[:, m + 2])
     viol = g > lay.lims
-    res[:, 11] = np.where(viol.any(axis=-1), 1 + np.argmax(viol, axis=-1), 0)
-    res[:, 3] = np.sqrt(np.add.reduce(perr * perr, axis=-1))
-    res[:, 4] = np.sqrt(np.add.reduce(fcs * fcs, axis=-1))
-    res[:, 5] = np.add.reduce(tau * tau, axis=-1)  # eq. (21): tau^T tau
+    res[:, RES_TERMINATION] = np.where(viol.any(axis=-1), 1 + np.argmax(viol, axis=-1), 0)
+    res[:, RES_POSTURE_ERROR_NORM] = np.sqrt(np.add.reduce(perr * perr, axis=-1))
+    res[:, RES_F_CS_NORM] = np.sqrt(np.add.reduce(fcs * fcs, axis=-1))
+    res[:, RES_ENERGY_INDEX] = np.add.reduce(tau * tau, axis=-1)  # eq. (21): tau^T tau
     w = np.concatenate([S[:, m:], zd], axis=-1)
     w[:, 4::2] += S[:, m + 2 : m + 3]  # eta_i' -> beta_i' = eta_i' + theta'
-    res[:, 6] = np.add.reduce(w * w * lay.k_w, axis=-1)  # not @: BLAS rounding depends on N
+    res[:, RES_KINETIC_ENERGY] = np.add.reduce(w * w * lay.k_w, axis=-1)  # not @ (BLAS)
     posture_weight, force_weight, energy_weight = lay.wts
-    res[:, 7] = -posture_weight * res[:, 3]
-    res[:, 8] = -force_weight * res[:, 4]
-    res[:, 9] = -energy_weight * res[:, 5]
-    res[:, 10] = res[:, 7] + res[:, 8] + res[:, 9]
+    rp = res[:, RES_REWARD_POSTURE] = -posture_weight * res[:, RES_POSTURE_ERROR_NORM]
+    rf = res[:, RES_REWARD_FORCE] = -force_weight * res[:, RES_F_CS_NORM]
+    re = res[:, RES_REWARD_ENERGY] = -energy_weight * res[:, RES_ENERGY_INDEX]
+    res[:, RES_REWARD] = rp + rf + re
     return obs, res
