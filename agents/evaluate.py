@@ -207,7 +207,7 @@ def _play(
     the episode's metrics (METRICS + EXTRA + termination_reason) and, with ``record``, its
     traces (see :class:`EvalResult`)."""
     pol.reset()
-    nmot = env.action_space.shape[0]
+    nmot = 2 * env.unwrapped.params.n  # motors (v2 wrench actions have 3 + 2n entries)
     start = True
     rew, rp, rf, re, e2, en, fi, fpk, sat, k = (0.0,) * 9 + (0,)
     tr: dict[str, list] = {
