@@ -315,7 +315,7 @@ def test_vector_env_equals_single_envs_across_autoreset(env_id, kw):
             ours = {k for k in iv if not k.startswith("_")}
             # every entry of the env's info (wrappers that other imports install, such as
             # a "TimeLimit.truncated" key, may add more to the single env's)
-            assert ours <= info.keys() and len(ours) == 18
+            assert ours <= info.keys() and len(ours) == 20  # 18 + friction_utilisation, slip_speed
             for k in ours:  # every info entry, with the same value and its mask set
                 np.testing.assert_array_equal(iv[k][i], info[k], err_msg=k)
                 assert iv[f"_{k}"][i], k

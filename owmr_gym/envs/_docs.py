@@ -86,6 +86,8 @@ INFO = """
     | ``full_obs`` | (15+9n,) | the :mod:`owmr_gym.fullobs` observation (what controllers read) |
     | ``t`` | float | time [s] |
     | ``termination_reason`` | str | "" or one of numerical_error, reference_error, position_error, speed, yaw_rate |
+    | ``friction_utilisation`` | (n,) | |(f_ix, f_iy)| / (mu N_i) per wheel at the end of the step, nominal mu and N_i (``owmr_gym.contact.friction_utilisation``); above 1 on ``contact="rigid"`` means the no-slip constraint needs more than the floor gives; below 1 on ``"friction"`` |
+    | ``slip_speed`` | (n,) | slip speed |v_i| [m/s] at the end of the step on ``contact="friction"``; zeros on ``"rigid"`` (no slip by construction) |
 
     After ``reset`` the same keys are present (tau = 0, rewards 0).
 """

@@ -32,6 +32,7 @@ from typing import Any
 import numpy as np
 
 from ..checks import check_choice, check_positive
+from ..contact import CONTACTS
 from ..dynamics import DISTURBANCES, PLANTS
 from ..integrate import DEFAULT_RTOL, MAX_STEPS_PER_PERIOD, METHODS, _check_integration
 from ..integrate import _check_substeps as _integrate_substeps
@@ -150,6 +151,16 @@ def _rtol(v: object, name: str, cfg: Any) -> float:
     return _check_integration(cfg.integrator, v, None, MAX_STEPS_PER_PERIOD)[1]
 
 
+def _contact(v: object, name: str, cfg: Any) -> str:
+    c = check_choice(v, name, CONTACTS)
+    if c == "friction" and cfg.plant != "full":
+        raise ValueError(
+            f'contact="friction" needs plant="full" (the friction plant is eq. 5 with friction '
+            f"cones), got plant={cfg.plant!r}"
+        )
+    return c
+
+
 def _torque_limit(v: object, name: str, cfg: Any) -> np.ndarray:
     n = cfg.params.n
     return _vec(
@@ -259,6 +270,14 @@ class EnvConfig:
         '``"dop853"`` relative tolerance (atol = 1e-3 rtol); zero-torque energy drift '
         "2.3e-7 over 10 s at the defaults",
     )
+    # --- field conditions (issue 14, items 2-5): contact, sensors, randomisation -------
+    contact: str = _option(
+        "rigid",
+        _contact,
+        '``"rigid"`` no slip (eq. 3) or ``"friction"`` friction cones (``owmr_gym.contact``; '
+        "full plant only, general path, ~5x the step cost)",
+    )
+    # --- end of the field block ------------------------------------------------------
     torque_limit: float | tuple[float, ...] | np.ndarray = _option(  # noqa: RUF009 (a field())
         (1.0, 0.5),
         _torque_limit,

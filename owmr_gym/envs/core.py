@@ -14,6 +14,14 @@ the same code. The rooms around it, one job each:
 
 Shapes: N robots, n wheels, A = 2n actions, state (N, 2n+6), torques (N, 2n),
 forces (N, 3n). World frame unless a name says ``body``.
+
+``contact="friction"`` (issue 14): the plant state is (xi, zeta, xi', zeta')
+(N, 4n+6); the core keeps it as ``S`` (N, 2n+6) plus the wheel rates ``zd``
+(N, 2n), which on the rigid plant are Jbar xi' (eq. 3) and on the friction plant
+the state's own zeta' (so the full observation's layout is the same on both
+plants; its zeta' block is the true wheel rates). ``slip`` (N, n) [m/s] is the
+slip speed |v_i| at the end of the step (zeros on the rigid plant). The fused
+kernel steps the rigid plant only: the friction plant runs the general path.
 """
 
 from __future__ import annotations
@@ -24,6 +32,7 @@ import numpy as np
 
 from ..backend import PARALLEL_MIN_BATCH, get_parallel
 from ..checks import NumericalError
+from ..contact import friction_forces, normal_loads
 from ..dynamics import forward_dynamics
 from ..fullobs import full_obs_dim
 from ..integrate import PlantStepper
@@ -74,14 +83,18 @@ class EnvCore:
         self._ctrl_bad: np.ndarray | None = None  # rows whose controller torque was not finite
         self._stepper = PlantStepper(
             p, cfg.dt, cfg.substeps, cfg.plant, cfg.disturbance, method=cfg.integrator,
-            rtol=cfg.rtol,
+            rtol=cfg.rtol, contact=cfg.contact,
         )  # fmt: skip
+        self._friction = cfg.contact == "friction"
+        #: 1 / (mu N_i), (n,) [1/N]: friction_utilisation = |(f_ix, f_iy)| / (mu N_i)
+        self._cone_inv = 1.0 / (p.mu * normal_loads(p))
         #: one kernel call per step (see fused_step): torque mode on the numba plant
         self._fused = (
             self._stepper.backend == "numba"
             and self._kernel is not None
             and cfg.action_mode == "torque"
             and cfg.plant == "full"  # the fused kernel steps the full plant only
+            and cfg.contact == "rigid"  # ... and the rigid contact only
         )
         self._default_obs = cfg.observation_mode == "default"
         N = self.N
@@ -91,6 +104,7 @@ class EnvCore:
         self.f = np.zeros((N, 3 * n))
         self.f_cs = np.zeros((N, 3 * n))
         self.zd = np.zeros((N, 2 * n))
+        self.slip = np.zeros((N, n))
         self.refs: list[SinusoidalReference] = [regulation_goal()] * N
         self._refcache = reset.ReferenceCache(N, cfg.dt)
         self._ref_bad: list[int] | None = None  # rows whose reference just turned non-finite
@@ -141,11 +155,18 @@ class EnvCore:
         S = self.S[rows]
         out = forward_dynamics(S, self.tau_prev[rows], p, self.cfg.plant, self.cfg.disturbance)
         self.f[rows], self.f_cs[rows], self.zd[rows] = out.f, out.f_cs, out.zeta_dot
+        self.slip[rows] = 0.0
+        if self._friction:  # rolling without slip at the start: zeta' = Jbar xi', F_i = 0
+            s = np.concatenate([S, out.zeta_dot], axis=-1)
+            self.f[rows], self.f_cs[rows] = friction_forces(
+                s, self.tau_prev[rows], p, self.cfg.disturbance
+            )
         self._eval_ref(rows)
 
     def _own(self) -> None:
         self.S, self.f, self.f_cs = self.S.copy(), self.f.copy(), self.f_cs.copy()
         self.zd, self.tau_prev, self.steps = self.zd.copy(), self.tau_prev.copy(), self.steps.copy()
+        self.slip = self.slip.copy()
 
     def _eval_ref(self, rows: np.ndarray | None = None, ahead: int = 0) -> None:
         """xi_r, xi_r', xi_r'' at t = (steps + ahead) * dt for ``rows`` (from the cache).
@@ -181,10 +202,24 @@ class EnvCore:
         )
 
     # ------------------------------------------------------------------ plant
-    def _plant(self, S, tau):
-        """(state, f, f_cs, zeta_dot) of plant_step(S, tau, p, dt, substeps, plant, disturbance)."""
+    def plant_state(self) -> np.ndarray:
+        """The plant's state of every robot: (N, 2n+6) rigid, (N, 4n+6) = (S, zd) friction."""
+        return np.concatenate([self.S, self.zd], axis=-1) if self._friction else self.S.copy()
+
+    def contact_use(self, f: np.ndarray) -> np.ndarray:
+        """friction_utilisation |(f_ix, f_iy)| / (mu N_i), (..., n) [-], of forces f (..., 3n)
+        (:func:`owmr_gym.contact.friction_utilisation`, nominal mu and N_i)."""
+        fw = f.reshape(*f.shape[:-1], self.n, 3)
+        return np.hypot(fw[..., 0], fw[..., 1]) * self._cone_inv
+
+    def _plant(self, S, tau, zd):
+        """(state, f, f_cs, zeta_dot, slip speed or None) of one plant period from (S, zd)."""
+        if self._friction:
+            r = self._stepper(np.concatenate([S, zd], axis=-1), tau)
+            sd = self.p.state_dim
+            return r.state[:, :sd], r.f, r.f_cs, r.state[:, sd:], r.slip_speed
         r = self._stepper(S, tau)
-        return r.state, r.f, r.f_cs, r.zeta_dot
+        return r.state, r.f, r.f_cs, r.zeta_dot, None
 
     def step_rows(self, a: np.ndarray, rows: np.ndarray | None = None) -> dict[str, Any]:
         """Advance ``rows`` (all if None) by one control period under actions a (len(rows), A).
@@ -215,28 +250,36 @@ class EnvCore:
             self._ctrl_bad = None
             if not bad.any():
                 bad = None
+        zd0 = self.zd if all_rows else self.zd[rows]
         try:
-            S1, f1, fcs1, zd1 = self._plant(S0, tau)
+            S1, f1, fcs1, zd1, sl1 = self._plant(S0, tau, zd0)
         except NumericalError:
             bad = np.zeros(len(S0), dtype=bool) if bad is None else bad.copy()
             # one robot blew up: step the rows one by one to find which (rare path)
             S1, f1 = S0.copy(), (self.f if all_rows else self.f[rows]).copy()
             fcs1 = (self.f_cs if all_rows else self.f_cs[rows]).copy()
-            zd1 = (self.zd if all_rows else self.zd[rows]).copy()
+            zd1 = zd0.copy()
+            sl1 = (self.slip if all_rows else self.slip[rows]).copy()
             for j in range(len(S0)):
                 try:
-                    r = self._plant(S0[j : j + 1], tau[j : j + 1])
+                    r = self._plant(S0[j : j + 1], tau[j : j + 1], zd0[j : j + 1])
                 except NumericalError:
                     bad[j] = True
                     continue
                 S1[j], f1[j], fcs1[j], zd1[j] = r[0][0], r[1][0], r[2][0], r[3][0]
+                if r[4] is not None:
+                    sl1[j] = r[4][0]
         if all_rows:
             self.S, self.f, self.f_cs, self.zd, self.tau_prev = S1, f1, fcs1, zd1, tau
+            if sl1 is not None:
+                self.slip = sl1
             self.steps += 1
             self.episode_start[:] = False
         else:  # copy on write: earlier infos hold views of these arrays
             self._own()
             self.S[rows], self.f[rows], self.f_cs[rows], self.zd[rows] = S1, f1, fcs1, zd1
+            if sl1 is not None:
+                self.slip[rows] = sl1
             self.tau_prev[rows] = tau
             self.steps[rows] += 1
             self.episode_start[rows] = False
@@ -303,7 +346,7 @@ class EnvCore:
         return {
             "obs": obs if self._default_obs else None, "full_obs": fo, "res": res,
             "reason": self.reasons(res) if ended else None, "action_clipped": n_clip,
-            "saturation_count": n_clip, "f_cs": self.f_cs,
+            "saturation_count": n_clip, "f_cs": self.f_cs, "slip": self.slip.copy(),
         }  # fmt: skip
 
     def _measure(self, rows: np.ndarray | None, tau: np.ndarray | None = None) -> dict[str, Any]:
@@ -333,7 +376,7 @@ class EnvCore:
         reason = self.reasons(res) if res[:, RES_TERMINATION].max() > 0 else None
         return {
             "obs": obs if default else None, "full_obs": fo, "f_cs": fcs, "res": res,
-            "reason": reason,
+            "reason": reason, "slip": (self.slip if rows is None else self.slip[rows]).copy(),
         }  # fmt: skip
 
     def reset_measure(self, rows: np.ndarray | None = None) -> dict[str, Any]:

@@ -18,7 +18,7 @@ __all__ = ["INFO_KEYS", "InfoIndex", "build_info", "info_index"]
 INFO_KEYS = ("posture_error", "f_cs", "f_cs_norm", "tau", "energy_index", "kinetic_energy",
              "saturation_count", "action_clipped", "reward_posture", "reward_force",
              "reward_energy", "xi", "zeta", "xi_dot", "zeta_dot", "full_obs", "t",
-             "termination_reason")  # fmt: skip
+             "termination_reason", "friction_utilisation", "slip_speed")  # fmt: skip
 
 
 @dataclass(frozen=True)
@@ -51,6 +51,8 @@ def build_info(
     clipped: Any,
     reason: Any,
     t: Any,
+    friction_utilisation: Any,
+    slip_speed: Any,
 ) -> Any:
     """``make(**info)`` for one robot or a batch, over arrays of any leading shape.
 
@@ -59,7 +61,9 @@ def build_info(
     :data:`owmr_gym.envs.measure.RES`) and ``cols`` its columns (``res.tolist()`` for
     one robot: Python floats; ``res.T`` for a batch: (N,) views); saturated, clipped,
     reason and t as the info holds them (int / str / float for one robot, (N,) arrays
-    for a batch). The arrays are views of the step's fresh arrays (the env core never
+    for a batch); friction_utilisation and slip_speed (..., n) fresh arrays
+    (:meth:`owmr_gym.envs.core.EnvCore.contact_use`, ``EnvCore.slip``). The arrays
+    are views of the step's fresh arrays (the env core never
     writes into an array it has handed out).
     """
     return make(
@@ -81,4 +85,6 @@ def build_info(
         full_obs=fo,
         t=t,
         termination_reason=reason,
+        friction_utilisation=friction_utilisation,
+        slip_speed=slip_speed,
     )

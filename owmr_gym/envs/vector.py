@@ -230,7 +230,7 @@ class OWMRVectorEnv(VectorEnv):
             dict, self._ix, out["full_obs"], out["f_cs"], res, res.T,
             out["saturation_count"], out["action_clipped"],
             np.full(len(res), "", dtype=object) if reason is None else reason,
-            core.steps * self.dt,
+            core.steps * self.dt, core.contact_use(out["full_obs"][:, core.lay.fo.f]), out["slip"],
         )  # fmt: skip
         if not masks:
             return info
@@ -307,7 +307,7 @@ def _merge(N: int, *parts: tuple[np.ndarray, dict[str, Any]]) -> dict[str, Any]:
     """One step_rows-style dict for all N rows from dicts of disjoint row sets."""
     o0 = parts[0][1]
     out: dict[str, Any] = {"reason": None}
-    for key in ("obs", "full_obs", "f_cs", "res", "action_clipped", "saturation_count"):
+    for key in ("obs", "full_obs", "f_cs", "res", "action_clipped", "saturation_count", "slip"):
         if o0[key] is None:
             out[key] = None
             continue
