@@ -115,3 +115,117 @@ def test_contact_option_bad_input():
         gym.make(REG, contact="sticky")
     with pytest.raises(ValueError, match='needs plant="full"'):
         gym.make(REG, contact="friction", plant="compact")
+
+
+# ----------------------------------------------------------------------------- sensors
+def test_sensor_defaults_are_the_ideal_env_bit_for_bit():
+    _, a = _rollout(TRK)
+    env, b = _rollout(TRK, obs_noise=0.0, force_noise=0.0, force_delay=0)
+    assert env.unwrapped._core._fused  # still the fused path
+    for (oa, ra, ia), (ob, rb, ib) in zip(a, b, strict=True):
+        np.testing.assert_array_equal(oa, ob)
+        assert ra == rb
+        for k in ia:
+            np.testing.assert_array_equal(ia[k], ib[k], err_msg=k)
+
+
+NOISY = {"obs_noise": 0.01, "force_noise": 5.0, "force_delay": 2, "observe_force": True}
+
+
+def test_sensor_noise_same_seed_same_noise_and_true_reward_and_info():
+    _, ideal = _rollout(TRK, seed=4, observe_force=True)
+    _, a = _rollout(TRK, seed=4, **NOISY)
+    _, b = _rollout(TRK, seed=4, **NOISY)
+    _, c = _rollout(TRK, seed=5, **NOISY)
+    for (oi, ri, ii), (oa, ra, ia), (ob, rb, ib) in zip(ideal, a, b, strict=True):
+        np.testing.assert_array_equal(oa, ob)
+        np.testing.assert_array_equal(ia["full_obs"], ib["full_obs"])
+        assert ri == ra == rb  # the reward is the true one (torque mode: same trajectory)
+        for k in ("xi", "zeta", "xi_dot", "zeta_dot", "f_cs", "tau", "friction_utilisation"):
+            np.testing.assert_array_equal(ii[k], ia[k], err_msg=k)
+        assert not np.array_equal(oi, oa)
+    assert not np.array_equal(a[-1][0], c[-1][0])
+
+
+def test_obs_noise_has_the_given_std_per_field():
+    env = gym.make(REG, obs_noise={"xi": 0.02, "zeta_dot": 0.5})
+    L = env.unwrapped._core.lay.fo
+    _, info = env.reset(seed=0)
+    d = {"xi": [], "zeta": [], "xi_dot": [], "zeta_dot": []}
+    for _ in range(300):
+        _, _, _, _, info = env.step(np.zeros(env.action_space.shape, np.float32))
+        for k in d:
+            d[k].append(info["full_obs"][getattr(L, k)] - info[k])
+    assert abs(np.std(d["xi"]) / 0.02 - 1) < 0.1
+    assert abs(np.std(d["zeta_dot"]) / 0.5 - 1) < 0.1
+    assert np.all(np.array(d["zeta"]) == 0) and np.all(np.array(d["xi_dot"]) == 0)
+
+
+@pytest.mark.parametrize("k", [1, 3])
+def test_force_delay_returns_the_force_of_k_steps_back_exactly(k):
+    kw = {"observation_mode": "full", "observe_force": False}
+    _, ideal = _rollout(TRK, k=12, seed=2, **kw)
+    env, out = _rollout(TRK, k=12, seed=2, force_delay=k, **kw)
+    L = env.unwrapped._core.lay.fo
+    f_true = [i["full_obs"][L.f] for _, _, i in ideal]
+    for t, (o, _, info) in enumerate(out):
+        np.testing.assert_array_equal(info["full_obs"][L.f], f_true[max(t - k, 0)])
+        np.testing.assert_array_equal(o, info["full_obs"])  # full mode: the measurement
+        mask = np.ones(L.size, bool)
+        mask[L.f] = False
+        np.testing.assert_array_equal(info["full_obs"][mask], ideal[t][2]["full_obs"][mask])
+
+
+def test_force_delay_reaches_observe_force_and_the_residual_controller():
+    _, ideal = _rollout(REG, seed=1, observe_force=True)
+    env, out = _rollout(REG, seed=1, observe_force=True, force_delay=1)
+    core = env.unwrapped._core
+    for t in range(1, len(out)):  # the observation of today's state and last step's f_cs
+        fo, fcs = ideal[t][2]["full_obs"][None], ideal[t - 1][2]["f_cs"][None]
+        np.testing.assert_array_equal(out[t][0], core._measure_kernel(fo, fcs)[0][0])
+        assert not np.array_equal(out[t][0], ideal[t][0])
+    kw = {"action_mode": "residual", "ifc": True}
+    _, r0 = _rollout(REG, seed=1, **kw)
+    _, r1 = _rollout(REG, seed=1, force_delay=1, **kw)
+    _, r2 = _rollout(REG, seed=1, force_delay=1, **kw)
+    assert not np.array_equal(r0[-1][2]["xi"], r1[-1][2]["xi"])  # the IFC sees the delay
+    np.testing.assert_array_equal(r1[-1][2]["xi"], r2[-1][2]["xi"])
+
+
+def test_noisy_vector_env_equals_single_envs():
+    N = 2
+    venv = OWMRVectorEnv("regulation", N, **NOISY)
+    singles = [gym.make(REG, **NOISY) for _ in range(N)]
+    ov, _ = venv.reset(seed=11)
+    for i, e in enumerate(singles):
+        np.testing.assert_array_equal(ov[i], e.reset(seed=11 + i)[0])
+    rng = np.random.default_rng(0)
+    for _ in range(8):
+        a = rng.uniform(-1, 1, (N, venv.single_action_space.shape[0]))
+        ov, rv, _, _, iv = venv.step(a)
+        for i, e in enumerate(singles):
+            o, r, _, _, info = e.step(a[i])
+            np.testing.assert_array_equal(ov[i], o)
+            assert rv[i] == r
+            np.testing.assert_array_equal(iv["full_obs"][i], info["full_obs"])
+
+
+@pytest.mark.parametrize(
+    ("kw", "match"),
+    [
+        ({"force_delay": -1}, "force_delay must be in"),
+        ({"force_delay": 1.0}, "force_delay must be an integer"),
+        ({"force_delay": True}, "force_delay must be an integer"),
+        ({"force_delay": 10**6}, "force_delay must be in"),
+        ({"force_noise": float("nan")}, "force_noise must be finite and >= 0"),
+        ({"force_noise": -1.0}, "force_noise must be finite and >= 0"),
+        ({"force_noise": True}, "force_noise must be a real number"),
+        ({"obs_noise": -0.1}, "obs_noise must be finite and >= 0"),
+        ({"obs_noise": False}, "obs_noise must be a real number"),
+        ({"obs_noise": {"x": 0.1}}, "obs_noise keys must be among"),
+        ({"obs_noise": {"xi": float("inf")}}, r"obs_noise\['xi'\] must be finite"),
+    ],
+)
+def test_sensor_options_bad_input(kw, match):
+    with pytest.raises(ValueError, match=match):
+        gym.make(REG, **kw)

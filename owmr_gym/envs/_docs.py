@@ -83,7 +83,7 @@ INFO = """
     | ``action_clipped`` | int | action entries outside [-1, 1] that were clipped |
     | ``reward_posture``, ``reward_force``, ``reward_energy`` | float | the reward terms |
     | ``xi``, ``zeta``, ``xi_dot``, ``zeta_dot`` | (3,), (2n,), (3,), (2n,) | full state, world frame |
-    | ``full_obs`` | (15+9n,) | the :mod:`owmr_gym.fullobs` observation (what controllers read) |
+    | ``full_obs`` | (15+9n,) | the :mod:`owmr_gym.fullobs` observation (what controllers read); with ``obs_noise`` / ``force_noise`` / ``force_delay`` the measurement (:mod:`owmr_gym.envs.sensors`), every other key true |
     | ``t`` | float | time [s] |
     | ``termination_reason`` | str | "" or one of numerical_error, reference_error, position_error, speed, yaw_rate |
     | ``friction_utilisation`` | (n,) | |(f_ix, f_iy)| / (mu N_i) per wheel at the end of the step, nominal mu and N_i (``owmr_gym.contact.friction_utilisation``); above 1 on ``contact="rigid"`` means the no-slip constraint needs more than the floor gives; below 1 on ``"friction"`` |

@@ -124,10 +124,11 @@ class OWMREnv(gym.Env):
             c = n_clip.item(0)
             obs, info = self._finish(
                 fo[0], fcs[0], res[0], obs[0] if core._default_obs else None, c, c,
-                core.reasons(res)[0] if ended else "",
+                core.reasons(res)[0] if ended else "", fo[0],
             )  # fmt: skip
         else:  # any other input, or the fused step failed (state untouched)
             a = core.check_action(action, self._act_shape, not core.checks_finite_in_torques)
+            core._rngs[0] = self.np_random  # the sensor noise source (if the user replaced it)
             obs, info = self._finish_out(core.step_rows(a[None]))
         if self.render_mode is not None:
             self._path.append((float(core.S[0, 0]), float(core.S[0, 1])))
@@ -143,21 +144,24 @@ class OWMREnv(gym.Env):
             out["full_obs"][0], self._core.f_cs[0], out["res"][0],
             None if obs is None else obs[0], out["saturation_count"].item(0),
             out["action_clipped"].item(0), "" if reason is None else str(reason[0]),
+            out["measured"][0],
         )  # fmt: skip
 
-    def _finish(self, fo, f_cs, res, obs, saturated, clipped, reason):
+    def _finish(self, fo, f_cs, res, obs, saturated, clipped, reason, measured):
         """(observation, info) of robot 0 from its full observation fo (15+9n,), f_cs
         (3n,), measurement row res (12,) (EnvCore.RES), observation (D,) or None (full
-        mode: fo itself), counts and termination reason; sets the step's (reward,
+        mode: the measured fo), counts, termination reason and the measured full
+        observation (fo itself unless a sensor option is on); sets the step's (reward,
         terminated). The info arrays are views of the step's fresh arrays."""
         core = self._core
         r = res.tolist()
         info = build_info(
             StepInfo, self._ix, fo, f_cs, res, r, saturated, clipped, reason,
             core.steps.item(0) * self.dt, core.contact_use(fo[core.lay.fo.f]), core.slip[0].copy(),
+            measured,
         )  # fmt: skip
         self._last = (r[10], r[11] != 0.0)
-        return (obs if obs is not None else fo.copy()), info
+        return (obs if obs is not None else measured.copy()), info
 
     def render(self) -> np.ndarray | None:
         if self.render_mode is None:

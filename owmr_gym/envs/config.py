@@ -32,12 +32,12 @@ from typing import Any
 import numpy as np
 
 from ..checks import check_choice, check_positive
-from ..contact import CONTACTS
 from ..dynamics import DISTURBANCES, PLANTS
 from ..integrate import DEFAULT_RTOL, MAX_STEPS_PER_PERIOD, METHODS, _check_integration
 from ..integrate import _check_substeps as _integrate_substeps
 from ..params import RobotParams
 from ..tasks import TASK_NAMES, TASKS
+from . import _fieldchecks as fc
 from ._refgen import REFERENCE_KINDS
 from .controller import check_controller, check_controller_kwargs, check_ifc
 
@@ -149,16 +149,6 @@ def _substeps(v: object, name: str, cfg: Any) -> int:
 def _rtol(v: object, name: str, cfg: Any) -> float:
     _not_bool(v, name, "a real number in (0, 1)")
     return _check_integration(cfg.integrator, v, None, MAX_STEPS_PER_PERIOD)[1]
-
-
-def _contact(v: object, name: str, cfg: Any) -> str:
-    c = check_choice(v, name, CONTACTS)
-    if c == "friction" and cfg.plant != "full":
-        raise ValueError(
-            f'contact="friction" needs plant="full" (the friction plant is eq. 5 with friction '
-            f"cones), got plant={cfg.plant!r}"
-        )
-    return c
 
 
 def _torque_limit(v: object, name: str, cfg: Any) -> np.ndarray:
@@ -273,9 +263,28 @@ class EnvConfig:
     # --- field conditions (issue 14, items 2-5): contact, sensors, randomisation -------
     contact: str = _option(
         "rigid",
-        _contact,
+        fc.check_contact,
         '``"rigid"`` no slip (eq. 3) or ``"friction"`` friction cones (``owmr_gym.contact``; '
         "full plant only, general path, ~5x the step cost)",
+    )
+    obs_noise: float | dict = _option(  # noqa: RUF009 (a field())
+        0.0,
+        fc.check_obs_noise,
+        "std of Gaussian noise on the measured state (full_obs xi, zeta, xi', zeta' and the "
+        'default observation): one number in each entry\'s unit, or {"xi", "zeta", "xi_dot", '
+        '"zeta_dot"} -> std (``owmr_gym.envs.sensors``)',
+    )
+    force_noise: float = _option(
+        0.0,
+        fc.check_std("N"),
+        "std [N] of Gaussian noise on the measured interactive force f (full_obs, the IFC) "
+        "and f_cs (``observe_force``)",
+    )
+    force_delay: int = _option(
+        0,
+        fc.check_delay,
+        "the measured force is that of this many control periods back (>= 0; the reset's "
+        "before that)",
     )
     # --- end of the field block ------------------------------------------------------
     torque_limit: float | tuple[float, ...] | np.ndarray = _option(  # noqa: RUF009 (a field())

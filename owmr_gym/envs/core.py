@@ -22,6 +22,11 @@ the state's own zeta' (so the full observation's layout is the same on both
 plants; its zeta' block is the true wheel rates). ``slip`` (N, n) [m/s] is the
 slip speed |v_i| at the end of the step (zeros on the rigid plant). The fused
 kernel steps the rigid plant only: the friction plant runs the general path.
+
+Sensor options (``obs_noise``, ``force_noise``, ``force_delay``; :mod:`.sensors`):
+:meth:`full_obs` (what the residual controller reads, ``info["full_obs"]``) and
+the observation are the measurement; reward, termination and the other info
+keys the true values. With any of them on, the general path runs.
 """
 
 from __future__ import annotations
@@ -45,6 +50,7 @@ from .controller import CONTROLLERS, make_controller
 from .layout import obs_layout
 from .measure import REFERENCE_ERROR, RES, TERMINATION_REASONS, measure_numpy, reasons
 from .reset import RESET_OPTIONS, SCENARIOS
+from .sensors import Sensors
 
 __all__ = [
     "ACTION_MODES",
@@ -96,8 +102,12 @@ class EnvCore:
             and cfg.plant == "full"  # the fused kernel steps the full plant only
             and cfg.contact == "rigid"  # ... and the rigid contact only
         )
+        self.sensors = Sensors(cfg, self.N)
+        self._fused = self._fused and not self.sensors.active
         self._default_obs = cfg.observation_mode == "default"
         N = self.N
+        self._rngs: list[np.random.Generator | None] = [None] * N  # the rows' noise sources
+        self._fo_meas = np.zeros((N, full_obs_dim(p)))  # the measured full obs (sensors on)
         self.S = np.zeros((N, p.state_dim))
         self.steps = np.zeros(N, dtype=np.int64)
         self.tau_prev = np.zeros((N, 2 * n))
@@ -145,6 +155,7 @@ class EnvCore:
         p = self.p
         self._own()  # copy on write: earlier infos hold views of these arrays
         for i, rng in zip(rows, rngs, strict=True):
+            self._rngs[i] = rng
             s0, ref = reset.draw(rng, opts, self.cfg)
             self.S[i] = s0
             self.refs[i] = ref
@@ -196,7 +207,14 @@ class EnvCore:
         return actions.torques(self, a)
 
     def full_obs(self) -> np.ndarray:
-        """The owmr_gym.fullobs layout (N, 15+9n) at the current step."""
+        """The owmr_gym.fullobs layout (N, 15+9n) at the current step as measured (what
+        controllers read; the true one unless a sensor option is on, :mod:`.sensors`)."""
+        if self.sensors.active:
+            return self._fo_meas.copy()
+        return self._true_full_obs()
+
+    def _true_full_obs(self) -> np.ndarray:
+        """The true full observation (N, 15+9n) at the current step."""
         return np.concatenate(
             [self.S, self.zd, self.f, self.tau_prev, self.xr, self.xrd, self.xrdd], axis=-1
         )
@@ -347,6 +365,7 @@ class EnvCore:
             "obs": obs if self._default_obs else None, "full_obs": fo, "res": res,
             "reason": self.reasons(res) if ended else None, "action_clipped": n_clip,
             "saturation_count": n_clip, "f_cs": self.f_cs, "slip": self.slip.copy(),
+            "measured": fo,
         }  # fmt: skip
 
     def _measure(self, rows: np.ndarray | None, tau: np.ndarray | None = None) -> dict[str, Any]:
@@ -361,23 +380,32 @@ class EnvCore:
         array of strings}. One numba call when available (see
         :mod:`owmr_gym.envs._kernels`), else :func:`~owmr_gym.envs.measure.measure_numpy`.
         """
-        fo = self.full_obs() if rows is None else self.full_obs()[rows]
+        fo = self._true_full_obs() if rows is None else self._true_full_obs()[rows]
         fcs = self.f_cs if rows is None else self.f_cs[rows]
-        N = len(fo)
         default = self.cfg.observation_mode == "default"
-        if self._kernel is None:
-            obs, res = measure_numpy(fo, fcs, self.lay)
-        else:
-            obs = np.empty((N, self.obs_dim if default else 0), dtype=np.float32)
-            res = np.empty((N, RES_WIDTH))
-            self._kernel.measure(fo, fcs, self.n, self._flags, self._prm, obs, res)
+        obs, res = self._measure_kernel(fo, fcs)
+        fo_m = fo
+        if self.sensors.active:  # the observation from the measurement, the rest true
+            fo_m, fcs_m = self.sensors.measure(rows, fo, fcs, self._rngs, tau is None)
+            self._fo_meas[slice(None) if rows is None else rows] = fo_m  # never handed out
+            obs = self._measure_kernel(fo_m, fcs_m)[0]
         if tau is None:
             res[:, RES_REWARDS] = 0.0  # no step yet: no reward
         reason = self.reasons(res) if res[:, RES_TERMINATION].max() > 0 else None
         return {
             "obs": obs if default else None, "full_obs": fo, "f_cs": fcs, "res": res,
             "reason": reason, "slip": (self.slip if rows is None else self.slip[rows]).copy(),
+            "measured": fo_m,
         }  # fmt: skip
+
+    def _measure_kernel(self, fo: np.ndarray, fcs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(obs (k, D) float32, res (k, 12)) of full observations fo and f_cs (k rows)."""
+        if self._kernel is None:
+            return measure_numpy(fo, fcs, self.lay)
+        obs = np.empty((len(fo), self.obs_dim if self._default_obs else 0), dtype=np.float32)
+        res = np.empty((len(fo), RES_WIDTH))
+        self._kernel.measure(fo, fcs, self.n, self._flags, self._prm, obs, res)
+        return obs, res
 
     def reset_measure(self, rows: np.ndarray | None = None) -> dict[str, Any]:
         """Like :meth:`step_rows`' output, for a freshly reset state (no torque yet, rewards 0)."""

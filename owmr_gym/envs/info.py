@@ -53,6 +53,7 @@ def build_info(
     t: Any,
     friction_utilisation: Any,
     slip_speed: Any,
+    measured: Any,
 ) -> Any:
     """``make(**info)`` for one robot or a batch, over arrays of any leading shape.
 
@@ -62,7 +63,9 @@ def build_info(
     one robot: Python floats; ``res.T`` for a batch: (N,) views); saturated, clipped,
     reason and t as the info holds them (int / str / float for one robot, (N,) arrays
     for a batch); friction_utilisation and slip_speed (..., n) fresh arrays
-    (:meth:`owmr_gym.envs.core.EnvCore.contact_use`, ``EnvCore.slip``). The arrays
+    (:meth:`owmr_gym.envs.core.EnvCore.contact_use`, ``EnvCore.slip``); ``measured``
+    the measured full observation (``info["full_obs"]``: fo itself unless a sensor
+    option is on, :mod:`owmr_gym.envs.sensors`). The arrays
     are views of the step's fresh arrays (the env core never
     writes into an array it has handed out).
     """
@@ -82,7 +85,7 @@ def build_info(
         zeta=fo[ix.zeta],
         xi_dot=fo[ix.xi_dot],
         zeta_dot=fo[ix.zeta_dot],
-        full_obs=fo,
+        full_obs=measured,
         t=t,
         termination_reason=reason,
         friction_utilisation=friction_utilisation,

@@ -221,7 +221,7 @@ class OWMRVectorEnv(VectorEnv):
     def _obs(self, out: dict[str, np.ndarray]) -> np.ndarray:
         if out["obs"] is not None:
             return out["obs"]
-        return out["full_obs"]
+        return out["measured"]
 
     def _infos(self, out: dict[str, Any], masks: bool = True) -> dict[str, Any]:
         core = self._core
@@ -231,6 +231,7 @@ class OWMRVectorEnv(VectorEnv):
             out["saturation_count"], out["action_clipped"],
             np.full(len(res), "", dtype=object) if reason is None else reason,
             core.steps * self.dt, core.contact_use(out["full_obs"][:, core.lay.fo.f]), out["slip"],
+            out["measured"],
         )  # fmt: skip
         if not masks:
             return info
@@ -307,7 +308,9 @@ def _merge(N: int, *parts: tuple[np.ndarray, dict[str, Any]]) -> dict[str, Any]:
     """One step_rows-style dict for all N rows from dicts of disjoint row sets."""
     o0 = parts[0][1]
     out: dict[str, Any] = {"reason": None}
-    for key in ("obs", "full_obs", "f_cs", "res", "action_clipped", "saturation_count", "slip"):
+    keys = ("obs", "full_obs", "f_cs", "res", "action_clipped", "saturation_count", "slip",
+            "measured")  # fmt: skip
+    for key in keys:
         if o0[key] is None:
             out[key] = None
             continue
