@@ -229,3 +229,101 @@ def test_noisy_vector_env_equals_single_envs():
 def test_sensor_options_bad_input(kw, match):
     with pytest.raises(ValueError, match=match):
         gym.make(REG, **kw)
+
+
+# ----------------------------------------------------------------------------- randomize
+RAND = {"m0": (48.0, 72.0), "I0": (0.24, 0.36), "mu": (0.3, 0.8), "tau_Lr": (0.0, 0.04)}
+
+
+def _params_of(env):
+    return env.unwrapped._core.row_params
+
+
+def test_randomize_draws_per_episode_within_the_ranges_same_seed_same_draw():
+    env = gym.make(REG, randomize=RAND)
+    draws = []
+    for seed in (0, 0, 1):
+        env.reset(seed=seed)
+        q = _params_of(env)[0]
+        draws.append(tuple(getattr(q, k) for k in RAND))
+        for k, (lo, hi) in RAND.items():
+            assert lo <= getattr(q, k) <= hi
+    assert draws[0] == draws[1] != draws[2]
+    env.reset()  # the next episode (same generator): a new draw
+    assert tuple(getattr(_params_of(env)[0], k) for k in RAND) != draws[2]
+
+
+def test_randomize_keeps_the_starts_and_a_point_range_is_the_env_with_those_params():
+    _, ideal = _rollout(TRK, seed=6)
+    env, pt = _rollout(TRK, seed=6, randomize={"m0": (60.0, 60.0), "mu": (0.8, 0.8)})
+    assert not env.unwrapped._core._fused  # the per-robot path
+    for (oa, ra, ia), (ob, rb, ib) in zip(ideal, pt, strict=True):
+        np.testing.assert_array_equal(oa, ob)
+        assert ra == rb
+        for k in ia:  # K: the per-robot weights are summed in another order (1 ulp)
+            if k == "kinetic_energy":
+                np.testing.assert_allclose(ia[k], ib[k], rtol=1e-15, atol=0)
+            else:
+                np.testing.assert_array_equal(ia[k], ib[k], err_msg=k)
+    heavy = RobotParams(m0=90.0, mu=0.5)
+    _, a = _rollout(TRK, seed=6, params=heavy)
+    _, b = _rollout(TRK, seed=6, randomize={"m0": (90.0, 90.0), "mu": (0.5, 0.5)})
+    for (oa, ra, ia), (ob, rb, ib) in zip(a, b, strict=True):
+        np.testing.assert_array_equal(oa, ob)
+        assert ra == rb
+        for k in ("xi", "xi_dot", "friction_utilisation", "kinetic_energy", "f_cs"):
+            np.testing.assert_allclose(ia[k], ib[k], rtol=1e-13, atol=1e-13, err_msg=k)
+    assert not np.array_equal(a[-1][2]["xi"], ideal[-1][2]["xi"])
+
+
+def test_randomize_residual_controller_keeps_the_nominal_model():
+    kw = {"action_mode": "residual", "controller": "invdyn"}
+    # the paper's controllers ignore M_C (m0, I0); Jbar and M_zeta use r
+    big = RobotParams(r=0.11)
+    _, known = _rollout(TRK, seed=2, params=big, **kw)  # the controller knows r = 0.11
+    env, mism = _rollout(TRK, seed=2, randomize={"r": (0.11, 0.11)}, **kw)
+    assert env.unwrapped._core.ctrl.params == RobotParams()  # the nominal prior
+    assert _params_of(env)[0].r == 0.11
+    assert not np.array_equal(known[-1][2]["xi"], mism[-1][2]["xi"])
+
+
+def test_randomized_friction_vector_env_equals_single_envs_per_robot_draws():
+    N, kw = 3, {"randomize": RAND, "contact": "friction"}
+    venv = OWMRVectorEnv("tracking", N, **kw)
+    singles = [gym.make(TRK, **kw) for _ in range(N)]
+    ov, _ = venv.reset(seed=21)
+    for i, e in enumerate(singles):
+        np.testing.assert_array_equal(ov[i], e.reset(seed=21 + i)[0])
+        assert _params_of(venv)[i] == _params_of(e)[0]
+    assert len({q.m0 for q in _params_of(venv)}) == N  # one draw per robot
+    rng = np.random.default_rng(0)
+    for _ in range(6):
+        a = rng.uniform(-1, 1, (N, venv.single_action_space.shape[0]))
+        ov, rv, _, _, iv = venv.step(a)
+        for i, e in enumerate(singles):
+            o, r, _, _, info = e.step(a[i])
+            np.testing.assert_array_equal(ov[i], o)
+            assert rv[i] == r
+            for key in ("friction_utilisation", "slip_speed", "kinetic_energy"):
+                np.testing.assert_array_equal(iv[key][i], info[key], err_msg=key)
+
+
+@pytest.mark.parametrize(
+    ("rand", "match"),
+    [
+        ({"mass": (1, 2)}, "unknown parameter"),
+        ({"D": (0.1, 0.2)}, "unknown parameter"),
+        ({"m0": (72.0, 48.0)}, "low must be <= high"),
+        ({"m0": (-1.0, 60.0)}, "m0 must be finite and > 0"),
+        ({"mu": (0.0, 0.5)}, "mu must be finite and > 0"),
+        ({"d": (0.01, 0.2)}, "must stay below D"),
+        ({"tau_Ls": (-0.01, 0.0)}, "tau_Ls must be finite and >= 0"),
+        ({"m0": (float("nan"), 60.0)}, "must be finite"),
+        ({"m0": 60.0}, "must be a pair"),
+        ({"m0": (True, 60.0)}, "must be a pair"),
+        ([("m0", (1, 2))], "must be None or a dict"),
+    ],
+)
+def test_randomize_bad_input(rand, match):
+    with pytest.raises(ValueError, match=match):
+        gym.make(REG, randomize=rand)

@@ -8,18 +8,36 @@ input raises ``ValueError`` naming the option, what was given and what is allowe
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
 
 from ..checks import check_choice
 from ..contact import CONTACTS
+from ..params import RobotParams
 from .sensors import OBS_NOISE_FIELDS
 
-__all__ = ["MAX_DELAY", "check_contact", "check_delay", "check_obs_noise", "check_std"]
+__all__ = [
+    "MAX_DELAY",
+    "RANDOMIZABLE",
+    "check_contact",
+    "check_delay",
+    "check_obs_noise",
+    "check_randomize",
+    "check_std",
+    "draw_params",
+]
 
 #: [control periods] longest force delay (the delay line is (N, k+1, 3n))
 MAX_DELAY = 1000
+
+
+_REAL = (int, float, np.integer, np.floating)
+
+
+def _real(x: object) -> bool:
+    return isinstance(x, _REAL) and not isinstance(x, bool | np.bool_)
 
 
 def _std(v: object, name: str, unit: str) -> float:
@@ -69,3 +87,64 @@ def check_delay(v: object, name: str, cfg: Any) -> int:
     if not 0 <= v <= MAX_DELAY:
         raise ValueError(f"{name} must be in [0, {MAX_DELAY}] control periods, got {v!r}")
     return int(v)
+
+
+#: RobotParams fields that ``randomize`` may draw, with their unit (Table I; mu and the
+#: dead-zone bounds of eq. 20)
+RANDOMIZABLE = {
+    "m0": "kg", "I0": "kg m^2", "I_wb": "kg m^2", "I_bw": "kg m^2", "r": "m", "d": "m",
+    "mu": "-", "tau_Lr": "N m", "tau_Ls": "N m",
+}  # fmt: skip
+
+
+def check_randomize(v: object, name: str, cfg: Any) -> dict[str, tuple[float, float]] | None:
+    """None (off) or {parameter: (low, high)}, returned in RANDOMIZABLE order with float
+    bounds. Each range must be finite with low <= high, and both ends must make a valid
+    RobotParams with the other fields nominal (so m0 > 0, tau_L >= 0, mu > 0, ...); d
+    must stay below D (the wheel centre inside the castor circle)."""
+    if v is None:
+        return None
+    if not isinstance(v, dict):
+        raise ValueError(
+            f"{name} must be None or a dict {{parameter: (low, high)}} over "
+            f"{tuple(RANDOMIZABLE)}, got {type(v).__name__}"
+        )
+    unknown = sorted(repr(k) for k in v if k not in RANDOMIZABLE)
+    if unknown:
+        raise ValueError(
+            f"{name}: unknown parameter(s) {', '.join(unknown)}; allowed: {tuple(RANDOMIZABLE)}"
+        )
+    p = cfg.params
+    out: dict[str, tuple[float, float]] = {}
+    for k in RANDOMIZABLE:
+        if k not in v:
+            continue
+        rng = v[k]
+        what = f"{name}[{k!r}] must be a pair (low, high) of real numbers [{RANDOMIZABLE[k]}]"
+        if not isinstance(rng, list | tuple | np.ndarray) or len(rng) != 2:
+            raise ValueError(f"{what}, got {rng!r}")
+        if not all(_real(x) for x in rng):
+            raise ValueError(f"{what}, got {rng!r}")
+        lo, hi = float(rng[0]), float(rng[1])
+        if not (math.isfinite(lo) and math.isfinite(hi)):
+            raise ValueError(f"{name}[{k!r}] must be finite, got {rng!r}")
+        if lo > hi:
+            raise ValueError(f"{name}[{k!r}]: low must be <= high, got {rng!r}")
+        if k == "d" and hi >= p.D:
+            raise ValueError(f"{name}['d'] must stay below D = {p.D} m, got {rng!r}")
+        for x in (lo, hi):
+            try:
+                replace(p, **{k: x})
+            except ValueError as exc:
+                msg = f"{name}[{k!r}] = {rng!r} leaves the physical range: {exc}"
+                raise ValueError(msg) from None
+        out[k] = (lo, hi)
+    return out or None
+
+
+def draw_params(
+    p: RobotParams, ranges: dict[str, tuple[float, float]], rng: np.random.Generator
+) -> RobotParams:
+    """One robot's parameters: each range drawn uniformly from ``rng`` in RANDOMIZABLE
+    order, the other fields of ``p`` kept."""
+    return replace(p, **{k: float(rng.uniform(lo, hi)) for k, (lo, hi) in ranges.items()})

@@ -157,8 +157,8 @@ class OWMREnv(gym.Env):
         r = res.tolist()
         info = build_info(
             StepInfo, self._ix, fo, f_cs, res, r, saturated, clipped, reason,
-            core.steps.item(0) * self.dt, core.contact_use(fo[core.lay.fo.f]), core.slip[0].copy(),
-            measured,
+            core.steps.item(0) * self.dt, core.contact_use(fo[None, core.lay.fo.f])[0],
+            core.slip[0].copy(), measured,
         )  # fmt: skip
         self._last = (r[10], r[11] != 0.0)
         return (obs if obs is not None else measured.copy()), info

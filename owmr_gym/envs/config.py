@@ -286,6 +286,13 @@ class EnvConfig:
         "the measured force is that of this many control periods back (>= 0; the reset's "
         "before that)",
     )
+    randomize: dict | None = _option(  # noqa: RUF009 (a field())
+        None,
+        fc.check_randomize,
+        "{parameter: (low, high)} of ``RobotParams`` fields (m0, I0, I_wb, I_bw, r, d, mu, "
+        "tau_Lr, tau_Ls) drawn uniformly per episode and robot from ``env.np_random``; the "
+        "controllers keep ``params`` (model mismatch); general path, one plant call per robot",
+    )
     # --- end of the field block ------------------------------------------------------
     torque_limit: float | tuple[float, ...] | np.ndarray = _option(  # noqa: RUF009 (a field())
         (1.0, 0.5),

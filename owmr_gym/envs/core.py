@@ -27,6 +27,13 @@ Sensor options (``obs_noise``, ``force_noise``, ``force_delay``; :mod:`.sensors`
 :meth:`full_obs` (what the residual controller reads, ``info["full_obs"]``) and
 the observation are the measurement; reward, termination and the other info
 keys the true values. With any of them on, the general path runs.
+
+``randomize`` (:func:`._fieldchecks.draw_params`): each reset draws the robot's
+``RobotParams`` (``row_params[i]``) from its generator, after the initial state and
+reference (so the starts are those of the ideal env with the same seed); the plant
+of row i then steps with them, one plant call per robot (the batched kernels take
+one parameter set), and friction_utilisation and kinetic_energy use them too. The
+residual controller keeps the nominal ``cfg.params``.
 """
 
 from __future__ import annotations
@@ -38,12 +45,13 @@ import numpy as np
 from ..backend import PARALLEL_MIN_BATCH, get_parallel
 from ..checks import NumericalError
 from ..contact import friction_forces, normal_loads
-from ..dynamics import forward_dynamics
+from ..dynamics import forward_dynamics, kinetic_weights
 from ..fullobs import full_obs_dim
 from ..integrate import PlantStepper
 from ..references import SinusoidalReference
 from ..scenarios import regulation_goal
 from . import actions, reset
+from ._fieldchecks import draw_params
 from ._kernels import RES_REWARDS, RES_TERMINATION, RES_WIDTH, get_kernel
 from .config import ACTION_MODES, OBSERVATION_MODES, EnvConfig, make_config, valid_kwargs
 from .controller import CONTROLLERS, make_controller
@@ -92,8 +100,12 @@ class EnvCore:
             rtol=cfg.rtol, contact=cfg.contact,
         )  # fmt: skip
         self._friction = cfg.contact == "friction"
-        #: 1 / (mu N_i), (n,) [1/N]: friction_utilisation = |(f_ix, f_iy)| / (mu N_i)
-        self._cone_inv = 1.0 / (p.mu * normal_loads(p))
+        #: 1 / (mu N_i), (N, n) [1/N]: friction_utilisation = |(f_ix, f_iy)| / (mu N_i)
+        self._cone_inv = np.tile(1.0 / (p.mu * normal_loads(p)), (self.N, 1))
+        #: each robot's physical parameters (nominal unless ``randomize``)
+        self.row_params: list = [p] * self.N
+        self._steppers = [self._stepper] * self.N if cfg.randomize else None
+        self._kw = np.tile(kinetic_weights(p), (self.N, 1)) if cfg.randomize else None
         #: one kernel call per step (see fused_step): torque mode on the numba plant
         self._fused = (
             self._stepper.backend == "numba"
@@ -103,7 +115,7 @@ class EnvCore:
             and cfg.contact == "rigid"  # ... and the rigid contact only
         )
         self.sensors = Sensors(cfg, self.N)
-        self._fused = self._fused and not self.sensors.active
+        self._fused = self._fused and not self.sensors.active and not cfg.randomize
         self._default_obs = cfg.observation_mode == "default"
         N = self.N
         self._rngs: list[np.random.Generator | None] = [None] * N  # the rows' noise sources
@@ -160,19 +172,40 @@ class EnvCore:
             self.S[i] = s0
             self.refs[i] = ref
             self._refcache.clear(i)
+            if self._steppers is not None:
+                self._draw_params(i, rng)
         self.steps[rows] = 0
         self.tau_prev[rows] = 0.0
         self.episode_start[rows] = True
+        self.slip[rows] = 0.0
+        if self._steppers is None:
+            self._reset_forces(rows, p)
+        else:
+            for i in rows:
+                self._reset_forces(np.array([i]), self.row_params[i])
+        self._eval_ref(rows)
+
+    def _draw_params(self, i: int, rng: np.random.Generator) -> None:
+        """Row i's parameters for the new episode (``randomize``) and what derives from them."""
+        cfg = self.cfg
+        q = self.row_params[i] = draw_params(cfg.params, cfg.randomize, rng)
+        self._steppers[i] = PlantStepper(
+            q, cfg.dt, cfg.substeps, cfg.plant, cfg.disturbance, method=cfg.integrator,
+            rtol=cfg.rtol, contact=cfg.contact,
+        )  # fmt: skip
+        self._cone_inv[i] = 1.0 / (q.mu * normal_loads(q))
+        self._kw[i] = kinetic_weights(q)
+
+    def _reset_forces(self, rows: np.ndarray, p) -> None:
+        """f, f_cs, zeta' of freshly reset ``rows`` (parameters p, no torque yet)."""
         S = self.S[rows]
         out = forward_dynamics(S, self.tau_prev[rows], p, self.cfg.plant, self.cfg.disturbance)
         self.f[rows], self.f_cs[rows], self.zd[rows] = out.f, out.f_cs, out.zeta_dot
-        self.slip[rows] = 0.0
         if self._friction:  # rolling without slip at the start: zeta' = Jbar xi', F_i = 0
             s = np.concatenate([S, out.zeta_dot], axis=-1)
             self.f[rows], self.f_cs[rows] = friction_forces(
                 s, self.tau_prev[rows], p, self.cfg.disturbance
             )
-        self._eval_ref(rows)
 
     def _own(self) -> None:
         self.S, self.f, self.f_cs = self.S.copy(), self.f.copy(), self.f_cs.copy()
@@ -225,18 +258,31 @@ class EnvCore:
         return np.concatenate([self.S, self.zd], axis=-1) if self._friction else self.S.copy()
 
     def contact_use(self, f: np.ndarray) -> np.ndarray:
-        """friction_utilisation |(f_ix, f_iy)| / (mu N_i), (..., n) [-], of forces f (..., 3n)
-        (:func:`owmr_gym.contact.friction_utilisation`, nominal mu and N_i)."""
+        """friction_utilisation |(f_ix, f_iy)| / (mu N_i), (N, n) [-], of all robots' forces
+        f (N, 3n) (:func:`owmr_gym.contact.friction_utilisation`, each robot's mu, N_i)."""
         fw = f.reshape(*f.shape[:-1], self.n, 3)
         return np.hypot(fw[..., 0], fw[..., 1]) * self._cone_inv
 
-    def _plant(self, S, tau, zd):
-        """(state, f, f_cs, zeta_dot, slip speed or None) of one plant period from (S, zd)."""
+    def _plant(self, S, tau, zd, rows=None):
+        """(state, f, f_cs, zeta_dot, slip speed or None) of one plant period from (S, zd)
+        of ``rows`` (all if None); per-robot parameters: one stepper call per row."""
+        if self._steppers is not None:
+            idx = range(self.N) if rows is None else rows
+            outs = [
+                self._plant_with(self._steppers[i], S[j : j + 1], tau[j : j + 1], zd[j : j + 1])
+                for j, i in enumerate(idx)
+            ]
+            return tuple(
+                None if o[0] is None else np.concatenate(o, axis=0) for o in zip(*outs, strict=True)
+            )
+        return self._plant_with(self._stepper, S, tau, zd)
+
+    def _plant_with(self, stepper, S, tau, zd):
         if self._friction:
-            r = self._stepper(np.concatenate([S, zd], axis=-1), tau)
+            r = stepper(np.concatenate([S, zd], axis=-1), tau)
             sd = self.p.state_dim
             return r.state[:, :sd], r.f, r.f_cs, r.state[:, sd:], r.slip_speed
-        r = self._stepper(S, tau)
+        r = stepper(S, tau)
         return r.state, r.f, r.f_cs, r.zeta_dot, None
 
     def step_rows(self, a: np.ndarray, rows: np.ndarray | None = None) -> dict[str, Any]:
@@ -270,7 +316,7 @@ class EnvCore:
                 bad = None
         zd0 = self.zd if all_rows else self.zd[rows]
         try:
-            S1, f1, fcs1, zd1, sl1 = self._plant(S0, tau, zd0)
+            S1, f1, fcs1, zd1, sl1 = self._plant(S0, tau, zd0, rows)
         except NumericalError:
             bad = np.zeros(len(S0), dtype=bool) if bad is None else bad.copy()
             # one robot blew up: step the rows one by one to find which (rare path)
@@ -280,7 +326,10 @@ class EnvCore:
             sl1 = (self.slip if all_rows else self.slip[rows]).copy()
             for j in range(len(S0)):
                 try:
-                    r = self._plant(S0[j : j + 1], tau[j : j + 1], zd0[j : j + 1])
+                    r = self._plant(
+                        S0[j : j + 1], tau[j : j + 1], zd0[j : j + 1],
+                        None if self._steppers is None else [j if all_rows else rows[j]],
+                    )  # fmt: skip
                 except NumericalError:
                     bad[j] = True
                     continue
@@ -384,6 +433,12 @@ class EnvCore:
         fcs = self.f_cs if rows is None else self.f_cs[rows]
         default = self.cfg.observation_mode == "default"
         obs, res = self._measure_kernel(fo, fcs)
+        if self._kw is not None:  # each robot's own inertias (randomize)
+            m = 3 + 2 * self.n
+            w = np.concatenate([fo[:, m : m + 3], fo[:, self.lay.fo.zeta_dot]], axis=-1)
+            w[:, 4::2] += fo[:, m + 2 : m + 3]  # eta_i' -> beta_i' = eta_i' + theta'
+            kw = self._kw if rows is None else self._kw[rows]
+            res[:, 6] = np.add.reduce(w * w * kw, axis=-1)
         fo_m = fo
         if self.sensors.active:  # the observation from the measurement, the rest true
             fo_m, fcs_m = self.sensors.measure(rows, fo, fcs, self._rngs, tau is None)
