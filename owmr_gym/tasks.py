@@ -16,7 +16,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from .checks import check_choice
-from .envs._registration import LATEST
+from .envs._registration import FIELD_IDS, LATEST
 
 __all__ = ["TASKS", "TASK_NAMES", "TaskSpec", "check_task"]
 
@@ -35,6 +35,9 @@ class TaskSpec:
         options: env keyword arguments that only this task's env accepts (all other
             keywords are common to both envs).
         summary: one line for tables and ``--help``.
+        field_env_id: the Gymnasium id of the same task under field conditions (issue
+            14: friction plant, randomised robot, imperfect force sensor;
+            :mod:`owmr_gym.envs.field`). Not in :attr:`env_ids` (another family).
     """
 
     name: str
@@ -43,6 +46,7 @@ class TaskSpec:
     section: str
     options: tuple[str, ...]
     summary: str
+    field_env_id: str = ""
 
     @property
     def env_ids(self) -> tuple[str, ...]:
@@ -62,6 +66,7 @@ TASKS: dict[str, TaskSpec] = {
         section="V-A",
         options=("start_radius",),
         summary="posture regulation to a constant goal xi_r (Section V-A: xi_r = 0)",
+        field_env_id=FIELD_IDS["regulation"],
     ),
     "tracking": TaskSpec(
         name="tracking",
@@ -70,6 +75,7 @@ TASKS: dict[str, TaskSpec] = {
         section="V-B",
         options=("start_offset", "reference_kinds"),
         summary="tracking of a time-varying reference posture (Section V-B: eq. 22)",
+        field_env_id=FIELD_IDS["tracking"],
     ),
 }
 #: the task names, in the order of the paper's sections

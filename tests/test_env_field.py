@@ -327,3 +327,49 @@ def test_randomized_friction_vector_env_equals_single_envs_per_robot_draws():
 def test_randomize_bad_input(rand, match):
     with pytest.raises(ValueError, match=match):
         gym.make(REG, randomize=rand)
+
+
+# ----------------------------------------------------------------------------- field tasks
+FIELD = {"regulation": "owmr_gym/RegulationField-v0", "tracking": "owmr_gym/TrackingField-v0"}
+
+
+@pytest.mark.parametrize("task", ["regulation", "tracking"])
+def test_field_tasks_are_the_ideal_envs_with_the_field_defaults(task):
+    from owmr_gym.envs.field import FIELD_DEFAULTS
+    from owmr_gym.tasks import TASKS
+
+    spec = TASKS[task]
+    assert spec.field_env_id == FIELD[task]
+    assert FIELD[task] not in spec.env_ids  # LATEST and the version family unchanged
+    env = gym.make(FIELD[task])
+    assert env.spec.max_episode_steps == gym.make(spec.env_id).spec.max_episode_steps
+    cfg = env.unwrapped.cfg
+    for k, v in FIELD_DEFAULTS.items():
+        assert getattr(cfg, k) == v, k
+    assert "What differs from the ideal task" in type(env.unwrapped).__doc__
+    _, a = _rollout(FIELD[task], k=8, seed=3)
+    _, b = _rollout(spec.env_id, k=8, seed=3, **FIELD_DEFAULTS)
+    for (oa, ra, ia), (ob, rb, ib) in zip(a, b, strict=True):
+        np.testing.assert_array_equal(oa, ob)
+        assert ra == rb
+        np.testing.assert_array_equal(ia["full_obs"], ib["full_obs"])
+    # an override wins; the rigid field env is the ideal env with the sensor/randomize options
+    e = gym.make(FIELD[task], contact="rigid", randomize=None, force_noise=0.0, force_delay=0)
+    assert e.unwrapped._core._fused
+
+
+def test_field_vector_entry_point_equals_single_envs():
+    N = 2
+    venv = gym.make_vec(FIELD["tracking"], num_envs=N, vectorization_mode="vector_entry_point")
+    singles = [gym.make(FIELD["tracking"]) for _ in range(N)]
+    ov, _ = venv.reset(seed=5)
+    for i, e in enumerate(singles):
+        np.testing.assert_array_equal(ov[i], e.reset(seed=5 + i)[0])
+    rng = np.random.default_rng(0)
+    for _ in range(5):
+        a = rng.uniform(-1, 1, (N, 6))
+        ov, rv, _, _, _ = venv.step(a)
+        for i, e in enumerate(singles):
+            o, r, _, _, _ = e.step(a[i])
+            np.testing.assert_array_equal(ov[i], o)
+            assert rv[i] == r

@@ -22,9 +22,20 @@ _IDS = {
 }
 LATEST = {"regulation": "owmr_gym/Regulation-v1", "tracking": "owmr_gym/Tracking-v1"}
 
+#: the field tasks (issue 14): the same tasks with the defaults of owmr_gym.envs.field
+FIELD_IDS = {
+    "regulation": "owmr_gym/RegulationField-v0",
+    "tracking": "owmr_gym/TrackingField-v0",
+}
+_FIELD = {
+    FIELD_IDS["regulation"]: ("RegulationFieldEnv", "make_regulation_field_vec"),
+    FIELD_IDS["tracking"]: ("TrackingFieldEnv", "make_tracking_field_vec"),
+}
+
 
 def register_envs() -> None:
-    """Register ``owmr_gym/Regulation-v1``, ``owmr_gym/Tracking-v1`` and their v0
+    """Register ``owmr_gym/Regulation-v1``, ``owmr_gym/Tracking-v1``, their v0 and the
+    field tasks ``owmr_gym/RegulationField-v0``, ``owmr_gym/TrackingField-v0``
     (idempotent)."""
     for env_id, (cls, vec, kwargs) in _IDS.items():
         if env_id in registry:
@@ -37,6 +48,14 @@ def register_envs() -> None:
             max_episode_steps=MAX_EPISODE_STEPS,
             kwargs=dict(kwargs),
         )
+    for env_id, (cls, vec) in _FIELD.items():
+        if env_id not in registry:
+            register(
+                id=env_id,
+                entry_point=f"owmr_gym.envs.field:{cls}",
+                vector_entry_point=f"owmr_gym.envs.field:{vec}",
+                max_episode_steps=MAX_EPISODE_STEPS,
+            )
 
 
 register_envs()
