@@ -1,7 +1,7 @@
 """The ``owmr`` command line (console script ``owmr = "agents.cli:main"``).
 
 It lives in the application layer because it names every layer's commands:
-``demo`` (the plant, :mod:`owmr_gym.demo`), ``reproduce`` and ``tune`` (the
+``demo`` (the plant, :mod:`baselines.demo`), ``reproduce`` and ``tune`` (the
 reference controllers, :mod:`baselines.reproduce`, :mod:`baselines.tuning`),
 ``train`` / ``evaluate`` / ``compare`` / ``sweep`` (the agents) and ``bench``
 (:mod:`agents.bench`). Each subcommand
@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import sys
 from types import TracebackType
 
@@ -24,7 +25,7 @@ __all__ = ["COMMANDS", "UsageError", "build_parser", "main"]
 
 #: subcommand name -> module that implements it (imported when the parser is built)
 COMMANDS: dict[str, str] = {
-    "demo": "owmr_gym.demo",
+    "demo": "baselines.demo",
     "reproduce": "baselines.reproduce",
     "tune": "baselines.tuning",
     "evaluate": "agents.evaluate",
@@ -70,6 +71,9 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         return int(args.func(args) or 0)
+    except BrokenPipeError:  # e.g. `owmr evaluate ... | head`: the reader left; no traceback
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())  # Python docs' recipe
+        return 141  # 128 + SIGPIPE, as a shell reports it
     except (UsageError, FileNotFoundError, NumericalError, ValueError) as exc:
         if isinstance(exc, ValueError) and not _raised_by_own_code(exc.__traceback__):
             raise

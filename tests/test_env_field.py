@@ -11,9 +11,10 @@ import owmr_gym  # noqa: F401 (registers the envs)
 from owmr_gym import RobotParams
 from owmr_gym.contact import friction_utilisation, slip_speed
 from owmr_gym.envs import OWMRVectorEnv
+from owmr_gym.tasks import TASKS
 
-TRK = "owmr_gym/Tracking-v1"
-REG = "owmr_gym/Regulation-v1"
+TRK = TASKS["tracking"].env_id  # the latest (v2)
+REG = TASKS["regulation"].env_id
 
 
 def _actions(env, k, seed=1):

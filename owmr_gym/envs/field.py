@@ -1,10 +1,11 @@
 """``owmr_gym/RegulationField-v0`` and ``owmr_gym/TrackingField-v0`` (issue 14, item 5):
 the paper's two tasks under field conditions.
 
-The same tasks, observation, action and reward as ``Regulation-v1`` / ``Tracking-v1``
-with other defaults (:data:`FIELD_DEFAULTS`): wheels that slip (the friction plant),
-a robot that is not its model (floor, payload and inertia drawn per episode) and an
-imperfect force sensor. Every default can be overridden as a ``gym.make`` keyword.
+The same tasks, observation, action and reward as the latest ideal envs
+(``Regulation-v2`` / ``Tracking-v2``: the env classes' own defaults) with other
+defaults (:data:`FIELD_DEFAULTS`): wheels that slip (the friction plant), a robot that
+is not its model (floor, payload and inertia drawn per episode) and an imperfect force
+sensor. Every default can be overridden as a ``gym.make`` keyword.
 """
 
 from __future__ import annotations
