@@ -374,3 +374,59 @@ def test_field_vector_entry_point_equals_single_envs():
             o, r, _, _, _ = e.step(a[i])
             np.testing.assert_array_equal(ov[i], o)
             assert rv[i] == r
+
+
+@pytest.mark.parametrize("mode", ["NextStep", "SameStep"])
+@pytest.mark.parametrize(
+    "kw",
+    [
+        {"max_episode_steps": 4, **NOISY, "randomize": RAND, "contact": "friction"},
+        {"max_episode_steps": 3, "force_delay": 2, "observation_mode": "full",
+         "action_mode": "residual", "ifc": True},
+    ],
+)  # fmt: skip
+def test_field_vector_env_equals_single_envs_across_autoreset(mode, kw):
+    """Delay lines, noise draws and parameter draws restart with each autoreset."""
+    N = 3
+    venv = gym.make_vec(
+        TRK, num_envs=N, vectorization_mode="vector_entry_point", autoreset_mode=mode, **kw
+    )
+    envs = [gym.make(TRK, **kw) for _ in range(N)]
+    ov, _ = venv.reset(seed=31)
+    for i, e in enumerate(envs):
+        np.testing.assert_array_equal(ov[i], e.reset(seed=31 + i)[0])
+    rng = np.random.default_rng(4)
+    pending = [False] * N
+    for _ in range(10):
+        a = rng.uniform(-1, 1, (N, 6)).astype(np.float32)
+        ov, rv, tv, trv, iv = venv.step(a)
+        for i, e in enumerate(envs):
+            if mode == "NextStep" and pending[i]:
+                o, info = e.reset()
+                r, te, tr = 0.0, False, False
+            else:
+                o, r, te, tr, info = e.step(a[i])
+                if mode == "SameStep" and (te or tr):
+                    o, info = e.reset()
+            pending[i] = te or tr
+            np.testing.assert_array_equal(ov[i], o)
+            assert (rv[i], tv[i], trv[i]) == (r, te, tr)
+            for k in ("full_obs", "slip_speed", "friction_utilisation", "xi"):
+                np.testing.assert_array_equal(iv[k][i], info[k], err_msg=k)
+
+
+def test_field_env_pickles_mid_episode_and_continues_identically():
+    import pickle
+
+    env = gym.make(FIELD["tracking"])
+    env.reset(seed=8)
+    acts = _actions(env, 6)
+    for a in acts[:3]:
+        env.step(a)
+    twin = pickle.loads(pickle.dumps(env))
+    for a in acts[3:]:
+        o1, r1, *_, i1 = env.step(a)
+        o2, r2, *_, i2 = twin.step(a)
+        np.testing.assert_array_equal(o1, o2)
+        assert r1 == r2
+        np.testing.assert_array_equal(i1["full_obs"], i2["full_obs"])
