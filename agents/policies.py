@@ -61,8 +61,10 @@ ENV_IDS = {name: spec.env_id for name, spec in TASK_SPECS.items()}
 
 
 def env_ids(task: str) -> tuple[str, ...]:
-    """Every registered env id of ``task`` (``owmr_gym/Regulation-v0``, ``-v1``, ...)."""
-    return TASK_SPECS[check_task(task)].env_ids
+    """Every registered env id of ``task`` (``owmr_gym/Regulation-v0``, ``-v1``, ..., and
+    its field-conditions env ``owmr_gym/RegulationField-v0``)."""
+    spec = TASK_SPECS[check_task(task)]
+    return spec.env_ids + ((spec.field_env_id,) if spec.field_env_id else ())
 
 
 def task_of(env_id: object) -> str:

@@ -119,3 +119,13 @@ def test_compare_runs_every_policy_on_one_env(tmp_path):
     assert told.rows[-1].name.endswith("trained on Regulation-v0)")
     assert json.loads((tmp_path / "results.json").read_text())["env_id"] == LATEST["regulation"]
     assert LATEST["regulation"] in (tmp_path / "results.md").read_text()
+
+
+def test_field_ids_belong_to_their_task():
+    """owmr evaluate / compare / train accept the field-conditions envs (--env-id)."""
+    from agents.policies import env_ids, task_of
+    from owmr_gym.tasks import TASKS
+
+    for name, spec in TASKS.items():
+        assert spec.field_env_id in env_ids(name)
+        assert task_of(spec.field_env_id) == name
