@@ -30,6 +30,7 @@ def test_defaults_are_the_latest_registered_versions():
         "owmr_gym/Regulation-v0",
         "owmr_gym/Regulation-v1",
         "owmr_gym/Regulation-v2",
+        "owmr_gym/RegulationField-v0",
     )
     assert task_of("owmr_gym/Tracking-v0") == "tracking"
     with pytest.raises(ValueError, match="unknown env id 'Pendulum-v1'; registered: owmr_gym/"):

@@ -46,3 +46,6 @@ owmr_gym/Tracking-v0: *tracking
 # v2 (wrench mode's smooth null space; torque and residual mode as v1): the same entries
 owmr_gym/Regulation-v2: *regulation
 owmr_gym/Tracking-v2: *tracking
+# the field-conditions tasks (issue 14): the same settings, on the friction plant
+owmr_gym/RegulationField-v0: *regulation
+owmr_gym/TrackingField-v0: *tracking
