@@ -12,6 +12,15 @@ from typing import Any
 import numpy as np
 
 from ..fullobs import FullObsLayout
+from ._kernels import (
+    RES_ENERGY_INDEX,
+    RES_F_CS_NORM,
+    RES_KINETIC_ENERGY,
+    RES_POSTURE_ERROR,
+    RES_REWARD_ENERGY,
+    RES_REWARD_FORCE,
+    RES_REWARD_POSTURE,
+)
 
 __all__ = ["INFO_KEYS", "InfoIndex", "build_info", "info_index"]
 
@@ -26,7 +35,7 @@ class InfoIndex:
     """Index keys into fo / res for one robot (1-D rows) or a batch (leading robot axis):
     precomputed once, so the builder does plain indexing (no ``...``) on the hot path."""
 
-    perr: Any  #: res columns 0-2, the posture error
+    perr: Any  #: res columns RES_POSTURE_ERROR
     tau: Any
     xi: Any
     zeta: Any
@@ -36,7 +45,7 @@ class InfoIndex:
 
 def info_index(L: FullObsLayout, batch: bool) -> InfoIndex:
     """The :class:`InfoIndex` of full-observation layout ``L``, for a batch or one row."""
-    keys = (slice(0, 3), L.tau_prev, L.xi, L.zeta, L.xi_dot, L.zeta_dot)
+    keys = (RES_POSTURE_ERROR, L.tau_prev, L.xi, L.zeta, L.xi_dot, L.zeta_dot)
     return InfoIndex(*((slice(None), k) if batch else k for k in keys))
 
 
@@ -58,8 +67,8 @@ def build_info(
     """``make(**info)`` for one robot or a batch, over arrays of any leading shape.
 
     fo (..., 15+9n) full observation (indexed by ``ix``, :func:`info_index`),
-    f_cs (..., 3n), res (..., 12) the measurement record (columns
-    :data:`owmr_gym.envs.measure.RES`) and ``cols`` its columns (``res.tolist()`` for
+    f_cs (..., 3n), res (..., RES_WIDTH) the measurement record (columns ``RES_*`` of
+    :mod:`owmr_gym.envs._kernels`) and ``cols`` its columns (``res.tolist()`` for
     one robot: Python floats; ``res.T`` for a batch: (N,) views); saturated, clipped,
     reason and t as the info holds them (int / str / float for one robot, (N,) arrays
     for a batch); friction_utilisation and slip_speed (..., n) fresh arrays
@@ -72,15 +81,15 @@ def build_info(
     return make(
         posture_error=res[ix.perr],
         f_cs=f_cs,
-        f_cs_norm=cols[4],
+        f_cs_norm=cols[RES_F_CS_NORM],
         tau=fo[ix.tau],
-        energy_index=cols[5],
-        kinetic_energy=cols[6],
+        energy_index=cols[RES_ENERGY_INDEX],
+        kinetic_energy=cols[RES_KINETIC_ENERGY],
         saturation_count=saturated,
         action_clipped=clipped,
-        reward_posture=cols[7],
-        reward_force=cols[8],
-        reward_energy=cols[9],
+        reward_posture=cols[RES_REWARD_POSTURE],
+        reward_force=cols[RES_REWARD_FORCE],
+        reward_energy=cols[RES_REWARD_ENERGY],
         xi=fo[ix.xi],
         zeta=fo[ix.zeta],
         xi_dot=fo[ix.xi_dot],
