@@ -37,6 +37,7 @@ from ..integrate import DEFAULT_RTOL, MAX_STEPS_PER_PERIOD, METHODS, _check_inte
 from ..integrate import _check_substeps as _integrate_substeps
 from ..params import RobotParams
 from ..tasks import TASK_NAMES, TASKS
+from . import _fieldchecks as fc
 from ._refgen import REFERENCE_KINDS
 from .controller import check_controller, check_controller_kwargs, check_ifc
 
@@ -266,6 +267,40 @@ class EnvConfig:
         '``"dop853"`` relative tolerance (atol = 1e-3 rtol); zero-torque energy drift '
         "2.3e-7 over 10 s at the defaults",
     )
+    # --- field conditions (issue 14, items 2-5): contact, sensors, randomisation -------
+    contact: str = _option(
+        "rigid",
+        fc.check_contact,
+        '``"rigid"`` no slip (eq. 3) or ``"friction"`` friction cones (``owmr_gym.contact``; '
+        "full plant only, general path, ~5x the step cost)",
+    )
+    obs_noise: float | dict = _option(  # noqa: RUF009 (a field())
+        0.0,
+        fc.check_obs_noise,
+        "std of Gaussian noise on the measured state (full_obs xi, zeta, xi', zeta' and the "
+        'default observation): one number in each entry\'s unit, or {"xi", "zeta", "xi_dot", '
+        '"zeta_dot"} -> std (``owmr_gym.envs.sensors``)',
+    )
+    force_noise: float = _option(
+        0.0,
+        fc.check_std("N"),
+        "std [N] of Gaussian noise on the measured interactive force f (full_obs, the IFC) "
+        "and f_cs (``observe_force``)",
+    )
+    force_delay: int = _option(
+        0,
+        fc.check_delay,
+        "the measured force is that of this many control periods back (>= 0; the reset's "
+        "before that)",
+    )
+    randomize: dict | None = _option(  # noqa: RUF009 (a field())
+        None,
+        fc.check_randomize,
+        "{parameter: (low, high)} of ``RobotParams`` fields (m0, I0, I_wb, I_bw, r, d, mu, "
+        "tau_Lr, tau_Ls) drawn uniformly per episode and robot from ``env.np_random``; the "
+        "controllers keep ``params`` (model mismatch); general path, one plant call per robot",
+    )
+    # --- end of the field block ------------------------------------------------------
     torque_limit: float | tuple[float, ...] | np.ndarray = _option(  # noqa: RUF009 (a field())
         (1.0, 0.5),
         _torque_limit,

@@ -14,6 +14,26 @@ the same code. The rooms around it, one job each:
 
 Shapes: N robots, n wheels, A = 2n actions (3 + 2n in v2's wrench mode), state
 (N, 2n+6), torques (N, 2n), forces (N, 3n). World frame unless a name says ``body``.
+
+``contact="friction"`` (issue 14): the plant state is (xi, zeta, xi', zeta')
+(N, 4n+6); the core keeps it as ``S`` (N, 2n+6) plus the wheel rates ``zd``
+(N, 2n), which on the rigid plant are Jbar xi' (eq. 3) and on the friction plant
+the state's own zeta' (so the full observation's layout is the same on both
+plants; its zeta' block is the true wheel rates). ``slip`` (N, n) [m/s] is the
+slip speed |v_i| at the end of the step (zeros on the rigid plant). The fused
+kernel steps the rigid plant only: the friction plant runs the general path.
+
+Sensor options (``obs_noise``, ``force_noise``, ``force_delay``; :mod:`.sensors`):
+:meth:`full_obs` (what the residual controller reads, ``info["full_obs"]``) and
+the observation are the measurement; reward, termination and the other info
+keys the true values. With any of them on, the general path runs.
+
+``randomize`` (:func:`._fieldchecks.draw_params`): each reset draws the robot's
+``RobotParams`` (``row_params[i]``) from its generator, after the initial state and
+reference (so the starts are those of the ideal env with the same seed); the plant
+of row i then steps with them, one plant call per robot (the batched kernels take
+one parameter set), and friction_utilisation and kinetic_energy use them too. The
+residual controller keeps the nominal ``cfg.params``.
 """
 
 from __future__ import annotations
@@ -24,18 +44,21 @@ import numpy as np
 
 from ..backend import PARALLEL_MIN_BATCH, get_parallel
 from ..checks import NumericalError
-from ..dynamics import forward_dynamics
+from ..contact import friction_forces, normal_loads
+from ..dynamics import forward_dynamics, kinetic_weights
 from ..fullobs import full_obs_dim
 from ..integrate import PlantStepper
 from ..references import SinusoidalReference
 from ..scenarios import regulation_goal
 from . import actions, reset
+from ._fieldchecks import draw_params
 from ._kernels import RES_REWARDS, RES_TERMINATION, RES_WIDTH, get_kernel
 from .config import ACTION_MODES, OBSERVATION_MODES, EnvConfig, make_config, valid_kwargs
 from .controller import CONTROLLERS, make_controller
 from .layout import obs_layout
 from .measure import REFERENCE_ERROR, RES, TERMINATION_REASONS, measure_numpy, reasons
 from .reset import RESET_OPTIONS, SCENARIOS
+from .sensors import Sensors
 
 __all__ = [
     "ACTION_MODES",
@@ -74,23 +97,36 @@ class EnvCore:
         self._ctrl_bad: np.ndarray | None = None  # rows whose controller torque was not finite
         self._stepper = PlantStepper(
             p, cfg.dt, cfg.substeps, cfg.plant, cfg.disturbance, method=cfg.integrator,
-            rtol=cfg.rtol,
+            rtol=cfg.rtol, contact=cfg.contact,
         )  # fmt: skip
+        self._friction = cfg.contact == "friction"
+        #: 1 / (mu N_i), (N, n) [1/N]: friction_utilisation = |(f_ix, f_iy)| / (mu N_i)
+        self._cone_inv = np.tile(1.0 / (p.mu * normal_loads(p)), (self.N, 1))
+        #: each robot's physical parameters (nominal unless ``randomize``)
+        self.row_params: list = [p] * self.N
+        self._steppers = [self._stepper] * self.N if cfg.randomize else None
+        self._kw = np.tile(kinetic_weights(p), (self.N, 1)) if cfg.randomize else None
         #: one kernel call per step (see fused_step): torque mode on the numba plant
         self._fused = (
             self._stepper.backend == "numba"
             and self._kernel is not None
             and cfg.action_mode == "torque"
             and cfg.plant == "full"  # the fused kernel steps the full plant only
+            and cfg.contact == "rigid"  # ... and the rigid contact only
         )
+        self.sensors = Sensors(cfg, self.N)
+        self._fused = self._fused and not self.sensors.active and not cfg.randomize
         self._default_obs = cfg.observation_mode == "default"
         N = self.N
+        self._rngs: list[np.random.Generator | None] = [None] * N  # the rows' noise sources
+        self._fo_meas = np.zeros((N, full_obs_dim(p)))  # the measured full obs (sensors on)
         self.S = np.zeros((N, p.state_dim))
         self.steps = np.zeros(N, dtype=np.int64)
         self.tau_prev = np.zeros((N, 2 * n))
         self.f = np.zeros((N, 3 * n))
         self.f_cs = np.zeros((N, 3 * n))
         self.zd = np.zeros((N, 2 * n))
+        self.slip = np.zeros((N, n))
         self.refs: list[SinusoidalReference] = [regulation_goal()] * N
         self._refcache = reset.ReferenceCache(N, cfg.dt)
         self._ref_bad: list[int] | None = None  # rows whose reference just turned non-finite
@@ -131,21 +167,50 @@ class EnvCore:
         p = self.p
         self._own()  # copy on write: earlier infos hold views of these arrays
         for i, rng in zip(rows, rngs, strict=True):
+            self._rngs[i] = rng
             s0, ref = reset.draw(rng, opts, self.cfg)
             self.S[i] = s0
             self.refs[i] = ref
             self._refcache.clear(i)
+            if self._steppers is not None:
+                self._draw_params(i, rng)
         self.steps[rows] = 0
         self.tau_prev[rows] = 0.0
         self.episode_start[rows] = True
+        self.slip[rows] = 0.0
+        if self._steppers is None:
+            self._reset_forces(rows, p)
+        else:
+            for i in rows:
+                self._reset_forces(np.array([i]), self.row_params[i])
+        self._eval_ref(rows)
+
+    def _draw_params(self, i: int, rng: np.random.Generator) -> None:
+        """Row i's parameters for the new episode (``randomize``) and what derives from them."""
+        cfg = self.cfg
+        q = self.row_params[i] = draw_params(cfg.params, cfg.randomize, rng)
+        self._steppers[i] = PlantStepper(
+            q, cfg.dt, cfg.substeps, cfg.plant, cfg.disturbance, method=cfg.integrator,
+            rtol=cfg.rtol, contact=cfg.contact,
+        )  # fmt: skip
+        self._cone_inv[i] = 1.0 / (q.mu * normal_loads(q))
+        self._kw[i] = kinetic_weights(q)
+
+    def _reset_forces(self, rows: np.ndarray, p) -> None:
+        """f, f_cs, zeta' of freshly reset ``rows`` (parameters p, no torque yet)."""
         S = self.S[rows]
         out = forward_dynamics(S, self.tau_prev[rows], p, self.cfg.plant, self.cfg.disturbance)
         self.f[rows], self.f_cs[rows], self.zd[rows] = out.f, out.f_cs, out.zeta_dot
-        self._eval_ref(rows)
+        if self._friction:  # rolling without slip at the start: zeta' = Jbar xi', F_i = 0
+            s = np.concatenate([S, out.zeta_dot], axis=-1)
+            self.f[rows], self.f_cs[rows] = friction_forces(
+                s, self.tau_prev[rows], p, self.cfg.disturbance
+            )
 
     def _own(self) -> None:
         self.S, self.f, self.f_cs = self.S.copy(), self.f.copy(), self.f_cs.copy()
         self.zd, self.tau_prev, self.steps = self.zd.copy(), self.tau_prev.copy(), self.steps.copy()
+        self.slip = self.slip.copy()
 
     def _eval_ref(self, rows: np.ndarray | None = None, ahead: int = 0) -> None:
         """xi_r, xi_r', xi_r'' at t = (steps + ahead) * dt for ``rows`` (from the cache).
@@ -175,16 +240,50 @@ class EnvCore:
         return actions.torques(self, a)
 
     def full_obs(self) -> np.ndarray:
-        """The owmr_gym.fullobs layout (N, 15+9n) at the current step."""
+        """The owmr_gym.fullobs layout (N, 15+9n) at the current step as measured (what
+        controllers read; the true one unless a sensor option is on, :mod:`.sensors`)."""
+        if self.sensors.active:
+            return self._fo_meas.copy()
+        return self._true_full_obs()
+
+    def _true_full_obs(self) -> np.ndarray:
+        """The true full observation (N, 15+9n) at the current step."""
         return np.concatenate(
             [self.S, self.zd, self.f, self.tau_prev, self.xr, self.xrd, self.xrdd], axis=-1
         )
 
     # ------------------------------------------------------------------ plant
-    def _plant(self, S, tau):
-        """(state, f, f_cs, zeta_dot) of plant_step(S, tau, p, dt, substeps, plant, disturbance)."""
-        r = self._stepper(S, tau)
-        return r.state, r.f, r.f_cs, r.zeta_dot
+    def plant_state(self) -> np.ndarray:
+        """The plant's state of every robot: (N, 2n+6) rigid, (N, 4n+6) = (S, zd) friction."""
+        return np.concatenate([self.S, self.zd], axis=-1) if self._friction else self.S.copy()
+
+    def contact_use(self, f: np.ndarray) -> np.ndarray:
+        """friction_utilisation |(f_ix, f_iy)| / (mu N_i), (N, n) [-], of all robots' forces
+        f (N, 3n) (:func:`owmr_gym.contact.friction_utilisation`, each robot's mu, N_i)."""
+        fw = f.reshape(*f.shape[:-1], self.n, 3)
+        return np.hypot(fw[..., 0], fw[..., 1]) * self._cone_inv
+
+    def _plant(self, S, tau, zd, rows=None):
+        """(state, f, f_cs, zeta_dot, slip speed or None) of one plant period from (S, zd)
+        of ``rows`` (all if None); per-robot parameters: one stepper call per row."""
+        if self._steppers is not None:
+            idx = range(self.N) if rows is None else rows
+            outs = [
+                self._plant_with(self._steppers[i], S[j : j + 1], tau[j : j + 1], zd[j : j + 1])
+                for j, i in enumerate(idx)
+            ]
+            return tuple(
+                None if o[0] is None else np.concatenate(o, axis=0) for o in zip(*outs, strict=True)
+            )
+        return self._plant_with(self._stepper, S, tau, zd)
+
+    def _plant_with(self, stepper, S, tau, zd):
+        if self._friction:
+            r = stepper(np.concatenate([S, zd], axis=-1), tau)
+            sd = self.p.state_dim
+            return r.state[:, :sd], r.f, r.f_cs, r.state[:, sd:], r.slip_speed
+        r = stepper(S, tau)
+        return r.state, r.f, r.f_cs, r.zeta_dot, None
 
     def step_rows(self, a: np.ndarray, rows: np.ndarray | None = None) -> dict[str, Any]:
         """Advance ``rows`` (all if None) by one control period under actions a (len(rows), A).
@@ -215,28 +314,39 @@ class EnvCore:
             self._ctrl_bad = None
             if not bad.any():
                 bad = None
+        zd0 = self.zd if all_rows else self.zd[rows]
         try:
-            S1, f1, fcs1, zd1 = self._plant(S0, tau)
+            S1, f1, fcs1, zd1, sl1 = self._plant(S0, tau, zd0, rows)
         except NumericalError:
             bad = np.zeros(len(S0), dtype=bool) if bad is None else bad.copy()
             # one robot blew up: step the rows one by one to find which (rare path)
             S1, f1 = S0.copy(), (self.f if all_rows else self.f[rows]).copy()
             fcs1 = (self.f_cs if all_rows else self.f_cs[rows]).copy()
-            zd1 = (self.zd if all_rows else self.zd[rows]).copy()
+            zd1 = zd0.copy()
+            sl1 = (self.slip if all_rows else self.slip[rows]).copy()
             for j in range(len(S0)):
                 try:
-                    r = self._plant(S0[j : j + 1], tau[j : j + 1])
+                    r = self._plant(
+                        S0[j : j + 1], tau[j : j + 1], zd0[j : j + 1],
+                        None if self._steppers is None else [j if all_rows else rows[j]],
+                    )  # fmt: skip
                 except NumericalError:
                     bad[j] = True
                     continue
                 S1[j], f1[j], fcs1[j], zd1[j] = r[0][0], r[1][0], r[2][0], r[3][0]
+                if r[4] is not None:
+                    sl1[j] = r[4][0]
         if all_rows:
             self.S, self.f, self.f_cs, self.zd, self.tau_prev = S1, f1, fcs1, zd1, tau
+            if sl1 is not None:
+                self.slip = sl1
             self.steps += 1
             self.episode_start[:] = False
         else:  # copy on write: earlier infos hold views of these arrays
             self._own()
             self.S[rows], self.f[rows], self.f_cs[rows], self.zd[rows] = S1, f1, fcs1, zd1
+            if sl1 is not None:
+                self.slip[rows] = sl1
             self.tau_prev[rows] = tau
             self.steps[rows] += 1
             self.episode_start[rows] = False
@@ -303,7 +413,8 @@ class EnvCore:
         return {
             "obs": obs if self._default_obs else None, "full_obs": fo, "res": res,
             "reason": self.reasons(res) if ended else None, "action_clipped": n_clip,
-            "saturation_count": n_clip, "f_cs": self.f_cs,
+            "saturation_count": n_clip, "f_cs": self.f_cs, "slip": self.slip.copy(),
+            "measured": fo,
         }  # fmt: skip
 
     def _measure(self, rows: np.ndarray | None, tau: np.ndarray | None = None) -> dict[str, Any]:
@@ -318,23 +429,38 @@ class EnvCore:
         array of strings}. One numba call when available (see
         :mod:`owmr_gym.envs._kernels`), else :func:`~owmr_gym.envs.measure.measure_numpy`.
         """
-        fo = self.full_obs() if rows is None else self.full_obs()[rows]
+        fo = self._true_full_obs() if rows is None else self._true_full_obs()[rows]
         fcs = self.f_cs if rows is None else self.f_cs[rows]
-        N = len(fo)
         default = self.cfg.observation_mode == "default"
-        if self._kernel is None:
-            obs, res = measure_numpy(fo, fcs, self.lay)
-        else:
-            obs = np.empty((N, self.obs_dim if default else 0), dtype=np.float32)
-            res = np.empty((N, RES_WIDTH))
-            self._kernel.measure(fo, fcs, self.n, self._flags, self._prm, obs, res)
+        obs, res = self._measure_kernel(fo, fcs)
+        if self._kw is not None:  # each robot's own inertias (randomize)
+            m = 3 + 2 * self.n
+            w = np.concatenate([fo[:, m : m + 3], fo[:, self.lay.fo.zeta_dot]], axis=-1)
+            w[:, 4::2] += fo[:, m + 2 : m + 3]  # eta_i' -> beta_i' = eta_i' + theta'
+            kw = self._kw if rows is None else self._kw[rows]
+            res[:, 6] = np.add.reduce(w * w * kw, axis=-1)
+        fo_m = fo
+        if self.sensors.active:  # the observation from the measurement, the rest true
+            fo_m, fcs_m = self.sensors.measure(rows, fo, fcs, self._rngs, tau is None)
+            self._fo_meas[slice(None) if rows is None else rows] = fo_m  # never handed out
+            obs = self._measure_kernel(fo_m, fcs_m)[0]
         if tau is None:
             res[:, RES_REWARDS] = 0.0  # no step yet: no reward
         reason = self.reasons(res) if res[:, RES_TERMINATION].max() > 0 else None
         return {
             "obs": obs if default else None, "full_obs": fo, "f_cs": fcs, "res": res,
-            "reason": reason,
+            "reason": reason, "slip": (self.slip if rows is None else self.slip[rows]).copy(),
+            "measured": fo_m,
         }  # fmt: skip
+
+    def _measure_kernel(self, fo: np.ndarray, fcs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(obs (k, D) float32, res (k, 12)) of full observations fo and f_cs (k rows)."""
+        if self._kernel is None:
+            return measure_numpy(fo, fcs, self.lay)
+        obs = np.empty((len(fo), self.obs_dim if self._default_obs else 0), dtype=np.float32)
+        res = np.empty((len(fo), RES_WIDTH))
+        self._kernel.measure(fo, fcs, self.n, self._flags, self._prm, obs, res)
+        return obs, res
 
     def reset_measure(self, rows: np.ndarray | None = None) -> dict[str, Any]:
         """Like :meth:`step_rows`' output, for a freshly reset state (no torque yet, rewards 0)."""
