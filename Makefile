@@ -12,7 +12,7 @@ install:
 run: install
 	$(PY) -m agents.cli compare --task both --seeds 3 --out benchmark
 
-# The plant alone: the paper's regulation start under a PD law, with the energy check.
+# The plant alone: the paper's regulation start under PD+, with the energy check.
 demo: install
 	$(PY) -m agents.cli demo
 
