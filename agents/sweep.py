@@ -47,7 +47,7 @@ from typing import Any
 from owmr_gym.envs.core import ACTION_MODES
 
 from .policies import ENV_IDS, MODEL_FILE, TASKS
-from .train import ALGOS, load_hyperparams
+from .train import ALGOS, load_hyperparams, parse_env_kwargs
 
 __all__ = [
     "MANIFEST",
@@ -483,28 +483,10 @@ def _collect(
 
 
 # ----------------------------------------------------------------------------- CLI
-def _env_kwargs(items: Sequence[str] | None) -> dict[str, Any]:
-    """``--env-kwargs KEY:VALUE ...`` as ``owmr train`` reads them (values parsed as YAML)."""
-    import yaml
-
-    from owmr_gym.cli import UsageError
-
-    extra = {}
-    for item in items or []:
-        key, sep, val = item.partition(":")
-        if not sep or not key:
-            raise UsageError(f"--env-kwargs takes KEY:VALUE pairs (as rl_zoo3), got {item!r}")
-        try:
-            extra[key] = yaml.safe_load(val)
-        except yaml.YAMLError as exc:
-            raise UsageError(f"--env-kwargs {item!r}: cannot parse the value ({exc})") from exc
-    return extra
-
-
 def _run(args: argparse.Namespace) -> int:
     from owmr_gym.cli import UsageError
 
-    extra = _env_kwargs(args.env_kwargs)
+    extra = parse_env_kwargs(args.env_kwargs)
     grid_given = args.task is not None
     if args.search:
         if args.resume:

@@ -35,6 +35,7 @@ import argparse
 import json
 import math
 import platform
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -443,6 +444,25 @@ _RUN_OPTIONS = (
 )
 
 
+def parse_env_kwargs(items: Sequence[str] | None) -> dict[str, Any]:
+    """``--env-kwargs KEY:VALUE ...`` as ``owmr train`` and ``owmr sweep`` read them (values
+    parsed as YAML); a malformed item is a ``UsageError``."""
+    import yaml
+
+    from owmr_gym.cli import UsageError
+
+    extra = {}
+    for item in items or []:
+        key, sep, val = item.partition(":")
+        if not sep or not key:
+            raise UsageError(f"--env-kwargs takes KEY:VALUE pairs (as rl_zoo3), got {item!r}")
+        try:
+            extra[key] = yaml.safe_load(val)
+        except yaml.YAMLError as exc:
+            raise UsageError(f"--env-kwargs {item!r}: cannot parse the value ({exc})") from exc
+    return extra
+
+
 def _run(args: argparse.Namespace) -> int:
     try:
         return _train_cli(args)
@@ -480,17 +500,7 @@ def _train_cli(args: argparse.Namespace) -> int:
     seed = 0 if args.seed is None else args.seed
     if seed < 0:
         raise UsageError(f"--seed must be >= 0, got {seed}")
-    extra = {}
-    for item in args.env_kwargs or []:
-        key, sep, val = item.partition(":")
-        if not sep or not key:
-            raise UsageError(f"--env-kwargs takes KEY:VALUE pairs (as rl_zoo3), got {item!r}")
-        import yaml
-
-        try:
-            extra[key] = yaml.safe_load(val)
-        except yaml.YAMLError as exc:
-            raise UsageError(f"--env-kwargs {item!r}: cannot parse the value ({exc})") from exc
+    extra = parse_env_kwargs(args.env_kwargs)
     algo = args.algo or "ppo"
     if args.out is not None:
         check_out(args.out, overwrite=args.overwrite)  # before any work

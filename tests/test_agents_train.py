@@ -385,3 +385,16 @@ def test_default_evaluation_waits_for_a_ppo_rollout():
     assert big["eval_freq"] == 10 * rollout  # a tenth of a long budget
     own = make_config("regulation", "ppo", timesteps=4096, eval_freq=64, checkpoint_freq=32)
     assert (own["eval_freq"], own["checkpoint_freq"]) == (64, 32)  # explicit values kept
+
+
+def test_env_kwargs_items_parse_as_yaml_values():
+    """--env-kwargs of owmr train and owmr sweep (one parser): KEY:VALUE, values as YAML."""
+    from agents.train import parse_env_kwargs
+    from owmr_gym.cli import UsageError
+
+    got = parse_env_kwargs(["torque_limit:[1.0, 0.5]", "observe_force:true", "dt:0.01"])
+    assert got == {"torque_limit": [1.0, 0.5], "observe_force": True, "dt": 0.01}
+    assert parse_env_kwargs(None) == {}
+    for bad in ("torque_limit", ":1", "x:[1, 2"):
+        with pytest.raises(UsageError, match="--env-kwargs"):
+            parse_env_kwargs([bad])
