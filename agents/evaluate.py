@@ -78,6 +78,16 @@ METRICS = (
 )
 #: extra per-episode keys: the reward terms summed over the episode, and the length
 EXTRA = ("return_posture", "return_force", "return_energy", "length")
+#: what each metric can be: its 95 % interval is clipped to this (a return is never
+#: positive, an error or an energy never negative, a fraction within [0, 1])
+BOUNDS: dict[str, tuple[float, float]] = {
+    **dict.fromkeys(("return", "return_posture", "return_force", "return_energy"),
+                    (-math.inf, 0.0)),
+    **dict.fromkeys(("posture_error_rms", "posture_error_final", "energy_index",
+                     "internal_force_integral", "internal_force_peak"), (0.0, math.inf)),
+    **dict.fromkeys(("saturation", "failures"), (0.0, 1.0)),
+    "length": (1.0, math.inf),
+}  # fmt: skip
 SCENARIOS = ("random", "paper")
 
 
@@ -185,6 +195,9 @@ def summarize(episodes: list[dict[str, Any]]) -> tuple[dict[str, float], dict[st
     for k in METRICS + EXTRA:
         x = np.array([float(e[k]) for e in episodes])
         m, lo, hi = _interval(x)
+        a, b = BOUNDS.get(k, (-math.inf, math.inf))
+        if not math.isnan(lo):  # clipped to what the metric can be
+            lo, hi = min(max(lo, a), b), min(max(hi, a), b)
         summary[k], ci[k] = m, (lo, hi)
     return summary, ci
 

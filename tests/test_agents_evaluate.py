@@ -320,3 +320,23 @@ def test_tuned_and_grammar_names_are_policies():
         ev("pd-plus-fast", "regulation", 1, env_kwargs=kw)
     with pytest.raises(ValueError, match="null-space"):
         ev("pd-plus-tuned", "regulation", 1, env_kwargs=kw, lam=1.0)
+
+
+def test_intervals_stay_within_what_a_metric_can_be():
+    """Two very different episodes give a wide t interval; it is clipped to the metric's
+    range (a return is never positive, a fraction stays in [0, 1], ...)."""
+    from agents.evaluate import BOUNDS, EXTRA, METRICS, summarize
+
+    assert set(METRICS + EXTRA) <= set(BOUNDS)
+    eps = [
+        {k: (-1.0 if k.startswith("return") else 0.0) for k in METRICS + EXTRA},
+        {k: (-900.0 if k.startswith("return") else 1.0) for k in METRICS + EXTRA},
+    ]
+    for e in eps:
+        e["length"] = 1000
+    summary, ci = summarize(eps)
+    for k, (lo, hi) in ci.items():
+        a, b = BOUNDS[k]
+        assert a <= lo <= hi <= b, (k, lo, hi)
+    assert ci["return"][1] == 0.0 and ci["failures"] == (0.0, 1.0)
+    assert summary["return"] == -450.5  # the mean itself is never clipped
