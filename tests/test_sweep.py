@@ -115,7 +115,10 @@ def test_compare_ray_equals_serial(swept, local_ray):
     ser = compare("regulation", 2, plots=False, log=None, **kw)
     par = compare("regulation", 2, plots=False, log=None, ray={"num_cpus": 2}, **kw)
     assert [r.name for r in ser.rows] == [r.name for r in par.rows]
-    assert len(ser.rows) == 4 + 2 + 2 + 1  # controllers, sweep, two agents, their aggregate
+    from agents.compare import REFERENCE_POLICIES
+
+    # controllers (paper and tuned gains), the lambda sweep, two agents, their aggregate
+    assert len(ser.rows) == len(REFERENCE_POLICIES) + 2 + 2 + 1
     for r, q in zip(ser.rows, par.rows, strict=True):
         assert r.mean == q.mean and r.ci95 == q.ci95, r.name
     for name, e in ser.results.items():
