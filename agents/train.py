@@ -252,6 +252,15 @@ def make_config(
     # checkpoint no more often than that (earlier ones would all score the initial policy)
     hp_steps = raw.get("n_steps", 2048) if algo == "ppo" else 1
     rollout = _positive_int(hp_steps, "n_steps") * cfg["n_envs"]
+    if total < rollout:  # SB3's PPO collects whole rollouts before it checks the budget
+        import warnings
+
+        warnings.warn(
+            f"timesteps {total} is less than one PPO rollout (n_steps x n_envs = "
+            f"{rollout}): stable-baselines3 trains {rollout} steps",
+            UserWarning,
+            stacklevel=2,
+        )
     ef = (
         _positive_int(eval_freq, "eval_freq")
         if eval_freq is not None

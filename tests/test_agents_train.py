@@ -398,3 +398,12 @@ def test_env_kwargs_items_parse_as_yaml_values():
     for bad in ("torque_limit", ":1", "x:[1, 2"):
         with pytest.raises(UsageError, match="--env-kwargs"):
             parse_env_kwargs([bad])
+
+
+def test_a_budget_off_the_ppo_rollout_grid_is_said():
+    from agents.train import make_config
+
+    cfg = make_config("regulation", "ppo", timesteps=4096)
+    rollout = cfg["hyperparams"]["n_steps"] * cfg["n_envs"]
+    with pytest.warns(UserWarning, match=f"trains {rollout} steps"):
+        make_config("regulation", "ppo", timesteps=rollout // 2)
