@@ -36,6 +36,13 @@ from typing import Any
 
 import numpy as np
 
+from .compare_tables import (
+    REFERENCE_KINDS,
+    markdown_table,
+    paired_table,
+    seeds_table,
+    summary_table,
+)
 from .evaluate import (
     METRICS,
     EvalResult,
@@ -59,7 +66,6 @@ __all__ = [
     "Row",
     "CompareResult",
     "pareto_front",
-    "pareto_plot",
     "load_rows",
     "pretrained_agents",
     "compare",
@@ -71,20 +77,8 @@ PAPER_POLICIES = ("pd-plus", "pd-plus-ifc", "inverse-dynamics", "inverse-dynamic
 #: the same control laws with the gains of ``baselines/tuned.json`` (``owmr tune``)
 TUNED_POLICIES = tuple(f"{n}-tuned" for n in PAPER_POLICIES)
 REFERENCE_POLICIES = PAPER_POLICIES + TUNED_POLICIES
-#: the row kinds that are reference policies (the best of them is the paired baseline)
-REFERENCE_KINDS = ("controller", "null-space")
 #: lambda [(N / (N m))^2] of the null-space sweep: 0 = least ||f_cs||, large = min-norm torque
 DEFAULT_LAMBDAS = (0.0, 1.0, 10.0, 100.0, 1e3, 1e4, 1e5)
-HEADERS = {
-    "return": "return",
-    "posture_error_rms": "posture err. RMS",
-    "posture_error_final": "posture err. final",
-    "energy_index": "energy ∫τᵀτ dt [N²m²s]",
-    "internal_force_integral": "∫‖f_cs‖ dt [N s]",
-    "internal_force_peak": "peak ‖f_cs‖ [N]",
-    "saturation": "saturation",
-    "failures": "failures",
-}
 
 
 @dataclass
@@ -377,125 +371,6 @@ def _agent_label(pol: AgentPolicy, task: str, env_id: str | None = None) -> str:
 
 
 # ----------------------------------------------------------------------------- outputs
-def _fmt(m: float, ci: tuple[float, float], k: str) -> str:
-    def f(x: float) -> str:
-        if k in ("saturation", "failures"):
-            return f"{x:.3f}"
-        return f"{x:.4g}" if abs(x) < 1e4 else f"{x:.0f}"
-
-    lo, hi = ci
-    if not math.isfinite(lo):
-        return f(m)
-    return f"{f(m)} ± {f((hi - lo) / 2)}"
-
-
-#: the columns of the terminal summary (the full tables are in the written files)
-SUMMARY_COLUMNS = (
-    ("return", "return [95% CI]"),
-    ("posture_error_final", "final posture err."),
-    ("energy_index", "energy [N²m²s]"),
-    ("internal_force_integral", "∫‖f_cs‖dt [N s]"),
-)
-
-
-def _vs(r: Row) -> str:
-    """The paired difference against the best reference: mean [t low, t high]."""
-    d = r.vs_best
-    if d is None:
-        return "best ref" if r.kind in REFERENCE_KINDS else "-"
-    return f"{d['mean']:+.1f} [{d['t_low']:+.1f}, {d['t_high']:+.1f}]"
-
-
-def _ret(r: Row) -> str:
-    m, (lo, hi) = r.mean["return"], r.ci95["return"]
-    if not math.isfinite(lo):
-        return f"{m:.1f}"
-    return f"{m:.1f} [{lo:.1f}, {min(hi, 0.0):.1f}]"  # a return is never positive
-
-
-def summary_table(rows: list[Row]) -> str:
-    """A compact plain-text table, best return first: policy (with its gain set),
-    return with its 95% interval, the paired difference against the best reference with
-    its 95% t interval ("vs best ref"), final posture error, energy index,
-    internal-force integral (means)."""
-
-    def g(x: float) -> str:
-        return f"{x:.4g}" if abs(x) < 1e5 else f"{x:.3e}"
-
-    ranked = sorted(rows, key=lambda r: -r.mean["return"])
-    heads = [h for _, h in SUMMARY_COLUMNS]
-    table = [("#", "policy", heads[0], "vs best ref [95% CI]", *heads[1:])]
-    for i, r in enumerate(ranked, 1):
-        table.append(
-            (str(i), r.label, _ret(r), _vs(r), *(g(r.mean[k]) for k, _ in SUMMARY_COLUMNS[1:]))
-        )
-    w = [max(len(row[j]) for row in table) for j in range(len(table[0]))]
-    lines = []
-    for n, row in enumerate(table):
-        cells = [row[0].rjust(w[0]), row[1].ljust(w[1])] + [
-            c.rjust(w[j + 2]) for j, c in enumerate(row[2:])
-        ]
-        lines.append("  ".join(cells).rstrip())
-        if n == 0:
-            lines.append("  ".join("-" * x for x in w))
-    return "\n".join(lines)
-
-
-def markdown_table(rows: list[Row]) -> str:
-    """Markdown table, mean ± half-width of the 95% interval."""
-    head = "| policy | n | " + " | ".join(HEADERS[k] for k in METRICS) + " |"
-    sep = "|---|---|" + "---|" * len(METRICS)
-    lines = [head, sep]
-    for r in rows:
-        name = f"**{r.label}**" if r.kind == "agent-aggregate" else r.label
-        cells = " | ".join(_fmt(r.mean[k], r.ci95[k], k) for k in METRICS)
-        lines.append(f"| {name} | {r.n} | {cells} |")
-    return "\n".join(lines)
-
-
-def paired_table(rows: list[Row], best: str) -> str:
-    """Markdown: every policy's paired return difference against the best reference."""
-    lines = [
-        f"| policy | mean difference vs {best} | 95% t interval | 95% bootstrap interval "
-        "| episodes won | interval excludes 0 |",
-        "|---|---|---|---|---|---|",
-    ]
-    for r in sorted(rows, key=lambda r: -r.mean["return"]):
-        d = r.vs_best
-        if d is None:
-            lines.append(f"| {r.label} | (the best reference) | | | | |")
-            continue
-        lines.append(
-            f"| {r.label} | {d['mean']:+.2f} | [{d['t_low']:+.2f}, {d['t_high']:+.2f}] "
-            f"| [{d['boot_low']:+.2f}, {d['boot_high']:+.2f}] | {d['wins']}/{d['n']} "
-            f"| {'yes' if d['excludes_zero'] else 'no'} |"
-        )
-    return "\n".join(lines)
-
-
-def seeds_table(rows: list[Row]) -> str:
-    """Markdown: IQM and probability of improvement across training seeds per algorithm."""
-    lines = [
-        "| agent | training seeds | episodes | IQM of the return [95% stratified bootstrap] "
-        "| P(agent > best reference) [95%] |",
-        "|---|---|---|---|---|",
-    ]
-
-    def iv(lo: float, hi: float, f: str) -> str:
-        return "n/a (one training seed)" if not math.isfinite(lo) else f"[{lo:{f}}, {hi:{f}}]"
-
-    for r in rows:
-        a = r.across_seeds
-        if a is None:
-            continue
-        lines.append(
-            f"| {r.label} | {a['seeds']} | {a['episodes']} | {a['iqm']:.1f} "
-            f"{iv(a['iqm_low'], a['iqm_high'], '.1f')} | {a['poi']:.3f} "
-            f"{iv(a['poi_low'], a['poi_high'], '.3f')} |"
-        )
-    return "\n".join(lines)
-
-
 def write_outputs(
     res: CompareResult,
     out: Path,
@@ -587,133 +462,10 @@ def write_outputs(
     )
     files.append(js)
     if plots:
+        from .compare_plots import make_plots
+
         files += make_plots(res, out)
     return files
-
-
-def _mean_series(traces: list[dict[str, np.ndarray]], key: str, cumulative: bool, dt: float):
-    T = max(len(t["t"]) for t in traces)
-    a = np.full((len(traces), T), np.nan)
-    for i, tr in enumerate(traces):
-        v = np.asarray(tr[key], dtype=float)
-        a[i, : len(v)] = np.cumsum(v) * dt if cumulative else v
-    with np.errstate(all="ignore"):
-        return (np.arange(1, T + 1)) * dt, np.nanmean(a, axis=0)
-
-
-def make_plots(res: CompareResult, out: Path) -> list[Path]:
-    """The five benchmark figures (matplotlib, Agg)."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    files = []
-    rows = [r for r in res.rows]
-    task = res.task
-    colors = {
-        "controller": "tab:blue",
-        "null-space": "tab:gray",
-        "agent": "tab:red",
-        "agent-aggregate": "darkred",
-    }
-
-    # 1. energy index per policy
-    fig, ax = plt.subplots(figsize=(8, 0.35 * len(rows) + 1.5))
-    y = np.arange(len(rows))
-    m = np.array([r.mean["energy_index"] for r in rows])
-    lo = np.array([r.ci95["energy_index"][0] for r in rows])
-    hi = np.array([r.ci95["energy_index"][1] for r in rows])
-    lo = np.where(np.isfinite(lo), np.maximum(lo, 0.05 * m), m)  # energy >= 0: log axis
-    hi = np.where(np.isfinite(hi), hi, m)
-    ax.barh(
-        y,
-        m,
-        xerr=np.vstack([m - lo, hi - m]),
-        color=[colors[r.kind] if r.gains != "tuned" else "tab:green" for r in rows],
-        alpha=0.8,
-        capsize=3,
-    )
-    ax.set_yticks(y, [r.label for r in rows], fontsize=8)
-    ax.invert_yaxis()
-    ax.set_xscale("log")
-    ax.set_xlabel("energy index ∫ τᵀτ dt [N² m² s] (mean, 95% CI)")
-    ax.set_title(f"{task}: energy index per policy")
-    fig.tight_layout()
-    files.append(out / "energy_index.png")
-    fig.savefig(files[-1], dpi=110)
-    plt.close(fig)
-
-    # time series: every non-sweep policy, plus the sweep's two ends
-    sweep = [r for r in rows if r.kind == "null-space"]
-    shown = [r for r in rows if r.kind in ("controller", "agent")]
-    if sweep:
-        shown += [sweep[0]] + ([sweep[-1]] if len(sweep) > 1 else [])
-    dt = None
-    for key, cum, fname, ylabel in (
-        ("energy_index", True, "cumulative_energy.png", "∫₀ᵗ τᵀτ dt [N² m² s]"),
-        ("f_cs_norm", False, "internal_force.png", "‖f_cs‖ [N]"),
-        ("posture_error_norm", False, "posture_error.png", "‖posture error‖ [m, rad]"),
-    ):
-        fig, ax = plt.subplots(figsize=(8, 4.5))
-        for r in shown:
-            tr = res.results[r.name].traces
-            if dt is None:
-                dt = float(tr[0]["t"][0])  # first recorded time = one control period
-            t, v = _mean_series(tr, key, cum, dt)
-            ls = "--" if r.kind == "null-space" else ("-" if r.kind == "controller" else "-.")
-            ax.plot(t, v, ls, label=r.label, lw=1.3)
-        ax.set_xlabel("t [s]")
-        ax.set_ylabel(ylabel)
-        if key != "energy_index":
-            ax.set_yscale("log")
-        ax.set_title(f"{task}: {ylabel.split(' [')[0]} (mean over episodes)")
-        ax.legend(fontsize=7, ncol=2)
-        ax.grid(alpha=0.3)
-        fig.tight_layout()
-        files.append(out / fname)
-        fig.savefig(files[-1], dpi=110)
-        plt.close(fig)
-
-    # 5. internal-force / energy plane with the Pareto front of the sweep
-    files.append(pareto_plot(rows, task, out / "pareto.png"))
-    return files
-
-
-def _spread(
-    pts: np.ndarray, sizes: np.ndarray, box: tuple[float, float, float, float], h: float
-) -> np.ndarray:
-    """Label positions (k, 2) (lower-left corners, display pixels) for markers at ``pts``
-    (k, 2), label sizes ``sizes`` (k, 2) [px]: for each label the nearest free spot on rings
-    of growing radius around its marker (8 directions), inside ``box`` (x0, y0, x1, y1) and
-    overlapping no label placed before it; labels of crowded markers are placed first."""
-    m = 0.45 * h  # every marker is an obstacle too
-    placed: list[tuple[float, float, float, float]] = [(x - m, y - m, x + m, y + m) for x, y in pts]
-    out = np.empty_like(pts)
-    crowd = np.array([np.sum(np.hypot(*(pts - p).T) < 4 * h) for p in pts])
-    angles = np.deg2rad([45, 0, 90, 135, 315, 180, 270, 225])
-    for i in np.argsort(-crowd, kind="stable"):
-        w, hh = sizes[i]
-        best = pts[i] + np.array([0.5 * h, 0.5 * h])
-        done = False
-        for rad in h * np.arange(0.6, 12.0, 0.8):
-            for ang in angles:
-                cx, cy = pts[i] + rad * np.array([np.cos(ang), np.sin(ang)])
-                x0 = cx if np.cos(ang) >= -1e-9 else cx - w  # the label extends away
-                y0 = cy if np.sin(ang) >= -1e-9 else cy - hh
-                if x0 < box[0] or y0 < box[1] or x0 + w > box[2] or y0 + hh > box[3]:
-                    continue
-                if any(
-                    x0 < q[2] and q[0] < x0 + w and y0 < q[3] and q[1] < y0 + hh for q in placed
-                ):
-                    continue
-                best, done = np.array([x0, y0]), True
-                break
-            if done:
-                break
-        placed.append((best[0], best[1], best[0] + w, best[1] + hh))
-        out[i] = best
-    return out
 
 
 def load_rows(path: str | Path) -> list[Row]:
@@ -738,75 +490,6 @@ def load_rows(path: str | Path) -> list[Row]:
     ]
 
 
-def pareto_plot(rows: Sequence[Row], task: str, path: Path) -> Path:
-    """The internal-force / energy plane: every policy a small marker with its number, the
-    numbers spread so that no two overlap (a leader line to the marker when moved), the
-    names in the legend; the null-space sweep with its Pareto front."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    colors = {"controller": "tab:blue", "agent": "tab:red", "agent-aggregate": "darkred"}
-    marks = {"controller": "s", "agent": "^", "agent-aggregate": "*"}
-    sweep = [r for r in rows if r.kind == "null-space"]
-    others = [r for r in rows if r.kind != "null-space"]
-    fig, ax = plt.subplots(figsize=(11, 6))
-    if sweep:
-        P = np.array([[r.mean["internal_force_integral"], r.mean["energy_index"]] for r in sweep])
-        ax.plot(
-            P[:, 0], P[:, 1], "o-", color="tab:gray", ms=3, lw=0.8, label="null-space sweep (λ)"
-        )
-        front = pareto_front(P)
-        ax.plot(P[front, 0], P[front, 1], "-", color="k", lw=2, label="Pareto front of the sweep")
-    texts: list[tuple[str, float, float, str]] = []
-    for i, r in enumerate(others, 1):
-        x, yv = r.mean["internal_force_integral"], r.mean["energy_index"]
-        color = "tab:green" if r.gains == "tuned" else colors[r.kind]
-        ax.plot(x, yv, marks[r.kind], color=color, ms=6, label=f"{i}: {r.label}")
-        texts.append((str(i), x, yv, color))
-    texts += [
-        (f"λ={r.lam:g}", *p, "dimgray") for r, p in zip(sweep, P if sweep else [], strict=True)
-    ]
-    ax.set_xscale("log")
-    ax.set_yscale("log")
-    ax.set_xlabel("internal force ∫ ‖f_cs‖ dt [N s]")
-    ax.set_ylabel("energy index ∫ τᵀτ dt [N² m² s]")
-    ax.set_title(f"{task}: internal force vs energy (means over episodes)")
-    ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0)
-    ax.grid(alpha=0.3, which="both")
-    fig.tight_layout()
-    if texts:
-        xy = np.array([[t[1], t[2]] for t in texts])
-        ax.set_xlim(xy[:, 0].min() / 3, xy[:, 0].max() * 3)  # room for the labels
-        ax.set_ylim(xy[:, 1].min() / 3, xy[:, 1].max() * 3)
-        fig.canvas.draw()
-        px = ax.transData.transform(xy)
-        fs = 7.0
-        fpx = fs * fig.dpi / 72
-        sizes = np.array([[0.62 * fpx * len(t[0]) + 2, 1.25 * fpx] for t in texts])
-        bb = ax.get_window_extent()
-        anchors = _spread(px, sizes, (bb.x0, bb.y0, bb.x1, bb.y1), 1.4 * fpx)
-        inv = ax.transData.inverted()
-        for (label, x, yv, color), p0, p1 in zip(texts, px, anchors, strict=True):
-            far = np.hypot(*(p1 - p0)) > 1.6 * fpx
-            ax.annotate(
-                label,
-                (x, yv),
-                xytext=tuple(inv.transform(p1)),
-                textcoords="data",
-                ha="left",
-                va="bottom",
-                fontsize=fs,
-                color=color,
-                arrowprops={"arrowstyle": "-", "lw": 0.5, "color": color} if far else None,
-            )
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
-
-
-# ----------------------------------------------------------------------------- CLI
 def _run(args: argparse.Namespace) -> int:
     from owmr_gym.cli import UsageError
 

@@ -109,7 +109,7 @@ def test_compare_bad_input(tmp_path, capsys):
 
 
 def test_terminal_summary_is_compact_and_sorted_by_return(tmp_path, capsys):
-    from agents.compare import SUMMARY_COLUMNS, summary_table
+    from agents.compare_tables import SUMMARY_COLUMNS, summary_table
 
     args = ["--seeds", "2", "--out", str(tmp_path), "--lambdas", "0", "--agents", "--no-plots"]
     rc = main(["compare", "--task", "regulation", *args])
@@ -143,7 +143,8 @@ def test_paired_statistics_against_the_best_reference(tmp_path):
     """vs_best is paired_difference of the per-episode returns against the best reference
     (the best mean return among the reference rows), its upper bounds clipped; the tuned
     rows are there, labelled; the tables and JSON carry it."""
-    from agents.compare import TUNED_POLICIES, summary_table
+    from agents.compare import TUNED_POLICIES
+    from agents.compare_tables import summary_table
     from agents.stats import paired_difference
 
     kw = {"max_episode_steps": 20}
@@ -210,7 +211,7 @@ def test_seed_statistics_are_the_rliable_aggregates():
 def test_pareto_labels_never_overlap_and_stay_inside():
     """Crowded markers (coinciding policies) get labels that overlap neither each other nor
     a marker, inside the axes box."""
-    from agents.compare import _spread
+    from agents.compare_plots import _spread
 
     rng = np.random.default_rng(1)
     pts = np.vstack([rng.normal(300, 4, (10, 2)), rng.uniform(50, 550, (6, 2))])
