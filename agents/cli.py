@@ -29,7 +29,7 @@ COMMANDS: dict[str, str] = {
     "reproduce": "baselines.reproduce",
     "tune": "baselines.tuning",
     "evaluate": "agents.evaluate",
-    "train": "agents.train",
+    "train": "agents.train_cli",
     "compare": "agents.compare",
     "plot": "agents.plot",
     "sweep": "agents.sweep",

@@ -47,7 +47,8 @@ from typing import Any
 from owmr_gym.envs.core import ACTION_MODES
 
 from .policies import ENV_IDS, MODEL_FILE, TASKS
-from .train import ALGOS, load_hyperparams, parse_env_kwargs
+from .train import ALGOS, load_hyperparams
+from .train_cli import parse_env_kwargs
 
 __all__ = [
     "MANIFEST",

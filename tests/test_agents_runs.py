@@ -176,7 +176,7 @@ def test_an_existing_run_is_refused_unless_resume_or_overwrite(interrupted, tmp_
 
 def test_unwritable_out_is_an_error_before_any_work(tmp_path, monkeypatch, capsys):
     import agents.compare
-    import agents.train
+    import agents.train_cli
 
     blocker = tmp_path / "file"
     blocker.write_text("")
@@ -189,7 +189,7 @@ def test_unwritable_out_is_an_error_before_any_work(tmp_path, monkeypatch, capsy
     def denied(*a, **k):
         raise PermissionError(errno.EACCES, "Permission denied")
 
-    monkeypatch.setattr(agents.train, "make_config", no_work)
+    monkeypatch.setattr(agents.train_cli, "make_config", no_work)
     monkeypatch.setattr(agents.compare, "evaluate", no_work)
     import owmr_gym.checks
 

@@ -389,7 +389,7 @@ def test_default_evaluation_waits_for_a_ppo_rollout():
 
 def test_env_kwargs_items_parse_as_yaml_values():
     """--env-kwargs of owmr train and owmr sweep (one parser): KEY:VALUE, values as YAML."""
-    from agents.train import parse_env_kwargs
+    from agents.train_cli import parse_env_kwargs
     from owmr_gym.cli import UsageError
 
     got = parse_env_kwargs(["torque_limit:[1.0, 0.5]", "observe_force:true", "dt:0.01"])
