@@ -32,10 +32,33 @@ from .runs import (
 )
 from .vecnorm import STATS_FILE, load_stats, save_stats
 
-__all__ = ["EVAL_SEED_OFFSET", "RESUME_SEED_STRIDE", "TrainResult", "Interrupt", "learn"]
+__all__ = [
+    "EVAL_PROTOCOLS",
+    "EVAL_SEED_OFFSET",
+    "RESUME_SEED_STRIDE",
+    "TrainResult",
+    "Interrupt",
+    "eval_seeds",
+    "learn",
+]
 
 EVAL_SEED_OFFSET = 10**6
 RESUME_SEED_STRIDE = 100_000  #: the k-th resume seeds its envs with seed + k * this
+#: How the periodic evaluation picks its episodes (``config["eval_protocol"]``):
+#: ``"fixed"`` (the default of new runs): every evaluation plays the same validation
+#: episodes, episode i from ``reset(seed=EVAL_SEED_OFFSET + i)``, the same for every
+#: training seed and resume (a paired learning curve; model selection on validation
+#: seeds, disjoint from the benchmark's 0..49 and the tuning seeds 10000.. / 20000..);
+#: one native vector env of ``eval_episodes`` robots plays them side by side.
+#: ``"stream"`` (runs written before it; a config without the key): one env seeded
+#: EVAL_SEED_OFFSET + seed (+ RESUME_SEED_STRIDE per resume) whose episodes run on,
+#: so each evaluation sees new episodes (:func:`agents.evaluate.evaluate_stream`).
+EVAL_PROTOCOLS = ("fixed", "stream")
+
+
+def eval_seeds(config: dict[str, Any]) -> list[int]:
+    """The reset seeds of the episodes every evaluation of a ``"fixed"`` run plays."""
+    return [EVAL_SEED_OFFSET + i for i in range(int(config["eval_episodes"]))]
 
 
 @dataclass(frozen=True)
@@ -108,11 +131,31 @@ def load_replay(model: Any, path: Path) -> None:
         rb.pos, rb.full = int(z["pos"]), bool(z["full"])
 
 
+def _fixed_episodes(venv: Any, seed: int) -> Any:
+    """``venv`` re-seeded (seed + i for env i) at every reset: each evaluation replays the
+    same episodes (EvalCallback's ``evaluate_policy`` resets once per evaluation and
+    plays the first episode of each env when n_envs = n_eval_episodes)."""
+    from stable_baselines3.common.vec_env import VecEnvWrapper
+
+    class FixedEpisodes(VecEnvWrapper):
+        def reset(self) -> Any:
+            self.venv.seed(seed)
+            return self.venv.reset()
+
+        def step_wait(self) -> Any:
+            return self.venv.step_wait()
+
+    return FixedEpisodes(venv)
+
+
 def make_vec_envs(config: dict[str, Any], env_seed: int) -> tuple[Any, Any]:
     """The training VecEnv (``n_envs`` copies of ``config["env_id"]``, seeded env_seed + i)
-    and the evaluation VecEnv (one copy, seeded EVAL_SEED_OFFSET + env_seed), each
-    wrapped in VecNormalize when the config normalises (evaluation: frozen, no reward
-    scaling). The one place that builds the envs of a run.
+    and the evaluation VecEnv, each wrapped in VecNormalize when the config normalises
+    (evaluation: frozen, no reward scaling). The one place that builds the envs of a run.
+
+    Evaluation env by ``config["eval_protocol"]`` (:data:`EVAL_PROTOCOLS`): ``"fixed"``,
+    ``eval_episodes`` envs replaying the episodes of :func:`eval_seeds` at every
+    evaluation; ``"stream"`` (older runs), one env seeded EVAL_SEED_OFFSET + env_seed.
 
     ``config["vec_env"]``: ``"native"`` (default: one native vector env per VecEnv,
     :mod:`owmr_gym.sb3`) or ``"dummy"`` (SB3's DummyVecEnv of single envs); both give the
@@ -125,6 +168,12 @@ def make_vec_envs(config: dict[str, Any], env_seed: int) -> tuple[Any, Any]:
     kind = config.get("vec_env", "native")
     if kind not in ("native", "dummy"):
         raise ValueError(f"vec_env must be 'native' or 'dummy', got {kind!r}")
+    protocol = config.get("eval_protocol", "stream")
+    if protocol not in EVAL_PROTOCOLS:
+        raise ValueError(f"eval_protocol must be one of {EVAL_PROTOCOLS}, got {protocol!r}")
+    fixed = protocol == "fixed"
+    n_eval = int(config["eval_episodes"]) if fixed else 1
+    eval_seed = EVAL_SEED_OFFSET if fixed else EVAL_SEED_OFFSET + env_seed
     mk = dict(config["env_kwargs"])
     mes = mk.pop("max_episode_steps", None)
     kw = {**({"max_episode_steps": mes} if mes else {}), **mk}
@@ -135,7 +184,7 @@ def make_vec_envs(config: dict[str, Any], env_seed: int) -> tuple[Any, Any]:
             warnings.filterwarnings("ignore", ".*is out of date", DeprecationWarning)
             venv = native(config["env_id"], config["n_envs"], env_seed,
                           env_kwargs={"render_mode": None, **kw})  # fmt: skip
-            eval_env = native(config["env_id"], 1, EVAL_SEED_OFFSET + env_seed,
+            eval_env = native(config["env_id"], n_eval, eval_seed,
                               env_kwargs={"render_mode": None, **kw})  # fmt: skip
     else:
 
@@ -145,9 +194,9 @@ def make_vec_envs(config: dict[str, Any], env_seed: int) -> tuple[Any, Any]:
         venv = make_vec_env(
             make_one, n_envs=config["n_envs"], seed=env_seed, vec_env_cls=DummyVecEnv
         )
-        eval_env = make_vec_env(
-            make_one, n_envs=1, seed=EVAL_SEED_OFFSET + env_seed, vec_env_cls=DummyVecEnv
-        )
+        eval_env = make_vec_env(make_one, n_envs=n_eval, seed=eval_seed, vec_env_cls=DummyVecEnv)
+    if fixed:
+        eval_env = _fixed_episodes(eval_env, eval_seed)
     norm = config["normalize"]
     if norm is not False:
         venv = VecNormalize(venv, **norm)

@@ -8,9 +8,11 @@ then the mean over the runs (training seeds) with a 95 % Student-t interval acro
 seeds (clipped at 0: a return is never positive; NaN with one run).
 
 :func:`reference_lines` scores reference controllers on *the same evaluation
-episodes* the runs' callbacks played: the run's evaluation env is
-``make_vec_env(env_id, n_envs=1, seed=10**6 + seed)`` (``agents._learn.make_vec_envs``;
-after the k-th resume, seed + 100000 k), whose episodes
+episodes* the runs' callbacks played (``agents._learn.EVAL_PROTOCOLS``): a ``"fixed"``
+run (the default) replays episodes seeded 10**6 + i, i < eval_episodes, at every
+evaluation, which :func:`agents.evaluate.evaluate` plays with ``seed=10**6``; an older
+``"stream"`` run's evaluation env is ``make_vec_env(env_id, n_envs=1, seed=10**6 + seed)``
+(after the k-th resume, seed + 100000 k), whose episodes
 :func:`agents.evaluate.evaluate_stream` replays. A line is the mean return over
 every evaluation episode of every run, with the run's env id and keywords (the
 residual interface keywords dropped: a controller acts in torque mode).
@@ -28,7 +30,7 @@ from typing import Any
 
 import numpy as np
 
-from ._learn import EVAL_SEED_OFFSET, RESUME_SEED_STRIDE
+from ._learn import EVAL_SEED_OFFSET, RESUME_SEED_STRIDE, eval_seeds
 from .policies import INTERFACE_KEYS, TASKS
 from .runs import CONFIG_FILE, EVAL_FILE, checkpoints
 
@@ -206,7 +208,7 @@ def reference_lines(
     """Mean return of each reference policy over every evaluation episode the runs'
     callbacks played (:func:`agents.evaluate.evaluate_stream`), on the runs' env id and
     physics keywords."""
-    from .evaluate import evaluate_stream
+    from .evaluate import evaluate, evaluate_stream
 
     out = {}
     for name in policies:
@@ -214,6 +216,12 @@ def reference_lines(
         for r in runs:
             kw = {k: v for k, v in (r.config.get("env_kwargs") or {}).items()}
             kw = {k: v for k, v in kw.items() if k not in INTERFACE_KEYS}
+            if r.config.get("eval_protocol", "stream") == "fixed":  # the same episodes each time
+                seeds = eval_seeds(r.config)
+                res = evaluate(name, r.config["task"], len(seeds), seeds[0], env_kwargs=kw,
+                               env_id=r.config["env_id"])  # fmt: skip
+                returns += [e["return"] for e in res.episodes]
+                continue
             for first, n in _segments(r):
                 blocks = evaluate_stream(
                     name,

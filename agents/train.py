@@ -279,6 +279,7 @@ def make_config(
         "normalize": _jsonable(cfg["normalize"]),
         "eval_freq": ef,
         "eval_episodes": _positive_int(eval_episodes, "eval_episodes"),
+        "eval_protocol": "fixed",  # the same validation episodes at every evaluation
         "checkpoint_freq": cf,
         "hyperparams": _jsonable(raw),
         "hyperparams_file": str(hyperparams) if hyperparams else f"agents/hyperparams/{algo}.yml",

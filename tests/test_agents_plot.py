@@ -67,6 +67,56 @@ def test_evaluate_stream_replays_the_eval_callback_episodes():
         evaluate_stream("pd-plus", "tracking", 0, 0, 3)
 
 
+def test_fixed_protocol_replays_the_same_validation_episodes_at_every_evaluation():
+    """A "fixed" run's evaluation env (agents._learn.make_vec_envs) replays episodes seeded
+    10**6 + i at every evaluation, whatever the training seed; a controller scored on it
+    by SB3's evaluate_policy equals agents.evaluate.evaluate(seed=10**6) episode by episode."""
+    from stable_baselines3.common.evaluation import evaluate_policy
+
+    from agents._learn import eval_seeds, make_vec_envs
+    from agents.evaluate import evaluate
+    from agents.policies import make_controller
+
+    eid = "owmr_gym/Tracking-v2"
+    kw = {"observation_mode": "full", "max_episode_steps": 15}  # obs = the controller's input
+    cfg = {"env_id": eid, "n_envs": 2, "env_kwargs": kw, "normalize": False,
+           "eval_episodes": 3, "eval_protocol": "fixed"}  # fmt: skip
+    assert eval_seeds(cfg) == [10**6, 10**6 + 1, 10**6 + 2]
+    got = []
+    for seed in (0, 7):
+        venv, eval_env = make_vec_envs(cfg, seed)
+        assert eval_env.num_envs == 3
+        ctrl = make_controller("inverse-dynamics-tuned", "tracking", 0.02, None)  # env's dt
+        lim = np.array([1.0, 0.5] * 3)
+
+        class Model:
+            def predict(self, obs, state=None, episode_start=None, deterministic=True):
+                tau, _ = ctrl.predict(obs, episode_start=episode_start)
+                return tau / lim, None
+
+        for _ in range(2):  # two evaluations: the same episodes
+            got.append(evaluate_policy(Model(), eval_env, n_eval_episodes=3,
+                                       return_episode_rewards=True)[0])  # fmt: skip
+        venv.close()
+        eval_env.close()
+    ref = evaluate("inverse-dynamics-tuned", "tracking", 3, 10**6, env_kwargs=kw, env_id=eid)
+    want = [e["return"] for e in ref.episodes]
+    assert len(set(np.round(want, 6))) == 3  # three different episodes
+    for g in got:
+        np.testing.assert_allclose(sorted(g), sorted(want), rtol=0, atol=1e-5)
+
+
+def test_reference_lines_of_a_fixed_run_score_the_validation_episodes(tmp_path):
+    from agents.evaluate import evaluate
+
+    a, _ = fake_run(tmp_path / "s0", 0, eval_protocol="fixed", eval_episodes=2)
+    b, _ = fake_run(tmp_path / "s1", 1, eval_protocol="fixed", eval_episodes=2)
+    refs = reference_lines(load_runs([a, b], "regulation"), ["pd-plus"])
+    kw = {"max_episode_steps": 5}
+    res = evaluate("pd-plus", "regulation", 2, 10**6, env_kwargs=kw, env_id=ENV)
+    assert refs["pd-plus"] == pytest.approx(np.mean([e["return"] for e in res.episodes]), 1e-14)
+
+
 def test_learning_curve_and_reference_lines_equal_a_hand_computation(tmp_path):
     (a, ra), (b, rb) = fake_run(tmp_path / "s0", 0), fake_run(tmp_path / "s1", 1)
     runs = load_runs([a, b], "regulation")
