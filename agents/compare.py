@@ -362,7 +362,10 @@ def _agent_label(pol: AgentPolicy, task: str, env_id: str | None = None) -> str:
             "pdplus" if task == "regulation" else "inverse_dynamics"
         )
         ifc = "+ifc" if pol.env_kwargs.get("ifc") else ""
-        mode = f"residual on {base.replace('_', '-')}{ifc}"
+        space = "null-space " if pol.env_kwargs.get("residual_space") == "null" else ""
+        scale = pol.env_kwargs.get("residual_scale", 1.0)
+        scale = "" if scale == 1.0 else f" x{scale:g}"
+        mode = f"{space}residual{scale} on {base.replace('_', '-')}{ifc}"
     seed = pol.config.get("seed", "?")
     other = ""
     if env_id and pol.env_id and pol.env_id != env_id:

@@ -41,6 +41,8 @@ __all__ = [
     "load_run",
     "load_runs",
     "learning_curve",
+    "flatness",
+    "FLAT_TOLERANCE",
     "reference_lines",
     "plot_learning_curve",
     "add_parser",
@@ -188,6 +190,46 @@ def learning_curve(runs: Sequence[Run]) -> LearningCurve:
     )
 
 
+#: a curve is flat when its gain over the last third of the budget (the fitted slope times
+#: the span) is within this fraction of its final mean return, or not significant
+FLAT_TOLERANCE = 0.01
+
+
+def flatness(curve: LearningCurve, fraction: float = 1 / 3) -> dict[str, Any]:
+    """Is the learning curve flat at the end of its budget?
+
+    Each run's mean evaluation return is fitted by a straight line over the last
+    ``fraction`` of the evaluation points (at least 3); ``gain`` is the slope times
+    the span of those points [return units], averaged over runs, with a 95 % Student-t
+    interval across runs (NaN for one run). ``flat``: the interval contains 0 (with
+    two or more runs), or |gain| <= FLAT_TOLERANCE x |final mean return|.
+    Returns {"from_step", "to_step", "points", "gain", "low", "high", "final", "flat"}.
+    """
+    from scipy import stats
+
+    if not 0.0 < fraction <= 1.0:
+        raise ValueError(f"fraction must be in (0, 1], got {fraction!r}")
+    t = np.asarray(curve.timesteps, dtype=float)
+    k = max(3, math.ceil(len(t) * fraction))
+    if len(t) < 3:
+        raise ValueError(f"a flatness test needs 3 or more evaluation points, got {len(t)}")
+    k = min(k, len(t))
+    tt = t[-k:]
+    gains = np.array([np.polyfit(tt, y[-k:], 1)[0] * (tt[-1] - tt[0]) for y in curve.per_run])
+    g = float(gains.mean())
+    n = len(gains)
+    if n >= 2:
+        half = float(stats.t.ppf(0.975, n - 1) * gains.std(ddof=1) / math.sqrt(n))
+        low, high = g - half, g + half
+    else:
+        low = high = math.nan
+    final = float(curve.mean[-1])
+    small = abs(g) <= FLAT_TOLERANCE * abs(final)
+    flat = bool(small or (n >= 2 and low <= 0.0 <= high))
+    return {"from_step": int(tt[0]), "to_step": int(tt[-1]), "points": int(k), "gain": g,
+            "low": low, "high": high, "final": final, "flat": flat}  # fmt: skip
+
+
 def _segments(run: Run) -> list[tuple[int, int]]:
     """(first seed of the evaluation env, number of evaluation points) per training segment
     (a resumed run rebuilds its evaluation env with seed + 100000 k at the k-th resume)."""
@@ -299,10 +341,19 @@ def _run(args: argparse.Namespace) -> int:
         "high": [None if not math.isfinite(x) else x for x in curve.high.tolist()],
         "references": curve.references,
     }
+    if len(curve.timesteps) >= 3:
+        fl = data["flatness"] = {
+            k: (None if isinstance(v, float) and not math.isfinite(v) else v)
+            for k, v in flatness(curve).items()
+        }
     (out / f"{stem}.json").write_text(json.dumps(data, indent=1))
     best = float(np.max(curve.mean))
     print(f"{curve.task} on {curve.env_id}: {len(runs)} run(s), {len(curve.timesteps)} points")
     print(f"  best mean evaluation return {best:.1f}")
+    if "flatness" in data:
+        iv = "" if fl["low"] is None else f" [{fl['low']:+.1f}, {fl['high']:+.1f}]"
+        print(f"  gain over steps {fl['from_step']}..{fl['to_step']}: {fl['gain']:+.1f}{iv}"
+              f" -> {'flat' if fl['flat'] else 'still changing'}")  # fmt: skip
     for k, v in sorted(curve.references.items(), key=lambda kv: -kv[1]):
         print(f"  {k:<28} {v:10.1f}")
     print(f"wrote {png} and {out / f'{stem}.json'}")

@@ -30,6 +30,7 @@ from typing import Any
 
 import numpy as np
 
+from owmr_gym.envs.config import RESIDUAL_ONLY
 from owmr_gym.tasks import TASKS as TASK_SPECS
 
 from .manifest import PRETRAINED_DIR, is_shipped, verify_shipped
@@ -111,12 +112,11 @@ POLICY_NAMES = CONTROLLER_NAMES + AGENT_NAMES
 #: evaluation's and identical for every policy
 INTERFACE_KEYS = (
     "action_mode",
-    "controller",
-    "ifc",
-    "controller_kwargs",
+    *RESIDUAL_ONLY,  # controller, ifc, controller_kwargs, residual_space
     "residual_scale",
     "wrench_limit",
     "null_limit",
+    "null_space",
     "observation_mode",
     "observe_force",
     "force_obs_limit",

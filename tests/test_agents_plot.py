@@ -191,3 +191,30 @@ def test_bad_input_gives_clear_errors(tmp_path, capsys):
     err = capsys.readouterr().err
     assert "different evaluation timesteps" in err and "Traceback" not in err
     assert not (out / "learning_curve_regulation.png").exists()
+
+
+def _curve(per_run, t):
+    from agents.plot import LearningCurve
+
+    per = np.asarray(per_run, dtype=float)
+    m = per.mean(axis=0)
+    return LearningCurve("tracking", ENV, [], np.asarray(t), per, m, m, m)
+
+
+def test_flatness_fits_the_last_third_and_tells_rising_from_flat():
+    from agents.plot import flatness
+
+    t = np.arange(1, 10) * 1000
+    rising = [-200 + 10 * np.arange(9) + d for d in (0.0, 3.0, -2.0)]  # +10 per point
+    fl = flatness(_curve(rising, t))
+    assert (fl["from_step"], fl["to_step"], fl["points"]) == (7000, 9000, 3)
+    assert fl["gain"] == pytest.approx(20.0, rel=1e-12)  # slope 0.01 per step x 2000 steps
+    assert fl["low"] == pytest.approx(20.0) and not fl["flat"]  # same slope: no spread
+    noisy = [-120 + np.array([0, 5, -5, 3, -3, 4, 1, -2, 1]) * s for s in (1.0, -1.0, 0.5)]
+    assert flatness(_curve(noisy, t))["flat"]  # slopes of both signs: not significant
+    one = flatness(_curve(rising[:1], t))
+    assert np.isnan(one["low"]) and not one["flat"]  # 20 > 1 % of the final -120
+    tiny = [-1000 + 0.1 * np.arange(9)]
+    assert flatness(_curve(tiny, t))["flat"]  # 0.2 of 999: within 1 %
+    with pytest.raises(ValueError, match="3 or more evaluation points"):
+        flatness(_curve([[-1.0, -2.0]], [1, 2]))

@@ -407,3 +407,18 @@ def test_a_budget_off_the_ppo_rollout_grid_is_said():
     rollout = cfg["hyperparams"]["n_steps"] * cfg["n_envs"]
     with pytest.warns(UserWarning, match=f"trains {rollout} steps"):
         make_config("regulation", "ppo", timesteps=rollout // 2)
+
+
+def test_an_agent_is_scored_with_its_whole_interface(tmp_path):
+    """A null-space residual agent that observes f_cs is evaluated in exactly that
+    interface (residual_space, residual_scale, observe_force kept from its config) while
+    the physics keywords are the evaluation's."""
+    kw = {"residual_space": "null", "residual_scale": 0.3, "observe_force": True}
+    res = _train("tracking", tmp_path, out="null", env_kwargs=kw)
+    ev = evaluate(res.out, "tracking", episodes=1, seed=5, env_kwargs={"max_episode_steps": 20})
+    for k, v in kw.items():
+        assert ev.env_kwargs[k] == v, k
+    assert ev.env_kwargs["action_mode"] == "residual"
+    assert ev.episodes[0]["length"] == 20
+    with pytest.raises(ValueError, match="residual_space='full' but policy .* needs residual_sp"):
+        evaluate(res.out, "tracking", episodes=1, env_kwargs={"residual_space": "full"})
