@@ -45,6 +45,7 @@ from pathlib import Path
 from typing import Any
 
 from owmr_gym.envs.core import ACTION_MODES
+from owmr_gym.tasks import TASKS as TASK_SPECS
 
 from .policies import ENV_IDS, MODEL_FILE, TASKS
 from .train import ALGOS, load_hyperparams
@@ -95,6 +96,13 @@ class Grid:
     n_envs: int | None = None
     eval_freq: int | None = None
     eval_episodes: int = 10
+    #: train on each task's field-conditions env (``TaskSpec.field_env_id``) instead of
+    #: its latest ideal version; trial ids then read ``TASK-field_...``
+    field: bool = False
+
+    def env_id(self, task: str) -> str:
+        """The env id the grid's trials of ``task`` train on."""
+        return TASK_SPECS[task].field_env_id if self.field else ENV_IDS[task]
 
     def trials(self) -> list[TrialSpec]:
         out = []
@@ -102,8 +110,8 @@ class Grid:
         for task, algo, mode, hp, seed in itertools.product(
             self.tasks, self.algos, self.action_modes, self.hyperparams, self.seeds
         ):
-            m = mode if mode is not None else _yaml_mode(algo, task, hp)
-            tid = f"{task}_{algo}_{m}_s{seed}"
+            m = mode if mode is not None else _yaml_mode(algo, self.env_id(task), hp)
+            tid = f"{task}{'-field' if self.field else ''}_{algo}_{m}_s{seed}"
             if several:
                 tid += f"_{Path(hp).stem if hp else 'default'}"
             out.append(TrialSpec(tid, task, algo, m, seed, hp))
@@ -115,6 +123,8 @@ class Grid:
 
     def to_json(self) -> dict[str, Any]:
         d = asdict(self)
+        if not self.field:  # grids written before the field option keep their hash
+            del d["field"]
         d["hyperparams_sha256"] = [_file_hash(h) for h in self.hyperparams]
         return json.loads(json.dumps(d))
 
@@ -151,9 +161,9 @@ def _file_hash(path: str | None) -> str | None:
     return None if path is None else hashlib.sha256(Path(path).read_bytes()).hexdigest()
 
 
-def _yaml_mode(algo: str, task: str, hp: str | None) -> str:
+def _yaml_mode(algo: str, env_id: str, hp: str | None) -> str:
     """The action mode ``owmr train`` uses when none is given: the YAML's, else torque."""
-    entry = load_hyperparams(algo, ENV_IDS[task], hp)
+    entry = load_hyperparams(algo, env_id, hp)
     return (entry.get("env_kwargs") or {}).get("action_mode", "torque")
 
 
@@ -176,6 +186,7 @@ def make_grid(
     n_envs: int | None = None,
     eval_freq: int | None = None,
     eval_episodes: int = 10,
+    field: bool = False,
 ) -> Grid:
     """A validated :class:`Grid`. seeds: a count N (seeds 0..N-1) or the list of seeds.
 
@@ -217,8 +228,10 @@ def make_grid(
     except TypeError as exc:
         raise ValueError(f"env_kwargs of a sweep must be JSON values (numbers, strings, "
                          f"lists, dicts), got {env_kwargs!r}: {exc}") from None  # fmt: skip
+    if not isinstance(field, bool):
+        raise ValueError(f"field must be True or False, got {field!r}")
     grid = Grid(ts, al, modes, sd, hps, timesteps, dict(env_kwargs or {}), n_envs, eval_freq,
-                eval_episodes)  # fmt: skip
+                eval_episodes, field)  # fmt: skip
     n = len(ts) * len(al) * len(modes) * len(sd) * len(hps)
     if n == 0:
         raise ValueError(
@@ -226,7 +239,7 @@ def make_grid(
             f"action modes x {len(sd)} seeds x {len(hps)} hyperparameter files)"
         )
     for algo, task, hp in itertools.product(al, ts, hps):  # a missing file / entry fails now
-        load_hyperparams(algo, ENV_IDS[task], hp)
+        load_hyperparams(algo, grid.env_id(task), hp)
     grid.trials()
     return grid
 
@@ -264,6 +277,7 @@ def _train_trial(
         spec["action_mode"],
         grid["timesteps"],
         spec["seed"],
+        env_id=Grid.from_json(grid).env_id(spec["task"]),
         hyperparams=spec["hyperparams"],
         env_kwargs=grid["env_kwargs"],
         n_envs=grid["n_envs"],
@@ -514,7 +528,7 @@ def _run(args: argparse.Namespace) -> int:
             args.task, args.algo, args.action_mode, list(range(args.first_seed,
             args.first_seed + args.seeds)), hyperparams=args.hyperparams,
             timesteps=args.timesteps, env_kwargs=extra, n_envs=args.n_envs,
-            eval_freq=args.eval_freq, eval_episodes=args.eval_episodes,
+            eval_freq=args.eval_freq, eval_episodes=args.eval_episodes, field=args.field,
         )  # fmt: skip
     out = args.resume or args.out or "sweeps/sweep"
     res = sweep(
@@ -554,6 +568,9 @@ def add_parser(subparsers: Any) -> None:
     p.add_argument("--eval-freq", type=int, default=None, help="env steps between evaluations")
     p.add_argument("--eval-episodes", type=int, default=10, help="episodes per evaluation")
     p.add_argument("--env-kwargs", nargs="+", default=None, metavar="KEY:VALUE")
+    p.add_argument(
+        "--field", action="store_true", help="train on each task's field env (TrackingField-v0, ..)"
+    )
     p.add_argument("--out", default=None, help="sweep directory (default sweeps/sweep)")
     p.add_argument("--resume", default=None, metavar="DIR", help="continue the sweep in DIR")
     p.add_argument("--num-cpus", type=int, default=None, help="CPUs of the local Ray")

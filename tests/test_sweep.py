@@ -233,3 +233,31 @@ def test_bad_input(swept, files, tmp_path, capsys):
     assert "--search needs --timesteps" in capsys.readouterr().err
     with pytest.raises(ValueError, match="JSON values"):
         make_grid("regulation", env_kwargs={"params": object()})
+
+
+def test_a_field_grid_trains_on_the_field_envs(files, tmp_path):
+    """--field: the trials train on each task's field env (TaskSpec.field_env_id), have
+    their own ids, and a grid without it keeps the manifest (hence the hash) it had."""
+    from dataclasses import asdict
+
+    from agents.sweep import Grid, _train_trial
+    from owmr_gym.tasks import TASKS
+
+    (files / "field.yml").write_text(
+        TINY + "owmr_gym/RegulationField-v0: *tiny\nowmr_gym/TrackingField-v0: *tiny\n"
+    )
+    ideal = make_grid("regulation", "ppo", None, 1, hyperparams=files / "field.yml", **GRID)
+    field = make_grid("regulation", "ppo", None, 1, hyperparams=files / "field.yml", field=True,
+                      **GRID)  # fmt: skip
+    assert "field" not in ideal.to_json() and Grid.from_json(ideal.to_json()) == ideal
+    old = {k: v for k, v in asdict(ideal).items() if k != "field"}  # a manifest of before
+    assert Grid.from_json({**old, "hyperparams_sha256": [None]}).hash == ideal.hash
+    assert field.hash != ideal.hash and Grid.from_json(field.to_json()) == field
+    (t,) = field.trials()
+    assert t.id == "regulation-field_ppo_torque_s0" and ideal.trials()[0].id != t.id
+    res, how = _train_trial(asdict(t), field.to_json(), tmp_path / t.id)
+    assert how == "trained"
+    cfg = json.loads((tmp_path / t.id / "config.json").read_text())
+    assert cfg["env_id"] == TASKS["regulation"].field_env_id == "owmr_gym/RegulationField-v0"
+    with pytest.raises(ValueError, match="field must be True or False"):
+        make_grid("regulation", "ppo", None, 1, hyperparams=files / "field.yml", field=1, **GRID)
