@@ -1,5 +1,5 @@
-"""Write docs/benchmark.md from the runs' outputs in docs/benchmark/TASK/ (results.md,
-results.json, figures) and the explanatory text below.
+"""Write docs/benchmark.md from the runs' outputs in docs/benchmark/SECTION/ (results.md,
+results.json, figures, and the learning curves in curves/) and the explanatory text below.
 
     python docs/benchmark/make_page.py
 
@@ -15,7 +15,14 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[2]
 DOCS = ROOT / "docs"
-TASKS = ("regulation", "tracking")
+#: page sections: (directory under docs/benchmark, task); a section is on the page when its
+#: directory holds an ``owmr compare`` results.json
+SECTIONS = (
+    ("regulation", "regulation"),
+    ("tracking", "tracking"),
+    ("regulation-field", "regulation"),
+    ("tracking-field", "tracking"),
+)
 FIGURES = (
     ("pareto.png", "internal force / energy plane (numbered markers, names in the legend)"),
     ("energy_index.png", "energy index per policy"),
@@ -26,8 +33,8 @@ FIGURES = (
 PAPER = ("pd-plus", "pd-plus-ifc", "inverse-dynamics", "inverse-dynamics-ifc")
 
 
-def _rows(task: str) -> dict:
-    return json.loads((DOCS / "benchmark" / task / "results.json").read_text())
+def _rows(section: str) -> dict:
+    return json.loads((DOCS / "benchmark" / section / "results.json").read_text())
 
 
 def _iv(d: dict, lo: str, hi: str) -> str:
@@ -45,6 +52,8 @@ def headline(task: str, js: dict) -> str:
         "|---|---|---|---|",
     ]
     for p in PAPER:
+        if p not in rows or f"{p}-tuned" not in rows:
+            continue
         a, b = rows[p]["mean"]["return"], rows[f"{p}-tuned"]["mean"]["return"]
         out.append(f"| {p} | {a:.1f} | {b:.1f} | {b - a:+.1f} |")
     out += [
@@ -100,17 +109,60 @@ def tuned_table() -> str:
     return "\n".join(out)
 
 
+def _num(v: object, fmt: str = "+.1f") -> str:
+    return "n/a" if v is None else format(v, fmt)
+
+
+def curves(section: str) -> str | None:
+    """The learning-curve table and figures of ``section`` (``owmr plot`` outputs in
+    docs/benchmark/SECTION/curves/NAME.{json,png}), or None when there are none."""
+    d = DOCS / "benchmark" / section / "curves"
+    files = sorted(d.glob("*.json")) if d.is_dir() else []
+    if not files:
+        return None
+    out = [
+        "| configuration | runs | env steps per run | best mean eval return | final mean eval "
+        "return | gain over the last third [95% t across runs] | flat? |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    refs: dict[str, float] = {}
+    for f in files:
+        c = json.loads(f.read_text())
+        fl = c.get("flatness") or {}
+        iv = "" if fl.get("low") is None else f" [{_num(fl['low'])}, {_num(fl['high'])}]"
+        flat = {True: "yes", False: "no"}.get(fl.get("flat"), "n/a")
+        out.append(
+            f"| {f.stem} | {len(c['runs'])} | {c['timesteps'][-1]} | {max(c['mean']):.1f} "
+            f"| {c['mean'][-1]:.1f} | {_num(fl.get('gain'))}{iv} "
+            f"(steps {fl.get('from_step', '?')}..{fl.get('to_step', '?')}) | {flat} |"
+        )
+        refs = c.get("references") or refs
+    if refs:
+        out += ["", "Reference policies on the same evaluation episodes (`owmr plot`): "
+                + ", ".join(f"{k} {v:.1f}" for k, v in sorted(refs.items(), key=lambda kv: -kv[1]))
+                + "."]  # fmt: skip
+    out += [""] + [f"![learning curve: {f.stem}](benchmark/{section}/curves/{f.stem}.png)"
+                   for f in files if f.with_suffix(".png").is_file()]  # fmt: skip
+    return "\n".join(out)
+
+
 def main() -> None:
     parts = [(DOCS / "benchmark" / "intro.md").read_text().rstrip()]
-    for task in TASKS:
-        js = _rows(task)
-        md = (DOCS / "benchmark" / task / "results.md").read_text()
+    for section, task in SECTIONS:
+        if not (DOCS / "benchmark" / section / "results.json").is_file():
+            continue
+        js = _rows(section)
+        md = (DOCS / "benchmark" / section / "results.md").read_text()
         body = md.split("\n", 2)[2].strip()  # drop the results.md title line
         body = body.replace("\n## ", "\n#### ")  # its sections sit under this page's ###
-        parts.append(f"## {task.capitalize()} (`{js['env_id']}`, {js['seeds']} episodes)")
+        title = js["env_id"].split("/")[-1].rsplit("-", 1)[0]
+        parts.append(f"## {title} (`{js['env_id']}`, {js['seeds']} episodes)")
         parts.append("### Headline (read from `results.json`)\n\n" + headline(task, js))
-        parts.append("### Full tables (`docs/benchmark/" + task + "/results.md`)\n\n" + body)
-        figs = "\n".join(f"![{cap}](benchmark/{task}/{f})" for f, cap in FIGURES)
+        lc = curves(section)
+        if lc:
+            parts.append(f"### Learning curves (`docs/benchmark/{section}/curves/`)\n\n{lc}")
+        parts.append(f"### Full tables (`docs/benchmark/{section}/results.md`)\n\n" + body)
+        figs = "\n".join(f"![{cap}](benchmark/{section}/{f})" for f, cap in FIGURES)
         parts.append("### Figures\n\n" + figs)
     parts.append("## Tuned gains: the search's own validation\n\n" + tuned_table())
     parts.append((DOCS / "benchmark" / "discussion.md").read_text().rstrip())
