@@ -258,10 +258,10 @@ def compare(
     pretrained model of the task. env_kwargs: the env configuration (the same for
     every policy; may hold ``max_episode_steps``). out: output directory (None:
     nothing written; checked for writability before any work). env_id: the one env
-    every policy runs on; default: the env id the agents recorded when they all
-    agree (the pretrained agents: v0), else the task's latest version. An agent
-    trained on another version of the task is then scored on ``env_id`` and its
-    label says what it was trained on. allow_pickle: legacy VecNormalize pickles.
+    every policy runs on; default: the task's latest version (:data:`ENV_IDS`), whatever
+    the agents were trained on. An agent trained on another env of the task (an older
+    version, the field task) is scored on ``env_id`` and its label says what it was
+    trained on. allow_pickle: legacy VecNormalize pickles.
     ray: None (serial) or ``{"address": ..., "num_cpus": ...}`` to run the evaluations
     as parallel Ray tasks (same results, tested). Returns the rows and the full
     evaluation results.
@@ -290,13 +290,7 @@ def compare(
         for a in agent_list
     ]
     loaded = [load_agent(src, name=nm, allow_pickle=allow_pickle) for src, nm in sources]
-    recorded = sorted({pol.env_id for pol in loaded if pol.env_id})
-    if env_id is None and len(recorded) > 1:
-        raise ValueError(
-            f"the agents were trained on different envs ({', '.join(recorded)}): "
-            "choose the one to compare on with env_id= (--env-id)"
-        )
-    eid = check_env_id(task, env_id or (recorded[0] if recorded else None))
+    eid = check_env_id(task, env_id)  # None: the task's latest version
     say(f"{task} on {eid}: {seeds} evaluation episode(s) per policy")
     for name in REFERENCE_POLICIES:
         jobs.append((name, name, "controller", None, name))
@@ -557,8 +551,8 @@ def add_parser(subparsers: Any) -> None:
     p.add_argument(
         "--env-id",
         default=None,
-        help="the env every policy runs on (one --task); default: the id the agents were "
-        "trained on when they agree, else the task's latest version",
+        help="the env every policy runs on (one --task); default: the task's latest version "
+        "(agents trained elsewhere are labelled with their env)",
     )
     add_trust_arguments(p)
     p.add_argument("--no-plots", action="store_true", help="table only")

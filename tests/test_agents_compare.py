@@ -226,3 +226,17 @@ def test_pareto_labels_never_overlap_and_stay_inside():
         for x, y in pts:  # no label over a marker (half-size 0.45 * 15)
             m = 0.45 * 15.0
             assert not (a[0] < x + m and x - m < a[2] and a[1] < y + m and y - m < a[3])
+
+
+def test_compare_scores_on_the_latest_version_and_labels_older_agents():
+    """Without env_id every policy runs on the task's latest env (not the one the shipped
+    v0 agents recorded); an agent trained elsewhere says so in its label."""
+    from agents.policies import ENV_IDS
+
+    kw = {"max_episode_steps": 10}
+    res = compare("tracking", seeds=1, lambdas=(), agents=["ppo"], env_kwargs=kw, log=None,
+                  plots=False)  # fmt: skip
+    assert res.env_id == ENV_IDS["tracking"] == "owmr_gym/Tracking-v2"
+    (agent,) = [r for r in res.rows if r.kind == "agent"]
+    assert "trained on Tracking-v0" in agent.name
+    assert res.results[agent.name].env_id == "owmr_gym/Tracking-v2"
