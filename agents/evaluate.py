@@ -458,7 +458,7 @@ def add_parser(subparsers: Any) -> None:
         "evaluate",
         help="score a policy (reference controller or agent) on a task",
         description="Evaluate a policy on the task's env: per-episode and mean metrics with "
-        "95%% intervals (return, posture error, energy index, internal force, saturation, "
+        "95% intervals (return, posture error, energy index, internal force, saturation, "
         "failures). Episode i starts from reset(seed=SEED+i), the same for every policy.",
     )
     p.add_argument("--task", required=True, choices=TASKS)

@@ -366,7 +366,7 @@ def add_parser(subparsers: Any) -> None:
         "plot",
         help="learning curves of owmr train runs against the reference policies",
         description="Plot evaluation return vs env steps of one configuration's runs (mean "
-        "and 95%% interval over training seeds, from each run's evaluations.npz) with each "
+        "and 95% interval over training seeds, from each run's evaluations.npz) with each "
         "reference policy's mean return on the same evaluation episodes as a horizontal "
         "line; PNG and JSON.",
     )
