@@ -128,6 +128,7 @@ def write_manifest() -> Path:
                 "algo": c["algo"],
                 "action_mode": c["env_kwargs"].get("action_mode"),
                 "controller": c["env_kwargs"].get("controller"),
+                "residual_space": c["env_kwargs"].get("residual_space", "full"),
                 "seed": c["seed"],
                 "budget_timesteps": c.get("num_timesteps", c["timesteps"]),
                 "published_model": c.get("published_model", "final"),
@@ -148,8 +149,9 @@ def write_manifest() -> Path:
         "Each directory holds `model.zip` (stable-baselines3), `vecnormalize.json` (frozen",
         "observation statistics, JSON) and `config.json` (the full training configuration);",
         "`MANIFEST.json` records the SHA-256 of each, checked whenever a shipped agent is",
-        "loaded. The agents were trained on the v0 envs and are scored there (their recorded",
-        "`env_id`); retraining them on v1 is future work.",
+        "loaded. Each agent records the env it was trained on (`env` below): `owmr evaluate`",
+        "scores it there unless `--env-id` says otherwise; `owmr compare` scores every policy",
+        "on the task's latest version and labels agents trained elsewhere.",
         "`owmr evaluate --task TASK --policy ppo` loads `TASK/ppo`; any directory here is",
         "also a valid `--policy PATH`. The published model of each run is the one (final,",
         "EvalCallback best, or a checkpoint) with the best mean return over 10 validation",
@@ -167,7 +169,8 @@ def write_manifest() -> Path:
             base = e["controller"] or (
                 "pdplus" if "Regulation" in e["env_id"] else "inverse_dynamics"
             )
-            mode = f"residual on {base}"
+            space = "null-space " if e.get("residual_space") == "null" else ""
+            mode = f"{space}residual on {base}"
         v = e["validation_return"]
         val = "" if v is None else f"{v:.1f}"
         lines.append(
