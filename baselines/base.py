@@ -18,11 +18,12 @@ any integrator is touched.
 from __future__ import annotations
 
 from collections.abc import Callable
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 
 from owmr_gym.checks import as_array, check_choice, check_positive
+from owmr_gym.control_law import Law, LawSpec
 from owmr_gym.fullobs import FullObs, full_obs_dim, unpack
 from owmr_gym.kinematics import wrap_angle
 from owmr_gym.params import RobotParams
@@ -88,6 +89,8 @@ class Controller:
 
     #: integrator name -> trailing size (filled per instance by subclasses)
     integrator_sizes: dict[str, int]
+    #: the motion law of the class itself (owmr_gym.control_law.Law), None: no compiled twin
+    _LAW: ClassVar[Law | None] = None
 
     def __init__(
         self,
@@ -124,6 +127,47 @@ class Controller:
         self, fo: FullObs, dt: float, ints: dict[str, np.ndarray]
     ) -> tuple[np.ndarray, dict[str, np.ndarray]]:
         raise NotImplementedError
+
+    def _law_gains(self) -> np.ndarray:
+        raise NotImplementedError
+
+    # ----- the law as data (the seam to the compiled twins) --------------------------------
+    def law(self) -> LawSpec | None:
+        """This controller's law as data (:class:`owmr_gym.control_law.LawSpec`: law code,
+        gains, options, Omega), or None if it has no compiled twin: only the reference
+        classes themselves have one (a subclass may change the law, so it keeps the numpy
+        path). A snapshot: later changes to the controller do not reach it."""
+        law = type(self).__dict__.get("_LAW")
+        if law is None:
+            return None
+        ifc = self._ifc
+        return LawSpec(
+            law, self.params, self._law_gains(), self.wrap_angle,
+            None if ifc is None else ifc.omega, self.force_source,
+            "all" if ifc is None else ifc.gains.integral_subspace,
+            "all" if ifc is None else ifc.gains.torque_subspace,
+        )  # fmt: skip
+
+    @property
+    def state_size(self) -> int:
+        """k, the length of the packed integrator state (``predict``'s ``state``)."""
+        return sum(self.integrator_sizes.values())
+
+    def _unpack(self, state: object, batch: tuple[int, ...]) -> dict[str, np.ndarray]:
+        st = np.asarray(state, dtype=float)
+        if st.shape != (*batch, self.state_size):
+            raise ValueError(
+                f"state must be the packed integrators {(*batch, self.state_size)}, got {st.shape}"
+            )
+        out, o = {}, 0
+        for k, v in self.integrator_sizes.items():
+            out[k] = st[..., o : o + v].copy()
+            o += v
+        return out
+
+    def _pack(self, ints: dict[str, np.ndarray], batch: tuple[int, ...]) -> np.ndarray:
+        parts = [np.broadcast_to(ints[k], (*batch, v)) for k, v in self.integrator_sizes.items()]
+        return np.concatenate(parts, axis=-1) if parts else np.zeros((*batch, 0))
 
     # ----- state -------------------------------------------------------------------------
     def reset(self) -> None:
@@ -196,12 +240,16 @@ class Controller:
 
         ``episode_start`` (bool, the batch shape of ``observation``, or a scalar
         for an unbatched observation) resets the integrators of those rows before
-        the step. ``state`` and ``deterministic`` are accepted for API
-        compatibility (the controllers are deterministic and keep their own state).
-        Returns (raw torques (..., 2n) [N m], None).
+        the step. ``state``: None (the controller keeps its own integrators; returns
+        (torques, None)) or the packed integrators (..., :attr:`state_size`), in the
+        order of :attr:`integrator_sizes` (the env keeps them in its arrays): then the
+        controller's own are not touched and the new packed state is returned.
+        ``deterministic`` is accepted for API compatibility (the controllers are
+        deterministic). Returns (raw torques (..., 2n) [N m], state).
         """
         fo = check_fullobs(np.asarray(observation, dtype=float), self.params)
         batch = fo.xi.shape[:-1]
+        es = None
         if episode_start is not None:
             es = np.asarray(episode_start)
             if es.dtype != bool and not np.all(np.isin(es, (0, 1))):
@@ -213,14 +261,20 @@ class Controller:
                 raise ValueError(
                     f"episode_start must have the observation's batch shape {batch}, got {es.shape}"
                 )
-            if np.all(es):
-                ints = {k: np.zeros((*batch, v)) for k, v in self.integrator_sizes.items()}
-            else:
-                ints = self._state_for(batch)
+        if state is not None:
+            ints = self._unpack(state, batch)
+            if es is not None:
                 for v in ints.values():
                     v[es] = 0.0
+            tau, new = self._step(fo, self.dt, ints)
+            return tau, self._pack(new, batch)
+        if es is not None and np.all(es):
+            ints = {k: np.zeros((*batch, v)) for k, v in self.integrator_sizes.items()}
         else:
             ints = self._state_for(batch)
+            if es is not None:
+                for v in ints.values():
+                    v[es] = 0.0
         tau, new = self._step(fo, self.dt, ints)
         self._int = new
         return tau, None

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from owmr_gym.control_law import Law
 from owmr_gym.fullobs import FullObs
 from owmr_gym.kinematics import jbar, jbar_dot
 from owmr_gym.params import RobotParams
@@ -52,6 +53,11 @@ class InverseDynamics(Controller):
         self._kp = expand_gain(gains.Kp, "Kp", 3)
         self._kd = expand_gain(gains.Kd, "Kd", 3)
         self._ki = expand_gain(gains.Ki, "Ki", 3)
+
+    _LAW = Law.INVDYN
+
+    def _law_gains(self) -> np.ndarray:
+        return np.concatenate([self._kp, self._kd, self._ki])  # (Kp, Kd, Ki), 3 each
 
     def _motion_integrators(self) -> dict[str, int]:
         return {"xi_e": 3}

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from owmr_gym.control_law import Law
 from owmr_gym.fullobs import FullObs
 from owmr_gym.kinematics import j_pinv
 from owmr_gym.params import RobotParams
@@ -50,6 +51,11 @@ class PDPlus(Controller):
         self._kp = expand_gain(gains.Kp, "Kp", 3)
         self._kd = expand_gain(gains.Kd, "Kd", 3)
         self._g = expand_gain(gains.G, "G", n2)
+
+    _LAW = Law.PDPLUS
+
+    def _law_gains(self) -> np.ndarray:
+        return np.concatenate([self._kp, self._kd, self._g])  # (Kp 3, Kd 3, G 2n)
 
     def _motion(self, fo: FullObs, dt: float, ints: dict[str, np.ndarray]):
         xi_e = self._wrap_error(fo.xi, fo.xi_r)
