@@ -23,7 +23,7 @@ from typing import Any, ClassVar
 import numpy as np
 
 from owmr_gym.checks import as_array, check_choice, check_positive
-from owmr_gym.control_law import Law, LawSpec
+from owmr_gym.control_law import Law, LawSpec, compiled_available, evaluate
 from owmr_gym.fullobs import FullObs, full_obs_dim, unpack
 from owmr_gym.kinematics import wrap_angle
 from owmr_gym.params import RobotParams
@@ -279,16 +279,26 @@ class Controller:
         self._int = new
         return tau, None
 
-    def as_law(self, reference: object = None) -> Callable[[Measurement], np.ndarray]:
+    def as_law(
+        self, reference: object = None, compiled: bool | None = None
+    ) -> Callable[[Measurement], np.ndarray]:
         """A torque law for :func:`owmr_gym.simulate.simulate` following ``reference``.
 
         ``reference``: callable t -> (xi_r, xi_r', xi_r''), a constant posture (3,),
         or ``None`` for the controller's own default. The law resets the
-        controller at t = 0, so it can be reused for several runs.
+        controller at t = 0, so it can be reused for several runs. ``compiled``: run
+        the law's compiled twin (:func:`owmr_gym.control_law.evaluate`, the env's
+        fused residual step runs the same code; agrees with this class to 1e-12);
+        None: where there is one (:meth:`law`) and numba runs; False: this class.
         """
         ref = self.reference if reference is None else reference_callable(reference)
         if ref is None:
             raise ValueError(f"{type(self).__name__}.as_law needs a reference (none by default)")
+        spec = self.law() if compiled is not False else None
+        if compiled and spec is None:
+            raise ValueError(f"{type(self).__name__} has no compiled law (law() is None)")
+        if spec is not None and (compiled or compiled_available()):
+            return self._compiled_law(spec, ref)
 
         def law(m: Measurement) -> np.ndarray:
             if m.t == 0.0:
@@ -305,6 +315,23 @@ class Controller:
             ints = self._state_for(batch)
             tau, self._int = self._step(fo, m.dt, ints)
             return tau
+
+        return law
+
+    def _compiled_law(self, spec: LawSpec, ref: Reference) -> Callable[[Measurement], np.ndarray]:
+        def law(m: Measurement) -> np.ndarray:
+            if m.t == 0.0:
+                self.reset()
+            xr, xr_d, xr_dd = ref(m.t)
+            batch = m.xi.shape[:-1]
+            parts = (m.xi, m.zeta, m.xi_dot, m.zeta_dot, m.f, m.tau_prev, xr, xr_d, xr_dd)
+            fo = np.concatenate([np.broadcast_to(x, (*batch, np.shape(x)[-1])) for x in parts], -1)
+            fo = fo.reshape(-1, fo.shape[-1])
+            ints = self._state_for(batch)
+            state = self._pack(ints, batch).reshape(len(fo), -1)
+            tau, new = evaluate(spec, fo, state, m.dt)
+            self._int = self._unpack(new.reshape(*batch, -1), batch)
+            return tau.reshape(*batch, -1)
 
         return law
 

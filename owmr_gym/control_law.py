@@ -26,7 +26,7 @@ import numpy as np
 from .checks import check_choice, check_positive
 from .params import RobotParams
 
-__all__ = ["Law", "LawFlag", "LawSpec", "evaluate"]
+__all__ = ["Law", "LawFlag", "LawSpec", "compiled_available", "evaluate"]
 
 
 class Law(IntEnum):
@@ -139,6 +139,14 @@ class LawSpec:
             dtype=np.int64,
         )
         return lpar, lipar
+
+
+def compiled_available() -> bool:
+    """True if :func:`evaluate` runs: numba imports and the backend setting is not
+    ``"numpy"`` (``OWMR_BACKEND=numpy`` keeps every caller on the numpy controllers)."""
+    from . import backend
+
+    return backend.get_backend() != "numpy" and backend.numba_available()
 
 
 def evaluate(

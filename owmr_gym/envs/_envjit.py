@@ -33,7 +33,10 @@ from ._kernels import (
     RES_TERMINATION,
 )
 
-__all__ = ["measure", "clip_actions", "step_torque", "step_torque_parallel", "BAD_ACTION"]
+__all__ = [
+    "measure", "clip_actions", "clip_row", "step_torque", "step_torque_parallel", "plant_row",
+    "close", "BAD_ACTION",
+]  # fmt: skip
 
 BAD_ACTION = -1  #: status of step_torque: a non-finite action (nothing computed)
 
@@ -139,7 +142,7 @@ def measure(fo, fcs, n, flags, prm, obs, res):
 
 
 @njit(cache=CACHE, nogil=True, inline="always")
-def _clip_row(a, j, lim, out, k0):
+def clip_row(a, j, lim, out, k0):
     """out[k0 + i] = clip(a[j, i], -1, 1) * lim[i]; returns (clipped entries, all finite).
     A NaN passes the clip unchanged (the caller rejects the row)."""
     c = 0
@@ -163,7 +166,7 @@ def clip_actions(a, lim):
     nclip = np.empty(a.shape[0], dtype=np.int64)
     finite = True
     for j in range(a.shape[0]):
-        c, ok = _clip_row(a, j, lim, tau[j], 0)
+        c, ok = clip_row(a, j, lim, tau[j], 0)
         nclip[j] = c
         finite = finite and ok
     return tau, nclip, finite
@@ -171,9 +174,22 @@ def clip_actions(a, lim):
 
 @njit(cache=CACHE, nogil=True, inline="always")
 def _row(j, a, S0, lim, pprm, fpar, ipar, xr, xrd, xrdd, fo, fcs, nclip, row, sc, wk, cw, cnt):
-    """Row j of :func:`step_torque`: clip its action into fo's tau, step the plant
-    (scratch row, sc, wk, cw, cnt), copy state, zeta', f, f_cs and the reference into
-    fo / fcs. Returns the status (0, BAD_ACTION or the plant kernel's)."""
+    """Row j of :func:`step_torque`: clip its action into fo's tau, then
+    :func:`plant_row`. Returns the status (0, BAD_ACTION or the plant kernel's)."""
+    n = ipar[5]
+    otau = S0.shape[1] + 5 * n  # after state, zeta' (2n), f (3n)
+    c, finite = clip_row(a, j, lim, fo[j], otau)
+    if not finite:
+        return BAD_ACTION
+    nclip[j] = c
+    return plant_row(j, S0, pprm, fpar, ipar, xr, xrd, xrdd, fo, fcs, row, sc, wk, cw, cnt)
+
+
+@njit(cache=CACHE, nogil=True, inline="always")
+def plant_row(j, S0, pprm, fpar, ipar, xr, xrd, xrdd, fo, fcs, row, sc, wk, cw, cnt):
+    """Step row j's plant under the torque already in fo[j]'s tau slot (scratch row, sc,
+    wk, cw, cnt), then copy state, zeta', f, f_cs and the reference into fo / fcs.
+    Returns the status (0 or the plant kernel's). Shared by every fused step."""
     h, dt, rtol, atol = fpar[0], fpar[1], fpar[2], fpar[3]
     substeps, dist, method = ipar[0], ipar[1], ipar[3]  # ipar[2], the plant, is FULL
     max_steps, n = ipar[4], ipar[5]
@@ -182,10 +198,6 @@ def _row(j, a, S0, lim, pprm, fpar, ipar, xr, xrd, xrdd, fo, fcs, nclip, row, sc
     ozd, of = Sd, Sd + nq
     otau = of + 3 * n
     oxr = otau + nq
-    c, finite = _clip_row(a, j, lim, fo[j], otau)
-    if not finite:
-        return BAD_ACTION
-    nclip[j] = c
     st = step_dispatch(
         S0[j], fo[j, otau : otau + nq], pprm, h, substeps, dist, True, method, dt, rtol,
         atol, max_steps, row, sc, wk, cw, cnt,
@@ -207,7 +219,7 @@ def _row(j, a, S0, lim, pprm, fpar, ipar, xr, xrd, xrdd, fo, fcs, nclip, row, sc
 
 
 @njit(cache=CACHE, nogil=True, inline="always")
-def _close(n, flags, mprm, fo, fcs, obs, res, steps, starting):
+def close(n, flags, mprm, fo, fcs, obs, res, steps, starting):
     """After every row succeeded: observation, reward and safe set (:func:`measure`),
     steps += 1, starting = False; returns the number of rows that left the safe set."""
     measure(fo, fcs, n, flags, mprm, obs, res)
@@ -252,7 +264,7 @@ def step_torque(a, S0, lim, pprm, fpar, ipar, xr, xrd, xrdd, mprm, fo, fcs, obs,
                   cnt)  # fmt: skip
         if st != 0:
             return st, j
-    return 0, _close(ipar[5], ipar[6], mprm, fo, fcs, obs, res, steps, starting)
+    return 0, close(ipar[5], ipar[6], mprm, fo, fcs, obs, res, steps, starting)
 
 
 @njit(parallel=True, cache=CACHE, nogil=True)
@@ -270,4 +282,4 @@ def step_torque_parallel(a, S0, lim, pprm, fpar, ipar, xr, xrd, xrdd, mprm, fo, 
     for j in range(N):
         if status[j] != 0:
             return status[j], j
-    return 0, _close(ipar[5], ipar[6], mprm, fo, fcs, obs, res, steps, starting)
+    return 0, close(ipar[5], ipar[6], mprm, fo, fcs, obs, res, steps, starting)

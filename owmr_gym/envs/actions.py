@@ -15,9 +15,10 @@ maps it to torques tau (N, 2n) [N m] and clips tau to +-torque_limit
 
 Each map has ``dim``, the length of its action (2n, or 3 + 2n in v2's wrench mode).
 
-Nothing here writes the env state (a ``ValueError`` leaves the env unchanged); the
-residual map only flags rows whose controller torque was not finite
-(``core._ctrl_bad``), which the step then terminates.
+Nothing here writes the env state (a ``ValueError`` leaves the env unchanged) except
+what the residual map's controller step writes: its integrators (``core._ints`` for a
+controller with a law, else the controller's own) and the flags of rows whose
+controller torque was not finite (``core._ctrl_bad``), which the step then terminates.
 """
 
 from __future__ import annotations
@@ -119,7 +120,9 @@ class ResidualMap:
     state and alpha = :func:`null_alpha` (so the clip to torque_limit never cuts the null
     part and, without the dead zone, the residual leaves xi'' unchanged). A row whose
     torque is not finite gets zero torque and is flagged in ``core._ctrl_bad`` (the step
-    terminates it)."""
+    terminates it). A controller with a law (``core._law``, :func:`.controller.controller_law`)
+    gets its integrators from ``core._ints`` (N, k) and hands the new ones back (the
+    one state the fused kernel, :mod:`._mapjit`, reads and writes too)."""
 
     def __init__(self, cfg: EnvConfig) -> None:
         self.scale = cfg.residual_scale * cfg.torque_limit
@@ -131,9 +134,14 @@ class ResidualMap:
 
     def __call__(self, core: Any, ac: np.ndarray) -> np.ndarray:
         fo = core.full_obs()
-        tau0 = np.asarray(
-            core.ctrl.predict(fo, episode_start=core.episode_start.copy())[0], dtype=float
-        )
+        es = core.episode_start.copy()
+        if getattr(core, "_law", None) is None:  # the controller keeps its own integrators
+            tau0 = np.asarray(core.ctrl.predict(fo, episode_start=es)[0], dtype=float)
+        else:  # the integrators live in the core (N, k); the fused kernel reads them too
+            out, new = core.ctrl.predict(fo, state=core._ints, episode_start=es)
+            tau0 = np.asarray(out, dtype=float)
+            if new is not None:
+                core._ints = np.asarray(new, dtype=float)
         if self.null:
             S = core.S
             Np = null_projector(S[:, :3], S[:, 3 : self.m], self.params)  # (N, 2n, 2n)
@@ -171,6 +179,9 @@ def torques(core: Any, a: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarra
         if not finite:  # raise naming the entry in the caller's shape (one robot: 1-D)
             check_action(*((a[0], a.shape[1:]) if a.shape[0] == 1 else (a, a.shape)))
         return tau, n_clip, n_clip
+    fm = getattr(core, "_fused_map", None)
+    if fm is not None and fm.active(core):  # residual / wrench: the fused kernel's own map
+        return fm.torques(core, a)
     ac = np.maximum(np.minimum(a, 1.0), -1.0)  # ufuncs: cheaper than np.clip
     n_clip = np.add.reduce(ac != a, axis=-1, dtype=np.int64)
     tau = core.action_map(core, ac)

@@ -17,6 +17,7 @@ from typing import Any
 import numpy as np
 
 from .. import controllers
+from ..control_law import LawSpec
 from ..tasks import check_task
 
 __all__ = [
@@ -24,6 +25,7 @@ __all__ = [
     "check_controller",
     "check_controller_kwargs",
     "check_ifc",
+    "controller_law",
     "make_controller",
 ]
 
@@ -105,3 +107,17 @@ def make_controller(cfg: Any) -> Any:
         if cfg.ifc is not True:
             options["ifc"] = cfg.ifc
     return controllers.make(spec.name, task=cfg.task, params=cfg.params, dt=cfg.dt, **options)
+
+
+def controller_law(ctrl: Any) -> LawSpec | None:
+    """The law of the residual controller ``ctrl`` as data, or None (no compiled twin).
+
+    An object whose ``law()`` returns an :class:`~owmr_gym.control_law.LawSpec` keeps its
+    integrators in the env (``predict(obs, state=packed, episode_start=...)`` returns the
+    new packed state; ``baselines.Controller`` does) and, where the plant allows, runs
+    compiled inside the fused step (``envs/_fusedmap.py``). Any other object is called as
+    ``predict(obs, episode_start=...)`` and keeps its own state.
+    """
+    law = getattr(ctrl, "law", None)
+    spec = law() if callable(law) else None
+    return spec if isinstance(spec, LawSpec) else None

@@ -50,11 +50,11 @@ from ..fullobs import full_obs_dim
 from ..integrate import PlantStepper
 from ..references import SinusoidalReference
 from ..scenarios import regulation_goal
-from . import actions, reset
+from . import _fusedmap, actions, reset
 from ._fieldchecks import draw_params
 from ._kernels import RES_REWARDS, RES_TERMINATION, RES_WIDTH, get_kernel
 from .config import ACTION_MODES, OBSERVATION_MODES, EnvConfig, make_config, valid_kwargs
-from .controller import CONTROLLERS, make_controller
+from .controller import CONTROLLERS, controller_law, make_controller
 from .layout import obs_layout
 from .measure import REFERENCE_ERROR, RES, TERMINATION_REASONS, measure_numpy, reasons
 from .reset import RESET_OPTIONS, SCENARIOS
@@ -106,16 +106,20 @@ class EnvCore:
         self.row_params: list = [p] * self.N
         self._steppers = [self._stepper] * self.N if cfg.randomize else None
         self._kw = np.tile(kinetic_weights(p), (self.N, 1)) if cfg.randomize else None
+        #: the residual controller's law as data (None: it keeps its own integrators) and
+        #: its integrators (N, k), zeroed by the episode-start flags (actions.ResidualMap)
+        self._law = controller_law(self.ctrl) if self.ctrl is not None else None
+        self._ints = None if self._law is None else np.zeros((self.N, self._law.width))
         #: one kernel call per step (see fused_step): torque mode on the numba plant
-        self._fused = (
+        fusable = (
             self._stepper.backend == "numba"
             and self._kernel is not None
-            and cfg.action_mode == "torque"
             and cfg.plant == "full"  # the fused kernel steps the full plant only
             and cfg.contact == "rigid"  # ... and the rigid contact only
         )
         self.sensors = Sensors(cfg, self.N)
-        self._fused = self._fused and not self.sensors.active and not cfg.randomize
+        fusable = fusable and not self.sensors.active and not cfg.randomize
+        self._fused = fusable and cfg.action_mode == "torque"
         self._default_obs = cfg.observation_mode == "default"
         N = self.N
         self._rngs: list[np.random.Generator | None] = [None] * N  # the rows' noise sources
@@ -143,6 +147,8 @@ class EnvCore:
             self._fused_args = (
                 cfg.torque_limit, prm, fpar, ipar, self.xr, self.xrd, self.xrdd, self._prm
             )  # fmt: skip
+        #: the residual / wrench modes' one kernel call per step (None: the general path)
+        self._fused_map = _fusedmap.build(self) if fusable and not self._fused else None
 
     # ------------------------------------------------------------------ pickling
     def __getstate__(self) -> dict[str, Any]:
@@ -293,7 +299,7 @@ class EnvCore:
         into once handed out (copy on write).
         """
         all_rows = rows is None
-        if all_rows and self._fused:
+        if all_rows and (self._fused or self._fused_map is not None):
             out = self._step_fused(a)
             if out is not None:
                 return out
@@ -405,7 +411,10 @@ class EnvCore:
     RES = RES
 
     def _step_fused(self, a: np.ndarray) -> dict[str, Any] | None:
-        """:meth:`fused_step` as a :meth:`step_rows` dict (None if a row failed)."""
+        """:meth:`fused_step` (the residual and wrench modes: ``_fused_map.step``) as a
+        :meth:`step_rows` dict (None if a row failed)."""
+        if self._fused_map is not None:
+            return self._fused_map.step(self, a)
         r = self.fused_step(a)
         if r is None:
             return None

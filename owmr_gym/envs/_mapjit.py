@@ -1,0 +1,183 @@
+"""numba kernels of the fused residual and wrench steps (issue 10).
+
+:func:`step_mapped` is :func:`owmr_gym.envs._envjit.step_torque` for the other action
+modes: per robot it maps the action to the torque as :mod:`owmr_gym.envs.actions` does
+(the numpy reference), clips it and counts the saturated motors as
+:func:`owmr_gym.envs.actions.torques`, steps the plant (:func:`._envjit.plant_row`) and
+measures, in ONE call per env step. The modes (``ipar[7]``):
+
+- RESIDUAL_FULL: tau = tau_ref + clip(a) * residual_scale * torque_limit;
+- RESIDUAL_NULL: tau = tau_ref + alpha N u, u = clip(a) * residual_scale * torque_limit,
+  alpha = :func:`~owmr_gym.envs.actions.null_alpha`, then the ulp clip;
+- WRENCH (v2, the projector): tau = J^T w + N u, w the body wrench clip(a[:3]) *
+  wrench_limit rotated to the world frame, u = clip(a[3:]) * null_limit (eq. 4).
+
+tau_ref is the reference controller's compiled law (:func:`owmr_gym._ctrl_jit.law_row`)
+on the row's full observation and integrators (rows with the episode-start flag start
+from zero). N = 1 - Jbar (Jbar^T Jbar)^-1 Jbar^T at the row's state with the plant's
+parameters. Agrees with the numpy path to 1e-12 (tests/test_ctrl_jit_env.py).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit, prange
+
+from .._ctrl_jit import inv_gram, jbar_rows, law_row, null_project
+from .._jit import CACHE, scratch
+from ._envjit import BAD_ACTION, clip_row, close, plant_row
+
+__all__ = [
+    "step_mapped", "step_mapped_parallel", "torques_mapped", "RESIDUAL_FULL", "RESIDUAL_NULL",
+    "WRENCH", "BAD_CONTROL",
+]  # fmt: skip
+
+RESIDUAL_FULL, RESIDUAL_NULL, WRENCH = 0, 1, 2  #: the mode codes (ipar[7])
+BAD_CONTROL = -2  #: status: the controller's torque is not finite (nothing written)
+
+
+@njit(cache=CACHE, nogil=True, inline="always")
+def _torque(j, mode, a, fo0, ints, zero, starting, S0, lim, pprm, lpar, lipar, mpar, t, new,
+            nclip, nsat, buf, v, Jb, G, za, cb, sb):  # fmt: skip
+    """Row j's torque into t (2n,) (a view of fo's tau slot) and its counts into nclip,
+    nsat; new[j] the controller's new integrators. Returns 0, BAD_ACTION or BAD_CONTROL."""
+    nq = lim.shape[0]
+    n = nq // 2
+    c, finite = clip_row(a, j, mpar, buf, 0)  # clip(a) * (scale | wrench and null limits)
+    if not finite:
+        return BAD_ACTION
+    nclip[j] = c
+    if mode != RESIDUAL_FULL:  # Jbar and its Gram inverse at the row's state
+        jbar_rows(S0[j], pprm, n, Jb, za, cb, sb)
+        inv_gram(Jb, G)
+    if mode == WRENCH:
+        th = S0[j, 2]
+        ct, st = math.cos(th), math.sin(th)
+        w0 = ct * buf[0] - st * buf[1]  # body wrench -> world frame
+        w1 = st * buf[0] + ct * buf[1]
+        w2 = buf[2]
+        g0 = G[0, 0] * w0 + G[0, 1] * w1 + G[0, 2] * w2
+        g1 = G[1, 0] * w0 + G[1, 1] * w1 + G[1, 2] * w2
+        g2 = G[2, 0] * w0 + G[2, 1] * w1 + G[2, 2] * w2
+        null_project(Jb, G, buf[3:], v)
+        for k in range(nq):  # Eq. (4): tau = J^T w + N u, J^T = Jbar (Jbar^T Jbar)^-1
+            t[k] = (Jb[k, 0] * g0 + Jb[k, 1] * g1 + Jb[k, 2] * g2) + v[k]
+    else:
+        src = zero if starting[j] else ints[j]
+        if not law_row(fo0[j], src, new[j], t, j, lpar, lipar):
+            return BAD_CONTROL
+        if mode == RESIDUAL_FULL:
+            for k in range(nq):
+                t[k] = t[k] + buf[k]
+        else:  # actions.null_alpha: the largest alpha in [0, 1] keeping tau_ref + alpha v inside
+            null_project(Jb, G, buf, v)
+            alpha = 1.0
+            inside = True
+            for k in range(nq):
+                inside = inside and abs(t[k]) <= lim[k]
+                if v[k] != 0.0:
+                    room = lim[k] - t[k] if v[k] > 0.0 else lim[k] + t[k]
+                    alpha = min(alpha, room / abs(v[k]))
+            if not (inside and alpha > 0.0):
+                alpha = 0.0
+            for k in range(nq):
+                x = t[k] + alpha * v[k]
+                if inside:  # the ulp clip of actions.ResidualMap
+                    x = max(min(x, lim[k]), -lim[k])
+                t[k] = x
+    s = 0
+    for k in range(nq):  # actions.torques: count, then clip to the limits
+        if abs(t[k]) > lim[k]:
+            s += 1
+        t[k] = max(min(t[k], lim[k]), -lim[k])
+    nsat[j] = s
+    return 0
+
+
+@njit(cache=CACHE, nogil=True, inline="always")
+def _work(Sd, n, width, na):
+    """Per-thread scratch of one row: zeros (k,), buf (A,), v (2n,), Jb (2n, 3), G (3, 3),
+    a (2n,), cos / sin beta (n,)."""
+    nq = 2 * n
+    return (np.zeros(width), np.empty(na), np.empty(nq), np.empty((nq, 3)), np.empty((3, 3)),
+            np.empty(nq), np.empty(n), np.empty(n))  # fmt: skip
+
+
+@njit(cache=CACHE, nogil=True)
+def step_mapped(a, fo0, ints, S0, lim, pprm, fpar, ipar, xr, xrd, xrdd, mprm, lpar, lipar,
+                mpar, fo, fcs, obs, res, nclip, nsat, new, steps, starting):  # fmt: skip
+    """One control period of N robots in the residual or wrench mode, into fresh outputs.
+
+    a (N, A) actions; fo0 (N, 15+9n) the full observations at the start of the period
+    (residual; the wrench mode ignores it), ints (N, k) the controller's integrators
+    (read only), S0 (N, 2n+6) states, lim (2n,) torque limits [N m]; pprm, fpar, ipar,
+    xr, xrd, xrdd, mprm as :func:`._envjit.step_torque`, with ipar[7] the mode; lpar,
+    lipar the law (:meth:`owmr_gym.control_law.LawSpec.kernel_args`); mpar (A,) the
+    action scale: residual_scale * torque_limit, or (wrench_limit (3), null_limit (2n)).
+
+    Writes fo, fcs, obs, res, nclip (N,) as step_torque, nsat (N,) the saturated motors,
+    new (N, k) the integrators after the step; on success only, adds 1 to steps and
+    clears starting. Returns (status, value): (0, rows that left the safe set), or
+    (BAD_ACTION / BAD_CONTROL / the plant's status, j) for the first failing row j;
+    then the caller's state is untouched (it reruns the general path)."""
+    N, Sd = S0.shape
+    n = ipar[5]
+    mode = ipar[7]
+    otau = Sd + 5 * n
+    row, sc, wk, cw, cnt = scratch(Sd, n)
+    zero, buf, v, Jb, G, za, cb, sb = _work(Sd, n, ints.shape[1], a.shape[1])
+    for j in range(N):
+        st = _torque(j, mode, a, fo0, ints, zero, starting, S0, lim, pprm, lpar, lipar, mpar,
+                     fo[j, otau : otau + 2 * n], new, nclip, nsat, buf, v, Jb, G, za, cb,
+                     sb)  # fmt: skip
+        if st == 0:
+            st = plant_row(j, S0, pprm, fpar, ipar, xr, xrd, xrdd, fo, fcs, row, sc, wk, cw, cnt)
+        if st != 0:
+            return st, j
+    return 0, close(n, ipar[6], mprm, fo, fcs, obs, res, steps, starting)
+
+
+@njit(parallel=True, cache=CACHE, nogil=True)
+def step_mapped_parallel(a, fo0, ints, S0, lim, pprm, fpar, ipar, xr, xrd, xrdd, mprm, lpar,
+                         lipar, mpar, fo, fcs, obs, res, nclip, nsat, new, steps,
+                         starting):  # fmt: skip
+    """:func:`step_mapped` with the rows on numba's threads (prange): the same results,
+    every row computed; the status of the first failing row, if any (then nothing else
+    is written: no measure, steps or flags)."""
+    N, Sd = S0.shape
+    n = ipar[5]
+    mode = ipar[7]
+    otau = Sd + 5 * n
+    status = np.zeros(N, dtype=np.int64)
+    for j in prange(N):
+        row, sc, wk, cw, cnt = scratch(Sd, n)
+        zero, buf, v, Jb, G, za, cb, sb = _work(Sd, n, ints.shape[1], a.shape[1])
+        st = _torque(j, mode, a, fo0, ints, zero, starting, S0, lim, pprm, lpar, lipar, mpar,
+                     fo[j, otau : otau + 2 * n], new, nclip, nsat, buf, v, Jb, G, za, cb,
+                     sb)  # fmt: skip
+        if st == 0:
+            st = plant_row(j, S0, pprm, fpar, ipar, xr, xrd, xrdd, fo, fcs, row, sc, wk, cw, cnt)
+        status[j] = st
+    for j in range(N):
+        if status[j] != 0:
+            return status[j], j
+    return 0, close(n, ipar[6], mprm, fo, fcs, obs, res, steps, starting)
+
+
+@njit(cache=CACHE, nogil=True)
+def torques_mapped(a, fo0, ints, S0, lim, pprm, ipar, lpar, lipar, mpar, starting, tau, nclip,
+                   nsat, new, status):  # fmt: skip
+    """The torque map of :func:`step_mapped` alone, for the general path (a step of some
+    rows, or after a failed fused step): per row j, tau[j], nclip[j], nsat[j], new[j] and
+    status[j] (0, BAD_ACTION or BAD_CONTROL), every row computed. The same inlined code
+    as the fused step, so both paths give the same numbers bit for bit."""
+    N, Sd = S0.shape
+    n = ipar[5]
+    mode = ipar[7]
+    zero, buf, v, Jb, G, za, cb, sb = _work(Sd, n, ints.shape[1], a.shape[1])
+    for j in range(N):
+        status[j] = _torque(j, mode, a, fo0, ints, zero, starting, S0, lim, pprm, lpar, lipar,
+                            mpar, tau[j], new, nclip, nsat, buf, v, Jb, G, za, cb,
+                            sb)  # fmt: skip
