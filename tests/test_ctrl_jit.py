@@ -197,3 +197,21 @@ def test_non_finite_results_are_returned_as_they_are():
     state[1, 0] = np.inf
     tau, _ = evaluate(ctrl.law(), fo, state, 0.01)
     assert np.isfinite(tau[0]).all() and not np.isfinite(tau[1]).all()
+
+
+@pytest.mark.parametrize("name", ["invdyn+ifc", "invdyn+ifc-dec", "pdplus"])
+def test_as_law_runs_the_compiled_law_in_simulate(name):
+    """simulate() with the compiled law (as_law's default where numba runs) follows the
+    numpy law's closed loop (compiled=False) to 1e-9 over 1.5 s."""
+    from owmr_gym import simulate
+    from owmr_gym.scenarios import tracking_start
+
+    ctrl = controllers.make(name, task="tracking", dt=0.01)
+    runs = [
+        simulate(ctrl.as_law(compiled=c), tracking_start(P), 1.5, P, dt=0.01, substeps=1)
+        for c in (True, False)
+    ]
+    _close(runs[0].xi, runs[1].xi, RTOL_EST, "xi")
+    _close(runs[0].tau, runs[1].tau, RTOL_EST, "tau")
+    with pytest.raises(ValueError, match="no compiled law"):
+        type("Sub", (PDPlus,), {})().as_law(compiled=True)
