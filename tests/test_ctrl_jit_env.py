@@ -218,3 +218,21 @@ def test_where_the_fused_map_runs():
     c = core(REG, action_mode="residual", controller=obj)
     assert c._fused_map is not None and c._law.width == 0  # a reference object: its law
     assert core(REG)._fused_map is None and core(REG)._fused  # torque mode: its own kernel
+
+
+@pytest.mark.parametrize(("env_id", "kw"), MODES[::3], ids=IDS[::3])
+def test_single_env_fast_path_equals_the_step_rows_path(env_id, kw):
+    """The single env's fast path (an ndarray action straight into the fused map) gives
+    bit for bit what step() gives for the same action as a list (check_action, step_rows):
+    observations, rewards, every info entry; float32 actions as their float64 values."""
+    a_env, b_env = _make(env_id, **kw), _make(env_id, **kw)
+    rng = np.random.default_rng(4)
+    a_env.reset(seed=8)
+    b_env.reset(seed=8)
+    for k, act in enumerate(_actions(rng, a_env, 40)):
+        act = act.astype(np.float32) if k % 2 else act
+        ra, rb = a_env.step(act), b_env.step(act.tolist())
+        np.testing.assert_array_equal(ra[0], rb[0])
+        assert ra[1:4] == rb[1:4]
+        for key, v in ra[4].items():
+            np.testing.assert_array_equal(v, rb[4][key], err_msg=f"step {k}: {key}")

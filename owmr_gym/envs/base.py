@@ -120,6 +120,15 @@ class OWMREnv(gym.Env):
             and action.dtype in _FLOATS
         ):  # the fused kernel takes the array as it is and checks finiteness itself
             r = core.fused_step(action[None])  # a (1, 2n) view
+        out = None
+        if (
+            r is None
+            and core._fused_map is not None
+            and type(action) is np.ndarray
+            and action.shape == self._act_shape
+            and action.dtype in _FLOATS
+        ):  # residual / wrench mode: the fused map's kernel (it checks finiteness itself)
+            out = core._fused_map.step(core, action.astype(np.float64)[None])
         if r is not None:
             fo, fcs, obs, res, n_clip, ended = r
             c = n_clip.item(0)
@@ -127,6 +136,8 @@ class OWMREnv(gym.Env):
                 fo[0], fcs[0], res[0], obs[0] if core._default_obs else None, c, c,
                 core.reasons(res)[0] if ended else "", fo[0],
             )  # fmt: skip
+        elif out is not None:
+            obs, info = self._finish_out(out)
         else:  # any other input, or the fused step failed (state untouched)
             a = core.check_action(action, self._act_shape, not core.checks_finite_in_torques)
             core._rngs[0] = self.np_random  # the sensor noise source (if the user replaced it)
