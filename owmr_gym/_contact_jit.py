@@ -258,6 +258,34 @@ def _dop853(y, u, prm, n, dt, h0, rtol, atol, max_steps, sc, pk, wk, cnt):
     return status, work, slip
 
 
+@njit(inline="always", **_opts)
+def _one(s0, tau, prm, n, h, substeps, dist, method, dt, rtol, atol, max_steps, row, cnt, sc, pk,
+         wk, u):  # fmt: skip
+    """One robot's control period into its out row (S + 11n + 2,) and cnt (2,); the status."""
+    S = s0.shape[0]
+    o_td = S + 2 + 6 * n
+    if not (_finite(s0) and _finite(tau)):
+        return BAD_INPUT
+    _net_torque(tau, prm, n, dist, u, row[o_td : o_td + 2 * n])
+    y = row[:S]
+    for j in range(S):
+        y[j] = s0[j]
+    if method == DOP853:
+        st, work, slip = _dop853(y, u, prm, n, dt, h, rtol, atol, max_steps, sc, pk, wk, cnt)
+        if st != OK:
+            return st
+    else:
+        work, slip = _rk4(y, u, prm, n, h, substeps, sc, wk)
+        cnt[0] = substeps
+        cnt[1] = 0
+    row[S] = work
+    row[S + 1] = slip
+    if _blown(y):
+        return BLOWUP
+    _end(y, u, prm, n, sc[0], wk, row)
+    return OK
+
+
 @njit(**_opts)
 def step_batch(s0, tau, prm, h, substeps, dist, method, dt, rtol, atol, max_steps, out, cnt):
     """B robots, one control period each: s0 (B, S), tau (B, 2n), out (B, S + 11n + 2),
@@ -269,28 +297,31 @@ def step_batch(s0, tau, prm, h, substeps, dist, method, dt, rtol, atol, max_step
     pk = np.empty(13)
     wk = np.empty((n, 3))
     u = np.empty(2 * n)
-    o_td = S + 2 + 6 * n
     for b in range(B):
-        row = out[b]
-        if not (_finite(s0[b]) and _finite(tau[b])):
-            return BAD_INPUT, b
-        _net_torque(tau[b], prm, n, dist, u, row[o_td : o_td + 2 * n])
-        y = row[:S]
-        for j in range(S):
-            y[j] = s0[b, j]
-        if method == DOP853:
-            st, work, slip = _dop853(y, u, prm, n, dt, h, rtol, atol, max_steps, sc, pk, wk, cnt[b])
-            if st != OK:
-                return st, b
-        else:
-            work, slip = _rk4(y, u, prm, n, h, substeps, sc, wk)
-            cnt[b, 0] = substeps
-            cnt[b, 1] = 0
-        row[S] = work
-        row[S + 1] = slip
-        if _blown(y):
-            return BLOWUP, b
-        _end(y, u, prm, n, sc[0], wk, row)
+        st = _one(s0[b], tau[b], prm, n, h, substeps, dist, method, dt, rtol, atol, max_steps,
+                  out[b], cnt[b], sc, pk, wk, u)  # fmt: skip
+        if st != OK:
+            return st, b
+    return OK, -1
+
+
+@njit(**_opts)
+def step_batch_rows(s0, tau, prm, h, substeps, dist, method, dt, rtol, atol, max_steps, out,
+                    cnt):  # fmt: skip
+    """:func:`step_batch` with one parameter row per robot: prm (B, 8 + 6n), robot b stepping
+    with prm[b] (``randomize``, issue 14; the same compiled plant functions, so robot b's
+    numbers are those of step_batch with prm[b])."""
+    B, S = s0.shape
+    n = (S - 6) // 4
+    sc = np.empty((15, S))
+    pk = np.empty(13)
+    wk = np.empty((n, 3))
+    u = np.empty(2 * n)
+    for b in range(B):
+        st = _one(s0[b], tau[b], prm[b], n, h, substeps, dist, method, dt, rtol, atol,
+                  max_steps, out[b], cnt[b], sc, pk, wk, u)  # fmt: skip
+        if st != OK:
+            return st, b
     return OK, -1
 
 
@@ -315,11 +346,18 @@ def _ready(x: object, size: int) -> bool:
     return type(x) is np.ndarray and x.dtype == _F64 and x.ndim >= 1 and x.shape[-1] == size
 
 
-def step(s, tau, p, dt, substeps, disturbance, method, rtol, atol, max_steps):
+def pack_rows(params) -> np.ndarray:
+    """:func:`pack` of B robots with one n, one row each: (B, 8 + 6n) float64."""
+    return np.ascontiguousarray(np.stack([pack(q) for q in params]), dtype=np.float64)
+
+
+def step(s, tau, p, dt, substeps, disturbance, method, rtol, atol, max_steps, prm=None):
     """Validated fast control period: the fields of
     :class:`owmr_gym.contact_step.FrictionStepResult`, in order (options come validated).
     Float64 arrays of the right sizes and equal batch shapes go to the kernel as they are
-    (it checks finiteness; a non-finite input then gets the reference's ValueError)."""
+    (it checks finiteness; a non-finite input then gets the reference's ValueError).
+    ``prm``: None (every robot is ``p``) or one parameter row per robot, (B, 8 + 6n) from
+    :func:`pack_rows`, for s (B, 4n+6) and tau (B, 2n) (``p`` then only gives n)."""
     n = p.n
     S = 4 * n + 6
     if not (_ready(s, S) and _ready(tau, 2 * n) and s.shape[:-1] == tau.shape[:-1]):
@@ -330,8 +368,17 @@ def step(s, tau, p, dt, substeps, disturbance, method, rtol, atol, max_steps):
     t2 = np.ascontiguousarray(tau).reshape(B, 2 * n)
     out = np.empty((B, S + 11 * n + 2))
     cnt = np.empty((B, 2), dtype=np.int64)
-    st, _row = step_batch(s2, t2, pack(p), dt / substeps, substeps, Disturbance.code(disturbance),
-                          Method.code(method), dt, rtol, atol, max_steps, out, cnt)  # fmt: skip
+    args = (dt / substeps, substeps, Disturbance.code(disturbance), Method.code(method), dt,
+            rtol, atol, max_steps, out, cnt)  # fmt: skip
+    if prm is None:
+        st, _row = step_batch(s2, t2, pack(p), *args)
+    else:
+        if len(lead) != 1 or prm.ndim != 2 or prm.shape[0] != B:
+            raise ValueError(
+                f"per-robot parameters need s (B, {S}), tau (B, {2 * n}) and B parameter "
+                f"rows; got batch shape {lead} and parameters of shape {prm.shape}"
+            )
+        st, _row = step_batch_rows(s2, t2, prm, *args)
     if st:
         if st == BAD_INPUT:
             _check_fstate(s, p)

@@ -23,7 +23,8 @@ as an integer status (:class:`owmr_gym._spec.Status`) that the caller turns into
 Layouts (one robot, n wheels, S = 2n + 6):
 
 - ``prm`` (7 + 5n,): r, d, D, m0, I0, I_wb, I_bw, alpha_1..alpha_n, tau_L (2n),
-  cos alpha_i (n), sin alpha_i (n)
+  cos alpha_i (n), sin alpha_i (n); the ``*_rows`` batch kernels take one such row per
+  robot, prm (B, 7 + 5n), robot b stepping with prm[b] (``randomize``, issue 14)
 - ``dist``, ``plant``, ``method``: the codes of :class:`~owmr_gym._spec.Disturbance`,
   :class:`~owmr_gym._spec.Plant`, :class:`~owmr_gym._spec.Method`
 - step output row: :func:`owmr_gym._spec.step_row_offsets` (state | f | f_cs | zeta' |
@@ -76,11 +77,15 @@ __all__ = [
     "step_one_dop853",
     "step_batch",
     "step_batch_parallel",
+    "step_batch_rows",
+    "step_batch_rows_parallel",
     "eval_batch",
     "STEP_ONE",
     "STEP_ONE_DOP853",
     "STEP_BATCH",
     "STEP_BATCH_PARALLEL",
+    "STEP_BATCH_ROWS",
+    "STEP_BATCH_ROWS_PARALLEL",
     "EVAL_BATCH",
 ]
 
@@ -994,9 +999,73 @@ def step_batch_parallel_compact(s0, tau, prm, h, substeps, dist, forces, method,
         )  # fmt: skip
 
 
+@njit(inline="always", **_opts)
+def _batch_rows(one, s0, tau, prm, h, substeps, dist, forces, method, dt, rtol, atol, max_steps,
+                out, cnt):  # fmt: skip
+    """:func:`_batch` with one parameter row per robot: prm (B, 7 + 5n), robot b steps with
+    prm[b] (a C-contiguous row: the same ``one`` specialisation as the shared-params batch,
+    so robot b's numbers are those of a one-robot step_batch call with prm[b])."""
+    B, S = s0.shape
+    _row, sc, wk, cw, _cnt = scratch(S, (S - 6) // 2)
+    for b in range(B):
+        st = one(
+            s0[b], tau[b], prm[b], h, substeps, dist, forces, method, dt, rtol, atol, max_steps,
+            out[b], sc, wk, cw, cnt[b],
+        )  # fmt: skip
+        if st != OK:
+            return st, b
+    return OK, -1
+
+
+@njit(**_opts)
+def step_batch_rows(s0, tau, prm, h, substeps, dist, forces, method, dt, rtol, atol, max_steps,
+                    out, cnt):  # fmt: skip
+    """:func:`step_batch` (full plant) with per-robot parameters prm (B, 7 + 5n)."""
+    return _batch_rows(step_dispatch, s0, tau, prm, h, substeps, dist, forces, method, dt, rtol,
+                       atol, max_steps, out, cnt)  # fmt: skip
+
+
+@njit(**_opts)
+def step_batch_rows_compact(s0, tau, prm, h, substeps, dist, forces, method, dt, rtol, atol,
+                            max_steps, out, cnt):  # fmt: skip
+    """:func:`step_batch_rows` on the compact plant."""
+    return _batch_rows(_step_dispatch_compact, s0, tau, prm, h, substeps, dist, forces, method,
+                       dt, rtol, atol, max_steps, out, cnt)  # fmt: skip
+
+
+@njit(parallel=True, **_opts)
+def step_batch_rows_parallel(s0, tau, prm, h, substeps, dist, forces, method, dt, rtol, atol,
+                             max_steps, out, cnt, status):  # fmt: skip
+    """:func:`step_batch_parallel` with per-robot parameters prm (B, 7 + 5n)."""
+    B, S = s0.shape
+    n = (S - 6) // 2
+    for b in prange(B):
+        _row, sc, wk, cw, _cnt = scratch(S, n)
+        status[b] = step_dispatch(
+            s0[b], tau[b], prm[b], h, substeps, dist, forces, method, dt, rtol, atol, max_steps,
+            out[b], sc, wk, cw, cnt[b],
+        )  # fmt: skip
+
+
+@njit(parallel=True, **_opts)
+def step_batch_rows_parallel_compact(s0, tau, prm, h, substeps, dist, forces, method, dt, rtol,
+                                     atol, max_steps, out, cnt, status):  # fmt: skip
+    """:func:`step_batch_rows_parallel` on the compact plant."""
+    B, S = s0.shape
+    n = (S - 6) // 2
+    for b in prange(B):
+        _row, sc, wk, cw, _cnt = scratch(S, n)
+        status[b] = _step_dispatch_compact(
+            s0[b], tau[b], prm[b], h, substeps, dist, forces, method, dt, rtol, atol, max_steps,
+            out[b], sc, wk, cw, cnt[b],
+        )  # fmt: skip
+
+
 #: the entry points by Plant code (owmr_gym._spec.Plant: 0 full, 1 compact)
 STEP_ONE = (step_one, step_one_compact)
 STEP_ONE_DOP853 = (step_one_dop853, step_one_dop853_compact)
 STEP_BATCH = (step_batch, step_batch_compact)
 STEP_BATCH_PARALLEL = (step_batch_parallel, step_batch_parallel_compact)
+STEP_BATCH_ROWS = (step_batch_rows, step_batch_rows_compact)
+STEP_BATCH_ROWS_PARALLEL = (step_batch_rows_parallel, step_batch_rows_parallel_compact)
 EVAL_BATCH = (eval_batch, eval_batch_compact)

@@ -37,7 +37,9 @@ This module is the layer between the two implementations: it imports
 numpy reference modules import it to dispatch, never the other way round. It calls the
 kernels (``_jit.step_one`` (RK4, one robot), ``_jit.step_one_dop853`` (DOP853, one
 robot), ``_jit.step_batch`` / ``step_batch_parallel`` (either, by a method code),
-``_jit.eval_batch``) and turns their status codes into the reference's exceptions.
+``_jit.eval_batch``, and ``_jit.step_batch_rows`` / ``step_batch_rows_parallel`` for one
+parameter row per robot, :func:`step_rows`) and turns their status codes into the
+reference's exceptions.
 """
 
 from __future__ import annotations
@@ -76,6 +78,8 @@ __all__ = [
     "numba_available",
     "KernelArgs",
     "kernel_args",
+    "pack_rows",
+    "step_rows",
 ]
 
 BACKENDS = ("auto", "numpy", "numba")
@@ -277,6 +281,46 @@ def step(s, tau, p, spec: PlantSpec, forces: bool, *, name_tau: str = "tau"):
         if st:
             raise_status(st, s, tau, p, "state", name_tau, spec)
         out = out.reshape((*lead, width))
+    return split_step(out, n, forces)
+
+
+def pack_rows(params) -> np.ndarray:
+    """The packed parameters of robots ``params`` (a sequence of B RobotParams with one n),
+    one row each: (B, 7 + 5n) float64, C-contiguous (loads the kernels)."""
+    _load(required=True)
+    return np.ascontiguousarray(np.stack([_params(q) for q in params]), dtype=np.float64)
+
+
+def step_rows(s, tau, prm, p, spec: PlantSpec, forces: bool):
+    """:func:`step` with one parameter row per robot: s (B, 2n+6), tau (B, 2n), prm
+    (B, 7 + 5n) from :func:`pack_rows`, robot b stepping with prm[b]; each robot's numbers
+    are those of :func:`step` with its own RobotParams (the same compiled plant step).
+    ``p`` (any of the robots; its n) names the shapes in error messages."""
+    n = p.n
+    S = 2 * n + 6
+    s2, t2, lead = _prepare(s, tau, p, "state", "tau")
+    if len(lead) != 1 or prm.ndim != 2 or prm.shape[0] != lead[0]:
+        raise ValueError(
+            f"per-robot parameters need s (B, {S}), tau (B, {2 * n}) and B parameter rows; "
+            f"got batch shape {lead} and parameters of shape {prm.shape}"
+        )
+    B = lead[0]
+    pc, dist, mc = spec.codes
+    out = np.empty((B, step_row_offsets(n)[-1]))
+    cnt = np.zeros((B, 2), dtype=np.int64)
+    args = (
+        s2, t2, prm, spec.h, spec.substeps, dist, forces, mc, spec.dt, spec.rtol, spec.atol,
+        spec.max_steps, out, cnt,
+    )  # fmt: skip
+    if _parallel and B >= PARALLEL_MIN_BATCH:
+        status = np.zeros(B, dtype=np.int64)
+        _jit.STEP_BATCH_ROWS_PARALLEL[pc](*args, status)
+        bad = np.flatnonzero(status)
+        st = int(status[bad[0]]) if bad.size else 0
+    else:
+        st, _row = _jit.STEP_BATCH_ROWS[pc](*args)
+    if st:
+        raise_status(st, s, tau, p, "state", "tau", spec)
     return split_step(out, n, forces)
 
 

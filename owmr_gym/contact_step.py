@@ -56,9 +56,9 @@ from ._spec import (
 from .checks import NumericalError, check_choice, check_positive
 from .contact import _check_fstate, _fderiv, _interactive, _law, _slip
 from .dynamics import _internal, _tau_d
-from .params import RobotParams
+from .params import RobotParams, RowParams
 
-__all__ = ["FrictionStepResult", "friction_step"]
+__all__ = ["FrictionStepResult", "friction_step", "friction_step_rows"]
 
 
 @dataclass(frozen=True)
@@ -228,6 +228,77 @@ def friction_step(
         return FrictionStepResult(
             *_fast_step(s, tau, p, dt, substeps, disturbance, method, rtol, atol, max_steps)
         )
+    return _numpy(s, tau, p, dt, substeps, disturbance, method, rtol, atol, max_steps)
+
+
+def friction_step_rows(
+    s: object,
+    tau: object,
+    params: RowParams,
+    dt: float,
+    substeps: int = 1,
+    disturbance: str = "none",
+    *,
+    backend: str | None = None,
+    method: str = "dop853",
+    rtol: float = DEFAULT_RTOL,
+    atol: float | None = None,
+    max_steps: int = MAX_STEPS_PER_PERIOD,
+) -> FrictionStepResult:
+    """:func:`friction_step` with one RobotParams per robot: s (B, 4n+6), tau (B, 2n),
+    ``params`` a :class:`~owmr_gym.params.RowParams` of B robots; robot b steps with
+    ``params.params[b]`` and gets exactly the numbers :func:`friction_step` gives it alone
+    with those parameters (numba: one kernel call, :func:`owmr_gym._contact_jit.step_batch_rows`;
+    numpy: one reference call per group of robots sharing a RobotParams object)."""
+    check_choice(disturbance, "disturbance", DISTURBANCES)
+    method, rtol, atol, max_steps = check_integration(method, rtol, atol, max_steps)
+    dt = check_positive(dt, "dt (control period)")
+    substeps = check_substeps(substeps)
+    if type(params) is not RowParams:
+        raise ValueError(f"params must be a RowParams, got {type(params).__name__}")
+    p = params.params[0]
+    if _backend.resolve(backend, "full") == "numba":
+        from ._contact_jit import pack_rows
+        from ._contact_jit import step as _fast_step
+
+        prm = params.packed(pack_rows)
+        return FrictionStepResult(
+            *_fast_step(s, tau, p, dt, substeps, disturbance, method, rtol, atol, max_steps, prm)
+        )
+    s, tau = broadcast_batch(_check_fstate(s, p), check_torque(tau, p))
+    if s.ndim != 2 or s.shape[0] != len(params):
+        raise ValueError(
+            f"per-robot parameters need s (B, {s.shape[-1]}) and tau (B, {tau.shape[-1]}) with "
+            f"B = {len(params)} robots; got batch shape {s.shape[:-1]}"
+        )
+    groups = params.groups()
+    if len(groups) == 1:
+        return _numpy(s, tau, p, dt, substeps, disturbance, method, rtol, atol, max_steps)
+    parts = [
+        (
+            rows,
+            _numpy(s[rows], tau[rows], q, dt, substeps, disturbance, method, rtol, atol, max_steps),
+        )
+        for q, rows in groups
+    ]
+    return FrictionStepResult(*_scatter(parts, len(params)))
+
+
+def _scatter(parts, B):
+    """The fields of dataclass results ``parts`` [(rows, result)] in row order (B rows)."""
+    names = list(type(parts[0][1]).__dataclass_fields__)
+    fields = []
+    for name in names:
+        a0 = getattr(parts[0][1], name)
+        out = np.empty((B, *a0.shape[1:]), dtype=a0.dtype)
+        for rows, r in parts:
+            out[rows] = getattr(r, name)
+        fields.append(out)
+    return fields
+
+
+def _numpy(s, tau, p, dt, substeps, disturbance, method, rtol, atol, max_steps):
+    """The numpy reference of :func:`friction_step` (options validated)."""
     s, tau = broadcast_batch(_check_fstate(s, p), check_torque(tau, p))
     lead, S, nu = s.shape[:-1], s.shape[-1], tau.shape[-1]
     y, tt = s.reshape(-1, S), tau.reshape(-1, nu)

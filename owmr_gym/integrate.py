@@ -57,7 +57,7 @@ from ._spec import (
     underflow_message,
 )
 from .checks import NumericalError, check_choice, check_positive
-from .contact_step import friction_step
+from .contact_step import friction_step, friction_step_rows
 from .dynamics import (
     _derivative,
     _tau_d,
@@ -66,7 +66,7 @@ from .dynamics import (
     check_torque,
     forward_dynamics,
 )
-from .params import RobotParams
+from .params import RobotParams, RowParams
 
 __all__ = [
     "METHODS",
@@ -83,6 +83,7 @@ __all__ = [
     "StepResult",
     "plant_step",
     "PlantStepper",
+    "RowParams",
 ]
 
 
@@ -508,7 +509,16 @@ class PlantStepper:
         a = self._args
         return _backend.KernelArgs(a.prm, a.fpar.copy(), a.ipar.copy())
 
-    def __call__(self, s: object, tau: object) -> StepResult:
+    def __call__(self, s: object, tau: object, params: RowParams | None = None) -> StepResult:
+        """One period of every robot: s (..., S), tau (..., 2n) -> :class:`StepResult`.
+
+        ``params`` (issue 14, ``randomize``): None (every robot is ``self.p``) or a
+        :class:`~owmr_gym.params.RowParams` of B robots for s (B, S), tau (B, 2n); robot b
+        then steps with ``params.params[b]`` (same n as ``self.p``) and gets exactly the
+        numbers a stepper of its own gives it (numba: one batch kernel call with the packed
+        rows (B, P); numpy: one reference call per group of robots sharing a RobotParams)."""
+        if params is not None:
+            return self._rows(s, tau, params)
         if self.contact == "friction":
             return _friction(s, tau, self.p, self.spec, self._backend_arg)
         if self.backend != "numba":
@@ -519,6 +529,44 @@ class PlantStepper:
                 _backend.raise_status(st, s, tau, self.p, spec=self.spec)
             return StepResult(*_backend.split_step(out, self.p.n, True))
         return StepResult(*_backend.step(s, tau, self.p, self.spec, True))
+
+    def _rows(self, s: object, tau: object, params: RowParams) -> StepResult:
+        """:meth:`__call__` with one RobotParams per robot (see there)."""
+        if type(params) is not RowParams:
+            raise ValueError(f"params must be a RowParams or None, got {type(params).__name__}")
+        if params.n != self.p.n:
+            raise ValueError(f"params has n = {params.n} wheels, the stepper n = {self.p.n}")
+        spec = self.spec
+        if self.contact == "friction":
+            r = friction_step_rows(
+                s, tau, params, spec.dt, spec.substeps, spec.disturbance,
+                backend=self._backend_arg, method=spec.method, rtol=spec.rtol, atol=spec.atol,
+                max_steps=spec.max_steps,
+            )  # fmt: skip
+            return StepResult(r.state, r.work, r.f, r.f_cs, r.zeta_dot, r.tau_d, r.slip_work,
+                              r.slip_speed)  # fmt: skip
+        if self.backend == "numba":
+            prm = params.packed(_backend.pack_rows)
+            return StepResult(*_backend.step_rows(s, tau, prm, self.p, spec, True))
+        s, tau = broadcast_batch(check_state(s, self.p), check_torque(tau, self.p))
+        B = len(params)
+        if s.ndim != 2 or s.shape[0] != B:
+            raise ValueError(
+                f"per-robot parameters need s (B, {self.p.state_dim}) and tau (B, {2 * self.p.n})"
+                f" with B = {B} robots; got batch shape {s.shape[:-1]}"
+            )
+        groups = params.groups()
+        if len(groups) == 1:
+            return _plant_numpy(s, tau, groups[0][0], spec)
+        parts = [(rows, _plant_numpy(s[rows], tau[rows], q, spec)) for q, rows in groups]
+        fields = []
+        for name in ("state", "work", "f", "f_cs", "zeta_dot", "tau_d"):
+            a0 = getattr(parts[0][1], name)
+            out = np.empty((B, *a0.shape[1:]), dtype=a0.dtype)
+            for rows, r in parts:
+                out[rows] = getattr(r, name)
+            fields.append(out)
+        return StepResult(*fields)
 
 
 def _check_blowup(s: np.ndarray, limit: float = BLOWUP_LIMIT) -> None:

@@ -8,12 +8,13 @@ construction is validated, so an invalid variant raises :class:`ValueError`.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from functools import cached_property
 
 import numpy as np
 
-__all__ = ["RobotParams", "default_alpha"]
+__all__ = ["RobotParams", "RowParams", "default_alpha"]
 
 
 def default_alpha(n: int) -> tuple[float, ...]:
@@ -194,3 +195,82 @@ class RobotParams:
     def state_dim(self) -> int:
         """Length of the plant state (xi, zeta, xi_dot): 2n + 6."""
         return 2 * self.n + 6
+
+
+class RowParams:
+    """One :class:`RobotParams` per robot of a batch (issue 14, ``randomize``: every robot is
+    its own model): the plant steppers take it as ``stepper(s, tau, params=rows)`` for s
+    (B, S), tau (B, 2n), robot b stepping with ``rows.params[b]``.
+
+    ``params``: a sequence of B >= 1 RobotParams with one n. Immutable; :meth:`take` and
+    :meth:`with_rows` make new ones. The kernels' packed parameter rows, (B, P) float64
+    (P = 7 + 5n rigid, 8 + 6n friction), are built once per packer by :meth:`packed` (the
+    plant modules call it; this module imports no kernel)."""
+
+    __slots__ = ("_groups", "_packed", "n", "params")
+
+    def __init__(self, params: Sequence[RobotParams]) -> None:
+        ps = tuple(params)
+        if not ps or not all(type(q) is RobotParams for q in ps):
+            raise ValueError(f"RowParams needs a non-empty sequence of RobotParams, got {params!r}")
+        n = ps[0].n
+        if any(q.n != n for q in ps):
+            raise ValueError(
+                f"RowParams: every robot needs the same n, got {sorted({q.n for q in ps})}"
+            )
+        self.params: tuple[RobotParams, ...] = ps
+        self.n: int = n
+        self._packed: dict[Callable, np.ndarray] = {}
+        self._groups: list[tuple[RobotParams, np.ndarray]] | None = None
+
+    def __len__(self) -> int:
+        return len(self.params)
+
+    def __repr__(self) -> str:
+        return f"RowParams(<{len(self.params)} robots, n = {self.n}>)"
+
+    def packed(self, pack: Callable[[Sequence[RobotParams]], np.ndarray]) -> np.ndarray:
+        """``pack(self.params)``, (B, P), computed once per ``pack`` (read-only)."""
+        a = self._packed.get(pack)
+        if a is None:
+            a = pack(self.params)
+            a.setflags(write=False)
+            self._packed[pack] = a
+        return a
+
+    def groups(self) -> list[tuple[RobotParams, np.ndarray]]:
+        """[(q, rows)]: the robots sharing one RobotParams object q, rows an index array (the
+        numpy reference steps each group as one batch), in order of first appearance."""
+        if self._groups is None:
+            idx: dict[int, list[int]] = {}
+            for b, q in enumerate(self.params):
+                idx.setdefault(id(q), []).append(b)
+            self._groups = [(self.params[v[0]], np.array(v, dtype=np.intp)) for v in idx.values()]
+        return self._groups
+
+    def take(self, rows: Sequence[int] | np.ndarray) -> RowParams:
+        """The robots ``rows`` (index array or sequence), packed rows carried over."""
+        rows = np.asarray(rows, dtype=np.intp)
+        out = RowParams([self.params[i] for i in rows])
+        for k, a in self._packed.items():
+            b = a[rows]
+            b.setflags(write=False)
+            out._packed[k] = b
+        return out
+
+    def with_rows(
+        self, rows: Sequence[int] | np.ndarray, params: Sequence[RobotParams]
+    ) -> RowParams:
+        """A copy with robot rows[j] replaced by params[j] (packed rows updated, not rebuilt)."""
+        rows = np.asarray(rows, dtype=np.intp)
+        ps = list(self.params)
+        for i, q in zip(rows, params, strict=True):
+            ps[i] = q
+        out = RowParams(ps)
+        for k, a in self._packed.items():
+            b = a.copy()
+            if len(rows):
+                b[rows] = k([ps[i] for i in rows])
+            b.setflags(write=False)
+            out._packed[k] = b
+        return out

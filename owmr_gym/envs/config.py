@@ -298,7 +298,7 @@ class EnvConfig:
         fc.check_randomize,
         "{parameter: (low, high)} of ``RobotParams`` fields (m0, I0, I_wb, I_bw, r, d, mu, "
         "tau_Lr, tau_Ls) drawn uniformly per episode and robot from ``env.np_random``; the "
-        "controllers keep ``params`` (model mismatch); general path, one plant call per robot",
+        "controllers keep ``params`` (model mismatch); general path, one batched plant call",
     )
     # --- end of the field block ------------------------------------------------------
     torque_limit: float | tuple[float, ...] | np.ndarray = _option(  # noqa: RUF009 (a field())

@@ -31,9 +31,10 @@ keys the true values. With any of them on, the general path runs.
 ``randomize`` (:func:`._fieldchecks.draw_params`): each reset draws the robot's
 ``RobotParams`` (``row_params[i]``) from its generator, after the initial state and
 reference (so the starts are those of the ideal env with the same seed); the plant
-of row i then steps with them, one plant call per robot (the batched kernels take
-one parameter set), and friction_utilisation and kinetic_energy use them too. The
-residual controller keeps the nominal ``cfg.params``.
+of row i then steps with them: all rows in ONE batched plant call with a parameter
+row per robot (:class:`~owmr_gym.params.RowParams`; the same numbers as a stepper per
+robot), and friction_utilisation and kinetic_energy use them too. The residual
+controller keeps the nominal ``cfg.params``.
 """
 
 from __future__ import annotations
@@ -48,6 +49,7 @@ from ..contact import friction_forces, normal_loads
 from ..dynamics import forward_dynamics, kinetic_weights
 from ..fullobs import full_obs_dim
 from ..integrate import PlantStepper
+from ..params import RowParams
 from ..references import SinusoidalReference
 from ..scenarios import regulation_goal
 from . import actions, reset
@@ -104,7 +106,8 @@ class EnvCore:
         self._cone_inv = np.tile(1.0 / (p.mu * normal_loads(p)), (self.N, 1))
         #: each robot's physical parameters (nominal unless ``randomize``)
         self.row_params: list = [p] * self.N
-        self._steppers = [self._stepper] * self.N if cfg.randomize else None
+        #: the rows' parameters for the batched plant call (``randomize``), else None
+        self._rowp = RowParams(self.row_params) if cfg.randomize else None
         self._kw = np.tile(kinetic_weights(p), (self.N, 1)) if cfg.randomize else None
         #: one kernel call per step (see fused_step): torque mode on the numba plant
         self._fused = (
@@ -172,15 +175,16 @@ class EnvCore:
             self.S[i] = s0
             self.refs[i] = ref
             self._refcache.clear(i)
-            if self._steppers is not None:
+            if self._rowp is not None:
                 self._draw_params(i, rng)
         self.steps[rows] = 0
         self.tau_prev[rows] = 0.0
         self.episode_start[rows] = True
         self.slip[rows] = 0.0
-        if self._steppers is None:
+        if self._rowp is None:
             self._reset_forces(rows, p)
         else:
+            self._rowp = self._rowp.with_rows(rows, [self.row_params[i] for i in rows])
             for i in rows:
                 self._reset_forces(np.array([i]), self.row_params[i])
         self._eval_ref(rows)
@@ -189,10 +193,6 @@ class EnvCore:
         """Row i's parameters for the new episode (``randomize``) and what derives from them."""
         cfg = self.cfg
         q = self.row_params[i] = draw_params(cfg.params, cfg.randomize, rng)
-        self._steppers[i] = PlantStepper(
-            q, cfg.dt, cfg.substeps, cfg.plant, cfg.disturbance, method=cfg.integrator,
-            rtol=cfg.rtol, contact=cfg.contact,
-        )  # fmt: skip
         self._cone_inv[i] = 1.0 / (q.mu * normal_loads(q))
         self._kw[i] = kinetic_weights(q)
 
@@ -264,25 +264,21 @@ class EnvCore:
         return np.hypot(fw[..., 0], fw[..., 1]) * self._cone_inv
 
     def _plant(self, S, tau, zd, rows=None):
-        """(state, f, f_cs, zeta_dot, slip speed or None) of one plant period from (S, zd)
-        of ``rows`` (all if None); per-robot parameters: one stepper call per row."""
-        if self._steppers is not None:
-            idx = range(self.N) if rows is None else rows
-            outs = [
-                self._plant_with(self._steppers[i], S[j : j + 1], tau[j : j + 1], zd[j : j + 1])
-                for j, i in enumerate(idx)
-            ]
-            return tuple(
-                None if o[0] is None else np.concatenate(o, axis=0) for o in zip(*outs, strict=True)
-            )
-        return self._plant_with(self._stepper, S, tau, zd)
+        """(state, f, f_cs, zeta_dot, slip speed or None) of one plant period from S (k, 2n+6),
+        zd (k, 2n), tau (k, 2n) of ``rows`` (all if None): one batched stepper call, with
+        each robot's own parameters under ``randomize`` (``self._rowp``)."""
+        prm = self._rowp
+        if prm is not None and rows is not None:
+            prm = prm.take(rows)
+        return self._plant_with(S, tau, zd, prm)
 
-    def _plant_with(self, stepper, S, tau, zd):
+    def _plant_with(self, S, tau, zd, prm=None):
+        """:meth:`_plant` of the rows S, tau, zd with parameters prm (RowParams or None)."""
         if self._friction:
-            r = stepper(np.concatenate([S, zd], axis=-1), tau)
+            r = self._stepper(np.concatenate([S, zd], axis=-1), tau, prm)
             sd = self.p.state_dim
             return r.state[:, :sd], r.f, r.f_cs, r.state[:, sd:], r.slip_speed
-        r = stepper(S, tau)
+        r = self._stepper(S, tau, prm)
         return r.state, r.f, r.f_cs, r.zeta_dot, None
 
     def step_rows(self, a: np.ndarray, rows: np.ndarray | None = None) -> dict[str, Any]:
@@ -328,7 +324,7 @@ class EnvCore:
                 try:
                     r = self._plant(
                         S0[j : j + 1], tau[j : j + 1], zd0[j : j + 1],
-                        None if self._steppers is None else [j if all_rows else rows[j]],
+                        [j if all_rows else rows[j]],
                     )  # fmt: skip
                 except NumericalError:
                     bad[j] = True
