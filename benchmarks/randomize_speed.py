@@ -8,12 +8,13 @@ Rows: the rigid plant (``owmr_gym/Regulation-v2``'s env, torque mode) and the fr
 plant (the field task's defaults, ``owmr_gym.envs.field.FIELD_DEFAULTS``), each without
 randomize, with a point range at the nominal values (the same physics: the overhead of
 per-robot parameters alone) and with the field task's ranges (other physics: on the
-friction plant a lower mu changes the integrator's step count, either way). Uniformly random actions from a fixed
-seed, no autoreset in the timed window (the episode limit is longer). The number is the
-best of ``--repeat`` windows (robot-steps / s); "ratio" is randomised / not randomised
-of the same plant. Without randomize the rigid env takes the fused kernel step, with it
-the general path (one batched plant call with a parameter row per robot), so the rigid
-ratio also prices the fused step. Machine and load dependent: quote them with the numbers.
+friction plant a lower mu changes the integrator's step count, either way). Uniformly
+random actions from a fixed seed, no autoreset in the timed window (the episode limit
+is longer). The number is the best of ``--repeat`` windows (robot-steps / s); "ratio" is
+randomised / not randomised, same plant. Without randomize the rigid env takes the fused
+kernel step, with it the general path (one batched plant call with a parameter row per
+robot), so the rigid ratio also prices the fused step. Machine and load dependent: quote
+the load with the numbers.
 """
 
 from __future__ import annotations
@@ -76,7 +77,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--steps", type=_positive, default=200)
     ap.add_argument("--repeat", type=_positive, default=3)
     a = ap.parse_args(argv)
-    print(f"{a.num_envs} robots, best of {a.repeat} x {a.steps} steps, load {os.getloadavg()[0]:.2f}")
+    load = os.getloadavg()[0]
+    print(f"{a.num_envs} robots, best of {a.repeat} x {a.steps} steps, load {load:.2f}")
     print("| plant | robot-steps/s | ratio |\n| --- | --- | --- |")
     base = None
     for name, kw in ROWS:
