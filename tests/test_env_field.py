@@ -359,6 +359,47 @@ def test_field_tasks_are_the_ideal_envs_with_the_field_defaults(task):
     assert e.unwrapped._core._fused
 
 
+@pytest.mark.parametrize("task", ["regulation", "tracking"])
+def test_field_env_signature_and_docs_table_are_the_config_with_the_field_defaults(task):
+    """The field classes' typed signatures (and their vector entry points') are EnvConfig's
+    options of the task, with FIELD_DEFAULTS as defaults; the docs table shows the same;
+    passing every signature default explicitly gives the default field config."""
+    import dataclasses
+    import inspect
+    import re
+
+    from owmr_gym.envs import field as fm
+    from owmr_gym.envs.config import EnvConfig, defaults, make_config, valid_kwargs
+
+    cls = type(gym.make(FIELD[task]).unwrapped)
+    want = {**defaults(task), **fm.FIELD_DEFAULTS}
+    fields = {f.name: f for f in dataclasses.fields(EnvConfig)}
+    vec = {"regulation": fm.make_regulation_field_vec, "tracking": fm.make_tracking_field_vec}
+    for fn, head in (
+        (cls, ["render_mode"]),
+        (vec[task], ["num_envs", "max_episode_steps", "render_mode", "autoreset_mode"]),
+    ):
+        params = dict(inspect.signature(fn).parameters)
+        assert list(params)[: len(head)] == head
+        kw = {k: p for k, p in params.items() if k not in head}
+        assert tuple(kw) == valid_kwargs(task)
+        for name, p in kw.items():
+            assert p.kind is inspect.Parameter.KEYWORD_ONLY, name
+            assert p.default is want[name] or p.default == want[name], name
+            assert p.annotation == fields[name].type, name
+    args = cls.__doc__.split("## Arguments", 1)[1]
+    table = dict(re.findall(r"^\s*\| ``(\w+)`` \| ([^|]+) \|", args, re.M))
+    assert set(table) == set(valid_kwargs(task)) | {"render_mode"}
+    assert table["contact"].strip() == '``"friction"``'
+    assert table["force_noise"].strip() == "5.0" and table["force_delay"].strip() == "1"
+    assert table["randomize"].strip() == repr(fm.FIELD_DEFAULTS["randomize"])
+    sig = inspect.signature(cls).parameters
+    explicit = make_config(task, {k: p.default for k, p in sig.items() if k != "render_mode"})
+    implicit = gym.make(FIELD[task]).unwrapped.cfg
+    for f in dataclasses.fields(EnvConfig):
+        np.testing.assert_array_equal(getattr(explicit, f.name), getattr(implicit, f.name))
+
+
 def test_field_vector_entry_point_equals_single_envs():
     N = 2
     venv = gym.make_vec(FIELD["tracking"], num_envs=N, vectorization_mode="vector_entry_point")

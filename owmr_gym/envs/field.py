@@ -6,12 +6,16 @@ The same tasks, observation, action and reward as the latest ideal envs
 defaults (:data:`FIELD_DEFAULTS`): wheels that slip (the friction plant), a robot that
 is not its model (floor, payload and inertia drawn per episode) and an imperfect force
 sensor. Every default can be overridden as a ``gym.make`` keyword.
+
+The classes' typed signatures and "Arguments" tables derive from ``EnvConfig`` (one
+declaration per option, :mod:`.config`) with :data:`FIELD_DEFAULTS` as the defaults.
 """
 
 from __future__ import annotations
 
 from typing import Any
 
+from .config import args_table, env_signature, vector_signature
 from .regulation import RegulationEnv
 from .tracking import TrackingEnv
 from .vector import OWMRVectorEnv
@@ -59,30 +63,40 @@ _DIFF = """
 
 
 class RegulationFieldEnv(RegulationEnv):
+    @env_signature("regulation", FIELD_DEFAULTS)
     def __init__(self, render_mode: str | None = None, **kwargs: Any) -> None:
         super().__init__(render_mode, **{**FIELD_DEFAULTS, **kwargs})
 
 
 class TrackingFieldEnv(TrackingEnv):
+    @env_signature("tracking", FIELD_DEFAULTS)
     def __init__(self, render_mode: str | None = None, **kwargs: Any) -> None:
         super().__init__(render_mode, **{**FIELD_DEFAULTS, **kwargs})
 
 
 RegulationFieldEnv.__doc__ = (
     "``owmr_gym/RegulationField-v0``: posture regulation (Section V-A) under field "
-    "conditions.\n" + _DIFF + "    Everything else: see ``RegulationEnv``.\n"
+    "conditions.\n"
+    + _DIFF
+    + "    Everything else: see ``RegulationEnv``.\n"
+    + args_table("regulation", FIELD_DEFAULTS)
 )
 TrackingFieldEnv.__doc__ = (
     "``owmr_gym/TrackingField-v0``: reference tracking (Section V-B) under field "
-    "conditions.\n" + _DIFF + "    Everything else: see ``TrackingEnv``.\n"
+    "conditions.\n"
+    + _DIFF
+    + "    Everything else: see ``TrackingEnv``.\n"
+    + args_table("tracking", FIELD_DEFAULTS)
 )
 
 
+@vector_signature("regulation", OWMRVectorEnv.__init__, FIELD_DEFAULTS)
 def make_regulation_field_vec(num_envs: int = 1, **kwargs: Any) -> OWMRVectorEnv:
     """Vector entry point of ``owmr_gym/RegulationField-v0`` (:data:`FIELD_DEFAULTS`)."""
     return OWMRVectorEnv("regulation", num_envs, **{**FIELD_DEFAULTS, **kwargs})
 
 
+@vector_signature("tracking", OWMRVectorEnv.__init__, FIELD_DEFAULTS)
 def make_tracking_field_vec(num_envs: int = 1, **kwargs: Any) -> OWMRVectorEnv:
     """Vector entry point of ``owmr_gym/TrackingField-v0`` (:data:`FIELD_DEFAULTS`)."""
     return OWMRVectorEnv("tracking", num_envs, **{**FIELD_DEFAULTS, **kwargs})
