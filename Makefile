@@ -27,7 +27,7 @@ test:
 	lint-imports
 	$(PY) -m pytest -q
 	OWMR_BACKEND=numpy $(PY) -m pytest -q tests/test_dynamics.py tests/test_integrate.py \
-		tests/test_simulate.py tests/test_env_physics.py
+		tests/test_simulate.py tests/test_env_physics.py tests/test_row_params.py
 
 lint:
 	$(PY) -m ruff check .
