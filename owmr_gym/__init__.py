@@ -23,7 +23,7 @@ from .integrate import StepResult, control_step, plant_step, rk4_step, substeps_
 from .params import RobotParams
 from .simulate import Measurement, Trajectory, simulate
 
-__version__ = "0.3.0"
+__version__ = "0.4.0"
 
 __all__ = [
     "DISTURBANCES",
