@@ -300,8 +300,17 @@ def plot_learning_curve(curve: LearningCurve, out: str | Path, label: str | None
             t, curve.low, curve.high, color="tab:red", alpha=0.2, label="95% t interval"
         )
     styles = ["-", "--", "-.", ":"]
-    for i, (ref, v) in enumerate(sorted(curve.references.items(), key=lambda kv: -kv[1])):
-        ax.axhline(v, ls=styles[i % 4], lw=1.2, color=f"C{(i % 9) + 1}", label=f"{ref}: {v:.1f}")
+    refs = sorted(curve.references.items(), key=lambda kv: -kv[1])
+    # the axis spans the runs and the best reference (weaker references would squash the
+    # curve into a line): those below it are listed in the legend as off the axis
+    span = [*curve.per_run.ravel(), *([refs[0][1]] if refs else [])]
+    lo, hi = float(np.min(span)), float(np.max(span))
+    pad = max(0.25 * (hi - lo), 0.02 * max(abs(lo), abs(hi)), 1e-6)
+    ax.set_ylim(lo - pad, hi + pad)
+    for i, (ref, v) in enumerate(refs):
+        off = " (below the axis)" if v < lo - pad else ""
+        ax.axhline(v, ls=styles[i % 4], lw=1.2, color=f"C{(i % 9) + 1}",
+                   label=f"{ref}: {v:.1f}{off}")  # fmt: skip
     ax.set_xlabel("env steps")
     ax.set_ylabel("evaluation return (mean over episodes)")
     ax.set_title(f"{curve.task} ({curve.env_id}): learning curve vs reference policies")

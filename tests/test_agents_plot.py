@@ -218,3 +218,25 @@ def test_flatness_fits_the_last_third_and_tells_rising_from_flat():
     assert flatness(_curve(tiny, t))["flat"]  # 0.2 of 999: within 1 %
     with pytest.raises(ValueError, match="3 or more evaluation points"):
         flatness(_curve([[-1.0, -2.0]], [1, 2]))
+
+
+def test_the_axis_spans_the_runs_and_the_best_reference(tmp_path):
+    pytest.importorskip("matplotlib")
+    import matplotlib.pyplot as plt
+
+    from agents.plot import plot_learning_curve
+
+    c = _curve([[-114.0, -113.0, -112.0], [-115.0, -112.0, -111.0]], [1, 2, 3])
+    c.references = {"best": -106.0, "weak": -1400.0}
+    opened = []
+    orig = plt.subplots
+    plt.subplots = lambda *a, **k: opened.append(orig(*a, **k)) or opened[-1]
+    try:
+        plot_learning_curve(c, tmp_path / "c.png")
+    finally:
+        plt.subplots = orig
+    ax = opened[0][1]
+    lo, hi = ax.get_ylim()
+    assert lo < -115.0 and hi > -106.0 and lo > -200.0  # the weak line does not squash it
+    labels = [t.get_text() for t in ax.get_legend().get_texts()]
+    assert "weak: -1400.0 (below the axis)" in labels and "best: -106.0" in labels
