@@ -148,6 +148,17 @@ def test_train_ppo(monkeypatch):
     assert r["curve_mean"] == pytest.approx(r["eval_log_mean"], rel=1e-12)
     lines = r["reference_lines"]
     assert base.split(" (")[0] in lines and all(math.isfinite(v) and v < 0 for v in lines.values())
+    # the benchmark's committed learning curves, read back as owmr plot wrote them
+    files = sorted((ROOT / "docs" / "benchmark").glob("*/curves/*.json"))
+    assert len(r["benchmark_curves"]) == len(files) >= 1
+    for f in files:
+        c, got = (
+            json.loads(f.read_text()),
+            r["benchmark_curves"][f"{f.parent.parent.name}/{f.stem}"],
+        )
+        assert got["final_mean"] == round(c["mean"][-1], 1) and got["seeds"] == len(c["runs"])
+        assert got["best_reference_return"] == round(max(c["references"].values()), 1)
+        assert got["flat"] == c["flatness"]["flat"]
 
 
 def test_energy_comparison(monkeypatch):
