@@ -16,7 +16,7 @@ import pytest
 
 import agents.bench as bench
 from agents import cli
-from agents.bench import accuracy, apps, envs, timing
+from agents.bench import accuracy, apps, envs, modes, timing
 
 TINY = [
     "--quick", "--repeats", "2", "--min-time", "0.001", "--sizes", "1,3",
@@ -111,7 +111,13 @@ def test_ppo_rows_run_with_a_tiny_budget():
 
 @pytest.mark.parametrize(
     "extra",
-    [["--sizes", "0"], ["--sizes", "a"], ["--backends", "cuda"], ["--skip", "everything"]],
+    [
+        ["--sizes", "0"],
+        ["--sizes", "a"],
+        ["--backends", "cuda"],
+        ["--skip", "everything"],
+        ["--only", "everything"],
+    ],
 )
 def test_bad_options_exit_2(extra, capsys):
     assert cli.main(["bench", *TINY, *extra]) == 2
@@ -122,3 +128,63 @@ def test_median_rate_counts_units():
     calls = []
     rate = timing.median_rate(lambda: calls.append(1), units=7, repeats=3, min_time=1e-4)
     assert rate > 0 and len(calls) >= 1 + 3  # warm-up plus three timed repeats
+
+
+def _finite_positive(x):
+    return x is not None and math.isfinite(x) and x > 0
+
+
+def test_modes_cover_issue_10():
+    """Residual: both tasks x PD+ / inverse dynamics x with / without IFC x full / null;
+    wrench on both tasks; the vector env and PPO rows time residual and wrench per task."""
+    res = {(m.env_id, m.kwargs["controller"], m.kwargs["residual_space"]) for m in modes.MODES
+           if m.kwargs.get("action_mode") == "residual"}  # fmt: skip
+    ids = {envs.TASKS[t].env_id for t in ("regulation", "tracking")}
+    assert res == {
+        (e, c + i, s) for e in ids for c in ("pdplus", "invdyn") for i in ("", "+ifc")
+        for s in ("full", "null")
+    }  # fmt: skip
+    for sel in ("vector", "ppo"):
+        picked = [m for m in modes.MODES if getattr(m, sel)]
+        for e in ids:
+            kinds = {m.kwargs["action_mode"] for m in picked if m.env_id == e}
+            assert kinds == {"residual", "wrench"}, (sel, e)
+    assert {m.env_id for m in modes.MODES if m.kwargs == {"action_mode": "wrench"}} == ids
+
+
+def test_mode_rows_only_filter_and_structure():
+    pend, rows = bench.run(_args(["--only", "modes"]))
+    assert [r.name for r in rows[:1]] == ["Pendulum-v1 (anchor)"]
+    single = [r for r in rows if r.name == "single env, residual/wrench"]
+    vec = [r for r in rows if r.name == "native vector env, residual/wrench"]
+    assert len(rows) == 1 + len(single) + len(vec)  # nothing from the other parts
+    assert [r.config for r in single] == [m.config for m in modes.MODES]
+    assert [r.config for r in vec] == [f"N=4, {m.config}" for m in modes.MODES if m.vector]
+    for r in single + vec:
+        assert _finite_positive(r.value) and _finite_positive(r.ratio), r
+        assert math.isclose(r.ratio, r.value / pend, rel_tol=1e-12)
+        assert r.goal and not r.note
+    assert {r.goal for r in single} == {">= 0.5x (aim 0.8x)"}
+    assert {r.goal for r in vec} == {">= 1x (aim 2x)"}
+
+
+def test_mode_ppo_and_sb3_rows_run_with_a_tiny_budget():
+    pytest.importorskip("stable_baselines3")
+    picked = [m for m in modes.MODES if m.ppo]
+    rows = modes.mode_ppo_rows(n_envs=2, n_steps=16, total=32, repeats=1)
+    assert [r.config.split(";")[0] for r in rows] == [m.config for m in picked]
+    for r in rows:
+        assert r.name == "PPO fps, residual/wrench" and r.goal.startswith(">= 0.9x")
+        assert _finite_positive(r.value) and _finite_positive(r.ratio)
+        assert "Pendulum-v1" in r.note and "env.step" in r.note
+    rows = modes.sb3_share_rows(n_envs=3, n_steps=8, rollouts=1, repeats=1)
+    assert [r.config.split(";")[0] for r in rows] == [
+        f"{envs.ENV_ID}, torque",
+        *(m.config for m in picked),
+    ]
+    for r in rows:
+        assert r.name == "PPO env share, owmr_gym.sb3" and r.goal == "< 5 % of learn()"
+        assert r.unit == "% of learn()" and 0.0 < r.value < 100.0 and r.ratio is None
+        assert "step_wait + reset" in r.note  # how it is measured
+        fps_ratio = float(r.note.split(" = ")[1].split("x Pendulum")[0])
+        assert _finite_positive(fps_ratio)

@@ -14,12 +14,15 @@ Rows (units: calls or robot-steps per second):
   env's integration (control period, method, substeps), one robot and batches,
   and for one robot also v0's fixed RK4 x 4
 - single env / native vector env / peak memory / PPO fps / ``owmr reproduce``
+- issue 10 (:mod:`.modes`): single env and native vector env in the residual and
+  wrench modes (``modes``), PPO fps in these modes (``modes-ppo``), the env's share of
+  PPO ``learn()`` through ``owmr_gym.sb3`` (``sb3``)
 - accuracy: the default integration against ``solve_ivp`` (DOP853, rtol 1e-10)
   over the paper's closed loops, and the zero-torque energy drift
 
 ``python benchmarks/bench_plant.py`` is the same command. Modules: :mod:`.timing`
 (rows, rates, table), :mod:`.plant`, :mod:`.envs`, :mod:`.apps` (PPO, ``owmr
-reproduce``), :mod:`.accuracy`; they are imported when the benchmark runs, so
+reproduce``), :mod:`.modes`, :mod:`.accuracy`; they are imported when the benchmark runs, so
 ``owmr --help`` stays fast.
 """
 
@@ -37,8 +40,8 @@ if TYPE_CHECKING:
 
 __all__ = ["PARTS", "add_parser", "build", "main", "run"]
 
-#: the parts of the benchmark (``--skip`` names)
-PARTS = ("plant", "env", "memory", "ppo", "reproduce", "accuracy")
+#: the parts of the benchmark (``--skip`` / ``--only`` names)
+PARTS = ("plant", "env", "memory", "ppo", "reproduce", "accuracy", "modes", "modes-ppo", "sb3")
 
 
 def run(args: argparse.Namespace) -> tuple[float, list[Row]]:
@@ -47,12 +50,16 @@ def run(args: argparse.Namespace) -> tuple[float, list[Row]]:
     from .accuracy import accuracy_rows
     from .apps import ppo_rows, reproduce_rows
     from .envs import env_defaults, memory_rows, single_env_rows, vector_env_rows
+    from .modes import mode_ppo_rows, mode_single_rows, mode_vector_rows, sb3_share_rows
     from .plant import plant_rows
     from .timing import Row, pendulum_rate
 
     sizes = [int(x) for x in args.sizes.split(",")]
     backends = [b.strip() for b in args.backends.split(",")]
     skip = {x.strip() for x in args.skip.split(",") if x.strip()}
+    only = {x.strip() for x in args.only.split(",") if x.strip()}
+    if only:
+        skip |= set(PARTS) - only
     dt, substeps, method = env_defaults()
     pend = pendulum_rate(args.repeats, args.min_time)
     rows = [Row("Pendulum-v1 (anchor)", "gym.make, actions drawn beforehand", pend, "steps/s", 1.0)]
@@ -65,6 +72,12 @@ def run(args: argparse.Namespace) -> tuple[float, list[Row]]:
         ("ppo", lambda: ppo_rows([1, 4], args.ppo_steps, args.ppo_frames, args.ppo_repeats)),
         ("reproduce", lambda: reproduce_rows()),
         ("accuracy", lambda: accuracy_rows(dt, substeps, args.accuracy_seconds, method)),
+        ("modes", lambda: mode_single_rows(pend, args.repeats, args.min_time)
+         + mode_vector_rows(pend, args.vec_envs, args.repeats, args.min_time)),
+        ("modes-ppo", lambda: mode_ppo_rows(args.ppo_mode_envs, args.ppo_steps, args.ppo_frames,
+                                            args.ppo_repeats)),
+        ("sb3", lambda: sb3_share_rows(args.sb3_envs, args.sb3_steps, args.sb3_rollouts,
+                                       args.ppo_repeats)),
     ]  # fmt: skip
     for name, fn in parts:
         if name in skip:
@@ -83,6 +96,8 @@ def main(args: argparse.Namespace) -> int:
         args.repeats, args.min_time = min(args.repeats, 3), min(args.min_time, 0.02)
         args.ppo_steps, args.ppo_frames, args.ppo_repeats = 64, 128, 1
         args.accuracy_seconds = min(args.accuracy_seconds, 0.1)
+        args.ppo_mode_envs = min(args.ppo_mode_envs, 2)
+        args.sb3_envs, args.sb3_steps, args.sb3_rollouts = min(args.sb3_envs, 4), 16, 1
     import platform
 
     import numpy
@@ -118,7 +133,22 @@ def build(p: argparse.ArgumentParser) -> None:
     p.add_argument("--ppo-frames", type=_pos_int, default=4096, help="PPO total timesteps")
     p.add_argument("--ppo-repeats", type=_pos_int, default=3, help="interleaved PPO repeats")
     p.add_argument("--accuracy-seconds", type=_pos_float, default=10.0, help="closed-loop horizon")
+    p.add_argument(
+        "--ppo-mode-envs",
+        type=_pos_int,
+        default=8,
+        help="n_envs of the residual/wrench PPO fps rows (DummyVecEnv)",
+    )
+    p.add_argument("--sb3-envs", type=_pos_int, default=64, help="n_envs of the owmr_gym.sb3 rows")
+    p.add_argument("--sb3-steps", type=_pos_int, default=64, help="PPO n_steps, owmr_gym.sb3 rows")
+    p.add_argument(
+        "--sb3-rollouts",
+        type=_pos_int,
+        default=3,
+        help="PPO rollouts per learn(), owmr_gym.sb3 rows",
+    )
     p.add_argument("--skip", default="", help=f"comma-separated parts to skip: {','.join(PARTS)}")
+    p.add_argument("--only", default="", help="comma-separated parts to run (the others skipped)")
     p.set_defaults(func=_checked_main)
 
 
@@ -129,9 +159,10 @@ def _checked_main(args: argparse.Namespace) -> int:
     for x in args.sizes.split(","):
         if not x.strip().isdigit() or int(x) < 1:
             raise ValueError(f"--sizes must be positive integers, got {x!r}")
-    for x in args.skip.split(","):
-        if x.strip() and x.strip() not in PARTS:
-            raise ValueError(f"--skip: unknown part {x!r}; allowed: {', '.join(PARTS)}")
+    for opt, val in (("--skip", args.skip), ("--only", args.only)):
+        for x in val.split(","):
+            if x.strip() and x.strip() not in PARTS:
+                raise ValueError(f"{opt}: unknown part {x!r}; allowed: {', '.join(PARTS)}")
     return main(args)
 
 

@@ -75,22 +75,43 @@ def _NullEnv(**kw):  # entry point: builds the class lazily (gymnasium imported)
     return _null_env_class()(**kw)
 
 
-def ppo_fps(env_id: str, n_envs: int, n_steps: int, total: int) -> tuple[float, float]:
-    """(frames per second of PPO.learn, fraction of learn() spent in env.step).
+def ppo_fps(
+    env_id: str,
+    n_envs: int,
+    n_steps: int,
+    total: int,
+    env_kwargs: dict | None = None,
+    vec: str = "dummy",
+) -> tuple[float, float]:
+    """(frames per second of PPO.learn, fraction of learn() spent in the env).
 
     The project's PPO configuration (agents/hyperparams/ppo.yml: batch 256,
     10 epochs, 64x64 MLP; torch on one thread as agents/_torch.py) with
-    ``n_steps`` per env, the env's default kwargs, DummyVecEnv of ``n_envs``."""
+    ``n_steps`` per env and ``env_kwargs`` (the env's defaults if None).
+    ``vec="dummy"``: SB3's make_vec_env (DummyVecEnv of ``n_envs`` single envs), the
+    fraction is the time in the single envs' ``env.step``; ``vec="owmr"``:
+    ``owmr_gym.sb3.make_vec_env`` (one native vector env), the fraction is the time
+    in the VecEnv's ``step_wait`` and ``reset`` (a timing VecEnvWrapper)."""
     import gymnasium as gym
     import torch
     from stable_baselines3 import PPO
     from stable_baselines3.common.env_util import make_vec_env
 
+    kw = dict(env_kwargs or {})
     threads = torch.get_num_threads()
     torch.set_num_threads(1)
     try:
         _TimedStep.total = 0.0
-        venv = make_vec_env(lambda: _TimedStep.wrap(gym.make(env_id)), n_envs=n_envs, seed=0)
+        if vec == "owmr":
+            from owmr_gym import sb3
+
+            venv = _TimedVecEnv.wrap(sb3.make_vec_env(env_id, n_envs=n_envs, seed=0, env_kwargs=kw))
+        elif vec == "dummy":
+            venv = make_vec_env(
+                lambda: _TimedStep.wrap(gym.make(env_id, **kw)), n_envs=n_envs, seed=0
+            )
+        else:
+            raise ValueError(f"vec must be 'dummy' or 'owmr', got {vec!r}")
         model = PPO(
             "MlpPolicy", venv, n_steps=n_steps, batch_size=min(256, n_steps * n_envs),
             n_epochs=10, seed=0, device="cpu", verbose=0,
@@ -99,10 +120,37 @@ def ppo_fps(env_id: str, n_envs: int, n_steps: int, total: int) -> tuple[float, 
         t0 = time.perf_counter()
         model.learn(total_timesteps=total)
         wall = time.perf_counter() - t0
+        env_time = venv.total if vec == "owmr" else _TimedStep.total
         venv.close()
     finally:
         torch.set_num_threads(threads)
-    return model.num_timesteps / wall, _TimedStep.total / wall
+    return model.num_timesteps / wall, env_time / wall
+
+
+class _TimedVecEnv:
+    """SB3 VecEnvWrapper factory that accumulates wall time in ``step_wait`` and ``reset``
+    of the wrapped VecEnv (in ``.total``)."""
+
+    @staticmethod
+    def wrap(venv):
+        from stable_baselines3.common.vec_env import VecEnvWrapper
+
+        class TimedVecEnv(VecEnvWrapper):
+            total = 0.0
+
+            def reset(self):
+                t0 = time.perf_counter()
+                out = self.venv.reset()
+                self.total += time.perf_counter() - t0
+                return out
+
+            def step_wait(self):
+                t0 = time.perf_counter()
+                out = self.venv.step_wait()
+                self.total += time.perf_counter() - t0
+                return out
+
+        return TimedVecEnv(venv)
 
 
 def ppo_rows(n_envs_list, n_steps: int, total: int, repeats: int = 2) -> list[Row]:

@@ -24,6 +24,7 @@ __all__ = [
     "single_env_rows",
     "subprocess_env",
     "vector_env_rows",
+    "vector_rate",
 ]
 
 #: the env the rows time: the latest regulation env with its defaults
@@ -53,22 +54,35 @@ def single_env_rows(pend: float, repeats: int, min_time: float, steps: int = 100
     ]
 
 
-def make_vector_env(num_envs: int):
-    """The native vector env of ENV_ID (gym.make_vec, vector entry point)."""
-    return gym.make_vec(ENV_ID, num_envs=num_envs, vectorization_mode="vector_entry_point")
+def make_vector_env(num_envs: int, env_id: str = ENV_ID, env_kwargs: dict | None = None):
+    """The native vector env of ``env_id`` (gym.make_vec, vector entry point)."""
+    return gym.make_vec(
+        env_id, num_envs=num_envs, vectorization_mode="vector_entry_point", **(env_kwargs or {})
+    )
 
 
-def vector_env_rows(pend: float, n_envs: int, repeats: int, min_time: float) -> list[Row]:
-    goal = ">= 2x (aim 10x)"
-    venv = make_vector_env(n_envs)
+def _vector_chunk(venv, steps: int = 20):
     venv.reset(seed=0)
     venv.action_space.seed(0)
-    acts = [venv.action_space.sample() for _ in range(20)]
+    acts = [venv.action_space.sample() for _ in range(steps)]
 
     def chunk():
         for a in acts:
             venv.step(a)
 
+    return chunk
+
+
+def vector_rate(venv, n_envs: int, repeats: int, min_time: float, steps: int = 20) -> float:
+    """Robot-steps/s of ``venv`` (N = ``n_envs``): median of ``repeats`` timed chunks of
+    ``steps`` steps with actions drawn beforehand (autoresets included)."""
+    return median_rate(_vector_chunk(venv, steps), steps * n_envs, repeats, min_time)
+
+
+def vector_env_rows(pend: float, n_envs: int, repeats: int, min_time: float) -> list[Row]:
+    goal = ">= 2x (aim 10x)"
+    venv = make_vector_env(n_envs)
+    chunk = _vector_chunk(venv)
     r = median_rate(chunk, 20 * n_envs, repeats, min_time)
     rows = [Row("native vector env", f"N={n_envs}", r, "robot-steps/s", r / pend, goal)]
 

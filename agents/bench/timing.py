@@ -85,7 +85,7 @@ def run_env(env, acts) -> None:
 
 def table(rows: list[Row]) -> str:
     """The rows as a markdown table."""
-    head = ["measurement", "configuration", "value", "ratio to Pendulum-v1", "goal (issue 6)"]
+    head = ["measurement", "configuration", "value", "ratio to Pendulum-v1", "goal (issues 6, 10)"]
     lines = ["| " + " | ".join(head) + " |", "|" + " --- |" * len(head)]
     lines += ["| " + " | ".join(c.replace("|", "/") for c in r.cells()) + " |" for r in rows]
     return "\n".join(lines)

@@ -1,0 +1,175 @@
+"""``owmr bench`` rows of the residual and wrench action modes (issue 10, "What it must
+show"): the single env and the native vector env in every mode, PPO frames/s in these
+modes against PPO on Pendulum-v1, and the env's share of PPO ``learn()`` through
+:mod:`owmr_gym.sb3`.
+
+Parts (``--skip`` / ``--only`` names): ``modes`` (single env, native vector env),
+``modes-ppo`` (PPO fps, DummyVecEnv of single envs as for Pendulum-v1) and ``sb3``
+(PPO through ``owmr_gym.sb3.make_vec_env``, the env's share of ``learn()``).
+"""
+
+from __future__ import annotations
+
+import statistics
+from dataclasses import dataclass, field
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+import owmr_gym  # noqa: F401  (registers the ids)
+from owmr_gym.tasks import TASKS
+
+from .apps import ppo_fps
+from .envs import make_vector_env, vector_rate
+from .timing import Row, median_rate, run_env
+
+__all__ = [
+    "MODES",
+    "Mode",
+    "mode_ppo_rows",
+    "mode_single_rows",
+    "mode_vector_rows",
+    "sb3_share_rows",
+]
+
+
+@dataclass(frozen=True)
+class Mode:
+    """One action mode of one task: ``gym.make(env_id, **kwargs)``; ``vector`` / ``ppo``
+    say whether the native vector env and PPO rows time it too."""
+
+    label: str
+    env_id: str
+    kwargs: dict[str, Any] = field(default_factory=dict)
+    vector: bool = False
+    ppo: bool = False
+
+    @property
+    def config(self) -> str:
+        return f"{self.env_id}, {self.label}"
+
+
+def _modes() -> tuple[Mode, ...]:
+    out = []
+    for task in ("regulation", "tracking"):
+        spec = TASKS[task]
+        for ctrl in ("pdplus", "invdyn"):
+            for ifc in ("", "+ifc"):
+                for space in ("full", "null"):
+                    name = ctrl + ifc
+                    kw = {"action_mode": "residual", "controller": name, "residual_space": space}
+                    # the vector env and PPO time the task's own controller with the IFC
+                    # (the benchmark's agents), full and null residual; invdyn+ifc full on
+                    # regulation as well for the vector env (the heaviest control law)
+                    own = ctrl == spec.controller and ifc == "+ifc"
+                    vec = own or (name == "invdyn+ifc" and space == "full")
+                    out.append(Mode(f"residual {name} {space}", spec.env_id, kw, vec, own))
+        out.append(Mode("wrench", spec.env_id, {"action_mode": "wrench"}, True, True))
+    return tuple(out)
+
+
+#: the modes timed: residual (both tasks, PD+ and inverse dynamics, with and without
+#: the IFC, full and null residual) and wrench (v2)
+MODES: tuple[Mode, ...] = _modes()
+
+_TORQUE = Mode("torque", TASKS["regulation"].env_id, {}, True, True)
+
+
+def mode_single_rows(pend: float, repeats: int, min_time: float, steps: int = 1000) -> list[Row]:
+    """Single env steps/s (gym.make, actions drawn beforehand) in every mode of MODES."""
+    rows = []
+    for m in MODES:
+        env = gym.make(m.env_id, **m.kwargs)
+        env.reset(seed=0)
+        env.action_space.seed(0)
+        acts = np.stack([env.action_space.sample() for _ in range(steps)])
+        r = median_rate(lambda env=env, acts=acts: run_env(env, acts), steps, repeats, min_time)
+        env.close()
+        rows.append(
+            Row("single env, residual/wrench", m.config, r, "steps/s", r / pend,
+                ">= 0.5x (aim 0.8x)")
+        )  # fmt: skip
+    return rows
+
+
+def mode_vector_rows(pend: float, n_envs: int, repeats: int, min_time: float) -> list[Row]:
+    """Native vector env (gym.make_vec, vector entry point) robot-steps/s at N = n_envs in
+    the modes of MODES marked ``vector``, as a ratio to Pendulum-v1 single-env steps/s."""
+    rows = []
+    for m in MODES:
+        if not m.vector:
+            continue
+        venv = make_vector_env(n_envs, m.env_id, m.kwargs)
+        r = vector_rate(venv, n_envs, repeats, min_time)
+        venv.close()
+        rows.append(
+            Row("native vector env, residual/wrench", f"N={n_envs}, {m.config}", r,
+                "robot-steps/s", r / pend, ">= 1x (aim 2x)")
+        )  # fmt: skip
+    return rows
+
+
+def _ppo_modes() -> list[Mode]:
+    return [m for m in MODES if m.ppo]
+
+
+def mode_ppo_rows(n_envs: int, n_steps: int, total: int, repeats: int) -> list[Row]:
+    """PPO frames/s (apps.ppo_fps: DummyVecEnv of ``n_envs`` single envs, batch 256,
+    10 epochs) in the residual and wrench modes marked ``ppo``, against PPO on
+    Pendulum-v1 with the same configuration; runs interleaved, medians of ``repeats``,
+    after one short warm-up run of each."""
+    goal = ">= 0.9x Pendulum PPO fps"
+    cfg = f"DummyVecEnv n_envs={n_envs}, n_steps={n_steps}, {total} frames, median of {repeats}"
+    modes = _ppo_modes()
+    for m in modes:  # warm-up: imports, torch, kernels
+        ppo_fps(m.env_id, n_envs, 16, 16 * n_envs, m.kwargs)
+    ppo_fps("Pendulum-v1", n_envs, 16, 16 * n_envs)
+    pend, ours = [], [[] for _ in modes]
+    for _ in range(repeats):  # interleaved, so load changes hit all alike
+        pend.append(ppo_fps("Pendulum-v1", n_envs, n_steps, total)[0])
+        for m, runs in zip(modes, ours, strict=True):
+            runs.append(ppo_fps(m.env_id, n_envs, n_steps, total, m.kwargs))
+    fp = statistics.median(pend)
+    rows = []
+    for m, runs in zip(modes, ours, strict=True):
+        fo = statistics.median(f for f, _ in runs)
+        share = statistics.median(s for _, s in runs)
+        rows.append(
+            Row("PPO fps, residual/wrench", f"{m.config}; {cfg}", fo, "frames/s", fo / fp, goal,
+                note=f"Pendulum-v1 {fp:.0f} frames/s; env.step {100 * share:.1f}% of learn()")
+        )  # fmt: skip
+    return rows
+
+
+def sb3_share_rows(n_envs: int, n_steps: int, rollouts: int, repeats: int) -> list[Row]:
+    """The env's share of PPO ``learn()`` through ``owmr_gym.sb3.make_vec_env`` (SB3
+    VecEnv over the native vector env) at ``n_envs``, ``rollouts`` rollouts of
+    ``n_steps``, in torque mode and the modes marked ``ppo``; medians of ``repeats``
+    interleaved runs. The PPO fps is given against Pendulum-v1 (SB3's DummyVecEnv) with
+    the same n_envs, n_steps, batch and epochs."""
+    goal = "< 5 % of learn()"
+    total = n_envs * n_steps * rollouts
+    cfg = f"owmr_gym.sb3 n_envs={n_envs}, n_steps={n_steps}, {rollouts} rollouts"
+    modes = [_TORQUE, *_ppo_modes()]
+    for m in modes:  # warm-up
+        ppo_fps(m.env_id, n_envs, 8, 8 * n_envs, m.kwargs, vec="owmr")
+    ppo_fps("Pendulum-v1", n_envs, 8, 8 * n_envs)
+    pend, ours = [], [[] for _ in modes]
+    for _ in range(repeats):
+        pend.append(ppo_fps("Pendulum-v1", n_envs, n_steps, total)[0])
+        for m, runs in zip(modes, ours, strict=True):
+            runs.append(ppo_fps(m.env_id, n_envs, n_steps, total, m.kwargs, vec="owmr"))
+    fp = statistics.median(pend)
+    rows = []
+    for m, runs in zip(modes, ours, strict=True):
+        fo = statistics.median(f for f, _ in runs)
+        share = statistics.median(s for _, s in runs)
+        rows.append(
+            Row("PPO env share, owmr_gym.sb3", f"{m.config}; {cfg}, median of {repeats}",
+                100 * share, "% of learn()", None, goal,
+                note=f"time in the VecEnv's step_wait + reset (a timing VecEnvWrapper around "
+                f"OWMRVecEnv) / wall time of learn(); PPO {fo:.0f} frames/s = "
+                f"{fo / fp:.3g}x Pendulum-v1 PPO (DummyVecEnv, same n_envs/n_steps)")
+        )  # fmt: skip
+    return rows
