@@ -22,6 +22,7 @@ TINY = [
     "--quick", "--repeats", "2", "--min-time", "0.001", "--sizes", "1,3",
     "--vec-envs", "4", "--mem-envs", "4", "--accuracy-seconds", "0.04",
 ]  # fmt: skip
+NEW = "modes,modes-ppo,sb3"  # issue 10's parts, tested on their own below
 
 
 def _args(extra):
@@ -31,7 +32,7 @@ def _args(extra):
 
 
 def test_cli_prints_markdown_table(capsys):
-    code = cli.main(["bench", *TINY, "--skip", "ppo,memory,reproduce"])
+    code = cli.main(["bench", *TINY, "--skip", f"ppo,memory,reproduce,{NEW}"])
     out = capsys.readouterr().out
     assert code == 0
     lines = [ln for ln in out.splitlines() if ln.startswith("|")]
@@ -46,7 +47,7 @@ def test_cli_prints_markdown_table(capsys):
 
 
 def test_rows_ratios_and_values_are_consistent():
-    pend, rows = bench.run(_args(["--skip", "ppo,memory,reproduce"]))
+    pend, rows = bench.run(_args(["--skip", f"ppo,memory,reproduce,{NEW}"]))
     assert pend > 0 and rows[0].ratio == 1.0
     plant = [r for r in rows if r.name.startswith(("plant evaluation", "control step"))]
     # 2 backends x (evaluation at 2 sizes | control step at 2 sizes + stepper for the
@@ -78,7 +79,7 @@ def test_a_failing_part_is_reported_and_the_others_still_run(monkeypatch):
         raise RuntimeError("disk full")
 
     monkeypatch.setattr(accuracy, "accuracy_rows", broken)
-    _, rows = bench.run(_args(["--skip", "env,memory,ppo,reproduce"]))
+    _, rows = bench.run(_args(["--skip", f"env,memory,ppo,reproduce,{NEW}"]))
     failed = [r for r in rows if r.value is None]
     assert [(r.name, r.note) for r in failed] == [("accuracy", "failed: RuntimeError: disk full")]
     assert any(r.name.startswith("plant evaluation") for r in rows)  # ran before it
@@ -86,7 +87,7 @@ def test_a_failing_part_is_reported_and_the_others_still_run(monkeypatch):
 
 
 def test_env_rows_and_memory_probe_run():
-    _, rows = bench.run(_args(["--skip", "plant,ppo,reproduce,accuracy"]))
+    _, rows = bench.run(_args(["--skip", f"plant,ppo,reproduce,accuracy,{NEW}"]))
     by = {r.name: r for r in rows}
     assert by["single env (gym.make)"].value > 0
     rtf = by["real-time factor"]

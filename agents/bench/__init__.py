@@ -20,10 +20,11 @@ Rows (units: calls or robot-steps per second):
 - accuracy: the default integration against ``solve_ivp`` (DOP853, rtol 1e-10)
   over the paper's closed loops, and the zero-torque energy drift
 
-``python benchmarks/bench_plant.py`` is the same command. Modules: :mod:`.timing`
-(rows, rates, table), :mod:`.plant`, :mod:`.envs`, :mod:`.apps` (PPO, ``owmr
-reproduce``), :mod:`.modes`, :mod:`.accuracy`; they are imported when the benchmark runs, so
-``owmr --help`` stays fast.
+``python benchmarks/bench_plant.py`` is the same command (``benchmarks/residual_speed.py``
+runs issue 10's parts). ``--only`` runs the named parts. Modules: :mod:`.timing` (rows,
+rates, table), :mod:`.plant`, :mod:`.envs`, :mod:`.apps` (PPO, ``owmr reproduce``),
+:mod:`.modes`, :mod:`.accuracy`; they are imported when the benchmark runs, so ``owmr
+--help`` stays fast.
 """
 
 from __future__ import annotations

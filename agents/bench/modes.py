@@ -168,8 +168,8 @@ def sb3_share_rows(n_envs: int, n_steps: int, rollouts: int, repeats: int) -> li
         rows.append(
             Row("PPO env share, owmr_gym.sb3", f"{m.config}; {cfg}, median of {repeats}",
                 100 * share, "% of learn()", None, goal,
-                note=f"time in the VecEnv's step_wait + reset (a timing VecEnvWrapper around "
-                f"OWMRVecEnv) / wall time of learn(); PPO {fo:.0f} frames/s = "
-                f"{fo / fp:.3g}x Pendulum-v1 PPO (DummyVecEnv, same n_envs/n_steps)")
+                note=f"OWMRVecEnv step_wait + reset, timed by a VecEnvWrapper, / learn() wall "
+                f"time; PPO {fo:.0f} frames/s = {fo / fp:.3g}x Pendulum-v1 PPO (DummyVecEnv, "
+                "same n_envs, n_steps, batch, epochs)")
         )  # fmt: skip
     return rows
