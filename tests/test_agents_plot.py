@@ -86,13 +86,14 @@ def test_fixed_protocol_replays_the_same_validation_episodes_at_every_evaluation
     for seed in (0, 7):
         venv, eval_env = make_vec_envs(cfg, seed)
         assert eval_env.num_envs == 3
-        ctrl = make_controller("inverse-dynamics-tuned", "tracking", 0.02, None)  # env's dt
-        lim = np.array([1.0, 0.5] * 3)
 
         class Model:
+            ctrl = make_controller("inverse-dynamics-tuned", "tracking", 0.02, None)  # env's dt
+            lim = np.array([1.0, 0.5] * 3)
+
             def predict(self, obs, state=None, episode_start=None, deterministic=True):
-                tau, _ = ctrl.predict(obs, episode_start=episode_start)
-                return tau / lim, None
+                tau, _ = self.ctrl.predict(obs, episode_start=episode_start)
+                return tau / self.lim, None
 
         for _ in range(2):  # two evaluations: the same episodes
             got.append(evaluate_policy(Model(), eval_env, n_eval_episodes=3,

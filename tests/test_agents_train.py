@@ -420,5 +420,5 @@ def test_an_agent_is_scored_with_its_whole_interface(tmp_path):
         assert ev.env_kwargs[k] == v, k
     assert ev.env_kwargs["action_mode"] == "residual"
     assert ev.episodes[0]["length"] == 20
-    with pytest.raises(ValueError, match="residual_space='full' but policy .* needs residual_sp"):
+    with pytest.raises(ValueError, match=r"residual_space='full' but policy .* needs residual_sp"):
         evaluate(res.out, "tracking", episodes=1, env_kwargs={"residual_space": "full"})

@@ -255,7 +255,7 @@ def test_a_field_grid_trains_on_the_field_envs(files, tmp_path):
     assert field.hash != ideal.hash and Grid.from_json(field.to_json()) == field
     (t,) = field.trials()
     assert t.id == "regulation-field_ppo_torque_s0" and ideal.trials()[0].id != t.id
-    res, how = _train_trial(asdict(t), field.to_json(), tmp_path / t.id)
+    _, how = _train_trial(asdict(t), field.to_json(), tmp_path / t.id)
     assert how == "trained"
     cfg = json.loads((tmp_path / t.id / "config.json").read_text())
     assert cfg["env_id"] == TASKS["regulation"].field_env_id == "owmr_gym/RegulationField-v0"
