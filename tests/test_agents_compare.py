@@ -234,9 +234,9 @@ def test_compare_scores_on_the_latest_version_and_labels_older_agents():
     from agents.policies import ENV_IDS
 
     kw = {"max_episode_steps": 10}
-    res = compare("tracking", seeds=1, lambdas=(), agents=["ppo"], env_kwargs=kw, log=None,
+    res = compare("regulation", seeds=1, lambdas=(), agents=["sac"], env_kwargs=kw, log=None,
                   plots=False)  # fmt: skip
-    assert res.env_id == ENV_IDS["tracking"] == "owmr_gym/Tracking-v2"
+    assert res.env_id == ENV_IDS["regulation"] == "owmr_gym/Regulation-v2"
     (agent,) = [r for r in res.rows if r.kind == "agent"]
-    assert "trained on Tracking-v0" in agent.name
-    assert res.results[agent.name].env_id == "owmr_gym/Tracking-v2"
+    assert "trained on Regulation-v0" in agent.name  # the shipped SAC is a v0 agent
+    assert res.results[agent.name].env_id == "owmr_gym/Regulation-v2"

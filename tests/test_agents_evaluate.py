@@ -275,7 +275,7 @@ def test_owmr_help_does_not_import_torch():
 def test_pretrained_ppo_is_shipped_and_evaluates(task, capsys):
     """`owmr evaluate --policy ppo` works right after install; the MANIFEST lists every model."""
     pytest.importorskip("stable_baselines3")
-    from agents.policies import ENV_IDS, PRETRAINED_DIR, load_agent
+    from agents.policies import PRETRAINED_DIR, env_ids, load_agent
 
     d = PRETRAINED_DIR / task / "ppo"
     for f in ("model.zip", "vecnormalize.json", "config.json"):
@@ -292,12 +292,13 @@ def test_pretrained_ppo_is_shipped_and_evaluates(task, capsys):
         assert e["command"] and e["seed"] is not None and e["budget_timesteps"] > 0
         assert e["stable_baselines3"] and e["torch"] and e["wall_time_s"] > 0
     pol = load_agent(d)
-    v0 = f"owmr_gym/{task.capitalize()}-v0"
-    assert pol.config["env_id"] == pol.env_id == v0 != ENV_IDS[task]  # trained on v0
+    recorded = pol.config["env_id"]
+    assert recorded == pol.env_id and recorded in env_ids(task)
     res = evaluate("ppo", task, episodes=1, seed=0, env_kwargs=SHORT)
-    assert res.env_id == v0  # scored on the env it was trained on, from its recorded id
-    told = evaluate("ppo", task, episodes=1, seed=0, env_kwargs=SHORT, env_id=ENV_IDS[task])
-    assert told.env_id == ENV_IDS[task]  # unless told otherwise
+    assert res.env_id == recorded  # scored on the env it was trained on, from its recorded id
+    other = next(i for i in env_ids(task) if i != recorded and "Field" not in i)
+    told = evaluate("ppo", task, episodes=1, seed=0, env_kwargs=SHORT, env_id=other)
+    assert told.env_id == other != recorded  # unless told otherwise
     assert res.env_kwargs["action_mode"] == pol.env_kwargs["action_mode"]
     assert main(["evaluate", "--task", task, "--policy", "ppo", "--episodes", "1", "--json"]) == 0
     out = json.loads(capsys.readouterr().out)

@@ -96,30 +96,36 @@ def test_make_config_records_the_env_and_rejects_another_tasks_id():
 def test_a_model_is_scored_on_its_recorded_env_unless_told(tmp_path, capsys):
     pytest.importorskip("stable_baselines3")
     d = PRETRAINED_DIR / "tracking" / "ppo"
+    recorded = json.loads((d / "config.json").read_text())["env_id"]
+    other = "owmr_gym/Tracking-v1" if recorded != "owmr_gym/Tracking-v1" else LATEST["tracking"]
     assert main(["evaluate", "--task", "tracking", "--policy", str(d), "--json"]) == 0
-    assert json.loads(capsys.readouterr().out)["env_id"] == "owmr_gym/Tracking-v0"
-    rc = main(
-        ["evaluate", "--task", "tracking", "--policy", "ppo", "--env-id", "owmr_gym/Tracking-v1"]
-    )
-    assert rc == 0 and "on owmr_gym/Tracking-v1" in capsys.readouterr().out
+    assert json.loads(capsys.readouterr().out)["env_id"] == recorded
+    rc = main(["evaluate", "--task", "tracking", "--policy", "ppo", "--env-id", other])
+    assert rc == 0 and f"on {other}" in capsys.readouterr().out
     assert main(["evaluate", "--task", "regulation", "--policy", str(d)]) == 2
-    assert "trained for owmr_gym/Tracking-v0, not for regulation" in capsys.readouterr().err
+    assert f"trained for {recorded}, not for regulation" in capsys.readouterr().err
 
 
 def test_compare_runs_every_policy_on_one_env(tmp_path):
+    """compare runs every policy on one env: the task's latest version unless told; an
+    agent trained on another env is labelled with it."""
     pytest.importorskip("stable_baselines3")
-    agent = PRETRAINED_DIR / "regulation" / "ppo"
+    agent = PRETRAINED_DIR / "regulation" / "sac"
+    trained = json.loads((agent / "config.json").read_text())["env_id"]
     kw = dict(seeds=1, lambdas=(), env_kwargs=SHORT, plots=False, log=None)
     none = compare("regulation", agents=[], **kw)
     assert none.env_id == LATEST["regulation"]  # no agents: the latest version
     theirs = compare("regulation", agents=[agent], **kw)
-    assert theirs.env_id == "owmr_gym/Regulation-v0"  # the agents' recorded env
-    assert {r.env_id for r in theirs.results.values()} == {"owmr_gym/Regulation-v0"}
-    told = compare("regulation", agents=[agent], env_id=LATEST["regulation"], out=tmp_path, **kw)
-    assert {r.env_id for r in told.results.values()} == {LATEST["regulation"]}
-    assert told.rows[-1].name.endswith("trained on Regulation-v0)")
-    assert json.loads((tmp_path / "results.json").read_text())["env_id"] == LATEST["regulation"]
-    assert LATEST["regulation"] in (tmp_path / "results.md").read_text()
+    assert theirs.env_id == LATEST["regulation"]  # agents do not move it
+    assert {r.env_id for r in theirs.results.values()} == {LATEST["regulation"]}
+    if trained != LATEST["regulation"]:
+        assert theirs.rows[-1].name.endswith(f"trained on {trained.split('/')[-1]})")
+    told = compare("regulation", agents=[agent], env_id="owmr_gym/Regulation-v1", out=tmp_path,
+                   **kw)  # fmt: skip
+    assert {r.env_id for r in told.results.values()} == {"owmr_gym/Regulation-v1"}
+    js = json.loads((tmp_path / "results.json").read_text())
+    assert js["env_id"] == "owmr_gym/Regulation-v1"
+    assert "owmr_gym/Regulation-v1" in (tmp_path / "results.md").read_text()
 
 
 def test_field_ids_belong_to_their_task():
