@@ -182,10 +182,12 @@ def make_vec_envs(config: dict[str, Any], env_seed: int) -> tuple[Any, Any]:
 
         with warnings.catch_warnings():  # v0 on purpose, as gym_make
             warnings.filterwarnings("ignore", ".*is out of date", DeprecationWarning)
-            venv = native(config["env_id"], config["n_envs"], env_seed,
-                          env_kwargs={"render_mode": None, **kw})  # fmt: skip
-            eval_env = native(config["env_id"], n_eval, eval_seed,
-                              env_kwargs={"render_mode": None, **kw})  # fmt: skip
+            ekw = {"render_mode": None, **kw}
+            lean = {"info_keys": ()}  # nothing in training reads the env's info entries
+            venv = native(config["env_id"], config["n_envs"], env_seed, env_kwargs=ekw,
+                          vec_env_kwargs=lean)  # fmt: skip
+            eval_env = native(config["env_id"], n_eval, eval_seed, env_kwargs=ekw,
+                              vec_env_kwargs=lean)  # fmt: skip
     else:
 
         def make_one(**_: Any):

@@ -56,6 +56,12 @@ class OWMRVecEnv(VecEnv):
         start_index: rank of env 0 (names the CSV files, as SB3's make_vec_env)
         info_keywords: info entries copied into ``info["episode"]`` (Monitor's keyword)
         override_existing: Monitor's keyword for the CSV files
+        info_keys: the env's info entries each per-env dict carries: ``None`` (default)
+            every one, as the DummyVecEnv gives; a sequence (e.g. ``()`` for training,
+            where nothing reads them) only those, which saves splitting the batched info
+            into N dicts of every entry on each step. SB3's own entries
+            (``terminal_observation``, ``TimeLimit.truncated``, ``episode``) are always
+            there; ``info_keywords`` must be among the kept ones.
     """
 
     def __init__(
@@ -67,6 +73,7 @@ class OWMRVecEnv(VecEnv):
         start_index: int = 0,
         info_keywords: Sequence[str] = (),
         override_existing: bool = True,
+        info_keys: Sequence[str] | None = None,
     ) -> None:
         if not isinstance(vector_env, gym.vector.VectorEnv):
             raise ValueError(
@@ -88,6 +95,7 @@ class OWMRVecEnv(VecEnv):
         self.autoreset_mode = mode
         self.monitor = bool(monitor)
         self.info_keywords = tuple(info_keywords)
+        self.info_keys = _check_info_keys(info_keys, vector_env, self.info_keywords)
         N = vector_env.num_envs
         self._start = time.time()
         self._ep_return = np.zeros(N)  # float64 sums in step order, as Monitor's sum()
@@ -125,7 +133,7 @@ class OWMRVecEnv(VecEnv):
         self._reset_options()
         self._ep_return[:] = 0.0
         self._ep_length[:] = 0
-        self.reset_infos = _split(info, self.num_envs)
+        self.reset_infos = _split(info, self.num_envs, keep=self.info_keys)
         return np.array(obs)
 
     def step_async(self, actions: np.ndarray) -> None:
@@ -141,7 +149,7 @@ class OWMRVecEnv(VecEnv):
         trunc = np.asarray(trunc, dtype=bool)
         dones = term | trunc
         done_rows = np.flatnonzero(dones)
-        infos = _split(info, self.num_envs)
+        infos = _split(info, self.num_envs, keep=self.info_keys)
         reset_part: dict[int, dict[str, Any]] = {}
         terminal: dict[int, np.ndarray] = {}
         if done_rows.size:  # SAME_STEP: obs and info are the reset ones, the final ones aside
@@ -151,7 +159,7 @@ class OWMRVecEnv(VecEnv):
                     "step infos lack 'final_obs' / 'final_info' for the ended envs"
                 )
             final_obs = info["final_obs"]
-            fin = _split(info["final_info"], self.num_envs, done_rows)
+            fin = _split(info["final_info"], self.num_envs, done_rows, keep=self.info_keys)
             for i in done_rows.tolist():
                 reset_part[i], infos[i] = infos[i], fin[i]
                 terminal[i] = np.array(final_obs[i])
@@ -228,14 +236,46 @@ class OWMRVecEnv(VecEnv):
         return [frames] + [None] * (self.num_envs - 1)  # a vector env that draws robot 0
 
 
+def _check_info_keys(
+    keys: Sequence[str] | None, venv: gym.vector.VectorEnv, keywords: tuple[str, ...]
+) -> tuple[str, ...] | None:
+    """``info_keys`` as a tuple (None: every entry); ValueError for a string, an entry the
+    env does not have (the OWMR envs' entries: ``owmr_gym.envs.info.INFO_KEYS``) or an
+    ``info_keywords`` entry that would be dropped."""
+    if keys is None:
+        return None
+    if isinstance(keys, str):
+        raise ValueError(f"info_keys must be a sequence of info entry names, got {keys!r}")
+    keys = tuple(keys)
+    from .envs.info import INFO_KEYS
+    from .envs.vector import OWMRVectorEnv
+
+    if isinstance(getattr(venv, "unwrapped", venv), OWMRVectorEnv):
+        bad = [k for k in keys if k not in INFO_KEYS]
+        if bad:
+            raise ValueError(f"unknown info_keys {bad}; the env's entries: {', '.join(INFO_KEYS)}")
+    lost = [k for k in keywords if k not in keys]
+    if lost:
+        raise ValueError(f"info_keywords {lost} must be among info_keys {list(keys)}")
+    return keys
+
+
 def _split(
-    info: dict[str, Any], n: int, rows: Iterable[int] | None = None
+    info: dict[str, Any],
+    n: int,
+    rows: Iterable[int] | None = None,
+    keep: Sequence[str] | None = None,
 ) -> list[dict[str, Any]] | dict[int, dict[str, Any]]:
     """Per-env dicts from a batched Gymnasium info (masks ``_key`` say who has ``key``).
 
-    rows None: a list of n dicts; else a dict row -> dict for those rows. Scalars come
-    out as Python numbers, arrays as per-row arrays."""
+    rows None: a list of n dicts; else a dict row -> dict for those rows. keep: the
+    entries to split (None: all). Scalars come out as Python numbers, arrays as per-row
+    arrays."""
     keys = [k for k in info if not k.startswith("_") and k not in ("final_obs", "final_info")]
+    if keep is not None:
+        keys = [k for k in keys if k in keep]
+        if not keys:  # nothing to split: empty dicts, which SB3 fills with its own entries
+            return [{} for _ in range(n)] if rows is None else {int(i): {} for i in rows}
     cols = []
     for k in keys:
         v = info[k]

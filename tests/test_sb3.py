@@ -283,3 +283,37 @@ def test_owmr_train_default_native_equals_dummy(tmp_path, monkeypatch):
         torch.testing.assert_close(a[k], b[k], rtol=0, atol=0)
     ev = [np.load(tmp_path / k / "evaluations.npz") for k in ("native", "dummy")]
     np.testing.assert_array_equal(ev[0]["results"], ev[1]["results"])
+
+
+def test_info_keys_keep_only_the_named_entries_and_change_nothing_else():
+    """info_keys=() (training) and a subset: the same observations, rewards, dones,
+    terminal observations and episode statistics as the full infos, through autoresets;
+    the per-env dicts hold exactly the named entries plus SB3's own."""
+    env_id, kw = MODES["residual"]
+    sb3_own = {"TimeLimit.truncated", "terminal_observation", "episode"}
+    for keys in ((), ("f_cs_norm", "t")):
+        full = make_vec_env(env_id, n_envs=3, seed=4, env_kwargs=kw)
+        few = make_vec_env(env_id, n_envs=3, seed=4, env_kwargs=kw,
+                           vec_env_kwargs={"info_keys": keys})  # fmt: skip
+        rng = np.random.default_rng(2)
+        _same(full.reset(), few.reset(), "reset obs")
+        assert all(set(i) == set(keys) for i in few.reset_infos)
+        ended = 0
+        for t in range(20):
+            a = rng.uniform(-1.5, 1.5, size=(3, *full.action_space.shape)).astype(np.float32)
+            (o1, r1, d1, i1), (o2, r2, d2, i2) = full.step(a), few.step(a)
+            _same(o1, o2, f"obs {t}")
+            _same(r1, r2, f"reward {t}")
+            _same(d1, d2, f"dones {t}")
+            for a_, b_ in zip(i1, i2, strict=True):
+                assert set(b_) <= set(keys) | sb3_own and set(keys) <= set(b_)
+                _same_info({k: a_[k] for k in b_}, b_, f"info {t}")
+            ended += int(d1.sum())
+        assert ended > 0  # autoresets happened
+        few.close()
+        full.close()
+    with pytest.raises(ValueError, match="unknown info_keys \\['nope'\\]"):
+        make_vec_env(env_id, n_envs=2, env_kwargs=kw, vec_env_kwargs={"info_keys": ["nope"]})
+    with pytest.raises(ValueError, match="info_keywords \\['t'\\] must be among info_keys"):
+        make_vec_env(env_id, n_envs=2, env_kwargs=kw, monitor_kwargs={"info_keywords": ("t",)},
+                     vec_env_kwargs={"info_keys": ()})  # fmt: skip
