@@ -100,14 +100,16 @@ def test_a_hyperparameter_file_cannot_run_code(tmp_path):
 
 
 # ----------------------------------------------------------------------------- statistics
-def _vecnormalize(seed: int = 0, task: str = "tracking"):
-    """A VecNormalize with non-trivial statistics (some random steps of the task's env)."""
+def _vecnormalize(seed: int = 0, task: str = "tracking", env_kwargs: dict | None = None):
+    """A VecNormalize with non-trivial statistics (some random steps of the task's env,
+    with ``env_kwargs``, e.g. an agent's observation keywords)."""
     from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
 
     from agents.evaluate import make_env
 
+    kw = {"max_episode_steps": 30, **(env_kwargs or {})}
     vn = VecNormalize(
-        DummyVecEnv([lambda: make_env(task, {"max_episode_steps": 30})] * 2),
+        DummyVecEnv([lambda: make_env(task, kw)] * 2),
         clip_obs=3.0,
         gamma=0.97,
     )
@@ -182,7 +184,12 @@ def test_pickled_statistics_are_refused_unless_allowed(tmp_path, capsys):
     assert "--allow-pickle" in err and "\n" not in err.strip()
     assert not marker.exists()  # nothing was unpickled
     # with the flag, a real SB3 pickle loads and scores exactly as its JSON twin
-    _vecnormalize(task="regulation").save(str(run / "vecnormalize.pkl"))
+    obs_kw = {  # the shipped agent's observation (e.g. observe_force)
+        k: v
+        for k, v in json.loads((run / "config.json").read_text())["env_kwargs"].items()
+        if k in ("observation_mode", "observe_force", "force_obs_limit")
+    }
+    _vecnormalize(task="regulation", env_kwargs=obs_kw).save(str(run / "vecnormalize.pkl"))
     with pytest.raises(ValueError, match="allow-pickle"):
         load_agent(run)
     kw = {"max_episode_steps": 30}
@@ -228,7 +235,8 @@ def shipped_copy(tmp_path, monkeypatch):
 @pytest.mark.parametrize("name", ["model.zip", "vecnormalize.json", "config.json"])
 def test_a_modified_shipped_file_is_refused(shipped_copy, name):
     pytest.importorskip("stable_baselines3")
-    assert load_agent(shipped_copy).env_id == "owmr_gym/Regulation-v0"  # intact: loads
+    recorded = json.loads((shipped_copy / "config.json").read_text())["env_id"]
+    assert load_agent(shipped_copy).env_id == recorded  # intact: loads
     f = shipped_copy / name
     data = bytearray(f.read_bytes())
     data[len(data) // 2] ^= 1  # one flipped bit
