@@ -6,12 +6,16 @@ convergence, figures, report); this module runs it and is the CLI entry
 (:func:`run_batch`, :func:`run_scenario`, :func:`posture_error`, :data:`TASKS`,
 :func:`make_controller`, ...) are re-exported.
 
-``owmr reproduce`` runs the paper's rows (both readings of the IFC's force) on both plants
-at the control period dt = 0.01 s: quick, but not converged in dt. ``--convergence`` runs
-them at every period of :data:`~baselines.reproduction.convergence.DTS` and publishes the
-finest as the main result, keeping dt = 0.01 s as a labelled variant (that is how
-``docs/reproduction.md`` is made). ``--extras`` adds the variants beyond the paper and a
-lambda sweep, at dt = 0.01 s.
+``owmr reproduce`` runs the paper's rows (the IFC fed the true f at the previous torque
+and the eq. (7) estimate) on both plants at the control period dt = 0.01 s: quick, but
+not converged in dt. ``--current-torque`` adds the rows whose IFC is fed the true f at
+the torque being applied (:mod:`baselines.reproduction.current_force`; slower).
+``--convergence`` runs every row, these included, at every period of
+:data:`~baselines.reproduction.convergence.DTS` and the rows that had not settled at the
+finer periods of :data:`~baselines.reproduction.convergence.FINE`, and publishes each
+row at its finest period as the main result, keeping dt = 0.01 s as a labelled variant
+(that is how ``docs/reproduction.md`` is made). ``--extras`` adds the variants beyond the
+paper and a lambda sweep, at dt = 0.01 s.
 """
 
 from __future__ import annotations
@@ -30,7 +34,7 @@ from owmr_gym.dynamics import PLANTS
 from .gains import IFCGains, InverseDynamicsGains, PDPlusGains
 from .reproduction import loose_ends, report
 from .reproduction.claims import evaluate_all
-from .reproduction.convergence import DTS
+from .reproduction.convergence import DTS, FINE, main_claims, main_runs
 from .reproduction.figures import figures, pareto_figure
 from .reproduction.metrics import (
     F_CS_SETTLE_FRACTION,
@@ -42,6 +46,7 @@ from .reproduction.metrics import (
 from .reproduction.runner import (
     CONTROLLERS,
     EXTRA_ROWS,
+    NOW_ROWS,
     NSA_LAMBDA,
     PAPER_ROWS,
     RTOL,
@@ -77,6 +82,7 @@ __all__ = [
 
 VARIANT_DT = 0.01  #: [s] the quick default control period (the labelled variant)
 SWEEP_DURATION = 60.0  #: [s] horizon of the lambda sweep
+KEEP_BELOW = 0.001  #: [s] batches at this period or finer keep their trajectories
 
 
 def _row_entry(key: tuple[float, str, str, str], m: dict[str, Any]) -> dict[str, Any]:
@@ -86,10 +92,12 @@ def _row_entry(key: tuple[float, str, str, str], m: dict[str, Any]) -> dict[str,
             "description": VARIANTS[suffix], **m}  # fmt: skip
 
 
-def _settings(dts: tuple[float, ...], workers: int, extras: bool) -> dict[str, Any]:
+def _settings(
+    dts: tuple[float, ...], workers: int, extras: bool, fine: list[Any], now: bool
+) -> dict[str, Any]:
     return {
         "dts": list(dts), "main_dt": min(dts), "variant_dt": VARIANT_DT,
-        "convergence": len(dts) > 1, "extras": extras,
+        "convergence": len(dts) > 1, "extras": extras, "fine": fine, "current_torque": now,
         "integrator": f"DOP853 within each control period (rtol {RTOL:g}), zero-order hold",
         "disturbance": "deadzone", "plants": list(PLANTS),
         "durations": {k: v.duration for k, v in TASKS.items()},
@@ -112,6 +120,36 @@ def _claims(runs: list[dict[str, Any]]) -> list[dict[str, Any]]:
     return out
 
 
+def plan(
+    dts: tuple[float, ...],
+    fine: tuple[tuple[float, str, str], ...] = (),
+    extras: bool = False,
+    now: bool = False,
+) -> list[tuple[float, str, list[tuple[str, str]], float | None]]:
+    """The batches of a study: (dt, plant, rows, keep_dt) for every (dt, plant, task) of
+    ``dts`` x plants x tasks and of ``fine``; rows: the paper's, with ``now`` the
+    current-torque rows, with ``extras`` (full plant, :data:`VARIANT_DT`) the variants.
+    Trajectories are kept (decimated to 0.01 s) at each (plant, task)'s finest period, at
+    :data:`VARIANT_DT` and at every period <= :data:`KEEP_BELOW` (so that a batch's cache
+    key does not depend on which finer periods are planned). Longest batches first."""
+    cells = [(dt, plant, task) for dt in dts for plant in PLANTS for task in TASKS]
+    cells += [c for c in fine if c not in cells]
+    finest = {}
+    for dt, plant, task in cells:
+        finest[(plant, task)] = min(dt, finest.get((plant, task), dt))
+    jobs = []
+    for dt, plant, task in cells:
+        rows = [r for r in PAPER_ROWS if r[0] == task]
+        if now:
+            rows += [r for r in NOW_ROWS if r[0] == task]
+        if extras and plant == "full" and dt == VARIANT_DT:
+            rows += [r for r in EXTRA_ROWS if r[0] == task]
+        keep = 0.01 if dt in (finest[(plant, task)], VARIANT_DT) or dt <= KEEP_BELOW else None
+        jobs.append((dt, plant, rows, keep))
+    jobs.sort(key=lambda j: -len(j[2]) * TASKS[j[2][0][0]].duration / j[0])
+    return jobs
+
+
 def reproduce(
     out: Path,
     convergence: bool = False,
@@ -121,37 +159,38 @@ def reproduce(
     dts: tuple[float, ...] | None = None,
     command: str = "owmr reproduce",
     cache: Path | None = None,
+    current_torque: bool | None = None,
+    fine: tuple[tuple[float, str, str], ...] | None = None,
 ) -> dict[str, Any]:
     """Run, then write ``reproduction.json``, ``reproduction.md`` and ``figures/`` to ``out``.
 
-    ``dts``: the control periods (default: :data:`DTS` with ``convergence``, else
-    (:data:`VARIANT_DT`,)); the finest is the main result. ``extras``: the variants beyond
-    the paper and the lambda sweep, full plant, at :data:`VARIANT_DT` (added to ``dts``).
-    ``cache``: keep each batch's result there and reuse it (``runner.run_jobs``); the
-    batches then run coarse periods first, so an interrupted study resumes where it stopped.
+    ``dts``: the control periods of every row (default: :data:`DTS` with
+    ``convergence``, else (:data:`VARIANT_DT`,)); ``fine``: the (dt, plant, task) cells run
+    at finer periods (default: :data:`FINE` with ``convergence``, else none). Each row's
+    main result is its finest run. ``current_torque``: add the rows whose IFC is fed the
+    true f at the current torque (default: with ``convergence``). ``extras``: the variants
+    beyond the paper and the lambda sweep, full plant, at :data:`VARIANT_DT` (added to
+    ``dts``). ``cache``: keep each batch's result there and reuse it
+    (``runner.run_jobs``), so an interrupted study resumes where it stopped.
     """
     if dts is None:
         dts = DTS if convergence else (VARIANT_DT,)
+    if fine is None:
+        fine = FINE if convergence else ()
+    now = convergence if current_torque is None else current_torque
     dts = tuple(sorted(set(dts) | ({VARIANT_DT} if extras else set()), reverse=True))
-    main_dt = min(dts)
+    all_dts = tuple(sorted(set(dts) | {d for d, _, _ in fine}, reverse=True))
     load0 = os.getloadavg() if hasattr(os, "getloadavg") else None
     t0 = time.perf_counter()
-    jobs = []
-    for dt in dts:
-        for plant in PLANTS:
-            for task in TASKS:
-                rows = [r for r in PAPER_ROWS if r[0] == task]
-                if extras and plant == "full" and dt == VARIANT_DT:
-                    rows += [r for r in EXTRA_ROWS if r[0] == task]
-                keep = 0.01 if dt in (main_dt, VARIANT_DT) else None
-                jobs.append((dt, plant, rows, keep))
+    jobs = plan(dts, fine, extras, now)
     res = run_jobs(jobs, workers=workers, post=loose_ends.row_checks, cache=cache)
     sweep = lambda_sweep(duration=SWEEP_DURATION, dt=VARIANT_DT) if extras else None
     wall = time.perf_counter() - t0
     load1 = os.getloadavg() if hasattr(os, "getloadavg") else None
     data: dict[str, Any] = {
         "command": command,
-        "settings": {**_settings(dts, workers, extras), "wall_time_s": wall,
+        "settings": {**_settings(all_dts, workers, extras, [list(c) for c in fine], now),
+                     "wall_time_s": wall,
                      "load_average_start": load0, "load_average_end": load1},
         "runs": [_row_entry(k, v[1]) for k, v in res.items()],
         "lambda_sweep": sweep,
@@ -162,8 +201,12 @@ def reproduce(
     out.mkdir(parents=True, exist_ok=True)
     figs: list[str] = []
     if plots:
-        at = {k[1:]: v for k, v in res.items() if k[0] == main_dt}
-        figs = figures(at, out / "figures", main_dt)
+        by: dict[float, dict[tuple[str, str, str], Any]] = {}
+        for k, v in res.items():
+            by.setdefault(k[0], {})[k[1:]] = v
+        mains = main_runs({d: {k: v[1] for k, v in r.items()} for d, r in by.items()})
+        at = {k: by[m["dt"]][k] for k, m in mains.items()}
+        figs = figures(at, out / "figures", {k[:2]: m["dt"] for k, m in mains.items()})
         if sweep:
             h = VARIANT_DT
             k = round(SWEEP_DURATION / h)
@@ -210,12 +253,14 @@ def main(args: argparse.Namespace) -> int:
         return 0
     check_writable(args.out)  # before any work
     flags = (" --convergence" if args.convergence else "") + (" --extras" if args.extras else "")
+    flags += " --current-torque" if args.current_torque else ""
     data = reproduce(Path(args.out), args.convergence, args.extras, True, args.workers,
                      command=f"owmr reproduce --out {args.out}{flags}",
-                     cache=None if args.cache is None else Path(args.cache))  # fmt: skip
+                     cache=None if args.cache is None else Path(args.cache),
+                     current_torque=args.current_torque or None)  # fmt: skip
     st = data["settings"]
     main_dt = st["main_dt"]
-    cl = [c for c in data["claims"] if c["dt"] == main_dt]
+    cl = main_claims(data["claims"])
     print(f"owmr reproduce: {len(data['runs'])} runs at dt = "
           f"{', '.join(f'{d:g}' for d in st['dts'])} s, wall time {st['wall_time_s']:.1f} s "
           f"({st['workers']} processes)")  # fmt: skip
@@ -225,7 +270,8 @@ def main(args: argparse.Namespace) -> int:
         print(f"  [{tag}{bl}] {c['id']} ({c['plant']}, {c['force_source']} f): {c['claim']} "
               f"(margin {100 * c['margin']:+.0f} %)")  # fmt: skip
     print(
-        f"  {sum(c['holds'] for c in cl)}/{len(cl)} hold at dt = {main_dt:g} s"
+        f"  {sum(c['holds'] for c in cl)}/{len(cl)} hold at each row's finest dt "
+        f"(finest {main_dt:g} s)"
         + ("" if st["convergence"] else " (not converged in dt: see --convergence)")
     )
     print(f"  wrote {args.out}/reproduction.md, reproduction.json, figures/")
@@ -238,9 +284,14 @@ def add_parser(sub: Any) -> None:
         "--out", default="reproduction", help="output directory (default ./reproduction)"
     )
     ap.add_argument("--convergence", action="store_true",
-                    help="run at every control period dt = "
-                    f"{', '.join(f'{d:g}' for d in DTS)} s and publish the finest (slow: "
-                    "minutes; the default runs dt = 0.01 s only)")  # fmt: skip
+                    help="run every row at dt = "
+                    f"{', '.join(f'{d:g}' for d in DTS)} s, the tracking rows also at "
+                    f"{', '.join(sorted({f'{d:g}' for d, _, _ in FINE}))} s, with the "
+                    "current-torque rows, and publish each row at its finest (slow: about "
+                    "an hour; the default runs dt = 0.01 s only)")  # fmt: skip
+    ap.add_argument("--current-torque", action="store_true",
+                    help="also the rows whose IFC is fed the true f at the torque being "
+                    "applied (the algebraic loop solved exactly; on by --convergence)")  # fmt: skip
     ap.add_argument("--extras", action="store_true",
                     help="also the IFC variants, the null-space allocation and a lambda "
                     "sweep (full plant, dt = 0.01 s; slower)")  # fmt: skip

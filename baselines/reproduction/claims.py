@@ -210,7 +210,9 @@ CLAIMS: tuple[Claim, ...] = (
 )  # fmt: skip
 
 _BASE = {"regulation": "pdplus", "tracking": "invdyn"}
-_SUFFIX = {"measured": "+ifc", "estimated": "+ifc-est"}
+#: force source -> the IFC row's suffix: the true f at the previous torque, the eq. (7)
+#: estimate, the true f at the current torque (``runner.FORCE_SOURCE``)
+_SUFFIX = {"measured": "+ifc", "estimated": "+ifc-est", "current": "+ifc-now"}
 
 
 def pair_names(task: str, force_source: str) -> tuple[str, str]:

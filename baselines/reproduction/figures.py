@@ -1,8 +1,9 @@
-"""PNG figures laid out like Fig. 3 (a)-(e) and Fig. 4 (a)-(e), plus the IFC fed eq. (7).
+"""PNG figures laid out like Fig. 3 (a)-(e) and Fig. 4 (a)-(e), plus the other IFC readings.
 
-(a)-(c) overlay the motion controller alone, with the IFC fed the true f, and with the
-IFC fed the eq. (7) estimate; (d) is f_cs without the IFC, (e) with the IFC (true f),
-(f) with the IFC (eq. 7), per wheel (F1, F2, F3 dash-dotted, dashed, solid as in the paper).
+(a)-(c) overlay the motion controller alone, with the IFC fed the true f (at the
+previous torque), with the IFC fed the eq. (7) estimate and, when run, with the IFC fed
+the true f at the current torque; the panels below are f_cs without the IFC and with
+each reading, per wheel (F1, F2, F3 dash-dotted, dashed, solid as in the paper).
 """
 
 from __future__ import annotations
@@ -18,13 +19,24 @@ from .runner import TASKS
 
 __all__ = ["figures", "pareto_figure"]
 
-_LABEL = {"": "without IFC", "+ifc": "with IFC, true f", "+ifc-est": "with IFC, eq. (7) f"}
-_LINE = {"": "-.", "+ifc": "-", "+ifc-est": "--"}
+_LABEL = {
+    "": "without IFC",
+    "+ifc": "with IFC, true f (previous tau)",
+    "+ifc-est": "with IFC, eq. (7) f",
+    "+ifc-now": "with IFC, true f (current tau)",
+}
+_LINE = {"": "-.", "+ifc": "-", "+ifc-est": "--", "+ifc-now": ":"}
 
 
-def figures(res: dict[tuple[str, str, str], Any], out: Path, dt: float) -> list[str]:
+def figures(
+    res: dict[tuple[str, str, str], Any],
+    out: Path,
+    dt: float | dict[tuple[str, str], float] | None = None,
+) -> list[str]:
     """One figure per (task, plant) present in ``res`` ((plant, task, controller) ->
-    (trajectory, metrics)); returns the file names written to ``out``."""
+    (trajectory, metrics)); returns the file names written to ``out``. ``dt``: the
+    control period of the runs, for the title (a float, or per (plant, task); default:
+    the metrics' ``dt``)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -71,7 +83,7 @@ def figures(res: dict[tuple[str, str, str], Any], out: Path, dt: float) -> list[
             k10 = int(np.searchsorted(tr0.t[1:], 10.0))
             k10 = k10 if k10 < len(tr0.tau) else 0
             lim = max(np.max(np.abs(tr.f_cs[k10:, axis::3])) for tr in runs.values())
-            for ax, (s, tr), tag in zip(axs[3:], runs.items(), "def", strict=True):
+            for ax, (s, tr), tag in zip(axs[3:], runs.items(), "defg", strict=False):
                 for i in range(tr.f_cs.shape[1] // 3):
                     ax.plot(tr.t[1:], tr.f_cs[:, 3 * i + axis], styles[i % 3], label=f"F{i + 1}")
                 ax.set_ylabel(f"({tag}) {_LABEL[s]}\nf_cs {comp} [N]", fontsize=8)
@@ -80,8 +92,12 @@ def figures(res: dict[tuple[str, str, str], Any], out: Path, dt: float) -> list[
                     ax.set_title("axis clipped to the range after t = 10 s", fontsize=7)
                 ax.legend(loc="upper right", fontsize=7)
             axs[-1].set_xlabel("t [s]")
+            h = dt.get((plant, task)) if isinstance(dt, dict) else dt
+            if h is None:
+                h = res[(plant, task, base)][1].get("dt")
+            per = f", control period {h:g} s" if h is not None else ""
             fig.suptitle(f"{task} ({'Fig. 3' if task == 'regulation' else 'Fig. 4'} layout), "
-                         f"{plant} plant, dead zone, control period {dt:g} s")  # fmt: skip
+                         f"{plant} plant, dead zone{per}")  # fmt: skip
             fig.tight_layout()
             name = f"{task}_{plant}.png"
             fig.savefig(out / name, dpi=80)

@@ -98,10 +98,13 @@ def omega_moment_effect(traj: Trajectory, gains: IFCGains, samples: int = 64) ->
 
 
 def row_checks(plant: str, task: str, controller: str, traj: Trajectory) -> dict[str, Any]:
-    """The loose-end numbers of one run, added to its metrics by the runner."""
+    """The loose-end numbers of one run and its friction use (:func:`.metrics.friction_use`),
+    added to its metrics by the runner."""
+    from .metrics import friction_use
     from .runner import TASKS
 
     out: dict[str, Any] = {
+        "friction_use": friction_use(traj),
         "eq8_vs_eq11": eq8_vs_eq11(traj),
         "steering_reaction": steering_reaction(traj, TASKS[task].disturbance),
     }

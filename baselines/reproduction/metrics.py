@@ -18,15 +18,22 @@ end of each control period; integrals are sums times dt.
   (0: the components fluctuate around zero; 1: they hold a constant value)
 - ``peak_speed``: max sqrt(x'^2 + y'^2) [m/s]; ``peak_turn_rate``: max |theta'| [rad/s];
   ``peak_torque``: max_k,t |tau_k| [N m]
+
+:func:`friction_use` (issue 14, added to each run by the runner): how much of the run the
+rigid plant spends above the friction cone, |F_i| / (mu N_i) > 1 at mu = :data:`CONE_MU`
+(``owmr_gym.contact.friction_utilisation``, ``normal_loads``), read on the interactive
+force at the end of each control period.
 """
 
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
 
+from owmr_gym.contact import friction_utilisation
 from owmr_gym.simulate import Trajectory
 
 from ..base import wrap_angle
@@ -39,7 +46,11 @@ __all__ = [
     "posture_error",
     "relative_change",
     "settle",
+    "CONE_MU",
+    "friction_use",
 ]
+
+CONE_MU = 0.8  #: [-] friction coefficient of the above-cone share (dry concrete, issue 14)
 
 SETTLE_FRACTION = 0.02  #: posture settling band, fraction of ||e(0)||
 F_CS_SETTLE_FRACTION = 0.01  #: internal-force settling band, fraction of the run's peak ||f_cs||
@@ -110,3 +121,27 @@ def relative_change(a: float | None, b: float | None) -> float:
     if a is None or b is None:
         return 0.0 if a is b else math.inf
     return abs(a - b) / max(abs(b), 1e-12)
+
+
+def friction_use(traj: Trajectory, mu: float = CONE_MU) -> dict[str, Any]:
+    """The friction cone on a rigid-plant run: utilisation u_ki = |F_i| / (mu N_i) of
+    wheel i at the end of control period k (``traj.f``).
+
+    ``share_periods``: fraction of the periods with some u_ki > 1; ``share_wheel_periods``:
+    fraction of the (period, wheel) pairs with u_ki > 1; ``time_above``: share_periods x
+    the run's duration [s]; ``peak``: max u_ki; ``first_above``, ``last_above``: the end
+    times of the first and last periods above [s] (None: never); ``mu``: the mu used.
+    """
+    u = friction_utilisation(traj.f, replace(traj.params, mu=float(mu)))  # (T, n)
+    above = u > 1.0
+    rows = np.nonzero(above.any(axis=-1))[0]
+    t_end = traj.t[1:]
+    return {
+        "mu": float(mu),
+        "share_periods": float(above.any(axis=-1).mean()),
+        "share_wheel_periods": float(above.mean()),
+        "time_above": float(above.any(axis=-1).mean() * traj.t[-1]),
+        "peak": float(np.max(u)),
+        "first_above": float(t_end[rows[0]]) if rows.size else None,
+        "last_above": float(t_end[rows[-1]]) if rows.size else None,
+    }

@@ -58,6 +58,8 @@ __all__ = [
     "CONTROLLERS",
     "FORCE_SOURCE",
     "PAPER_ROWS",
+    "NOW_ROWS",
+    "RUNNER_VARIANTS",
     "EXTRA_ROWS",
     "NSA_LAMBDA",
     "RTOL",
@@ -112,13 +114,21 @@ VARIANTS: dict[str, str] = {
     "+ifc": "with the IFC of eq. (19), fed the plant's true interactive force f",
     "+ifc-est": "with the IFC of eq. (19), fed the eq. (7) estimate (compact model, "
     "controller's parameters, measured state, previous torque)",
+    "+ifc-now": "with the IFC of eq. (19), fed the plant's true f at the torque being "
+    "applied, f(s_k, tau_k) (the algebraic loop solved exactly each period: "
+    "baselines/reproduction/current_force.py)",
     "+ifc-dec": "with the IFC (true f), integral on the controllable subspace and tau_s "
     "in Ker(Jbar^T)",
     "+nsa": f"null-space allocation of the motion command (lambda = {NSA_LAMBDA:g})",
 }
+#: variants that are closed-loop constructions of the runner, not controllers of the
+#: grammar (:func:`make_controller` rejects them; :func:`run_batch` runs them)
+RUNNER_VARIANTS = ("+ifc-now",)
+#: every row name :func:`run_batch` accepts
 CONTROLLERS = tuple(m + v for m in ("pdplus", "invdyn") for v in VARIANTS)
-#: the IFC's force source per variant that has the paper's IFC
-FORCE_SOURCE = {"+ifc": "measured", "+ifc-est": "estimated"}
+#: the IFC's force reading per variant that has the paper's IFC: "measured" (true f at
+#: the previous torque), "estimated" (eq. 7), "current" (true f at the current torque)
+FORCE_SOURCE = {"+ifc": "measured", "+ifc-est": "estimated", "+ifc-now": "current"}
 
 #: the paper's rows, with both readings of the IFC's force
 PAPER_ROWS = [
@@ -129,6 +139,8 @@ PAPER_ROWS = [
     ("tracking", "invdyn+ifc"),
     ("tracking", "invdyn+ifc-est"),
 ]
+#: the current-torque reading of the IFC's true force (:mod:`.current_force`)
+NOW_ROWS = [("regulation", "pdplus+ifc-now"), ("tracking", "invdyn+ifc-now")]
 #: beyond the paper's choices (full plant only)
 EXTRA_ROWS = [
     ("regulation", "pdplus+ifc-dec"),
@@ -159,6 +171,11 @@ def make_controller(
     check_choice(name, "controller", CONTROLLERS)
     tk = TASKS[check_choice(task, "task", tuple(TASKS))]
     _, suffix = _split(name)
+    if suffix in RUNNER_VARIANTS:
+        raise ValueError(
+            f"{name!r} is not a controller: the IFC fed the force at the current torque "
+            "needs the plant inside the loop; run it with run_batch or run_scenario"
+        )
     opts: dict[str, Any] = {}
     if suffix.startswith("+ifc"):
         opts["ifc"] = replace(tk.ifc(), row_scale=row_scale)
@@ -199,17 +216,23 @@ def _estimated_force(law: Any, ifc: InternalForceFeedback, est: np.ndarray) -> A
 
 
 def _groups(
-    rows: list[tuple[str, str]], cp: RobotParams, dt: float, refs: list[Any]
-) -> list[tuple[np.ndarray, Any]]:
+    rows: list[tuple[str, str]], cp: RobotParams, dt: float, refs: list[Any],
+    p: RobotParams | None = None, plant: str = "full", disturbance: str = "deadzone",
+) -> list[tuple[np.ndarray, Any]]:  # fmt: skip
     """Torque laws for sub-batches of rows: [(row indices, law)].
 
     The paper's rows of one task and motion controller (``""``, ``"+ifc"``,
     ``"+ifc-est"``) share one batched controller with one Omega per row
     (``IFCGains.row_scale``): 0 for the row without IFC (then F_cs = 0 and tau_s = 0
     exactly, so its torque is the motion torque alone), and the ``"+ifc-est"`` rows
-    are fed the eq. (7) estimate by :func:`_estimated_force`. Each row's torques equal
-    those of its own single run (tested). Every other row gets its own controller.
+    are fed the eq. (7) estimate by :func:`_estimated_force`. The ``"+ifc-now"`` rows
+    get Omega 0 there too (the motion torque) and the IFC fed the force at the current
+    torque on top (:func:`.current_force.current_force_law`, with the plant ``p``,
+    ``plant``, ``disturbance``). Each row's torques equal those of its own single run
+    (tested). Every other row gets its own controller.
     """
+    from .current_force import current_force_law
+
     out: list[tuple[np.ndarray, Any]] = []
     shared: dict[tuple[str, str], list[int]] = {}
     for i, (task, name) in enumerate(rows):
@@ -223,13 +246,20 @@ def _groups(
         if all(s == "" for s in suffixes):
             out.append((np.array(idx), make_controller(motion, task, cp, dt).as_law(refs[idx[0]])))
             continue
-        scale = tuple(0.0 if s == "" else 1.0 for s in suffixes)
-        ctrl = make_controller(motion + "+ifc", task, cp, dt, row_scale=scale)
-        law = ctrl.as_law(refs[idx[0]])
+        scale = tuple(0.0 if s in ("", "+ifc-now") else 1.0 for s in suffixes)
+        if all(v == 0.0 for v in scale):
+            law = make_controller(motion, task, cp, dt).as_law(refs[idx[0]])
+        else:
+            ctrl = make_controller(motion + "+ifc", task, cp, dt, row_scale=scale)
+            law = ctrl.as_law(refs[idx[0]])
         est = np.array([s == "+ifc-est" for s in suffixes])
         if est.any():
             ifc = InternalForceFeedback(TASKS[task].ifc(), cp, force_source="estimated")
             law = _estimated_force(law, ifc, est)
+        now = np.array([i for i, s in enumerate(suffixes) if s == "+ifc-now"], dtype=int)
+        if now.size:
+            ifc = InternalForceFeedback(TASKS[task].ifc(), cp)
+            law = current_force_law(law, now, ifc, p or cp, plant, disturbance)
         out.append((np.array(idx), law))
     return out
 
@@ -299,7 +329,7 @@ def run_batch(
             raise ValueError(f"duration {d} s must be a whole number of periods dt = {dt} s")
         steps.append(k)
     refs = [tk.reference() for tk in tasks]
-    groups = _groups(rows, cp, dt, refs)
+    groups = _groups(rows, cp, dt, refs, p, plant, dist)
     s0 = np.stack([tk.start(p) for tk in tasks])
     nb = len(rows)
     t_end = np.array(steps) * dt  # rows are cut at their own horizon
