@@ -12,7 +12,7 @@ not converged in dt. ``--current-torque`` adds the rows whose IFC is fed the tru
 the torque being applied (:mod:`baselines.reproduction.current_force`; slower).
 ``--convergence`` runs every row, these included, at every period of
 :data:`~baselines.reproduction.convergence.DTS` and the rows that had not settled at the
-finer periods of :data:`~baselines.reproduction.convergence.FINE`, and publishes each
+finer periods (:data:`~baselines.reproduction.convergence.STUDY`), and publishes each
 row at its finest period as the main result, keeping dt = 0.01 s as a labelled variant
 (that is how ``docs/reproduction.md`` is made). ``--extras`` adds the variants beyond the
 paper and a lambda sweep, at dt = 0.01 s.
@@ -34,7 +34,7 @@ from owmr_gym.dynamics import PLANTS
 from .gains import IFCGains, InverseDynamicsGains, PDPlusGains
 from .reproduction import loose_ends, report
 from .reproduction.claims import evaluate_all
-from .reproduction.convergence import DTS, FINE, main_claims, main_runs
+from .reproduction.convergence import STUDY, main_claims, main_runs, study_dts
 from .reproduction.figures import figures, pareto_figure
 from .reproduction.metrics import (
     F_CS_SETTLE_FRACTION,
@@ -93,11 +93,11 @@ def _row_entry(key: tuple[float, str, str, str], m: dict[str, Any]) -> dict[str,
 
 
 def _settings(
-    dts: tuple[float, ...], workers: int, extras: bool, fine: list[Any], now: bool
+    dts: tuple[float, ...], workers: int, extras: bool, cells: list[Any], now: bool
 ) -> dict[str, Any]:
     return {
         "dts": list(dts), "main_dt": min(dts), "variant_dt": VARIANT_DT,
-        "convergence": len(dts) > 1, "extras": extras, "fine": fine, "current_torque": now,
+        "convergence": len(dts) > 1, "extras": extras, "cells": cells, "current_torque": now,
         "integrator": f"DOP853 within each control period (rtol {RTOL:g}), zero-order hold",
         "disturbance": "deadzone", "plants": list(PLANTS),
         "durations": {k: v.duration for k, v in TASKS.items()},
@@ -121,19 +121,17 @@ def _claims(runs: list[dict[str, Any]]) -> list[dict[str, Any]]:
 
 
 def plan(
-    dts: tuple[float, ...],
-    fine: tuple[tuple[float, str, str], ...] = (),
+    cells: tuple[tuple[float, str, str], ...],
     extras: bool = False,
     now: bool = False,
 ) -> list[tuple[float, str, list[tuple[str, str]], float | None]]:
     """The batches of a study: (dt, plant, rows, keep_dt) for every (dt, plant, task) of
-    ``dts`` x plants x tasks and of ``fine``; rows: the paper's, with ``now`` the
-    current-torque rows, with ``extras`` (full plant, :data:`VARIANT_DT`) the variants.
+    ``cells``; rows: the paper's, with ``now`` the current-torque rows, with ``extras``
+    (full plant, :data:`VARIANT_DT`) the variants.
     Trajectories are kept (decimated to 0.01 s) at each (plant, task)'s finest period, at
     :data:`VARIANT_DT` and at every period <= :data:`KEEP_BELOW` (so that a batch's cache
     key does not depend on which finer periods are planned). Longest batches first."""
-    cells = [(dt, plant, task) for dt in dts for plant in PLANTS for task in TASKS]
-    cells += [c for c in fine if c not in cells]
+    cells = list(dict.fromkeys(cells))
     finest = {}
     for dt, plant, task in cells:
         finest[(plant, task)] = min(dt, finest.get((plant, task), dt))
@@ -164,32 +162,34 @@ def reproduce(
 ) -> dict[str, Any]:
     """Run, then write ``reproduction.json``, ``reproduction.md`` and ``figures/`` to ``out``.
 
-    ``dts``: the control periods of every row (default: :data:`DTS` with
-    ``convergence``, else (:data:`VARIANT_DT`,)); ``fine``: the (dt, plant, task) cells run
-    at finer periods (default: :data:`FINE` with ``convergence``, else none). Each row's
-    main result is its finest run. ``current_torque``: add the rows whose IFC is fed the
-    true f at the current torque (default: with ``convergence``). ``extras``: the variants
-    beyond the paper and the lambda sweep, full plant, at :data:`VARIANT_DT` (added to
-    ``dts``). ``cache``: keep each batch's result there and reuse it
+    ``dts``: the control periods of every row (default: the cells of :data:`STUDY` with
+    ``convergence``, else (:data:`VARIANT_DT`,)); ``fine``: more (dt, plant, task) cells
+    (default: none). Each row's main result is its finest run. ``current_torque``: add
+    the rows whose IFC is fed the true f at the current torque (default: with
+    ``convergence``). ``extras``: the variants beyond the paper and the lambda sweep,
+    full plant, at :data:`VARIANT_DT`. ``cache``: keep each batch's result there and reuse it
     (``runner.run_jobs``), so an interrupted study resumes where it stopped.
     """
-    if dts is None:
-        dts = DTS if convergence else (VARIANT_DT,)
-    if fine is None:
-        fine = FINE if convergence else ()
     now = convergence if current_torque is None else current_torque
-    dts = tuple(sorted(set(dts) | ({VARIANT_DT} if extras else set()), reverse=True))
-    all_dts = tuple(sorted(set(dts) | {d for d, _, _ in fine}, reverse=True))
+    if dts is None and convergence:
+        cells = list(STUDY)
+    else:
+        cells = [(d, p, t) for d in (dts or (VARIANT_DT,)) for p in PLANTS for t in TASKS]
+    cells += list(fine or ())
+    if extras:
+        cells += [(VARIANT_DT, p, t) for p in PLANTS for t in TASKS]
+    cells = sorted(dict.fromkeys(cells), key=lambda c: -c[0])
+    all_dts = tuple(sorted({c[0] for c in cells}, reverse=True))
     load0 = os.getloadavg() if hasattr(os, "getloadavg") else None
     t0 = time.perf_counter()
-    jobs = plan(dts, fine, extras, now)
+    jobs = plan(tuple(cells), extras, now)
     res = run_jobs(jobs, workers=workers, post=loose_ends.row_checks, cache=cache)
     sweep = lambda_sweep(duration=SWEEP_DURATION, dt=VARIANT_DT) if extras else None
     wall = time.perf_counter() - t0
     load1 = os.getloadavg() if hasattr(os, "getloadavg") else None
     data: dict[str, Any] = {
         "command": command,
-        "settings": {**_settings(all_dts, workers, extras, [list(c) for c in fine], now),
+        "settings": {**_settings(all_dts, workers, extras, [list(c) for c in cells], now),
                      "wall_time_s": wall,
                      "load_average_start": load0, "load_average_end": load1},
         "runs": [_row_entry(k, v[1]) for k, v in res.items()],
@@ -284,9 +284,9 @@ def add_parser(sub: Any) -> None:
         "--out", default="reproduction", help="output directory (default ./reproduction)"
     )
     ap.add_argument("--convergence", action="store_true",
-                    help="run every row at dt = "
-                    f"{', '.join(f'{d:g}' for d in DTS)} s, the tracking rows also at "
-                    f"{', '.join(sorted({f'{d:g}' for d, _, _ in FINE}))} s, with the "
+                    help="run the convergence study (dt = "
+                    f"{', '.join(f'{d:g}' for d in study_dts())} s; which rows at which "
+                    "periods: baselines/reproduction/convergence.py), with the "
                     "current-torque rows, and publish each row at its finest (slow: about "
                     "an hour; the default runs dt = 0.01 s only)")  # fmt: skip
     ap.add_argument("--current-torque", action="store_true",

@@ -4,11 +4,11 @@ The controller and the zero-order hold run at the control period dt; within each
 the plant is integrated by the adaptive DOP853 (``runner.RTOL``), so what changes with dt
 is the closed loop itself, not integration error.
 
-The study: every row at :data:`DTS`, and the rows that had not settled there at the
-finer periods of :data:`FINE` (the tracking rows: in the session-3 study every
-regulation metric changed by less than 0.9 % between dt = 0.0025 and 0.001 s, the
-tracking rows by up to 109 %). Each row's main result is its run at the finest period
-it was run at.
+The study (:data:`STUDY`): the tracking rows at :data:`DTS` and the full plant's
+tracking rows also at the finer periods of :data:`FINE` (in the session-3 study they
+changed by up to 109 % between dt = 0.0025 and 0.001 s); the regulation rows at
+:data:`REGULATION_DTS` (they had settled). Each row's main result is its run at the
+finest period it was run at.
 
 **Criterion.** A metric has *settled* from dt_j on when its relative change between
 every two successive periods of the study from dt_j down to the row's finest is below
@@ -26,16 +26,24 @@ from .claims import evaluate_all
 from .metrics import REPORTED, relative_change
 
 __all__ = [
-    "DTS", "FINE", "CONVERGED", "study_dts", "finest", "main_runs", "main_claims", "table",
-    "verdicts", "worst",
+    "DTS", "REGULATION_DTS", "FINE", "STUDY", "CONVERGED", "study_dts", "finest",
+    "main_runs", "main_claims", "table", "verdicts", "worst",
 ]  # fmt: skip
 
-DTS = (0.01, 0.005, 0.0025, 0.001)  #: [s] control periods of every row of the study
+DTS = (0.01, 0.005, 0.0025, 0.001)  #: [s] control periods of every tracking row
+#: [s] control periods of the regulation rows: in the session-3 study every regulation
+#: metric changed by less than 0.9 % between dt = 0.0025 and 0.001 s, so the study
+#: stops there (its criterion still decides, from this run's numbers alone)
+REGULATION_DTS = (0.01, 0.005, 0.0025)
 #: (dt [s], plant, task): the finer periods, for the rows that had not settled at DTS
-FINE: tuple[tuple[float, str, str], ...] = (
-    (0.0005, "full", "tracking"),
-    (0.0005, "compact", "tracking"),
-    (0.00025, "full", "tracking"),
+#: (the full plant's tracking rows, the physical plant's headline; the compact plant's
+#: tracking rows stop at 0.001 s for lack of machine time and are reported as such)
+FINE: tuple[tuple[float, str, str], ...] = ((0.0005, "full", "tracking"),)
+#: every (dt, plant, task) cell of ``owmr reproduce --convergence``
+STUDY: tuple[tuple[float, str, str], ...] = (
+    *((d, p, "regulation") for d in REGULATION_DTS for p in ("full", "compact")),
+    *((d, p, "tracking") for d in DTS for p in ("full", "compact")),
+    *FINE,
 )
 #: a metric's change between successive periods below this counts as settled
 CONVERGED = 0.01
@@ -43,9 +51,9 @@ CONVERGED = 0.01
 Runs = dict[float, dict[tuple[str, str, str], dict[str, Any]]]
 
 
-def study_dts(fine: bool = True) -> tuple[float, ...]:
+def study_dts() -> tuple[float, ...]:
     """Every period of the study, coarse to fine."""
-    return tuple(sorted(set(DTS) | ({d for d, _, _ in FINE} if fine else set()), reverse=True))
+    return tuple(sorted({d for d, _, _ in STUDY}, reverse=True))
 
 
 def finest(runs: Runs) -> dict[tuple[str, str, str], float]:

@@ -11,18 +11,26 @@ import itertools
 from typing import Any
 
 from .claims import BORDERLINE, CLAIMS, pair_names
-from .convergence import CONVERGED, table, verdicts
+from .convergence import CONVERGED, main_claims, main_runs, table, verdicts
 from .metrics import REPORTED
 
 __all__ = ["render"]
 
 _COLS = [
     ("full", "measured"),
+    ("full", "current"),
     ("full", "estimated"),
     ("compact", "measured"),
+    ("compact", "current"),
     ("compact", "estimated"),
 ]
-_SRC = {"measured": "true f", "estimated": "eq. (7) f"}
+_SRC = {
+    "measured": "true f (prev. tau)",
+    "current": "true f (current tau)",
+    "estimated": "eq. (7) f",
+}
+#: the convergence table's metrics: the reported ones and the above-cone share
+CONV_KEYS = (*REPORTED, "above_cone_share")
 
 
 def _esc(s: str) -> str:
@@ -49,16 +57,44 @@ def _diag(g: Any) -> str:
     return f"diag({', '.join(f'{v:g}' for v in vals)})"
 
 
+def _flat(r: dict) -> dict:
+    fu = r.get("friction_use")
+    return {**r, "above_cone_share": None if fu is None else fu["share_periods"]}
+
+
 def _runs(data: dict, dt: float) -> dict[tuple[str, str, str], dict]:
-    return {(r["plant"], r["task"], r["controller"]): r for r in data["runs"] if r["dt"] == dt}
+    return {
+        (r["plant"], r["task"], r["controller"]): _flat(r) for r in data["runs"] if r["dt"] == dt
+    }
 
 
 def _by_dt(data: dict) -> dict[float, dict[tuple[str, str, str], dict]]:
     return {dt: _runs(data, dt) for dt in sorted({r["dt"] for r in data["runs"]}, reverse=True)}
 
 
+def _paper(by: dict) -> dict:
+    """``by`` without the rows beyond the paper (run at one dt only)."""
+    return {d: {k: r for k, r in v.items() if "-dec" not in k[2] and "nsa" not in k[2]}
+            for d, v in by.items()}  # fmt: skip
+
+
+def _main(data: dict) -> dict[tuple[str, str, str], dict]:
+    """Each paper row at its finest period (with its ``dt``)."""
+    return main_runs(_paper(_by_dt(data)))
+
+
+def _main_dts(data: dict) -> dict[tuple[str, str], float]:
+    """{(plant, task): the finest period of its rows}."""
+    out: dict[tuple[str, str], float] = {}
+    for k, r in _main(data).items():
+        out[k[:2]] = min(r["dt"], out.get(k[:2], r["dt"]))
+    return out
+
+
 SETUP = """\
 ## What was run
+
+*(Explanatory text, fixed: the setup, with the run's settings filled in.)*
 
 - **Plants.** `full`: eq. (5) with all three rows per wheel, the physical plant (unique
   interactive force, energy conserved). `compact`: eq. (6)-(7) as printed, with the
@@ -71,8 +107,7 @@ SETUP = """\
   {reg} s. V-B: xi0 = (2, 2, 0), same zeta0, reference eq. (22), {trk} s (one period of
   (22) is 2 pi 40 s = 251.3 s).
 - **Time.** The controller runs at the control period dt with a zero-order hold; {integ}.
-  The controller sees the force before its new torque, f(s_k, tau_(k-1)). Control
-  periods of this run: {dts} s; the main results are at dt = {main} s.
+  Control periods of this run: {dts} s; {mains}.
 - **Controllers** (`baselines`, gains as the run read them from `baselines/gains.py`):
   PD+ eq. (13) with K_p = {pkp}, K_d = {pkd}, G = {pg} (the paper lists three entries
   for G, which multiplies the 2n-vector zeta'); inverse dynamics eq. (17) with K_p =
@@ -90,11 +125,19 @@ SETUP = """\
 
 ## Which force the IFC is fed
 
-The IFC of eq. (19) needs f_cs, i.e. the interactive force f between the body and each
-wheel's bracket. Two readings are run side by side:
+*(Explanatory text, fixed: not computed by the run.)* The IFC of eq. (19) needs f_cs,
+i.e. the interactive force f between the body and each wheel's bracket. Three readings:
 
-- **true f** (`+ifc`, `force_source="measured"`): the plant's own f, as a force sensor
-  at every F_i would read it.
+- **true f (prev. tau)** (`+ifc`, `force_source="measured"`): the plant's own f before
+  the new torque, f(s_k, tau_(k-1)), as a force sensor at every F_i reads it at the
+  start of the period.
+- **true f (current tau)** (`+ifc-now`; `baselines/reproduction/current_force.py`): the
+  plant's own f at the torque the controller is about to apply, f(s_k, tau_k) with
+  tau_k = tau_m + tau_s(f(s_k, tau_k)). f is affine in the net torque at a given state
+  and tau_s is affine in f, so with the dead zone's piecewise-linear net torque the loop
+  is solved exactly each period (an active-set solve of (I - H S) tau_s = c + H S
+  (tau_m - sigma tau_L)); the force fed back equals the plant's force at the applied
+  torque to round-off (tested).{now_note}
 - **eq. (7) f** (`+ifc-est`, `force_source="estimated"`): f computed from the compact
   model by eq. (7), with the controller's parameters, the measured state and the
   previous torque.
@@ -111,12 +154,18 @@ controller design", Section III-B). The true f is what a simulation can give for
 def _setup(data: dict) -> str:
     st = data["settings"]
     g = st["gains"]
+    md = _main_dts(data)
     return SETUP.format(
         reg=_f(st["durations"]["regulation"]),
         trk=_f(st["durations"]["tracking"]),
         integ=st["integrator"],
         dts=", ".join(f"{d:g}" for d in st["dts"]),
-        main=f"{st['main_dt']:g}",
+        mains="each row's main result is its run at the finest period it was run at ("
+        + ", ".join(f"{p} {t}: {d:g} s" for (p, t), d in md.items())
+        + ")",
+        now_note=""
+        if st.get("current_torque")
+        else " *Not run in this run* (`owmr reproduce --current-torque` or `--convergence`).",
         pkp=_diag(g["pdplus"]["Kp"]),
         pkd=_diag(g["pdplus"]["Kd"]),
         pg=_diag(g["pdplus"]["G"]),
@@ -141,8 +190,8 @@ def _cell(c: dict | None, flips: bool) -> str:
     return s
 
 
-def _claims_table(data: dict, dt: float, flips: dict) -> list[str]:
-    by = {(c["id"], c["plant"], c["force_source"]): c for c in data["claims"] if c["dt"] == dt}
+def _claims_table(claims: list[dict], flips: dict) -> list[str]:
+    by = {(c["id"], c["plant"], c["force_source"]): c for c in claims}
     cols = [(p, s) for p, s in _COLS if any(k[1:] == (p, s) for k in by)]
     head = ["claim", "statement", "quantity", "test", *(f"{p}, {_SRC[s]}" for p, s in cols)]
     out = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
@@ -183,23 +232,20 @@ def _claims_table(data: dict, dt: float, flips: dict) -> list[str]:
     return out
 
 
-def _evidence(data: dict, dt: float) -> list[str]:
+def _evidence(claims: list[dict]) -> list[str]:
     out = [
-        "| claim | plant | IFC force | quantity value | margin | evidence (without -> with) |",
-        "|---|---|---|---|---|---|",
+        "| claim | plant | IFC force | dt | quantity value | margin | evidence (without -> with) |",
+        "|---|---|---|---|---|---|---|",
     ]
-    for c in data["claims"]:
-        if c["dt"] != dt:
-            continue
+    for c in claims:
         out.append(
-            f"| {c['id']} | {c['plant']} | {_SRC[c['force_source']]} | "
+            f"| {c['id']} | {c['plant']} | {_SRC[c['force_source']]} | {c['dt']:g} | "
             f"{_f(c['value'])} | {100 * c['margin']:+.1f} % | {_esc(c['evidence'])} |"
         )
     return out
 
 
-def _ratios(data: dict, dt: float) -> list[str]:
-    runs = _runs(data, dt)
+def _ratios(runs: dict[tuple[str, str, str], dict]) -> list[str]:
     keys = [
         ("energy_integral", "int tau^T tau"),
         ("f_cs_integral", "int ‖f_cs‖"),
@@ -209,8 +255,8 @@ def _ratios(data: dict, dt: float) -> list[str]:
         ("final_error", "final error"),
     ]
     out = [
-        "| plant | task | IFC force | " + " | ".join(k[1] for k in keys) + " |",
-        "|---|---|---|" + "---|" * len(keys),
+        "| plant | task | IFC force | dt | " + " | ".join(k[1] for k in keys) + " |",
+        "|---|---|---|---|" + "---|" * len(keys),
     ]
     for plant, src in _COLS:
         for task in ("regulation", "tracking"):
@@ -219,15 +265,22 @@ def _ratios(data: dict, dt: float) -> list[str]:
             if a is None or b is None:
                 continue
             cells = [f"x{b[k] / a[k]:.3g}" if a[k] else "n/a" for k, _ in keys]
-            out.append(f"| {plant} | {task} | {_SRC[src]} | " + " | ".join(cells) + " |")
+            dt = f"{a['dt']:g}" if "dt" in a else "-"
+            out.append(f"| {plant} | {task} | {_SRC[src]} | {dt} | " + " | ".join(cells) + " |")
     return out
 
 
 def _change(r: dict) -> str:
     what = f"{r['plant']}/{r['task']}/{r['controller']} {r['metric']}"
     if r["change"] == float("inf"):
-        return f"{what} (settles at only one of the two periods)"
+        return f"{what} (settles at only one of the two finest periods)"
     return f"{what} ({100 * r['change']:.3g} %)"
+
+
+def _pct(v: float) -> str:
+    if v == float("inf"):
+        return "inf"
+    return "-" if v == 0.0 else f"{100 * v:.3g} %"
 
 
 def _convergence(data: dict) -> list[str]:
@@ -239,62 +292,139 @@ def _convergence(data: dict) -> list[str]:
             "",
             f"Not studied in this run (one control period, dt = {dts[0]:g} s): the numbers "
             "above are those of a sampled-data loop at that period, not converged values. "
-            "`owmr reproduce --convergence` runs dt = 0.01, 0.005, 0.0025 and 0.001 s.",
+            "`owmr reproduce --convergence` runs the study.",
             "",
         ]
-    paper = {k: v for k, v in by.items()}
-    for d in paper:  # the paper's rows only (extras run at one dt)
-        paper[d] = {k: r for k, r in by[d].items() if "-dec" not in k[2] and "nsa" not in k[2]}
-    rows = table(paper)
+    paper = _paper(by)
+    rows = table(paper, CONV_KEYS, dts)
     vd = verdicts(paper)
-    head = " | ".join(f"dt = {d:g}" for d in dts)
-    ok = [r for r in rows if r["change"] < CONVERGED]
+    ok = [r for r in rows if r["converged"]]
     out = [
         "## Convergence in the control period",
         "",
-        f"Every paper row at dt = {', '.join(f'{d:g}' for d in dts)} s, each period "
-        "integrated by the adaptive DOP853 (so the changes below are the sampled-data "
-        f"loop's, not integration error). Of {len(rows)} (run, metric) pairs, {len(ok)} "
-        f"change by less than {100 * CONVERGED:g} % between dt = {dts[-2]:g} and "
-        f"{dts[-1]:g} s.",
+        f"Control periods: {', '.join(f'{d:g}' for d in dts)} s; each period integrated by "
+        "the adaptive DOP853, so the changes below are the sampled-data loop's, not "
+        "integration error. Periods run per row: "
+        + "; ".join(
+            f"{p} {t}: {', '.join(f'{d:g}' for d in sorted(ds, reverse=True))} s"
+            for (p, t), ds in _cells(paper).items()
+        )
+        + ".",
+        "",
+        f"**Criterion** (`baselines/reproduction/convergence.py`): a metric is *converged* "
+        f"when its relative change between the row's two finest periods is below "
+        f"{100 * CONVERGED:g} %; it has *settled from* dt_j on when every change between "
+        f"successive periods from dt_j down to the finest is below {100 * CONVERGED:g} %. "
+        "The main results above are each row at its finest period.",
+        "",
+        f"Of {len(rows)} (run, metric) pairs, {len(ok)} are converged and "
+        f"{len(rows) - len(ok)} are not.",
+        "",
+        "### Which rows are converged",
+        "",
+        "| plant | task | controller | finest dt | metrics converged | not converged "
+        "(change between the two finest) |",
+        "|---|---|---|---|---|---|",
     ]
-    big = sorted((r for r in rows if r["change"] >= CONVERGED), key=lambda r: -r["change"])
-    if big:
-        more = f" (and {len(big) - 12} more, in the table below)" if len(big) > 12 else ""
-        out[-1] += " The largest changes: " + "; ".join(_change(r) for r in big[:12]) + more + "."
+    per: dict[tuple[str, str, str], list[dict]] = {}
+    for r in rows:
+        per.setdefault((r["plant"], r["task"], r["controller"]), []).append(r)
+    for (p, t, c), rs in per.items():
+        bad = sorted((r for r in rs if not r["converged"]), key=lambda r: -r["change"])
+        cell = "; ".join(f"{r['metric']} ({_pct(r['change'])})" for r in bad) or "none"
+        out.append(
+            f"| {p} | {t} | {c} | {rs[0]['dts'][-1]:g} | "
+            f"{sum(r['converged'] for r in rs)} of {len(rs)} | {cell} |"
+        )
     out += [
         "",
         "### Verdicts at each control period",
         "",
-        f"h = holds, f = fails, in the order dt = {', '.join(f'{d:g}' for d in dts)} s.",
+        "h = holds, f = fails, . = not run, in the order dt = "
+        + ", ".join(f"{d:g}" for d in dts)
+        + " s.",
         "",
         "| claim | " + " | ".join(f"{p}, {_SRC[s]}" for p, s in _COLS) + " |",
         "|---|" + "---|" * len(_COLS),
     ]
     for cl in CLAIMS:
-        cells = [
-            " ".join("h" if h else "f" for h in vd.get((cl.id, p, s), [])) or "-" for p, s in _COLS
-        ]
+        cells = []
+        for p, s_ in _COLS:
+            v = vd.get((cl.id, p, s_))
+            cells.append(" ".join("." if h is None else "h" if h else "f" for h in v) if v else "-")
         out.append(f"| {cl.id} | " + " | ".join(cells) + " |")
+    head = " | ".join(f"dt = {d:g}" for d in dts)
     out += [
         "",
         "### Every metric at each control period",
         "",
-        f"| plant | task | controller | metric | {head} | change between the two finest |",
-        "|---|---|---|---|" + "---|" * len(dts) + "---|",
+        "`-`: not run at that period. *settled from*: the coarsest period from which every "
+        "successive change is below the threshold.",
+        "",
+        f"| plant | task | controller | metric | {head} | change between the two finest "
+        "| settled from | converged |",
+        "|---|---|---|---|" + "---|" * len(dts) + "---|---|---|",
     ]
     for r in rows:
-        ch = "-" if r["change"] == 0.0 else f"{100 * r['change']:.3g} %"
+        vals = [
+            ("-" if d not in r["dts"] else _f(v)) for d, v in zip(dts, r["values"], strict=True)
+        ]
+        since = "-" if r["settled_from"] is None else f"{r['settled_from']:g}"
         out.append(
             f"| {r['plant']} | {r['task']} | {r['controller']} | {r['metric']} | "
-            + " | ".join(_f(v) for v in r["values"])
-            + f" | {ch} |"
+            + " | ".join(vals)
+            + f" | {_pct(r['change'])} | {since} | {'yes' if r['converged'] else '**no**'} |"
         )
     return [*out, ""]
 
 
-def _loose_ends(data: dict, dt: float) -> list[str]:
-    runs = [r for r in data["runs"] if r["dt"] == dt and "eq8_vs_eq11" in r]
+def _cells(by: dict) -> dict[tuple[str, str], list[float]]:
+    out: dict[tuple[str, str], list[float]] = {}
+    for d, v in by.items():
+        for k in v:
+            ds = out.setdefault(k[:2], [])
+            if d not in ds:
+                ds.append(d)
+    return out
+
+
+def _friction(data: dict) -> list[str]:
+    runs = {k: r for k, r in _main(data).items() if "friction_use" in r}
+    if not runs:
+        return []
+    mu = next(iter(runs.values()))["friction_use"]["mu"]
+    out = [
+        f"## Above the friction cone (rigid plants, mu = {mu:g})",
+        "",
+        "Both plants of this study roll without slip whatever the force. How much of each "
+        f"run would need more than a floor with mu = {mu:g} can give: u_i = |F_i| / (mu N_i) "
+        "with F_i the horizontal interactive force on wheel i at the end of each control "
+        "period and N_i its static normal load (`owmr_gym.contact.friction_utilisation`, "
+        "`normal_loads`); computed on the same trajectories as every number above, at each "
+        "row's main period. The full plant is the physical one; the compact plant's f is "
+        "the minimum-norm force of eq. (7).",
+        "",
+        "| plant | task | controller | dt | periods above the cone | time above [s] | "
+        "wheel-periods above | peak u | first / last period above [s] |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    for (p, t, c), r in runs.items():
+        fu = r["friction_use"]
+        span = (
+            "never"
+            if fu["first_above"] is None
+            else f"{fu['first_above']:.4g} / {fu['last_above']:.4g}"
+        )
+        out.append(
+            f"| {p} | {t} | {c} | {r['dt']:g} | {100 * fu['share_periods']:.3g} % | "
+            f"{fu['time_above']:.3g} | {100 * fu['share_wheel_periods']:.3g} % | "
+            f"{fu['peak']:.3g} | {span} |"
+        )
+    return [*out, ""]
+
+
+def _loose_ends(data: dict) -> list[str]:
+    runs = [r for r in _main(data).values() if "eq8_vs_eq11" in r]
     out = ["## The paper's loose ends, measured in this run", ""]
     if runs:
         out += [
@@ -302,15 +432,17 @@ def _loose_ends(data: dict, dt: float) -> list[str]:
             "with respect to Q^T and calls Qhat^T f_s the corrected internal force; the same "
             "section then computes f_cs = Pr_s Qhat^T f with the constant projector of Q_c^T "
             "(eq. 10-11). The code uses eq. (11) everywhere. The difference d = ||f_cs(8) - "
-            f"f_cs(11)|| over each run at dt = {dt:g} s (samples with ||f_cs|| > 1e-6 N):",
+            "f_cs(11)|| over each run at its main period (samples with ||f_cs|| > 1e-6 N):",
             "",
-            "| plant | task | controller | median d / ‖f_cs(11)‖ | max | median d / ‖f_c‖ | max |",
-            "|---|---|---|---|---|---|---|",
+            "| plant | task | controller | dt | median d / ‖f_cs(11)‖ | max | median d / ‖f_c‖ "
+            "| max |",
+            "|---|---|---|---|---|---|---|---|",
         ]
         for r in runs:
             e = r["eq8_vs_eq11"]
             out.append(
-                f"| {r['plant']} | {r['task']} | {r['controller']} | {_f(e['median'], 3)} | "
+                f"| {r['plant']} | {r['task']} | {r['controller']} | {r['dt']:g} | "
+                f"{_f(e['median'], 3)} | "
                 f"{_f(e['max'], 3)} | {_f(e['median_fc'], 3)} | {_f(e['max_fc'], 3)} |"
             )
         for plant in ("full", "compact"):
@@ -408,25 +540,25 @@ def _beyond(data: dict) -> list[str]:
     return [*out, ""]
 
 
-def _all_numbers(data: dict, dt: float) -> list[str]:
-    cols = ["plant", "task", "controller", *REPORTED]
+def _all_numbers(data: dict) -> list[str]:
+    cols = ["plant", "task", "controller", "dt", *REPORTED]
     out = ["| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
-    for r in data["runs"]:
-        if r["dt"] == dt:
-            out.append(
-                "| "
-                + " | ".join(
-                    [r["plant"], r["task"], r["controller"], *(_f(r[k]) for k in REPORTED)]
-                )
-                + " |"
+    for r in _main(data).values():
+        out.append(
+            "| "
+            + " | ".join(
+                [r["plant"], r["task"], r["controller"], f"{r['dt']:g}",
+                 *(_f(r[k]) for k in REPORTED)]
             )
+            + " |"
+        )  # fmt: skip
     return out
 
 
 def render(data: dict[str, Any], figs: list[str]) -> str:
     """The Markdown page of one run (``data``: the run's JSON, claims evaluated)."""
     st = data["settings"]
-    main, var = st["main_dt"], st["variant_dt"]
+    var = st["variant_dt"]
     la0, la1 = st.get("load_average_start"), st.get("load_average_end")
     load = (
         f"; 1-minute load average {la0[0]:.1f} at the start and {la1[0]:.1f} at the end on "
@@ -434,27 +566,41 @@ def render(data: dict[str, Any], figs: list[str]) -> str:
         if la0 and la1
         else ""
     )
-    vd = verdicts(_by_dt(data)) if len(st["dts"]) > 1 else {}
-    flips = {k: len(set(v)) > 1 for k, v in vd.items()}
+    paper = _paper(_by_dt(data))
+    vd = verdicts(paper) if len(paper) > 1 else {}
+    flips = {k: len({h for h in v if h is not None}) > 1 for k, v in vd.items()}
+    md = _main_dts(data)
+    mains = ", ".join(f"{p} {t} at dt = {d:g} s" for (p, t), d in md.items())
+    conv = {(r["plant"], r["task"]): r for r in table(paper, CONV_KEYS) if not r["converged"]}
+    cl_main = main_claims(data["claims"])
     out = [
         "# Reproduction of Section V (regulation and tracking, with and without the IFC)",
         "",
         f"Generated by `{data.get('command', 'owmr reproduce')}` (`baselines/reproduce.py`, "
         "`baselines/reproduction/`). Every number, verdict and figure below comes from that "
-        "run; rerun the command rather than editing this file. Wall time of the simulations: "
+        "run, except the paragraphs marked *explanatory text*; rerun the command rather "
+        "than editing this file. Wall time of the simulations: "
         f"{st['wall_time_s']:.0f} s with {st['workers']} process(es){load}.",
         "",
         (
-            "Main results: control period dt = "
-            f"{main:g} s, the finest of the convergence "
-            "study below."
+            f"Main results: each row at the finest control period it was run at ({mains}). "
+            + (
+                "Rows with metrics that are not converged (change >= "
+                f"{100 * CONVERGED:g} % between their two finest periods): "
+                + ", ".join(f"{p} {t}" for p, t in conv)
+                + "; the convergence section says which metrics."
+                if conv
+                else f"Every metric of every paper row is converged (< {100 * CONVERGED:g} % "
+                "between its two finest periods)."
+            )
             if st["convergence"]
-            else f"Main results: control period dt = {main:g} s only. **Not converged in dt**: run "
-            "`owmr reproduce --convergence` for the converged numbers (docs/reproduction.md)."
+            else f"Main results: control period dt = {st['main_dt']:g} s only. **Not converged "
+            "in dt**: run `owmr reproduce --convergence` for the converged numbers "
+            "(docs/reproduction.md)."
         ),
         "",
         _setup(data),
-        f"## The claims of Section V at dt = {main:g} s",
+        "## The claims of Section V (main results)",
         "",
         "Each claim is a quantity on the runs' own scale tested against a threshold "
         "(`baselines/reproduction/claims.py`); the margin is (threshold - value) / threshold "
@@ -463,31 +609,40 @@ def render(data: dict[str, Any], figs: list[str]) -> str:
         "the same at every control period of the study.",
         "",
     ]
-    out += _claims_table(data, main, flips)
+    out += _claims_table(cl_main, flips)
     out += [
         "",
-        f"Ratios with / without the IFC at dt = {main:g} s (regulation: PD+, tracking: "
-        "inverse dynamics):",
+        "Ratios with / without the IFC, main results (regulation: PD+, tracking: inverse "
+        "dynamics):",
         "",
     ]
-    out += _ratios(data, main)
-    out += ["", f"### Evidence at dt = {main:g} s", "", *_evidence(data, main), ""]
+    out += _ratios(_main(data))
+    out += ["", "### Evidence (main results)", "", *_evidence(cl_main), ""]
+    out += _friction(data)
     out += _convergence(data)
-    if st["convergence"] and var in st["dts"] and var != main:
+    if st["convergence"] and var in st["dts"] and var != st["main_dt"]:
         out += [
             f"## Variant: dt = {var:g} s (not converged)",
             "",
             "The same claims at the quick default control period of `owmr reproduce`:",
             "",
         ]
-        out += [*_claims_table(data, var, {}), "", *_ratios(data, var), ""]
-    out += _loose_ends(data, main)
+        vr = {k: {**r, "dt": var} for k, r in _runs(data, var).items()}
+        cv = [c for c in data["claims"] if c["dt"] == var]
+        out += [*_claims_table(cv, {}), "", *_ratios(vr), ""]
+    out += _loose_ends(data)
     out += _beyond(data)
-    out += [f"## All numbers at dt = {main:g} s", "", *_all_numbers(data, main), ""]
+    out += ["## All numbers (main results)", "", *_all_numbers(data), ""]
     if figs:
         out += ["## Figures", ""]
         for f in figs:
-            at = var if f.startswith("pareto") else main
-            cap = f"{f.removesuffix('.png').replace('_', ', ')}, dt = {at:g} s"
+            stem = f.removesuffix(".png")
+            if stem.startswith("pareto"):
+                at = f"dt = {var:g} s"
+            else:
+                task, _, plant = stem.partition("_")
+                d = md.get((plant, task))
+                at = f"dt = {d:g} s" if d is not None else ""
+            cap = f"{stem.replace('_', ', ')}, {at}"
             out += [f"![{cap}](figures/{f})", ""]
     return "\n".join(out) + "\n"
