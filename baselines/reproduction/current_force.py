@@ -101,7 +101,8 @@ def solve(
     m = tau_m.shape[-1]
     eye = np.eye(m)
     if disturbance == "none":
-        return np.linalg.solve(eye - H, (c + np.einsum("...ij,...j->...i", H, tau_m))), 1
+        rhs = c + np.einsum("...ij,...j->...i", H, tau_m)
+        return np.linalg.solve(eye - H, rhs[..., None])[..., 0], 1
     if disturbance != "deadzone":
         raise ValueError(
             f"the current-torque reading supports disturbance 'none' or 'deadzone', got "
