@@ -130,7 +130,9 @@ def plan(
     (full plant, :data:`VARIANT_DT`) the variants.
     Trajectories are kept (decimated to 0.01 s) at each (plant, task)'s finest period, at
     :data:`VARIANT_DT` and at every period <= :data:`KEEP_BELOW` (so that a batch's cache
-    key does not depend on which finer periods are planned). Longest batches first."""
+    key does not depend on which finer periods are planned). With ``now`` each cell is two
+    batches (the motion controller alone and with the IFC at the previous torque; the
+    other readings). Longest batches first."""
     cells = list(dict.fromkeys(cells))
     finest = {}
     for dt, plant, task in cells:
@@ -143,6 +145,10 @@ def plan(
         if extras and plant == "full" and dt == VARIANT_DT:
             rows += [r for r in EXTRA_ROWS if r[0] == task]
         keep = 0.01 if dt in (finest[(plant, task)], VARIANT_DT) or dt <= KEEP_BELOW else None
+        if now:  # two batches per cell, for the two processes: (alone, +ifc), the others
+            first = [r for r in rows if r[1].partition("+")[2] in ("", "ifc")]
+            jobs.append((dt, plant, first, keep))
+            rows = [r for r in rows if r not in first]
         jobs.append((dt, plant, rows, keep))
     jobs.sort(key=lambda j: -len(j[2]) * TASKS[j[2][0][0]].duration / j[0])
     return jobs
