@@ -89,6 +89,19 @@ def test_current_torque_rows_batched_equal_single_runs_and_differ_from_previous_
     assert batch[2][1]["energy_integral"] != batch[1][1]["energy_integral"]
 
 
+def test_cli_has_the_current_torque_flag():
+    from agents.cli import build_parser
+
+    a = build_parser().parse_args(["reproduce", "--current-torque", "--out", "x"])
+    assert a.current_torque is True and a.convergence is False
+    jobs = rp.plan(((0.01, "full", "tracking"),), now=False)
+    assert [r[1] for r in jobs[0][2]] == ["invdyn", "invdyn+ifc", "invdyn+ifc-est"]
+    jobs = rp.plan(((0.01, "full", "tracking"),), now=True)
+    assert sorted(r[1] for j in jobs for r in j[2]) == sorted(
+        ["invdyn", "invdyn+ifc", "invdyn+ifc-est", "invdyn+ifc-now"]
+    )
+
+
 def test_current_torque_is_not_a_controller_of_the_grammar():
     with pytest.raises(ValueError, match="not a controller"):
         R.make_controller("invdyn+ifc-now", "tracking")

@@ -11,7 +11,10 @@ sets the numbers: see :mod:`.convergence`).
 
 Controller rows are named ``"<motion><variant>"`` (:data:`VARIANTS`), the motion
 controller being ``"pdplus"`` or ``"invdyn"``. ``"+ifc"`` feeds the IFC the plant's
-true interactive force, ``"+ifc-est"`` the eq. (7) estimate (:mod:`baselines.ifc`).
+true interactive force before the new torque, f(s_k, tau_(k-1)), ``"+ifc-est"`` the
+eq. (7) estimate (:mod:`baselines.ifc`), ``"+ifc-now"`` the plant's true force at the
+torque being applied, f(s_k, tau_k) (:mod:`.current_force`; a construction of this
+runner, not a controller of the grammar).
 Several rows of one plant run in one batched :func:`simulate` call (:func:`run_batch`);
 each row has its own controller (or its own row of a batched controller), so the numbers
 are those of single runs (tested).
