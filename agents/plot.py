@@ -43,6 +43,7 @@ __all__ = [
     "learning_curve",
     "flatness",
     "FLAT_TOLERANCE",
+    "VERDICTS",
     "reference_lines",
     "plot_learning_curve",
     "add_parser",
@@ -190,20 +191,26 @@ def learning_curve(runs: Sequence[Run]) -> LearningCurve:
     )
 
 
-#: a curve is flat when its gain over the last third of the budget (the fitted slope times
-#: the span) is within this fraction of its final mean return, or not significant
-FLAT_TOLERANCE = 0.01
+#: the equivalence margin of the flatness test: a gain within this fraction of the final
+#: mean return counts as no change
+FLAT_TOLERANCE = 0.02
+#: the verdicts of :func:`flatness`
+VERDICTS = ("flat", "rising", "falling", "undecided")
 
 
 def flatness(curve: LearningCurve, fraction: float = 1 / 3) -> dict[str, Any]:
-    """Is the learning curve flat at the end of its budget?
+    """Has the learning curve stopped changing by the end of its budget?
 
     Each run's mean evaluation return is fitted by a straight line over the last
     ``fraction`` of the evaluation points (at least 3); ``gain`` is the slope times
     the span of those points [return units], averaged over runs, with a 95 % Student-t
-    interval across runs (NaN for one run). ``flat``: the interval contains 0 (with
-    two or more runs), or |gain| <= FLAT_TOLERANCE x |final mean return|.
-    Returns {"from_step", "to_step", "points", "gain", "low", "high", "final", "flat"}.
+    interval across runs (NaN for one run). The verdict is an equivalence test with the
+    margin m = FLAT_TOLERANCE x |final mean return|: ``"flat"`` when the whole interval
+    lies within +-m (one run: |gain| <= m), ``"rising"`` / ``"falling"`` when it excludes
+    0 and is not within the margin, else ``"undecided"`` (too few seeds or too noisy to
+    tell: not evidence of a flat curve). Returns {"from_step", "to_step", "points",
+    "gain", "low", "high", "final", "margin", "verdict", "flat"} (flat: verdict ==
+    "flat").
     """
     from scipy import stats
 
@@ -224,10 +231,19 @@ def flatness(curve: LearningCurve, fraction: float = 1 / 3) -> dict[str, Any]:
     else:
         low = high = math.nan
     final = float(curve.mean[-1])
-    small = abs(g) <= FLAT_TOLERANCE * abs(final)
-    flat = bool(small or (n >= 2 and low <= 0.0 <= high))
+    margin = FLAT_TOLERANCE * abs(final)
+    lo, hi = (low, high) if n >= 2 else (g, g)
+    if -margin <= lo and hi <= margin:
+        verdict = "flat"
+    elif n >= 2 and lo > 0.0:
+        verdict = "rising"
+    elif n >= 2 and hi < 0.0:
+        verdict = "falling"
+    else:
+        verdict = "undecided"
     return {"from_step": int(tt[0]), "to_step": int(tt[-1]), "points": int(k), "gain": g,
-            "low": low, "high": high, "final": final, "flat": flat}  # fmt: skip
+            "low": low, "high": high, "final": final, "margin": margin, "verdict": verdict,
+            "flat": verdict == "flat"}  # fmt: skip
 
 
 def _segments(run: Run) -> list[tuple[int, int]]:
@@ -362,7 +378,7 @@ def _run(args: argparse.Namespace) -> int:
     if "flatness" in data:
         iv = "" if fl["low"] is None else f" [{fl['low']:+.1f}, {fl['high']:+.1f}]"
         print(f"  gain over steps {fl['from_step']}..{fl['to_step']}: {fl['gain']:+.1f}{iv}"
-              f" -> {'flat' if fl['flat'] else 'still changing'}")  # fmt: skip
+              f" (margin +-{fl['margin']:.1f}) -> {fl['verdict']}")  # fmt: skip
     for k, v in sorted(curve.references.items(), key=lambda kv: -kv[1]):
         print(f"  {k:<28} {v:10.1f}")
     print(f"wrote {png} and {out / f'{stem}.json'}")

@@ -203,20 +203,29 @@ def _curve(per_run, t):
 
 
 def test_flatness_fits_the_last_third_and_tells_rising_from_flat():
-    from agents.plot import flatness
+    """An equivalence test: flat only when the whole interval of the gain lies within the
+    margin; an interval that merely contains 0 is undecided, not flat."""
+    from agents.plot import FLAT_TOLERANCE, flatness
 
     t = np.arange(1, 10) * 1000
     rising = [-200 + 10 * np.arange(9) + d for d in (0.0, 3.0, -2.0)]  # +10 per point
     fl = flatness(_curve(rising, t))
     assert (fl["from_step"], fl["to_step"], fl["points"]) == (7000, 9000, 3)
     assert fl["gain"] == pytest.approx(20.0, rel=1e-12)  # slope 0.01 per step x 2000 steps
-    assert fl["low"] == pytest.approx(20.0) and not fl["flat"]  # same slope: no spread
-    noisy = [-120 + np.array([0, 5, -5, 3, -3, 4, 1, -2, 1]) * s for s in (1.0, -1.0, 0.5)]
-    assert flatness(_curve(noisy, t))["flat"]  # slopes of both signs: not significant
+    assert fl["low"] == pytest.approx(20.0) and fl["verdict"] == "rising" and not fl["flat"]
+    assert fl["margin"] == pytest.approx(FLAT_TOLERANCE * abs(np.mean(rising, axis=0)[-1]))
+    falling = [-100 - 10 * np.arange(9) + d for d in (0.0, 1.0)]
+    assert flatness(_curve(falling, t))["verdict"] == "falling"
+    # slopes of both signs, +-12 over the span: the interval contains 0 but is wide
+    noisy = [-120 + np.r_[np.zeros(6), [-6.0, 0.0, 6.0]] * s for s in (1.0, -1.0, 0.5)]
+    nz = flatness(_curve(noisy, t))
+    assert nz["low"] < 0 < nz["high"] and nz["verdict"] == "undecided" and not nz["flat"]
+    calm = [-120 + np.r_[np.zeros(6), [-0.1, 0.0, 0.1]] * s for s in (1.0, -1.0, 0.5)]
+    assert flatness(_curve(calm, t))["verdict"] == "flat"  # within +-2.4 as a whole
     one = flatness(_curve(rising[:1], t))
-    assert np.isnan(one["low"]) and not one["flat"]  # 20 > 1 % of the final -120
+    assert np.isnan(one["low"]) and one["verdict"] == "undecided"  # 20 > 2 % of -120
     tiny = [-1000 + 0.1 * np.arange(9)]
-    assert flatness(_curve(tiny, t))["flat"]  # 0.2 of 999: within 1 %
+    assert flatness(_curve(tiny, t))["verdict"] == "flat"  # 0.2 of 999: within 2 %
     with pytest.raises(ValueError, match="3 or more evaluation points"):
         flatness(_curve([[-1.0, -2.0]], [1, 2]))
 

@@ -158,7 +158,7 @@ def test_train_ppo(monkeypatch):
         )
         assert got["final_mean"] == round(c["mean"][-1], 1) and got["seeds"] == len(c["runs"])
         assert got["best_reference_return"] == round(max(c["references"].values()), 1)
-        assert got["flat"] == c["flatness"]["flat"]
+        assert got["verdict"] == c["flatness"]["verdict"]
 
 
 def test_energy_comparison(monkeypatch):

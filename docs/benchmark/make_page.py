@@ -122,7 +122,7 @@ def curves(section: str) -> str | None:
         return None
     out = [
         "| configuration | runs | env steps per run | best mean eval return | final mean eval "
-        "return | gain over the last third [95% t across runs] | flat? |",
+        "return | gain over the last third [95% t across runs] | verdict (margin) |",
         "|---|---|---|---|---|---|---|",
     ]
     refs: dict[str, float] = {}
@@ -130,7 +130,9 @@ def curves(section: str) -> str | None:
         c = json.loads(f.read_text())
         fl = c.get("flatness") or {}
         iv = "" if fl.get("low") is None else f" [{_num(fl['low'])}, {_num(fl['high'])}]"
-        flat = {True: "yes", False: "no"}.get(fl.get("flat"), "n/a")
+        flat = fl.get("verdict", "n/a")
+        if fl.get("margin") is not None:
+            flat += f" (+-{fl['margin']:.1f})"
         out.append(
             f"| {f.stem} | {len(c['runs'])} | {c['timesteps'][-1]} | {max(c['mean']):.1f} "
             f"| {c['mean'][-1]:.1f} | {_num(fl.get('gain'))}{iv} "
