@@ -32,13 +32,15 @@ from baselines.tuning import (
 def test_score_equals_the_controller_policy_in_torque_mode(task, base, cls, gains, ifc):
     """The search scores a controller through the vector env's residual mode with a zero
     residual; that must be the return agents.evaluate gives the same controller acting
-    in torque mode on single envs with the same seeds (same torque, same clip, same reward)."""
+    in torque mode on single envs with the same seeds (same torque, same clip, same reward).
+    The residual mode runs the compiled law (equal to the numpy controller to 1e-12 per
+    step, tests/test_ctrl_jit*.py), so whole episodes agree to 1e-9, not bit for bit."""
     env_id = {"regulation": "owmr_gym/Regulation-v0", "tracking": "owmr_gym/Tracking-v0"}[task]
     seeds = (5, 6, 7)
     got = score(task, base, gains, ifc, seeds, env_id=env_id)
     ref = evaluate(cls(gains=gains, ifc=ifc, dt=0.02), task, len(seeds), seeds[0], env_id=env_id)
     assert ref.env_id == env_id
-    np.testing.assert_allclose(got["return"], [e["return"] for e in ref.episodes], rtol=1e-12)
+    np.testing.assert_allclose(got["return"], [e["return"] for e in ref.episodes], rtol=1e-8)
     np.testing.assert_array_equal(got["failed"], [bool(e["failures"]) for e in ref.episodes])
 
 

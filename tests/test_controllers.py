@@ -206,8 +206,13 @@ def test_reproduce_names_build_the_same_controllers(task):
     """Until baselines.reproduce calls controllers.make: its own factory builds equal
     controllers (same torques on one observation, integrators included)."""
     from baselines import reproduce
+    from baselines.reproduction.runner import RUNNER_VARIANTS
 
-    assert reproduce.CONTROLLERS == names()
+    # the runner's own closed-loop constructions (+ifc-now) are not controllers of the grammar
+    grammar = tuple(c for c in reproduce.CONTROLLERS if not c.endswith(RUNNER_VARIANTS))
+    assert grammar == names()
+    assert set(reproduce.CONTROLLERS) - set(grammar) == {m + v for m in ("pdplus", "invdyn")
+                                                         for v in RUNNER_VARIANTS}  # fmt: skip
     rng = np.random.default_rng(1)
     p = baselines.PDPlus().params
     fo = rng.normal(size=(2, 15 + 9 * p.n))
