@@ -90,7 +90,8 @@ def ppo_fps(
     ``n_steps`` per env and ``env_kwargs`` (the env's defaults if None).
     ``vec="dummy"``: SB3's make_vec_env (DummyVecEnv of ``n_envs`` single envs), the
     fraction is the time in the single envs' ``env.step``; ``vec="owmr"``:
-    ``owmr_gym.sb3.make_vec_env`` (one native vector env), the fraction is the time
+    ``owmr_gym.sb3.make_vec_env`` (one native vector env, ``info_keys=()`` as ``owmr
+    train`` makes it), the fraction is the time
     in the VecEnv's ``step_wait`` and ``reset`` (a timing VecEnvWrapper)."""
     import gymnasium as gym
     import torch
@@ -105,7 +106,10 @@ def ppo_fps(
         if vec == "owmr":
             from owmr_gym import sb3
 
-            venv = _TimedVecEnv.wrap(sb3.make_vec_env(env_id, n_envs=n_envs, seed=0, env_kwargs=kw))
+            venv = _TimedVecEnv.wrap(  # as owmr train builds it: no per-env info entries
+                sb3.make_vec_env(env_id, n_envs=n_envs, seed=0, env_kwargs=kw,
+                                 vec_env_kwargs={"info_keys": ()})
+            )  # fmt: skip
         elif vec == "dummy":
             venv = make_vec_env(
                 lambda: _TimedStep.wrap(gym.make(env_id, **kw)), n_envs=n_envs, seed=0
