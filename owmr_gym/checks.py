@@ -54,7 +54,12 @@ def as_array(x: object, name: str, last: int | Sequence[int], *, finite: bool = 
 def check_choice(value: object, name: str, allowed: Sequence[str]) -> str:
     """Raise ``ValueError`` unless ``value`` is one of ``allowed``."""
     if value not in allowed:
-        raise ValueError(f"unknown {name} {value!r}; allowed: {', '.join(map(repr, allowed))}")
+        hint = ""
+        if value is None and any(a in ("null", "none", "None") for a in allowed):
+            hint = " (a bare null in YAML reads as None: quote it, e.g. 'null')"
+        raise ValueError(
+            f"unknown {name} {value!r}; allowed: {', '.join(map(repr, allowed))}{hint}"
+        )
     return str(value)
 
 

@@ -211,3 +211,11 @@ def test_a_reference_that_turns_non_finite_terminates_with_reference_error():
         ov, rv, tv, _, iv = venv.step(np.zeros((2, 6), np.float32))
         assert np.all(np.isfinite(ov)) and np.all(np.isfinite(rv))
     assert tv.all() and iv["termination_reason"].tolist() == ["reference_error"] * 2
+
+
+def test_a_yaml_null_for_a_choice_says_to_quote_it():
+    """residual_space: null in a YAML file arrives as None; the error says why."""
+
+    with pytest.raises(ValueError, match=r"unknown residual_space None; allowed: 'full', "
+                       r"'null' \(a bare null in YAML reads as None: quote it"):  # fmt: skip
+        gym.make("owmr_gym/Tracking-v2", action_mode="residual", residual_space=None)
