@@ -40,6 +40,7 @@ from typing import Any
 
 import numpy as np
 
+from ._play import MAX_BATCH, batch_size, play, play_batch
 from .policies import (
     ENV_IDS,
     INTERFACE_KEYS,
@@ -56,6 +57,7 @@ from .policies import (
 )
 
 __all__ = [
+    "MAX_BATCH",
     "METRICS",
     "SCENARIOS",
     "EvalResult",
@@ -213,66 +215,7 @@ def _merge_kwargs(base: dict[str, Any], policy: Policy) -> dict[str, Any]:
     return kw
 
 
-def _play(
-    env: Any, pol: Policy, obs: np.ndarray, info: dict[str, Any], dt: float, record: bool
-) -> tuple[dict[str, Any], dict[str, np.ndarray]]:
-    """Play one episode of ``pol`` from the env state just reset (``obs``, ``info``);
-    the episode's metrics (METRICS + EXTRA + termination_reason) and, with ``record``, its
-    traces (see :class:`EvalResult`)."""
-    pol.reset()
-    nmot = 2 * env.unwrapped.params.n  # motors (v2 wrench actions have 3 + 2n entries)
-    start = True
-    rew, rp, rf, re, e2, en, fi, fpk, sat, k = (0.0,) * 9 + (0,)
-    tr: dict[str, list] = {
-        "t": [],
-        "energy_index": [],
-        "f_cs_norm": [],
-        "posture_error_norm": [],
-        "tau": [],
-        "xi": [],
-    }
-    terminated = False
-    pe = 0.0
-    while True:
-        a = pol.act(obs, info, start)
-        start = False
-        obs, r, terminated, truncated, info = env.step(a)
-        k += 1
-        rew += r
-        rp += info["reward_posture"]
-        rf += info["reward_force"]
-        re += info["reward_energy"]
-        pe = float(np.linalg.norm(info["posture_error"]))
-        e2 += pe * pe
-        en += info["energy_index"]
-        fi += info["f_cs_norm"]
-        fpk = max(fpk, info["f_cs_norm"])
-        sat += info["saturation_count"]
-        if record:
-            tr["t"].append(info["t"])
-            tr["energy_index"].append(info["energy_index"])
-            tr["f_cs_norm"].append(info["f_cs_norm"])
-            tr["posture_error_norm"].append(pe)
-            tr["tau"].append(info["tau"])
-            tr["xi"].append(info["xi"])
-        if terminated or truncated:
-            break
-    ep = {
-        "return": rew,
-        "posture_error_rms": math.sqrt(e2 / k),
-        "posture_error_final": pe,
-        "energy_index": en * dt,
-        "internal_force_integral": fi * dt,
-        "internal_force_peak": fpk,
-        "saturation": sat / (k * nmot),
-        "failures": int(bool(terminated)),
-        "return_posture": rp,
-        "return_force": rf,
-        "return_energy": re,
-        "length": k,
-        "termination_reason": info.get("termination_reason", ""),
-    }
-    return ep, ({key: np.asarray(v) for key, v in tr.items()} if record else {})
+_play = play  # the serial player (agents._play.play)
 
 
 def evaluate(
@@ -287,6 +230,7 @@ def evaluate(
     record: bool = False,
     env_id: str | None = None,
     allow_pickle: bool = False,
+    batch: bool | int = True,
 ) -> EvalResult:
     """Run ``policy`` on ``task`` for ``episodes`` episodes; per-episode and summary metrics.
 
@@ -304,6 +248,17 @@ def evaluate(
     env_id: the env to score on; default: the id a trained agent recorded (the one
         it was trained on), else the task's latest version (:data:`ENV_IDS`).
     allow_pickle: accept legacy pickled VecNormalize statistics (trusted files only).
+    batch: play the episodes at once on the native vector env (``gym.make_vec(...,
+        vectorization_mode="vector_entry_point")``, :func:`agents._play.play_batch`), the
+        policy acting on the whole batch: True (default) at most :data:`MAX_BATCH` envs
+        per batch, an int >= 1 at most that many (it bounds the memory), False one
+        episode after another on one env. The episodes, metrics and traces are the
+        serial ones bit for bit (tested; an agent with ``exact_batch=False``: up to
+        torch's float32 rounding, see :class:`~agents.policies.AgentPolicy`). A policy
+        without a batched act
+        (``Policy.batched`` False: a custom :class:`~agents.policies.Policy`, a
+        controller that is not a :mod:`baselines` one) and a ``render_mode`` in
+        ``env_kwargs`` are always played serially.
     """
     check_task(task)
     if isinstance(episodes, bool) or not isinstance(episodes, int | np.integer) or episodes < 1:
@@ -314,6 +269,7 @@ def evaluate(
         raise ValueError(f"unknown scenario {scenario!r}; allowed: {', '.join(SCENARIOS)}")
     if env_id is not None:
         check_env_id(task, env_id)
+    size = batch_size(batch, int(episodes))
     base = dict(env_kwargs or {})
     probe = make_env(task, {k: v for k, v in base.items() if k not in INTERFACE_KEYS}, env_id)
     dt, params = probe.unwrapped.dt, probe.unwrapped.params
@@ -327,19 +283,22 @@ def evaluate(
     eid = check_env_id(task, eid)
     kw = _merge_kwargs(base, pol)
     env = make_env(task, kw, eid)
+    seeds = [int(seed) + i for i in range(int(episodes))]
+    options = {"scenario": "paper"} if scenario == "paper" else None
     try:
         pol.check_env(env)
-        eps, traces = [], []
-        options = {"scenario": "paper"} if scenario == "paper" else None
-        for i in range(int(episodes)):
-            ep_seed = int(seed) + i
-            obs, info = env.reset(seed=ep_seed, options=options)
-            ep, tr = _play(env, pol, obs, info, dt, record)
-            eps.append({"seed": ep_seed, **ep})
-            if record:
-                traces.append(tr)
+        if size and pol.batched and kw.get("render_mode") is None:
+            env.close()
+            played = play_batch(eid, kw, pol, seeds, options, dt, record, size)
+        else:
+            played = []
+            for s in seeds:
+                obs, info = env.reset(seed=s, options=options)
+                played.append(play(env, pol, obs, info, dt, record))
     finally:
         env.close()
+    eps = [{"seed": s, **ep} for s, (ep, _) in zip(seeds, played, strict=True)]
+    traces = [tr for _, tr in played] if record else []
     summary, ci = summarize(eps)
     return EvalResult(
         policy=pol.name,
@@ -374,6 +333,9 @@ def evaluate_stream(
     ``policy`` (a controller name or a :class:`~agents.policies.Policy`) on the same
     episode starts. Returns ``evaluations`` lists of ``episodes`` episode metric dicts
     (as :func:`evaluate`'s ``episodes``, ``seed`` None but for the first episode).
+    Serial: each episode starts where the previous one left the env's random generator
+    (which the steps may draw on too: sensor noise), so the starts cannot be drawn
+    ahead for a batch.
     """
     check_task(task)
     for v, n, low in (
@@ -397,7 +359,7 @@ def evaluate_stream(
             block = []
             for _ in range(int(episodes)):
                 obs, info = env.reset(seed=seed)
-                ep, _ = _play(env, pol, obs, info, dt, False)
+                ep, _ = play(env, pol, obs, info, dt, False)
                 block.append({"seed": seed, **ep})
                 seed = None  # only the first reset is seeded
             env.reset()  # the automatic reset after the last episode, unused

@@ -23,8 +23,6 @@ imported only when an agent is loaded.
 
 from __future__ import annotations
 
-import json
-import zipfile
 from pathlib import Path
 from typing import Any
 
@@ -33,9 +31,10 @@ import numpy as np
 from owmr_gym.envs.config import RESIDUAL_ONLY
 from owmr_gym.tasks import TASKS as TASK_SPECS
 
-from .manifest import PRETRAINED_DIR, is_shipped, verify_shipped
-from .runs import CONFIG_FILE, MODEL_FILE, model_files
-from .vecnorm import STATS_FILE, NormStats, load_stats
+from .manifest import PRETRAINED_DIR
+from .modelfile import ALGORITHMS, load_agent, normalization  # noqa: F401  (re-exported)
+from .runs import CONFIG_FILE, MODEL_FILE  # noqa: F401  (CONFIG_FILE re-exported)
+from .vecnorm import STATS_FILE, NormStats
 
 __all__ = [
     "CONTROLLER_NAMES",
@@ -105,7 +104,7 @@ CONTROLLER_NAMES = (
     "inverse-dynamics-tuned",
     "inverse-dynamics-ifc-tuned",
 )
-AGENT_NAMES = ("ppo", "sac")
+AGENT_NAMES = ALGORITHMS
 POLICY_NAMES = CONTROLLER_NAMES + AGENT_NAMES
 #: env keyword arguments that define how a policy talks to the env (kept from a
 #: trained agent's config); everything else (physics, reward, safe set) is the
@@ -153,17 +152,34 @@ def check_task(task: object) -> str:
 
 
 class Policy:
-    """Interface: ``name``, ``env_kwargs`` (interface keywords), ``reset()``, ``act(obs, info)``."""
+    """Interface: ``name``, ``env_kwargs`` (interface keywords), ``reset()``, ``act(obs, info)``;
+    for the batched evaluation also ``batched`` and ``act_batch``."""
 
     name: str = "policy"
     kind: str = "policy"
     env_kwargs: dict[str, Any]
+    #: whether :meth:`act_batch` is implemented; if not, :func:`agents.evaluate.evaluate`
+    #: plays this policy's episodes one after another
+    batched: bool = False
 
     def reset(self) -> None:
-        """Called before every episode."""
+        """Called before every episode (before every batch of episodes in a batched run)."""
 
     def act(self, obs: np.ndarray, info: dict[str, Any], episode_start: bool) -> np.ndarray:
         """Normalised action (A,) for the env's action space."""
+        raise NotImplementedError
+
+    def act_batch(
+        self, obs: np.ndarray, info: dict[str, Any], episode_start: np.ndarray
+    ) -> np.ndarray:
+        """Normalised actions (N, A) for the N envs of a vector env at once.
+
+        obs (N, D); info: the vector env's info (every entry with a leading axis of N);
+        episode_start (N,) bool: the rows whose episode starts at this step (their
+        internal state starts afresh). Row i must get the action :meth:`act` would give
+        on row i's observation and info in a run of that episode alone: the batched
+        evaluation's results equal the serial ones exactly when it does.
+        """
         raise NotImplementedError
 
     def check_env(self, env: Any) -> None:
@@ -174,7 +190,10 @@ class ControllerPolicy(Policy):
     """A :mod:`baselines` controller acting through ``predict`` on ``info["full_obs"]``.
 
     The env must be in ``"torque"`` action mode; the action is tau / torque_limit
-    (unclipped, so the env's saturation count is the controller's).
+    (unclipped, so the env's saturation count is the controller's). Batched
+    (:meth:`act_batch`) when the controller is a :class:`baselines.base.Controller`: its
+    ``predict`` takes a batch, with one row of integrators per env; any other object with
+    ``predict`` and ``reset`` is played one episode at a time.
     """
 
     kind = "controller"
@@ -212,6 +231,49 @@ class ControllerPolicy(Policy):
         tau, _ = self.controller.predict(fo, episode_start=np.array([episode_start]))
         return np.asarray(tau, dtype=float)[0] / self._lim  # raw torque -> normalised action
 
+    @property
+    def batched(self) -> bool:  # type: ignore[override]
+        from baselines.base import Controller
+
+        return isinstance(self.controller, Controller)
+
+    def act_batch(
+        self, obs: np.ndarray, info: dict[str, Any], episode_start: np.ndarray
+    ) -> np.ndarray:
+        """tau / torque_limit (N, 2n) from ``info["full_obs"]`` (N, 15+9n): one ``predict``
+        on the batch (the same numpy operations per row as :meth:`act`)."""
+        fo = np.asarray(info["full_obs"], dtype=float)
+        es = np.asarray(episode_start, dtype=bool)
+        tau, _ = self.controller.predict(fo, episode_start=es)
+        return np.asarray(tau, dtype=float) / self._lim
+
+
+def _rows_predict(model: Any, o: np.ndarray) -> np.ndarray:
+    """``model.predict(o, deterministic=True)`` (N, A) float64 with every ``nn.Linear`` of
+    the policy applied to one row at a time, as in a prediction for that row alone (the
+    other layers of an SB3 MLP, activations and the action post-processing, are
+    elementwise: the same per row whatever the batch)."""
+    import torch as th
+    from torch import nn
+
+    def rowwise(mod: nn.Linear, inp: tuple, out: th.Tensor) -> th.Tensor | None:
+        x = inp[0]
+        if x.dim() != 2 or len(x) == 1:
+            return None
+        return th.cat(
+            [nn.functional.linear(x[i : i + 1], mod.weight, mod.bias) for i in range(len(x))]
+        )
+
+    hooks = [
+        m.register_forward_hook(rowwise) for m in model.policy.modules() if type(m) is nn.Linear
+    ]
+    try:
+        a, _ = model.predict(o, deterministic=True)
+    finally:
+        for h in hooks:
+            h.remove()
+    return np.asarray(a, dtype=np.float64)
+
 
 def make_controller(name: str, task: str, dt: float, params: Any = None, lam: float = 1.0) -> Any:
     """The reference controller ``name`` for ``task`` (the name's gain set: paper gains
@@ -239,13 +301,32 @@ class AgentPolicy(Policy):
     :class:`agents.vecnorm.NormStats` (or None); ``config`` is the training metadata
     (``config.json``; may be empty for a bare SB3/zoo model). ``env_id`` is the id
     the agent was trained on (None if unknown).
+
+    Batched (:meth:`act_batch`). ``exact_batch`` (default): the network's linear layers
+    run on one row at a time, as in :meth:`act`: torch's float32 matrix products round
+    differently for different batch sizes, and a closed loop amplifies a last-bit change
+    of the action (measured: up to 2e-3 on a regulation return over 1000 steps), so only
+    row-by-row products give the serial results bit for bit (exact for networks of
+    ``nn.Linear`` layers and elementwise activations: every SB3 MLP policy).
+    ``exact_batch=False``: one forward for the whole batch (several times cheaper per
+    row), results equal to the serial ones up to that rounding.
     """
 
     kind = "agent"
+    batched = True
 
     def __init__(
-        self, model: Any, vecnorm: Any = None, config: dict | None = None, name: str = "agent"
+        self,
+        model: Any,
+        vecnorm: Any = None,
+        config: dict | None = None,
+        name: str = "agent",
+        *,
+        exact_batch: bool = True,
     ) -> None:
+        if not isinstance(exact_batch, bool):
+            raise ValueError(f"exact_batch must be True or False, got {exact_batch!r}")
+        self.exact_batch = exact_batch
         self.model = model
         if vecnorm is not None and not isinstance(vecnorm, NormStats):
             vecnorm = NormStats.from_vecnormalize(vecnorm)  # an SB3 VecNormalize
@@ -294,190 +375,23 @@ class AgentPolicy(Policy):
         a, _ = self.model.predict(o, deterministic=True)
         return np.asarray(a, dtype=np.float64)[0]
 
+    def act_batch(
+        self, obs: np.ndarray, info: dict[str, Any], episode_start: np.ndarray
+    ) -> np.ndarray:
+        """Deterministic actions (N, A) for observations (N, D) (see the class docstring
+        for ``exact_batch``)."""
+        o = np.asarray(obs)
+        if self.vecnorm is not None:
+            o = self.vecnorm.normalize_obs(o)  # elementwise: the same per row
+        if not self.exact_batch:
+            a, _ = self.model.predict(o, deterministic=True)
+            return np.asarray(a, dtype=np.float64)
+        from torch import nn
 
-def _zoo_config(model: Path) -> dict | None:
-    """Training metadata of an rl_zoo3 run (``<run>/<env>/config.yml`` and ``args.yml``)."""
-    import yaml
-
-    d = model.parent
-    cands = sorted(d.glob("*/config.yml"))
-    if not cands:
-        return None
-
-    class _Loader(yaml.SafeLoader):
-        pass
-
-    def _odict(loader: yaml.SafeLoader, node: yaml.Node) -> dict:
-        seq = loader.construct_sequence(node.value[0] if node.value else node, deep=True)
-        return {k: v for k, v in seq}
-
-    _Loader.add_constructor("tag:yaml.org,2002:python/object/apply:collections.OrderedDict", _odict)
-    try:
-        hp = yaml.load(cands[0].read_text(), Loader=_Loader) or {}
-        args_file = cands[0].parent / "args.yml"
-        args = yaml.load(args_file.read_text(), Loader=_Loader) if args_file.is_file() else {}
-    except (yaml.YAMLError, OSError, ValueError, TypeError) as exc:
-        raise ValueError(f"corrupt rl_zoo3 config {cands[0]}: {exc}") from exc
-    args = args or {}
-    return {
-        "source": "rl_zoo3",
-        "env_id": args.get("env"),
-        "algo": args.get("algo"),
-        "seed": args.get("seed"),
-        "env_kwargs": args.get("env_kwargs") or hp.get("env_kwargs") or {},
-        "hyperparams": {"normalize": hp.get("normalize", False)},
-    }
-
-
-def _zip_data(model_path: Path) -> dict:
-    """The JSON ``data`` of an SB3 model file (read as text: nothing unpickled)."""
-    try:
-        with zipfile.ZipFile(model_path) as z:
-            data = json.loads(z.read("data").decode())
-    except (zipfile.BadZipFile, KeyError, ValueError, OSError) as exc:
-        raise ValueError(
-            f"cannot read model file {model_path}: not a stable-baselines3 model ({exc})"
-        ) from exc
-    if not isinstance(data, dict):
-        raise ValueError(f"cannot read model file {model_path}: not a stable-baselines3 model")
-    return data
-
-
-def _policy_kwargs(config: dict) -> dict | None:
-    """The training's policy keywords from a config (the zoo string parsed), or None."""
-    pk = (config.get("hyperparams") or {}).get("policy_kwargs")
-    if isinstance(pk, str):
-        from .kwargs import parse_kwargs
-
-        pk = parse_kwargs(pk, "policy_kwargs")
-    return pk if isinstance(pk, dict) else None
-
-
-def _zip_algo(model_path: Path) -> str:
-    """The algorithm of an SB3 model file, read from its JSON ``data`` (nothing unpickled)."""
-    data = _zip_data(model_path)
-    pc = data.get("policy_class", {})
-    module = str(pc.get("__module__", "")) if isinstance(pc, dict) else ""
-    if module.startswith("stable_baselines3.sac"):
-        return "sac"
-    if "clip_range" in data and "n_epochs" in data:  # PPO's own hyperparameters
-        return "ppo"
-    raise ValueError(
-        f"{model_path} is not a PPO or SAC model (policy from {module or 'unknown module'}); "
-        f"supported algorithms: {', '.join(AGENT_NAMES)}"
-    )
-
-
-def _algo_of(model_path: Path, config: dict, cfg_path: Path | None = None) -> str:
-    """The model file's algorithm; ``ValueError`` if its config names another one."""
-    algo = _zip_algo(model_path)
-    said = str(config.get("algo") or "").lower()
-    if said and said != algo:
-        raise ValueError(
-            f"{cfg_path or 'the config'} is for {said.upper()} but {model_path} is a "
-            f"{algo.upper()} model: they belong to different runs"
-        )
-    return algo
-
-
-def normalization(config: dict) -> bool | None:
-    """Whether the run behind ``config`` normalised observations (None if it does not say)."""
-    norm = config.get("normalize")
-    if norm is None:  # runs of earlier versions and rl_zoo3: the hyperparameter entry
-        hp = config.get("hyperparams")
-        if not isinstance(hp, dict) or "normalize" not in hp:
-            return None
-        norm = hp["normalize"]
-        if isinstance(norm, str):
-            from .kwargs import parse_kwargs
-
-            norm = parse_kwargs(norm, "normalize")
-    if isinstance(norm, dict):
-        return bool(norm.get("norm_obs", True))
-    return bool(norm)
-
-
-def load_agent(
-    path: str | Path,
-    name: str | None = None,
-    vecnormalize: str | Path | None = None,
-    config_file: str | Path | None = None,
-    *,
-    allow_pickle: bool = False,
-) -> AgentPolicy:
-    """Load a saved agent (directory or .zip) with its own VecNormalize stats and config.
-
-    The statistics and config are the ones saved with the model
-    (:func:`agents.runs.model_files`: a checkpoint's own, never the run's final ones)
-    unless given explicitly. A model whose config says it was trained with
-    normalised observations but whose statistics are missing is refused.
-    A ``model.zip`` is a pickle-bearing format (stable-baselines3 unpickles some of
-    its fields): without ``allow_pickle`` those fields are rebuilt from the file's
-    readable data instead (:mod:`agents.sb3load`; models with custom policy classes
-    or spaces are refused), and legacy ``vecnormalize*.pkl`` statistics are refused.
-    ``allow_pickle`` lets SB3 unpickle both: trusted files only. Shipped agents
-    (inside ``agents/pretrained``) are checked against the SHA-256 sums of its
-    ``MANIFEST.json`` first.
-
-    Raises ``FileNotFoundError`` for a missing path and ``ValueError`` for a file
-    that is not a loadable stable-baselines3 model, a corrupt or missing companion
-    file, or a checksum mismatch.
-    """
-    path = Path(path)
-    model_path, vn_path, cfg_path = model_files(path)
-    if vecnormalize is not None:
-        vn_path = Path(vecnormalize)
-        if not vn_path.is_file():
-            raise FileNotFoundError(f"no such VecNormalize file: {vn_path}")
-    if config_file is not None:
-        cfg_path = Path(config_file)
-        if not cfg_path.is_file():
-            raise FileNotFoundError(f"no such config file: {cfg_path}")
-    if is_shipped(model_path):
-        verify_shipped([f for f in (model_path, vn_path, cfg_path) if f is not None])
-    if model_path.parent.name == "checkpoints" and cfg_path is None:
-        raise ValueError(
-            f"checkpoint {model_path} has no config (neither its own nor the run's "
-            f"{CONFIG_FILE}): cannot tell which env interface it was trained with; pass "
-            "config_file= explicitly"
-        )
-    config: dict = {}
-    if cfg_path is not None:
-        try:
-            config = json.loads(cfg_path.read_text())
-        except (ValueError, OSError) as exc:
-            raise ValueError(f"corrupt agent config {cfg_path}: {exc}") from exc
-        if not isinstance(config, dict):
-            raise ValueError(f"corrupt agent config {cfg_path}: not a JSON object")
-    if cfg_path is None:
-        config = _zoo_config(model_path) or {}
-    algo = _algo_of(model_path, config, cfg_path)
-    if vn_path is None and normalization(config):
-        raise ValueError(
-            f"{model_path} was trained with normalised observations ({cfg_path or 'config'}) "
-            "but its own VecNormalize statistics are missing: refusing to score it without "
-            "them"
-        )
-    vecnorm = load_stats(vn_path, allow_pickle=allow_pickle) if vn_path is not None else None
-    from ._torch import setup_torch
-
-    setup_torch()
-    from stable_baselines3 import PPO, SAC
-
-    cls = {"ppo": PPO, "sac": SAC}[algo]
-    custom = None
-    if not allow_pickle:  # rebuild every pickled field from readable data (agents.sb3load)
-        from .sb3load import safe_objects
-
-        custom = safe_objects(_zip_data(model_path), algo, model_path, _policy_kwargs(config))
-    try:
-        model = cls.load(model_path, device="cpu", custom_objects=custom)
-    except Exception as exc:  # SB3 raises many types for a bad file; report it in one line
-        raise ValueError(
-            f"cannot load {algo.upper()} model {model_path}: {type(exc).__name__}: {exc}"
-        ) from exc
-    config.setdefault("algo", algo)
-    return AgentPolicy(model, vecnorm, config, name=name or str(path))
+        if isinstance(getattr(self.model, "policy", None), nn.Module):
+            return _rows_predict(self.model, o)
+        rows = [self.model.predict(o[i : i + 1], deterministic=True)[0] for i in range(len(o))]
+        return np.concatenate([np.asarray(r, dtype=np.float64) for r in rows])  # any other model
 
 
 def resolve_policy(

@@ -22,7 +22,7 @@ TINY = [
     "--quick", "--repeats", "2", "--min-time", "0.001", "--sizes", "1,3",
     "--vec-envs", "4", "--mem-envs", "4", "--accuracy-seconds", "0.04",
 ]  # fmt: skip
-NEW = "modes,modes-ppo,sb3"  # issue 10's parts, tested on their own below
+NEW = "modes,modes-ppo,sb3,evaluate"  # issues 10, 11: tested on their own (test_batch_eval)
 
 
 def _args(extra):

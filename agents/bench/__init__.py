@@ -17,14 +17,16 @@ Rows (units: calls or robot-steps per second):
 - issue 10 (:mod:`.modes`): single env and native vector env in the residual and
   wrench modes (``modes``), PPO fps in these modes (``modes-ppo``), the env's share of
   PPO ``learn()`` through ``owmr_gym.sb3`` (``sb3``)
+- issue 11 (:mod:`.evaluate`): ``agents.evaluate.evaluate`` batched on the native vector
+  env against serial, for a reference controller and a trained agent (``evaluate``)
 - accuracy: the default integration against ``solve_ivp`` (DOP853, rtol 1e-10)
   over the paper's closed loops, and the zero-torque energy drift
 
 ``python benchmarks/bench_plant.py`` is the same command (``benchmarks/residual_speed.py``
 runs issue 10's parts). ``--only`` runs the named parts. Modules: :mod:`.timing` (rows,
 rates, table), :mod:`.plant`, :mod:`.envs`, :mod:`.apps` (PPO, ``owmr reproduce``),
-:mod:`.modes`, :mod:`.accuracy`; they are imported when the benchmark runs, so ``owmr
---help`` stays fast.
+:mod:`.modes`, :mod:`.evaluate`, :mod:`.accuracy`; they are imported when the benchmark
+runs, so ``owmr --help`` stays fast.
 """
 
 from __future__ import annotations
@@ -42,7 +44,8 @@ if TYPE_CHECKING:
 __all__ = ["PARTS", "add_parser", "build", "main", "run"]
 
 #: the parts of the benchmark (``--skip`` / ``--only`` names)
-PARTS = ("plant", "env", "memory", "ppo", "reproduce", "accuracy", "modes", "modes-ppo", "sb3")
+PARTS = ("plant", "env", "memory", "ppo", "reproduce", "accuracy", "modes", "modes-ppo", "sb3",
+         "evaluate")  # fmt: skip
 
 
 def run(args: argparse.Namespace) -> tuple[float, list[Row]]:
@@ -51,6 +54,7 @@ def run(args: argparse.Namespace) -> tuple[float, list[Row]]:
     from .accuracy import accuracy_rows
     from .apps import ppo_rows, reproduce_rows
     from .envs import env_defaults, memory_rows, single_env_rows, vector_env_rows
+    from .evaluate import evaluate_rows
     from .modes import mode_ppo_rows, mode_single_rows, mode_vector_rows, sb3_share_rows
     from .plant import plant_rows
     from .timing import Row, pendulum_rate
@@ -79,6 +83,7 @@ def run(args: argparse.Namespace) -> tuple[float, list[Row]]:
                                             args.ppo_repeats)),
         ("sb3", lambda: sb3_share_rows(args.sb3_envs, args.sb3_steps, args.sb3_rollouts,
                                        args.ppo_repeats)),
+        ("evaluate", lambda: evaluate_rows(args.eval_episodes, args.eval_steps, args.eval_repeats)),
     ]  # fmt: skip
     for name, fn in parts:
         if name in skip:
@@ -99,6 +104,7 @@ def main(args: argparse.Namespace) -> int:
         args.accuracy_seconds = min(args.accuracy_seconds, 0.1)
         args.ppo_mode_envs = min(args.ppo_mode_envs, 2)
         args.sb3_envs, args.sb3_steps, args.sb3_rollouts = min(args.sb3_envs, 4), 16, 1
+        args.eval_episodes, args.eval_steps, args.eval_repeats = 3, 10, 1
     import platform
 
     import numpy
@@ -148,6 +154,11 @@ def build(p: argparse.ArgumentParser) -> None:
         default=3,
         help="PPO rollouts per learn(), owmr_gym.sb3 rows",
     )
+    p.add_argument(
+        "--eval-episodes", type=_pos_int, default=32, help="episodes of the evaluate rows"
+    )
+    p.add_argument("--eval-steps", type=_pos_int, default=250, help="steps per evaluate episode")
+    p.add_argument("--eval-repeats", type=_pos_int, default=3, help="timed evaluate repeats")
     p.add_argument("--skip", default="", help=f"comma-separated parts to skip: {','.join(PARTS)}")
     p.add_argument("--only", default="", help="comma-separated parts to run (the others skipped)")
     p.set_defaults(func=_checked_main)
