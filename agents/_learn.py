@@ -1,9 +1,9 @@
 """The stable-baselines3 training loop behind :func:`agents.train.train_run`.
 
 Builds the (VecNormalize-wrapped) envs, a new model or one continued from a checkpoint
-(statistics and, for SAC, the replay buffer restored), and the callbacks that write the
-run directory of :mod:`agents.runs`: periodic checkpoints aligned to multiples of
-``checkpoint_freq`` env steps (also across resumes), the best model of the periodic
+(statistics and, off-policy (SAC, TQC), the replay buffer restored), and the callbacks
+that write the run directory of :mod:`agents.runs`: periodic checkpoints aligned to
+multiples of ``checkpoint_freq`` env steps (also across resumes), the best model of the periodic
 evaluation with its own statistics and config, and a stop at the next env step once
 SIGINT arrived (:class:`Interrupt`).
 """
@@ -223,11 +223,11 @@ def learn(
     continue from checkpoint ``ck``, writing checkpoints, the best model and, at the
     end, the final model into ``out``; ``stop`` is polled every env step."""
     from ._torch import setup_torch
+    from .algos import ALGOS, algo_class
 
     setup_torch()
     import numpy as np
     import torch
-    from stable_baselines3 import PPO, SAC
     from stable_baselines3.common.callbacks import BaseCallback, CallbackList, EvalCallback
     from stable_baselines3.common.utils import set_random_seed
 
@@ -238,7 +238,8 @@ def learn(
     set_random_seed(env_seed)
     venv, eval_env = make_vec_envs(config, env_seed)
     norm = config["normalize"]
-    cls = {"ppo": PPO, "sac": SAC}[algo]
+    cls = algo_class(algo)
+    off_policy = ALGOS[algo].off_policy
     tb = str(out / TB_DIR) if tensorboard else None
     if ck is None:
         model = cls(
@@ -255,7 +256,7 @@ def learn(
         model.set_random_seed(env_seed)
         if norm is not False:
             load_stats(ck.stats).apply_to(venv)
-        if algo == "sac":
+        if off_policy:
             load_replay(model, ck.replay)
 
     def save_checkpoint(n: int) -> Any:
@@ -265,7 +266,7 @@ def learn(
         if vn is not None:
             save_stats(vn, c.stats)
         write_json(c.config, {**config, "num_timesteps": n})
-        if algo == "sac":
+        if off_policy:
             save_replay(model, c.replay)
             for old in checkpoints(out):  # keep only the newest replay buffer
                 if old.steps != n and old.replay.is_file():

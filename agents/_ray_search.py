@@ -44,6 +44,11 @@ SEARCH_SPACES: dict[str, dict[str, tuple]] = {
         "train_freq": ("choice", [1, 4, 8]),
     },
 }
+#: TQC: SAC's space and how many of the top quantiles each critic drops
+SEARCH_SPACES["tqc"] = {
+    **SEARCH_SPACES["sac"],
+    "top_quantiles_to_drop_per_net": ("choice", [0, 1, 2, 3, 5]),
+}
 METRIC = "eval_mean_reward"
 
 
@@ -133,7 +138,7 @@ def search(
     optuna_seed: int = 0,
     log: Callable[[str], None] | None = print,
 ) -> dict[str, Any]:
-    """Hyperparameter search for PPO / SAC on ``task``: ``samples`` trials of ``timesteps``
+    """Hyperparameter search for PPO / SAC / TQC on ``task``: ``samples`` trials of ``timesteps``
     steps, Optuna's TPE sampler, ASHA early stopping on the periodic evaluation.
 
     Writes ``out/best_hyperparams.yml`` (rl-zoo3 format: the base YAML entry with the
@@ -145,7 +150,9 @@ def search(
 
     say = log or (lambda s: None)
     if algo not in SEARCH_SPACES:
-        raise ValueError(f"unknown algorithm {algo!r} for the search; allowed: ppo, sac")
+        raise ValueError(
+            f"unknown algorithm {algo!r} for the search; allowed: {', '.join(SEARCH_SPACES)}"
+        )
     if isinstance(samples, bool) or not isinstance(samples, int) or samples < 1:
         raise ValueError(f"samples must be a positive integer, got {samples!r}")
     grid = make_grid(task, algo, action_mode, [seed], hyperparams=hyperparams,

@@ -12,6 +12,7 @@ import zipfile
 from pathlib import Path
 from typing import Any
 
+from .algos import ALGOS, NAMES, algo_class, identify
 from .manifest import is_shipped, verify_shipped
 from .runs import CONFIG_FILE, model_files
 from .vecnorm import load_stats
@@ -19,8 +20,8 @@ from .vecnorm import load_stats
 __all__ = ["ALGORITHMS", "zoo_config", "zip_data", "policy_kwargs", "zip_algo", "algo_of",
            "normalization", "load_agent"]  # fmt: skip
 
-#: the algorithms an agent file may hold (``agents.policies.AGENT_NAMES``)
-ALGORITHMS = ("ppo", "sac")
+#: the algorithms an agent file may hold (the table :data:`agents.algos.ALGOS`)
+ALGORITHMS = NAMES
 
 
 def zoo_config(model: Path) -> dict | None:
@@ -86,13 +87,13 @@ def zip_algo(model_path: Path) -> str:
     data = zip_data(model_path)
     pc = data.get("policy_class", {})
     module = str(pc.get("__module__", "")) if isinstance(pc, dict) else ""
-    if module.startswith("stable_baselines3.sac"):
-        return "sac"
-    if "clip_range" in data and "n_epochs" in data:  # PPO's own hyperparameters
-        return "ppo"
+    algo = identify(data, module)
+    if algo is not None:
+        return algo
+    labels = [a.label for a in ALGOS.values()]
     raise ValueError(
-        f"{model_path} is not a PPO or SAC model (policy from {module or 'unknown module'}); "
-        f"supported algorithms: {', '.join(ALGORITHMS)}"
+        f"{model_path} is not a {', '.join(labels[:-1])} or {labels[-1]} model (policy from "
+        f"{module or 'unknown module'}); supported algorithms: {', '.join(ALGORITHMS)}"
     )
 
 
@@ -190,9 +191,7 @@ def load_agent(
     from ._torch import setup_torch
 
     setup_torch()
-    from stable_baselines3 import PPO, SAC
-
-    cls = {"ppo": PPO, "sac": SAC}[algo]
+    cls = algo_class(algo)  # MissingAlgorithm (naming the rl extra) if its package is absent
     custom = None
     if not allow_pickle:  # rebuild every pickled field from readable data (agents.sb3load)
         from .sb3load import safe_objects
@@ -202,7 +201,7 @@ def load_agent(
         model = cls.load(model_path, device="cpu", custom_objects=custom)
     except Exception as exc:  # SB3 raises many types for a bad file; report it in one line
         raise ValueError(
-            f"cannot load {algo.upper()} model {model_path}: {type(exc).__name__}: {exc}"
+            f"cannot load {ALGOS[algo].label} model {model_path}: {type(exc).__name__}: {exc}"
         ) from exc
     config.setdefault("algo", algo)
     from .policies import AgentPolicy  # here: agents.policies imports this module

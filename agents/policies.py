@@ -16,9 +16,10 @@ all policies run on the same env configuration.
 :func:`resolve_policy` turns a name (``pd-plus``, ``pd-plus-ifc``,
 ``inverse-dynamics``, ``inverse-dynamics-ifc``, ``null-space``, their tuned twins
 ``pd-plus-tuned`` ... ``inverse-dynamics-ifc-tuned``, any other name of the controller
-grammar of :mod:`owmr_gym.controllers` such as ``invdyn+ifc-est@tuned``, ``ppo``,
-``sac``) or a path to a saved model into a policy. Torch and stable-baselines3 are
-imported only when an agent is loaded.
+grammar of :mod:`owmr_gym.controllers` such as ``invdyn+ifc-est@tuned``, or an
+algorithm's name, :data:`agents.algos.NAMES`: its pretrained agent) or a path to a saved
+model into a policy. Torch, stable-baselines3 and sb3-contrib are imported only when an
+agent is loaded.
 """
 
 from __future__ import annotations
@@ -31,6 +32,7 @@ import numpy as np
 from owmr_gym.envs.config import RESIDUAL_ONLY
 from owmr_gym.tasks import TASKS as TASK_SPECS
 
+from .algos import ALGOS
 from .manifest import PRETRAINED_DIR
 from .modelfile import ALGORITHMS, load_agent, normalization  # noqa: F401  (re-exported)
 from .runs import CONFIG_FILE, MODEL_FILE  # noqa: F401  (CONFIG_FILE re-exported)
@@ -104,6 +106,7 @@ CONTROLLER_NAMES = (
     "inverse-dynamics-tuned",
     "inverse-dynamics-ifc-tuned",
 )
+#: the algorithms (:data:`agents.algos.ALGOS`): as a policy name, the pretrained agent
 AGENT_NAMES = ALGORITHMS
 POLICY_NAMES = CONTROLLER_NAMES + AGENT_NAMES
 #: env keyword arguments that define how a policy talks to the env (kept from a
@@ -405,9 +408,9 @@ def resolve_policy(
 ) -> Policy:
     """A :class:`Policy` from a name, a path, a Policy, a controller or an SB3 model.
 
-    Names: see :data:`POLICY_NAMES`; ``ppo`` / ``sac`` load the pretrained agent
-    of ``task`` from :data:`PRETRAINED_DIR` (checksums verified). ``lam`` is only for
-    ``null-space``; ``allow_pickle``: see :func:`load_agent`.
+    Names: see :data:`POLICY_NAMES`; an algorithm's name (``ppo``, ``sac``, ...) loads
+    its pretrained agent of ``task`` from :data:`PRETRAINED_DIR` (checksums verified).
+    ``lam`` is only for ``null-space``; ``allow_pickle``: see :func:`load_agent`.
     """
     check_task(task)
     if isinstance(policy, Policy):
@@ -426,7 +429,7 @@ def resolve_policy(
             d = PRETRAINED_DIR / task / s
             if not (d / MODEL_FILE).is_file():
                 raise FileNotFoundError(
-                    f"no pretrained {s.upper()} agent for {task} (looked in {d}); "
+                    f"no pretrained {ALGOS[s].label} agent for {task} (looked in {d}); "
                     f"train one with: owmr train --task {task} --algo {s}"
                 )
             return load_agent(d, name=s, allow_pickle=allow_pickle)

@@ -1,17 +1,20 @@
-"""Load a stable-baselines3 PPO / SAC model for evaluation without unpickling anything.
+"""Load a stable-baselines3 / sb3-contrib model (PPO, SAC, TQC: :data:`agents.algos.ALGOS`)
+for evaluation without unpickling anything.
 
 An SB3 ``model.zip`` holds JSON (``data``), PyTorch tensors (read by SB3 with
 ``torch.load(weights_only=True)``) and, inside ``data``, some fields serialized with
 cloudpickle: the policy class, the observation and action spaces, the schedules,
-buffer classes and, when they name a class, the policy keywords. ``PPO.load``
-unpickles those, so a crafted file runs code. SB3 does not deserialize a field given
-in ``custom_objects``; :func:`load_model` therefore rebuilds every pickled field from
-the file's readable JSON (the spaces' shape, bounds and dtype; the policy class's
-name, checked against SB3's own MLP policies) or from the training config (policy
-keywords), and refuses a model with any other pickled field unless
-``allow_pickle=True`` (a file from a trusted source), in which case SB3 loads it as
-usual. The replacements only serve prediction: schedules are constants, buffers
-empty (a model loaded this way is for evaluation, not for further training).
+buffer classes, TQC's automatic entropy target (a numpy float) and, when they name a
+class, the policy keywords. ``PPO.load`` unpickles those, so a crafted file runs code.
+SB3 does not deserialize a field given in ``custom_objects``; :func:`load_model`
+therefore rebuilds every pickled field from the file's readable JSON (the spaces'
+shape, bounds and dtype; the policy class's name, checked against the algorithm's own
+MLP policy) or from the training config (policy keywords), and refuses a model with
+any other pickled field unless ``allow_pickle=True`` (a file from a trusted source), in
+which case SB3 loads it as usual. The replacements only serve prediction: schedules are
+constants, buffers empty (a model loaded this way is for evaluation, not for further
+training). TQC's quantile critics (``n_quantiles``, ``n_critics``) are plain JSON
+policy keywords and tensors: nothing to rebuild.
 """
 
 from __future__ import annotations
@@ -24,13 +27,12 @@ from typing import Any
 
 import numpy as np
 
+from .algos import ALGOS, algo_class, policy_class
+
 __all__ = ["SAFE_POLICIES", "load_model", "safe_objects"]
 
 #: the policy classes a model may use to load without unpickling, per algorithm
-SAFE_POLICIES = {
-    "ppo": ("stable_baselines3.common.policies", "ActorCriticPolicy"),
-    "sac": ("stable_baselines3.sac.policies", "SACPolicy"),
-}
+SAFE_POLICIES = {name: tuple(a.policy.split(":")) for name, a in ALGOS.items()}
 _EMPTY = ("_last_obs", "_last_episode_starts", "_last_original_obs")
 _BUFFERS = ("ep_info_buffer", "ep_success_buffer")
 HINT = "pass --allow-pickle (allow_pickle=True) only for a model from a trusted source"
@@ -63,8 +65,6 @@ def _box(d: Any, key: str, path: Path) -> Any:
 
 
 def _policy_class(d: Any, algo: str, path: Path) -> type:
-    import importlib
-
     module, name = SAFE_POLICIES[algo]
     init = str(d.get("__init__", "")) if isinstance(d, dict) else ""
     got_module = d.get("__module__") if isinstance(d, dict) else None
@@ -72,9 +72,9 @@ def _policy_class(d: Any, algo: str, path: Path) -> type:
         found = re.match(r"<function (\w+)\.__init__", init)
         raise ValueError(
             f"model {path} uses policy {got_module}.{found.group(1) if found else '?'}, not "
-            f"stable-baselines3's {module}.{name}: loading it would unpickle code; {HINT}"
+            f"{ALGOS[algo].package}'s {module}.{name}: loading it would unpickle code; {HINT}"
         )
-    return getattr(importlib.import_module(module), name)
+    return policy_class(algo)
 
 
 def safe_objects(
@@ -85,6 +85,7 @@ def safe_objects(
     from stable_baselines3.common.buffers import ReplayBuffer, RolloutBuffer
     from stable_baselines3.common.type_aliases import TrainFreq, TrainFrequencyUnit
 
+    off_policy = ALGOS[algo].off_policy
     out: dict[str, Any] = {}
     for key, item in data.items():
         if not (isinstance(item, dict) and ":serialized:" in item):
@@ -99,16 +100,21 @@ def safe_objects(
             from collections import deque
 
             out[key] = deque(maxlen=100)
-        elif key == "rollout_buffer_class" and algo == "ppo":
+        elif key == "rollout_buffer_class" and not off_policy:
             out[key] = RolloutBuffer
-        elif key == "replay_buffer_class" and algo == "sac":
+        elif key == "replay_buffer_class" and off_policy:
             out[key] = ReplayBuffer
         elif key in ("learning_rate", "lr_schedule", "clip_range", "clip_range_vf"):
             out[key] = 0.0  # schedules (e.g. lin_<x>): constants, not used for prediction
         elif key == "action_noise":
             out[key] = None  # exploration noise: not used for deterministic prediction
-        elif key == "train_freq" and algo == "sac":
+        elif key == "train_freq" and off_policy:
             out[key] = TrainFreq(1, TrainFrequencyUnit.STEP)
+        elif key == "target_entropy" and "numpy.float32" in str(item.get(":type:")):
+            # TQC's "auto" target, -dim(A) as np.float32 (SAC stores a float: plain JSON);
+            # only training reads it
+            shape = _box(data.get("action_space"), "action_space", path).shape
+            out[key] = np.float32(-np.prod(shape))
         elif key == "policy_kwargs" and policy_kwargs is not None:
             out[key] = dict(policy_kwargs)
         else:
@@ -126,13 +132,11 @@ def load_model(
     allow_pickle: bool = False,
     policy_kwargs: dict[str, Any] | None = None,
 ) -> Any:
-    """The PPO / SAC model in ``path`` on the CPU, loaded without unpickling (see the
+    """The ``algo`` model in ``path`` on the CPU, loaded without unpickling (see the
     module doc) unless ``allow_pickle``. policy_kwargs: the training keywords (from the
     run's config), needed when the file pickled them (e.g. an activation class)."""
-    from stable_baselines3 import PPO, SAC
-
     path = Path(path)
-    cls = {"ppo": PPO, "sac": SAC}[algo]
+    cls = algo_class(algo)
     if allow_pickle:
         return cls.load(path, device="cpu")
     try:

@@ -1,6 +1,7 @@
-"""Train PPO or SAC on an owmr_gym task with stable-baselines3, and the ``owmr train`` command.
+"""Train PPO, SAC or TQC (:data:`agents.algos.ALGOS`) on an owmr_gym task with
+stable-baselines3 / sb3-contrib, and the ``owmr train`` command.
 
-Hyperparameters come from ``agents/hyperparams/{ppo,sac}.yml``, keyed by env id
+Hyperparameters come from ``agents/hyperparams/ALGO.yml``, keyed by env id
 in the rl-baselines3-zoo format (the same files work with ``python -m
 rl_zoo3.train --conf-file ...``). Supported zoo keys: ``n_envs``,
 ``n_timesteps``, ``policy``, ``env_kwargs``, ``normalize`` (bool, dict or the
@@ -18,10 +19,10 @@ Interrupts: SIGINT (Ctrl-C) stops at the next env step, saves a checkpoint with
 its statistics and config, and prints how to resume; a second Ctrl-C stops at once.
 ``train_run(config, out, resume=True)`` (``owmr train --resume RUN``) continues from
 the run's latest checkpoint: same config, step count, VecNormalize statistics,
-optimizer state and (SAC) replay buffer. Not restored: the RNG streams (the envs
-are re-seeded with ``seed + 100000 * k`` at the k-th resume) and, for PPO, the
-partial rollout at the interrupt (its steps are counted, not learned from) and, for
-SAC, the transition of the step a checkpoint is taken at (SB3 stores it after the step
+optimizer state and (SAC, TQC: off-policy) replay buffer. Not restored: the RNG
+streams (the envs are re-seeded with ``seed + 100000 * k`` at the k-th resume) and, for
+PPO, the partial rollout at the interrupt (its steps are counted, not learned from)
+and, off-policy, the transition of the step a checkpoint is taken at (SB3 stores it after the step
 callbacks); so a resumed run is reproducible from its checkpoint but not bit-identical
 to an uninterrupted one.
 
@@ -46,8 +47,11 @@ from ._learn import (
     learn,
     write_json,
 )
+from .algos import ALGOS as ALGO_TABLE
+from .algos import algo as algo_spec
+from .algos import algo_class
 from .kwargs import parse_kwargs
-from .policies import AGENT_NAMES, check_task
+from .policies import check_task
 from .runs import (
     CONFIG_FILE,
     check_out,
@@ -66,7 +70,7 @@ __all__ = [
     "train",
 ]
 
-ALGOS = AGENT_NAMES  # the algorithms with pretrained agents and loaders (policies.py)
+ALGOS = tuple(ALGO_TABLE)  # the names of the table agents.algos.ALGOS
 HYPERPARAMS_DIR = Path(__file__).resolve().parent / "hyperparams"
 CONFIG_FORMAT = "owmr-train-run/1"
 #: config keys a resumed run must share with the run it continues
@@ -163,7 +167,9 @@ def _translate(hp: dict[str, Any], algo: str) -> dict[str, Any]:
     return out
 
 
-def _versions() -> dict[str, str]:
+def _versions(algo_name: str = "ppo") -> dict[str, str]:
+    from importlib.metadata import version
+
     import gymnasium
     import numpy
     import stable_baselines3
@@ -171,7 +177,7 @@ def _versions() -> dict[str, str]:
 
     import owmr_gym
 
-    return {
+    out = {
         "owmr_gym": owmr_gym.__version__,
         "stable_baselines3": stable_baselines3.__version__,
         "torch": torch.__version__,
@@ -179,6 +185,10 @@ def _versions() -> dict[str, str]:
         "numpy": numpy.__version__,
         "python": platform.python_version(),
     }
+    package = ALGO_TABLE[algo_name].package
+    if package != "stable-baselines3":  # e.g. sb3-contrib for TQC
+        out[package.replace("-", "_")] = version(package)
+    return out
 
 
 def _jsonable(v: Any) -> Any:
@@ -219,8 +229,8 @@ def make_config(
     from .evaluate import check_env_id, make_env
 
     check_task(task)
-    if algo not in ALGOS:
-        raise ValueError(f"unknown algo {algo!r}; allowed: {', '.join(ALGOS)}")
+    spec = algo_spec(algo)  # ValueError listing the algorithms
+    algo_class(algo)  # its package is installed (MissingAlgorithm names the rl extra)
     if action_mode is not None and action_mode not in ACTION_MODES:
         raise ValueError(f"unknown action mode {action_mode!r}; allowed: {', '.join(ACTION_MODES)}")
     if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
@@ -245,9 +255,9 @@ def make_config(
     total = cfg["n_timesteps"]
     # PPO learns once per rollout (n_steps x n_envs env steps): by default, evaluate and
     # checkpoint no more often than that (earlier ones would all score the initial policy)
-    hp_steps = raw.get("n_steps", 2048) if algo == "ppo" else 1
+    hp_steps = 1 if spec.off_policy else raw.get("n_steps", 2048)
     rollout = _positive_int(hp_steps, "n_steps") * cfg["n_envs"]
-    if total < rollout:  # SB3's PPO collects whole rollouts before it checks the budget
+    if total < rollout and not spec.off_policy:  # SB3's PPO collects whole rollouts first
         import warnings
 
         warnings.warn(
@@ -295,6 +305,7 @@ def _check_config(config: Any) -> dict[str, Any]:
     missing = [k for k in (*SAME_ON_RESUME, "timesteps", "normalize") if k not in config]
     if missing:
         raise ValueError(f"run configuration lacks {', '.join(missing)}")
+    algo_spec(config["algo"])
     return config
 
 
@@ -304,13 +315,15 @@ def _latest_checkpoint(out: Path, config: dict[str, Any]):
         need = [ck.model, ck.config]
         if config["normalize"] is not False:
             need.append(ck.stats)
-        if config["algo"] == "sac":
+        off_policy = ALGO_TABLE[config["algo"]].off_policy
+        if off_policy:
             need.append(ck.replay)
         if all(f.is_file() for f in need):
             return ck
     raise ValueError(
         f"cannot resume {out}: no complete checkpoint (model, statistics and config"
-        f"{', replay buffer' if config['algo'] == 'sac' else ''}) in {out / 'checkpoints'}"
+        f"{', replay buffer' if ALGO_TABLE[config['algo']].off_policy else ''}) in "
+        f"{out / 'checkpoints'}"
     )
 
 
@@ -371,11 +384,12 @@ def train_run(
             raise ValueError("timesteps= is for resume; set the budget in make_config")
         config = dict(_check_config(config))
         ck = None
+    algo_class(config["algo"])  # its package is installed, before anything is written
     config["status"] = "running"
     if resume:
-        config["versions_at_resume"] = _versions()
+        config["versions_at_resume"] = _versions(config["algo"])
     else:
-        config["versions"] = _versions()
+        config["versions"] = _versions(config["algo"])
     out.mkdir(parents=True, exist_ok=True)
     write_json(out / CONFIG_FILE, config)
     with Interrupt(handle_sigint) as stop:

@@ -13,6 +13,7 @@ from typing import Any
 from owmr_gym.envs.core import ACTION_MODES
 
 from ._learn import TrainResult
+from .algos import ALGOS as ALGO_TABLE
 from .policies import ENV_IDS, TASKS
 from .runs import BEST_DIR, CONFIG_FILE, check_out
 from .train import ALGOS, make_config, train_run
@@ -20,6 +21,7 @@ from .vecnorm import STATS_FILE
 
 __all__ = ["add_parser", "parse_env_kwargs"]
 
+_LABELS = ", ".join(a.label for a in ALGO_TABLE.values())
 #: options that a resumed run takes from its config (rejected with --resume)
 _RUN_OPTIONS = (
     "task",
@@ -121,7 +123,8 @@ def _report(res: TrainResult) -> int:
         return 130  # train_run printed where the checkpoint is and how to resume
     c = res.config
     print(
-        f"trained {c['algo'].upper()} on {c['env_id']} ({c['env_kwargs']['action_mode']} mode), "
+        f"trained {ALGO_TABLE[c['algo']].label} on {c['env_id']} "
+        f"({c['env_kwargs']['action_mode']} mode), "
         f"{c['num_timesteps']} steps, seed {c['seed']}, {c['wall_time_s']} s ({c['fps']} steps/s)"
     )
     print(f"saved: {res.model} (+ {STATS_FILE}, {CONFIG_FILE}); best model: {res.out / BEST_DIR}")
@@ -135,8 +138,8 @@ def add_parser(subparsers: Any) -> None:
 
     p = subparsers.add_parser(
         "train",
-        help="train a PPO or SAC agent (stable-baselines3) on a task",
-        description="Train PPO or SAC with VecNormalize, periodic evaluation, checkpoints and "
+        help=f"train a {_LABELS} agent (stable-baselines3, sb3-contrib) on a task",
+        description=f"Train {_LABELS} with VecNormalize, periodic evaluation, checkpoints and "
         "TensorBoard logs; hyperparameters from agents/hyperparams/ALGO.yml (rl_zoo3 format). "
         "The run's config.json is written first; Ctrl-C saves a checkpoint and prints how to "
         "resume (--resume RUN).",

@@ -220,7 +220,7 @@ def test_a_model_of_another_algorithm_is_a_clear_error(tmp_path):
     from stable_baselines3 import TD3
 
     TD3("MlpPolicy", gym.make("Pendulum-v1"), device="cpu").save(tmp_path / "td3.zip")
-    with pytest.raises(ValueError, match=r"not a PPO or SAC model.*td3.*ppo, sac"):
+    with pytest.raises(ValueError, match=r"not a PPO, SAC or TQC model.*td3.*ppo, sac, tqc"):
         load_agent(tmp_path / "td3.zip")
 
 
