@@ -4,7 +4,9 @@
 configuration and evaluation seeds 0..K-1:
 
 - the reference controllers, with and without the IFC (eq. 19): ``pd-plus``,
-  ``pd-plus-ifc``, ``inverse-dynamics``, ``inverse-dynamics-ifc``;
+  ``pd-plus-ifc``, ``inverse-dynamics``, ``inverse-dynamics-ifc``, each with the paper's
+  gains and the ``-tuned`` ones, and on a field env also the ``-field-tuned`` ones
+  (:func:`reference_policies`);
 - the null-space allocation (notes, section 5) of the task's motion controller
   across ``lambdas`` (the internal-force / energy sweep);
 - the trained agents: by default every pretrained model of the task
@@ -52,13 +54,23 @@ from .evaluate import (
     evaluate,
     json_ready,
 )
-from .policies import MODEL_FILE, PRETRAINED_DIR, TASKS, AgentPolicy, check_task, load_agent
+from .policies import (
+    AGENT_NAMES,
+    MODEL_FILE,
+    PRETRAINED_DIR,
+    TASKS,
+    AgentPolicy,
+    check_task,
+    load_agent,
+)
 from .runs import check_writable
 
 __all__ = [
     "PAPER_POLICIES",
     "TUNED_POLICIES",
+    "FIELD_TUNED_POLICIES",
     "REFERENCE_POLICIES",
+    "reference_policies",
     "best_reference",
     "paired_statistics",
     "seed_statistics",
@@ -76,7 +88,27 @@ __all__ = [
 PAPER_POLICIES = ("pd-plus", "pd-plus-ifc", "inverse-dynamics", "inverse-dynamics-ifc")
 #: the same control laws with the gains of ``baselines/tuned.json`` (``owmr tune``)
 TUNED_POLICIES = tuple(f"{n}-tuned" for n in PAPER_POLICIES)
+#: ... and with the gains searched on the task's field env (``owmr tune --field``)
+FIELD_TUNED_POLICIES = tuple(f"{n}-field-tuned" for n in PAPER_POLICIES)
+#: the reference controllers of an ideal env
 REFERENCE_POLICIES = PAPER_POLICIES + TUNED_POLICIES
+#: the gain set each reference policy name has (a row's ``gains``)
+GAIN_LABELS = {
+    **dict.fromkeys(PAPER_POLICIES, "paper gains"),
+    **dict.fromkeys(TUNED_POLICIES, "tuned"),
+    **dict.fromkeys(FIELD_TUNED_POLICIES, "field-tuned"),
+}
+
+
+def reference_policies(env_id: str | None) -> tuple[str, ...]:
+    """The reference controllers scored on ``env_id``: paper gains and tuned, plus the
+    field-tuned gains on a field-conditions env (``owmr_gym.tasks.FIELD_IDS``)."""
+    from owmr_gym.tasks import FIELD_IDS
+
+    field = env_id is not None and env_id in FIELD_IDS.values()
+    return REFERENCE_POLICIES + (FIELD_TUNED_POLICIES if field else ())
+
+
 #: lambda [(N / (N m))^2] of the null-space sweep: 0 = least ||f_cs||, large = min-norm torque
 DEFAULT_LAMBDAS = (0.0, 1.0, 10.0, 100.0, 1e3, 1e4, 1e5)
 
@@ -92,7 +124,7 @@ class Row:
     ci95: dict[str, tuple[float, float]]
     lam: float | None = None
     detail: str = ""
-    gains: str = ""  # reference controllers: "paper gains" or "tuned"
+    gains: str = ""  # reference controllers: "paper gains", "tuned" or "field-tuned"
     #: paired per-episode difference of the return against the best reference
     #: (:func:`agents.stats.paired_difference`; None for the best reference itself)
     vs_best: dict[str, Any] | None = None
@@ -286,13 +318,13 @@ def compare(
 
     # load the agents first: a bad model path fails before any evaluation runs
     sources = [
-        (str(PRETRAINED_DIR / task / str(a) if str(a) in ("ppo", "sac") else a), Path(a).name)
+        (str(PRETRAINED_DIR / task / str(a) if str(a) in AGENT_NAMES else a), Path(a).name)
         for a in agent_list
     ]
     loaded = [load_agent(src, name=nm, allow_pickle=allow_pickle) for src, nm in sources]
     eid = check_env_id(task, env_id)  # None: the task's latest version
     say(f"{task} on {eid}: {seeds} evaluation episode(s) per policy")
-    for name in REFERENCE_POLICIES:
+    for name in reference_policies(eid):
         jobs.append((name, name, "controller", None, name))
     for lam in lams:
         jobs.append((f"null-space λ={lam:g}", "null-space", "null-space", lam, "null-space"))
@@ -325,7 +357,7 @@ def compare(
         results[name] = res
         r = _row(name, kind, res, lam)
         if kind == "controller":
-            r.gains = "tuned" if name in TUNED_POLICIES else "paper gains"
+            r.gains = GAIN_LABELS[name]
         rows.append(r)
         say(f"  {r.label:<34} return {r.mean['return']:10.2f}  ({dt:.1f} s)")
         if kind == "agent":
@@ -348,8 +380,10 @@ def compare(
 
 
 def _agent_label(pol: AgentPolicy, task: str, env_id: str | None = None) -> str:
-    """Table label of an agent: algorithm, action mode (residual: its base controller), seed,
-    and the env it was trained on when that is not the comparison's."""
+    """Table label of an agent: algorithm, action mode (residual: its base controller), the
+    configuration (the stem of the hyperparameter file it was trained with, in brackets),
+    seed, and the env it was trained on when that is not the comparison's. Agents of one
+    configuration share the label up to " (" and form one aggregate row."""
     mode = pol.env_kwargs.get("action_mode", "torque")
     if mode == "residual":  # name the reference controller the residual is added to
         base = pol.env_kwargs.get("controller") or (
@@ -364,7 +398,9 @@ def _agent_label(pol: AgentPolicy, task: str, env_id: str | None = None) -> str:
     other = ""
     if env_id and pol.env_id and pol.env_id != env_id:
         other = f", trained on {pol.env_id.split('/')[-1]}"
-    return f"{pol.config.get('algo', 'agent').upper()} {mode} (seed {seed}{other})"
+    hp = pol.config.get("hyperparams_file")
+    conf = f" [{Path(hp).stem}]" if hp else ""
+    return f"{pol.config.get('algo', 'agent').upper()} {mode}{conf} (seed {seed}{other})"
 
 
 # ----------------------------------------------------------------------------- outputs

@@ -15,6 +15,19 @@ from .compare import CompareResult, Row, pareto_front
 
 __all__ = ["make_plots", "pareto_plot"]
 
+#: a row's colour: by kind, and a reference controller's by its gain set
+KIND_COLORS = {
+    "controller": "tab:blue",
+    "null-space": "tab:gray",
+    "agent": "tab:red",
+    "agent-aggregate": "darkred",
+}
+GAIN_COLORS = {"tuned": "tab:green", "field-tuned": "tab:olive"}
+
+
+def _color(r: Row) -> str:
+    return GAIN_COLORS.get(r.gains, KIND_COLORS[r.kind])
+
 
 def _mean_series(traces: list[dict[str, np.ndarray]], key: str, cumulative: bool, dt: float):
     T = max(len(t["t"]) for t in traces)
@@ -36,13 +49,6 @@ def make_plots(res: CompareResult, out: Path) -> list[Path]:
     files = []
     rows = [r for r in res.rows]
     task = res.task
-    colors = {
-        "controller": "tab:blue",
-        "null-space": "tab:gray",
-        "agent": "tab:red",
-        "agent-aggregate": "darkred",
-    }
-
     # 1. energy index per policy
     fig, ax = plt.subplots(figsize=(8, 0.35 * len(rows) + 1.5))
     y = np.arange(len(rows))
@@ -55,7 +61,7 @@ def make_plots(res: CompareResult, out: Path) -> list[Path]:
         y,
         m,
         xerr=np.vstack([m - lo, hi - m]),
-        color=[colors[r.kind] if r.gains != "tuned" else "tab:green" for r in rows],
+        color=[_color(r) for r in rows],
         alpha=0.8,
         capsize=3,
     )
@@ -150,7 +156,6 @@ def pareto_plot(rows: Sequence[Row], task: str, path: Path) -> Path:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    colors = {"controller": "tab:blue", "agent": "tab:red", "agent-aggregate": "darkred"}
     marks = {"controller": "s", "agent": "^", "agent-aggregate": "*"}
     sweep = [r for r in rows if r.kind == "null-space"]
     others = [r for r in rows if r.kind != "null-space"]
@@ -165,7 +170,7 @@ def pareto_plot(rows: Sequence[Row], task: str, path: Path) -> Path:
     texts: list[tuple[str, float, float, str]] = []
     for i, r in enumerate(others, 1):
         x, yv = r.mean["internal_force_integral"], r.mean["energy_index"]
-        color = "tab:green" if r.gains == "tuned" else colors[r.kind]
+        color = _color(r)
         ax.plot(x, yv, marks[r.kind], color=color, ms=6, label=f"{i}: {r.label}")
         texts.append((str(i), x, yv, color))
     texts += [

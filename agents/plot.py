@@ -35,7 +35,6 @@ from .policies import INTERFACE_KEYS, TASKS
 from .runs import CONFIG_FILE, EVAL_FILE, checkpoints
 
 __all__ = [
-    "DEFAULT_REFERENCES",
     "Run",
     "LearningCurve",
     "load_run",
@@ -48,18 +47,6 @@ __all__ = [
     "plot_learning_curve",
     "add_parser",
 ]
-
-#: the reference controllers drawn by default: paper gains and tuned, with and without IFC
-DEFAULT_REFERENCES = (
-    "pd-plus",
-    "pd-plus-ifc",
-    "inverse-dynamics",
-    "inverse-dynamics-ifc",
-    "pd-plus-tuned",
-    "pd-plus-ifc-tuned",
-    "inverse-dynamics-tuned",
-    "inverse-dynamics-ifc-tuned",
-)
 
 
 @dataclass
@@ -260,13 +247,16 @@ def _segments(run: Run) -> list[tuple[int, int]]:
     return out
 
 
-def reference_lines(
-    runs: Sequence[Run], policies: Sequence[str] = DEFAULT_REFERENCES
-) -> dict[str, float]:
+def reference_lines(runs: Sequence[Run], policies: Sequence[str] | None = None) -> dict[str, float]:
     """Mean return of each reference policy over every evaluation episode the runs'
     callbacks played (:func:`agents.evaluate.evaluate_stream`), on the runs' env id and
-    physics keywords."""
+    physics keywords. ``policies``: default :func:`agents.compare.reference_policies` of
+    the runs' env (paper gains and tuned, plus field-tuned on a field env)."""
+    from .compare import reference_policies
     from .evaluate import evaluate, evaluate_stream
+
+    if policies is None:
+        policies = reference_policies(runs[0].config.get("env_id"))
 
     out = {}
     for name in policies:
@@ -350,8 +340,8 @@ def _run(args: argparse.Namespace) -> int:
     out = check_writable(Path(args.out))  # before any work
     runs = load_runs(args.runs, args.task)
     curve = learning_curve(runs)
-    refs = [] if args.references == ["none"] else (args.references or list(DEFAULT_REFERENCES))
-    curve.references = reference_lines(runs, refs) if refs else {}
+    refs = [] if args.references == ["none"] else args.references  # None: the default set
+    curve.references = reference_lines(runs, refs) if refs != [] else {}
     label = args.label or f"{runs[0].config.get('algo', 'agent')}".upper()
     stem = args.name or f"learning_curve_{curve.task}"
     png = plot_learning_curve(curve, out / f"{stem}.png", label)
@@ -404,7 +394,7 @@ def add_parser(subparsers: Any) -> None:
         default=None,
         metavar="NAME",
         help="reference controllers to draw (default: paper-gain and tuned PD+ and inverse "
-        "dynamics, with and without IFC; 'none': no lines)",
+        "dynamics, with and without IFC, and field-tuned on a field env; 'none': no lines)",
     )
     p.add_argument("--label", default=None, help="legend label of the runs (default: the algo)")
     p.add_argument("--name", default=None, help="file stem (default learning_curve_TASK)")

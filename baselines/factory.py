@@ -42,7 +42,8 @@ def build(
     ``torque_subspace="null"``; ``+nsa`` wraps the motion controller in
     :class:`NullSpaceAllocation` with weight ``lam`` (default :data:`DEFAULT_LAMBDA`).
     ``kwargs`` go to the motion controller's constructor (e.g. ``gains=``). The gain set
-    ``@tuned`` takes the gains and Omega from :func:`baselines.tuning.tuned_gains`.
+    ``@tuned`` and ``@field`` take the gains and Omega from
+    :func:`baselines.tuning.tuned_gains`.
     """
     if not isinstance(spec, ControllerSpec):
         spec = controllers.parse(spec, task)
@@ -62,16 +63,17 @@ def build(
         raise ValueError(
             f"lam (the null-space weight) applies only to '+nsa', not to {spec.name!r}"
         )
-    if spec.gains == "tuned":
+    if spec.gains in controllers.SEARCHED_GAIN_SETS:
         if spec.modifier not in ("", "ifc"):
             raise ValueError(
-                f"tuned gains exist for each motion alone and with '+ifc', not {spec.name!r}"
+                f"@{spec.gains} gains exist for each motion alone and with '+ifc', "
+                f"not {spec.name!r}"
             )
         if ifc is not None or "gains" in kwargs:
             raise ValueError(f"{spec.name!r} has its gains from tuned.json; give no gains/ifc")
         from .tuning import tuned_gains
 
-        kwargs["gains"], ifc = tuned_gains(task, spec.motion, spec.ifc)
+        kwargs["gains"], ifc = tuned_gains(task, spec.motion, spec.ifc, gain_set=spec.gains)
     cls = MOTION_CLASSES[spec.motion]
     est = spec.modifier == "ifc-est"
     force_source = kwargs.pop("force_source", "estimated" if est else "measured")

@@ -9,6 +9,11 @@ seeds* :data:`TUNE_SEEDS`, disjoint from the benchmark's evaluation seeds
 frozen in ``baselines/tuned.json`` together with the command, budget and scores
 that made it; :func:`tuned_controller` builds the controller from it.
 
+Two gain sets are searched (:data:`owmr_gym.controllers.SEARCHED_GAIN_SETS`): ``tuned``
+on each task's latest ideal env (``results[TASK]`` in the file) and ``field`` on its
+field-conditions env (``owmr tune --field``; ``results[TASK-field]``), so a field-task
+comparison can hold the references to gains made for the field.
+
 A trial is scored through the env itself: the native vector env in residual mode
 with a zero residual, so the torque is exactly the controller's, clipped to the
 torque limit as in torque mode, and the reward is the env's. An episode that
@@ -33,6 +38,7 @@ from typing import Any
 
 import numpy as np
 
+from owmr_gym.controllers import SEARCHED_GAIN_SETS
 from owmr_gym.tasks import TASK_NAMES, TASKS, check_task
 
 from .gains import IFCGains, InverseDynamicsGains, PDPlusGains
@@ -42,6 +48,7 @@ from .pdplus import PDPlus
 __all__ = [
     "BASES",
     "FAILURE_PENALTY",
+    "results_key",
     "TUNE_SEEDS",
     "TUNED_FILE",
     "VALIDATION_SEEDS",
@@ -69,6 +76,22 @@ def _check(task: str, base: str) -> None:
     check_task(task)
     if base not in BASES:
         raise ValueError(f"unknown control law {base!r}; allowed: {', '.join(BASES)}")
+
+
+def results_key(task: str, gain_set: str = "tuned") -> str:
+    """The key of ``tuned.json``'s ``results`` that holds ``gain_set`` of ``task``."""
+    check_task(task)
+    if gain_set not in SEARCHED_GAIN_SETS:
+        raise ValueError(
+            f"unknown searched gain set {gain_set!r}; allowed: {', '.join(SEARCHED_GAIN_SETS)}"
+        )
+    return task if gain_set == "tuned" else f"{task}-{gain_set}"
+
+
+def env_id_of(task: str, gain_set: str = "tuned") -> str:
+    """The env ``gain_set`` of ``task`` is searched on (the latest ideal or the field env)."""
+    results_key(task, gain_set)
+    return TASKS[task].env_id if gain_set == "tuned" else TASKS[task].field_env_id
 
 
 def score(
@@ -174,9 +197,11 @@ def tune(
     start: dict[str, float] | None = None,
     seeds: tuple[int, ...] = TUNE_SEEDS,
     progress: bool = False,
+    env_id: str | None = None,
 ) -> dict[str, Any]:
     """Search the gains of ``base`` (``"pdplus"`` / ``"invdyn"``, with the IFC if
-    ``with_ifc``) on ``task`` for the mean return over ``seeds``.
+    ``with_ifc``) on ``task`` for the mean return over ``seeds`` on ``env_id`` (default:
+    the task's latest ideal env).
 
     The first trials are the paper's gains and ``start`` (e.g. the best motion-only
     gains for an IFC search). Returns a record with the best parameters, the gains
@@ -187,6 +212,7 @@ def tune(
     _check(task, base)
     if isinstance(trials, bool) or not isinstance(trials, int) or trials < 1:
         raise ValueError(f"trials must be a positive integer, got {trials!r}")
+    eid = env_id or TASKS[task].env_id
     optuna.logging.set_verbosity(optuna.logging.WARNING)
     sampler = optuna.samplers.TPESampler(seed=seed, multivariate=True)
     study = optuna.create_study(direction="maximize", sampler=sampler)
@@ -198,7 +224,7 @@ def tune(
 
     def objective(trial: Any) -> float:
         g, ifc = _suggest(trial, base, with_ifc)
-        val = _objective(score(task, base, g, ifc, seeds))
+        val = _objective(score(task, base, g, ifc, seeds, env_id=eid))
         if progress and (trial.number + 1) % 10 == 0:
             print(f"  {task} {base}{'+ifc' if with_ifc else ''}: trial {trial.number + 1}/"
                   f"{trials}, best {study.best_value if study.best_trials else val:.2f}",
@@ -209,10 +235,11 @@ def tune(
     best = study.best_trial
     g, ifc = _suggest(optuna.trial.FixedTrial(best.params), base, with_ifc)
     g0, ifc0 = _suggest(optuna.trial.FixedTrial(paper), base, with_ifc)
-    val = score(task, base, g, ifc, VALIDATION_SEEDS)
-    val0 = score(task, base, g0, ifc0, VALIDATION_SEEDS)
+    val = score(task, base, g, ifc, VALIDATION_SEEDS, env_id=eid)
+    val0 = score(task, base, g0, ifc0, VALIDATION_SEEDS, env_id=eid)
     return {
         "task": task,
+        "env_id": eid,
         "base": base,
         "ifc": bool(with_ifc),
         "params": best.params,
@@ -236,9 +263,17 @@ def _key(base: str, with_ifc: bool) -> str:
     return base + ("+ifc" if with_ifc else "")
 
 
-def tuned_gains(task: str, base: str, with_ifc: bool = False, path: Path | None = None):
-    """(gains, IFCGains or None) frozen in ``tuned.json`` for ``task`` and the control law."""
+def tuned_gains(
+    task: str,
+    base: str,
+    with_ifc: bool = False,
+    path: Path | None = None,
+    gain_set: str = "tuned",
+):
+    """(gains, IFCGains or None) frozen in ``tuned.json`` for ``task``, the control law and
+    ``gain_set`` (``"tuned"``: searched on the ideal env; ``"field"``: on the field env)."""
     _check(task, base)
+    key = results_key(task, gain_set)
     path = Path(path) if path is not None else TUNED_FILE
     try:
         data = json.loads(path.read_text())
@@ -247,25 +282,40 @@ def tuned_gains(task: str, base: str, with_ifc: bool = False, path: Path | None 
     except json.JSONDecodeError as exc:
         raise ValueError(f"tuned gains file {path} is not valid JSON: {exc}") from None
     try:
-        rec = data["results"][task][_key(base, with_ifc)]
+        rec = data["results"][key][_key(base, with_ifc)]
         g = BASES[base][1](**rec["gains"])
         ifc = None if rec["ifc_gains"] is None else IFCGains(**rec["ifc_gains"])
     except (KeyError, TypeError) as exc:
         raise ValueError(
-            f"tuned gains file {path} has no valid entry for {task} / {_key(base, with_ifc)}"
-            f" ({exc!r}); rerun `owmr tune --task {task}`"
+            f"tuned gains file {path} has no valid entry for {key} / {_key(base, with_ifc)}"
+            f" ({exc!r}); rerun `owmr tune --task {task}{' --field' if key != task else ''}`"
         ) from None
     return g, ifc
 
 
-def tuned_controller(task: str, base: str, with_ifc: bool = False, **kwargs: Any):
+def tuned_controller(
+    task: str, base: str, with_ifc: bool = False, gain_set: str = "tuned", **kwargs: Any
+):
     """The controller of ``base`` with its tuned gains (kwargs: params, dt, force_source, ...)."""
-    g, ifc = tuned_gains(task, base, with_ifc)
+    g, ifc = tuned_gains(task, base, with_ifc, gain_set=gain_set)
     return BASES[base][0](gains=g, ifc=ifc, **kwargs)
 
 
-def run(tasks: list[str], trials: int, seed: int, out: Path, command: str) -> dict[str, Any]:
-    """Tune every control law with and without IFC on ``tasks``; write ``out`` (JSON)."""
+def run(
+    tasks: list[str],
+    trials: int,
+    seed: int,
+    out: Path,
+    command: str,
+    gain_set: str = "tuned",
+) -> dict[str, Any]:
+    """Tune every control law with and without IFC on ``tasks`` for ``gain_set`` (its env:
+    :func:`env_id_of`); write ``out`` (JSON; other gain sets' entries kept). Each record
+    carries the command that made it. A ``field`` search also tries the ``tuned`` gains
+    of the file (when it has them) as its second trial, so it can only improve on them on
+    its tuning seeds."""
+    for task in tasks:
+        results_key(task, gain_set)  # a bad task or gain set fails before any work
     out = Path(out)
     data: dict[str, Any] = {"results": {}}
     if out.exists():
@@ -274,24 +324,31 @@ def run(tasks: list[str], trials: int, seed: int, out: Path, command: str) -> di
         except json.JSONDecodeError as exc:
             raise ValueError(f"{out} exists but is not valid JSON ({exc}); remove it") from None
     for task in tasks:
-        res = data["results"].setdefault(task, {})
+        res = data["results"].setdefault(results_key(task, gain_set), {})
+        eid = env_id_of(task, gain_set)
         for base in BASES:
-            best = tune(task, base, False, trials, seed, progress=True)
-            res[_key(base, False)] = best
-            res[_key(base, True)] = tune(
-                task, base, True, trials, seed, best["params"], progress=True
-            )
-            data["command"] = command
+            # a field search starts from the ideal env's tuned gains too (after the paper's)
+            prior = None
+            if gain_set != "tuned":
+                prior = data["results"].get(task, {}).get(_key(base, False), {}).get("params")
+            best = tune(task, base, False, trials, seed, prior, progress=True, env_id=eid)
+            res[_key(base, False)] = {**best, "command": command}
+            ifc = tune(task, base, True, trials, seed, best["params"], progress=True, env_id=eid)
+            res[_key(base, True)] = {**ifc, "command": command}
+            if gain_set == "tuned":
+                data["command"] = command
             out.write_text(json.dumps(data, indent=1, allow_nan=False) + "\n")  # after each law
     return data
 
 
 def _run(args: argparse.Namespace) -> int:
     tasks = list(TASK_NAMES) if args.task == "both" else [args.task]
+    gain_set = "field" if args.field else "tuned"
     command = f"owmr tune --task {args.task} --trials {args.trials} --seed {args.seed}"
-    data = run(tasks, args.trials, args.seed, Path(args.out), command)
+    command += " --field" if args.field else ""
+    data = run(tasks, args.trials, args.seed, Path(args.out), command, gain_set)
     for task in tasks:
-        for key, r in data["results"][task].items():
+        for key, r in data["results"][results_key(task, gain_set)].items():
             print(
                 f"{task:10s} {key:12s} validation return {r['validation_return']:9.2f} "
                 f"(paper gains {r['paper_validation_return']:9.2f}), failures "
@@ -310,6 +367,11 @@ def add_parser(subparsers: Any) -> None:
     p.add_argument("--trials", type=int, default=100, help="TPE trials per control law")
     p.add_argument("--seed", type=int, default=0, help="sampler seed")
     p.add_argument("--out", default=str(TUNED_FILE), help="JSON file to write")
+    p.add_argument(
+        "--field",
+        action="store_true",
+        help="search on each task's field-conditions env (the '@field' gain set)",
+    )
     p.set_defaults(func=_run)
 
 

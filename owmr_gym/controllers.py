@@ -7,8 +7,9 @@
   task's default (:attr:`owmr_gym.tasks.TaskSpec.controller`);
 - modifier (at most one): see :data:`MODIFIERS` (``ifc``, ``ifc-est``, ``ifc-dec``,
   ``nsa``);
-- gains: the gain set, ``paper`` (the default, Section V's values) or ``tuned`` (the
-  same law with gains searched for the env's return, see :data:`GAIN_SETS`).
+- gains: the gain set, ``paper`` (the default, Section V's values), ``tuned`` (the
+  same law with gains searched for the ideal env's return) or ``field`` (searched on the
+  task's field-conditions env), see :data:`GAIN_SETS`.
 
 ``pdplus+ifc`` is the canonical spelling. The spellings of earlier releases
 (``inverse_dynamics`` of the env keyword, ``pd-plus-ifc`` and ``null-space`` of
@@ -47,6 +48,7 @@ __all__ = [
     "ENTRY_POINT_GROUP",
     "GAIN_SETS",
     "MODIFIERS",
+    "SEARCHED_GAIN_SETS",
     "MOTIONS",
     "ControllerSpec",
     "Factory",
@@ -75,7 +77,11 @@ GAIN_SETS: dict[str, str] = {
     "paper": "the paper's Section V gains",
     "tuned": "gains tuned for the env's return under its torque limits (owmr tune; "
     "baselines/tuned.json)",
+    "field": "gains tuned the same way on the task's field-conditions env (owmr tune "
+    "--field; baselines/tuned.json)",
 }
+#: the gain sets that :mod:`baselines.tuning` searched (each motion alone and with +ifc)
+SEARCHED_GAIN_SETS = ("tuned", "field")
 #: old spellings -> canonical grammar ("" motion = the task's default motion controller)
 ALIASES: dict[str, str] = {
     # env keyword controller= (v0, v1)
@@ -90,6 +96,10 @@ ALIASES: dict[str, str] = {
     "pd-plus-ifc-tuned": "pdplus+ifc@tuned",
     "inverse-dynamics-tuned": "invdyn@tuned",
     "inverse-dynamics-ifc-tuned": "invdyn+ifc@tuned",
+    "pd-plus-field-tuned": "pdplus@field",
+    "pd-plus-ifc-field-tuned": "pdplus+ifc@field",
+    "inverse-dynamics-field-tuned": "invdyn@field",
+    "inverse-dynamics-ifc-field-tuned": "invdyn+ifc@field",
 }
 ENTRY_POINT_GROUP = "owmr_gym.controllers"
 
@@ -127,11 +137,14 @@ def _motions() -> dict[str, str]:
 
 def names(gain_sets: bool = False) -> tuple[str, ...]:
     """Every canonical controller name: each motion alone and with each modifier, with
-    the paper's gains; with ``gain_sets``, also the tuned ones (each motion alone and
-    with ``+ifc``, ``@tuned``: the combinations :mod:`baselines.tuning` searched)."""
+    the paper's gains; with ``gain_sets``, also the searched ones (each motion alone and
+    with ``+ifc``, ``@tuned`` and ``@field``: the combinations :mod:`baselines.tuning`
+    searched)."""
     out = tuple(m + v for m in _motions() for v in ("", *(f"+{k}" for k in MODIFIERS)))
     if gain_sets:
-        out += tuple(m + v + "@tuned" for m in MOTIONS for v in ("", "+ifc"))
+        out += tuple(
+            f"{m}{v}@{g}" for g in SEARCHED_GAIN_SETS for m in MOTIONS for v in ("", "+ifc")
+        )
     return out
 
 

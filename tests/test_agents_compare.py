@@ -240,3 +240,51 @@ def test_compare_scores_on_the_latest_version_and_labels_older_agents():
     (agent,) = [r for r in res.rows if r.kind == "agent"]
     assert "trained on Regulation-v0" in agent.name  # the shipped SAC is a v0 agent
     assert res.results[agent.name].env_id == "owmr_gym/Regulation-v2"
+
+
+def test_field_env_adds_the_field_tuned_references(tmp_path):
+    """On a field env the comparison holds the references to gains searched there too
+    (`-field-tuned`, labelled), and such a row is that controller's own evaluation."""
+    from agents.compare import FIELD_TUNED_POLICIES, TUNED_POLICIES, reference_policies
+    from owmr_gym.tasks import FIELD_IDS
+
+    assert reference_policies("owmr_gym/Tracking-v2") == REFERENCE_POLICIES
+    assert reference_policies(None) == REFERENCE_POLICIES
+    assert reference_policies(FIELD_IDS["tracking"]) == REFERENCE_POLICIES + FIELD_TUNED_POLICIES
+    eid = FIELD_IDS["tracking"]
+    kw = {"max_episode_steps": 15}
+    res = compare(
+        "tracking", seeds=2, out=None, lambdas=(0.0,), agents=[], env_kwargs=kw, log=None,
+        env_id=eid, plots=False,
+    )  # fmt: skip
+    gains = {r.name: r.gains for r in res.rows if r.kind == "controller"}
+    assert {gains[n] for n in FIELD_TUNED_POLICIES} == {"field-tuned"}
+    assert {gains[n] for n in TUNED_POLICIES} == {"tuned"}
+    name = "inverse-dynamics-field-tuned"
+    one = evaluate("invdyn@field", "tracking", 2, 0, env_kwargs=kw, env_id=eid)
+    got = [e["return"] for e in res.results[name].episodes]
+    assert got == [e["return"] for e in one.episodes]
+    tuned = [e["return"] for e in res.results["inverse-dynamics-tuned"].episodes]
+    assert got != tuned  # another gain set, another controller
+
+
+def test_agent_labels_name_the_configuration():
+    """Two configurations in one mode (e.g. two null-space YAMLs) must not share a label:
+    the label carries the hyperparameter file's stem, and seeds of one configuration
+    group into one aggregate (the label up to ' (')."""
+    from types import SimpleNamespace
+
+    from agents.compare import _agent_label
+
+    def pol(hp, seed, env_id="owmr_gym/TrackingField-v0"):
+        kw = {"action_mode": "residual", "controller": "invdyn@tuned", "residual_space": "null"}
+        cfg = {"algo": "ppo", "seed": seed, "hyperparams_file": hp}
+        return SimpleNamespace(env_kwargs=kw, config=cfg, env_id=env_id)
+
+    a = _agent_label(pol("/x/ppo_null.yml", 0), "tracking", "owmr_gym/TrackingField-v0")
+    b = _agent_label(pol("/y/ppo_null_quiet.yml", 0), "tracking", "owmr_gym/TrackingField-v0")
+    c = _agent_label(pol("/x/ppo_null.yml", 1), "tracking", "owmr_gym/TrackingField-v0")
+    assert a == "PPO null-space residual on invdyn@tuned [ppo_null] (seed 0)"
+    assert a != b and a.split(" (")[0] == c.split(" (")[0] != b.split(" (")[0]
+    d = _agent_label(pol(None, 2, "owmr_gym/Tracking-v2"), "tracking", "owmr_gym/TrackingField-v0")
+    assert d == "PPO null-space residual on invdyn@tuned (seed 2, trained on Tracking-v2)"

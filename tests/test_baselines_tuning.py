@@ -128,3 +128,103 @@ def test_tuned_gain_set_errors():
         controllers.make("invdyn+nsa@tuned", task="tracking", dt=0.02)
     with pytest.raises(ValueError, match="give no gains"):
         controllers.make("pdplus@tuned", task="regulation", dt=0.02, gains=PDPlusGains())
+
+
+def test_field_gain_set_lives_under_its_own_key(tmp_path):
+    """`@field` gains are read from results[TASK-field] and never from the ideal entry; a
+    missing field entry names the command that makes it."""
+    from dataclasses import asdict
+
+    from baselines.tuning import env_id_of, results_key
+    from owmr_gym.tasks import FIELD_IDS, TASKS
+
+    assert results_key("tracking") == "tracking"
+    assert results_key("tracking", "field") == "tracking-field"
+    assert env_id_of("tracking", "field") == FIELD_IDS["tracking"]
+    assert env_id_of("regulation") == TASKS["regulation"].env_id
+    with pytest.raises(ValueError, match="unknown searched gain set 'paper'"):
+        results_key("tracking", "paper")
+    ideal = InverseDynamicsGains(Kp=(1.0, 1.0, 2.0))
+    field = InverseDynamicsGains(Kp=(3.0, 3.0, 4.0))
+    f = tmp_path / "t.json"
+    rec = lambda g: {"gains": asdict(g), "ifc_gains": None}  # noqa: E731
+    f.write_text(json.dumps({"results": {"tracking": {"invdyn": rec(ideal)}}}))
+    assert tuned_gains("tracking", "invdyn", path=f)[0] == ideal
+    with pytest.raises(ValueError, match=r"tracking-field / invdyn.*--field"):
+        tuned_gains("tracking", "invdyn", path=f, gain_set="field")
+    data = json.loads(f.read_text())
+    data["results"]["tracking-field"] = {"invdyn": rec(field)}
+    f.write_text(json.dumps(data))
+    assert tuned_gains("tracking", "invdyn", path=f, gain_set="field")[0] == field
+    assert tuned_gains("tracking", "invdyn", path=f)[0] == ideal
+
+
+def test_run_field_keeps_the_ideal_entries_and_starts_from_them(tmp_path, monkeypatch):
+    """`owmr tune --field` writes results[TASK-field] on the field env, keeps every other
+    entry, stamps each record with its command, and enqueues the ideal tuned gains as a
+    start of the motion-only search (so it can only improve on them)."""
+    import baselines.tuning as tuning
+
+    calls = []
+
+    def fake_tune(task, base, with_ifc, trials, seed, start=None, seeds=None, progress=False,
+                  env_id=None):  # fmt: skip
+        calls.append((task, base, with_ifc, start, env_id))
+        return {"params": {"p": len(calls)}, "gains": {}, "ifc_gains": None}
+
+    monkeypatch.setattr(tuning, "tune", fake_tune)
+    f = tmp_path / "t.json"
+    ideal = {"command": "owmr tune --task both", "results": {"regulation": {
+        "pdplus": {"params": {"Kp_xy": 7.0}}, "invdyn": {"params": {"Kp_xy": 9.0}}}}}  # fmt: skip
+    f.write_text(json.dumps(ideal))
+    data = tuning.run(["regulation"], 3, 0, f, "owmr tune --field", gain_set="field")
+    assert data["results"]["regulation"] == ideal["results"]["regulation"]  # untouched
+    assert data["command"] == "owmr tune --task both"  # the ideal search's command stays
+    got = data["results"]["regulation-field"]
+    assert set(got) == {"pdplus", "pdplus+ifc", "invdyn", "invdyn+ifc"}
+    assert all(r["command"] == "owmr tune --field" for r in got.values())
+    assert json.loads(f.read_text()) == data
+    eid = "owmr_gym/RegulationField-v0"
+    assert calls == [
+        ("regulation", "pdplus", False, {"Kp_xy": 7.0}, eid),
+        ("regulation", "pdplus", True, {"p": 1}, eid),  # the IFC search: best motion gains
+        ("regulation", "invdyn", False, {"Kp_xy": 9.0}, eid),
+        ("regulation", "invdyn", True, {"p": 3}, eid),
+    ]
+    with pytest.raises(ValueError, match="unknown searched gain set"):
+        tuning.run(["regulation"], 3, 0, f, "x", gain_set="paper")
+
+
+def test_field_gain_set_in_the_grammar():
+    from owmr_gym import controllers
+
+    spec = controllers.parse("inverse-dynamics-ifc-field-tuned", "tracking")
+    assert spec == controllers.ControllerSpec("invdyn", "ifc", "field")
+    assert spec.name == "invdyn+ifc@field"
+    assert {"pdplus@field", "invdyn+ifc@field"} <= set(controllers.names(gain_sets=True))
+    with pytest.raises(ValueError, match="not 'invdyn\\+nsa@field'"):
+        controllers.make("invdyn+nsa@field", task="tracking", dt=0.02)
+
+
+def test_field_gains_through_the_grammar():
+    """`@field` builds the law with results[TASK-field]'s gains, which differ from the
+    ideal ones, and the field env's residual mode with it scores what the search scored."""
+    import gymnasium as gym
+
+    from baselines.tuning import env_id_of
+    from owmr_gym import controllers
+
+    g, om = tuned_gains("tracking", "invdyn", True, gain_set="field")
+    assert (g, om) != tuned_gains("tracking", "invdyn", True)
+    ctrl = controllers.make("inverse-dynamics-ifc-field-tuned", task="tracking", dt=0.02)
+    assert ctrl.gains == g
+    np.testing.assert_array_equal(ctrl._ifc.omega, np.asarray(om.Omega))
+    eid = env_id_of("tracking", "field")
+    want = score("tracking", "invdyn", g, om, (12,), env_id=eid)["return"][0]
+    env = gym.make(eid, action_mode="residual", controller="invdyn+ifc@field")
+    env.reset(seed=12)
+    total, done = 0.0, False
+    while not done:
+        _, r, term, trunc, _ = env.step(np.zeros(6))
+        total, done = total + r, term or trunc
+    assert total == pytest.approx(want, rel=1e-12)

@@ -109,7 +109,7 @@ def _string_tuples(path: Path) -> list[tuple[int, list[str]]]:
 
 
 #: modules of other work that still list the algorithms by hand (reported to the lead)
-KNOWN_LISTS = {"agents/compare.py", "agents/bench/evaluate.py"}
+KNOWN_LISTS: set[str] = set()
 
 
 def test_no_module_lists_the_algorithms_by_hand():

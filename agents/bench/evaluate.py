@@ -23,10 +23,10 @@ EVAL_CASES = (
 
 
 def _policy(name: str, task: str, exact: bool) -> Any:
-    if name not in ("ppo", "sac"):
-        return name
-    from agents.policies import PRETRAINED_DIR, load_agent
+    from agents.policies import AGENT_NAMES, PRETRAINED_DIR, load_agent
 
+    if name not in AGENT_NAMES:
+        return name
     pol = load_agent(PRETRAINED_DIR / task / name, name=name)
     pol.exact_batch = exact
     return pol

@@ -48,14 +48,28 @@ def headline(task: str, js: dict) -> str:
         f"Best reference policy (highest mean return among the reference controllers and the "
         f"null-space sweep): **{best}**, return {rows[best]['mean']['return']:.1f}.",
         "",
-        "| control law | paper gains: return | tuned: return | tuned minus paper (means) |",
-        "|---|---|---|---|",
     ]
+    field = any(f"{p}-field-tuned" in rows for p in PAPER)  # a field env's section
+    if field:
+        out += [
+            "| control law | paper gains: return | tuned: return | field-tuned: return "
+            "| field-tuned minus tuned (means) |",
+            "|---|---|---|---|---|",
+        ]
+    else:
+        out += [
+            "| control law | paper gains: return | tuned: return | tuned minus paper (means) |",
+            "|---|---|---|---|",
+        ]
     for p in PAPER:
         if p not in rows or f"{p}-tuned" not in rows:
             continue
         a, b = rows[p]["mean"]["return"], rows[f"{p}-tuned"]["mean"]["return"]
-        out.append(f"| {p} | {a:.1f} | {b:.1f} | {b - a:+.1f} |")
+        if field and f"{p}-field-tuned" in rows:
+            c = rows[f"{p}-field-tuned"]["mean"]["return"]
+            out.append(f"| {p} | {a:.1f} | {b:.1f} | {c:.1f} | {c - b:+.1f} |")
+        elif not field:
+            out.append(f"| {p} | {a:.1f} | {b:.1f} | {b - a:+.1f} |")
     out += [
         "",
         f"| agent | return | paired difference vs {best} [95% t] [95% bootstrap] | episodes "
@@ -100,13 +114,19 @@ def tuned_table() -> str:
         "| task | control law | validation return, paper gains | validation return, tuned |",
         "|---|---|---|---|",
     ]
+    other: dict[str, str] = {}  # searches made by another command (the field gain set)
     for task, laws in tj["results"].items():
         for law, r in laws.items():
+            cmd = r.get("command", tj["command"])
+            if cmd != tj["command"]:
+                other[cmd] = r.get("env_id", "?")
+            where = f"{task} (`{r['env_id']}`)" if "env_id" in r else task
             out.append(
-                f"| {task} | {law} | {r['paper_validation_return']:.1f} "
+                f"| {where} | {law} | {r['paper_validation_return']:.1f} "
                 f"| {r['validation_return']:.1f} |"
             )
-    return "\n".join(out)
+    out += [""] + [f"Rows on `{e}` made by `{c}`." for c, e in sorted(other.items())]
+    return "\n".join(out).rstrip()
 
 
 def _num(v: object, fmt: str = "+.1f") -> str:
