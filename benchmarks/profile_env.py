@@ -2,10 +2,12 @@
 
     python benchmarks/profile_env.py                     # Regulation-v1 (dop853)
     python benchmarks/profile_env.py --id owmr_gym/Regulation-v0   # v0 (rk4 x 4)
+    python benchmarks/profile_env.py --id owmr_gym/Tracking-v2 --action-mode residual \
+        --controller invdyn@tuned                        # the fused residual step
 
 Each line is the minimum over 7 repeats of the mean time per call (timeit), next
 to Pendulum-v1's step in the same run. The pieces are the env's own layers: the
-Gymnasium wrappers, the env's step, the fused kernel call (clip + plant +
+Gymnasium wrappers, the env's step, the fused kernel call (action map + plant +
 observation/reward), the allocation of the step's fresh output arrays and the
 info dict (``_finish``). Times differ from run to run on a shared machine; the
 ratios are what to compare.
@@ -35,41 +37,58 @@ def per_call(fn, number: int = 20000) -> float:
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--id", default="owmr_gym/Regulation-v1")
+    ap.add_argument("--action-mode", default="torque", help="torque, residual or wrench")
+    ap.add_argument("--controller", default=None, help="residual mode: the reference controller")
     args = ap.parse_args(argv)
-    env = gym.make(args.id)
+    kw = {} if args.action_mode == "torque" else {"action_mode": args.action_mode}
+    if args.controller:
+        kw["controller"] = args.controller
+    env = gym.make(args.id, **kw)
     env.reset(seed=0)
     u = env.unwrapped
     core = u._core
-    a = np.zeros(6, np.float32)
-    a2 = a.reshape(1, 6)
+    A = core.act_dim
+    a = np.zeros(A, np.float32)
+    a2 = a.reshape(1, A).astype(np.float64)
     rows = [("gym.make(...).step (all wrappers)", per_call(lambda: env.step(a)))]
     rows.append(("env.unwrapped.step", per_call(lambda: u.step(a))))
-    if core._fused and core._kernel is not None:
-        rows.append(("  core.fused_step (kernel + outputs)", per_call(lambda: core.fused_step(a2))))
-        shp = core._fused_shapes
+    fm = core._fused_map
+    if (core._fused or fm is not None) and core._kernel is not None:
+        if fm is None:
+            step = core.fused_step
+            kernel, fp, ip = core._kernel.step_torque, *core._fused_args
+            shp = core._fused_shapes
+        else:
+            step = lambda a: fm.step(core, a)  # noqa: E731
+            kernel, fp, ip, shp = fm._jit.step_mapped, fm.fp, fm.ip, fm.shapes
+        rows.append(("  the fused step (kernel + outputs)", per_call(lambda: step(a2))))
         fo, fcs, res = np.empty(shp[0]), np.empty(shp[1]), np.empty(shp[2])
-        obs, ncl = np.empty(shp[3], dtype=np.float32), np.empty(1, dtype=np.int64)
+        obs, cnt = np.empty(shp[3], dtype=np.float32), np.empty((1, 2), dtype=np.int64)
         steps, start = core.steps.copy(), core.episode_start.copy()
-        args_ = (a2, core.S, *core._fused_args, fo, fcs, obs, res, ncl, steps, start)
-        rows.append(
-            ("    kernel call step_torque", per_call(lambda: core._kernel.step_torque(*args_)))
-        )
+        x0 = core._true_full_obs()
+        if fm is None:
+            args_ = (a2, x0, fp, ip, core.ref, fo, fcs, obs, res, cnt, steps, start)
+        else:
+            ints, new = fm._ints(core)
+            args_ = (a2, x0, ints, fp, ip, core.ref, fo, fcs, obs, res, cnt, new, steps, start)
+        rows.append(("    kernel call", per_call(lambda: kernel(*args_))))
         rows.append(
             (
                 "    five output arrays (np.empty)",
                 per_call(
                     lambda: (
                         np.empty(shp[0]), np.empty(shp[1]), np.empty(shp[2]),
-                        np.empty(shp[3], dtype=np.float32), np.empty(1, dtype=np.int64),
+                        np.empty(shp[3], dtype=np.float32), np.empty((1, 2), dtype=np.int64),
                     )
                 ),
             )
         )  # fmt: skip
-        fo, fcs, obs, res, ncl, _ = core.fused_step(a2)
+        fo, fcs, obs, res, cnt, _ = step(a2)
+        o0 = obs[0] if core._default_obs else None
         rows.append(
             (
                 "  _finish (info dict, obs)",
-                per_call(lambda: u._finish(fo[0], fcs[0], res[0], obs[0], 0, 0, "")),
+                per_call(lambda: u._finish(fo[0], fcs[0], res[0], o0, 0, 0, "", fo[0])),
             )
         )
     pend = gym.make("Pendulum-v1")

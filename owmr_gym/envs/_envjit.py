@@ -24,6 +24,7 @@ from ._kernels import (
     RES_EX,
     RES_EY,
     RES_F_CS_NORM,
+    RES_FRICTION,
     RES_KINETIC_ENERGY,
     RES_POSTURE_ERROR_NORM,
     RES_REWARD,
@@ -35,7 +36,8 @@ from ._kernels import (
 
 __all__ = [
     "measure", "clip_actions", "clip_row", "step_torque", "step_torque_parallel", "plant_row",
-    "close", "BAD_ACTION",
+    "close", "BAD_ACTION", "pack_args", "unpack", "FP_HEAD", "IP_MODE", "IP_MEND", "IP_XTRA",
+    "IP_HEAD",
 ]  # fmt: skip
 
 BAD_ACTION = -1  #: status of step_torque: a non-finite action (nothing computed)
@@ -46,18 +48,22 @@ def measure(fo, fcs, n, flags, prm, obs, res):
     """Per row j of the full observation fo (N, 15+9n) (owmr_gym.fullobs layout) and
     f_cs (N, 3n): obs[j] (float32, clipped to +-hi), res[j] (columns RES_* of
     owmr_gym.envs._kernels: posture error (3), ||perr||, ||f_cs||, tau^T tau, kinetic
-    energy, reward_posture, reward_force, reward_energy, reward, termination code),
-    code 0 inside the safe set, 1 position error, 2 speed, 3 yaw rate.
+    energy, reward_posture, reward_force, reward_energy, reward, termination code,
+    then the n friction utilisations |(f_ix, f_iy)| / (mu N_i)), code 0 inside the safe
+    set, 1 position error, 2 speed, 3 yaw rate.
     flags: 1 tracking, 2 observe_force, 4 default observation.
     prm = (3 safe-set limits, 3 reward weights, 3 + 2n kinetic-energy weights,
-    D observation bounds hi, D pool indices)."""
+    D observation bounds hi, D pool indices, n cone inverses 1 / (mu N_i))
+    (:attr:`owmr_gym.envs.layout.ObsLayout.prm`)."""
     D = obs.shape[1]
     ohi = 9 + 2 * n  # after 3 limits, 3 weights, 3 + 2n kinetic weights
     oidx = ohi + D
+    ocone = oidx + D
     tracking, observe_force, default_obs = flags & 1, flags & 2, flags & 4
     N = fo.shape[0]
     m = 3 + 2 * n
     ozd, otau, oxr = m + 3, m + 3 + 2 * n + 3 * n, m + 3 + 7 * n
+    of = ozd + 2 * n
     oxrd, oxrdd = oxr + 3, oxr + 6
     k = 2 + (2 if tracking else 0) + (n if observe_force else 0)
     P = 2 * k + 2 * (2 + n) + 2 * n + 3 + 3 * n
@@ -104,6 +110,9 @@ def measure(fo, fcs, n, flags, prm, obs, res):
             res[j, RES_TERMINATION] = 3.0
         else:
             res[j, RES_TERMINATION] = 0.0
+        for i in range(n):  # owmr_gym.contact.friction_utilisation
+            fu = math.hypot(fo[j, of + 3 * i], fo[j, of + 3 * i + 1])
+            res[j, RES_FRICTION + i] = fu * prm[ocone + i]
         if not default_obs:
             continue
         V[0, 0], V[0, 1], V[1, 0], V[1, 1] = e0, e1, vx, vy
@@ -172,35 +181,72 @@ def clip_actions(a, lim):
     return tau, nclip, finite
 
 
+#: the packed arguments of the fused kernels (:func:`pack_args`): fp = (h, dt, rtol,
+#: atol) | torque limits (2n) | plant parameters (7 + 5n) | measure parameters (mprm) |
+#: extra floats; ip = ipar (substeps, dist, plant, method, max_steps) | n | flags | mode |
+#: end of mprm in fp | start of the second extra float block in fp | extra ints. One
+#: float and one int array instead of nine arguments: numba's dispatch cost grows with
+#: the argument count, and this is the single env's hot path.
+FP_HEAD = 4
+IP_MODE, IP_MEND, IP_XTRA, IP_HEAD = 7, 8, 9, 10
+
+
+def pack_args(fpar, lim, pprm, mprm, ipar, n, flags, mode=0, lpar=None, mpar=None, lipar=None):
+    """(fp float64, ip int64): the fused kernels' packed fixed arguments (see FP_HEAD).
+    fpar, ipar: ``PlantStepper.kernel_args()``; lim (2n,) torque limits; pprm the plant
+    parameters; mprm the measure kernel's (``ObsLayout.prm``); the mapped kernels'
+    mode and law (lpar, lipar) and action scale (mpar) (:mod:`._mapjit`)."""
+    lpar = np.zeros(0) if lpar is None else lpar
+    mpar = np.zeros(0) if mpar is None else mpar
+    lipar = np.zeros(0, np.int64) if lipar is None else lipar
+    fp = np.concatenate([fpar, lim, pprm, mprm, lpar, mpar]).astype(np.float64)
+    mend = len(fpar) + len(lim) + len(pprm) + len(mprm)
+    head = [*ipar, n, flags, mode, mend, mend + len(lpar)]
+    ip = np.concatenate([np.array(head, np.int64), lipar]).astype(np.int64)
+    return np.ascontiguousarray(fp), np.ascontiguousarray(ip)
+
+
 @njit(cache=CACHE, nogil=True, inline="always")
-def _row(j, a, S0, lim, pprm, fpar, ipar, xr, xrd, xrdd, fo, fcs, nclip, row, sc, wk, cw, cnt):
+def unpack(fp, ip):
+    """(lim (2n,), pprm (7 + 5n,), mprm) of :func:`pack_args` (views)."""
+    n = ip[5]
+    o_pprm = FP_HEAD + 2 * n
+    o_mprm = o_pprm + 7 + 5 * n
+    return fp[FP_HEAD:o_pprm], fp[o_pprm:o_mprm], fp[o_mprm : ip[IP_MEND]]
+
+
+@njit(cache=CACHE, nogil=True, inline="always")
+def _row(j, a, x0, lim, pprm, fp, ip, ref, fo, fcs, cnt, row, sc, wk, cw, nst):
     """Row j of :func:`step_torque`: clip its action into fo's tau, then
     :func:`plant_row`. Returns the status (0, BAD_ACTION or the plant kernel's)."""
-    n = ipar[5]
-    otau = S0.shape[1] + 5 * n  # after state, zeta' (2n), f (3n)
+    n = ip[5]
+    Sd = 2 * n + 6
+    otau = Sd + 5 * n  # after state, zeta' (2n), f (3n)
     c, finite = clip_row(a, j, lim, fo[j], otau)
     if not finite:
         return BAD_ACTION
-    nclip[j] = c
-    return plant_row(j, S0, pprm, fpar, ipar, xr, xrd, xrdd, fo, fcs, row, sc, wk, cw, cnt)
+    cnt[j, 0] = c
+    cnt[j, 1] = c  # torque mode: the clipped entries are the saturated motors
+    return plant_row(j, x0[j, :Sd], pprm, fp, ip, ref, fo, fcs, row, sc, wk, cw, nst)
 
 
 @njit(cache=CACHE, nogil=True, inline="always")
-def plant_row(j, S0, pprm, fpar, ipar, xr, xrd, xrdd, fo, fcs, row, sc, wk, cw, cnt):
-    """Step row j's plant under the torque already in fo[j]'s tau slot (scratch row, sc,
-    wk, cw, cnt), then copy state, zeta', f, f_cs and the reference into fo / fcs.
-    Returns the status (0 or the plant kernel's). Shared by every fused step."""
-    h, dt, rtol, atol = fpar[0], fpar[1], fpar[2], fpar[3]
-    substeps, dist, method = ipar[0], ipar[1], ipar[3]  # ipar[2], the plant, is FULL
-    max_steps, n = ipar[4], ipar[5]
-    Sd = S0.shape[1]
+def plant_row(j, s0, pprm, fp, ip, ref, fo, fcs, row, sc, wk, cw, nst):
+    """Step row j's plant from the state s0 (2n+6,) under the torque already in fo[j]'s
+    tau slot (scratch row, sc, wk, cw, nst), then copy state, zeta', f, f_cs and the
+    reference ref[j] (9,) into fo / fcs. Returns the status (0 or the plant kernel's).
+    Shared by every fused step."""
+    h, dt, rtol, atol = fp[0], fp[1], fp[2], fp[3]
+    substeps, dist, method = ip[0], ip[1], ip[3]  # ip[2], the plant, is FULL
+    max_steps, n = ip[4], ip[5]
+    Sd = s0.shape[0]
     nq = 2 * n
     ozd, of = Sd, Sd + nq
     otau = of + 3 * n
     oxr = otau + nq
     st = step_dispatch(
-        S0[j], fo[j, otau : otau + nq], pprm, h, substeps, dist, True, method, dt, rtol,
-        atol, max_steps, row, sc, wk, cw, cnt,
+        s0, fo[j, otau : otau + nq], pprm, h, substeps, dist, True, method, dt, rtol,
+        atol, max_steps, row, sc, wk, cw, nst,
     )  # fmt: skip
     if st != 0:
         return st
@@ -211,10 +257,8 @@ def plant_row(j, S0, pprm, fpar, ipar, xr, xrd, xrdd, fo, fcs, row, sc, wk, cw, 
         fcs[j, i] = row[Sd + 3 * n + i]
     for i in range(nq):
         fo[j, ozd + i] = row[Sd + 6 * n + i]
-    for i in range(3):
-        fo[j, oxr + i] = xr[j, i]
-        fo[j, oxr + 3 + i] = xrd[j, i]
-        fo[j, oxr + 6 + i] = xrdd[j, i]
+    for i in range(9):
+        fo[j, oxr + i] = ref[j, i]
     return 0
 
 
@@ -233,24 +277,21 @@ def close(n, flags, mprm, fo, fcs, obs, res, steps, starting):
 
 
 @njit(cache=CACHE, nogil=True)
-def step_torque(a, S0, lim, pprm, fpar, ipar, xr, xrd, xrdd, mprm, fo, fcs, obs, res, nclip,
-                steps, starting):  # fmt: skip
+def step_torque(a, x0, fp, ip, ref, fo, fcs, obs, res, cnt, steps, starting):
     """One control period of N robots in the torque action mode, into fresh outputs.
 
-    a (N, 2n) actions in [-1, 1] (clipped as :func:`clip_actions`), S0 (N, 2n+6)
-    states, lim (2n,) torque limits [N m]; pprm the plant parameters and
-    fpar = (h, dt, rtol, atol), ipar = (substeps, dist, plant, method, max_steps,
-    n, flags): the first five of each are ``PlantStepper.kernel_args()`` (the plant must
-    be "full": :func:`owmr_gym._jit.step_dispatch` steps the full plant), packed (fewer
-    arguments to dispatch per call), then the arguments of :func:`measure` (n, flags,
-    mprm); xr,
-    xrd, xrdd (N, 3) the reference at the END of the period.
+    a (N, 2n) actions in [-1, 1] (clipped as :func:`clip_actions`), x0 (N, 15+9n) the
+    full observations at the start of the period (only their states, the first 2n + 6
+    columns, are read); fp, ip the packed fixed arguments (:func:`pack_args`: the plant
+    must be "full": :func:`owmr_gym._jit.step_dispatch` steps the full plant, and the
+    arguments of :func:`measure`); ref (N, 9) the reference (xi_r, xi_r', xi_r'') at the
+    END of the period.
 
     Writes fo (N, 15+9n) (owmr_gym.fullobs layout: new state, zeta', f, tau,
-    reference), fcs (N, 3n), obs and res as :func:`measure`, nclip (N,) clipped
-    entries per row; on success only, adds 1 to steps (N,) (int64, the caller's
-    step counters) and clears starting (N,) (bool, the caller's episode-start
-    flags).
+    reference), fcs (N, 3n), obs and res as :func:`measure`, cnt (N, 2) clipped
+    entries per row (twice: the saturated motors are the clipped entries); on success
+    only, adds 1 to steps (N,) (int64, the caller's step counters) and clears starting
+    (N,) (bool, the caller's episode-start flags).
 
     Returns (status, value): (0, number of rows that left the safe set) on
     success, (BAD_ACTION, j) if row j's action is not finite, or the plant
@@ -258,28 +299,29 @@ def step_torque(a, S0, lim, pprm, fpar, ipar, xr, xrd, xrdd, mprm, fo, fcs, obs,
     before writing it and writes nothing else, so on failure the caller's
     state is untouched.
     """
-    row, sc, wk, cw, cnt = scratch(S0.shape[1], ipar[5])
-    for j in range(S0.shape[0]):
-        st = _row(j, a, S0, lim, pprm, fpar, ipar, xr, xrd, xrdd, fo, fcs, nclip, row, sc, wk, cw,
-                  cnt)  # fmt: skip
+    n = ip[5]
+    lim, pprm, mprm = unpack(fp, ip)
+    row, sc, wk, cw, nst = scratch(2 * n + 6, n)
+    for j in range(x0.shape[0]):
+        st = _row(j, a, x0, lim, pprm, fp, ip, ref, fo, fcs, cnt, row, sc, wk, cw, nst)
         if st != 0:
             return st, j
-    return 0, close(ipar[5], ipar[6], mprm, fo, fcs, obs, res, steps, starting)
+    return 0, close(n, ip[6], mprm, fo, fcs, obs, res, steps, starting)
 
 
 @njit(parallel=True, cache=CACHE, nogil=True)
-def step_torque_parallel(a, S0, lim, pprm, fpar, ipar, xr, xrd, xrdd, mprm, fo, fcs, obs, res,
-                         nclip, steps, starting):  # fmt: skip
+def step_torque_parallel(a, x0, fp, ip, ref, fo, fcs, obs, res, cnt, steps, starting):
     """:func:`step_torque` with the rows on numba's threads (prange): the same results
     (the robots are independent), every row computed; the status of the first failing
     row, if any (then nothing else is written: no measure, steps or flags)."""
-    N, Sd = S0.shape
+    N = x0.shape[0]
+    n = ip[5]
+    lim, pprm, mprm = unpack(fp, ip)
     status = np.zeros(N, dtype=np.int64)
     for j in prange(N):
-        row, sc, wk, cw, cnt = scratch(Sd, ipar[5])
-        status[j] = _row(j, a, S0, lim, pprm, fpar, ipar, xr, xrd, xrdd, fo, fcs, nclip, row,
-                         sc, wk, cw, cnt)  # fmt: skip
+        row, sc, wk, cw, nst = scratch(2 * n + 6, n)
+        status[j] = _row(j, a, x0, lim, pprm, fp, ip, ref, fo, fcs, cnt, row, sc, wk, cw, nst)
     for j in range(N):
         if status[j] != 0:
             return status[j], j
-    return 0, close(ipar[5], ipar[6], mprm, fo, fcs, obs, res, steps, starting)
+    return 0, close(n, ip[6], mprm, fo, fcs, obs, res, steps, starting)

@@ -21,7 +21,7 @@ import numpy as np
 
 from ..backend import PARALLEL_MIN_BATCH, get_parallel
 from ..fullobs import full_obs_dim
-from ._kernels import RES_WIDTH
+from ._kernels import res_width
 
 __all__ = ["FusedMap", "build"]
 
@@ -37,12 +37,15 @@ class FusedMap:
         cfg, N, n, p = core.cfg, core.N, core.n, core.p
         self.residual = mode != _mapjit.WRENCH
         D = core.obs_dim if core._default_obs else 0
-        self.shapes = ((N, full_obs_dim(p)), (N, 3 * n), (N, RES_WIDTH), (N, D), (N, width))
+        self.shapes = ((N, full_obs_dim(p)), (N, 3 * n), (N, res_width(n)), (N, D))
+        #: the shape of the integrators after a step, or None: nothing to hand back (the
+        #: wrench mode, or a law without integrators: then ``empty`` serves)
+        self.new_shape = (N, width) if self.residual and width else None
         prm, fpar, ipar = core._stepper.kernel_args()
-        ipar = np.concatenate([ipar, np.array([n, core._flags, mode], dtype=np.int64)])
-        self.head = (cfg.torque_limit, prm, fpar, ipar, core.xr, core.xrd, core.xrdd, core._prm,
-                     lpar, lipar, mpar)  # fmt: skip
-        self._empty = np.zeros((N, 0))
+        self.fp, self.ip = core._kernel.pack_args(
+            fpar, cfg.torque_limit, prm, core._prm, ipar, n, core._flags, mode, lpar, mpar, lipar
+        )
+        self.empty = np.zeros((N, 0))
 
     def __getstate__(self) -> dict:
         d = dict(self.__dict__)
@@ -60,6 +63,14 @@ class FusedMap:
         the general path calls it, as it calls any controller without a law)."""
         return not (self.residual and "predict" in getattr(core.ctrl, "__dict__", ()))
 
+    def _ints(self, core: Any) -> tuple[np.ndarray, np.ndarray]:
+        """(the integrators the kernel reads, the array it writes the new ones into: fresh,
+        or the same (N, 0) array when there is nothing to write)."""
+        if self.new_shape is not None:
+            return core._ints, np.empty(self.new_shape)
+        ints = core._ints if self.residual else self.empty
+        return ints, ints
+
     def torques(self, core: Any, a: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(tau (N, 2n), action_clipped (N,), saturation_count (N,)) for finite actions
         a (N, A), as :func:`.actions.torques`, by the fused kernel's own map
@@ -69,17 +80,14 @@ class FusedMap:
         N = core.N
         a = np.ascontiguousarray(a, dtype=np.float64)
         tau = np.empty((N, 2 * core.n))
-        n_clip, n_sat = np.zeros(N, np.int64), np.zeros(N, np.int64)
+        cnt = np.zeros((N, 2), np.int64)
         status = np.empty(N, np.int64)
-        ints = core._ints if self.residual else self._empty
-        new = np.empty(self.shapes[4]) if self.residual else self._empty
-        fo0 = core.full_obs() if self.residual else core.S
-        lim, prm, _fpar, ipar = self.head[:4]
-        lpar, lipar, mpar = self.head[8:]
-        self._jit.torques_mapped(a, fo0, ints, core.S, lim, prm, ipar, lpar, lipar, mpar,
-                                 core.episode_start, tau, n_clip, n_sat, new, status)  # fmt: skip
+        ints, new = self._ints(core)
+        self._jit.torques_mapped(a, core._true_full_obs(), ints, self.fp, self.ip,
+                                 core.episode_start, tau, cnt, new, status)  # fmt: skip
         if self.residual:
             core._ints = new
+        n_clip, n_sat = cnt[:, 0], cnt[:, 1]
         bad = status != 0
         if bad.any():  # the controller blew up on some robot: zero torque, terminate
             core._ctrl_bad = bad
@@ -87,46 +95,36 @@ class FusedMap:
             n_sat[bad] = 0
         return tau, n_clip, n_sat
 
-    def step(self, core: Any, a: np.ndarray) -> dict[str, Any] | None:
-        """One step of all rows under actions a (N, A) float64, as :meth:`EnvCore.step_rows`'
-        dict; or None, with the state untouched, if a row fails (a non-finite action or
-        controller torque, a numerical error, a reference turning non-finite): the caller
-        then runs the general path, which raises or terminates the row."""
+    def step(self, core: Any, a: np.ndarray) -> tuple | None:
+        """One step of all rows under actions a (N, A) float64, as :meth:`EnvCore.fused_step`
+        (the same tuple); or None, with the state untouched, if a row fails (a non-finite
+        action or controller torque, a numerical error, a reference turning non-finite):
+        the caller then runs the general path, which raises or terminates the row."""
         if not self.active(core):
             return None
-        fo0 = core._true_full_obs() if self.residual else core.S  # before the reference moves
-        if core.tracking:
-            core._eval_ref(ahead=1)  # the reference at the end of the period
-            if core._ref_bad is not None:  # not finite: the general path terminates the row
-                core._eval_ref()
-                return None
+        x0 = core._true_full_obs()  # before the reference moves
+        if not core._fused_begin():
+            return None
         shp = self.shapes
         fo, fcs, res = np.empty(shp[0]), np.empty(shp[1]), np.empty(shp[2])
         obs = np.empty(shp[3], np.float32)
-        n_clip, n_sat = np.empty(core.N, np.int64), np.empty(core.N, np.int64)
-        ints = core._ints if self.residual else self._empty
-        new = np.empty(shp[4]) if self.residual else self._empty
+        cnt = np.empty((core.N, 2), np.int64)
+        if self.new_shape is not None:  # self._ints(core), inlined
+            ints, new = core._ints, np.empty(self.new_shape)
+        else:
+            ints = new = core._ints if self.residual else self.empty
         kernel = self._jit.step_mapped
         if core.N >= PARALLEL_MIN_BATCH and get_parallel():  # the rows on numba's threads
             kernel = self._jit.step_mapped_parallel
         status, ended = kernel(
-            a, fo0, ints, core.S, *self.head, fo, fcs, obs, res, n_clip, n_sat, new, core.steps,
+            a, x0, ints, self.fp, self.ip, core.ref, fo, fcs, obs, res, cnt, new, core.steps,
             core.episode_start,
         )  # fmt: skip
-        if status:
-            if core.tracking:
-                core._eval_ref()
+        if not core._fused_end(status, fo, fcs):
             return None
-        L = core.lay.fo  # fo = (state | zeta' | f | tau | reference)
-        core.S, core.zd, core.f = fo[:, L.state], fo[:, L.zeta_dot], fo[:, L.f]
-        core.f_cs, core.tau_prev = fcs, fo[:, L.tau_prev]
         if self.residual:
             core._ints = new
-        return {
-            "obs": obs if core._default_obs else None, "full_obs": fo, "res": res,
-            "reason": core.reasons(res) if ended else None, "action_clipped": n_clip,
-            "saturation_count": n_sat, "f_cs": fcs, "slip": core.slip.copy(), "measured": fo,
-        }  # fmt: skip
+        return fo, fcs, obs, res, cnt, ended
 
 
 def build(core: Any) -> FusedMap | None:

@@ -12,6 +12,8 @@ from __future__ import annotations
 __all__ = [
     "get_kernel",
     "RES_WIDTH",
+    "RES_FRICTION",
+    "res_width",
     "RES_EX",
     "RES_EY",
     "RES_ETHETA",
@@ -45,7 +47,16 @@ RES_REWARD_ENERGY = 9  #: -energy_weight * tau^T tau
 RES_REWARD = 10  #: the sum of the three terms
 RES_REWARDS = slice(RES_REWARD_POSTURE, RES_REWARD + 1)  #: the terms and their sum
 RES_TERMINATION = 11  #: 0 inside the safe set, else the index in TERMINATION_REASONS
-RES_WIDTH = 12
+RES_WIDTH = 12  #: the scalar columns above; the record is res_width(n) wide
+#: first of n columns: friction_utilisation |(f_ix, f_iy)| / (mu N_i) per wheel [-]
+#: (owmr_gym.contact.friction_utilisation of the full observation's f)
+RES_FRICTION = RES_WIDTH
+
+
+def res_width(n: int) -> int:
+    """Columns of the record ``res`` for n wheels: the RES_WIDTH scalars, then n
+    friction utilisations (from RES_FRICTION on)."""
+    return RES_WIDTH + n
 
 
 def get_kernel():

@@ -4,7 +4,9 @@
 modes: per robot it maps the action to the torque as :mod:`owmr_gym.envs.actions` does
 (the numpy reference), clips it and counts the saturated motors as
 :func:`owmr_gym.envs.actions.torques`, steps the plant (:func:`._envjit.plant_row`) and
-measures, in ONE call per env step. The modes (``ipar[7]``):
+measures, in ONE call per env step. The fixed arguments arrive packed
+(:func:`._envjit.pack_args`: the law's lpar and the action scale mpar are fp's extra
+float blocks, the law's lipar ip's extra ints). The modes (``ip[IP_MODE]``):
 
 - RESIDUAL_FULL: tau = tau_ref + clip(a) * residual_scale * torque_limit;
 - RESIDUAL_NULL: tau = tau_ref + alpha N u, u = clip(a) * residual_scale * torque_limit,
@@ -27,33 +29,36 @@ from numba import njit, prange
 
 from .._ctrl_jit import inv_gram, jbar_rows, law_row, null_project
 from .._jit import CACHE, scratch
-from ._envjit import BAD_ACTION, clip_row, close, plant_row
+from ._envjit import BAD_ACTION, IP_HEAD, IP_MEND, IP_MODE, IP_XTRA, clip_row, close, plant_row
+from ._envjit import unpack as _unpack
 
 __all__ = [
     "step_mapped", "step_mapped_parallel", "torques_mapped", "RESIDUAL_FULL", "RESIDUAL_NULL",
     "WRENCH", "BAD_CONTROL",
 ]  # fmt: skip
 
-RESIDUAL_FULL, RESIDUAL_NULL, WRENCH = 0, 1, 2  #: the mode codes (ipar[7])
+RESIDUAL_FULL, RESIDUAL_NULL, WRENCH = 0, 1, 2  #: the mode codes (ip[IP_MODE])
 BAD_CONTROL = -2  #: status: the controller's torque is not finite (nothing written)
 
 
 @njit(cache=CACHE, nogil=True, inline="always")
-def _torque(j, mode, a, fo0, ints, zero, starting, S0, lim, pprm, lpar, lipar, mpar, t, new,
-            nclip, nsat, buf, v, Jb, G, za, cb, sb):  # fmt: skip
-    """Row j's torque into t (2n,) (a view of fo's tau slot) and its counts into nclip,
-    nsat; new[j] the controller's new integrators. Returns 0, BAD_ACTION or BAD_CONTROL."""
+def _torque(j, mode, a, x0, s0, ints, zero, starting, lim, pprm, lpar, lipar, mpar, t, new,
+            cnt, buf, v, Jb, G, za, cb, sb):  # fmt: skip
+    """Row j's torque into t (2n,) (a view of fo's tau slot) and its counts into cnt[j]
+    (clipped entries, saturated motors); new[j] the controller's new integrators. x0[j]
+    is the row's full observation, s0 its state (2n + 6,). Returns 0, BAD_ACTION or
+    BAD_CONTROL."""
     nq = lim.shape[0]
     n = nq // 2
     c, finite = clip_row(a, j, mpar, buf, 0)  # clip(a) * (scale | wrench and null limits)
     if not finite:
         return BAD_ACTION
-    nclip[j] = c
+    cnt[j, 0] = c
     if mode != RESIDUAL_FULL:  # Jbar and its Gram inverse at the row's state
-        jbar_rows(S0[j], pprm, n, Jb, za, cb, sb)
+        jbar_rows(s0, pprm, n, Jb, za, cb, sb)
         inv_gram(Jb, G)
     if mode == WRENCH:
-        th = S0[j, 2]
+        th = s0[2]
         ct, st = math.cos(th), math.sin(th)
         w0 = ct * buf[0] - st * buf[1]  # body wrench -> world frame
         w1 = st * buf[0] + ct * buf[1]
@@ -66,7 +71,7 @@ def _torque(j, mode, a, fo0, ints, zero, starting, S0, lim, pprm, lpar, lipar, m
             t[k] = (Jb[k, 0] * g0 + Jb[k, 1] * g1 + Jb[k, 2] * g2) + v[k]
     else:
         src = zero if starting[j] else ints[j]
-        if not law_row(fo0[j], src, new[j], t, j, lpar, lipar):
+        if not law_row(x0[j], src, new[j], t, j, lpar, lipar):
             return BAD_CONTROL
         if mode == RESIDUAL_FULL:
             for k in range(nq):
@@ -92,7 +97,7 @@ def _torque(j, mode, a, fo0, ints, zero, starting, S0, lim, pprm, lpar, lipar, m
         if abs(t[k]) > lim[k]:
             s += 1
         t[k] = max(min(t[k], lim[k]), -lim[k])
-    nsat[j] = s
+    cnt[j, 1] = s
     return 0
 
 
@@ -105,79 +110,90 @@ def _work(Sd, n, width, na):
             np.empty(nq), np.empty(n), np.empty(n))  # fmt: skip
 
 
+@njit(cache=CACHE, nogil=True, inline="always")
+def _unpack_mapped(fp, ip):
+    """(lim, pprm, mprm, lpar, lipar, mpar) of the packed arguments (views)."""
+    lim, pprm, mprm = _unpack(fp, ip)
+    return lim, pprm, mprm, fp[ip[IP_MEND] : ip[IP_XTRA]], ip[IP_HEAD:], fp[ip[IP_XTRA] :]
+
+
 @njit(cache=CACHE, nogil=True)
-def step_mapped(a, fo0, ints, S0, lim, pprm, fpar, ipar, xr, xrd, xrdd, mprm, lpar, lipar,
-                mpar, fo, fcs, obs, res, nclip, nsat, new, steps, starting):  # fmt: skip
+def step_mapped(a, x0, ints, fp, ip, ref, fo, fcs, obs, res, cnt, new, steps, starting):
     """One control period of N robots in the residual or wrench mode, into fresh outputs.
 
-    a (N, A) actions; fo0 (N, 15+9n) the full observations at the start of the period
-    (residual; the wrench mode ignores it), ints (N, k) the controller's integrators
-    (read only), S0 (N, 2n+6) states, lim (2n,) torque limits [N m]; pprm, fpar, ipar,
-    xr, xrd, xrdd, mprm as :func:`._envjit.step_torque`, with ipar[7] the mode; lpar,
-    lipar the law (:meth:`owmr_gym.control_law.LawSpec.kernel_args`); mpar (A,) the
-    action scale: residual_scale * torque_limit, or (wrench_limit (3), null_limit (2n)).
+    a (N, A) actions; x0 (N, 15+9n) the full observations at the start of the period
+    (the residual law reads them; the wrench mode only their states), ints (N, k) the
+    controller's integrators (read only); fp, ip the packed fixed arguments
+    (:func:`._envjit.pack_args`, mode ip[IP_MODE]; the extra blocks: lpar, lipar the law
+    (:meth:`owmr_gym.control_law.LawSpec.kernel_args`), mpar (A,) the action scale:
+    residual_scale * torque_limit, or (wrench_limit (3), null_limit (2n))); ref as
+    :func:`._envjit.step_torque`.
 
-    Writes fo, fcs, obs, res, nclip (N,) as step_torque, nsat (N,) the saturated motors,
-    new (N, k) the integrators after the step; on success only, adds 1 to steps and
-    clears starting. Returns (status, value): (0, rows that left the safe set), or
-    (BAD_ACTION / BAD_CONTROL / the plant's status, j) for the first failing row j;
-    then the caller's state is untouched (it reruns the general path)."""
-    N, Sd = S0.shape
-    n = ipar[5]
-    mode = ipar[7]
+    Writes fo, fcs, obs, res as step_torque, cnt (N, 2) the clipped entries and the
+    saturated motors, new (N, k) the integrators after the step; on success only, adds
+    1 to steps and clears starting. Returns (status, value): (0, rows that left the safe
+    set), or (BAD_ACTION / BAD_CONTROL / the plant's status, j) for the first failing
+    row j; then the caller's state is untouched (it reruns the general path)."""
+    N = x0.shape[0]
+    n = ip[5]
+    Sd = 2 * n + 6
+    mode = ip[IP_MODE]
     otau = Sd + 5 * n
-    row, sc, wk, cw, cnt = scratch(Sd, n)
+    lim, pprm, mprm, lpar, lipar, mpar = _unpack_mapped(fp, ip)
+    row, sc, wk, cw, nst = scratch(Sd, n)
     zero, buf, v, Jb, G, za, cb, sb = _work(Sd, n, ints.shape[1], a.shape[1])
     for j in range(N):
-        st = _torque(j, mode, a, fo0, ints, zero, starting, S0, lim, pprm, lpar, lipar, mpar,
-                     fo[j, otau : otau + 2 * n], new, nclip, nsat, buf, v, Jb, G, za, cb,
-                     sb)  # fmt: skip
+        s0 = x0[j, :Sd]
+        st = _torque(j, mode, a, x0, s0, ints, zero, starting, lim, pprm, lpar, lipar, mpar,
+                     fo[j, otau : otau + 2 * n], new, cnt, buf, v, Jb, G, za, cb, sb)  # fmt: skip
         if st == 0:
-            st = plant_row(j, S0, pprm, fpar, ipar, xr, xrd, xrdd, fo, fcs, row, sc, wk, cw, cnt)
+            st = plant_row(j, s0, pprm, fp, ip, ref, fo, fcs, row, sc, wk, cw, nst)
         if st != 0:
             return st, j
-    return 0, close(n, ipar[6], mprm, fo, fcs, obs, res, steps, starting)
+    return 0, close(n, ip[6], mprm, fo, fcs, obs, res, steps, starting)
 
 
 @njit(parallel=True, cache=CACHE, nogil=True)
-def step_mapped_parallel(a, fo0, ints, S0, lim, pprm, fpar, ipar, xr, xrd, xrdd, mprm, lpar,
-                         lipar, mpar, fo, fcs, obs, res, nclip, nsat, new, steps,
+def step_mapped_parallel(a, x0, ints, fp, ip, ref, fo, fcs, obs, res, cnt, new, steps,
                          starting):  # fmt: skip
     """:func:`step_mapped` with the rows on numba's threads (prange): the same results,
     every row computed; the status of the first failing row, if any (then nothing else
     is written: no measure, steps or flags)."""
-    N, Sd = S0.shape
-    n = ipar[5]
-    mode = ipar[7]
+    N = x0.shape[0]
+    n = ip[5]
+    Sd = 2 * n + 6
+    mode = ip[IP_MODE]
     otau = Sd + 5 * n
+    lim, pprm, mprm, lpar, lipar, mpar = _unpack_mapped(fp, ip)
     status = np.zeros(N, dtype=np.int64)
     for j in prange(N):
-        row, sc, wk, cw, cnt = scratch(Sd, n)
+        row, sc, wk, cw, nst = scratch(Sd, n)
         zero, buf, v, Jb, G, za, cb, sb = _work(Sd, n, ints.shape[1], a.shape[1])
-        st = _torque(j, mode, a, fo0, ints, zero, starting, S0, lim, pprm, lpar, lipar, mpar,
-                     fo[j, otau : otau + 2 * n], new, nclip, nsat, buf, v, Jb, G, za, cb,
-                     sb)  # fmt: skip
+        s0 = x0[j, :Sd]
+        st = _torque(j, mode, a, x0, s0, ints, zero, starting, lim, pprm, lpar, lipar, mpar,
+                     fo[j, otau : otau + 2 * n], new, cnt, buf, v, Jb, G, za, cb, sb)  # fmt: skip
         if st == 0:
-            st = plant_row(j, S0, pprm, fpar, ipar, xr, xrd, xrdd, fo, fcs, row, sc, wk, cw, cnt)
+            st = plant_row(j, s0, pprm, fp, ip, ref, fo, fcs, row, sc, wk, cw, nst)
         status[j] = st
     for j in range(N):
         if status[j] != 0:
             return status[j], j
-    return 0, close(n, ipar[6], mprm, fo, fcs, obs, res, steps, starting)
+    return 0, close(n, ip[6], mprm, fo, fcs, obs, res, steps, starting)
 
 
 @njit(cache=CACHE, nogil=True)
-def torques_mapped(a, fo0, ints, S0, lim, pprm, ipar, lpar, lipar, mpar, starting, tau, nclip,
-                   nsat, new, status):  # fmt: skip
+def torques_mapped(a, x0, ints, fp, ip, starting, tau, cnt, new, status):
     """The torque map of :func:`step_mapped` alone, for the general path (a step of some
-    rows, or after a failed fused step): per row j, tau[j], nclip[j], nsat[j], new[j] and
+    rows, or after a failed fused step): per row j, tau[j], cnt[j], new[j] and
     status[j] (0, BAD_ACTION or BAD_CONTROL), every row computed. The same inlined code
     as the fused step, so both paths give the same numbers bit for bit."""
-    N, Sd = S0.shape
-    n = ipar[5]
-    mode = ipar[7]
+    N = x0.shape[0]
+    n = ip[5]
+    Sd = 2 * n + 6
+    mode = ip[IP_MODE]
+    lim, pprm, _mprm, lpar, lipar, mpar = _unpack_mapped(fp, ip)
     zero, buf, v, Jb, G, za, cb, sb = _work(Sd, n, ints.shape[1], a.shape[1])
     for j in range(N):
-        status[j] = _torque(j, mode, a, fo0, ints, zero, starting, S0, lim, pprm, lpar, lipar,
-                            mpar, tau[j], new, nclip, nsat, buf, v, Jb, G, za, cb,
+        status[j] = _torque(j, mode, a, x0, x0[j, :Sd], ints, zero, starting, lim, pprm, lpar,
+                            lipar, mpar, tau[j], new, cnt, buf, v, Jb, G, za, cb,
                             sb)  # fmt: skip

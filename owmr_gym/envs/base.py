@@ -81,6 +81,7 @@ class OWMREnv(gym.Env):
             self._core.obs_low, self._core.obs_high, dtype=self._core.obs_dtype
         )
         self._act_shape = (A,)
+        self._a64 = np.empty((1, A))  # the float64 action of the residual / wrench kernel
         self._has_reset = False
         self._renderer = None
         self._path: list[tuple[float, float]] = []
@@ -114,30 +115,23 @@ class OWMREnv(gym.Env):
         core = self._core
         r = None
         if (
-            core._fused
-            and type(action) is np.ndarray
+            type(action) is np.ndarray
             and action.shape == self._act_shape
             and action.dtype in _FLOATS
-        ):  # the fused kernel takes the array as it is and checks finiteness itself
-            r = core.fused_step(action[None])  # a (1, 2n) view
-        out = None
-        if (
-            r is None
-            and core._fused_map is not None
-            and type(action) is np.ndarray
-            and action.shape == self._act_shape
-            and action.dtype in _FLOATS
-        ):  # residual / wrench mode: the fused map's kernel (it checks finiteness itself)
-            out = core._fused_map.step(core, action.astype(np.float64)[None])
+        ):  # the fused kernels check finiteness themselves
+            if core._fused:  # torque mode: the array as it is, a (1, 2n) view
+                r = core.fused_step(action[None])
+            elif core._fused_map is not None:  # residual / wrench mode: float64
+                a64 = self._a64  # the kernel's input only (read, never handed out)
+                a64[0] = action
+                r = core._fused_map.step(core, a64)
         if r is not None:
-            fo, fcs, obs, res, n_clip, ended = r
-            c = n_clip.item(0)
+            fo, fcs, obs, res, cnt, ended = r
+            fo0 = fo[0]
             obs, info = self._finish(
-                fo[0], fcs[0], res[0], obs[0] if core._default_obs else None, c, c,
-                core.reasons(res)[0] if ended else "", fo[0],
+                fo0, fcs[0], res[0], obs[0] if core._default_obs else None, cnt.item(1),
+                cnt.item(0), core.reasons(res)[0] if ended else "", fo0,
             )  # fmt: skip
-        elif out is not None:
-            obs, info = self._finish_out(out)
         else:  # any other input, or the fused step failed (state untouched)
             a = core.check_action(action, self._act_shape, not core.checks_finite_in_torques)
             core._rngs[0] = self.np_random  # the sensor noise source (if the user replaced it)
@@ -161,7 +155,7 @@ class OWMREnv(gym.Env):
 
     def _finish(self, fo, f_cs, res, obs, saturated, clipped, reason, measured):
         """(observation, info) of robot 0 from its full observation fo (15+9n,), f_cs
-        (3n,), measurement row res (12,) (EnvCore.RES), observation (D,) or None (full
+        (3n,), measurement row res (12 + n,) (EnvCore.RES), observation (D,) or None (full
         mode: the measured fo), counts, termination reason and the measured full
         observation (fo itself unless a sensor option is on); sets the step's (reward,
         terminated). The info arrays are views of the step's fresh arrays."""
@@ -169,8 +163,7 @@ class OWMREnv(gym.Env):
         r = res.tolist()
         info = build_info(
             StepInfo, self._ix, fo, f_cs, res, r, saturated, clipped, reason,
-            core.steps.item(0) * self.dt, core.contact_use(fo[None, core.lay.fo.f])[0],
-            core.slip[0].copy(), measured,
+            core.steps.item(0) * self.dt, core.slip[0].copy(), measured,
         )  # fmt: skip
         self._last = (r[10], r[11] != 0.0)
         return (obs if obs is not None else measured.copy()), info

@@ -54,7 +54,7 @@ from ..references import SinusoidalReference
 from ..scenarios import regulation_goal
 from . import _fusedmap, actions, reset
 from ._fieldchecks import draw_params
-from ._kernels import RES_REWARDS, RES_TERMINATION, RES_WIDTH, get_kernel
+from ._kernels import RES_FRICTION, RES_REWARDS, RES_TERMINATION, get_kernel, res_width
 from .config import ACTION_MODES, OBSERVATION_MODES, EnvConfig, make_config, valid_kwargs
 from .controller import CONTROLLERS, controller_law, make_controller
 from .layout import obs_layout
@@ -76,8 +76,39 @@ __all__ = [
 ]
 
 
+class _FoView:
+    """A state array of :class:`EnvCore` (S, zd, f, tau_prev): assigned as any attribute,
+    except that a fused step leaves it None, to be made on first read as the view of the
+    step's full observation (``core._fo``, which the fused steps read instead); so a run
+    of fused steps slices nothing. Invariant: whenever ``core._fo`` is None, none is."""
+
+    def __init__(self, field: str) -> None:
+        self.field = field  #: the FullObsLayout slice it views
+
+    def __set_name__(self, owner: type, name: str) -> None:
+        self.key = "_" + name
+
+    def __get__(self, core: Any, owner: type | None = None) -> Any:
+        if core is None:
+            return self
+        d = core.__dict__
+        v = d[self.key]
+        if v is None:
+            v = d[self.key] = core._fo[:, getattr(core.lay.fo, self.field)]
+        return v
+
+    def __set__(self, core: Any, v: np.ndarray) -> None:
+        core.__dict__[self.key] = v
+
+
 class EnvCore:
     """N robots, one batched plant call per step. Not a Gymnasium object itself."""
+
+    #: the state arrays (N, 2n+6), (N, 2n), (N, 3n), (N, 2n) (see _FoView)
+    S = _FoView("state")
+    zd = _FoView("zeta_dot")
+    f = _FoView("f")
+    tau_prev = _FoView("tau_prev")
 
     def __init__(self, cfg: EnvConfig, num_envs: int) -> None:
         self.cfg = cfg
@@ -136,20 +167,21 @@ class EnvCore:
         self.slip = np.zeros((N, n))
         self.refs: list[SinusoidalReference] = [regulation_goal()] * N
         self._refcache = reset.ReferenceCache(N, cfg.dt)
+        self._rows = range(N)
         self._ref_bad: list[int] | None = None  # rows whose reference just turned non-finite
-        self.xr = np.zeros((N, 3))
-        self.xrd = np.zeros((N, 3))
-        self.xrdd = np.zeros((N, 3))
+        #: (xi_r, xi_r', xi_r'') (N, 9) at the current step (only ever written in place)
+        self.ref = np.zeros((N, 9))
+        #: the true full observation at the current step (N, 15+9n), or None: kept while
+        #: nothing changes the state (see _true_full_obs), never written into
+        self._fo: np.ndarray | None = None
         self.episode_start = np.ones(N, dtype=bool)
         if self._fused:  # arrays the fused step allocates, and its fixed arguments
             D = self.obs_dim if self._default_obs else 0
-            self._fused_shapes = ((N, full_obs_dim(p)), (N, 3 * n), (N, RES_WIDTH), (N, D))
-            # xr, xrd, xrdd are only ever written in place, so the tuple stays valid
+            self._fused_shapes = ((N, full_obs_dim(p)), (N, 3 * n), (N, res_width(n)), (N, D))
             prm, fpar, ipar = self._stepper.kernel_args()
-            ipar = np.concatenate([ipar, np.array([n, self._flags], dtype=np.int64)])
-            self._fused_args = (
-                cfg.torque_limit, prm, fpar, ipar, self.xr, self.xrd, self.xrdd, self._prm
-            )  # fmt: skip
+            self._fused_args = self._kernel.pack_args(
+                fpar, cfg.torque_limit, prm, self._prm, ipar, n, self._flags
+            )
         #: the residual / wrench modes' one kernel call per step (None: the general path)
         self._fused_map = _fusedmap.build(self) if fusable and not self._fused else None
 
@@ -214,21 +246,37 @@ class EnvCore:
             )
 
     def _own(self) -> None:
+        """Copy on write: fresh state arrays (earlier infos hold views of the old ones),
+        about to be written in place (so the cached full observation goes too)."""
         self.S, self.f, self.f_cs = self.S.copy(), self.f.copy(), self.f_cs.copy()
         self.zd, self.tau_prev, self.steps = self.zd.copy(), self.tau_prev.copy(), self.steps.copy()
         self.slip = self.slip.copy()
+        self._fo = None  # after the copies: a state array may still be a view to make
 
     def _eval_ref(self, rows: np.ndarray | None = None, ahead: int = 0) -> None:
-        """xi_r, xi_r', xi_r'' at t = (steps + ahead) * dt for ``rows`` (from the cache).
+        """ref = (xi_r, xi_r', xi_r'') at t = (steps + ahead) * dt for ``rows`` (from the cache).
         Rows whose reference is not finite there keep their last values and are listed
         in ``self._ref_bad`` (the step terminates them: ``reference_error``)."""
         self._ref_bad = None
         if not self.tracking:
             return  # constant goal: xr = goal (0), derivatives 0
-        rows = range(self.N) if rows is None else rows
-        self._ref_bad = self._refcache.write(
-            self.refs, self.steps, rows, ahead, self.xr, self.xrd, self.xrdd
-        )
+        rows = self._rows if rows is None else rows
+        self._ref_bad = self._refcache.write(self.refs, self.steps, rows, ahead, self.ref)
+
+    @property
+    def xr(self) -> np.ndarray:
+        """xi_r (N, 3) at the current step (a view of ``ref``)."""
+        return self.ref[:, 0:3]
+
+    @property
+    def xrd(self) -> np.ndarray:
+        """xi_r' (N, 3) at the current step (a view of ``ref``)."""
+        return self.ref[:, 3:6]
+
+    @property
+    def xrdd(self) -> np.ndarray:
+        """xi_r'' (N, 3) at the current step (a view of ``ref``)."""
+        return self.ref[:, 6:9]
 
     # ------------------------------------------------------------------ step
     def check_action(self, a: object, shape: tuple[int, ...], finite: bool = True) -> np.ndarray:
@@ -250,24 +298,33 @@ class EnvCore:
         controllers read; the true one unless a sensor option is on, :mod:`.sensors`)."""
         if self.sensors.active:
             return self._fo_meas.copy()
-        return self._true_full_obs()
+        return self._true_full_obs().copy()
 
     def _true_full_obs(self) -> np.ndarray:
-        """The true full observation (N, 15+9n) at the current step."""
-        return np.concatenate(
-            [self.S, self.zd, self.f, self.tau_prev, self.xr, self.xrd, self.xrdd], axis=-1
-        )
+        """The true full observation (N, 15+9n) at the current step: (S, zd, f, tau_prev,
+        ref). Kept in ``self._fo`` until the state changes (a fused step hands over the
+        array its kernel wrote, whose views the state arrays then are; every other state
+        write drops it: ``_own``, the general step). Read it, never write into it: it is
+        handed out as the step's ``info["full_obs"]``."""
+        fo = self._fo
+        if fo is None:
+            fo = np.concatenate([self.S, self.zd, self.f, self.tau_prev, self.ref], axis=-1)
+            self._fo = fo
+        return fo
 
     # ------------------------------------------------------------------ plant
     def plant_state(self) -> np.ndarray:
         """The plant's state of every robot: (N, 2n+6) rigid, (N, 4n+6) = (S, zd) friction."""
         return np.concatenate([self.S, self.zd], axis=-1) if self._friction else self.S.copy()
 
-    def contact_use(self, f: np.ndarray) -> np.ndarray:
-        """friction_utilisation |(f_ix, f_iy)| / (mu N_i), (N, n) [-], of all robots' forces
-        f (N, 3n) (:func:`owmr_gym.contact.friction_utilisation`, each robot's mu, N_i)."""
+    def contact_use(self, f: np.ndarray, rows: np.ndarray | None = None) -> np.ndarray:
+        """friction_utilisation |(f_ix, f_iy)| / (mu N_i), (k, n) [-], of the forces f
+        (k, 3n) of ``rows`` (all if None) (:func:`owmr_gym.contact.friction_utilisation`,
+        each robot's mu, N_i). The measure writes it into ``res`` with the nominal mu N_i;
+        under ``randomize`` :meth:`_measure` overwrites it with this."""
         fw = f.reshape(*f.shape[:-1], self.n, 3)
-        return np.hypot(fw[..., 0], fw[..., 1]) * self._cone_inv
+        cone = self._cone_inv if rows is None else self._cone_inv[rows]
+        return np.hypot(fw[..., 0], fw[..., 1]) * cone
 
     def _plant(self, S, tau, zd, rows=None):
         """(state, f, f_cs, zeta_dot, slip speed or None) of one plant period from S (k, 2n+6),
@@ -339,6 +396,7 @@ class EnvCore:
                 if r[4] is not None:
                     sl1[j] = r[4][0]
         if all_rows:
+            self._fo = None
             self.S, self.f, self.f_cs, self.zd, self.tau_prev = S1, f1, fcs1, zd1, tau
             if sl1 is not None:
                 self.slip = sl1
@@ -373,52 +431,73 @@ class EnvCore:
         update: the same numbers as the general path (tests check bit for bit).
 
         a: (N, 2n) float32 or float64 actions. Returns (fo (N, 15+9n), f_cs (N, 3n),
-        obs (N, D) float32, res (N, 12) as :meth:`_measure`, clipped entries (N,),
-        number of rows that left the safe set), all fresh arrays; or None, with the
-        state untouched, if any row fails (a non-finite action or a numerical error:
-        the caller reruns the general path, which raises or terminates the row)."""
-        if self.tracking:
-            self._eval_ref(ahead=1)  # the reference at the end of the period
-            if self._ref_bad is not None:  # not finite: the general path terminates the row
-                self._eval_ref()
-                return None
+        obs (N, D) float32, res (N, 12 + n) as :meth:`_measure`, counts (N, 2): clipped
+        entries and saturated motors (the same here), number of rows that left the safe
+        set), all fresh arrays; or None, with the state untouched, if any row fails (a
+        non-finite action or a numerical error: the caller reruns the general path,
+        which raises or terminates the row)."""
+        x0 = self._true_full_obs()  # before the reference moves
+        if not self._fused_begin():
+            return None
         shp = self._fused_shapes
         fo, fcs, res = np.empty(shp[0]), np.empty(shp[1]), np.empty(shp[2])
         obs = np.empty(shp[3], np.float32)
-        n_clip = np.empty(self.N, np.int64)
+        cnt = np.empty((self.N, 2), np.int64)
         kernel = self._kernel.step_torque
         if self.N >= PARALLEL_MIN_BATCH and get_parallel():  # the rows on numba's threads
             kernel = self._kernel.step_torque_parallel
+        fp, ip = self._fused_args
         status, ended = kernel(
-            a, self.S, *self._fused_args, fo, fcs, obs, res, n_clip, self.steps, self.episode_start
+            a, x0, fp, ip, self.ref, fo, fcs, obs, res, cnt, self.steps, self.episode_start
         )
-        if status:
-            if self.tracking:
-                self._eval_ref()
+        if not self._fused_end(status, fo, fcs):
             return None
-        L = self.lay.fo  # fo = (state | zeta' | f | tau | reference)
-        self.S, self.zd, self.f = fo[:, L.state], fo[:, L.zeta_dot], fo[:, L.f]
-        self.f_cs, self.tau_prev = fcs, fo[:, L.tau_prev]
-        return fo, fcs, obs, res, n_clip, ended
+        return fo, fcs, obs, res, cnt, ended
+
+    def _fused_begin(self) -> bool:
+        """Before a fused kernel call (torque, residual, wrench): the reference at the end
+        of the period into ``ref``. False, with ``ref`` back at the current step, if a
+        row's reference is not finite there (the general path then terminates the row)."""
+        if self.tracking:  # _eval_ref(ahead=1), one call less
+            bad = self._ref_bad = self._refcache.write(
+                self.refs, self.steps, self._rows, 1, self.ref
+            )
+            if bad is not None:
+                self._eval_ref()
+                return False
+        return True
+
+    def _fused_end(self, status: int, fo: np.ndarray, fcs: np.ndarray) -> bool:
+        """After a fused kernel call with ``status``: on success (0) the new state is the
+        kernel's fo (S, zeta', f, tau_prev become views of it, and it is the full
+        observation now) and fcs; True. Else ``ref`` goes back to the current step (the
+        kernel wrote no state) and False."""
+        if status:
+            self._eval_ref()
+            return False
+        d = self.__dict__  # S, zeta', f, tau_prev: views of fo, made when read (_FoView)
+        d["_S"] = d["_zd"] = d["_f"] = d["_tau_prev"] = None
+        self.f_cs = fcs
+        self._fo = fo
+        return True
 
     #: (N,) object array of termination reasons ("" for none) from res (measure.reasons)
     reasons = staticmethod(reasons)
-    #: columns of the per-row result array ``res`` (measure.RES)
+    #: the scalar columns of the per-row result array ``res`` (measure.RES)
     RES = RES
 
     def _step_fused(self, a: np.ndarray) -> dict[str, Any] | None:
         """:meth:`fused_step` (the residual and wrench modes: ``_fused_map.step``) as a
         :meth:`step_rows` dict (None if a row failed)."""
-        if self._fused_map is not None:
-            return self._fused_map.step(self, a)
-        r = self.fused_step(a)
+        fm = self._fused_map
+        r = self.fused_step(a) if fm is None else fm.step(self, a)
         if r is None:
             return None
-        fo, _fcs, obs, res, n_clip, ended = r  # f_cs: the core's (self.f_cs), as step_rows
+        fo, fcs, obs, res, cnt, ended = r
         return {
             "obs": obs if self._default_obs else None, "full_obs": fo, "res": res,
-            "reason": self.reasons(res) if ended else None, "action_clipped": n_clip,
-            "saturation_count": n_clip, "f_cs": self.f_cs, "slip": self.slip.copy(),
+            "reason": self.reasons(res) if ended else None, "action_clipped": cnt[:, 0],
+            "saturation_count": cnt[:, 1], "f_cs": fcs, "slip": self.slip.copy(),
             "measured": fo,
         }  # fmt: skip
 
@@ -428,9 +507,10 @@ class EnvCore:
         observation's tau_prev; ``tau is None`` marks a reset (rewards 0).
 
         Returns {"obs": (N, D) float32 or None (full mode), "full_obs": (N, 15+9n),
-        "f_cs": (N, 3n), "res": (N, 12) with columns :attr:`RES` (code: 0 safe,
+        "f_cs": (N, 3n), "res": (N, 12 + n) with columns :attr:`RES` (code: 0 safe,
         1 position_error, 2 speed, 3 yaw_rate, -1 numerical_error, -2 reference_error;
-        nonzero = terminated), "reason": None (nobody terminated) or an (N,) object
+        nonzero = terminated) and the friction utilisations from ``RES_FRICTION`` on,
+        "reason": None (nobody terminated) or an (N,) object
         array of strings}. One numba call when available (see
         :mod:`owmr_gym.envs._kernels`), else :func:`~owmr_gym.envs.measure.measure_numpy`.
         """
@@ -444,6 +524,9 @@ class EnvCore:
             w[:, 4::2] += fo[:, m + 2 : m + 3]  # eta_i' -> beta_i' = eta_i' + theta'
             kw = self._kw if rows is None else self._kw[rows]
             res[:, 6] = np.add.reduce(w * w * kw, axis=-1)
+            res[:, RES_FRICTION : RES_FRICTION + self.n] = self.contact_use(
+                fo[:, self.lay.fo.f], rows
+            )
         fo_m = fo
         if self.sensors.active:  # the observation from the measurement, the rest true
             fo_m, fcs_m = self.sensors.measure(rows, fo, fcs, self._rngs, tau is None)
@@ -463,7 +546,7 @@ class EnvCore:
         if self._kernel is None:
             return measure_numpy(fo, fcs, self.lay)
         obs = np.empty((len(fo), self.obs_dim if self._default_obs else 0), dtype=np.float32)
-        res = np.empty((len(fo), RES_WIDTH))
+        res = np.empty((len(fo), res_width(self.n)))
         self._kernel.measure(fo, fcs, self.n, self._flags, self._prm, obs, res)
         return obs, res
 

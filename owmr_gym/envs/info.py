@@ -6,8 +6,7 @@ The keys and their meaning are documented in :data:`owmr_gym.envs._docs.INFO`.
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -15,6 +14,7 @@ from ..fullobs import FullObsLayout
 from ._kernels import (
     RES_ENERGY_INDEX,
     RES_F_CS_NORM,
+    RES_FRICTION,
     RES_KINETIC_ENERGY,
     RES_POSTURE_ERROR,
     RES_REWARD_ENERGY,
@@ -30,8 +30,7 @@ INFO_KEYS = ("posture_error", "f_cs", "f_cs_norm", "tau", "energy_index", "kinet
              "termination_reason", "friction_utilisation", "slip_speed")  # fmt: skip
 
 
-@dataclass(frozen=True)
-class InfoIndex:
+class InfoIndex(NamedTuple):
     """Index keys into fo / res for one robot (1-D rows) or a batch (leading robot axis):
     precomputed once, so the builder does plain indexing (no ``...``) on the hot path."""
 
@@ -41,11 +40,13 @@ class InfoIndex:
     zeta: Any
     xi_dot: Any
     zeta_dot: Any
+    fu: Any  #: res columns RES_FRICTION... (friction_utilisation)
 
 
 def info_index(L: FullObsLayout, batch: bool) -> InfoIndex:
     """The :class:`InfoIndex` of full-observation layout ``L``, for a batch or one row."""
-    keys = (RES_POSTURE_ERROR, L.tau_prev, L.xi, L.zeta, L.xi_dot, L.zeta_dot)
+    fu = slice(RES_FRICTION, RES_FRICTION + (L.f.stop - L.f.start) // 3)  # n columns
+    keys = (RES_POSTURE_ERROR, L.tau_prev, L.xi, L.zeta, L.xi_dot, L.zeta_dot, fu)
     return InfoIndex(*((slice(None), k) if batch else k for k in keys))
 
 
@@ -60,29 +61,29 @@ def build_info(
     clipped: Any,
     reason: Any,
     t: Any,
-    friction_utilisation: Any,
     slip_speed: Any,
     measured: Any,
 ) -> Any:
     """``make(**info)`` for one robot or a batch, over arrays of any leading shape.
 
     fo (..., 15+9n) full observation (indexed by ``ix``, :func:`info_index`),
-    f_cs (..., 3n), res (..., RES_WIDTH) the measurement record (columns ``RES_*`` of
-    :mod:`owmr_gym.envs._kernels`) and ``cols`` its columns (``res.tolist()`` for
-    one robot: Python floats; ``res.T`` for a batch: (N,) views); saturated, clipped,
-    reason and t as the info holds them (int / str / float for one robot, (N,) arrays
-    for a batch); friction_utilisation and slip_speed (..., n) fresh arrays
-    (:meth:`owmr_gym.envs.core.EnvCore.contact_use`, ``EnvCore.slip``); ``measured``
+    f_cs (..., 3n), res (..., 12 + n) the measurement record (columns ``RES_*`` of
+    :mod:`owmr_gym.envs._kernels`, with the friction utilisations) and ``cols`` its
+    columns (``res.tolist()`` for one robot: Python floats; ``res.T`` for a batch: (N,)
+    views); saturated, clipped, reason and t as the info holds them (int / str / float
+    for one robot, (N,) arrays for a batch); slip_speed (..., n) a fresh array
+    (``EnvCore.slip``); ``measured``
     the measured full observation (``info["full_obs"]``: fo itself unless a sensor
     option is on, :mod:`owmr_gym.envs.sensors`). The arrays
     are views of the step's fresh arrays (the env core never
     writes into an array it has handed out).
     """
+    perr, tau, xi, zeta, xi_dot, zeta_dot, fu = ix  # a NamedTuple: one unpack
     return make(
-        posture_error=res[ix.perr],
+        posture_error=res[perr],
         f_cs=f_cs,
         f_cs_norm=cols[RES_F_CS_NORM],
-        tau=fo[ix.tau],
+        tau=fo[tau],
         energy_index=cols[RES_ENERGY_INDEX],
         kinetic_energy=cols[RES_KINETIC_ENERGY],
         saturation_count=saturated,
@@ -90,13 +91,13 @@ def build_info(
         reward_posture=cols[RES_REWARD_POSTURE],
         reward_force=cols[RES_REWARD_FORCE],
         reward_energy=cols[RES_REWARD_ENERGY],
-        xi=fo[ix.xi],
-        zeta=fo[ix.zeta],
-        xi_dot=fo[ix.xi_dot],
-        zeta_dot=fo[ix.zeta_dot],
+        xi=fo[xi],
+        zeta=fo[zeta],
+        xi_dot=fo[xi_dot],
+        zeta_dot=fo[zeta_dot],
         full_obs=measured,
         t=t,
         termination_reason=reason,
-        friction_utilisation=friction_utilisation,
+        friction_utilisation=res[fu],
         slip_speed=slip_speed,
     )

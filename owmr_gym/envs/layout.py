@@ -20,6 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..contact import normal_loads
 from ..dynamics import kinetic_weights
 from ..fullobs import FullObsLayout, layout
 from ._refgen import V_MAX, W_MAX
@@ -46,7 +47,9 @@ class ObsLayout:
     lims: np.ndarray  #: (3,) safe set: max_position_error, max_speed, max_yaw_rate
     wts: np.ndarray  #: (3,) reward weights: posture, force, energy
     k_w: np.ndarray  #: (3 + 2n,) kinetic-energy weights (dynamics.kinetic_weights)
-    prm: np.ndarray  #: the measure kernel's parameters: lims | wts | k_w | obs_high | obs_idx
+    cone_inv: np.ndarray  #: (n,) 1 / (mu N_i) [1/N]: friction_utilisation = |(f_ix, f_iy)| * it
+    #: the measure kernel's parameters: lims | wts | k_w | obs_high | obs_idx | cone_inv
+    prm: np.ndarray
     flags: int  #: 1 tracking, 2 observe_force, 4 default observation
 
 
@@ -106,10 +109,11 @@ def obs_layout(cfg: EnvConfig) -> ObsLayout:
     lims = np.array([cfg.max_position_error, cfg.max_speed, cfg.max_yaw_rate])
     wts = np.array([cfg.posture_weight, cfg.force_weight, cfg.energy_weight])
     k_w = kinetic_weights(cfg.params)
-    # for the kernel: limits, weights, kinetic weights, obs bounds, pool indices
+    cone_inv = 1.0 / (cfg.params.mu * normal_loads(cfg.params))
+    # for the kernel: limits, weights, kinetic weights, obs bounds, pool indices, 1/(mu N_i)
     khi = hi if default else np.zeros(0)
     kidx = idx if default else np.zeros(0)
-    prm = np.concatenate([lims, wts, k_w, khi, kidx]).astype(float)
+    prm = np.concatenate([lims, wts, k_w, khi, kidx, cone_inv]).astype(float)
     flags = (1 if tracking else 0) | (2 if cfg.observe_force else 0) | (4 if default else 0)
     return ObsLayout(
         n=cfg.params.n,
@@ -126,6 +130,7 @@ def obs_layout(cfg: EnvConfig) -> ObsLayout:
         lims=lims,
         wts=wts,
         k_w=k_w,
+        cone_inv=cone_inv,
         prm=prm,
         flags=flags,
     )

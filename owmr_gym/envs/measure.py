@@ -2,9 +2,11 @@
 rewards and the safe set, as numpy; the reference of the numba kernel
 :func:`owmr_gym.envs._envjit.measure` (tests/test_env_physics.py checks they agree).
 
-Result record ``res`` (N, RES_WIDTH), columns named once in
+Result record ``res`` (N, res_width(n)), columns named once in
 :mod:`owmr_gym.envs._kernels` (``RES_*``, shared with the kernel; :data:`RES` gives them
-as labels); its last column is the termination code, named by :data:`TERMINATION_REASONS`.
+as labels); its column RES_TERMINATION is the termination code, named by
+:data:`TERMINATION_REASONS`, and the n columns from RES_FRICTION on are the wheels'
+friction utilisation.
 """
 
 from __future__ import annotations
@@ -14,6 +16,7 @@ import numpy as np
 from ._kernels import (
     RES_ENERGY_INDEX,
     RES_F_CS_NORM,
+    RES_FRICTION,
     RES_KINETIC_ENERGY,
     RES_POSTURE_ERROR,
     RES_POSTURE_ERROR_NORM,
@@ -22,14 +25,14 @@ from ._kernels import (
     RES_REWARD_FORCE,
     RES_REWARD_POSTURE,
     RES_TERMINATION,
-    RES_WIDTH,
+    res_width,
 )
 from .layout import ObsLayout
 
 __all__ = ["RES", "TERMINATION_REASONS", "NUMERICAL_ERROR", "REFERENCE_ERROR", "measure_numpy",
            "reasons"]  # fmt: skip
 
-#: columns of the per-row result array ``res``
+#: the scalar columns of the per-row result array ``res`` (then n friction utilisations)
 RES = ("posture_error x", "y", "theta", "posture_error_norm", "f_cs_norm", "energy_index",
        "kinetic_energy", "reward_posture", "reward_force", "reward_energy", "reward",
        "code")  # fmt: skip
@@ -56,7 +59,7 @@ def reasons(res: np.ndarray) -> np.ndarray:
 
 
 def measure_numpy(fo: np.ndarray, fcs: np.ndarray, lay: ObsLayout) -> tuple[np.ndarray, np.ndarray]:
-    """(obs (N, D) float32, res (N, 12)) at full observations fo (N, 15+9n) and
+    """(obs (N, D) float32, res (N, 12 + n)) at full observations fo (N, 15+9n) and
     corrected internal forces f_cs (N, 3n) (world frame); the step's torques are fo's
     tau_prev. The same numbers as the kernel to rounding."""
     L = lay.fo
@@ -95,8 +98,10 @@ def measure_numpy(fo: np.ndarray, fcs: np.ndarray, lay: ObsLayout) -> tuple[np.n
         obs = obs.astype(np.float32)
     else:
         obs = np.empty((N, 0), dtype=np.float32)
-    res = np.empty((N, RES_WIDTH))
+    res = np.empty((N, res_width(n)))
     res[:, RES_POSTURE_ERROR] = perr
+    fw = fo[:, L.f].reshape(N, n, 3)  # owmr_gym.contact.friction_utilisation
+    res[:, RES_FRICTION : RES_FRICTION + n] = np.hypot(fw[..., 0], fw[..., 1]) * lay.cone_inv
     g = np.empty((N, 3))  # safe set: ||position error||, ||(x', y')||, |theta'|
     g[:, 0] = np.hypot(V[:, 0, 0], V[:, 0, 1])
     g[:, 1] = np.hypot(V[:, 1, 0], V[:, 1, 1])

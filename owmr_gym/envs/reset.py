@@ -154,10 +154,11 @@ def draw(
 
 
 class ReferenceCache:
-    """Per row: :data:`REF_CHUNK` samples of (xi_r, xi_r', xi_r'') from the control period
-    k0 on, evaluated in one vectorised call (``ref(t)`` with t of shape (C, 1, 1): the same
-    elementwise arithmetic as a scalar call, so the values are identical), and the first
-    sample that is not finite (a reference can turn NaN or overflow later in time)."""
+    """Per row: :data:`REF_CHUNK` samples of (xi_r, xi_r', xi_r'') (C, 9) from the control
+    period k0 on, evaluated in one vectorised call (``ref(t)`` with t of shape (C, 1, 1):
+    the same elementwise arithmetic as a scalar call, so the values are identical), and
+    the first sample that is not finite (a reference can turn NaN or overflow later in
+    time)."""
 
     def __init__(self, N: int, dt: float) -> None:
         self.dt = dt
@@ -166,25 +167,27 @@ class ReferenceCache:
     def clear(self, i: int) -> None:
         self.entries[i] = None
 
-    def write(self, refs, steps, rows, ahead, xr, xrd, xrdd) -> list[int] | None:
-        """xr[i], xrd[i], xrdd[i] = the reference of row i at t = (steps[i] + ahead) * dt
-        for i in ``rows``. A row whose sample is not finite keeps its last values and is
+    def write(self, refs, steps, rows, ahead, ref) -> list[int] | None:
+        """ref[i] = (xi_r, xi_r', xi_r'') (9,) of row i at t = (steps[i] + ahead) * dt for
+        i in ``rows``. A row whose sample is not finite keeps its last values and is
         returned (None: every row was finite)."""
-        C, bad = REF_CHUNK, None
+        bad = None
         for i in rows:
-            k = int(steps[i]) + ahead
-            c = self.entries[i]
-            if c is None or not (c[0] <= k < c[0] + C):
-                ts = (np.arange(k, k + C) * self.dt)[:, None, None]
-                vals = refs[i](ts)
-                fin = np.isfinite(vals[0]) & np.isfinite(vals[1]) & np.isfinite(vals[2])
-                ok = fin.reshape(C, -1).all(axis=1)
-                first_bad = k + int(np.argmin(ok)) if not ok.all() else k + C
-                c = (k, *vals, first_bad)
-                self.entries[i] = c
-            if k >= c[4]:
+            k = steps.item(i) + ahead
+            c = self.entries[i]  # (k0, k0 + C, first non-finite k, the C samples' rows)
+            if c is None or not c[0] <= k < c[1]:
+                c = self.entries[i] = self._fill(refs[i], k)
+            if k >= c[2]:
                 bad = [i] if bad is None else [*bad, i]
                 continue
-            j = k - c[0]
-            xr[i], xrd[i], xrdd[i] = c[1][j], c[2][j], c[3][j]
+            ref[i] = c[3][k - c[0]]
         return bad
+
+    def _fill(self, r, k: int) -> tuple:
+        """The cache entry of reference r from the control period k on."""
+        C = REF_CHUNK
+        ts = (np.arange(k, k + C) * self.dt)[:, None, None]
+        vals = np.concatenate([np.reshape(v, (C, 3)) for v in r(ts)], axis=-1)  # (C, 9)
+        ok = np.isfinite(vals).all(axis=1)
+        first_bad = k + int(np.argmin(ok)) if not ok.all() else k + C
+        return k, k + C, first_bad, list(vals)  # row views: cheaper to index than vals

@@ -210,13 +210,14 @@ class OWMRVectorEnv(VectorEnv):
         """The rendered paths: restart those of the ``restarted`` rows, extend the others."""
         if self.render_mode is None:
             return
-        S = self._core.S
-        for i in range(self.num_envs):
-            pt = (float(S[i, 0]), float(S[i, 1]))
-            if restarted[i]:
-                self._paths[i] = [pt]
+        paths = self._paths
+        xy = self._core.S[:, :2].tolist()  # one conversion, not 2N numpy scalars
+        for i, r in enumerate(restarted.tolist()):
+            pt = tuple(xy[i])
+            if r:
+                paths[i] = [pt]
             else:
-                self._paths[i].append(pt)
+                paths[i].append(pt)
 
     def _obs(self, out: dict[str, np.ndarray]) -> np.ndarray:
         if out["obs"] is not None:
@@ -230,8 +231,7 @@ class OWMRVectorEnv(VectorEnv):
             dict, self._ix, out["full_obs"], out["f_cs"], res, res.T,
             out["saturation_count"], out["action_clipped"],
             np.full(len(res), "", dtype=object) if reason is None else reason,
-            core.steps * self.dt, core.contact_use(out["full_obs"][:, core.lay.fo.f]), out["slip"],
-            out["measured"],
+            core.steps * self.dt, out["slip"], out["measured"],
         )  # fmt: skip
         if not masks:
             return info
