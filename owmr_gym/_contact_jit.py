@@ -3,13 +3,13 @@
 Scalar transcriptions of the numpy reference (:func:`owmr_gym.contact._fderiv`, Eq. C1-C3,
 and the RK4 / DOP853 periods of :mod:`owmr_gym.contact_step`); they agree with it to
 1e-12 (relative), which ``tests/test_contact_jit.py`` checks. The step control, the
-DOP853 tableau, the net torque (eq. 20) and the finiteness checks are those of
-:mod:`owmr_gym._jit`, the codes and constants those of :mod:`owmr_gym._spec` (imported,
-not restated).
+DOP853 tableau, the net torque (eq. 20) and the finiteness checks are those of the
+plant's kernels (:mod:`owmr_gym._jit_integrate`, :mod:`owmr_gym._jit_plant`), the codes
+and constants those of :mod:`owmr_gym._spec` (imported, not restated).
 
 Layouts (one robot, n wheels, S = 4n + 6):
 
-- ``prm`` (8 + 6n,): ``_jit.pack_params(p)`` (7 + 5n: r, d, D, m0, I0, I_wb, I_bw,
+- ``prm`` (8 + 6n,): ``_jit_plant.pack_params(p)`` (7 + 5n: r, d, D, m0, I0, I_wb, I_bw,
   alpha (n), tau_L (2n), cos alpha (n), sin alpha (n)) then v_slip, mu N_i (n)
 - step output row (S + 11n + 2,): state (S) | work | slip work | f (3n) | f_cs (3n) |
   tau_d (2n) | slip speed (n)
@@ -22,16 +22,9 @@ import math
 import numpy as np
 from numba import njit
 
-from . import _jit as _j
-from ._jit import (
-    _blown,
-    _finite,
-    _net_torque,
-    dop853_error,
-    dop853_factor,
-    dop853_solution,
-    dop853_stage_input,
-)
+from ._jit_cache import NJIT_OPTS
+from ._jit_integrate import dop853_error, dop853_factor, dop853_solution, dop853_stage_input
+from ._jit_plant import _blown, _finite, _net_torque, pack_params
 from ._spec import (
     BLOWUP_MESSAGE,
     LAST_STRETCH,
@@ -55,7 +48,7 @@ MAX_STEPS, STEP_UNDERFLOW = int(Status.MAX_STEPS), int(Status.STEP_UNDERFLOW)
 DOP853 = int(Method.DOP853)
 
 _DA, _DB, _DC, _DE3, _DE5 = dop853_tableau()
-_opts = _j.NJIT_OPTS
+_opts = NJIT_OPTS
 _PRM_KEY = "_owmr_contact_prm"
 
 
@@ -63,7 +56,7 @@ def pack(p) -> np.ndarray:
     """``prm`` of the friction kernels (module docstring), cached on the RobotParams."""
     prm = p.__dict__.get(_PRM_KEY)
     if prm is None:
-        base = _j.pack_params(p)
+        base = pack_params(p)
         prm = np.concatenate([base, [p.v_slip], p.mu * normal_loads(p)])
         prm = np.ascontiguousarray(prm, dtype=np.float64)
         p.__dict__[_PRM_KEY] = prm
@@ -289,40 +282,29 @@ def _one(s0, tau, prm, n, h, substeps, dist, method, dt, rtol, atol, max_steps, 
 @njit(**_opts)
 def step_batch(s0, tau, prm, h, substeps, dist, method, dt, rtol, atol, max_steps, out, cnt):
     """B robots, one control period each: s0 (B, S), tau (B, 2n), out (B, S + 11n + 2),
-    cnt (B, 2) int64 (accepted, rejected steps). Returns (status, row) of the first
-    failing robot ((OK, -1) if none); rows after it are not computed."""
+    cnt (B, 2) int64 (accepted, rejected steps); prm one packed row (8 + 6n,) for every
+    robot or one row per robot (B, 8 + 6n) (``randomize``, issue 14), robot b stepping
+    with row b % R of the rows (R, 8 + 6n) (the same compiled plant functions, so robot
+    b's numbers are those of a one-robot call with its own row). Returns (status, row) of
+    the first failing robot ((OK, -1) if none); rows after it are not computed."""
     B, S = s0.shape
     n = (S - 6) // 4
+    rows = prm.reshape((-1, prm.shape[-1]))
+    R = rows.shape[0]
     sc = np.empty((15, S))
     pk = np.empty(13)
     wk = np.empty((n, 3))
     u = np.empty(2 * n)
     for b in range(B):
-        st = _one(s0[b], tau[b], prm, n, h, substeps, dist, method, dt, rtol, atol, max_steps,
-                  out[b], cnt[b], sc, pk, wk, u)  # fmt: skip
-        if st != OK:
-            return st, b
-    return OK, -1
-
-
-@njit(**_opts)
-def step_batch_rows(s0, tau, prm, h, substeps, dist, method, dt, rtol, atol, max_steps, out,
-                    cnt):  # fmt: skip
-    """:func:`step_batch` with one parameter row per robot: prm (B, 8 + 6n), robot b stepping
-    with prm[b] (``randomize``, issue 14; the same compiled plant functions, so robot b's
-    numbers are those of step_batch with prm[b])."""
-    B, S = s0.shape
-    n = (S - 6) // 4
-    sc = np.empty((15, S))
-    pk = np.empty(13)
-    wk = np.empty((n, 3))
-    u = np.empty(2 * n)
-    for b in range(B):
-        st = _one(s0[b], tau[b], prm[b], n, h, substeps, dist, method, dt, rtol, atol,
+        st = _one(s0[b], tau[b], rows[b % R], n, h, substeps, dist, method, dt, rtol, atol,
                   max_steps, out[b], cnt[b], sc, pk, wk, u)  # fmt: skip
         if st != OK:
             return st, b
     return OK, -1
+
+
+#: with one parameter row per robot, prm (B, 8 + 6n): the same entry point
+step_batch_rows = step_batch
 
 
 @njit(**_opts)

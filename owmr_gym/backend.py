@@ -29,17 +29,17 @@ Batches can also run on numba's threads: :func:`set_parallel` or
 ``OWMR_PARALLEL=1`` (default off).
 
 numba is a dependency, but it is imported, and the kernels compiled (or loaded from the
-on-disk cache, see :mod:`owmr_gym._jit`), only on the first fast call, so
+on-disk cache, see :mod:`owmr_gym._jit_cache`), only on the first fast call, so
 ``import owmr_gym`` stays cheap and ``OWMR_BACKEND=numpy`` never imports it.
 
 This module is the layer between the two implementations: it imports
 :mod:`owmr_gym._spec` (options, codes, messages) and, lazily, :mod:`owmr_gym._jit`; the
 numpy reference modules import it to dispatch, never the other way round. It calls the
-kernels (``_jit.step_one`` (RK4, one robot), ``_jit.step_one_dop853`` (DOP853, one
-robot), ``_jit.step_batch`` / ``step_batch_parallel`` (either, by a method code),
-``_jit.eval_batch``, and ``_jit.step_batch_rows`` / ``step_batch_rows_parallel`` for one
-parameter row per robot, :func:`step_rows`) and turns their status codes into the
-reference's exceptions.
+kernels (the entry points of :mod:`owmr_gym._jit_batch`, gathered in :mod:`owmr_gym._jit`:
+``step_one`` (RK4, one robot), ``step_one_dop853`` (DOP853, one robot), ``step_batch`` /
+``step_batch_parallel`` (either, by a method code; one parameter row for all robots, or
+one per robot for :func:`step_rows`), ``eval_batch``) and turns their status codes into
+the reference's exceptions.
 """
 
 from __future__ import annotations
@@ -271,13 +271,7 @@ def step(s, tau, p, spec: PlantSpec, forces: bool, *, name_tau: str = "tau"):
             s2.reshape(B, S), t2.reshape(B, 2 * n), prm, h, substeps, dist, forces, mc, dt,
             rtol, atol, max_steps, out, cnt,
         )  # fmt: skip
-        if _parallel and B >= PARALLEL_MIN_BATCH:
-            status = np.zeros(B, dtype=np.int64)
-            _jit.STEP_BATCH_PARALLEL[pc](*args, status)
-            bad = np.flatnonzero(status)
-            st = int(status[bad[0]]) if bad.size else 0
-        else:
-            st, _row = _jit.STEP_BATCH[pc](*args)
+        st = _batch(pc, B, args)
         if st:
             raise_status(st, s, tau, p, "state", name_tau, spec)
         out = out.reshape((*lead, width))
@@ -312,16 +306,22 @@ def step_rows(s, tau, prm, p, spec: PlantSpec, forces: bool):
         s2, t2, prm, spec.h, spec.substeps, dist, forces, mc, spec.dt, spec.rtol, spec.atol,
         spec.max_steps, out, cnt,
     )  # fmt: skip
-    if _parallel and B >= PARALLEL_MIN_BATCH:
-        status = np.zeros(B, dtype=np.int64)
-        _jit.STEP_BATCH_ROWS_PARALLEL[pc](*args, status)
-        bad = np.flatnonzero(status)
-        st = int(status[bad[0]]) if bad.size else 0
-    else:
-        st, _row = _jit.STEP_BATCH_ROWS[pc](*args)
+    st = _batch(pc, B, args)
     if st:
         raise_status(st, s, tau, p, "state", "tau", spec)
     return split_step(out, n, forces)
+
+
+def _batch(pc: int, B: int, args: tuple) -> int:
+    """Run the batch kernel of plant code ``pc`` on ``args`` (s, tau, prm (one row or B
+    rows), ..., out, cnt) for B robots, on numba's threads if enabled and B is large;
+    the status of the first failing robot (0 if none)."""
+    if _parallel and B >= PARALLEL_MIN_BATCH:
+        status = np.zeros(B, dtype=np.int64)
+        _jit.STEP_BATCH_PARALLEL[pc](*args, status)
+        bad = np.flatnonzero(status)
+        return int(status[bad[0]]) if bad.size else 0
+    return _jit.STEP_BATCH[pc](*args)[0]
 
 
 def step_one(s, tau, prm, h, substeps, dist, forces, pc, mc, dt, rtol, atol, max_steps):

@@ -7,6 +7,10 @@ and is the documented layering (owmr_gym/_spec.py, owmr_gym/backend.py)::
 
     checks, params  <-  _spec  <-  _jit  <-  backend  <-  dynamics  <-  integrate  <-  simulate
                         kinematics  <-  dynamics
+
+with the kernels' rooms below ``_jit`` (which gathers them)::
+
+    _jit_cache, _spec  <-  _jit_plant  <-  _jit_integrate  <-  _jit_batch  <-  _jit
 """
 
 from __future__ import annotations
@@ -17,20 +21,25 @@ from pathlib import Path
 import pytest
 
 PKG = Path(__file__).resolve().parents[1] / "owmr_gym"
-PLANT = ("_spec", "kinematics", "dynamics", "_jit", "backend", "integrate", "simulate",
-         "contact", "_contact_jit", "contact_step")  # fmt: skip
+JIT_ROOMS = ("_jit_cache", "_jit_plant", "_jit_integrate", "_jit_batch")
+PLANT = ("_spec", "kinematics", "dynamics", "_jit", *JIT_ROOMS, "backend", "integrate",
+         "simulate", "contact", "_contact_jit", "contact_step")  # fmt: skip
 #: what each plant module may import from owmr_gym (the layering)
 ALLOWED = {
     "_spec": {"checks"},
     "kinematics": {"checks", "params"},
-    "_jit": {"_spec"},
+    "_jit": {"_spec", *JIT_ROOMS},
+    "_jit_cache": set(),
+    "_jit_plant": {"_spec", "_jit_cache"},
+    "_jit_integrate": {"_spec", "_jit_cache", "_jit_plant"},
+    "_jit_batch": {"_spec", "_jit_cache", "_jit_plant", "_jit_integrate"},
     "backend": {"_spec", "checks", "_jit"},
     "dynamics": {"_spec", "checks", "kinematics", "params", "backend"},
     "integrate": {"_spec", "checks", "dynamics", "params", "backend", "contact_step"},
     "simulate": {"_spec", "checks", "dynamics", "integrate", "params", "contact"},
     # the friction plant (issue 14): numpy reference, its kernels, its control period
     "contact": {"_spec", "checks", "dynamics", "kinematics", "params"},
-    "_contact_jit": {"_spec", "checks", "_jit", "contact"},
+    "_contact_jit": {"_spec", "checks", "_jit_cache", "_jit_plant", "_jit_integrate", "contact"},
     "contact_step": {
         "_spec",
         "checks",
@@ -110,5 +119,5 @@ def test_plant_modules_form_no_import_circle():
 def test_numpy_reference_never_imports_the_kernels():
     """The numpy reference modules reach numba only through the dispatch (backend)."""
     for m in ("_spec", "kinematics", "dynamics", "integrate", "simulate", "contact"):
-        assert "_jit" not in GRAPH[m], m
-        assert "_contact_jit" not in GRAPH[m], m
+        for k in ("_jit", *JIT_ROOMS, "_contact_jit"):
+            assert k not in GRAPH[m], (m, k)

@@ -3,7 +3,7 @@
 :meth:`owmr_gym.envs.core.EnvCore._measure_numpy` is the reference of :func:`measure`
 (observation, reward, safe set), which removes ~40 small numpy calls from every
 single-env step. :func:`step_torque` fuses, for the default torque action mode,
-the action clip, the plant step (:func:`owmr_gym._jit.step_dispatch`, the plant's own
+the action clip, the plant step (:func:`owmr_gym._jit_integrate.step_dispatch`, the plant's own
 kernel: no physics is written here) and :func:`measure` into ONE call, so a
 single-robot step pays numba's dispatch once instead of three times plus the
 Python between them. It computes exactly what the unfused path computes (the
@@ -17,7 +17,8 @@ import math
 import numpy as np
 from numba import njit, prange
 
-from .._jit import CACHE, scratch, step_dispatch
+from .._jit_cache import CACHE
+from .._jit_integrate import scratch, step_dispatch
 from ._kernels import (
     RES_ENERGY_INDEX,
     RES_ETHETA,

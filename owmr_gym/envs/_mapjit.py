@@ -28,7 +28,8 @@ import numpy as np
 from numba import njit, prange
 
 from .._ctrl_jit import inv_gram, jbar_rows, law_row, null_project
-from .._jit import CACHE, scratch
+from .._jit_cache import CACHE
+from .._jit_integrate import scratch
 from ._envjit import BAD_ACTION, IP_HEAD, IP_MEND, IP_MODE, IP_XTRA, clip_row, close, plant_row
 from ._envjit import unpack as _unpack
 

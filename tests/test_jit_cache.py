@@ -1,0 +1,89 @@
+"""The plant kernels load from numba's on-disk cache in a later process (``cache=True`` in
+every room of owmr_gym._jit): a second process that steps the plant compiles nothing,
+so it never says the line owmr_gym._jit_cache prints when a kernel compiles. And the
+entry points with one parameter row per robot are the shared-parameter ones (one
+template), giving each robot the numbers of a call with its own row."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from owmr_gym import RobotParams
+from owmr_gym import backend as bk
+
+pytestmark = pytest.mark.skipif(not bk.numba_available(), reason="numba not installed")
+
+ROOT = Path(__file__).resolve().parents[1]
+
+CHILD = """
+import numpy as np
+from owmr_gym import RobotParams, backend
+from owmr_gym.dynamics import forward_dynamics
+from owmr_gym.integrate import PlantStepper
+from owmr_gym.params import RowParams
+p = RobotParams()
+s = np.linspace(-1.0, 1.0, p.state_dim)
+tau = np.linspace(0.5, -0.5, 2 * p.n)
+for method in ("rk4", "dop853"):
+    st = PlantStepper(p, 0.02, 2, "full", "deadzone", backend="numba", method=method)
+    st(s, tau)
+    st(np.stack([s, s]), np.stack([tau, tau]))
+    st(np.stack([s, s]), np.stack([tau, tau]), RowParams([p, p]))
+forward_dynamics(s, tau, p, backend="numba")
+from owmr_gym import _jit
+print("cache", _jit.CACHE)
+"""
+
+
+def _child() -> subprocess.CompletedProcess:
+    env = {k: v for k, v in os.environ.items() if k != "OWMR_BACKEND"}
+    env["PYTHONPATH"] = os.pathsep.join([str(ROOT), env.get("PYTHONPATH", "")])
+    return subprocess.run(
+        [sys.executable, "-c", CHILD], capture_output=True, text=True, env=env, cwd=ROOT
+    )
+
+
+def test_a_second_process_loads_the_kernels_instead_of_compiling():
+    first = _child()
+    assert first.returncode == 0, first.stderr
+    if "cache True" not in first.stdout:
+        pytest.skip("no writable cache location here: the kernels compile in every process")
+    second = _child()
+    assert second.returncode == 0, second.stderr
+    assert "compiling the plant kernels" not in second.stderr, second.stderr
+
+
+def test_per_robot_rows_go_through_the_shared_parameter_entry_point():
+    from owmr_gym import _jit
+    from owmr_gym._spec import Disturbance, Method, step_row_offsets
+
+    assert _jit.STEP_BATCH_ROWS is _jit.STEP_BATCH
+    assert _jit.STEP_BATCH_ROWS_PARALLEL is _jit.STEP_BATCH_PARALLEL
+    p, q = RobotParams(), RobotParams(m0=12.0, I_wb=0.02)
+    rng = np.random.default_rng(3)
+    B = 5
+    s = rng.uniform(-1, 1, (B, p.state_dim))
+    tau = rng.uniform(-2, 2, (B, 2 * p.n))
+    width = step_row_offsets(p.n)[-1]
+    rows = np.stack([_jit.pack_params(x) for x in (p, q, q, p, q)])
+    dz, rk4 = int(Disturbance.DEADZONE), int(Method.RK4)
+    args = (0.01, 2, dz, True, rk4, 0.02, 1e-8, 1e-10, 1000)  # h, substeps, ..., max_steps
+    out, cnt = np.empty((B, width)), np.zeros((B, 2), np.int64)
+    for plant in (0, 1):
+        assert _jit.STEP_BATCH[plant](s, tau, rows, *args, out, cnt) == (0, -1)
+        for b in range(B):  # robot b: a one-robot call with its own (shared) row
+            o1, c1 = np.empty((1, width)), np.zeros((1, 2), np.int64)
+            st = _jit.STEP_BATCH[plant](s[b : b + 1], tau[b : b + 1], rows[b], *args, o1, c1)
+            assert st == (0, -1)
+            np.testing.assert_array_equal(out[b], o1[0])
+        status = np.zeros(B, np.int64)
+        o2 = np.empty((B, width))
+        _jit.STEP_BATCH_PARALLEL[plant](s, tau, rows, *args, o2, np.zeros((B, 2), np.int64), status)
+        np.testing.assert_array_equal(status, 0)
+        np.testing.assert_array_equal(o2, out)
