@@ -257,3 +257,60 @@ def test_packed_kernel_arguments_unpack_to_what_was_packed():
     fp, ip = _envjit.pack_args(fpar, lim, pprm, mprm, ipar, n, 5)
     for x, y in zip(_envjit.unpack.py_func(fp, ip), (lim, pprm, mprm), strict=True):
         np.testing.assert_array_equal(x, y)
+
+
+def test_reference_cache_gathers_all_rows_as_the_row_loop_does():
+    """ReferenceCache.write of every row at once (the gather) equals the row-by-row loop:
+    the same samples, the same rows reported non-finite (a reference that turns NaN
+    later), through chunk refills and cleared rows."""
+    from owmr_gym.envs._refgen import draw_reference
+    from owmr_gym.envs.reset import REF_CHUNK, ReferenceCache
+
+    class Late(type(draw_reference(np.random.default_rng(0), ("circle",)))):
+        def __call__(self, t):  # NaN from t = 3 s on
+            vals = super().__call__(t)
+            late = np.reshape(t, (-1, 1)) >= 3.0 if np.ndim(t) else t >= 3.0  # (C, 1)
+            return tuple(np.where(late, np.nan, v) for v in vals)
+
+    N, dt = 20, 0.02
+    rng = np.random.default_rng(1)
+    refs = [draw_reference(rng, ("sines", "circle", "figure8")) for _ in range(N)]
+    refs[3] = Late(refs[3].offset, refs[3].amp, refs[3].freq, refs[3].phase)
+    gather, loop = ReferenceCache(N, dt), ReferenceCache(N, dt)
+    loop.GATHER_MIN_ROWS = N + 1  # the row loop
+    steps = rng.integers(0, 50, N)
+    r1, r2 = np.full((N, 9), 7.0), np.full((N, 9), 7.0)
+    for k in range(2 * REF_CHUNK + 30):
+        if k % 37 == 5:
+            i = int(rng.integers(N))
+            steps[i] = 0
+            gather.clear(i)
+            loop.clear(i)
+        b1 = gather.write(refs, steps, range(N), 1, r1)
+        b2 = loop.write(refs, steps, range(N), 1, r2)
+        assert b1 == b2, k
+        np.testing.assert_array_equal(r1, r2, err_msg=f"step {k}")
+        steps += 1
+    assert b1 == [3]  # the late reference is reported, the others are not
+
+
+def test_vector_tracking_env_with_many_rows_equals_the_row_loop():
+    """N >= GATHER_MIN_ROWS (the gather) gives the vector env's trajectories of the row
+    loop bit for bit, through autoresets."""
+    from owmr_gym.envs.reset import ReferenceCache
+
+    N = 2 * ReferenceCache.GATHER_MIN_ROWS
+    kw = {"action_mode": "residual", "controller": "invdyn+ifc", "max_speed": 0.3}
+    v1 = OWMRVectorEnv("tracking", N, max_episode_steps=15, **kw)
+    v2 = OWMRVectorEnv("tracking", N, max_episode_steps=15, **kw)
+    v2._core._refcache.GATHER_MIN_ROWS = N + 1
+    rng = np.random.default_rng(3)
+    np.testing.assert_array_equal(v1.reset(seed=4)[0], v2.reset(seed=4)[0])
+    for k in range(40):
+        a = rng.uniform(-1, 1, (N, 6))
+        o1, r1, t1, _, i1 = v1.step(a)
+        o2, r2, t2, _, i2 = v2.step(a)
+        np.testing.assert_array_equal(i1["full_obs"], i2["full_obs"], err_msg=f"step {k}")
+        np.testing.assert_array_equal(o1, o2)
+        np.testing.assert_array_equal(r1, r2)
+        np.testing.assert_array_equal(t1, t2)

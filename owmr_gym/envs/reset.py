@@ -158,36 +158,75 @@ class ReferenceCache:
     period k0 on, evaluated in one vectorised call (``ref(t)`` with t of shape (C, 1, 1):
     the same elementwise arithmetic as a scalar call, so the values are identical), and
     the first sample that is not finite (a reference can turn NaN or overflow later in
-    time)."""
+    time). The samples of all rows are one (N, C, 9) array (made on the first fill), so
+    a step of many rows gathers them in one indexing (:meth:`write`); each row's chunk
+    bounds are kept twice, as Python ints for a step of few rows and as (N,) arrays for
+    many, both written only by :meth:`_fill` and :meth:`clear`."""
+
+    #: from this many rows on, :meth:`write` gathers all rows at once
+    GATHER_MIN_ROWS = 16
 
     def __init__(self, N: int, dt: float) -> None:
         self.dt = dt
+        self.N = N
+        #: per row (k0, k0 + C, first non-finite k) of its chunk in vals[i], or None
         self.entries: list[tuple | None] = [None] * N
+        self.vals: np.ndarray | None = None  # (N, C, 9)
+        self.k0 = np.zeros(N, dtype=np.int64)  # chunk start; with k1 = k0, no chunk yet
+        self.k1 = np.zeros(N, dtype=np.int64)
+        self.kbad = np.zeros(N, dtype=np.int64)
+        self._all = np.arange(N)
+        self._range = range(N)
 
     def clear(self, i: int) -> None:
         self.entries[i] = None
+        self.k1[i] = self.k0[i]
 
     def write(self, refs, steps, rows, ahead, ref) -> list[int] | None:
         """ref[i] = (xi_r, xi_r', xi_r'') (9,) of row i at t = (steps[i] + ahead) * dt for
         i in ``rows``. A row whose sample is not finite keeps its last values and is
         returned (None: every row was finite)."""
+        if self.N >= self.GATHER_MIN_ROWS and type(rows) is range and rows == self._range:
+            return self._write_all(refs, steps, ahead, ref)  # every row: one gather
         bad = None
         for i in rows:
             k = steps.item(i) + ahead
-            c = self.entries[i]  # (k0, k0 + C, first non-finite k, the C samples' rows)
+            c = self.entries[i]
             if c is None or not c[0] <= k < c[1]:
-                c = self.entries[i] = self._fill(refs[i], k)
+                c = self._fill(i, refs[i], k)
             if k >= c[2]:
                 bad = [i] if bad is None else [*bad, i]
                 continue
-            ref[i] = c[3][k - c[0]]
+            ref[i] = self.vals[i, k - c[0]]
         return bad
 
-    def _fill(self, r, k: int) -> tuple:
-        """The cache entry of reference r from the control period k on."""
+    def _write_all(self, refs, steps, ahead, ref) -> list[int] | None:
+        """:meth:`write` of every row (rows 0..N-1 in order), by one gather."""
+        k = steps + ahead
+        stale = (k < self.k0) | (k >= self.k1)
+        if stale.any():
+            for i in np.flatnonzero(stale).tolist():
+                self._fill(i, refs[i], int(k[i]))
+        j = k - self.k0
+        badm = k >= self.kbad
+        if not badm.any():
+            ref[:] = self.vals[self._all, j]
+            return None
+        good = np.flatnonzero(~badm)
+        ref[good] = self.vals[good, j[good]]
+        return np.flatnonzero(badm).tolist()
+
+    def _fill(self, i: int, r, k: int) -> tuple:
+        """Row i's chunk of reference r from the control period k on; its entry."""
         C = REF_CHUNK
         ts = (np.arange(k, k + C) * self.dt)[:, None, None]
-        vals = np.concatenate([np.reshape(v, (C, 3)) for v in r(ts)], axis=-1)  # (C, 9)
+        if self.vals is None:
+            self.vals = np.empty((self.N, C, 9))
+        vals = self.vals[i]
+        for q, v in enumerate(r(ts)):
+            vals[:, 3 * q : 3 * q + 3] = np.reshape(v, (C, 3))
         ok = np.isfinite(vals).all(axis=1)
         first_bad = k + int(np.argmin(ok)) if not ok.all() else k + C
-        return k, k + C, first_bad, list(vals)  # row views: cheaper to index than vals
+        c = self.entries[i] = (k, k + C, first_bad)
+        self.k0[i], self.k1[i], self.kbad[i] = k, k + C, first_bad
+        return c
