@@ -11,7 +11,10 @@ sections are explanations and are marked as such.
 from __future__ import annotations
 
 import json
+import re
 from pathlib import Path
+
+import numpy as np
 
 ROOT = Path(__file__).resolve().parents[2]
 DOCS = ROOT / "docs"
@@ -168,6 +171,60 @@ def curves(section: str) -> str | None:
     return "\n".join(out)
 
 
+def _returns(js: dict, name: str) -> np.ndarray:
+    return np.array([e["return"] for e in js["episodes"][name]])
+
+
+def base_table(js: dict) -> str | None:
+    """Each agent configuration (aggregate over its training seeds) against the reference
+    controller its residual is added to and against the best reference: mean paired
+    difference with its 95 % t interval, median, episodes won, and how much of the mean
+    the three worst episodes carry (from the per-episode returns in ``results.json``)."""
+    from agents.stats import paired_difference
+    from owmr_gym import controllers
+
+    rows = js["rows"]
+    refs = {}
+    for r in rows:
+        if r["kind"] == "controller":
+            refs.setdefault(controllers.parse(r["policy"], js["task"]).name, r["policy"])
+    best = js["best_reference"]
+    b = _returns(js, best)
+    out = []
+    for agg in (r for r in rows if r["kind"] == "agent-aggregate"):
+        prefix = agg["policy"].rsplit(", ", 1)[0]
+        members = [r["policy"] for r in rows if r["kind"] == "agent"
+                   and r["policy"].split(" (")[0] == prefix]  # fmt: skip
+        m = re.search(r" on (\S+?)(?: \[|$)", prefix)
+        base = refs.get(controllers.parse(m.group(1), js["task"]).name) if m else None
+        a = np.mean([_returns(js, n) for n in members], axis=0)
+        cells = []
+        for ref in (base, best):
+            if ref is None:
+                cells.append("n/a | | ")
+                continue
+            d = paired_difference(a, _returns(js, ref))
+            med = float(np.median(a - _returns(js, ref)))
+            cells.append(f"{d['mean']:+.1f} [{d['t_low']:+.1f}, {d['t_high']:+.1f}] | "
+                         f"{med:+.2f} | {d['wins']}/{d['n']}")  # fmt: skip
+        worst = np.sort(a - b)[:3]
+        out.append(f"| {prefix} | {len(members)} | {base or 'n/a'} | {cells[0]} | {cells[1]} | "
+                   f"{worst.sum() / len(a):+.1f} |")  # fmt: skip
+    if not out:
+        return None
+    head = [
+        f"Per-episode returns of each configuration (mean over its training seeds) minus "
+        f"those of its base controller and of the best reference ({best}); mean [95% t], "
+        "median, episodes won; last column: the three worst episodes' share of the mean "
+        "difference against the best reference (their sum / episodes).",
+        "",
+        "| configuration | seeds | base controller | vs base: mean [95% t] | median | won "
+        "| vs best ref: mean [95% t] | median | won | 3 worst episodes' share |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    return "\n".join(head + out)
+
+
 def main() -> None:
     parts = [(DOCS / "benchmark" / "intro.md").read_text().rstrip()]
     for section, task in SECTIONS:
@@ -180,6 +237,10 @@ def main() -> None:
         title = js["env_id"].split("/")[-1].rsplit("-", 1)[0]
         parts.append(f"## {title} (`{js['env_id']}`, {js['seeds']} episodes)")
         parts.append("### Headline (read from `results.json`)\n\n" + headline(task, js))
+        bt = base_table(js)
+        if bt:
+            parts.append("### Agents against their base controller (read from `results.json`)"
+                         f"\n\n{bt}")  # fmt: skip
         lc = curves(section)
         if lc:
             parts.append(f"### Learning curves (`docs/benchmark/{section}/curves/`)\n\n{lc}")
