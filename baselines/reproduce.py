@@ -53,6 +53,7 @@ from .reproduction.runner import (
     TASKS,
     VARIANTS,
     Task,
+    cache_path,
     lambda_sweep,
     make_controller,
     run_batch,
@@ -189,6 +190,11 @@ def reproduce(
     load0 = os.getloadavg() if hasattr(os, "getloadavg") else None
     t0 = time.perf_counter()
     jobs = plan(tuple(cells), extras, now)
+    cached = (
+        0
+        if cache is None
+        else sum(cache_path(cache, j, loose_ends.row_checks).exists() for j in jobs)
+    )
     res = run_jobs(jobs, workers=workers, post=loose_ends.row_checks, cache=cache)
     sweep = lambda_sweep(duration=SWEEP_DURATION, dt=VARIANT_DT) if extras else None
     wall = time.perf_counter() - t0
@@ -196,7 +202,7 @@ def reproduce(
     data: dict[str, Any] = {
         "command": command,
         "settings": {**_settings(all_dts, workers, extras, [list(c) for c in cells], now),
-                     "wall_time_s": wall,
+                     "wall_time_s": wall, "batches": len(jobs), "batches_cached": cached,
                      "load_average_start": load0, "load_average_end": load1},
         "runs": [_row_entry(k, v[1]) for k, v in res.items()],
         "lambda_sweep": sweep,
@@ -260,6 +266,7 @@ def main(args: argparse.Namespace) -> int:
     check_writable(args.out)  # before any work
     flags = (" --convergence" if args.convergence else "") + (" --extras" if args.extras else "")
     flags += " --current-torque" if args.current_torque else ""
+    flags += " --cache DIR" if args.cache else ""
     data = reproduce(Path(args.out), args.convergence, args.extras, True, args.workers,
                      command=f"owmr reproduce --out {args.out}{flags}",
                      cache=None if args.cache is None else Path(args.cache),

@@ -302,3 +302,26 @@ def test_unwritable_out_fails_before_any_work(tmp_path, capsys):
     err = capsys.readouterr().err
     assert rc == 2 and "is a file, not a directory" in err
     assert "wrote" not in capsys.readouterr().out
+
+
+def test_a_cached_rerun_says_how_many_batches_it_read(tmp_path, short_tasks):
+    """A rerun with --cache reads every batch back (same numbers) and the page says its
+    wall time covers only the batches it computed, not the study."""
+    cache = tmp_path / "cache"
+    first = rp.reproduce(tmp_path / "a", dts=(0.01,), plots=False, cache=cache)
+    st = first["settings"]
+    assert st["batches"] >= 2 and st["batches_cached"] == 0
+    assert len(list(cache.glob("job-*.pkl"))) == st["batches"]
+    again = rp.reproduce(tmp_path / "b", dts=(0.01,), plots=False, cache=cache)
+    assert again["settings"]["batches_cached"] == st["batches"]
+    assert again["runs"] == first["runs"]
+    md = (tmp_path / "b" / "reproduction.md").read_text()
+    assert f"all {st['batches']} batches were read from the cache" in md
+    assert "batches were read" not in (tmp_path / "a" / "reproduction.md").read_text()
+    from baselines.reproduction.report import _cached_note
+
+    assert "2 of 5 batches" in _cached_note({"batches": 5, "batches_cached": 2})
+    assert "covers the other 3" in _cached_note({"batches": 5, "batches_cached": 2})
+    job = (0.01, "full", [("tracking", "invdyn")], None)
+    assert R.cache_path(cache, job) == R.cache_path(cache, job)
+    assert R.cache_path(cache, job) != R.cache_path(cache, (0.005, *job[1:]))

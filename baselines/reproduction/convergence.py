@@ -36,9 +36,14 @@ DTS = (0.01, 0.005, 0.0025, 0.001)  #: [s] control periods of every tracking row
 #: stops there (its criterion still decides, from this run's numbers alone)
 REGULATION_DTS = (0.01, 0.005, 0.0025)
 #: (dt [s], plant, task): the finer periods, for the rows that had not settled at DTS
-#: (the full plant's tracking rows, the physical plant's headline; the compact plant's
-#: tracking rows stop at 0.001 s for lack of machine time and are reported as such)
-FINE: tuple[tuple[float, str, str], ...] = ((0.0005, "full", "tracking"),)
+#: (the full plant's tracking rows, the physical plant's headline: its true-f rows still
+#: moved by 1.3 % and 10 % between 0.001 and 0.0005 s in the 0.4.0 study, hence 0.00025 s;
+#: the compact plant's tracking rows stop at 0.001 s for lack of machine time and are
+#: reported as such)
+FINE: tuple[tuple[float, str, str], ...] = (
+    (0.0005, "full", "tracking"),
+    (0.00025, "full", "tracking"),
+)
 #: every (dt, plant, task) cell of ``owmr reproduce --convergence``
 STUDY: tuple[tuple[float, str, str], ...] = (
     *((d, p, "regulation") for d in REGULATION_DTS for p in ("full", "compact")),

@@ -32,6 +32,19 @@ from .report_rows import (
 
 __all__ = ["render"]
 
+
+def _cached_note(st: dict) -> str:
+    """What the wall time covers when batches came from ``--cache``."""
+    n, c = st.get("batches"), st.get("batches_cached")
+    if not c:
+        return "."
+    if c == n:
+        return (f"; all {n} batches were read from the cache of earlier runs of the same "
+                "command, so that time is the reading and the report only.")  # fmt: skip
+    return (f"; {c} of {n} batches were read from the cache of an earlier run of the same "
+            f"command, so that time covers the other {n - c}.")  # fmt: skip
+
+
 SETUP = """\
 ## What was run
 
@@ -368,7 +381,7 @@ def render(data: dict[str, Any], figs: list[str]) -> str:
         "`baselines/reproduction/`). Every number, verdict and figure below comes from that "
         "run, except the paragraphs marked *explanatory text*; rerun the command rather "
         "than editing this file. Wall time of the simulations: "
-        f"{st['wall_time_s']:.0f} s with {st['workers']} process(es){load}.",
+        f"{st['wall_time_s']:.0f} s with {st['workers']} process(es){load}" + _cached_note(st),
         "",
         (
             f"Main results: each row at the finest control period it was run at ({mains}). "

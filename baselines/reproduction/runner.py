@@ -428,6 +428,18 @@ def _job(
     return out
 
 
+def cache_path(
+    cache: Path,
+    job: tuple[float, str, list[tuple[str, str]], float | None],
+    post: Callable[..., Any] | None = None,
+) -> Path:
+    """The file in ``cache`` that holds the result of batch ``job`` (dt, plant, rows,
+    keep_dt) with ``post``: a hash of what the batch computes."""
+    dt, plant, rows, keep_dt = job
+    key = json.dumps([dt, plant, rows, keep_dt, RTOL, getattr(post, "__qualname__", None)])
+    return Path(cache) / f"job-{hashlib.sha256(key.encode()).hexdigest()[:16]}.pkl"
+
+
 def _cached_job(
     cache: Path | None, dt: float, plant: str, rows: list[tuple[str, str]],
     keep_dt: float | None, post: Callable[[str, str, str, Trajectory], dict[str, Any]] | None,
@@ -435,8 +447,7 @@ def _cached_job(
     """:func:`_job`, its result kept in (and reused from) a pickle in ``cache``."""
     if cache is None:
         return _job(dt, plant, rows, keep_dt, post)
-    key = json.dumps([dt, plant, rows, keep_dt, RTOL, getattr(post, "__qualname__", None)])
-    path = Path(cache) / f"job-{hashlib.sha256(key.encode()).hexdigest()[:16]}.pkl"
+    path = cache_path(cache, (dt, plant, rows, keep_dt), post)
     if path.exists():
         with path.open("rb") as fh:
             return pickle.load(fh)  # our own cache
