@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 from dataclasses import replace
 
 import numpy as np
@@ -325,3 +326,14 @@ def test_a_cached_rerun_says_how_many_batches_it_read(tmp_path, short_tasks):
     job = (0.01, "full", [("tracking", "invdyn")], None)
     assert R.cache_path(cache, job) == R.cache_path(cache, job)
     assert R.cache_path(cache, job) != R.cache_path(cache, (0.005, *job[1:]))
+
+
+def test_a_corrupt_cache_file_names_itself(tmp_path):
+    job = (0.01, "full", [("tracking", "invdyn")], None)
+    path = R.cache_path(tmp_path, job)
+    path.write_bytes(b"\x80\x04not a pickle")
+    with pytest.raises(ValueError, match=r"corrupt or from another version.*remove it"):
+        R._cached_job(tmp_path, *job, None)
+    path.write_bytes(b"")  # truncated
+    with pytest.raises(ValueError, match=re.escape(path.name)):
+        R._cached_job(tmp_path, *job, None)

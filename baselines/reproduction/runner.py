@@ -449,8 +449,14 @@ def _cached_job(
         return _job(dt, plant, rows, keep_dt, post)
     path = cache_path(cache, (dt, plant, rows, keep_dt), post)
     if path.exists():
-        with path.open("rb") as fh:
-            return pickle.load(fh)  # our own cache
+        try:
+            with path.open("rb") as fh:
+                return pickle.load(fh)  # our own cache
+        except (pickle.UnpicklingError, EOFError, AttributeError, ValueError) as exc:
+            raise ValueError(
+                f"reproduction cache file {path} is corrupt or from another version ({exc!r}); "
+                "remove it (or the whole --cache directory) and rerun"
+            ) from None
     res = _job(dt, plant, rows, keep_dt, post)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_suffix(".tmp")
