@@ -29,6 +29,7 @@ from typing import Any
 
 import numpy as np
 
+from owmr_gym.controllers import ALIASES
 from owmr_gym.envs.config import RESIDUAL_ONLY
 from owmr_gym.tasks import TASKS as TASK_SPECS
 
@@ -94,18 +95,9 @@ def gym_make(env_id: str, **kwargs: Any) -> Any:
         return gym.make(env_id, **kwargs)
 
 
-#: the CLI's controller spellings (aliases of the grammar of owmr_gym.controllers)
-CONTROLLER_NAMES = (
-    "pd-plus",
-    "pd-plus-ifc",
-    "inverse-dynamics",
-    "inverse-dynamics-ifc",
-    "null-space",
-    "pd-plus-tuned",
-    "pd-plus-ifc-tuned",
-    "inverse-dynamics-tuned",
-    "inverse-dynamics-ifc-tuned",
-)
+#: the CLI's controller spellings: the hyphenated aliases of the grammar of
+#: owmr_gym.controllers (``ALIASES``; the underscore one is the env keyword's)
+CONTROLLER_NAMES = tuple(k for k in ALIASES if "_" not in k)
 #: the algorithms (:data:`agents.algos.ALGOS`): as a policy name, the pretrained agent
 AGENT_NAMES = ALGORITHMS
 POLICY_NAMES = CONTROLLER_NAMES + AGENT_NAMES

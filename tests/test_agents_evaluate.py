@@ -131,9 +131,13 @@ def test_every_controller_through_the_same_function():
                 assert res.summary[k] == pytest.approx(np.mean(xs), rel=1e-12, abs=1e-15)
                 lo, hi = res.ci95[k]
                 assert lo <= res.summary[k] <= hi
-            seen.add((task, name, round(res.summary["return"], 9)))
-    # different controllers behave differently on the same episodes
-    assert len({r for _, _, r in seen}) == len(seen)
+            c = make_controller(name, task, 0.02, lam=0.5)
+            law = (task, repr(c), repr(getattr(c, "gains", None)), repr(getattr(c, "ifc", None)))
+            seen.add((law, round(res.summary["return"], 9)))
+    # different control laws behave differently on the same episodes, and names of one law
+    # (a field search that kept the ideal tuned gains) behave the same
+    laws = {law for law, _ in seen}
+    assert len(seen) == len(laws) == len({r for _, r in seen})
 
 
 def test_same_seed_same_metrics_and_controller_object_accepted():

@@ -53,6 +53,8 @@ def test_agents_cli_names_are_aliases_of_the_grammar():
     from agents.policies import CONTROLLER_NAMES
 
     assert set(CONTROLLER_NAMES) <= set(ALIASES)
+    assert {"pd-plus", "null-space", "inverse-dynamics-ifc-tuned"} <= set(CONTROLLER_NAMES)
+    assert "inverse-dynamics-field-tuned" in CONTROLLER_NAMES  # derived, not restated
 
 
 @pytest.mark.parametrize("name", names())
