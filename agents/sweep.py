@@ -40,7 +40,7 @@ import itertools
 import json
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -289,9 +289,19 @@ def _train_trial(
         stored = json.loads((run / CONFIG_FILE).read_text())
     except (OSError, ValueError):
         stored = None
-    same = isinstance(stored, dict) and all(
-        stored.get(k) == config[k] for k in (*SAME_ON_RESUME, "timesteps")
-    )
+    same_run = isinstance(stored, dict) and all(stored.get(k) == config[k] for k in SAME_ON_RESUME)
+    same = same_run and stored.get("timesteps") == config["timesteps"]
+    if resume and same_run and _below(stored.get("timesteps"), config["timesteps"]):
+        # the sweep's budget grew (sweep(..., timesteps=)): continue from the newest
+        # checkpoint to the new total; no complete checkpoint is an error, not a retrain
+        try:
+            return train_run(
+                None, run, resume=True, timesteps=config["timesteps"], **kw
+            ), "extended"
+        except ValueError as exc:
+            raise ValueError(
+                f"cannot extend {run.name} to {config['timesteps']} steps: {exc}"
+            ) from None
     if resume and same:
         if stored.get("status") == "finished" and (run / MODEL_FILE).is_file():
             return TrainResult(out=run, model=run / MODEL_FILE, config=stored), "finished"
@@ -300,6 +310,10 @@ def _train_trial(
         except ValueError:  # no complete checkpoint yet: train it afresh
             pass
     return train_run(config, run, overwrite=True, **kw), "trained"
+
+
+def _below(done: Any, budget: Any) -> bool:
+    return isinstance(done, int) and isinstance(budget, int) and done < budget
 
 
 def _grid_trainable(config: dict[str, Any]) -> None:
@@ -360,9 +374,12 @@ def _progress_callback(
     return Progress()
 
 
-def _manifest(out: Path, grid: Grid | None, resume: bool) -> Grid:
-    """The sweep's grid; writes the manifest of a new sweep; refuses to mix sweeps."""
+def _manifest(out: Path, grid: Grid | None, resume: bool, timesteps: int | None = None) -> Grid:
+    """The sweep's grid; writes the manifest of a new sweep (or of a resumed sweep whose
+    budget grows to ``timesteps``); refuses to mix sweeps."""
     f = out / MANIFEST
+    if timesteps is not None and not resume:
+        raise ValueError("timesteps= extends a sweep's budget: it needs resume=True")
     if resume:
         if not f.is_file():
             raise ValueError(f"--resume {out}: not a sweep directory (no {MANIFEST})")
@@ -379,6 +396,8 @@ def _manifest(out: Path, grid: Grid | None, resume: bool) -> Grid:
                 f"{stored.hash}, the options given make {grid.hash}); drop the grid options "
                 "to resume it, or use a new --out"
             )
+        if timesteps is not None and timesteps != stored.timesteps:
+            return _extend(f, m, stored, timesteps)
         return stored
     if grid is None:
         raise ValueError("a new sweep needs a grid (tasks, algorithms, ...)")
@@ -402,6 +421,42 @@ def _manifest(out: Path, grid: Grid | None, resume: bool) -> Grid:
     return grid
 
 
+def _extend(f: Path, m: dict[str, Any], stored: Grid, timesteps: Any) -> Grid:
+    """The manifest of a sweep whose per-trial budget grows to ``timesteps`` (recorded in
+    its ``budgets`` history); every trial then continues from its newest checkpoint."""
+    if isinstance(timesteps, bool) or not isinstance(timesteps, int) or timesteps < 1:
+        raise ValueError(f"timesteps must be a positive integer, got {timesteps!r}")
+    runs = f.parent / "runs"
+    done = [_run_budget(runs / t.id) for t in stored.trials()]
+    have = max([stored.timesteps or 0, *(d for d in done if d is not None)])
+    if timesteps <= have:
+        raise ValueError(
+            f"--timesteps {timesteps} does not extend {f.parent}: its trials' budget is "
+            f"{have} steps (a sweep's budget only grows; give more than {have})"
+        )
+    grid = replace(stored, timesteps=timesteps)
+    budgets = m.get("budgets") or [
+        {"timesteps": stored.timesteps, "grid_hash": m.get("grid_hash"), "from": m.get("created")}
+    ]
+    budgets.append(
+        {"timesteps": timesteps, "grid_hash": grid.hash, "from": time.strftime("%Y-%m-%dT%H:%M:%S")}
+    )
+    m = {**m, "grid": grid.to_json(), "grid_hash": grid.hash, "budgets": budgets}
+    f.write_text(json.dumps(m, indent=1))
+    return grid
+
+
+def _run_budget(run: Path) -> int | None:
+    """The budget recorded in a trial's run configuration (None: no run yet)."""
+    from .runs import CONFIG_FILE
+
+    try:
+        v = json.loads((run / CONFIG_FILE).read_text()).get("timesteps")
+    except (OSError, ValueError, AttributeError):
+        return None
+    return v if isinstance(v, int) else None
+
+
 def sweep(
     grid: Grid | None,
     out: str | Path,
@@ -410,20 +465,27 @@ def sweep(
     address: str | None = None,
     num_cpus: int | None = None,
     cpus_per_trial: float = 1.0,
+    timesteps: int | None = None,
     log: Callable[[str], None] | None = print,
 ) -> SweepResult:
     """Run (or with ``resume=True`` continue) the sweep of ``grid`` in ``out``.
 
-    grid may be None with resume (the manifest's). Returns a :class:`SweepResult`;
-    trials that fail are in ``failed`` with their error, the others still run."""
+    grid may be None with resume (the manifest's). timesteps (resume only): a new, larger
+    budget per trial; the finished trials continue from their newest checkpoint to it (their
+    learning curves and best models go on), and the manifest records the budget history.
+    Returns a :class:`SweepResult`; trials that fail are in ``failed`` with their error, the
+    others still run."""
     from ._ray import ray_session
 
     say = log or (lambda s: None)
     out = Path(out).resolve()
     if not isinstance(cpus_per_trial, int | float) or cpus_per_trial <= 0:
         raise ValueError(f"cpus_per_trial must be > 0, got {cpus_per_trial!r}")
-    g = _manifest(out, grid, resume)
+    before = _manifest(out, None, True).timesteps if resume and timesteps is not None else None
+    g = _manifest(out, grid, resume, timesteps)
     h = g.hash
+    if before is not None and g.timesteps != before:
+        say(f"sweep: budget extended from {before} to {g.timesteps} steps per trial")
     trials = g.trials()
     skipped = [t.id for t in trials if _is_done(out / "runs" / t.id, h)]
     todo = [t for t in trials if t.id not in skipped]
@@ -538,6 +600,7 @@ def _run(args: argparse.Namespace) -> int:
         address=args.address,
         num_cpus=args.num_cpus,
         cpus_per_trial=args.cpus_per_trial,
+        timesteps=args.timesteps if args.resume else None,
     )
     print(f"runs: {res.out / 'runs'}; evaluate: owmr compare --task TASK --agents {res.out}/runs/*")
     if res.pending:
@@ -563,7 +626,11 @@ def add_parser(subparsers: Any) -> None:
     p.add_argument("--seeds", type=int, default=1, help="training seeds per cell (default 1)")
     p.add_argument("--first-seed", type=int, default=0, help="seeds first..first+N-1")
     p.add_argument("--hyperparams", nargs="+", default=None, help="zoo YAML file(s), a grid axis")
-    p.add_argument("--timesteps", type=int, default=None, help="budget per trial (default YAML)")
+    p.add_argument(
+        "--timesteps", type=int, default=None,
+        help="budget per trial (default YAML); with --resume DIR, a larger budget: every "
+        "trial continues from its newest checkpoint",
+    )  # fmt: skip
     p.add_argument("--n-envs", type=int, default=None, help="envs per trial (default YAML)")
     p.add_argument("--eval-freq", type=int, default=None, help="env steps between evaluations")
     p.add_argument("--eval-episodes", type=int, default=10, help="episodes per evaluation")

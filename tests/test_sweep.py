@@ -261,3 +261,48 @@ def test_a_field_grid_trains_on_the_field_envs(files, tmp_path):
     assert cfg["env_id"] == TASKS["regulation"].field_env_id == "owmr_gym/RegulationField-v0"
     with pytest.raises(ValueError, match="field must be True or False"):
         make_grid("regulation", "ppo", None, 1, hyperparams=files / "field.yml", field=1, **GRID)
+
+
+def test_extend_a_finished_sweep_to_a_larger_budget(files, tmp_path, local_ray, capsys):
+    """--resume DIR --timesteps N: every finished trial continues from its newest
+    checkpoint (its first evaluations are kept, not retrained), the manifest records the
+    budget history, a second run has nothing to do, and a smaller budget is refused."""
+    out = tmp_path / "s"
+    grid = make_grid("regulation", "ppo", None, 1, hyperparams=files / "tiny.yml", **GRID)
+    sweep(grid, out, num_cpus=2, log=None)
+    run = out / "runs" / "regulation_ppo_torque_s0"
+    before = np.load(run / "evaluations.npz")
+    t_before, r_before = before["timesteps"].copy(), before["results"].copy()
+    lines: list[str] = []
+    res = sweep(None, out, resume=True, timesteps=1024, log=lines.append)
+    assert res.done == ["regulation_ppo_torque_s0"] and not res.skipped and not res.failed
+    assert "sweep: budget extended from 512 to 1024 steps per trial" in lines
+    st = json.loads((run / TRIAL_FILE).read_text())
+    assert st["result"]["how"] == "extended" and st["result"]["num_timesteps"] >= 1024
+    cfg = json.loads((run / "config.json").read_text())
+    assert cfg["timesteps"] == 1024 and cfg["resumed_at"] == [512]
+    after = np.load(run / "evaluations.npz")
+    n = len(t_before)
+    np.testing.assert_array_equal(after["timesteps"][:n], t_before)  # the curve goes on
+    np.testing.assert_array_equal(after["results"][:n], r_before)
+    assert after["timesteps"][-1] >= 1024 > t_before[-1]
+    m = json.loads((out / MANIFEST).read_text())
+    assert [b["timesteps"] for b in m["budgets"]] == [512, 1024]
+    assert m["grid"]["timesteps"] == 1024 and m["grid_hash"] == m["budgets"][-1]["grid_hash"]
+    assert m["budgets"][0]["grid_hash"] == grid.hash != m["grid_hash"]
+    again = sweep(None, out, resume=True, timesteps=1024, log=None)  # the same budget: done
+    assert again.skipped == ["regulation_ppo_torque_s0"]
+    with pytest.raises(ValueError, match="does not extend .* budget is 1024 steps"):
+        sweep(None, out, resume=True, timesteps=768, log=None)
+    with pytest.raises(ValueError, match="timesteps must be a positive integer"):
+        sweep(None, out, resume=True, timesteps=2.5e3, log=None)
+    with pytest.raises(ValueError, match="needs resume=True"):
+        sweep(grid, tmp_path / "new", timesteps=2048, log=None)
+    assert json.loads((out / MANIFEST).read_text()) == m  # refused extensions wrote nothing
+    # a run without a complete checkpoint fails by name; it is never retrained from scratch
+    for f in (run / "checkpoints").iterdir():
+        f.unlink()
+    model = (run / MODEL_FILE).read_bytes()
+    assert main(["sweep", "--resume", str(out), "--timesteps", "1536"]) == 1
+    assert "cannot extend regulation_ppo_torque_s0 to 1536 steps" in capsys.readouterr().out
+    assert (run / MODEL_FILE).read_bytes() == model
