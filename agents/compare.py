@@ -11,8 +11,15 @@ configuration and evaluation seeds 0..K-1:
   across ``lambdas`` (the internal-force / energy sweep);
 - the trained agents: by default every pretrained model of the task
   (``agents/pretrained/TASK/*/model.zip``: one per algorithm and training seed),
-  plus an aggregate row per algorithm over its training seeds (mean of the
-  per-seed means, 95% Student-t interval across training seeds).
+  plus an aggregate row per configuration over its training seeds (mean of the
+  per-seed means, 95% Student-t interval across training seeds); agents are seeds of
+  one configuration when their :data:`CONFIGURATION_FIELDS` agree.
+
+``results.json`` records each agent row's ``interface`` (:func:`agent_interface`: the
+algorithm, action mode, base controller, residual space and scale, hyperparameter file,
+training env, seed and steps, and the aggregate row it belongs to) and each aggregate
+row's ``members``, so that readers such as ``docs/benchmark/make_page.py`` never parse
+the labels (top-level ``interface_schema``: :data:`INTERFACE_SCHEMA`).
 
 It writes, into ``out``: ``results.md`` and ``results.csv`` (mean and 95%
 interval of every metric per policy), ``results.json``, and the plots
@@ -77,6 +84,10 @@ __all__ = [
     "DEFAULT_LAMBDAS",
     "Row",
     "CompareResult",
+    "INTERFACE_SCHEMA",
+    "CONFIGURATION_FIELDS",
+    "agent_interface",
+    "residual_controller",
     "pareto_front",
     "load_rows",
     "pretrained_agents",
@@ -109,6 +120,21 @@ def reference_policies(env_id: str | None) -> tuple[str, ...]:
     return REFERENCE_POLICIES + (FIELD_TUNED_POLICIES if field else ())
 
 
+#: version of the agent interface that ``results.json`` records per agent row (bumped when
+#: its fields change; ``docs/benchmark/make_page.py`` refuses files without it)
+INTERFACE_SCHEMA = 1
+#: the interface fields that define an agent configuration: agents equal in all of them are
+#: training seeds of one configuration and form one aggregate row
+CONFIGURATION_FIELDS = (
+    "algo",
+    "action_mode",
+    "controller",
+    "residual_space",
+    "residual_scale",
+    "hyperparams",
+    "trained_env_id",
+)
+
 #: lambda [(N / (N m))^2] of the null-space sweep: 0 = least ||f_cs||, large = min-norm torque
 DEFAULT_LAMBDAS = (0.0, 1.0, 10.0, 100.0, 1e3, 1e4, 1e5)
 
@@ -130,6 +156,12 @@ class Row:
     vs_best: dict[str, Any] | None = None
     #: agent-aggregate rows: IQM and probability of improvement across training seeds
     across_seeds: dict[str, Any] | None = None
+    #: agent rows: what was trained (:func:`agent_interface`, plus ``aggregate``: the
+    #: aggregate row it belongs to or None); agent-aggregate rows: the
+    #: :data:`CONFIGURATION_FIELDS` its members share, plus ``configuration``
+    interface: dict[str, Any] | None = None
+    #: agent-aggregate rows: the names of its per-seed agent rows
+    members: list[str] | None = None
 
     @property
     def label(self) -> str:
@@ -170,13 +202,21 @@ def _row(name: str, kind: str, res: EvalResult, lam: float | None = None) -> Row
     return Row(name, kind, len(res.episodes), dict(res.summary), dict(res.ci95), lam)
 
 
-def _aggregate(name: str, rows: list[Row]) -> Row:
+def _aggregate(name: str, rows: list[Row], configuration: str | None = None) -> Row:
     mean, ci = {}, {}
     for k in METRICS:
         m, lo, hi = _interval(np.array([r.mean[k] for r in rows]))
         mean[k], ci[k] = m, (lo, hi)
     detail = "mean over training seeds of " + ", ".join(r.name for r in rows)
-    return Row(name, "agent-aggregate", len(rows), mean, ci, detail=detail)
+    agg = Row(name, "agent-aggregate", len(rows), mean, ci, detail=detail)
+    agg.members = [r.name for r in rows]
+    if all(r.interface is not None for r in rows):  # the configuration they share
+        first = rows[0].interface or {}
+        agg.interface = {k: first.get(k) for k in CONFIGURATION_FIELDS}
+        agg.interface["configuration"] = configuration
+        for r in rows:
+            r.interface["aggregate"] = name  # type: ignore[index]
+    return agg
 
 
 def _returns(res: EvalResult) -> np.ndarray:
@@ -335,8 +375,10 @@ def compare(
             f"two agents have the same label {dup[0]!r} (same algorithm, mode and seed); "
             "pass each trained model once"
         )
+    interfaces: dict[str, dict[str, Any]] = {}
     for (src, nm), pol, label in zip(sources, loaded, labels, strict=True):
         jobs.append((label, pol, "agent", None, (src, nm, allow_pickle)))
+        interfaces[label] = agent_interface(pol, task, src)
     if ray is None:
 
         def one(job: tuple) -> tuple[EvalResult, float]:
@@ -352,7 +394,8 @@ def compare(
 
         srcs = [(j[4], j[3]) for j in jobs]
         evaluated = iter(evaluate_parallel(srcs, task, seeds, scenario, env_kwargs, eid, **ray))
-    by_algo: dict[str, list[Row]] = {}
+    # training seeds of one configuration (equal CONFIGURATION_FIELDS) form one aggregate
+    by_algo: dict[tuple, list[Row]] = {}
     for (name, _, kind, lam, _), (res, dt) in zip(jobs, evaluated, strict=True):
         results[name] = res
         r = _row(name, kind, res, lam)
@@ -361,13 +404,19 @@ def compare(
         rows.append(r)
         say(f"  {r.label:<34} return {r.mean['return']:10.2f}  ({dt:.1f} s)")
         if kind == "agent":
-            by_algo.setdefault(name.split(" (")[0], []).append(r)
+            r.interface = interfaces[name]
+            key = tuple(json.dumps(r.interface[k]) for k in CONFIGURATION_FIELDS)
+            by_algo.setdefault(key, []).append(r)
     members: dict[str, list[str]] = {}
-    for algo, rs in by_algo.items():
+    shown = [rs[0].interface["configuration"] for rs in by_algo.values() if len(rs) > 1]
+    for rs in by_algo.values():
         if len(rs) > 1:
-            agg = _aggregate(f"{algo}, {len(rs)} training seeds", rs)
+            conf = rs[0].interface["configuration"]
+            if shown.count(conf) > 1:  # same label, trained on different envs
+                conf += f", trained on {str(rs[0].interface['trained_env_id']).split('/')[-1]}"
+            agg = _aggregate(f"{conf}, {len(rs)} training seeds", rs, conf)
             rows.append(agg)
-            members[agg.name] = [r.name for r in rs]
+            members[agg.name] = list(agg.members or [])
     best = paired_statistics(rows, results, members) if seeds >= 2 else best_reference(rows).name
     for rs in by_algo.values():  # across training seeds, on the aggregate (or only) row
         agg_name = next((a for a, m in members.items() if m[0] == rs[0].name), None)
@@ -379,11 +428,67 @@ def compare(
     return res
 
 
+def residual_controller(env_kwargs: dict[str, Any], task: str) -> str:
+    """The canonical name of the controller a residual agent's env adds its action to,
+    from the agent's env keywords ``controller`` (None: the task's default motion) and
+    ``ifc``, as :func:`owmr_gym.envs.controller.make_controller` builds it."""
+    from owmr_gym import controllers
+
+    spec = controllers.parse(env_kwargs.get("controller") or "", task)
+    ifc = env_kwargs.get("ifc", False)
+    if ifc is not False and ifc is not None and not spec.ifc:
+        spec = controllers.ControllerSpec(spec.motion, "ifc")  # as make_controller does
+    return spec.name
+
+
+def agent_interface(pol: AgentPolicy, task: str, source: object = None) -> dict[str, Any]:
+    """What an agent row of ``results.json`` records about the agent (``interface``):
+
+    ``algo``; ``action_mode``; residual mode: ``controller`` (canonical name of the base
+    controller, :func:`residual_controller`), ``residual_space`` (``"full"`` or
+    ``"null"``) and ``residual_scale`` (None in the other modes); ``hyperparams`` (the
+    stem of the hyperparameter file, the ``[...]`` of the label) and ``hyperparams_file``;
+    ``trained_env_id``; the training ``seed``; ``timesteps`` (the run's budget) and
+    ``model_timesteps`` (the steps the scored model had trained, from the model);
+    ``env_kwargs`` (the agent's interface keywords as trained); ``configuration`` (the
+    label up to the seed); ``source`` (the model given to compare). Unknown: None."""
+    kw = dict(pol.env_kwargs)
+    mode = kw.get("action_mode", "torque")
+    hp = pol.config.get("hyperparams_file")
+    steps = getattr(getattr(pol, "model", None), "num_timesteps", None)
+    residual = mode == "residual"
+    return {
+        "algo": str(pol.config.get("algo") or "agent").lower(),
+        "action_mode": mode,
+        "controller": residual_controller(kw, task) if residual else None,
+        "residual_space": kw.get("residual_space", "full") if residual else None,
+        "residual_scale": float(kw.get("residual_scale", 1.0)) if residual else None,
+        "hyperparams": Path(hp).stem if hp else None,
+        "hyperparams_file": str(hp) if hp else None,
+        "trained_env_id": pol.env_id,
+        "seed": pol.config.get("seed"),
+        "timesteps": pol.config.get("timesteps"),
+        "model_timesteps": None if steps is None else int(steps),
+        "env_kwargs": kw,
+        "configuration": _agent_configuration(pol, task),
+        "source": None if source is None else str(source),
+        "aggregate": None,
+    }
+
+
 def _agent_label(pol: AgentPolicy, task: str, env_id: str | None = None) -> str:
-    """Table label of an agent: algorithm, action mode (residual: its base controller), the
-    configuration (the stem of the hyperparameter file it was trained with, in brackets),
-    seed, and the env it was trained on when that is not the comparison's. Agents of one
-    configuration share the label up to " (" and form one aggregate row."""
+    """Table label of an agent: its configuration (:func:`_agent_configuration`), seed,
+    and the env it was trained on when that is not the comparison's."""
+    seed = pol.config.get("seed", "?")
+    other = ""
+    if env_id and pol.env_id and pol.env_id != env_id:
+        other = f", trained on {pol.env_id.split('/')[-1]}"
+    return f"{_agent_configuration(pol, task)} (seed {seed}{other})"
+
+
+def _agent_configuration(pol: AgentPolicy, task: str) -> str:
+    """An agent configuration's label: algorithm, action mode (residual: its base
+    controller), the stem of the hyperparameter file it was trained with, in brackets."""
     mode = pol.env_kwargs.get("action_mode", "torque")
     if mode == "residual":  # name the reference controller the residual is added to
         base = pol.env_kwargs.get("controller") or (
@@ -394,13 +499,9 @@ def _agent_label(pol: AgentPolicy, task: str, env_id: str | None = None) -> str:
         scale = pol.env_kwargs.get("residual_scale", 1.0)
         scale = "" if scale == 1.0 else f" x{scale:g}"
         mode = f"{space}residual{scale} on {base.replace('_', '-')}{ifc}"
-    seed = pol.config.get("seed", "?")
-    other = ""
-    if env_id and pol.env_id and pol.env_id != env_id:
-        other = f", trained on {pol.env_id.split('/')[-1]}"
     hp = pol.config.get("hyperparams_file")
     conf = f" [{Path(hp).stem}]" if hp else ""
-    return f"{pol.config.get('algo', 'agent').upper()} {mode}{conf} (seed {seed}{other})"
+    return f"{pol.config.get('algo', 'agent').upper()} {mode}{conf}"
 
 
 # ----------------------------------------------------------------------------- outputs
@@ -471,6 +572,7 @@ def write_outputs(
                     "seeds": seeds,
                     "scenario": scenario,
                     "best_reference": res.best_reference,
+                    "interface_schema": INTERFACE_SCHEMA,
                     "rows": [
                         {
                             "policy": r.name,
@@ -483,6 +585,8 @@ def write_outputs(
                             "ci95": r.ci95,
                             "vs_best_reference": r.vs_best,
                             "across_seeds": r.across_seeds,
+                            "interface": r.interface,
+                            "members": r.members,
                         }
                         for r in res.rows
                     ],
@@ -503,7 +607,8 @@ def write_outputs(
 
 def load_rows(path: str | Path) -> list[Row]:
     """The rows of a ``results.json`` written by :func:`compare` (means, intervals, gains,
-    paired and across-seed statistics), e.g. to redraw :func:`pareto_plot`."""
+    paired and across-seed statistics, agent interfaces and aggregate members), e.g. to
+    redraw :func:`pareto_plot`."""
     js = json.loads(Path(path).read_text())
     nan = float("nan")
     return [
@@ -518,6 +623,8 @@ def load_rows(path: str | Path) -> list[Row]:
             r.get("gains", ""),
             r.get("vs_best_reference"),
             r.get("across_seeds"),
+            r.get("interface"),
+            r.get("members"),
         )
         for r in js["rows"]
     ]

@@ -11,7 +11,6 @@ sections are explanations and are marked as such.
 from __future__ import annotations
 
 import json
-import re
 from pathlib import Path
 
 import numpy as np
@@ -36,15 +35,55 @@ FIGURES = (
 PAPER = ("pd-plus", "pd-plus-ifc", "inverse-dynamics", "inverse-dynamics-ifc")
 
 
+AGENT_KINDS = ("agent", "agent-aggregate")
+
+
+def check_interface(js: dict, path: object = "results.json") -> None:
+    """``ValueError`` (naming ``path`` and the command that rewrites it) unless ``js``
+    records each agent row's interface and each aggregate row's members
+    (``agents.compare.INTERFACE_SCHEMA``): the page reads the base controller and the
+    training seeds of a configuration from there, never from the labels."""
+    from agents.compare import INTERFACE_SCHEMA
+
+    rows = js.get("rows", [])
+    bad = [r["policy"] for r in rows if r["kind"] in AGENT_KINDS and not isinstance(
+        r.get("interface"), dict)]  # fmt: skip
+    bad += [r["policy"] for r in rows if r["kind"] == "agent-aggregate"
+            and not isinstance(r.get("members"), list)]  # fmt: skip
+    schema = js.get("interface_schema")
+    if schema == INTERFACE_SCHEMA and not bad:
+        return
+    what = (f"interface_schema {schema!r}, not {INTERFACE_SCHEMA}" if schema is not None
+            else "no interface_schema")  # fmt: skip
+    if bad:
+        what += f"; agent rows without their interface / members: {bad[0]!r}"
+        what += f" and {len(bad) - 1} more" if len(bad) > 1 else ""
+    out = Path(str(path)).parent if str(path).endswith("results.json") else Path("DIR")
+    raise ValueError(
+        f"{path} was written by an owmr compare that did not record each agent row's "
+        f"interface ({what}); regenerate it with `owmr compare --task {js.get('task', 'TASK')} "
+        f"--env-id {js.get('env_id', 'ENV_ID')} --seeds {js.get('seeds', 'N')} --agents MODEL "
+        f"... --out {out}` (the same agents as before)"
+    )
+
+
+def load_results(path: Path) -> dict:
+    """A results.json of ``owmr compare`` with the agent interface (:func:`check_interface`)."""
+    js = json.loads(Path(path).read_text())
+    check_interface(js, path)
+    return js
+
+
 def _rows(section: str) -> dict:
-    return json.loads((DOCS / "benchmark" / section / "results.json").read_text())
+    return load_results(DOCS / "benchmark" / section / "results.json")
 
 
 def _iv(d: dict, lo: str, hi: str) -> str:
     return f"[{d[lo]:+.1f}, {d[hi]:+.1f}]"
 
 
-def headline(task: str, js: dict) -> str:
+def headline(task: str, js: dict, path: object = "results.json") -> str:
+    check_interface(js, path)
     rows = {r["policy"]: r for r in js["rows"]}
     best = js["best_reference"]
     out = [
@@ -83,13 +122,7 @@ def headline(task: str, js: dict) -> str:
         if r["kind"] not in ("agent", "agent-aggregate") or r["vs_best_reference"] is None:
             continue
         d, a = r["vs_best_reference"], r.get("across_seeds")
-        if (
-            r["kind"] == "agent"
-            and a is None
-            and any(
-                x["kind"] == "agent-aggregate" and r["policy"] in x["detail"] for x in js["rows"]
-            )
-        ):
+        if r["kind"] == "agent" and a is None and r["interface"]["aggregate"] is not None:
             seeds = "(see the aggregate row)"
             poi = ""
         elif a is None:
@@ -175,15 +208,21 @@ def _returns(js: dict, name: str) -> np.ndarray:
     return np.array([e["return"] for e in js["episodes"][name]])
 
 
-def base_table(js: dict) -> str | None:
+def base_table(js: dict, path: object = "results.json") -> str | None:
     """Each agent configuration (aggregate over its training seeds) against the reference
     controller its residual is added to and against the best reference: mean paired
     difference with its 95 % t interval, median, episodes won, and how much of the mean
-    the three worst episodes carry (from the per-episode returns in ``results.json``)."""
+    the three worst episodes carry (from the per-episode returns in ``results.json``).
+    The configuration's seeds are the aggregate row's ``members`` and its base controller
+    their ``interface["controller"]`` (canonical name), matched to the reference row of
+    that controller; none ("n/a") for a torque agent, or when the residual's controller
+    has gains of its own (``controller_kwargs``) or no reference row is that controller."""
     from agents.stats import paired_difference
     from owmr_gym import controllers
 
+    check_interface(js, path)
     rows = js["rows"]
+    by_name = {r["policy"]: r for r in rows}
     refs = {}
     for r in rows:
         if r["kind"] == "controller":
@@ -192,11 +231,22 @@ def base_table(js: dict) -> str | None:
     b = _returns(js, best)
     out = []
     for agg in (r for r in rows if r["kind"] == "agent-aggregate"):
-        prefix = agg["policy"].rsplit(", ", 1)[0]
-        members = [r["policy"] for r in rows if r["kind"] == "agent"
-                   and r["policy"].split(" (")[0] == prefix]  # fmt: skip
-        m = re.search(r" on (\S+?)(?: \[|$)", prefix)
-        base = refs.get(controllers.parse(m.group(1), js["task"]).name) if m else None
+        members = agg["members"]
+        ifaces = []
+        for n in members:
+            i = by_name[n]["interface"] if n in by_name else None
+            if i is None or i.get("aggregate") != agg["policy"]:
+                raise ValueError(f"{path}: {n!r} is listed as a member of {agg['policy']!r} "
+                                 "but its row does not say it belongs there")  # fmt: skip
+            ifaces.append(i)
+        ctrls = {i["controller"] for i in ifaces}
+        if len(ctrls) != 1:
+            raise ValueError(f"{path}: the members of {agg['policy']!r} have different base "
+                             f"controllers {sorted(map(str, ctrls))}")  # fmt: skip
+        ctrl = ctrls.pop()
+        own_gains = any((i.get("env_kwargs") or {}).get("controller_kwargs") for i in ifaces)
+        base = refs.get(ctrl) if ctrl is not None and not own_gains else None
+        prefix = agg["interface"]["configuration"]
         a = np.mean([_returns(js, n) for n in members], axis=0)
         cells = []
         for ref in (base, best):
@@ -230,14 +280,15 @@ def main() -> None:
     for section, task in SECTIONS:
         if not (DOCS / "benchmark" / section / "results.json").is_file():
             continue
-        js = _rows(section)
+        js = _rows(section)  # ValueError for a results.json without the agent interface
         md = (DOCS / "benchmark" / section / "results.md").read_text()
         body = md.split("\n", 2)[2].strip()  # drop the results.md title line
         body = body.replace("\n## ", "\n#### ")  # its sections sit under this page's ###
         title = js["env_id"].split("/")[-1].rsplit("-", 1)[0]
         parts.append(f"## {title} (`{js['env_id']}`, {js['seeds']} episodes)")
-        parts.append("### Headline (read from `results.json`)\n\n" + headline(task, js))
-        bt = base_table(js)
+        path = DOCS / "benchmark" / section / "results.json"
+        parts.append("### Headline (read from `results.json`)\n\n" + headline(task, js, path))
+        bt = base_table(js, path)
         if bt:
             parts.append("### Agents against their base controller (read from `results.json`)"
                          f"\n\n{bt}")  # fmt: skip

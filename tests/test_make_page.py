@@ -1,0 +1,162 @@
+"""docs/benchmark/make_page.py reads each agent configuration's training seeds and base
+controller from the interface compare records in results.json, never from the labels; a
+results.json without the interface is refused with the file and the command to rewrite it."""
+
+from __future__ import annotations
+
+import copy
+import importlib.util
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from agents.compare import CONFIGURATION_FIELDS, INTERFACE_SCHEMA
+from agents.stats import paired_difference
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture(scope="module")
+def mp():
+    spec = importlib.util.spec_from_file_location("make_page", REPO / "docs/benchmark/make_page.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+RNG = np.random.default_rng(0)
+E = 12  # episodes
+RETURNS = {
+    "inverse-dynamics": RNG.normal(-200, 20, E),
+    "inverse-dynamics-tuned": RNG.normal(-150, 20, E),  # the best reference
+    "pd-plus": RNG.normal(-400, 20, E),
+    "pd-plus-tuned": RNG.normal(-300, 20, E),
+    # seeds of the null-space configuration, and one more agent whose label lies
+    "agent A": RNG.normal(-160, 20, E),
+    "agent B": RNG.normal(-170, 20, E),
+    "PPO residual on pdplus [x] (seed 9)": RNG.normal(-900, 20, E),
+}
+AGG = "PPO residual on pdplus [x], 2 training seeds"  # an edited label: says pdplus
+
+
+def _iface(ctrl, seed, agg, **kw):
+    return {"algo": "ppo", "action_mode": "residual", "controller": ctrl,
+            "residual_space": "null", "residual_scale": 1.0, "hyperparams": "ppo_null",
+            "trained_env_id": "owmr_gym/Tracking-v2", "seed": seed,
+            "env_kwargs": {"action_mode": "residual", "controller": ctrl, **kw},
+            "configuration": "PPO null-space residual on invdyn@tuned [ppo_null]",
+            "aggregate": agg}  # fmt: skip
+
+
+def _row(name, kind, interface=None, members=None):
+    m = float(np.mean(RETURNS[name])) if name in RETURNS else -100.0
+    return {"policy": name, "kind": kind, "gains": "", "n": E, "lambda": None, "detail": "",
+            "mean": {"return": m}, "ci95": {"return": [m - 1, m + 1]},
+            "vs_best_reference": None, "across_seeds": None, "interface": interface,
+            "members": members}  # fmt: skip
+
+
+def synthetic() -> dict:
+    """Labels that mislead: the aggregate's name says "on pdplus" and its members' labels
+    share nothing with it, while a non-member agent's label starts like the aggregate's.
+    The interface says: members agent A and B, residual on invdyn@tuned."""
+    rows = [_row(n, "controller") for n in list(RETURNS)[:4]]
+    rows += [
+        _row("agent A", "agent", _iface("invdyn@tuned", 0, AGG)),
+        _row("agent B", "agent", _iface("invdyn@tuned", 1, AGG)),
+        _row("PPO residual on pdplus [x] (seed 9)", "agent", _iface("pdplus", 9, None)),
+    ]
+    agg = _iface("invdyn@tuned", None, None)
+    agg = {k: agg[k] for k in (*CONFIGURATION_FIELDS, "configuration")}
+    rows.append(_row(AGG, "agent-aggregate", agg, ["agent A", "agent B"]))
+    eps = {
+        n: [{"return": float(x), "seed": i} for i, x in enumerate(r)] for n, r in RETURNS.items()
+    }
+    eps[AGG] = []
+    return {"task": "tracking", "env_id": "owmr_gym/Tracking-v2", "seeds": E,
+            "scenario": "random", "best_reference": "inverse-dynamics-tuned",
+            "interface_schema": INTERFACE_SCHEMA, "rows": rows, "episodes": eps}  # fmt: skip
+
+
+def _cells(table: str) -> list[list[str]]:
+    body = [ln for ln in table.splitlines() if ln.startswith("| ") and "---" not in ln][1:]
+    return [[c.strip() for c in ln.strip("|").split("|")] for ln in body]
+
+
+def _paired(a, ref):
+    d = paired_difference(a, RETURNS[ref])
+    return f"{d['mean']:+.1f} [{d['t_low']:+.1f}, {d['t_high']:+.1f}]"
+
+
+def test_base_table_groups_and_picks_the_base_by_the_interface(mp):
+    (row,) = _cells(mp.base_table(synthetic()))
+    a = np.mean([RETURNS["agent A"], RETURNS["agent B"]], axis=0)  # the members only
+    assert row[0] == "PPO null-space residual on invdyn@tuned [ppo_null]"  # its configuration
+    assert row[1] == "2"
+    assert row[2] == "inverse-dynamics-tuned"  # invdyn@tuned, not the label's pdplus
+    assert row[3] == _paired(a, "inverse-dynamics-tuned")
+    assert row[4] == f"{np.median(a - RETURNS['inverse-dynamics-tuned']):+.2f}"
+    assert row[6] == _paired(a, "inverse-dynamics-tuned")  # also the best reference here
+    worst = np.sort(a - RETURNS["inverse-dynamics-tuned"])[:3].sum() / E
+    assert row[9] == f"{worst:+.1f}"
+
+
+def test_base_controller_follows_the_interface_not_the_name(mp):
+    """The same rows with the members' interface saying paper-gain inverse dynamics: the
+    base column follows (the labels did not change); a residual on a controller with
+    gains of its own (controller_kwargs) has no reference row."""
+    js = synthetic()
+    for r in js["rows"]:
+        if r["policy"] in ("agent A", "agent B"):
+            r["interface"]["controller"] = "invdyn"
+    (row,) = _cells(mp.base_table(js))
+    a = np.mean([RETURNS["agent A"], RETURNS["agent B"]], axis=0)
+    assert row[2] == "inverse-dynamics" and row[3] == _paired(a, "inverse-dynamics")
+    for r in js["rows"]:
+        if r["policy"] == "agent A":
+            r["interface"]["env_kwargs"]["controller_kwargs"] = {"gains": [1, 2, 3]}
+    (row,) = _cells(mp.base_table(js))
+    assert row[2] == "n/a" and row[3] == "n/a"
+
+
+def test_headline_points_members_to_their_aggregate(mp):
+    js = synthetic()
+    for r in js["rows"]:
+        if r["kind"].startswith("agent"):
+            d = {"mean": -1.0, "t_low": -2.0, "t_high": 0.0, "boot_low": -2.0, "boot_high": 0.0}
+            r["vs_best_reference"] = {**d, "wins": 1, "n": E}
+    lines = {ln.split(" | ")[0][2:]: ln for ln in mp.headline("tracking", js).splitlines()
+             if ln.startswith("| ")}  # fmt: skip
+    assert "(see the aggregate row)" in lines["agent A"]
+    assert "(see the aggregate row)" in lines["agent B"]
+    assert "(see the aggregate row)" not in lines["PPO residual on pdplus [x] (seed 9)"]
+
+
+def test_results_without_the_interface_are_refused(mp, tmp_path):
+    old = synthetic()
+    del old["interface_schema"]
+    for r in old["rows"]:
+        del r["interface"], r["members"]
+    f = tmp_path / "tracking" / "results.json"
+    f.parent.mkdir()
+    f.write_text(json.dumps(old))
+    cmd = (f"owmr compare --task tracking --env-id owmr_gym/Tracking-v2 --seeds {E} "
+           f"--agents MODEL ... --out {f.parent}")  # fmt: skip
+    for call in (lambda: mp.load_results(f), lambda: mp.base_table(old, f),
+                 lambda: mp.headline("tracking", old, f)):  # fmt: skip
+        with pytest.raises(ValueError) as exc:
+            call()
+        assert str(f) in str(exc.value) and cmd in str(exc.value)
+    # the schema marker alone is not enough: an agent row without its interface
+    half = synthetic()
+    half["rows"][4]["interface"] = None
+    with pytest.raises(ValueError, match="'agent A'"):
+        mp.base_table(half, f)
+    # nor members the agent rows do not confirm
+    bad = synthetic()
+    bad["rows"][-1]["members"] = ["agent A", "PPO residual on pdplus [x] (seed 9)"]
+    with pytest.raises(ValueError, match="does not say it belongs there"):
+        mp.base_table(bad, f)
+    assert mp.base_table(copy.deepcopy(synthetic()), f)  # the intact file is read
