@@ -432,13 +432,9 @@ def residual_controller(env_kwargs: dict[str, Any], task: str) -> str:
     """The canonical name of the controller a residual agent's env adds its action to,
     from the agent's env keywords ``controller`` (None: the task's default motion) and
     ``ifc``, as :func:`owmr_gym.envs.controller.make_controller` builds it."""
-    from owmr_gym import controllers
+    from owmr_gym.envs.controller import controller_spec
 
-    spec = controllers.parse(env_kwargs.get("controller") or "", task)
-    ifc = env_kwargs.get("ifc", False)
-    if ifc is not False and ifc is not None and not spec.ifc:
-        spec = controllers.ControllerSpec(spec.motion, "ifc")  # as make_controller does
-    return spec.name
+    return controller_spec(env_kwargs.get("controller"), env_kwargs.get("ifc", False), task).name
 
 
 def agent_interface(pol: AgentPolicy, task: str, source: object = None) -> dict[str, Any]:

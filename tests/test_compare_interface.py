@@ -177,3 +177,5 @@ def test_residual_controller_is_the_envs():
     assert residual_controller({"controller": "invdyn", "ifc": True}, "tracking") == "invdyn+ifc"
     assert residual_controller({"controller": "invdyn+ifc", "ifc": False}, "tracking") == (
         "invdyn+ifc")  # fmt: skip
+    with pytest.raises(ValueError, match="name its IFC variant, controller='pdplus\\+ifc@field'"):
+        residual_controller({"controller": "pdplus@field", "ifc": True}, "regulation")

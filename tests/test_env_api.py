@@ -350,6 +350,16 @@ def test_residual_controller_names_follow_the_one_grammar():
     assert type(nsa) is baselines.NullSpaceAllocation and nsa.lam == 0.5
     gains = baselines.PDPlusGains(Kp=2.0)
     assert _residual_ctrl(reg, controller_kwargs={"gains": gains}).gains == gains
+    # a searched gain set has its own IFC variant: ifc= with it is refused by name (it
+    # used to build the paper's gains and Omega silently); the variant itself is built
+    for gs in ("tuned", "field"):
+        with pytest.raises(ValueError, match=f"controller='invdyn\\+ifc@{gs}'"):
+            gym.make(trk, action_mode="residual", controller=f"invdyn@{gs}", ifc=True)
+        with pytest.raises(ValueError, match="gain set"):
+            gym.make(trk, action_mode="residual", controller=f"invdyn@{gs}", ifc=om)
+        var = _residual_ctrl(trk, controller=f"invdyn+ifc@{gs}")
+        g, omega = baselines.tuning.tuned_gains("tracking", "invdyn", True, gain_set=gs)
+        assert var.gains == g and var.ifc == omega and var.ifc != baselines.ifc_gains("tracking")
 
 
 def test_residual_controller_object_is_used_as_given():

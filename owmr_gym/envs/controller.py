@@ -26,6 +26,7 @@ __all__ = [
     "check_controller_kwargs",
     "check_ifc",
     "controller_law",
+    "controller_spec",
     "make_controller",
 ]
 
@@ -97,16 +98,32 @@ def make_controller(cfg: Any) -> Any:
                 f"the controller object has dt = {dt} s but the env's control period is {cfg.dt} s"
             )
         return ctrl
-    spec = controllers.parse(cfg.controller, cfg.task)
+    spec = controller_spec(cfg.controller, cfg.ifc, cfg.task)
     options = dict(cfg.controller_kwargs)
-    if cfg.ifc is not False:
-        if spec.modifier and not spec.ifc:
-            raise ValueError(f"ifc= cannot be combined with the controller {spec.name!r}")
-        if not spec.ifc:
-            spec = controllers.ControllerSpec(spec.motion, "ifc")
-        if cfg.ifc is not True:
-            options["ifc"] = cfg.ifc
+    if cfg.ifc is not False and cfg.ifc is not True:
+        options["ifc"] = cfg.ifc
     return controllers.make(spec.name, task=cfg.task, params=cfg.params, dt=cfg.dt, **options)
+
+
+def controller_spec(name: str | None, ifc: object, task: str) -> controllers.ControllerSpec:
+    """The parsed controller the residual mode builds from ``controller=name`` (None: the
+    task's default motion) and ``ifc=`` (True or gains add ``+ifc`` to a name without an
+    IFC modifier). A searched gain set (``@tuned``, ``@field``) has its own IFC variant,
+    whose Omega was searched with its gains: ``ifc=`` with such a name is an error that
+    names that variant (it used to run the paper's gains, silently)."""
+    spec = controllers.parse(name or check_task(task).controller, task)
+    if ifc is False or ifc is None or spec.ifc:
+        return spec
+    if spec.modifier:
+        raise ValueError(f"ifc= cannot be combined with the controller {spec.name!r}")
+    if spec.gains != "paper":
+        alt = controllers.ControllerSpec(spec.motion, "ifc", spec.gains).name
+        raise ValueError(
+            f"ifc= cannot be combined with the {spec.gains!r} gain set of {spec.name!r}: "
+            f"name its IFC variant, controller={alt!r} (gains and Omega searched together), "
+            "and leave ifc= at False"
+        )
+    return controllers.ControllerSpec(spec.motion, "ifc")
 
 
 def controller_law(ctrl: Any) -> LawSpec | None:
