@@ -1,0 +1,125 @@
+"""What do the field conditions cost the best reference controller? (the headroom of the
+field tasks, measured)
+
+    python docs/benchmark/headroom.py [--episodes 50]
+
+On the field tasks (``owmr_gym.envs.field.FIELD_DEFAULTS``) the wheels slip (friction
+plant, mu drawn per episode) and the payload m0 and body inertia I0 are drawn per episode
+while the controller keeps the nominal model. The paper's laws (eqs. 13, 17) do not use
+the body's mass matrix M_C at all (only M_zeta, Jbar and its derivative), so an oracle that
+handed them the episode's m0 and I0 would change nothing (checked: identical returns); what
+a better controller could win is what slip and the payload cost this one.
+
+This script scores each field section's best reference policy (read from its
+``results.json``) on the page's episodes (seeds 0..E-1) with one field condition removed at
+a time, paired episode by episode with the field env itself:
+
+- ``field``: as on the page (checked to reproduce the page's per-episode returns);
+- ``rigid wheels``: ``contact="rigid"`` (no slip; mu is still drawn and unused);
+- ``nominal robot``: only mu drawn (m0, I0 at Table I);
+- ``rigid wheels, nominal robot``: both.
+
+The force sensor's noise and delay do not enter these rows (inverse dynamics and PD+
+without the IFC do not read the force; the reward uses the true f_cs). Writes
+``docs/benchmark/SECTION/headroom.json`` (per-episode returns of every arm and the paired
+differences against ``field`` with 95 % intervals); ``make_page.py`` shows it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+import owmr_gym  # noqa: F401  (registers the envs)
+from agents.evaluate import evaluate
+from agents.stats import paired_difference
+from baselines.factory import build
+from owmr_gym.envs.field import FIELD_DEFAULTS
+from owmr_gym.params import RobotParams
+
+ROOT = Path(__file__).resolve().parents[2]
+SECTIONS = {"regulation-field": "regulation", "tracking-field": "tracking"}
+#: arm -> the env keywords it overrides on the field env (derived from FIELD_DEFAULTS)
+ARMS: dict[str, dict[str, Any]] = {
+    "field": {},
+    "rigid wheels": {"contact": "rigid"},
+    "nominal robot": {"randomize": {"mu": FIELD_DEFAULTS["randomize"]["mu"]}},
+    "rigid wheels, nominal robot": {
+        "contact": "rigid",
+        "randomize": {"mu": FIELD_DEFAULTS["randomize"]["mu"]},
+    },
+}
+#: the page's returns must be reproduced to this (the same env path, so to round-off)
+REPRODUCE_TOL = 1e-6
+
+
+def _returns(res: Any) -> np.ndarray:
+    return np.array([e["return"] for e in res.episodes], dtype=float)
+
+
+def run_section(section: str, episodes: int) -> dict[str, Any]:
+    task = SECTIONS[section]
+    page = json.loads((ROOT / "docs" / "benchmark" / section / "results.json").read_text())
+    env_id, best = page["env_id"], page["best_reference"]
+    page_returns = np.array([e["return"] for e in page["episodes"][best][:episodes]])
+    dt = gym.spec(env_id).kwargs.get("dt", 0.02)
+    ctrl = build(best, task=task, params=RobotParams(), dt=dt)
+    out = {
+        arm: _returns(evaluate(ctrl, task, episodes, 0, env_kwargs=kw, env_id=env_id))
+        for arm, kw in ARMS.items()
+    }
+    gap = float(np.max(np.abs(out["field"] - page_returns)))
+    if gap > REPRODUCE_TOL * max(1.0, float(np.max(np.abs(page_returns)))):
+        raise SystemExit(
+            f"{section}: the field arm does not reproduce the page's {best} returns "
+            f"(max difference {gap:.3g}); re-run owmr compare for this section first"
+        )
+    diffs = {}
+    for arm in list(ARMS)[1:]:
+        d = paired_difference(out[arm], out["field"])
+        diffs[arm] = {k: d[k] for k in ("mean", "t_low", "t_high", "wins", "n")}
+        diffs[arm]["median"] = float(np.median(out[arm] - out["field"]))
+    return {
+        "command": "python docs/benchmark/headroom.py" + f" --episodes {episodes}",
+        "env_id": env_id,
+        "policy": best,
+        "episodes": episodes,
+        "seeds": list(range(episodes)),
+        "reproduces_page": {"max_abs_difference": gap},
+        "arms": {a: kw for a, kw in ARMS.items()},
+        "mean_return": {a: float(out[a].mean()) for a in ARMS},
+        "vs_field": diffs,
+        "returns": {a: out[a].tolist() for a in ARMS},
+    }
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--episodes", type=int, default=50, help="episodes (seeds 0..E-1)")
+    ap.add_argument("--sections", nargs="+", default=list(SECTIONS), choices=list(SECTIONS))
+    a = ap.parse_args(argv)
+    if a.episodes < 2:
+        ap.error("--episodes must be >= 2 (paired intervals)")
+    for section in a.sections:
+        t0 = time.time()
+        res = run_section(section, a.episodes)
+        f = ROOT / "docs" / "benchmark" / section / "headroom.json"
+        f.write_text(json.dumps(res, indent=1) + "\n")
+        print(f"{section}: {res['policy']} on {res['env_id']}, {time.time() - t0:.0f} s -> {f}")
+        for arm, d in res["vs_field"].items():
+            print(
+                f"  {arm:28s} {res['mean_return'][arm]:9.1f}  vs field {d['mean']:+7.1f} "
+                f"[{d['t_low']:+.1f}, {d['t_high']:+.1f}]  won {d['wins']}/{d['n']}"
+            )
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
