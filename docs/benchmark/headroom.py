@@ -60,6 +60,19 @@ ARMS: dict[str, dict[str, Any]] = {
 REPRODUCE_TOL = 1e-6
 
 
+def drawn_mu(env_id: str, episodes: int) -> list[float]:
+    """The floor's mu the field env draws for the episodes reset with seeds 0..E-1."""
+    env = gym.make(env_id)
+    try:
+        out = []
+        for s in range(episodes):
+            env.reset(seed=s)
+            out.append(float(env.unwrapped._core.row_params[0].mu))
+        return out
+    finally:
+        env.close()
+
+
 def _returns(res: Any) -> np.ndarray:
     return np.array([e["return"] for e in res.episodes], dtype=float)
 
@@ -97,6 +110,7 @@ def run_section(section: str, episodes: int) -> dict[str, Any]:
         "mean_return": {a: float(out[a].mean()) for a in ARMS},
         "vs_field": diffs,
         "returns": {a: out[a].tolist() for a in ARMS},
+        "mu": drawn_mu(env_id, episodes),
     }
 
 

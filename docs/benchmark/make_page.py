@@ -275,6 +275,58 @@ def base_table(js: dict, path: object = "results.json") -> str | None:
     return "\n".join(head + out)
 
 
+def headroom_table(section: str, js: dict) -> str | None:
+    """What the field conditions cost the best reference (``docs/benchmark/headroom.py``'s
+    ``headroom.json``), or None without one. A file made for another best reference or
+    other episodes than this ``results.json``'s is refused (re-run the script)."""
+    f = DOCS / "benchmark" / section / "headroom.json"
+    if not f.is_file():
+        return None
+    hr = json.loads(f.read_text())
+    page = [e["return"] for e in js["episodes"][js["best_reference"]]]
+    field = hr["returns"]["field"]
+    same = (
+        hr["policy"] == js["best_reference"]
+        and hr["env_id"] == js["env_id"]
+        and len(field) == len(page)
+        and np.allclose(field, page, rtol=1e-9, atol=1e-9)
+    )
+    if not same:
+        raise ValueError(
+            f"{f} was computed for {hr['policy']} on other episodes than {section}'s "
+            f"results.json (best reference {js['best_reference']}); re-run "
+            "python docs/benchmark/headroom.py"
+        )
+    out = [
+        f"The best reference, **{hr['policy']}**, on the same {hr['episodes']} episodes with "
+        f"one field condition removed at a time (`{hr['command']}`; paired differences "
+        "against the field env, 95 % t intervals):",
+        "",
+        "| env | overrides | mean return | minus field | episodes better | median |",
+        "|---|---|---|---|---|---|",
+        f"| field (as above) | none | {hr['mean_return']['field']:.1f} | | | |",
+    ]
+    for arm, d in hr["vs_field"].items():
+        kw = ", ".join(f"{k}={v}" for k, v in hr["arms"][arm].items())
+        out.append(
+            f"| {arm} | `{kw}` | {hr['mean_return'][arm]:.1f} | {d['mean']:+.1f} "
+            f"[{d['t_low']:+.1f}, {d['t_high']:+.1f}] | {d['wins']} of {d['n']} "
+            f"| {d['median']:+.1f} |"
+        )
+    if "mu" in hr:  # where the slip cost sits: the most slippery floors
+        mu = np.asarray(hr["mu"])
+        gain = np.asarray(hr["returns"]["rigid wheels"]) - np.asarray(field)
+        low = np.argsort(mu)[:10]
+        out += [
+            "",
+            f"The 10 episodes with the most slippery floors (mu {mu[low].min():.2f} to "
+            f"{mu[low].max():.2f}) carry {gain[low].sum() / max(gain.sum(), 1e-12):.0%} of the "
+            f"rigid wheels' total gain ({gain[low].sum():+.1f} of {gain.sum():+.1f} over "
+            f"{len(gain)} episodes).",
+        ]
+    return "\n".join(out)
+
+
 def main() -> None:
     parts = [(DOCS / "benchmark" / "intro.md").read_text().rstrip()]
     for section, task in SECTIONS:
@@ -292,6 +344,10 @@ def main() -> None:
         if bt:
             parts.append("### Agents against their base controller (read from `results.json`)"
                          f"\n\n{bt}")  # fmt: skip
+        hr = headroom_table(section, js)
+        if hr:
+            parts.append("### What the field conditions cost the best reference "
+                         f"(`docs/benchmark/{section}/headroom.json`)\n\n{hr}")  # fmt: skip
         lc = curves(section)
         if lc:
             parts.append(f"### Learning curves (`docs/benchmark/{section}/curves/`)\n\n{lc}")
