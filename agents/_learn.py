@@ -1,11 +1,12 @@
 """The stable-baselines3 training loop behind :func:`agents.train.train_run`.
 
-Builds the (VecNormalize-wrapped) envs, a new model or one continued from a checkpoint
-(statistics and, off-policy (SAC, TQC), the replay buffer restored), and the callbacks
-that write the run directory of :mod:`agents.runs`: periodic checkpoints aligned to
-multiples of ``checkpoint_freq`` env steps (also across resumes), the best model of the periodic
-evaluation with its own statistics and config, and a stop at the next env step once
-SIGINT arrived (:class:`Interrupt`).
+Builds the envs (VecNormalize-wrapped; VecFrameStack outside it with ``frame_stack``), a
+new model or one continued from a checkpoint (statistics and, off-policy (SAC, TQC), the
+replay buffer restored), and the callbacks that write the run directory of
+:mod:`agents.runs`: periodic checkpoints aligned to multiples of ``checkpoint_freq`` env
+steps (also across resumes), the best model of the periodic evaluation with its own
+statistics and config, and a stop at the next env step once SIGINT arrived
+(:class:`Interrupt`).
 """
 
 from __future__ import annotations
@@ -159,11 +160,21 @@ def make_vec_envs(config: dict[str, Any], env_seed: int) -> tuple[Any, Any]:
 
     ``config["vec_env"]``: ``"native"`` (default: one native vector env per VecEnv,
     :mod:`owmr_gym.sb3`) or ``"dummy"`` (SB3's DummyVecEnv of single envs); both give the
-    same trajectories, rewards and infos for the same seeds, hence the same model."""
+    same trajectories, rewards and infos for the same seeds, hence the same model.
+
+    ``config["frame_stack"]`` K > 1 (:func:`agents.modelfile.frame_stack_of`; 1, the
+    default, wraps nothing): both VecEnvs in SB3's ``VecFrameStack(venv, K)`` outside
+    VecNormalize, as rl_zoo3's ``ExperimentManager.create_envs`` does (normalise each
+    observation, then stack the normalised ones); the policy sees the last K normalised
+    observations concatenated, the oldest first, zeros before an episode's first."""
     import warnings
 
     from stable_baselines3.common.env_util import make_vec_env
-    from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
+    from stable_baselines3.common.vec_env import DummyVecEnv, VecFrameStack, VecNormalize
+
+    from .modelfile import frame_stack_of
+
+    n_stack = frame_stack_of(config)
 
     kind = config.get("vec_env", "native")
     if kind not in ("native", "dummy"):
@@ -204,6 +215,9 @@ def make_vec_envs(config: dict[str, Any], env_seed: int) -> tuple[Any, Any]:
         venv = VecNormalize(venv, **norm)
         eval_norm = {k: v for k, v in norm.items() if k != "norm_reward"}
         eval_env = VecNormalize(eval_env, training=False, norm_reward=False, **eval_norm)
+    if n_stack > 1:
+        venv = VecFrameStack(venv, n_stack)
+        eval_env = VecFrameStack(eval_env, n_stack)
     return venv, eval_env
 
 
@@ -254,8 +268,8 @@ def learn(
     else:
         model = cls.load(ck.model, env=venv, device="cpu", tensorboard_log=tb, verbose=verbose)
         model.set_random_seed(env_seed)
-        if norm is not False:
-            load_stats(ck.stats).apply_to(venv)
+        if norm is not False:  # the VecNormalize inside a VecFrameStack
+            load_stats(ck.stats).apply_to(model.get_vec_normalize_env())
         if off_policy:
             load_replay(model, ck.replay)
 

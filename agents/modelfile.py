@@ -18,10 +18,35 @@ from .runs import CONFIG_FILE, model_files
 from .vecnorm import load_stats
 
 __all__ = ["ALGORITHMS", "zoo_config", "zip_data", "policy_kwargs", "zip_algo", "algo_of",
-           "normalization", "load_agent"]  # fmt: skip
+           "normalization", "check_frame_stack", "frame_stack_of", "load_agent"]  # fmt: skip
 
 #: the algorithms an agent file may hold (the table :data:`agents.algos.ALGOS`)
 ALGORITHMS = NAMES
+
+
+def check_frame_stack(v: Any, key: str = "frame_stack") -> int:
+    """``v`` as rl_zoo3's ``frame_stack``: an int >= 1 (the last K observations side by side;
+    1: none); ``ValueError`` naming ``key`` and what is allowed otherwise."""
+    import numpy as np
+
+    if isinstance(v, bool) or not isinstance(v, int | np.integer) or v < 1:
+        raise ValueError(
+            f"{key} must be an integer >= 1 (the number of observations stacked; 1: no "
+            f"stacking), got {type(v).__name__} {v!r}"
+        )
+    return int(v)
+
+
+def frame_stack_of(config: dict) -> int:
+    """The observation stacking a model was trained with, from its config: the run's
+    ``frame_stack`` (every config this version writes), else its hyperparameter entry's
+    (the zoo key), else 1 (runs of earlier versions, bare models: no stacking)."""
+    if config.get("frame_stack") is not None:
+        return check_frame_stack(config["frame_stack"], "frame_stack (config)")
+    hp = config.get("hyperparams")
+    if isinstance(hp, dict) and hp.get("frame_stack") is not None:
+        return check_frame_stack(hp["frame_stack"], "frame_stack (hyperparams)")
+    return 1
 
 
 def zoo_config(model: Path) -> dict | None:
@@ -48,8 +73,10 @@ def zoo_config(model: Path) -> dict | None:
     except (yaml.YAMLError, OSError, ValueError, TypeError) as exc:
         raise ValueError(f"corrupt rl_zoo3 config {cands[0]}: {exc}") from exc
     args = args or {}
+    n_stack = hp.get("frame_stack") or 1  # the zoo: absent (or 0) stacks nothing
     return {
         "source": "rl_zoo3",
+        "frame_stack": check_frame_stack(n_stack, f"frame_stack of {cands[0]}"),
         "env_id": args.get("env"),
         "algo": args.get("algo"),
         "seed": args.get("seed"),
@@ -181,6 +208,7 @@ def load_agent(
     if cfg_path is None:
         config = zoo_config(model_path) or {}
     algo = algo_of(model_path, config, cfg_path)
+    n_stack = frame_stack_of(config)  # a corrupt value: ValueError before loading anything
     if vn_path is None and normalization(config):
         raise ValueError(
             f"{model_path} was trained with normalised observations ({cfg_path or 'config'}) "
@@ -204,6 +232,7 @@ def load_agent(
             f"cannot load {ALGOS[algo].label} model {model_path}: {type(exc).__name__}: {exc}"
         ) from exc
     config.setdefault("algo", algo)
+    config["frame_stack"] = n_stack  # the stacking it was trained with: evaluated with it
     from .policies import AgentPolicy  # here: agents.policies imports this module
 
     return AgentPolicy(model, vecnorm, config, name=name or str(path))

@@ -11,7 +11,8 @@ all policies run on the same env configuration.
   raw torques [N m] to the ``"torque"`` action a = tau / torque_limit (not
   clipped here: the env clips to [-1, 1] and counts the saturated motors).
 - :class:`AgentPolicy` wraps a stable-baselines3 model with its frozen
-  ``VecNormalize`` statistics and acts on the observation (deterministic).
+  ``VecNormalize`` statistics and acts on the observation (deterministic), or on the
+  last K of them when it was trained with rl_zoo3's ``frame_stack: K``.
 
 :func:`resolve_policy` turns a name (``pd-plus``, ``pd-plus-ifc``,
 ``inverse-dynamics``, ``inverse-dynamics-ifc``, ``null-space``, their tuned twins
@@ -35,7 +36,13 @@ from owmr_gym.tasks import TASKS as TASK_SPECS
 
 from .algos import ALGOS
 from .manifest import PRETRAINED_DIR
-from .modelfile import ALGORITHMS, load_agent, normalization  # noqa: F401  (re-exported)
+from .modelfile import (  # noqa: F401  (re-exported)
+    ALGORITHMS,
+    check_frame_stack,
+    frame_stack_of,
+    load_agent,
+    normalization,
+)
 from .runs import CONFIG_FILE, MODEL_FILE  # noqa: F401  (CONFIG_FILE re-exported)
 from .vecnorm import STATS_FILE, NormStats
 
@@ -305,6 +312,17 @@ class AgentPolicy(Policy):
     ``nn.Linear`` layers and elementwise activations: every SB3 MLP policy).
     ``exact_batch=False``: one forward for the whole batch (several times cheaper per
     row), results equal to the serial ones up to that rounding.
+
+    Frame stacking: ``frame_stack`` (default: the one the config records,
+    :func:`agents.modelfile.frame_stack_of`; 1 for a bare model) K > 1 makes the policy
+    keep, per episode, the stack SB3's ``VecFrameStack`` fed the model in training
+    (outside VecNormalize, as rl_zoo3): the last K normalised observations side by side
+    on the last axis, oldest first, in the dtype of the model's observation space. At an
+    episode's start (``reset()``, or ``episode_start`` true for that row) the stack is
+    zeros with the first observation placed last (SB3's ``StackedObservations.reset``);
+    each step shifts it by one observation and places the new one last
+    (``StackedObservations.update``). :meth:`act_batch` keeps one stack per row, each
+    restarting at its own episode start.
     """
 
     kind = "agent"
@@ -318,6 +336,7 @@ class AgentPolicy(Policy):
         name: str = "agent",
         *,
         exact_batch: bool = True,
+        frame_stack: int | None = None,
     ) -> None:
         if not isinstance(exact_batch, bool):
             raise ValueError(f"exact_batch must be True or False, got {exact_batch!r}")
@@ -327,6 +346,12 @@ class AgentPolicy(Policy):
             vecnorm = NormStats.from_vecnormalize(vecnorm)  # an SB3 VecNormalize
         self.vecnorm = vecnorm
         self.config = dict(config or {})
+        if frame_stack is None:
+            self.frame_stack = frame_stack_of(self.config)
+        else:
+            self.frame_stack = check_frame_stack(frame_stack)
+        self.config["frame_stack"] = self.frame_stack
+        self._stack: np.ndarray | None = None  # (N, ..., K*D): the episodes' histories
         self.name = name
         self.env_id = self.config.get("env_id") or None
         kw = self.config.get("env_kwargs", {}) or {}
@@ -345,10 +370,23 @@ class AgentPolicy(Policy):
                 raise ValueError(
                     f"policy {self.name!r} was trained for {self.env_id}, not {env_id}"
                 )
-        if not isinstance(ms, spaces.Box) or ms.shape != es.shape:
+        k = self.frame_stack
+        want = (*es.shape[:-1], es.shape[-1] * k) if es.shape else es.shape
+        if not isinstance(ms, spaces.Box) or ms.shape != want:
+            stacked = f" ({k} stacked: {want})" if k > 1 else ""
+            hint = ""
+            shape = getattr(ms, "shape", None)
+            if isinstance(ms, spaces.Box) and shape and es.shape and shape[:-1] == es.shape[:-1]:
+                ratio, rem = divmod(shape[-1], es.shape[-1])
+                if rem == 0 and ratio != k:  # it looks frame-stacked another way
+                    hint = (
+                        f"; the model's input is {ratio} of this env's observations side by "
+                        f"side, but it records frame_stack {k}"
+                    )
             raise ValueError(
                 f"policy {self.name!r} was trained for {trained_for} with observations of shape "
                 f"{getattr(ms, 'shape', ms)}; this env ({env_id or '?'}) has {es.shape}"
+                f"{stacked}{hint}"
             )
         ma, ea = self.model.action_space, env.action_space
         if getattr(ma, "shape", None) != ea.shape:
@@ -363,10 +401,31 @@ class AgentPolicy(Policy):
                     f"{np.shape(self.vecnorm.obs_rms.mean)}; the env's observations {es.shape}"
                 )
 
+    def reset(self) -> None:
+        """Forget the observation history: the next step starts every stack afresh."""
+        self._stack = None
+
+    def _stacked(self, o: np.ndarray, episode_start: np.ndarray) -> np.ndarray:
+        """The stacks (N, ..., K*D) after adding the normalised observations ``o`` (N, ..., D)
+        (VecFrameStack's arithmetic: zeros at an episode start, shift, new one last)."""
+        k, d = self.frame_stack, o.shape[-1]
+        shape = (*o.shape[:-1], d * k)
+        if self._stack is None or self._stack.shape != shape:
+            dtype = getattr(self.model.observation_space, "dtype", None)
+            dtype = o.dtype if dtype is None else dtype  # VecFrameStack's: the space's
+            self._stack = np.zeros(shape, dtype=dtype)
+        stack = np.roll(self._stack, -d, axis=-1)  # a new array: the one returned stays as is
+        stack[np.asarray(episode_start, dtype=bool)] = 0
+        stack[..., -d:] = o
+        self._stack = stack
+        return stack
+
     def act(self, obs: np.ndarray, info: dict[str, Any], episode_start: bool) -> np.ndarray:
         o = np.asarray(obs)[None]
         if self.vecnorm is not None:
             o = self.vecnorm.normalize_obs(o)
+        if self.frame_stack > 1:
+            o = self._stacked(o, np.array([episode_start]))
         a, _ = self.model.predict(o, deterministic=True)
         return np.asarray(a, dtype=np.float64)[0]
 
@@ -378,6 +437,8 @@ class AgentPolicy(Policy):
         o = np.asarray(obs)
         if self.vecnorm is not None:
             o = self.vecnorm.normalize_obs(o)  # elementwise: the same per row
+        if self.frame_stack > 1:
+            o = self._stacked(o, episode_start)  # one stack per row
         if not self.exact_batch:
             a, _ = self.model.predict(o, deterministic=True)
             return np.asarray(a, dtype=np.float64)

@@ -7,8 +7,15 @@ rl_zoo3.train --conf-file ...``). Supported zoo keys: ``n_envs``,
 ``n_timesteps``, ``policy``, ``env_kwargs``, ``normalize`` (bool, dict or the
 zoo's string), ``policy_kwargs`` (the zoo's ``dict(...)`` string, parsed by
 :func:`agents.kwargs.parse_kwargs`, never evaluated), ``lin_<x>`` schedules for
-``learning_rate`` / ``clip_range``, ``train_freq`` as a list; everything else is
-passed to the algorithm's constructor.
+``learning_rate`` / ``clip_range``, ``train_freq`` as a list, ``frame_stack`` (an int
+K >= 1: the agent observes its last K observations side by side, SB3's
+``VecFrameStack`` around ``VecNormalize`` as rl_zoo3 wraps them; 1: none); everything
+else is passed to the algorithm's constructor.
+
+Frame stacking is part of the model's interface: the run's ``config.json`` (and every
+checkpoint's and best model's own config) records ``frame_stack``, a resume keeps it,
+and :class:`agents.policies.AgentPolicy` rebuilds the same stack per episode when the
+model is evaluated.
 
 Two steps, so that other drivers (a sweep) write runs the same way:
 :func:`make_config` resolves every option into one JSON-ready dict, and
@@ -51,6 +58,7 @@ from .algos import ALGOS as ALGO_TABLE
 from .algos import algo as algo_spec
 from .algos import algo_class
 from .kwargs import parse_kwargs
+from .modelfile import check_frame_stack, frame_stack_of
 from .policies import check_task
 from .runs import (
     CONFIG_FILE,
@@ -78,7 +86,6 @@ SAME_ON_RESUME = ("task", "env_id", "algo", "seed", "n_envs", "env_kwargs", "hyp
 _ZOO_ONLY = (
     "env_wrapper",
     "vec_env_wrapper",
-    "frame_stack",
     "callback",
     "noise_type",
     "noise_std",
@@ -134,6 +141,19 @@ def _positive_int(v: Any, key: str) -> int:
     return int(f)
 
 
+def _check_stacking(frame_stack: int, normalize: Any, algo: str) -> None:
+    """Frame stacking with VecNormalize breaks SB3's off-policy algorithms: refused."""
+    if frame_stack > 1 and normalize is not False and ALGO_TABLE[algo].off_policy:
+        raise ValueError(
+            f"frame_stack {frame_stack} with normalize is not supported for "
+            f"{ALGO_TABLE[algo].label}: stable-baselines3's off-policy algorithms store the "
+            "VecNormalize's un-normalised (unstacked) observations in the replay buffer, "
+            "which VecFrameStack outside VecNormalize (rl_zoo3's order) breaks "
+            "(stable-baselines3 issue #693; rl_zoo3 fails the same way); drop normalize "
+            "or frame_stack, or use PPO"
+        )
+
+
 def _translate(hp: dict[str, Any], algo: str) -> dict[str, Any]:
     """Split a zoo entry into n_envs, n_timesteps, normalize kwargs, env_kwargs, model kwargs."""
     hp = dict(hp)
@@ -145,6 +165,7 @@ def _translate(hp: dict[str, Any], algo: str) -> dict[str, Any]:
         "n_timesteps": _positive_int(hp.pop("n_timesteps", 1e5), "n_timesteps"),
         "env_kwargs": dict(hp.pop("env_kwargs", None) or {}),
         "policy": hp.pop("policy", "MlpPolicy"),
+        "frame_stack": check_frame_stack(hp.pop("frame_stack", 1)),
     }
     norm = hp.pop("normalize", False)
     if isinstance(norm, str):
@@ -156,6 +177,7 @@ def _translate(hp: dict[str, Any], algo: str) -> dict[str, Any]:
     if isinstance(norm, dict) and "gamma" in hp:
         norm = {**norm, "gamma": hp["gamma"]}  # as rl_zoo3 does
     out["normalize"] = norm
+    _check_stacking(out["frame_stack"], norm, algo)
     if isinstance(hp.get("policy_kwargs"), str):
         hp["policy_kwargs"] = parse_kwargs(hp["policy_kwargs"], "policy_kwargs")
     for key in ("learning_rate", "clip_range"):
@@ -215,13 +237,15 @@ def make_config(
     eval_freq: int | None = None,
     eval_episodes: int = 10,
     checkpoint_freq: int | None = None,
+    frame_stack: int | None = None,
 ) -> dict[str, Any]:
     """Every option of a run resolved into one JSON-ready dict (what ``config.json`` holds).
 
     env_id: default the task's latest version (:data:`agents.policies.ENV_IDS`); the
     hyperparameter file must have an entry for it. action_mode overrides the YAML's
     ``env_kwargs['action_mode']``; timesteps its ``n_timesteps``; env_kwargs
-    (``gym.make`` arguments, plus ``max_episode_steps``) are merged over the YAML's.
+    (``gym.make`` arguments, plus ``max_episode_steps``) are merged over the YAML's;
+    frame_stack (int >= 1) overrides the YAML's ``frame_stack`` (default 1: none).
     eval_freq / checkpoint_freq are in total env steps (default: a tenth / a quarter of
     the budget, for PPO at least one rollout of n_steps x n_envs). Checks everything,
     including the env keywords (by making the env once), and writes nothing.
@@ -252,6 +276,9 @@ def make_config(
         cfg["n_timesteps"] = timesteps
     if n_envs is not None:
         cfg["n_envs"] = _positive_int(n_envs, "n_envs")
+    if frame_stack is not None:
+        cfg["frame_stack"] = check_frame_stack(frame_stack)
+        _check_stacking(cfg["frame_stack"], cfg["normalize"], algo)
     total = cfg["n_timesteps"]
     # PPO learns once per rollout (n_steps x n_envs env steps): by default, evaluate and
     # checkpoint no more often than that (earlier ones would all score the initial policy)
@@ -287,6 +314,7 @@ def make_config(
         "n_envs": cfg["n_envs"],
         "env_kwargs": _jsonable(ekw),
         "normalize": _jsonable(cfg["normalize"]),
+        "frame_stack": cfg["frame_stack"],
         "eval_freq": ef,
         "eval_episodes": _positive_int(eval_episodes, "eval_episodes"),
         "eval_protocol": "fixed",  # the same validation episodes at every evaluation
@@ -306,6 +334,7 @@ def _check_config(config: Any) -> dict[str, Any]:
     if missing:
         raise ValueError(f"run configuration lacks {', '.join(missing)}")
     algo_spec(config["algo"])
+    _check_stacking(frame_stack_of(config), config["normalize"], config["algo"])  # valid too
     return config
 
 
@@ -362,6 +391,8 @@ def train_run(
             raise ValueError(f"cannot resume {out}: {out / CONFIG_FILE}: {exc}") from None
         if config is not None:
             diff = [k for k in SAME_ON_RESUME if config.get(k) != stored.get(k)]
+            if frame_stack_of(config) != frame_stack_of(stored):
+                diff.append("frame_stack")
             if diff:
                 raise ValueError(
                     f"cannot resume {out} with another configuration ({', '.join(diff)} differ)"
@@ -386,6 +417,7 @@ def train_run(
         ck = None
     algo_class(config["algo"])  # its package is installed, before anything is written
     config["status"] = "running"
+    config["frame_stack"] = frame_stack_of(config)  # recorded in every config it writes
     if resume:
         config["versions_at_resume"] = _versions(config["algo"])
     else:
@@ -414,6 +446,7 @@ def train(
     eval_freq: int | None = None,
     eval_episodes: int = 10,
     checkpoint_freq: int | None = None,
+    frame_stack: int | None = None,
     overwrite: bool = False,
     progress_bar: bool = True,
     tensorboard: bool = True,
@@ -436,6 +469,7 @@ def train(
         eval_freq=eval_freq,
         eval_episodes=eval_episodes,
         checkpoint_freq=checkpoint_freq,
+        frame_stack=frame_stack,
     )
     mode = config["env_kwargs"]["action_mode"]
     out = Path(out) if out is not None else Path("runs") / f"{task}_{algo}_{mode}_s{seed}"
