@@ -132,6 +132,7 @@ CONFIGURATION_FIELDS = (
     "residual_space",
     "residual_scale",
     "hyperparams",
+    "frame_stack",
     "trained_env_id",
 )
 
@@ -444,6 +445,7 @@ def agent_interface(pol: AgentPolicy, task: str, source: object = None) -> dict[
     controller, :func:`residual_controller`), ``residual_space`` (``"full"`` or
     ``"null"``) and ``residual_scale`` (None in the other modes); ``hyperparams`` (the
     stem of the hyperparameter file, the ``[...]`` of the label) and ``hyperparams_file``;
+    ``frame_stack`` (observations the policy sees side by side, 1: none);
     ``trained_env_id``; the training ``seed``; ``timesteps`` (the run's budget) and
     ``model_timesteps`` (the steps the scored model had trained, from the model);
     ``env_kwargs`` (the agent's interface keywords as trained); ``configuration`` (the
@@ -461,6 +463,7 @@ def agent_interface(pol: AgentPolicy, task: str, source: object = None) -> dict[
         "residual_scale": float(kw.get("residual_scale", 1.0)) if residual else None,
         "hyperparams": Path(hp).stem if hp else None,
         "hyperparams_file": str(hp) if hp else None,
+        "frame_stack": int(getattr(pol, "frame_stack", 1)),
         "trained_env_id": pol.env_id,
         "seed": pol.config.get("seed"),
         "timesteps": pol.config.get("timesteps"),

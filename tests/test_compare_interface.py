@@ -93,6 +93,7 @@ def test_agent_rows_record_their_interface(scored):
         "residual_scale": 0.2,
         "hyperparams": "ppo_residual",
         "hyperparams_file": "/hp/ppo_residual.yml",
+        "frame_stack": 1,  # recorded by the loader (no key in these configs: none)
         "trained_env_id": ENV,
         "seed": 0,
         "timesteps": 6400,  # the run's budget (config.json)

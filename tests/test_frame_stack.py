@@ -380,3 +380,4 @@ def test_compare_scores_a_frame_stacked_agent(run):
                   log=None, env_id=ENV_ID)  # fmt: skip
     (row,) = [r for r in res.rows if r.kind == "agent"]
     _same(res.results[row.name], evaluate(run.out, "tracking", 2, 0, env_kwargs=SHORT))
+    assert row.interface["frame_stack"] == 3  # results.json says what the policy saw

@@ -44,6 +44,7 @@ AGG = "PPO residual on pdplus [x], 2 training seeds"  # an edited label: says pd
 def _iface(ctrl, seed, agg, **kw):
     return {"algo": "ppo", "action_mode": "residual", "controller": ctrl,
             "residual_space": "null", "residual_scale": 1.0, "hyperparams": "ppo_null",
+            "frame_stack": 1,
             "trained_env_id": "owmr_gym/Tracking-v2", "seed": seed,
             "env_kwargs": {"action_mode": "residual", "controller": ctrl, **kw},
             "configuration": "PPO null-space residual on invdyn@tuned [ppo_null]",
