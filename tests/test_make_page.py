@@ -161,3 +161,44 @@ def test_results_without_the_interface_are_refused(mp, tmp_path):
     with pytest.raises(ValueError, match="does not say it belongs there"):
         mp.base_table(bad, f)
     assert mp.base_table(copy.deepcopy(synthetic()), f)  # the intact file is read
+
+
+def _headroom(field, rigid, mu, policy="inverse-dynamics-tuned", env_id="owmr_gym/Tracking-v2"):
+    arms = {"field": {}, "rigid wheels": {"contact": "rigid"}}
+    d = paired_difference(rigid, field)
+    return {
+        "command": "python docs/benchmark/headroom.py --episodes 12", "env_id": env_id,
+        "policy": policy, "episodes": len(field), "arms": arms,
+        "mean_return": {"field": float(np.mean(field)), "rigid wheels": float(np.mean(rigid))},
+        "vs_field": {"rigid wheels": {**{k: d[k] for k in ("mean", "t_low", "t_high", "wins",
+                                                          "n")}, "median": 0.0}},
+        "returns": {"field": list(field), "rigid wheels": list(rigid)}, "mu": list(mu),
+    }  # fmt: skip
+
+
+def test_headroom_table_reads_its_file_and_refuses_a_stale_one(mp, tmp_path, monkeypatch):
+    """The headroom rows are the file's; the slippery-floor share is computed from its
+    per-episode returns and mu; a file for other episodes or another best reference (a
+    re-scored page) is refused, naming the script."""
+    js = synthetic()
+    field = [e["return"] for e in js["episodes"]["inverse-dynamics-tuned"]]
+    gain = np.arange(1.0, E + 1.0)  # episode i gains i + 1
+    mu = np.linspace(0.8, 0.15, E)  # the last episodes are the most slippery
+    d = tmp_path / "benchmark" / "sec"
+    d.mkdir(parents=True)
+    monkeypatch.setattr(mp, "DOCS", tmp_path)
+    assert mp.headroom_table("sec", js) is None  # no file: no section
+    f = d / "headroom.json"
+    f.write_text(json.dumps(_headroom(field, list(np.add(field, gain)), mu)))
+    text = mp.headroom_table("sec", js)
+    row = next(line for line in text.splitlines() if line.startswith("| rigid wheels"))
+    assert f"{gain.mean():+.1f} [" in row and f"{E} of {E}" in row
+    low = gain[-10:].sum()  # the 10 lowest mu are the last 10 episodes
+    assert f"carry {low / gain.sum():.0%}" in text and f"({low:+.1f} of {gain.sum():+.1f}" in text
+    stale = [*field[:-1], field[-1] + 1.0]  # one episode differs from the page's
+    f.write_text(json.dumps(_headroom(stale, list(np.add(stale, gain)), mu)))
+    with pytest.raises(ValueError, match="re-run python docs/benchmark/headroom.py"):
+        mp.headroom_table("sec", js)
+    f.write_text(json.dumps(_headroom(field, field, mu, policy="pd-plus-tuned")))
+    with pytest.raises(ValueError, match="computed for pd-plus-tuned"):
+        mp.headroom_table("sec", js)
