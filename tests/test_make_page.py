@@ -197,7 +197,7 @@ def test_headroom_table_reads_its_file_and_refuses_a_stale_one(mp, tmp_path, mon
     assert f"carry {low / gain.sum():.0%}" in text and f"({low:+.1f} of {gain.sum():+.1f}" in text
     stale = [*field[:-1], field[-1] + 1.0]  # one episode differs from the page's
     f.write_text(json.dumps(_headroom(stale, list(np.add(stale, gain)), mu)))
-    with pytest.raises(ValueError, match="re-run python docs/benchmark/headroom.py"):
+    with pytest.raises(ValueError, match=r"re-run python docs/benchmark/headroom\.py"):
         mp.headroom_table("sec", js)
     f.write_text(json.dumps(_headroom(field, field, mu, policy="pd-plus-tuned")))
     with pytest.raises(ValueError, match="computed for pd-plus-tuned"):
