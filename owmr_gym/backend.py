@@ -26,7 +26,9 @@ with :func:`set_backend`. On the full plant both paths agree to 1e-12
 :class:`~owmr_gym.checks.NumericalError` on blow-up.
 
 Batches can also run on numba's threads: :func:`set_parallel` or
-``OWMR_PARALLEL=1`` (default off).
+``OWMR_PARALLEL=1`` (default off), for batches of at least
+:func:`get_parallel_min_batch` robots (``OWMR_PARALLEL_MIN_BATCH``, default
+:data:`PARALLEL_MIN_BATCH`; :func:`use_threads` says whether a batch does).
 
 numba is a dependency, but it is imported, and the kernels compiled (or loaded from the
 on-disk cache, see :mod:`owmr_gym._jit_cache`), only on the first fast call, so
@@ -72,8 +74,11 @@ __all__ = [
     "BACKENDS",
     "get_backend",
     "set_backend",
+    "PARALLEL_MIN_BATCH",
     "get_parallel",
+    "get_parallel_min_batch",
     "set_parallel",
+    "use_threads",
     "resolve",
     "numba_available",
     "KernelArgs",
@@ -86,7 +91,32 @@ BACKENDS = ("auto", "numpy", "numba")
 
 _setting: str = os.environ.get("OWMR_BACKEND", "auto").strip().lower() or "auto"
 _parallel: bool = os.environ.get("OWMR_PARALLEL", "0").strip().lower() in ("1", "true", "yes", "on")
-PARALLEL_MIN_BATCH = 256  # below this, threads cost more than they save
+#: the default of the parallel threshold: batches below it stay serial (on two shared
+#: cores threads cost more than they save below it); ``OWMR_PARALLEL_MIN_BATCH`` or
+#: ``set_parallel(..., min_batch=)`` change it
+PARALLEL_MIN_BATCH = 256
+
+
+def _check_min_batch(value: object, what: str) -> int:
+    """``value`` as the parallel threshold: an integer >= 1, else a ValueError naming
+    ``what`` (the setter's keyword or the environment variable) and what is allowed."""
+    v = value
+    if isinstance(v, str) and what.startswith("OWMR_"):  # an environment variable's text
+        try:
+            v = int(v.strip())
+        except ValueError:
+            v = None
+    if isinstance(v, bool) or not isinstance(v, int | np.integer) or v < 1:
+        raise ValueError(
+            f"{what} must be an integer >= 1 (the smallest batch of robots that runs on "
+            f"numba's threads; default {PARALLEL_MIN_BATCH}), got {value!r}"
+        )
+    return int(v)
+
+
+_min_batch: int = _check_min_batch(
+    os.environ.get("OWMR_PARALLEL_MIN_BATCH", str(PARALLEL_MIN_BATCH)), "OWMR_PARALLEL_MIN_BATCH"
+)
 _jit = None  # the loaded owmr_gym._jit module, once imported
 _jit_failed: BaseException | None = None
 
@@ -100,21 +130,40 @@ def set_backend(name: str) -> None:
     _setting = name
 
 
-def set_parallel(enabled: bool) -> None:
-    """Run batches of >= PARALLEL_MIN_BATCH robots on numba's threads (default off,
-    or ``OWMR_PARALLEL=1``). Off by default: on a small shared machine the RL
-    learner needs the other cores, and the serial kernel is already far from
-    the bottleneck. Results are identical either way (robots are independent);
-    the thread count is numba's (``NUMBA_NUM_THREADS``, numba.set_num_threads)."""
-    global _parallel
+def set_parallel(enabled: bool, min_batch: int | None = None) -> None:
+    """Run batches of >= ``min_batch`` robots on numba's threads (default off, or
+    ``OWMR_PARALLEL=1``): plant_step's batches and the vector env's fused step.
+
+    ``min_batch`` (None: keep the current one, ``OWMR_PARALLEL_MIN_BATCH`` or
+    :data:`PARALLEL_MIN_BATCH` = 256): the smallest batch that uses the threads, an
+    integer >= 1; lower it (e.g. 64) to put an SB3 vector env of that many robots on
+    the threads. Off by default: on a small shared machine the RL learner needs the
+    other cores, and on a loaded machine a thread that waits for a core stalls the
+    whole step. Results are identical either way (robots are independent); the thread
+    count is numba's (``NUMBA_NUM_THREADS``, numba.set_num_threads)."""
+    global _parallel, _min_batch
     if not isinstance(enabled, bool):
         raise ValueError(f"set_parallel expects True or False, got {enabled!r}")
+    if min_batch is not None:
+        _min_batch = _check_min_batch(min_batch, "min_batch")
     _parallel = enabled
 
 
 def get_parallel() -> bool:
     """Whether batches run on numba's threads (see :func:`set_parallel`)."""
     return _parallel
+
+
+def get_parallel_min_batch() -> int:
+    """The smallest batch that runs on numba's threads when they are on (see
+    :func:`set_parallel`)."""
+    return _min_batch
+
+
+def use_threads(batch: int) -> bool:
+    """Whether a batch of ``batch`` robots runs on numba's threads: the one rule, used by
+    plant_step's batches and the envs' fused steps."""
+    return _parallel and batch >= _min_batch
 
 
 def get_backend() -> str:
@@ -316,7 +365,7 @@ def _batch(pc: int, B: int, args: tuple) -> int:
     """Run the batch kernel of plant code ``pc`` on ``args`` (s, tau, prm (one row or B
     rows), ..., out, cnt) for B robots, on numba's threads if enabled and B is large;
     the status of the first failing robot (0 if none)."""
-    if _parallel and B >= PARALLEL_MIN_BATCH:
+    if use_threads(B):
         status = np.zeros(B, dtype=np.int64)
         _jit.STEP_BATCH_PARALLEL[pc](*args, status)
         bad = np.flatnonzero(status)

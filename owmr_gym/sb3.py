@@ -96,6 +96,11 @@ class OWMRVecEnv(VecEnv):
         self.monitor = bool(monitor)
         self.info_keywords = tuple(info_keywords)
         self.info_keys = _check_info_keys(info_keys, vector_env, self.info_keywords)
+        from .envs.vector import OWMRVectorEnv
+
+        #: no info entry kept and the vector env is ours, unwrapped: its step skips
+        #: building the batched info (``step(..., infos=False)``), which nobody would read
+        self._lean = self.info_keys == () and type(vector_env) is OWMRVectorEnv
         N = vector_env.num_envs
         self._start = time.time()
         self._ep_return = np.zeros(N)  # float64 sums in step order, as Monitor's sum()
@@ -143,33 +148,47 @@ class OWMRVecEnv(VecEnv):
         if self._actions is None:
             raise RuntimeError("step_wait() called without step_async()")
         actions, self._actions = self._actions, None
-        obs, rew, term, trunc, info = self.vector_env.step(actions)
+        lean = self._lean
+        if lean:  # nothing kept from the env's info: it builds none
+            obs, rew, term, trunc, info = self.vector_env.step(actions, infos=False)
+        else:
+            obs, rew, term, trunc, info = self.vector_env.step(actions)
         obs = np.array(obs)
         term = np.asarray(term, dtype=bool)
         trunc = np.asarray(trunc, dtype=bool)
         dones = term | trunc
         done_rows = np.flatnonzero(dones)
-        infos = _split(info, self.num_envs, keep=self.info_keys)
+        tls = (trunc & ~term).tolist()  # SB3's "TimeLimit.truncated" of every env
         reset_part: dict[int, dict[str, Any]] = {}
         terminal: dict[int, np.ndarray] = {}
+        if lean:
+            infos = [{"TimeLimit.truncated": tl} for tl in tls]
+        else:
+            infos = _split(info, self.num_envs, keep=self.info_keys)
         if done_rows.size:  # SAME_STEP: obs and info are the reset ones, the final ones aside
-            if "final_obs" not in info or "final_info" not in info:
+            if "final_obs" not in info or not (lean or "final_info" in info):
                 raise RuntimeError(
                     f"{type(self.vector_env).__name__} declares SAME_STEP autoreset but its "
                     "step infos lack 'final_obs' / 'final_info' for the ended envs"
                 )
             final_obs = info["final_obs"]
-            fin = _split(info["final_info"], self.num_envs, done_rows, keep=self.info_keys)
-            for i in done_rows.tolist():
-                reset_part[i], infos[i] = infos[i], fin[i]
-                terminal[i] = np.array(final_obs[i])
+            if lean:  # the reset and the final per-env dicts hold SB3's entries only
+                for i in done_rows.tolist():
+                    reset_part[i] = {}
+                    terminal[i] = np.array(final_obs[i])
+            else:
+                fin = _split(info["final_info"], self.num_envs, done_rows, keep=self.info_keys)
+                for i in done_rows.tolist():
+                    reset_part[i], infos[i] = infos[i], fin[i]
+                    terminal[i] = np.array(final_obs[i])
         rew64 = np.asarray(rew, dtype=np.float64)
         if self.monitor:
             self._ep_return += rew64
             self._ep_length += 1
         now = time.time()
-        for inf, tl in zip(infos, (trunc & ~term).tolist(), strict=True):
-            inf["TimeLimit.truncated"] = tl
+        if not lean:
+            for inf, tl in zip(infos, tls, strict=True):
+                inf["TimeLimit.truncated"] = tl
         for i in done_rows.tolist():
             inf = infos[i]
             inf["terminal_observation"] = terminal[i]

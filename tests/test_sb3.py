@@ -285,16 +285,41 @@ def test_owmr_train_default_native_equals_dummy(tmp_path, monkeypatch):
     np.testing.assert_array_equal(ev[0]["results"], ev[1]["results"])
 
 
-def test_info_keys_keep_only_the_named_entries_and_change_nothing_else():
-    """info_keys=() (training) and a subset: the same observations, rewards, dones,
-    terminal observations and episode statistics as the full infos, through autoresets;
-    the per-env dicts hold exactly the named entries plus SB3's own."""
-    env_id, kw = MODES["residual"]
+def test_rendered_paths_equal_the_single_envs_through_autoresets():
+    """The vector env keeps the drawn paths as one (N, 2) array per step (not N tuples):
+    every robot's path equals its single env's through autoresets, the history before
+    the oldest path is dropped, and the frames are the single envs' frames."""
+    env_id, kw = MODES["torque"]
+    ref, ours = _pair(env_id, kw)
+    venv = ours.vector_env
+    rng = np.random.default_rng(8)
+    ref.reset(), ours.reset()
+    for t in range(30):
+        a = rng.uniform(-1.5, 1.5, size=(3, *ref.action_space.shape)).astype(np.float32)
+        ref.step(a), ours.step(a)
+        for i in range(3):
+            want = ref.envs[i].unwrapped._path
+            assert venv._path(i) == want, (t, i)
+            assert all(type(x) is float for pt in venv._path(i) for x in pt)
+        assert len(venv._xy) <= kw["max_episode_steps"] + 1
+    for got, want in zip(ours.get_images(), ref.get_images(), strict=True):
+        np.testing.assert_array_equal(got, want)
+    ref.close(), ours.close()
+
+
+@pytest.mark.parametrize("mode", sorted(MODES))
+def test_info_keys_keep_only_the_named_entries_and_change_nothing_else(mode):
+    """info_keys=() (training: the vector env then builds no info, ``step(...,
+    infos=False)``) and a subset: the same observations, rewards, dones, terminal
+    observations and episode statistics as the full infos, through autoresets; the
+    per-env dicts hold exactly the named entries plus SB3's own."""
+    env_id, kw = MODES[mode]
     sb3_own = {"TimeLimit.truncated", "terminal_observation", "episode"}
     for keys in ((), ("f_cs_norm", "t")):
         full = make_vec_env(env_id, n_envs=3, seed=4, env_kwargs=kw)
         few = make_vec_env(env_id, n_envs=3, seed=4, env_kwargs=kw,
                            vec_env_kwargs={"info_keys": keys})  # fmt: skip
+        assert few._lean == (keys == ())
         rng = np.random.default_rng(2)
         _same(full.reset(), few.reset(), "reset obs")
         assert all(set(i) == set(keys) for i in few.reset_infos)
@@ -307,7 +332,11 @@ def test_info_keys_keep_only_the_named_entries_and_change_nothing_else():
             _same(d1, d2, f"dones {t}")
             for a_, b_ in zip(i1, i2, strict=True):
                 assert set(b_) <= set(keys) | sb3_own and set(keys) <= set(b_)
+                assert set(a_) & sb3_own == set(b_) & sb3_own  # SB3's entries all there
                 _same_info({k: a_[k] for k in b_}, b_, f"info {t}")
+            for a_, b_ in zip(full.reset_infos, few.reset_infos, strict=True):
+                assert set(b_) == set(keys)
+                _same_info({k: a_[k] for k in b_}, b_, f"reset info {t}")
             ended += int(d1.sum())
         assert ended > 0  # autoresets happened
         few.close()

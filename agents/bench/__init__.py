@@ -82,7 +82,7 @@ def run(args: argparse.Namespace) -> tuple[float, list[Row]]:
         ("modes-ppo", lambda: mode_ppo_rows(args.ppo_mode_envs, args.ppo_steps, args.ppo_frames,
                                             args.ppo_repeats)),
         ("sb3", lambda: sb3_share_rows(args.sb3_envs, args.sb3_steps, args.sb3_rollouts,
-                                       args.ppo_repeats)),
+                                       args.ppo_repeats, args.sb3_threads)),
         ("evaluate", lambda: evaluate_rows(args.eval_episodes, args.eval_steps, args.eval_repeats)),
     ]  # fmt: skip
     for name, fn in parts:
@@ -153,6 +153,12 @@ def build(p: argparse.ArgumentParser) -> None:
         type=_pos_int,
         default=3,
         help="PPO rollouts per learn(), owmr_gym.sb3 rows",
+    )
+    p.add_argument(
+        "--sb3-threads",
+        action="store_true",
+        help="owmr_gym.sb3 rows again with the env on numba's threads (set_parallel(True, "
+        "min_batch=--sb3-envs))",
     )
     p.add_argument(
         "--eval-episodes", type=_pos_int, default=32, help="episodes of the evaluate rows"

@@ -86,7 +86,7 @@ def vector_env_rows(pend: float, n_envs: int, repeats: int, min_time: float) -> 
     r = median_rate(chunk, 20 * n_envs, repeats, min_time)
     rows = [Row("native vector env", f"N={n_envs}", r, "robot-steps/s", r / pend, goal)]
 
-    if bk.numba_available() and n_envs >= bk.PARALLEL_MIN_BATCH:
+    if bk.numba_available() and n_envs >= bk.get_parallel_min_batch():
         old = bk.get_parallel()
         try:
             bk.set_parallel(True)

@@ -142,15 +142,35 @@ def mode_ppo_rows(n_envs: int, n_steps: int, total: int, repeats: int) -> list[R
     return rows
 
 
-def sb3_share_rows(n_envs: int, n_steps: int, rollouts: int, repeats: int) -> list[Row]:
+def sb3_share_rows(
+    n_envs: int, n_steps: int, rollouts: int, repeats: int, threads: bool = False
+) -> list[Row]:
     """The env's share of PPO ``learn()`` through ``owmr_gym.sb3.make_vec_env`` (SB3
     VecEnv over the native vector env) at ``n_envs``, ``rollouts`` rollouts of
     ``n_steps``, in torque mode and the modes marked ``ppo``; medians of ``repeats``
     interleaved runs. The PPO fps is given against Pendulum-v1 (SB3's DummyVecEnv) with
-    the same n_envs, n_steps, batch and epochs."""
+    the same n_envs, n_steps, batch and epochs. ``threads``: the same rows again with
+    the env's rows on numba's threads (``set_parallel(True, min_batch=n_envs)``)."""
+    rows = _sb3_share(n_envs, n_steps, rollouts, repeats, False)
+    if threads:
+        from owmr_gym import backend as bk
+
+        old, old_min = bk.get_parallel(), bk.get_parallel_min_batch()
+        try:
+            bk.set_parallel(True, min_batch=n_envs)
+            rows += _sb3_share(n_envs, n_steps, rollouts, repeats, True)
+        finally:
+            bk.set_parallel(old, min_batch=old_min)
+    return rows
+
+
+def _sb3_share(n_envs: int, n_steps: int, rollouts: int, repeats: int, threads: bool) -> list[Row]:
     goal = "< 5 % of learn()"
     total = n_envs * n_steps * rollouts
     cfg = f"owmr_gym.sb3 n_envs={n_envs}, n_steps={n_steps}, {rollouts} rollouts"
+    what = "PPO env share, owmr_gym.sb3"
+    if threads:
+        what += f", numba threads (set_parallel(True, min_batch={n_envs}))"
     modes = [_TORQUE, *_ppo_modes()]
     for m in modes:  # warm-up
         ppo_fps(m.env_id, n_envs, 8, 8 * n_envs, m.kwargs, vec="owmr")
@@ -166,7 +186,7 @@ def sb3_share_rows(n_envs: int, n_steps: int, rollouts: int, repeats: int) -> li
         fo = statistics.median(f for f, _ in runs)
         share = statistics.median(s for _, s in runs)
         rows.append(
-            Row("PPO env share, owmr_gym.sb3", f"{m.config}; {cfg}, median of {repeats}",
+            Row(what, f"{m.config}; {cfg}, median of {repeats}",
                 100 * share, "% of learn()", None, goal,
                 note=f"OWMRVecEnv step_wait + reset, timed by a VecEnvWrapper, / learn() wall "
                 f"time; PPO {fo:.0f} frames/s = {fo / fp:.3g}x Pendulum-v1 PPO (DummyVecEnv, "

@@ -74,7 +74,7 @@ def plant_rows(
                 Row("control step (plant_step)", cfg, r, "robot-steps/s", r / pend, "design")
             )
         if be == "numba":
-            big = [b for b in sizes if b >= bk.PARALLEL_MIN_BATCH]
+            big = [b for b in sizes if b >= bk.get_parallel_min_batch()]
             old = bk.get_parallel()
             try:
                 bk.set_parallel(True)

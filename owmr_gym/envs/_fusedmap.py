@@ -19,7 +19,7 @@ from typing import Any
 
 import numpy as np
 
-from ..backend import PARALLEL_MIN_BATCH, get_parallel
+from ..backend import use_threads
 from ..fullobs import full_obs_dim
 from ._kernels import res_width
 
@@ -114,7 +114,7 @@ class FusedMap:
         else:
             ints = new = core._ints if self.residual else self.empty
         kernel = self._jit.step_mapped
-        if core.N >= PARALLEL_MIN_BATCH and get_parallel():  # the rows on numba's threads
+        if use_threads(core.N):  # the rows on numba's threads
             kernel = self._jit.step_mapped_parallel
         status, ended = kernel(
             a, x0, ints, self.fp, self.ip, core.ref, fo, fcs, obs, res, cnt, new, core.steps,

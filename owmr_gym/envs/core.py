@@ -43,7 +43,7 @@ from typing import Any
 
 import numpy as np
 
-from ..backend import PARALLEL_MIN_BATCH, get_parallel
+from ..backend import use_threads
 from ..checks import NumericalError
 from ..contact import friction_forces, normal_loads
 from ..dynamics import forward_dynamics, kinetic_weights
@@ -444,7 +444,7 @@ class EnvCore:
         obs = np.empty(shp[3], np.float32)
         cnt = np.empty((self.N, 2), np.int64)
         kernel = self._kernel.step_torque
-        if self.N >= PARALLEL_MIN_BATCH and get_parallel():  # the rows on numba's threads
+        if use_threads(self.N):  # the rows on numba's threads
             kernel = self._kernel.step_torque_parallel
         fp, ip = self._fused_args
         status, ended = kernel(

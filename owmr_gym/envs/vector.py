@@ -115,7 +115,12 @@ class OWMRVectorEnv(VectorEnv):
         self._masks: dict[str, np.ndarray] | None = None  # built on the first _infos call
         self._has_reset = False
         self._renderers: list | None = None
-        self._paths: list[list[tuple[float, float]]] = [[] for _ in range(self.num_envs)]
+        #: the rendered paths (render_mode set), kept cheap per step: the robots' (x, y)
+        #: (N, 2) after each step since ``_base`` (the step index of ``_xy[0]``), and the
+        #: index where each robot's path starts (:meth:`_track`, :meth:`_path`)
+        self._xy: list[np.ndarray] = []
+        self._base = 0
+        self._start = np.zeros(self.num_envs, dtype=np.int64)
 
     def reset(
         self, *, seed: int | list[int | None] | None = None, options: dict[str, Any] | None = None
@@ -140,15 +145,20 @@ class OWMRVectorEnv(VectorEnv):
         return self._obs(out), self._infos(out)
 
     def step(
-        self, actions: object
+        self, actions: object, *, infos: bool = True
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
+        """Gymnasium's ``VectorEnv.step``. ``infos=False`` (not part of Gymnasium's API:
+        for a caller that reads no info entry, such as :class:`owmr_gym.sb3.OWMRVecEnv`
+        with ``info_keys=()``) skips building the info dict: it is empty, except in
+        SAME_STEP mode when a robot's episode ended, where it holds ``final_obs`` and
+        ``_final_obs`` as with ``infos=True``; everything else is the same."""
         if not self._has_reset:
             raise gym.error.ResetNeeded("call reset() before step()")
         core = self._core
         N = self.num_envs
         a = core.check_action(actions, (N, core.act_dim))  # before any state changes
         if self.autoreset_mode is AutoresetMode.SAME_STEP:
-            return self._step_same(a)
+            return self._step_same(a, infos)
         rs = self._autoreset
         if rs.any():  # NEXT_STEP autoreset of the robots whose episode ended last step
             reset_rows = np.flatnonzero(rs)
@@ -167,12 +177,13 @@ class OWMRVectorEnv(VectorEnv):
         trunc &= ~rs
         self._autoreset = term | trunc
         self._track(rs)
-        return self._obs(out), rew, term, trunc, self._infos(out)
+        return self._obs(out), rew, term, trunc, (self._infos(out) if infos else {})
 
     def _step_same(
-        self, a: np.ndarray
+        self, a: np.ndarray, infos: bool = True
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
-        """SAME_STEP: step every robot, then reset the ended ones within this step."""
+        """SAME_STEP: step every robot, then reset the ended ones within this step
+        (``infos``: as :meth:`step`'s)."""
         core, N = self._core, self.num_envs
         out = core.step_rows(a)
         rew = out["res"][:, 10].copy()
@@ -181,13 +192,13 @@ class OWMRVectorEnv(VectorEnv):
         ended = term | trunc
         if not ended.any():
             self._track(ended)
-            return self._obs(out), rew, term, trunc, self._infos(out)
+            return self._obs(out), rew, term, trunc, (self._infos(out) if infos else {})
         rows = np.flatnonzero(ended)
         final_obs = np.full(N, None, dtype=object)
         obs = self._obs(out)
         for i in rows:
             final_obs[i] = obs[i].copy()
-        final_info = _masked(self._infos(out, masks=False), rows, N)
+        final_info = _masked(self._infos(out, masks=False), rows, N) if infos else None
         core.reset_rows(rows, [self._rngs[i] for i in rows], {})
         live = np.flatnonzero(~ended)
         parts = [(rows, core.reset_measure(rows))]
@@ -195,9 +206,11 @@ class OWMRVectorEnv(VectorEnv):
             parts.append((live, {k: (None if v is None else v[live]) for k, v in out.items()}))
         out = _merge(N, *parts)
         self._track(ended)
-        info = self._infos(out)
         mask = ended.copy()
         mask.flags.writeable = False
+        if not infos:
+            return self._obs(out), rew, term, trunc, {"final_obs": final_obs, "_final_obs": mask}
+        info = self._infos(out)
         info.update(final_obs=final_obs, _final_obs=mask, final_info=final_info, _final_info=mask)
         return self._obs(out), rew, term, trunc, info
 
@@ -207,17 +220,22 @@ class OWMRVectorEnv(VectorEnv):
         return np.zeros(self.num_envs, dtype=bool)
 
     def _track(self, restarted: np.ndarray) -> None:
-        """The rendered paths: restart those of the ``restarted`` rows, extend the others."""
+        """The rendered paths: restart those of the ``restarted`` rows, extend the others
+        (one (N, 2) copy per step; the history before every path's start is dropped)."""
         if self.render_mode is None:
             return
-        paths = self._paths
-        xy = self._core.S[:, :2].tolist()  # one conversion, not 2N numpy scalars
-        for i, r in enumerate(restarted.tolist()):
-            pt = tuple(xy[i])
-            if r:
-                paths[i] = [pt]
-            else:
-                paths[i].append(pt)
+        hist = self._xy
+        hist.append(self._core.S[:, :2].copy())
+        if restarted.any():
+            self._start[restarted] = self._base + len(hist) - 1
+            drop = int(self._start.min()) - self._base
+            if drop > 0:
+                del hist[:drop]
+                self._base += drop
+
+    def _path(self, i: int) -> list[tuple[float, float]]:
+        """Robot i's rendered path: its (x, y) after every step since its last (auto)reset."""
+        return [tuple(xy[i].tolist()) for xy in self._xy[self._start[i] - self._base :]]
 
     def _obs(self, out: dict[str, np.ndarray]) -> np.ndarray:
         if out["obs"] is not None:
@@ -253,7 +271,7 @@ class OWMRVectorEnv(VectorEnv):
             ]
         core = self._core
         return tuple(
-            r.draw(core.S[i], core.f_cs[i], core.refs[i], core.steps[i] * self.dt, self._paths[i])
+            r.draw(core.S[i], core.f_cs[i], core.refs[i], core.steps[i] * self.dt, self._path(i))
             for i, r in enumerate(self._renderers)
         )
 
