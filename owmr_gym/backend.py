@@ -139,8 +139,12 @@ def set_parallel(enabled: bool, min_batch: int | None = None) -> None:
     integer >= 1; lower it (e.g. 64) to put an SB3 vector env of that many robots on
     the threads. Off by default: on a small shared machine the RL learner needs the
     other cores, and on a loaded machine a thread that waits for a core stalls the
-    whole step. Results are identical either way (robots are independent); the thread
-    count is numba's (``NUMBA_NUM_THREADS``, numba.set_num_threads)."""
+    whole step. With numba's OpenMP layer (the default where libgomp is present) the
+    idle threads spin between steps: at 64 robots on two loaded cores a step measured
+    5-15 ms against 0.24 ms serial; ``OMP_WAIT_POLICY=passive`` (set before the process
+    starts) or ``NUMBA_THREADING_LAYER=workqueue`` avoid that. Results are identical
+    either way (robots are independent); the thread count is numba's
+    (``NUMBA_NUM_THREADS``, numba.set_num_threads)."""
     global _parallel, _min_batch
     if not isinstance(enabled, bool):
         raise ValueError(f"set_parallel expects True or False, got {enabled!r}")

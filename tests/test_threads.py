@@ -153,3 +153,17 @@ def test_threshold_environment_variable(value, ok):
         assert r.returncode != 0
         assert "ValueError: OWMR_PARALLEL_MIN_BATCH must be an integer >= 1" in r.stderr
         assert repr(value) in r.stderr
+
+
+def test_bench_sb3_rows_with_threads_restore_the_setting(restore_parallel):
+    """``owmr bench --only sb3 --sb3-threads``: the rows twice, serial then on threads,
+    and the parallel setting as it was afterwards."""
+    from agents.bench import modes
+
+    bk.set_parallel(False, min_batch=300)
+    rows = modes.sb3_share_rows(n_envs=3, n_steps=8, rollouts=1, repeats=1, threads=True)
+    half = len(rows) // 2
+    assert len(rows) == 2 * half and half >= 2
+    assert all(r.name == "PPO env share, owmr_gym.sb3" for r in rows[:half])
+    assert all("numba threads (set_parallel(True, min_batch=3))" in r.name for r in rows[half:])
+    assert not bk.get_parallel() and bk.get_parallel_min_batch() == 300
