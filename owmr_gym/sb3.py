@@ -59,7 +59,9 @@ class OWMRVecEnv(VecEnv):
         info_keys: the env's info entries each per-env dict carries: ``None`` (default)
             every one, as the DummyVecEnv gives; a sequence (e.g. ``()`` for training,
             where nothing reads them) only those, which saves splitting the batched info
-            into N dicts of every entry on each step. SB3's own entries
+            into N dicts of every entry on each step (with ``()`` over an
+            :class:`~owmr_gym.envs.OWMRVectorEnv` the vector env builds no info at all:
+            ``step(actions, infos=False)``). SB3's own entries
             (``terminal_observation``, ``TimeLimit.truncated``, ``episode``) are always
             there; ``info_keywords`` must be among the kept ones.
     """
