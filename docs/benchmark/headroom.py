@@ -17,7 +17,11 @@ a time, paired episode by episode with the field env itself:
 - ``field``: as on the page (checked to reproduce the page's per-episode returns);
 - ``rigid wheels``: ``contact="rigid"`` (no slip; mu is still drawn and unused);
 - ``nominal robot``: only mu drawn (m0, I0 at Table I);
-- ``rigid wheels, nominal robot``: both.
+- ``rigid wheels, nominal robot``: both;
+- ``capped torque (hindsight)``: the field env with the controller's torques saturated at
+  a fraction k of the limit, k in CAPS, the best k chosen per episode with hindsight: an
+  upper bound for a controller that knows the floor and only lowers its saturation to
+  stay inside the friction cone (k = 1 is the field arm, so it never loses).
 
 The force sensor's noise and delay do not enter these rows (inverse dynamics and PD+
 without the IFC do not read the force; the reward uses the true f_cs). Writes
@@ -56,6 +60,9 @@ ARMS: dict[str, dict[str, Any]] = {
         "randomize": {"mu": FIELD_DEFAULTS["randomize"]["mu"]},
     },
 }
+#: fractions of the torque limit of the capped arm (1.0 first: the field arm itself)
+CAPS = (1.0, 0.8, 0.6, 0.4)
+CAPPED = "capped torque (hindsight)"
 #: the page's returns must be reproduced to this (the same env path, so to round-off)
 REPRODUCE_TOL = 1e-6
 
@@ -88,6 +95,19 @@ def run_section(section: str, episodes: int) -> dict[str, Any]:
         arm: _returns(evaluate(ctrl, task, episodes, 0, env_kwargs=kw, env_id=env_id))
         for arm, kw in ARMS.items()
     }
+    env = gym.make(env_id)
+    limit = np.asarray(env.unwrapped.cfg.torque_limit, dtype=float)  # (2n,) [N m]
+    env.close()
+    capped = np.stack(
+        [out["field"]]
+        + [
+            _returns(evaluate(ctrl, task, episodes, 0, env_kwargs={"torque_limit": k * limit},
+                              env_id=env_id))
+            for k in CAPS[1:]
+        ]
+    )  # fmt: skip
+    out[CAPPED] = capped.max(axis=0)
+    best_cap = [CAPS[i] for i in capped.argmax(axis=0)]
     gap = float(np.max(np.abs(out["field"] - page_returns)))
     if gap > REPRODUCE_TOL * max(1.0, float(np.max(np.abs(page_returns)))):
         raise SystemExit(
@@ -95,7 +115,7 @@ def run_section(section: str, episodes: int) -> dict[str, Any]:
             f"(max difference {gap:.3g}); re-run owmr compare for this section first"
         )
     diffs = {}
-    for arm in list(ARMS)[1:]:
+    for arm in [*list(ARMS)[1:], CAPPED]:
         d = paired_difference(out[arm], out["field"])
         diffs[arm] = {k: d[k] for k in ("mean", "t_low", "t_high", "wins", "n")}
         diffs[arm]["median"] = float(np.median(out[arm] - out["field"]))
@@ -106,10 +126,15 @@ def run_section(section: str, episodes: int) -> dict[str, Any]:
         "episodes": episodes,
         "seeds": list(range(episodes)),
         "reproduces_page": {"max_abs_difference": gap},
-        "arms": {a: kw for a, kw in ARMS.items()},
-        "mean_return": {a: float(out[a].mean()) for a in ARMS},
+        "arms": {
+            **{a: kw for a, kw in ARMS.items()},
+            CAPPED: {"torque_limit": f"k x {limit.tolist()}"},
+        },
+        "caps": list(CAPS),
+        "best_cap": best_cap,
+        "mean_return": {a: float(out[a].mean()) for a in out},
         "vs_field": diffs,
-        "returns": {a: out[a].tolist() for a in ARMS},
+        "returns": {a: out[a].tolist() for a in out},
         "mu": drawn_mu(env_id, episodes),
     }
 

@@ -299,8 +299,8 @@ def headroom_table(section: str, js: dict) -> str | None:
         )
     out = [
         f"The best reference, **{hr['policy']}**, on the same {hr['episodes']} episodes with "
-        f"one field condition removed at a time (`{hr['command']}`; paired differences "
-        "against the field env, 95 % t intervals):",
+        f"one field condition removed at a time, and with its torques capped "
+        f"(`{hr['command']}`; paired differences against the field env, 95 % t intervals):",
         "",
         "| env | overrides | mean return | minus field | episodes better | median |",
         "|---|---|---|---|---|---|",
@@ -324,6 +324,19 @@ def headroom_table(section: str, js: dict) -> str | None:
             f"rigid wheels' total gain ({gain[low].sum():+.1f} of {gain.sum():+.1f} over "
             f"{len(gain)} episodes).",
         ]
+        capped = "capped torque (hindsight)"
+        if "caps" in hr and capped in hr["returns"]:
+            cg = np.asarray(hr["returns"][capped]) - np.asarray(field)
+            rest = np.setdiff1d(np.arange(len(cg)), low)
+            out += [
+                "",
+                f"*Capped torque*: the controller's torques saturated at k x the limit, k in "
+                f"{tuple(hr['caps'])}, the best k of each episode chosen with hindsight (an upper "
+                "bound for a controller that knows the floor and only lowers its saturation; "
+                "k = 1 is the field env, so it never loses). It gains "
+                f"{cg[low].mean():+.1f} per episode on those 10 floors and "
+                f"{cg[rest].mean():+.1f} on the other {len(rest)}.",
+            ]
     return "\n".join(out)
 
 
