@@ -63,6 +63,8 @@ ARMS: dict[str, dict[str, Any]] = {
 #: fractions of the torque limit of the capped arm (1.0 first: the field arm itself)
 CAPS = (1.0, 0.8, 0.6, 0.4)
 CAPPED = "capped torque (hindsight)"
+#: residual scales whose reach is reported (the benchmark's residual configurations)
+RESIDUAL_SCALES = (0.2, 1.0)
 #: the page's returns must be reproduced to this (the same env path, so to round-off)
 REPRODUCE_TOL = 1e-6
 
@@ -78,6 +80,39 @@ def drawn_mu(env_id: str, episodes: int) -> list[float]:
         return out
     finally:
         env.close()
+
+
+def saturation(ctrl: Any, env_id: str, episodes: int, scales: tuple[float, ...]) -> dict:
+    """How often the controller's raw torque is beyond the limit on the field env, and
+    beyond the reach of a residual of each scale s (|tau_ref| >= (1 + s) x the limit: no
+    residual u in +-s x limit changes the applied torque clip(tau_ref + u)). Returns the
+    fractions of motor-steps and the returns (the field arm's, played step by step here)."""
+    env = gym.make(env_id)
+    lim = np.asarray(env.unwrapped.cfg.torque_limit, dtype=float)
+    over, beyond, steps, rets = 0, dict.fromkeys(scales, 0), 0, []
+    try:
+        for s in range(episodes):
+            _, info = env.reset(seed=s)
+            ctrl.reset()
+            ret, done = 0.0, False
+            while not done:
+                tau = np.asarray(ctrl.predict(info["full_obs"])[0], dtype=float)
+                r = np.abs(tau) / lim
+                over += int(np.sum(r > 1.0))
+                for k in scales:
+                    beyond[k] += int(np.sum(r >= 1.0 + k))
+                steps += r.size
+                _, rew, term, trunc, info = env.step(np.clip(tau / lim, -1.0, 1.0))
+                ret, done = ret + float(rew), term or trunc
+            rets.append(ret)
+    finally:
+        env.close()
+    return {
+        "motor_steps": steps,
+        "beyond_limit": over / steps,
+        "beyond_residual_reach": {str(k): beyond[k] / steps for k in scales},
+        "returns": rets,
+    }
 
 
 def _returns(res: Any) -> np.ndarray:
@@ -108,6 +143,9 @@ def run_section(section: str, episodes: int) -> dict[str, Any]:
     )  # fmt: skip
     out[CAPPED] = capped.max(axis=0)
     best_cap = [CAPS[i] for i in capped.argmax(axis=0)]
+    sat = saturation(ctrl, env_id, episodes, RESIDUAL_SCALES)
+    if not np.allclose(sat.pop("returns"), out["field"], rtol=1e-9, atol=1e-9):
+        raise SystemExit(f"{section}: the step-by-step replay does not reproduce the field arm")
     gap = float(np.max(np.abs(out["field"] - page_returns)))
     if gap > REPRODUCE_TOL * max(1.0, float(np.max(np.abs(page_returns)))):
         raise SystemExit(
@@ -131,6 +169,7 @@ def run_section(section: str, episodes: int) -> dict[str, Any]:
             CAPPED: {"torque_limit": f"k x {limit.tolist()}"},
         },
         "caps": list(CAPS),
+        "saturation": sat,
         "best_cap": best_cap,
         "mean_return": {a: float(out[a].mean()) for a in out},
         "vs_field": diffs,

@@ -337,6 +337,19 @@ def headroom_table(section: str, js: dict) -> str | None:
                 f"{cg[low].mean():+.1f} per episode on those 10 floors and "
                 f"{cg[rest].mean():+.1f} on the other {len(rest)}.",
             ]
+    sat = hr.get("saturation")
+    if sat:
+        reach = ", ".join(
+            f"{100 * v:.1f} % beyond the reach of a residual of +-{k} x the limit"
+            for k, v in sat["beyond_residual_reach"].items()
+        )
+        out += [
+            "",
+            f"*Saturation*: the controller's raw torque is beyond the limit on "
+            f"{100 * sat['beyond_limit']:.1f} % of its {sat['motor_steps']} motor-steps, {reach} "
+            "(the residual mode adds the action before the clip, so there no action changes "
+            "the applied torque).",
+        ]
     return "\n".join(out)
 
 
