@@ -17,10 +17,32 @@ ACTIONS = """
     | | 3..2n-1 (v0, v1) | ``null_space="svd"``: nu: tau += B(s) (nu * null_limit), B an orthonormal SVD basis of Ker(Jbar^T) (``kinematics.null_space_jbar_t``) | N m |
     | ``"residual"`` | 0..2n-1 | tau = tau_ref + u, u = a * residual_scale * torque_limit, tau_ref from the reference controller (``controller=``, ``ifc=``) acting on ``info["full_obs"]`` | N m |
     | ``"residual"``, ``residual_space="null"`` | 0..2n-1 | tau = tau_ref + alpha N(s) u: the residual acts only in Ker(Jbar^T), reshaping the internal force and the energy but not the motion (exactly in the full plant without the dead zone; see below); alpha in [0, 1] is the largest with abs(tau_ref + alpha N u) <= torque_limit on every motor (alpha = 1 when it fits; alpha = 0 when tau_ref itself saturates) | N m |
+    | ``"residual"``, ``residual_base="clipped"`` | 0..2n-1 | the residual's base is clip(tau_ref) to +-torque_limit instead of tau_ref: tau = clip(tau_ref) + u (full) or clip(tau_ref) + alpha N(s) u with alpha taken against the clipped base (null); see below | N m |
 
     In every mode the applied torque is then clipped to +-torque_limit per motor;
     ``info["saturation_count"]`` counts the motors that hit their limit this step
-    (in ``"torque"`` mode it equals the number of clipped action entries).
+    (in ``"torque"`` mode it equals the number of clipped action entries; with
+    ``residual_base="clipped"`` a motor whose tau_ref is beyond its limit and whose
+    torque stays at it counts too, so a zero action counts as with ``"raw"``).
+
+    The residual's base (``residual_base=``): the reference controller's raw torque
+    can lie far beyond the limits (measured on TrackingField-v0 with
+    ``invdyn@field``: abs(tau_ref) > 2 torque_limit on 1-16 % of the motor-steps, up
+    to 112x). With ``"raw"`` (the default, every trajectory as before) the applied
+    torque is clip(tau_ref + u), so wherever abs(tau_ref) >= (1 + residual_scale)
+    torque_limit no action changes it: the residual is powerless exactly when the
+    wheels slip. With ``"clipped"`` it is clip(clip(tau_ref) + u): a zero action
+    gives the same torque as ``"raw"`` (clip(clip(x)) = clip(x)), and with
+    residual_scale >= 2 every torque within the limits is reachable on every step.
+    In the null space the base is clip(tau_ref) too: alpha is the largest in [0, 1]
+    with abs(clip(tau_ref) + alpha N u) <= torque_limit, so the null part is never
+    clipped and (in the full plant without the dead zone) the motion is that of the
+    clipped base, i.e. of the zero action; alpha = 0 where N u pushes a motor that
+    sits at its limit further out (with ``"raw"``: wherever tau_ref saturates). So
+    the null-space residual gains authority where a null direction points inward on
+    every saturated motor: measured on Tracking-v2 (default limits, zero residual),
+    always with one or two saturated motors, as a rule not with three or more (the
+    null space has 2n - 3 = 3 dimensions).
 
     Wrench-mode scale: with the default ``wrench_limit`` (30 N, 30 N, 6 N m) a
     full-scale wrench on ONE axis needs up to ~0.7 N m rolling and ~0.5 N m

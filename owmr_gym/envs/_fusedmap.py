@@ -147,6 +147,8 @@ def build(core: Any) -> FusedMap | None:
     from . import _mapjit
 
     mode = _mapjit.RESIDUAL_NULL if cfg.residual_space == "null" else _mapjit.RESIDUAL_FULL
+    if cfg.residual_base == "clipped":
+        mode += _mapjit.CLIPPED_BASE
     lpar, lipar = law.kernel_args(core.ctrl.dt)
     scale = np.ascontiguousarray(core.action_map.scale, dtype=np.float64)
     return FusedMap(core, mode, lpar, lipar, scale, law.width)

@@ -8,9 +8,12 @@ measures, in ONE call per env step. The fixed arguments arrive packed
 (:func:`._envjit.pack_args`: the law's lpar and the action scale mpar are fp's extra
 float blocks, the law's lipar ip's extra ints). The modes (``ip[IP_MODE]``):
 
-- RESIDUAL_FULL: tau = tau_ref + clip(a) * residual_scale * torque_limit;
-- RESIDUAL_NULL: tau = tau_ref + alpha N u, u = clip(a) * residual_scale * torque_limit,
-  alpha = :func:`~owmr_gym.envs.actions.null_alpha`, then the ulp clip;
+- RESIDUAL_FULL: tau = b + clip(a) * residual_scale * torque_limit;
+- RESIDUAL_NULL: tau = b + alpha N u, u = clip(a) * residual_scale * torque_limit,
+  alpha = :func:`~owmr_gym.envs.actions.null_alpha` against b, then the ulp clip;
+  b = tau_ref, or with CLIPPED_BASE added to the mode code (``residual_base="clipped"``)
+  b = clip(tau_ref) to +-torque_limit (a motor whose tau_ref is beyond its limit and
+  whose torque ends at it counts as saturated, as in :func:`.actions.torques`);
 - WRENCH (v2, the projector): tau = J^T w + N u, w the body wrench clip(a[:3]) *
   wrench_limit rotated to the world frame, u = clip(a[3:]) * null_limit (eq. 4).
 
@@ -35,22 +38,26 @@ from ._envjit import unpack as _unpack
 
 __all__ = [
     "step_mapped", "step_mapped_parallel", "torques_mapped", "RESIDUAL_FULL", "RESIDUAL_NULL",
-    "WRENCH", "BAD_CONTROL",
+    "WRENCH", "CLIPPED_BASE", "BAD_CONTROL",
 ]  # fmt: skip
 
 RESIDUAL_FULL, RESIDUAL_NULL, WRENCH = 0, 1, 2  #: the mode codes (ip[IP_MODE])
+CLIPPED_BASE = 4  #: added to a residual mode code: the residual's base is clip(tau_ref)
 BAD_CONTROL = -2  #: status: the controller's torque is not finite (nothing written)
 
 
 @njit(cache=CACHE, nogil=True, inline="always")
 def _torque(j, mode, a, x0, s0, ints, zero, starting, lim, pprm, lpar, lipar, mpar, t, new,
-            cnt, buf, v, Jb, G, za, cb, sb):  # fmt: skip
+            cnt, buf, v, Jb, G, za, cb, sb, tb):  # fmt: skip
     """Row j's torque into t (2n,) (a view of fo's tau slot) and its counts into cnt[j]
     (clipped entries, saturated motors); new[j] the controller's new integrators. x0[j]
     is the row's full observation, s0 its state (2n + 6,). Returns 0, BAD_ACTION or
-    BAD_CONTROL."""
+    BAD_CONTROL. tb (2n,) scratch: the raw tau_ref of a clipped base."""
     nq = lim.shape[0]
     n = nq // 2
+    clipped = mode >= CLIPPED_BASE  # residual_base="clipped"
+    if clipped:
+        mode = mode - CLIPPED_BASE
     c, finite = clip_row(a, j, mpar, buf, 0)  # clip(a) * (scale | wrench and null limits)
     if not finite:
         return BAD_ACTION
@@ -74,6 +81,10 @@ def _torque(j, mode, a, x0, s0, ints, zero, starting, lim, pprm, lpar, lipar, mp
         src = zero if starting[j] else ints[j]
         if not law_row(x0[j], src, new[j], t, j, lpar, lipar):
             return BAD_CONTROL
+        if clipped:  # the base within the limits (tau_ref is finite here)
+            for k in range(nq):
+                tb[k] = t[k]
+                t[k] = max(min(t[k], lim[k]), -lim[k])
         if mode == RESIDUAL_FULL:
             for k in range(nq):
                 t[k] = t[k] + buf[k]
@@ -95,7 +106,7 @@ def _torque(j, mode, a, x0, s0, ints, zero, starting, lim, pprm, lpar, lipar, mp
                 t[k] = x
     s = 0
     for k in range(nq):  # actions.torques: count, then clip to the limits
-        if abs(t[k]) > lim[k]:
+        if abs(t[k]) > lim[k] or (clipped and abs(tb[k]) > lim[k] and abs(t[k]) >= lim[k]):
             s += 1
         t[k] = max(min(t[k], lim[k]), -lim[k])
     cnt[j, 1] = s
@@ -105,10 +116,10 @@ def _torque(j, mode, a, x0, s0, ints, zero, starting, lim, pprm, lpar, lipar, mp
 @njit(cache=CACHE, nogil=True, inline="always")
 def _work(Sd, n, width, na):
     """Per-thread scratch of one row: zeros (k,), buf (A,), v (2n,), Jb (2n, 3), G (3, 3),
-    a (2n,), cos / sin beta (n,)."""
+    a (2n,), cos / sin beta (n,), tb (2n,)."""
     nq = 2 * n
     return (np.zeros(width), np.empty(na), np.empty(nq), np.empty((nq, 3)), np.empty((3, 3)),
-            np.empty(nq), np.empty(n), np.empty(n))  # fmt: skip
+            np.empty(nq), np.empty(n), np.empty(n), np.empty(nq))  # fmt: skip
 
 
 @njit(cache=CACHE, nogil=True, inline="always")
@@ -142,11 +153,12 @@ def step_mapped(a, x0, ints, fp, ip, ref, fo, fcs, obs, res, cnt, new, steps, st
     otau = Sd + 5 * n
     lim, pprm, mprm, lpar, lipar, mpar = _unpack_mapped(fp, ip)
     row, sc, wk, cw, nst = scratch(Sd, n)
-    zero, buf, v, Jb, G, za, cb, sb = _work(Sd, n, ints.shape[1], a.shape[1])
+    zero, buf, v, Jb, G, za, cb, sb, tb = _work(Sd, n, ints.shape[1], a.shape[1])
     for j in range(N):
         s0 = x0[j, :Sd]
         st = _torque(j, mode, a, x0, s0, ints, zero, starting, lim, pprm, lpar, lipar, mpar,
-                     fo[j, otau : otau + 2 * n], new, cnt, buf, v, Jb, G, za, cb, sb)  # fmt: skip
+                     fo[j, otau : otau + 2 * n], new, cnt, buf, v, Jb, G, za, cb, sb,
+                     tb)  # fmt: skip
         if st == 0:
             st = plant_row(j, s0, pprm, fp, ip, ref, fo, fcs, row, sc, wk, cw, nst)
         if st != 0:
@@ -169,10 +181,11 @@ def step_mapped_parallel(a, x0, ints, fp, ip, ref, fo, fcs, obs, res, cnt, new, 
     status = np.zeros(N, dtype=np.int64)
     for j in prange(N):
         row, sc, wk, cw, nst = scratch(Sd, n)
-        zero, buf, v, Jb, G, za, cb, sb = _work(Sd, n, ints.shape[1], a.shape[1])
+        zero, buf, v, Jb, G, za, cb, sb, tb = _work(Sd, n, ints.shape[1], a.shape[1])
         s0 = x0[j, :Sd]
         st = _torque(j, mode, a, x0, s0, ints, zero, starting, lim, pprm, lpar, lipar, mpar,
-                     fo[j, otau : otau + 2 * n], new, cnt, buf, v, Jb, G, za, cb, sb)  # fmt: skip
+                     fo[j, otau : otau + 2 * n], new, cnt, buf, v, Jb, G, za, cb, sb,
+                     tb)  # fmt: skip
         if st == 0:
             st = plant_row(j, s0, pprm, fp, ip, ref, fo, fcs, row, sc, wk, cw, nst)
         status[j] = st
@@ -193,8 +206,8 @@ def torques_mapped(a, x0, ints, fp, ip, starting, tau, cnt, new, status):
     Sd = 2 * n + 6
     mode = ip[IP_MODE]
     lim, pprm, _mprm, lpar, lipar, mpar = _unpack_mapped(fp, ip)
-    zero, buf, v, Jb, G, za, cb, sb = _work(Sd, n, ints.shape[1], a.shape[1])
+    zero, buf, v, Jb, G, za, cb, sb, tb = _work(Sd, n, ints.shape[1], a.shape[1])
     for j in range(N):
         status[j] = _torque(j, mode, a, x0, x0[j, :Sd], ints, zero, starting, lim, pprm, lpar,
                             lipar, mpar, tau[j], new, cnt, buf, v, Jb, G, za, cb,
-                            sb)  # fmt: skip
+                            sb, tb)  # fmt: skip

@@ -11,7 +11,9 @@ maps it to torques tau (N, 2n) [N m] and clips tau to +-torque_limit
   v0/v1 (``"svd"``) 2n - 3 coefficients on an SVD basis (``kinematics.allocation``);
 - :class:`ResidualMap`: the reference controller's torque plus a residual, on every
   motor (``residual_space="full"``) or through N only (``"null"``, scaled by
-  :func:`null_alpha` so that the torque limits never clip it).
+  :func:`null_alpha` so that the torque limits never clip it); the base is the
+  controller's raw torque (``residual_base="raw"``) or that torque clipped to the
+  limits (``"clipped"``).
 
 Each map has ``dim``, the length of its action (2n, or 3 + 2n in v2's wrench mode).
 
@@ -114,25 +116,39 @@ def null_alpha(tau_ref: np.ndarray, v: np.ndarray, limit: np.ndarray) -> np.ndar
 
 
 class ResidualMap:
-    """tau = tau_ref + u with u = a * residual_scale * torque_limit (N, 2n) [N m], tau_ref
-    from the core's reference controller on the full observation. ``residual_space="null"``:
-    tau = tau_ref + alpha N u instead, N the projector onto Ker(Jbar^T) at the current
-    state and alpha = :func:`null_alpha` (so the clip to torque_limit never cuts the null
-    part and, without the dead zone, the residual leaves xi'' unchanged). A row whose
+    """tau = b + u with u = a * residual_scale * torque_limit (N, 2n) [N m] and the base b
+    the core's reference controller's torque tau_ref on the full observation:
+    ``residual_base="raw"`` b = tau_ref, ``"clipped"`` b = clip(tau_ref) to +-torque_limit
+    (then a residual moves the applied torque on every motor-step, also where tau_ref is
+    far beyond the limit). ``residual_space="null"``: tau = b + alpha N u instead, N the
+    projector onto Ker(Jbar^T) at the current state and alpha = :func:`null_alpha`
+    against b (so the clip to torque_limit never cuts the null part and, without the dead
+    zone, the residual leaves xi'' unchanged: the motion is the one b alone gives; with
+    a raw base alpha = 0 wherever tau_ref saturates, with a clipped one alpha > 0 unless
+    N u pushes a motor at its limit further out). A row whose controller torque or
     torque is not finite gets zero torque and is flagged in ``core._ctrl_bad`` (the step
-    terminates it). A controller with a law (``core._law``, :func:`.controller.controller_law`)
+    terminates it; an infinite tau_ref is not clipped to a finite base). A controller
+    with a law (``core._law``, :func:`.controller.controller_law`)
     gets its integrators from ``core._ints`` (N, k) and hands the new ones back (the
     one state the fused kernel, :mod:`._mapjit`, reads and writes too)."""
 
     def __init__(self, cfg: EnvConfig) -> None:
         self.scale = cfg.residual_scale * cfg.torque_limit
         self.null = cfg.residual_space == "null"
+        self.clip_base = cfg.residual_base == "clipped"
         self.lim = cfg.torque_limit
         self.params = cfg.params
         self.m = 3 + 2 * cfg.params.n
         self.dim = 2 * cfg.params.n
 
     def __call__(self, core: Any, ac: np.ndarray) -> np.ndarray:
+        return self.map_counted(core, ac)[0]
+
+    def map_counted(self, core: Any, ac: np.ndarray) -> tuple[np.ndarray, Any]:
+        """(tau (N, 2n), held): held (N,) the motors a clipped base holds AT the limit
+        (tau_ref beyond it, abs(tau) = the limit), which :func:`torques` counts as
+        saturated too, so that a zero action gives the raw base's saturation_count;
+        0 with the raw base."""
         fo = core.full_obs()
         es = core.episode_start.copy()
         if getattr(core, "_law", None) is None:  # the controller keeps its own integrators
@@ -142,6 +158,11 @@ class ResidualMap:
             tau0 = np.asarray(out, dtype=float)
             if new is not None:
                 core._ints = np.asarray(new, dtype=float)
+        over = None
+        if self.clip_base:  # the base within the limits; a non-finite tau_ref stays so
+            lim = self.lim
+            over = np.abs(tau0) > lim
+            tau0 = np.where(np.isfinite(tau0), np.maximum(np.minimum(tau0, lim), -lim), tau0)
         if self.null:
             S = core.S
             Np = null_projector(S[:, :3], S[:, 3 : self.m], self.params)  # (N, 2n, 2n)
@@ -158,7 +179,10 @@ class ResidualMap:
         if not ok.all():  # the controller blew up on some robot: zero torque, terminate
             core._ctrl_bad = ~ok
             tau = np.where(ok[:, None], tau, 0.0)
-        return tau
+        if over is None:
+            return tau, 0
+        held = np.add.reduce(over & (np.abs(tau) == self.lim), axis=-1, dtype=np.int64)
+        return tau, held
 
 
 ACTION_MAPS = {"torque": TorqueMap, "wrench": WrenchMap, "residual": ResidualMap}
@@ -184,8 +208,13 @@ def torques(core: Any, a: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarra
         return fm.torques(core, a)
     ac = np.maximum(np.minimum(a, 1.0), -1.0)  # ufuncs: cheaper than np.clip
     n_clip = np.add.reduce(ac != a, axis=-1, dtype=np.int64)
-    tau = core.action_map(core, ac)
+    amap = core.action_map
+    held = 0
+    if isinstance(amap, ResidualMap):
+        tau, held = amap.map_counted(core, ac)
+    else:
+        tau = amap(core, ac)
     if core.cfg.action_mode == "torque":
         return tau, n_clip, n_clip
-    sat = np.add.reduce(np.abs(tau) > lim, axis=-1, dtype=np.int64)
+    sat = np.add.reduce(np.abs(tau) > lim, axis=-1, dtype=np.int64) + held
     return np.maximum(np.minimum(tau, lim), -lim), n_clip, sat

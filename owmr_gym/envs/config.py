@@ -46,6 +46,7 @@ __all__ = [
     "MAX_LIMIT",
     "NULL_SPACES",
     "OBSERVATION_MODES",
+    "RESIDUAL_BASES",
     "RESIDUAL_ONLY",
     "RESIDUAL_SPACES",
     "EnvConfig",
@@ -63,6 +64,9 @@ ACTION_MODES = ("torque", "wrench", "residual")
 NULL_SPACES = ("projector", "svd")
 #: residual mode: the residual acts on every motor ("full") or only in Ker(Jbar^T) ("null")
 RESIDUAL_SPACES = ("full", "null")
+#: residual mode: the residual is added to the reference controller's raw torque ("raw",
+#: v2's behaviour) or to it clipped to +-torque_limit ("clipped": authority on every step)
+RESIDUAL_BASES = ("raw", "clipped")
 OBSERVATION_MODES = ("default", "full")
 #: [N m, N] largest torque / wrench / null-space limit: its square times 2n stays far from
 #: float overflow, so tau^T tau (eq. 21) and the reward are finite for any reachable torque
@@ -349,6 +353,17 @@ class EnvConfig:
         "without the dead zone; a small one with it, see the Action Space; alpha in "
         "[0, 1] the largest that keeps every motor within torque_limit); u = a * "
         "residual_scale * torque_limit",
+        mode="residual",
+    )
+    residual_base: str = _option(
+        "raw",
+        _choice(RESIDUAL_BASES),
+        'residual mode: what u is added to: ``"raw"`` tau_ref as the controller gives it '
+        "(where abs(tau_ref) >= (1 + residual_scale) torque_limit no action changes the "
+        'applied torque), or ``"clipped"`` clip(tau_ref) to +-torque_limit (with '
+        "residual_scale >= 2 every torque within the limits is reachable on every step); "
+        '``"null"`` then takes alpha against the clipped base. New option, default ``"raw"`` '
+        "keeps every trajectory bit for bit (no version bump)",
         mode="residual",
     )
     wrench_limit: float | tuple[float, ...] | np.ndarray = _option(  # noqa: RUF009 (a field())
