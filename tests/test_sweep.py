@@ -292,7 +292,7 @@ def test_extend_a_finished_sweep_to_a_larger_budget(files, tmp_path, local_ray, 
     assert m["budgets"][0]["grid_hash"] == grid.hash != m["grid_hash"]
     again = sweep(None, out, resume=True, timesteps=1024, log=None)  # the same budget: done
     assert again.skipped == ["regulation_ppo_torque_s0"]
-    with pytest.raises(ValueError, match="does not extend .* budget is 1024 steps"):
+    with pytest.raises(ValueError, match=r"does not extend .* budget is 1024 steps"):
         sweep(None, out, resume=True, timesteps=768, log=None)
     with pytest.raises(ValueError, match="timesteps must be a positive integer"):
         sweep(None, out, resume=True, timesteps=2.5e3, log=None)
