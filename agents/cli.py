@@ -30,9 +30,9 @@ COMMANDS: dict[str, str] = {
     "tune": "baselines.tuning",
     "evaluate": "agents.evaluate",
     "train": "agents.train_cli",
-    "compare": "agents.compare",
+    "compare": "agents.compare_cli",
     "plot": "agents.plot",
-    "sweep": "agents.sweep",
+    "sweep": "agents.sweep_cli",
     "bench": "agents.bench",
 }
 #: packages whose ValueErrors are input checks (the project's rule: bad input raises a

@@ -33,7 +33,6 @@ drop out).
 
 from __future__ import annotations
 
-import argparse
 import csv
 import json
 import math
@@ -45,6 +44,13 @@ from typing import Any
 
 import numpy as np
 
+from .compare_agents import (
+    CONFIGURATION_FIELDS,
+    INTERFACE_SCHEMA,
+    agent_interface,
+    agent_label,
+    residual_controller,
+)
 from .compare_tables import (
     REFERENCE_KINDS,
     markdown_table,
@@ -56,7 +62,6 @@ from .evaluate import (
     METRICS,
     EvalResult,
     _interval,
-    add_trust_arguments,
     check_env_id,
     evaluate,
     json_ready,
@@ -65,8 +70,6 @@ from .policies import (
     AGENT_NAMES,
     MODEL_FILE,
     PRETRAINED_DIR,
-    TASKS,
-    AgentPolicy,
     check_task,
     load_agent,
 )
@@ -93,7 +96,6 @@ __all__ = [
     "pretrained_agents",
     "compare",
     "summary_table",
-    "add_parser",
 ]
 
 PAPER_POLICIES = ("pd-plus", "pd-plus-ifc", "inverse-dynamics", "inverse-dynamics-ifc")
@@ -119,22 +121,6 @@ def reference_policies(env_id: str | None) -> tuple[str, ...]:
     field = env_id is not None and env_id in FIELD_IDS.values()
     return REFERENCE_POLICIES + (FIELD_TUNED_POLICIES if field else ())
 
-
-#: version of the agent interface that ``results.json`` records per agent row (bumped when
-#: its fields change; ``docs/benchmark/make_page.py`` refuses files without it)
-INTERFACE_SCHEMA = 1
-#: the interface fields that define an agent configuration: agents equal in all of them are
-#: training seeds of one configuration and form one aggregate row
-CONFIGURATION_FIELDS = (
-    "algo",
-    "action_mode",
-    "controller",
-    "residual_space",
-    "residual_scale",
-    "hyperparams",
-    "frame_stack",
-    "trained_env_id",
-)
 
 #: lambda [(N / (N m))^2] of the null-space sweep: 0 = least ||f_cs||, large = min-norm torque
 DEFAULT_LAMBDAS = (0.0, 1.0, 10.0, 100.0, 1e3, 1e4, 1e5)
@@ -369,7 +355,7 @@ def compare(
         jobs.append((name, name, "controller", None, name))
     for lam in lams:
         jobs.append((f"null-space λ={lam:g}", "null-space", "null-space", lam, "null-space"))
-    labels = [_agent_label(pol, task, eid) for pol in loaded]
+    labels = [agent_label(pol, task, eid) for pol in loaded]
     dup = sorted({lb for lb in labels if labels.count(lb) > 1})
     if dup:  # results are keyed by label: a duplicate would silently overwrite a run
         raise ValueError(
@@ -427,80 +413,6 @@ def compare(
     if out is not None:
         res.files = write_outputs(res, Path(out), seeds, env_kwargs, scenario, plots)
     return res
-
-
-def residual_controller(env_kwargs: dict[str, Any], task: str) -> str:
-    """The canonical name of the controller a residual agent's env adds its action to,
-    from the agent's env keywords ``controller`` (None: the task's default motion) and
-    ``ifc``, as :func:`owmr_gym.envs.controller.make_controller` builds it."""
-    from owmr_gym.envs.controller import controller_spec
-
-    return controller_spec(env_kwargs.get("controller"), env_kwargs.get("ifc", False), task).name
-
-
-def agent_interface(pol: AgentPolicy, task: str, source: object = None) -> dict[str, Any]:
-    """What an agent row of ``results.json`` records about the agent (``interface``):
-
-    ``algo``; ``action_mode``; residual mode: ``controller`` (canonical name of the base
-    controller, :func:`residual_controller`), ``residual_space`` (``"full"`` or
-    ``"null"``) and ``residual_scale`` (None in the other modes); ``hyperparams`` (the
-    stem of the hyperparameter file, the ``[...]`` of the label) and ``hyperparams_file``;
-    ``frame_stack`` (observations the policy sees side by side, 1: none);
-    ``trained_env_id``; the training ``seed``; ``timesteps`` (the run's budget) and
-    ``model_timesteps`` (the steps the scored model had trained, from the model);
-    ``env_kwargs`` (the agent's interface keywords as trained); ``configuration`` (the
-    label up to the seed); ``source`` (the model given to compare). Unknown: None."""
-    kw = dict(pol.env_kwargs)
-    mode = kw.get("action_mode", "torque")
-    hp = pol.config.get("hyperparams_file")
-    steps = getattr(getattr(pol, "model", None), "num_timesteps", None)
-    residual = mode == "residual"
-    return {
-        "algo": str(pol.config.get("algo") or "agent").lower(),
-        "action_mode": mode,
-        "controller": residual_controller(kw, task) if residual else None,
-        "residual_space": kw.get("residual_space", "full") if residual else None,
-        "residual_scale": float(kw.get("residual_scale", 1.0)) if residual else None,
-        "hyperparams": Path(hp).stem if hp else None,
-        "hyperparams_file": str(hp) if hp else None,
-        "frame_stack": int(getattr(pol, "frame_stack", 1)),
-        "trained_env_id": pol.env_id,
-        "seed": pol.config.get("seed"),
-        "timesteps": pol.config.get("timesteps"),
-        "model_timesteps": None if steps is None else int(steps),
-        "env_kwargs": kw,
-        "configuration": _agent_configuration(pol, task),
-        "source": None if source is None else str(source),
-        "aggregate": None,
-    }
-
-
-def _agent_label(pol: AgentPolicy, task: str, env_id: str | None = None) -> str:
-    """Table label of an agent: its configuration (:func:`_agent_configuration`), seed,
-    and the env it was trained on when that is not the comparison's."""
-    seed = pol.config.get("seed", "?")
-    other = ""
-    if env_id and pol.env_id and pol.env_id != env_id:
-        other = f", trained on {pol.env_id.split('/')[-1]}"
-    return f"{_agent_configuration(pol, task)} (seed {seed}{other})"
-
-
-def _agent_configuration(pol: AgentPolicy, task: str) -> str:
-    """An agent configuration's label: algorithm, action mode (residual: its base
-    controller), the stem of the hyperparameter file it was trained with, in brackets."""
-    mode = pol.env_kwargs.get("action_mode", "torque")
-    if mode == "residual":  # name the reference controller the residual is added to
-        base = pol.env_kwargs.get("controller") or (
-            "pdplus" if task == "regulation" else "inverse_dynamics"
-        )
-        ifc = "+ifc" if pol.env_kwargs.get("ifc") else ""
-        space = "null-space " if pol.env_kwargs.get("residual_space") == "null" else ""
-        scale = pol.env_kwargs.get("residual_scale", 1.0)
-        scale = "" if scale == 1.0 else f" x{scale:g}"
-        mode = f"{space}residual{scale} on {base.replace('_', '-')}{ifc}"
-    hp = pol.config.get("hyperparams_file")
-    conf = f" [{Path(hp).stem}]" if hp else ""
-    return f"{pol.config.get('algo', 'agent').upper()} {mode}{conf}"
 
 
 # ----------------------------------------------------------------------------- outputs
@@ -627,80 +539,3 @@ def load_rows(path: str | Path) -> list[Row]:
         )
         for r in js["rows"]
     ]
-
-
-def _run(args: argparse.Namespace) -> int:
-    from owmr_gym.cli import UsageError
-
-    if args.seeds < 1:
-        raise UsageError(f"--seeds must be >= 1, got {args.seeds}")
-    tasks = TASKS if args.task == "both" else (args.task,)
-    if args.env_id is not None and len(tasks) > 1:
-        raise UsageError("--env-id names one task's env: use it with --task regulation|tracking")
-    out = check_writable(Path(args.out))  # before any work
-    for task in tasks:
-        o = out / task if len(tasks) > 1 else out
-        res = compare(
-            task,
-            args.seeds,
-            o,
-            lambdas=args.lambdas if args.lambdas is not None else DEFAULT_LAMBDAS,
-            agents=args.agents,
-            plots=not args.no_plots,
-            env_id=args.env_id,
-            allow_pickle=args.allow_pickle,
-            ray=({"address": args.address, "num_cpus": args.num_cpus} if args.ray else None),
-        )
-        print(f"\n{task} on {res.env_id}, {args.seeds} episode(s) per policy, best return first")
-        print(summary_table(res.rows))
-        md = next((f for f in res.files if f.name == "results.md"), None)
-        print(f"full tables (every metric): {md}; all files in {o}")
-    return 0
-
-
-def add_parser(subparsers: Any) -> None:
-    """Register ``owmr compare``."""
-    p = subparsers.add_parser(
-        "compare",
-        help="benchmark reference controllers, the null-space sweep and trained agents",
-        description="Evaluate the reference controllers (with/without IFC), the null-space "
-        "allocation across lambda and the trained agents on the same episodes; write a "
-        "Markdown + CSV table and plots.",
-    )
-    p.add_argument("--task", required=True, choices=(*TASKS, "both"))
-    p.add_argument(
-        "--seeds",
-        type=int,
-        default=5,
-        help="evaluation episodes (seeds 0..K-1) per policy (default 5)",
-    )
-    p.add_argument("--out", default="benchmark", help="output directory (default ./benchmark)")
-    p.add_argument(
-        "--lambdas",
-        type=float,
-        nargs="+",
-        default=None,
-        help=f"null-space sweep (default {' '.join(f'{x:g}' for x in DEFAULT_LAMBDAS)})",
-    )
-    p.add_argument(
-        "--agents",
-        nargs="*",
-        default=None,
-        metavar="MODEL",
-        help="model directories/files (default: every pretrained agent of the task; "
-        "--agents alone: none)",
-    )
-    p.add_argument(
-        "--env-id",
-        default=None,
-        help="the env every policy runs on (one --task); default: the task's latest version "
-        "(agents trained elsewhere are labelled with their env)",
-    )
-    add_trust_arguments(p)
-    p.add_argument("--no-plots", action="store_true", help="table only")
-    p.add_argument(
-        "--ray", action="store_true", help="evaluate the policies in parallel on Ray (same results)"
-    )
-    p.add_argument("--num-cpus", type=int, default=None, help="--ray: CPUs of the local Ray")
-    p.add_argument("--address", default=None, help="--ray: join the Ray cluster at HOST:PORT")
-    p.set_defaults(func=_run)

@@ -274,7 +274,7 @@ def test_agent_labels_name_the_configuration():
     group into one aggregate (the label up to ' (')."""
     from types import SimpleNamespace
 
-    from agents.compare import _agent_label
+    from agents.compare_agents import agent_label as _agent_label
 
     def pol(hp, seed, env_id="owmr_gym/TrackingField-v0"):
         kw = {"action_mode": "residual", "controller": "invdyn@tuned", "residual_space": "null"}
