@@ -58,7 +58,19 @@ def check_action(a: object, shape: tuple[int, ...], finite: bool = True) -> np.n
     return arr
 
 
-class TorqueMap:
+class _Map:
+    """What every action map offers :func:`torques`: ``map_counted(core, ac)`` ->
+    (tau (N, 2n), held), held the motors the map holds at their limit that the clip would
+    not count (only a clipped residual base has any: 0 here)."""
+
+    def __call__(self, core: Any, ac: np.ndarray) -> np.ndarray:
+        raise NotImplementedError
+
+    def map_counted(self, core: Any, ac: np.ndarray) -> tuple[np.ndarray, Any]:
+        return self(core, ac), 0
+
+
+class TorqueMap(_Map):
     """tau = a * torque_limit (a clipped to [-1, 1])."""
 
     def __init__(self, cfg: EnvConfig) -> None:
@@ -69,7 +81,7 @@ class TorqueMap:
         return ac * self.lim
 
 
-class WrenchMap:
+class WrenchMap(_Map):
     """a[:, :3] * wrench_limit: body-frame wrench (F_x, F_y, M_z), rotated to the world
     frame and mapped by J^T = Jbar (Jbar^T Jbar)^-1 (eq. 4); a[:, 3:] * null_limit: the
     null-space command. ``null_space="projector"`` (v2): u (N, 2n) [N m], torques N u with
@@ -115,7 +127,7 @@ def null_alpha(tau_ref: np.ndarray, v: np.ndarray, limit: np.ndarray) -> np.ndar
     return np.where(inside & (alpha > 0), alpha, 0.0)
 
 
-class ResidualMap:
+class ResidualMap(_Map):
     """tau = b + u with u = a * residual_scale * torque_limit (N, 2n) [N m] and the base b
     the core's reference controller's torque tau_ref on the full observation:
     ``residual_base="raw"`` b = tau_ref, ``"clipped"`` b = clip(tau_ref) to +-torque_limit
@@ -208,12 +220,7 @@ def torques(core: Any, a: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarra
         return fm.torques(core, a)
     ac = np.maximum(np.minimum(a, 1.0), -1.0)  # ufuncs: cheaper than np.clip
     n_clip = np.add.reduce(ac != a, axis=-1, dtype=np.int64)
-    amap = core.action_map
-    held = 0
-    if isinstance(amap, ResidualMap):
-        tau, held = amap.map_counted(core, ac)
-    else:
-        tau = amap(core, ac)
+    tau, held = core.action_map.map_counted(core, ac)
     if core.cfg.action_mode == "torque":
         return tau, n_clip, n_clip
     sat = np.add.reduce(np.abs(tau) > lim, axis=-1, dtype=np.int64) + held
