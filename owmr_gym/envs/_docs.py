@@ -17,6 +17,7 @@ ACTIONS = """
     | | 3..2n-1 (v0, v1) | ``null_space="svd"``: nu: tau += B(s) (nu * null_limit), B an orthonormal SVD basis of Ker(Jbar^T) (``kinematics.null_space_jbar_t``) | N m |
     | ``"residual"`` | 0..2n-1 | tau = tau_ref + u, u = a * residual_scale * torque_limit, tau_ref from the reference controller (``controller=``, ``ifc=``) acting on ``info["full_obs"]`` | N m |
     | ``"residual"``, ``residual_space="null"`` | 0..2n-1 | tau = tau_ref + alpha N(s) u: the residual acts only in Ker(Jbar^T), reshaping the internal force and the energy but not the motion (exactly in the full plant without the dead zone; see below); alpha in [0, 1] is the largest with abs(tau_ref + alpha N u) <= torque_limit on every motor (alpha = 1 when it fits; alpha = 0 when tau_ref itself saturates) | N m |
+    | ``"residual"``, ``residual_space="cap"`` | 0..2n-1 | tau = clip(tau_ref, -c, c): the agent lowers each motor's saturation below its limit, c = max(0, torque_limit + min(0, u)), u = a * residual_scale * torque_limit (a >= 0: the limit; a = -1: (1 - residual_scale) torque_limit); a zero action is the reference controller; ``saturation_count`` counts the motors the cap cuts (abs(tau_ref) > c) | N m |
     | ``"residual"``, ``residual_base="clipped"`` | 0..2n-1 | the residual's base is clip(tau_ref) to +-torque_limit instead of tau_ref: tau = clip(tau_ref) + u (full) or clip(tau_ref) + alpha N(s) u with alpha taken against the clipped base (null); see below | N m |
 
     In every mode the applied torque is then clipped to +-torque_limit per motor;

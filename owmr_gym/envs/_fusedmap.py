@@ -146,8 +146,10 @@ def build(core: Any) -> FusedMap | None:
         return None
     from . import _mapjit
 
-    mode = _mapjit.RESIDUAL_NULL if cfg.residual_space == "null" else _mapjit.RESIDUAL_FULL
-    if cfg.residual_base == "clipped":
+    codes = {"full": _mapjit.RESIDUAL_FULL, "null": _mapjit.RESIDUAL_NULL,
+             "cap": _mapjit.RESIDUAL_CAP}  # fmt: skip
+    mode = codes[cfg.residual_space]
+    if cfg.residual_base == "clipped" and mode != _mapjit.RESIDUAL_CAP:  # (no effect on a cap)
         mode += _mapjit.CLIPPED_BASE
     lpar, lipar = law.kernel_args(core.ctrl.dt)
     scale = np.ascontiguousarray(core.action_map.scale, dtype=np.float64)

@@ -14,6 +14,8 @@ float blocks, the law's lipar ip's extra ints). The modes (``ip[IP_MODE]``):
   b = tau_ref, or with CLIPPED_BASE added to the mode code (``residual_base="clipped"``)
   b = clip(tau_ref) to +-torque_limit (a motor whose tau_ref is beyond its limit and
   whose torque ends at it counts as saturated, as in :func:`.actions.torques`);
+- RESIDUAL_CAP: tau = clip(tau_ref, -c, c), c = max(0, torque_limit + min(0, u)), u as
+  above; the saturated count is the motors the cap cuts (abs(tau_ref) > c);
 - WRENCH (v2, the projector): tau = J^T w + N u, w the body wrench clip(a[:3]) *
   wrench_limit rotated to the world frame, u = clip(a[3:]) * null_limit (eq. 4).
 
@@ -38,10 +40,10 @@ from ._envjit import unpack as _unpack
 
 __all__ = [
     "step_mapped", "step_mapped_parallel", "torques_mapped", "RESIDUAL_FULL", "RESIDUAL_NULL",
-    "WRENCH", "CLIPPED_BASE", "BAD_CONTROL",
+    "WRENCH", "RESIDUAL_CAP", "CLIPPED_BASE", "BAD_CONTROL",
 ]  # fmt: skip
 
-RESIDUAL_FULL, RESIDUAL_NULL, WRENCH = 0, 1, 2  #: the mode codes (ip[IP_MODE])
+RESIDUAL_FULL, RESIDUAL_NULL, WRENCH, RESIDUAL_CAP = 0, 1, 2, 3  #: mode codes (ip[IP_MODE])
 CLIPPED_BASE = 4  #: added to a residual mode code: the residual's base is clip(tau_ref)
 BAD_CONTROL = -2  #: status: the controller's torque is not finite (nothing written)
 
@@ -62,7 +64,7 @@ def _torque(j, mode, a, x0, s0, ints, zero, starting, lim, pprm, lpar, lipar, mp
     if not finite:
         return BAD_ACTION
     cnt[j, 0] = c
-    if mode != RESIDUAL_FULL:  # Jbar and its Gram inverse at the row's state
+    if mode == RESIDUAL_NULL or mode == WRENCH:  # Jbar and its Gram inverse at the state
         jbar_rows(s0, pprm, n, Jb, za, cb, sb)
         inv_gram(Jb, G)
     if mode == WRENCH:
@@ -81,6 +83,15 @@ def _torque(j, mode, a, x0, s0, ints, zero, starting, lim, pprm, lpar, lipar, mp
         src = zero if starting[j] else ints[j]
         if not law_row(x0[j], src, new[j], t, j, lpar, lipar):
             return BAD_CONTROL
+        if mode == RESIDUAL_CAP:  # actions.ResidualMap._capped: tau_ref within the cap
+            s = 0
+            for k in range(nq):
+                ck = max(lim[k] + min(buf[k], 0.0), 0.0)
+                if abs(t[k]) > ck:
+                    s += 1
+                t[k] = max(min(t[k], ck), -ck)
+            cnt[j, 1] = s
+            return 0
         if clipped:  # the base within the limits (tau_ref is finite here)
             for k in range(nq):
                 tb[k] = t[k]

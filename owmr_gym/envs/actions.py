@@ -13,7 +13,8 @@ maps it to torques tau (N, 2n) [N m] and clips tau to +-torque_limit
   motor (``residual_space="full"``) or through N only (``"null"``, scaled by
   :func:`null_alpha` so that the torque limits never clip it); the base is the
   controller's raw torque (``residual_base="raw"``) or that torque clipped to the
-  limits (``"clipped"``).
+  limits (``"clipped"``); or (``residual_space="cap"``) the reference torque saturated
+  at a cap the action lowers below the limit on each motor.
 
 Each map has ``dim``, the length of its action (2n, or 3 + 2n in v2's wrench mode).
 
@@ -142,11 +143,18 @@ class ResidualMap(_Map):
     terminates it; an infinite tau_ref is not clipped to a finite base). A controller
     with a law (``core._law``, :func:`.controller.controller_law`)
     gets its integrators from ``core._ints`` (N, k) and hands the new ones back (the
-    one state the fused kernel, :mod:`._mapjit`, reads and writes too)."""
+    one state the fused kernel, :mod:`._mapjit`, reads and writes too).
+
+    ``residual_space="cap"``: tau = clip(tau_ref, -c, c) with c = max(0, torque_limit +
+    min(0, u)) (N, 2n) [N m], u as above: a >= 0 leaves the limit, a < 0 lowers the cap
+    (to (1 - residual_scale) torque_limit at a = -1); the base option does not matter
+    (c <= torque_limit). ``held`` counts the motors the cap cuts (abs(tau_ref) > c), so a
+    zero action counts as the raw base does."""
 
     def __init__(self, cfg: EnvConfig) -> None:
         self.scale = cfg.residual_scale * cfg.torque_limit
         self.null = cfg.residual_space == "null"
+        self.cap = cfg.residual_space == "cap"
         self.clip_base = cfg.residual_base == "clipped"
         self.lim = cfg.torque_limit
         self.params = cfg.params
@@ -170,6 +178,8 @@ class ResidualMap(_Map):
             tau0 = np.asarray(out, dtype=float)
             if new is not None:
                 core._ints = np.asarray(new, dtype=float)
+        if self.cap:  # the reference torque saturated at the agent's cap (<= the limit)
+            return self._capped(core, tau0, ac)
         over = None
         if self.clip_base:  # the base within the limits; a non-finite tau_ref stays so
             lim = self.lim
@@ -194,6 +204,18 @@ class ResidualMap(_Map):
         if over is None:
             return tau, 0
         held = np.add.reduce(over & (np.abs(tau) == self.lim), axis=-1, dtype=np.int64)
+        return tau, held
+
+    def _capped(self, core: Any, tau0: np.ndarray, ac: np.ndarray) -> tuple[np.ndarray, Any]:
+        """(clip(tau0, +-c), the motors the cap cuts) for the cap space; a row whose tau0
+        is not finite gets zero torque and is flagged in ``core._ctrl_bad``."""
+        c = np.maximum(self.lim + np.minimum(ac * self.scale, 0.0), 0.0)  # (N, 2n) [N m]
+        tau = np.maximum(np.minimum(tau0, c), -c)
+        ok = np.isfinite(tau0).all(axis=-1)
+        if not ok.all():  # the controller blew up on some robot: zero torque, terminate
+            core._ctrl_bad = ~ok
+            tau = np.where(ok[:, None], tau, 0.0)
+        held = np.add.reduce((np.abs(tau0) > c) & ok[:, None], axis=-1, dtype=np.int64)
         return tau, held
 
 

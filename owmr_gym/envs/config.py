@@ -62,8 +62,9 @@ ACTION_MODES = ("torque", "wrench", "residual")
 #: wrench mode's null-space parametrisation: the projector onto Ker(Jbar^T) (v2) or the
 #: SVD basis of v0/v1 (discontinuous in the state; kept for those versions)
 NULL_SPACES = ("projector", "svd")
-#: residual mode: the residual acts on every motor ("full") or only in Ker(Jbar^T) ("null")
-RESIDUAL_SPACES = ("full", "null")
+#: residual mode: the residual acts on every motor ("full"), only in Ker(Jbar^T) ("null"),
+#: or lowers each motor's torque cap below its limit ("cap": tau = clip(tau_ref, +-c))
+RESIDUAL_SPACES = ("full", "null", "cap")
 #: residual mode: the residual is added to the reference controller's raw torque ("raw",
 #: v2's behaviour) or to it clipped to +-torque_limit ("clipped": authority on every step)
 RESIDUAL_BASES = ("raw", "clipped")
@@ -352,7 +353,11 @@ class EnvConfig:
         "with N the projector onto Ker(Jbar^T) (no effect on the motion in the full plant "
         "without the dead zone; a small one with it, see the Action Space; alpha in "
         "[0, 1] the largest that keeps every motor within torque_limit); u = a * "
-        "residual_scale * torque_limit",
+        'residual_scale * torque_limit; or ``"cap"`` tau = clip(tau_ref, -c, c) with the '
+        "cap c = max(0, torque_limit + min(0, u)) per motor (a >= 0: the limit itself, "
+        "a = -1: (1 - residual_scale) torque_limit; the agent only lowers the saturation "
+        "of the reference torque, e.g. to stay inside the friction cone; ``residual_base`` "
+        "makes no difference)",
         mode="residual",
     )
     residual_base: str = _option(
