@@ -217,5 +217,5 @@ def test_a_yaml_null_for_a_choice_says_to_quote_it():
     """residual_space: null in a YAML file arrives as None; the error says why."""
 
     with pytest.raises(ValueError, match=r"unknown residual_space None; allowed: 'full', "
-                       r"'null', 'cap' \(a bare null in YAML reads as None: quote it"):  # fmt: skip
+                       r"'null', 'cap', 'blend' \(a bare null in YAML reads as None: quote it"):  # fmt: skip
         gym.make("owmr_gym/Tracking-v2", action_mode="residual", residual_space=None)

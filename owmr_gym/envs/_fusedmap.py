@@ -131,7 +131,7 @@ def build(core: Any) -> FusedMap | None:
     """The :class:`FusedMap` of ``core`` (an EnvCore whose plant the fused kernels can
     step), or None where its mode keeps the general path: the wrench mode's SVD basis
     (v0, v1), a residual controller without a law (or with a per-robot Omega for another
-    batch size)."""
+    batch size), the blend of two controllers."""
     cfg = core.cfg
     if cfg.action_mode == "wrench":
         if cfg.null_space == "svd":
@@ -143,6 +143,8 @@ def build(core: Any) -> FusedMap | None:
         return FusedMap(core, _mapjit.WRENCH, np.zeros(1), np.zeros(10, np.int64), mpar, 0)
     law = core._law
     if cfg.action_mode != "residual" or law is None or law.rows not in (0, core.N):
+        return None
+    if cfg.residual_space == "blend":  # two laws per row: the general path (not compiled yet)
         return None
     from . import _mapjit
 

@@ -14,7 +14,8 @@ maps it to torques tau (N, 2n) [N m] and clips tau to +-torque_limit
   :func:`null_alpha` so that the torque limits never clip it); the base is the
   controller's raw torque (``residual_base="raw"``) or that torque clipped to the
   limits (``"clipped"``); or (``residual_space="cap"``) the reference torque saturated
-  at a cap the action lowers below the limit on each motor.
+  at a cap the action lowers below the limit on each motor; or (``"blend"``) per motor
+  a point between the torques of two reference controllers.
 
 Each map has ``dim``, the length of its action (2n, or 3 + 2n in v2's wrench mode).
 
@@ -128,6 +129,20 @@ def null_alpha(tau_ref: np.ndarray, v: np.ndarray, limit: np.ndarray) -> np.ndar
     return np.where(inside & (alpha > 0), alpha, 0.0)
 
 
+def _reference(core: Any, fo: np.ndarray, es: np.ndarray, ctrl: str, law: str,
+               ints: str) -> np.ndarray:  # fmt: skip
+    """The torque (N, 2n) [N m] of the core's controller ``core.<ctrl>`` on the full
+    observation fo; a controller with a law (``core.<law>``) gets its integrators from
+    ``core.<ints>`` (N, k) and hands the new ones back, any other keeps its own."""
+    c = getattr(core, ctrl)
+    if getattr(core, law, None) is None:  # the controller keeps its own integrators
+        return np.asarray(c.predict(fo, episode_start=es)[0], dtype=float)
+    out, new = c.predict(fo, state=getattr(core, ints), episode_start=es)
+    if new is not None:  # the integrators live in the core; the fused kernel reads them too
+        setattr(core, ints, np.asarray(new, dtype=float))
+    return np.asarray(out, dtype=float)
+
+
 class ResidualMap(_Map):
     """tau = b + u with u = a * residual_scale * torque_limit (N, 2n) [N m] and the base b
     the core's reference controller's torque tau_ref on the full observation:
@@ -149,12 +164,18 @@ class ResidualMap(_Map):
     min(0, u)) (N, 2n) [N m], u as above: a >= 0 leaves the limit, a < 0 lowers the cap
     (to (1 - residual_scale) torque_limit at a = -1); the base option does not matter
     (c <= torque_limit). ``held`` counts the motors the cap cuts (abs(tau_ref) > c), so a
-    zero action counts as the raw base does."""
+    zero action counts as the raw base does.
+
+    ``residual_space="blend"``: tau = tau_ref + w (tau_B - tau_ref), w = (1 + a) / 2 per
+    motor, tau_B (N, 2n) [N m] the torque of the core's second controller ``core.ctrl_b``
+    (``blend_controller``; its integrators ``core._ints_b``) on the same observation;
+    then clipped to the limits as every mode (a = -1: the controller, a = 1: B)."""
 
     def __init__(self, cfg: EnvConfig) -> None:
         self.scale = cfg.residual_scale * cfg.torque_limit
         self.null = cfg.residual_space == "null"
         self.cap = cfg.residual_space == "cap"
+        self.blend = cfg.residual_space == "blend"
         self.clip_base = cfg.residual_base == "clipped"
         self.lim = cfg.torque_limit
         self.params = cfg.params
@@ -171,13 +192,10 @@ class ResidualMap(_Map):
         0 with the raw base."""
         fo = core.full_obs()
         es = core.episode_start.copy()
-        if getattr(core, "_law", None) is None:  # the controller keeps its own integrators
-            tau0 = np.asarray(core.ctrl.predict(fo, episode_start=es)[0], dtype=float)
-        else:  # the integrators live in the core (N, k); the fused kernel reads them too
-            out, new = core.ctrl.predict(fo, state=core._ints, episode_start=es)
-            tau0 = np.asarray(out, dtype=float)
-            if new is not None:
-                core._ints = np.asarray(new, dtype=float)
+        tau0 = _reference(core, fo, es, "ctrl", "_law", "_ints")
+        if self.blend:  # per motor w = (1 + a) / 2 of the way from tau_ref to tau_B
+            tau_b = _reference(core, fo, es, "ctrl_b", "_law_b", "_ints_b")
+            tau0 = tau0 + 0.5 * (1.0 + ac) * (tau_b - tau0)
         if self.cap:  # the reference torque saturated at the agent's cap (<= the limit)
             return self._capped(core, tau0, ac)
         over = None
@@ -185,7 +203,9 @@ class ResidualMap(_Map):
             lim = self.lim
             over = np.abs(tau0) > lim
             tau0 = np.where(np.isfinite(tau0), np.maximum(np.minimum(tau0, lim), -lim), tau0)
-        if self.null:
+        if self.blend:
+            tau = tau0
+        elif self.null:
             S = core.S
             Np = null_projector(S[:, :3], S[:, 3 : self.m], self.params)  # (N, 2n, 2n)
             v = np.einsum("nij,nj->ni", Np, ac * self.scale)

@@ -63,8 +63,9 @@ ACTION_MODES = ("torque", "wrench", "residual")
 #: SVD basis of v0/v1 (discontinuous in the state; kept for those versions)
 NULL_SPACES = ("projector", "svd")
 #: residual mode: the residual acts on every motor ("full"), only in Ker(Jbar^T) ("null"),
-#: or lowers each motor's torque cap below its limit ("cap": tau = clip(tau_ref, +-c))
-RESIDUAL_SPACES = ("full", "null", "cap")
+#: or lowers each motor's torque cap below its limit ("cap": tau = clip(tau_ref, +-c)),
+#: or blends two reference controllers per motor ("blend", with ``blend_controller``)
+RESIDUAL_SPACES = ("full", "null", "cap", "blend")
 #: residual mode: the residual is added to the reference controller's raw torque ("raw",
 #: v2's behaviour) or to it clipped to +-torque_limit ("clipped": authority on every step)
 RESIDUAL_BASES = ("raw", "clipped")
@@ -179,6 +180,30 @@ def _wrench_limit(v: object, name: str, cfg: Any) -> np.ndarray:
 
 
 def _controller(v: object, name: str, cfg: Any) -> object:
+    return check_controller(v, cfg.task)
+
+
+def _blend_controller(v: object, name: str, cfg: Any) -> str | None:
+    """The canonical name of the blend's second controller (None: no blend); a name is
+    required with ``residual_space="blend"`` and an error with any other space."""
+    blend = cfg.residual_space == "blend"
+    if v is None:
+        if blend:
+            raise ValueError(
+                'residual_space="blend" needs blend_controller=, the name of the second '
+                "reference controller (e.g. 'pdplus@field')"
+            )
+        return None
+    if not blend:
+        raise ValueError(
+            f"blend_controller={v!r} applies to residual_space='blend' only, not "
+            f"{cfg.residual_space!r}"
+        )
+    if not isinstance(v, str):
+        raise ValueError(
+            "blend_controller must be a controller name (e.g. 'pdplus@field'), got "
+            f"{type(v).__name__}"
+        )
     return check_controller(v, cfg.task)
 
 
@@ -357,7 +382,18 @@ class EnvConfig:
         "cap c = max(0, torque_limit + min(0, u)) per motor (a >= 0: the limit itself, "
         "a = -1: (1 - residual_scale) torque_limit; the agent only lowers the saturation "
         "of the reference torque, e.g. to stay inside the friction cone; ``residual_base`` "
-        "makes no difference)",
+        'makes no difference); or ``"blend"`` tau = tau_ref + w (tau_B - tau_ref), w = (1 '
+        "+ a) / 2 per motor, tau_B the torque of ``blend_controller`` (a = -1: the "
+        "controller, a = 1: the blend controller, a = 0: their mean; residual_scale and "
+        "residual_base make no difference)",
+        mode="residual",
+    )
+    blend_controller: str | None = _option(
+        None,
+        _blend_controller,
+        'residual mode, ``residual_space="blend"``: the second reference controller B '
+        '(a name of the controller grammar, e.g. ``"pdplus@field"``; with its own '
+        "integrators; ``ifc=`` and ``controller_kwargs`` apply to ``controller`` only)",
         mode="residual",
     )
     residual_base: str = _option(

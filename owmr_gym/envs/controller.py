@@ -27,6 +27,7 @@ __all__ = [
     "check_ifc",
     "controller_law",
     "controller_spec",
+    "make_blend_controller",
     "make_controller",
 ]
 
@@ -103,6 +104,15 @@ def make_controller(cfg: Any) -> Any:
     if cfg.ifc is not False and cfg.ifc is not True:
         options["ifc"] = cfg.ifc
     return controllers.make(spec.name, task=cfg.task, params=cfg.params, dt=cfg.dt, **options)
+
+
+def make_blend_controller(cfg: Any) -> Any:
+    """The second reference controller of ``residual_space="blend"`` (``cfg.blend_controller``,
+    a canonical name), or None without a blend; ``ifc=`` and ``controller_kwargs`` are the
+    first controller's."""
+    if cfg.action_mode != "residual" or cfg.blend_controller is None:
+        return None
+    return controllers.make(cfg.blend_controller, task=cfg.task, params=cfg.params, dt=cfg.dt)
 
 
 def controller_spec(name: str | None, ifc: object, task: str) -> controllers.ControllerSpec:

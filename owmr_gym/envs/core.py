@@ -56,7 +56,7 @@ from . import _fusedmap, actions, reset
 from ._fieldchecks import draw_params
 from ._kernels import RES_FRICTION, RES_REWARDS, RES_TERMINATION, get_kernel, res_width
 from .config import ACTION_MODES, OBSERVATION_MODES, EnvConfig, make_config, valid_kwargs
-from .controller import CONTROLLERS, controller_law, make_controller
+from .controller import CONTROLLERS, controller_law, make_blend_controller, make_controller
 from .layout import obs_layout
 from .measure import REFERENCE_ERROR, RES, TERMINATION_REASONS, measure_numpy, reasons
 from .reset import RESET_OPTIONS, SCENARIOS
@@ -144,6 +144,10 @@ class EnvCore:
         #: its integrators (N, k), zeroed by the episode-start flags (actions.ResidualMap)
         self._law = controller_law(self.ctrl) if self.ctrl is not None else None
         self._ints = None if self._law is None else np.zeros((self.N, self._law.width))
+        #: residual_space="blend": the second controller, its law and integrators (as above)
+        self.ctrl_b = make_blend_controller(cfg)
+        self._law_b = controller_law(self.ctrl_b) if self.ctrl_b is not None else None
+        self._ints_b = None if self._law_b is None else np.zeros((self.N, self._law_b.width))
         #: one kernel call per step (see fused_step): torque mode on the numba plant
         fusable = (
             self._stepper.backend == "numba"
