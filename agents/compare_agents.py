@@ -100,10 +100,16 @@ def agent_configuration(pol: AgentPolicy, task: str) -> str:
             "pdplus" if task == "regulation" else "inverse_dynamics"
         )
         ifc = "+ifc" if pol.env_kwargs.get("ifc") else ""
-        space = "null-space " if pol.env_kwargs.get("residual_space") == "null" else ""
+        space = pol.env_kwargs.get("residual_space", "full")
         scale = pol.env_kwargs.get("residual_scale", 1.0)
         scale = "" if scale == 1.0 else f" x{scale:g}"
-        mode = f"{space}residual{scale} on {base.replace('_', '-')}{ifc}"
+        base = f"{base.replace('_', '-')}{ifc}"
+        if space == "blend":  # residual_scale does not enter a blend
+            mode = f"blend of {base} and {pol.env_kwargs.get('blend_controller')}"
+        elif space == "cap":
+            mode = f"torque cap{scale} on {base}"
+        else:
+            mode = f"{'null-space ' if space == 'null' else ''}residual{scale} on {base}"
     hp = pol.config.get("hyperparams_file")
     conf = f" [{Path(hp).stem}]" if hp else ""
     return f"{pol.config.get('algo', 'agent').upper()} {mode}{conf}"

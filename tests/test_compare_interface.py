@@ -180,3 +180,27 @@ def test_residual_controller_is_the_envs():
         "invdyn+ifc")  # fmt: skip
     with pytest.raises(ValueError, match="name its IFC variant, controller='pdplus\\+ifc@field'"):
         residual_controller({"controller": "pdplus@field", "ifc": True}, "regulation")
+
+
+def test_structured_spaces_have_their_own_labels():
+    """A blend and a cap agent are not labelled as residuals (and a null-space one still
+    is); the blend names both controllers, the cap its scale."""
+    from types import SimpleNamespace
+
+    from agents.compare_agents import agent_configuration
+
+    def label(**kw):
+        cfg = {"algo": "ppo", "hyperparams_file": "h/ppo_x.yml"}
+        pol = SimpleNamespace(env_kwargs={"action_mode": "residual", **kw}, config=cfg)
+        return agent_configuration(pol, "tracking")
+
+    assert label(controller="invdyn@field", residual_space="blend",
+                 blend_controller="pdplus@field") == (
+        "PPO blend of invdyn@field and pdplus@field [ppo_x]")  # fmt: skip
+    assert label(controller="invdyn@field", residual_space="cap", residual_scale=0.7) == (
+        "PPO torque cap x0.7 on invdyn@field [ppo_x]"
+    )
+    assert label(controller="invdyn@tuned", residual_space="null") == (
+        "PPO null-space residual on invdyn@tuned [ppo_x]"
+    )
+    assert label(residual_scale=0.2) == "PPO residual x0.2 on inverse-dynamics [ppo_x]"

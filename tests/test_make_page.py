@@ -202,3 +202,58 @@ def test_headroom_table_reads_its_file_and_refuses_a_stale_one(mp, tmp_path, mon
     f.write_text(json.dumps(_headroom(field, field, mu, policy="pd-plus-tuned")))
     with pytest.raises(ValueError, match="computed for pd-plus-tuned"):
         mp.headroom_table("sec", js)
+
+
+def _structured(js, agents, best_return=None):
+    d = paired_difference(RETURNS["agent A"], RETURNS["inverse-dynamics-tuned"])
+    keep = ("mean", "t_low", "t_high", "wins", "n", "excludes_zero")
+    return {
+        "command": "python docs/benchmark/structured.py --sections sec",
+        "env_id": js["env_id"], "best_reference": js["best_reference"],
+        "best_reference_return": float(np.mean(RETURNS["inverse-dynamics-tuned"]))
+        if best_return is None else best_return,
+        "episodes": E, "seeds": list(range(E)), "tune_seeds": [10000, 10031],
+        "structures": {"blend": {
+            "policy": "blend w=0.75 of invdyn@tuned -> pdplus@tuned", "mean_return": -140.0,
+            "vs_best_reference": {k: d[k] for k in keep},
+            "agents_vs_constant": {a: {"mean_return": -130.0, **{k: d[k] for k in keep}}
+                                   for a in agents},
+        }},
+    }  # fmt: skip
+
+
+def test_structured_table_reads_its_file_and_refuses_a_stale_one(mp, tmp_path, monkeypatch):
+    js = synthetic()
+    d = tmp_path / "benchmark" / "sec"
+    d.mkdir(parents=True)
+    monkeypatch.setattr(mp, "DOCS", tmp_path)
+    assert mp.structured_table("sec", js) is None  # no file: no section
+    f = d / "structured.json"
+    f.write_text(json.dumps(_structured(js, [AGG])))
+    text = mp.structured_table("sec", js)
+    row = next(line for line in text.splitlines() if line.startswith("| blend"))
+    assert _paired(RETURNS["agent A"], "inverse-dynamics-tuned") in row and AGG in row
+    for stale in (_structured(js, ["an agent not on the page"]), _structured(js, [AGG], -1.0)):
+        f.write_text(json.dumps(stale))
+        with pytest.raises(ValueError, match=r"re-run python docs/benchmark/structured\.py"):
+            mp.structured_table("sec", js)
+
+
+def test_structured_agents_are_the_page_aggregates_of_that_space():
+    """The agents a structure is compared with are the aggregates whose interface has that
+    residual space, their per-episode return the mean over the members."""
+    path = REPO / "docs/benchmark/structured.py"
+    spec = importlib.util.spec_from_file_location("structured", path)
+    st = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(st)
+    js = synthetic()
+    assert st._agent_returns(js, "blend") == {}
+    got = st._agent_returns(js, "null")
+    assert list(got) == [AGG]
+    np.testing.assert_allclose(got[AGG], (RETURNS["agent A"] + RETURNS["agent B"]) / 2)
+    # the constant policies: blend w is (1 + a) / 2 and cap k is 1 + scale * a
+    b = st.structure("blend", "invdyn@tuned", "tracking", 0.75)
+    assert b.env_kwargs["blend_controller"] == "pdplus@tuned"
+    np.testing.assert_allclose((1 + b.action) / 2, 0.75, rtol=1e-6)
+    c = st.structure("cap", "invdyn@field", "tracking", 0.6)
+    np.testing.assert_allclose(1 + st.CAP_SCALE * np.minimum(c.action, 0), 0.6, rtol=1e-6)

@@ -353,6 +353,52 @@ def headroom_table(section: str, js: dict) -> str | None:
     return "\n".join(out)
 
 
+def structured_table(section: str, js: dict) -> str | None:
+    """The agents' structures with a constant action (``docs/benchmark/structured.py``'s
+    ``structured.json``), or None without one. A file for another best reference, other
+    episodes or other agents than this ``results.json``'s is refused (re-run the script)."""
+    f = DOCS / "benchmark" / section / "structured.json"
+    if not f.is_file():
+        return None
+    st = json.loads(f.read_text())
+    page = np.array([e["return"] for e in js["episodes"][js["best_reference"]]])
+    agents = {r["policy"]: r for r in js["rows"] if r["kind"] == "agent-aggregate"}
+    fresh = (
+        st["best_reference"] == js["best_reference"]
+        and st["env_id"] == js["env_id"]
+        and st["episodes"] == len(page)
+        and abs(st["best_reference_return"] - float(page.mean())) <= 1e-9 * max(1, abs(page.mean()))
+        and all(a in agents for s in st["structures"].values() for a in s["agents_vs_constant"])
+    )
+    if not fresh:
+        raise ValueError(
+            f"{f} was computed for another best reference, other episodes or other agents "
+            f"than {section}'s results.json; re-run python docs/benchmark/structured.py"
+        )
+    out = [
+        "The agents' action structures around the best reference with the same action on "
+        "every motor and step, the constant chosen on the tuning seeds "
+        f"{st['tune_seeds'][0]}..{st['tune_seeds'][-1]} (not on these episodes; "
+        f"`{st['command']}`). A learned agent of a structure has learned something only "
+        "where it beats that structure's constant:",
+        "",
+        "| structure | constant (chosen) | mean return | vs best reference: mean [95% t] | won "
+        "| agent (5 seeds' mean per episode) | agent vs constant: mean [95% t] | won |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for kind, s in st["structures"].items():
+        d = s["vs_best_reference"]
+        head = (f"| {kind} | `{s['policy']}` | {s['mean_return']:.1f} | {d['mean']:+.1f} "
+                f"[{d['t_low']:+.1f}, {d['t_high']:+.1f}] | {d['wins']} of {d['n']} ")  # fmt: skip
+        if not s["agents_vs_constant"]:
+            out.append(head + "| (none on the page) | | |")
+        for label, a in s["agents_vs_constant"].items():
+            ci = f"[{a['t_low']:+.1f}, {a['t_high']:+.1f}]"
+            out.append(head + f"| {label}: {a['mean_return']:.1f} | {a['mean']:+.1f} {ci} "
+                       f"| {a['wins']} of {a['n']} |")  # fmt: skip
+    return "\n".join(out)
+
+
 def main() -> None:
     parts = [(DOCS / "benchmark" / "intro.md").read_text().rstrip()]
     for section, task in SECTIONS:
@@ -374,6 +420,10 @@ def main() -> None:
         if hr:
             parts.append("### What the field conditions cost the best reference "
                          f"(`docs/benchmark/{section}/headroom.json`)\n\n{hr}")  # fmt: skip
+        sb = structured_table(section, js)
+        if sb:
+            parts.append("### The agents' structures without learning "
+                         f"(`docs/benchmark/{section}/structured.json`)\n\n{sb}")  # fmt: skip
         lc = curves(section)
         if lc:
             parts.append(f"### Learning curves (`docs/benchmark/{section}/curves/`)\n\n{lc}")
