@@ -11,6 +11,10 @@ tau_ref is beyond (1 + residual_scale) x the limit, no action moves the raw base
 applied torque while the clipped base moves by exactly u (clipped at the limit), and in
 the null space by a null-space torque; (5) bad values are ValueErrors that leave
 everything unchanged.
+
+Without the fused kernel (``OWMR_BACKEND=numpy``, or no numba) the tests and cases that
+compare it with the numpy path skip (:data:`NEEDS_FUSED`); the "fused" cases of (1) and
+(3) then run on the numpy path, which is what the env steps on.
 """
 
 from __future__ import annotations
@@ -22,6 +26,7 @@ import numpy as np
 import pytest
 
 import owmr_gym  # noqa: F401  (registers the ids)
+from owmr_gym import backend as bk
 from owmr_gym.envs import _fusedmap
 from owmr_gym.envs.config import RESIDUAL_BASES, EnvConfig
 from owmr_gym.kinematics import null_projector
@@ -31,6 +36,13 @@ RES = {"action_mode": "residual"}
 #: a small limit so that the reference torque is often far beyond it
 TIGHT = {"torque_limit": (0.3, 0.15)}
 RTOL = 1e-12
+#: the fused kernel (envs/_fusedmap.py) runs where the env core's get_kernel() does: numba
+#: installed and the backend not "numpy" (the CI reruns tests with OWMR_BACKEND=numpy)
+HAVE_FUSED = bk.numba_available() and bk.get_backend() != "numpy"
+#: a test (or case) that compares the fused kernel with the numpy path: skipped without it
+NEEDS_FUSED = pytest.mark.skipif(
+    not HAVE_FUSED, reason="the fused kernel is off (OWMR_BACKEND=numpy or no numba)"
+)
 
 
 def _make(env_id, fused=True, **kw):
@@ -135,6 +147,7 @@ def _close(x, y, what):
     np.testing.assert_allclose(x, y, rtol=0, atol=RTOL * max(1.0, np.abs(y).max()), err_msg=what)
 
 
+@NEEDS_FUSED
 @pytest.mark.parametrize(("env_id", "kw"), FUSED_CASES, ids=FIDS)
 def test_clipped_fused_step_equals_the_numpy_step(env_id, kw):
     """From the same state (a deep copy on the numpy path), single env and vector env,
@@ -178,12 +191,14 @@ def test_clipped_fused_step_equals_the_numpy_step(env_id, kw):
     assert ends >= 4  # autoresets happened
 
 
+@NEEDS_FUSED
 @pytest.mark.parametrize("space", ["full", "null"])
 def test_clipped_fused_episodes_equal_numpy_episodes(space):
     """Whole episodes side by side (the vector env, autoresets): 1e-9 (round-off carried)."""
     kw = {**RES, "residual_base": "clipped", "residual_space": space, "max_episode_steps": 40}
     kw.update(controller="invdyn@field", **TIGHT)
     v1, v2 = _make_vec(TRK, 3, **kw), _make_vec(TRK, 3, fused=False, **kw)
+    assert _fused(v1) and not _fused(v2)  # else numpy against numpy: nothing compared
     v1.reset(seed=8)
     v2.reset(seed=8)
     for a in _actions((3, 6), 130, seed=9):
@@ -240,7 +255,7 @@ def _saturated_state(env_id, kw, seed, s, most=6):
 
 @pytest.mark.parametrize(
     ("env_id", "fused"),
-    [(TRK, True), (TRK, False), (FIELD, False)],
+    [pytest.param(TRK, True, marks=NEEDS_FUSED), (TRK, False), (FIELD, False)],
     ids=["v2", "v2-numpy", "field"],
 )
 def test_the_clipped_base_gives_the_residual_authority_where_the_raw_one_has_none(env_id, fused):
@@ -273,7 +288,9 @@ def test_the_clipped_base_gives_the_residual_authority_where_the_raw_one_has_non
             assert np.ptp(applied[:, k]) >= scale[k] - 1e-12  # e.g. 0 .. the limit
 
 
-@pytest.mark.parametrize("fused", [True, False], ids=["fused", "numpy"])
+@pytest.mark.parametrize(
+    "fused", [pytest.param(True, marks=NEEDS_FUSED), False], ids=["fused", "numpy"]
+)
 def test_the_clipped_base_gives_the_null_residual_authority_in_the_null_space(fused):
     """Null space at a saturated state: the raw base's alpha is 0 (no action changes the
     torque); the clipped base's torques differ from clip(tau_ref) by a null-space torque
