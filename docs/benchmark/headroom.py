@@ -76,7 +76,7 @@ def drawn_mu(env_id: str, episodes: int) -> list[float]:
         out = []
         for s in range(episodes):
             env.reset(seed=s)
-            out.append(float(env.unwrapped._core.row_params[0].mu))
+            out.append(float(env.unwrapped.episode_params.mu))
         return out
     finally:
         env.close()

@@ -14,6 +14,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
+from ..params import RobotParams
 from .core import EnvCore, make_config
 from .info import build_info, info_index
 from .reset import check_seed
@@ -184,6 +185,13 @@ class OWMREnv(gym.Env):
             self._renderer.show(frame)
             return None
         return frame
+
+    @property
+    def episode_params(self) -> RobotParams:
+        """The robot's physical parameters in the current episode: the ``RobotParams``
+        drawn at the last reset under ``randomize`` (e.g. the floor's ``mu`` on the field
+        tasks), else ``params`` (:meth:`~owmr_gym.envs.core.EnvCore.episode_params`)."""
+        return self._core.episode_params(0)
 
     def close(self) -> None:
         if self._renderer is not None:

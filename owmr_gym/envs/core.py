@@ -29,7 +29,8 @@ the observation are the measurement; reward, termination and the other info
 keys the true values. With any of them on, the general path runs.
 
 ``randomize`` (:func:`._fieldchecks.draw_params`): each reset draws the robot's
-``RobotParams`` (``row_params[i]``) from its generator, after the initial state and
+``RobotParams`` (``row_params[i]``, read through :meth:`EnvCore.episode_params`; the
+single env's ``episode_params``) from its generator, after the initial state and
 reference (so the starts are those of the ideal env with the same seed); the plant
 of row i then steps with them: all rows in ONE batched plant call with a parameter
 row per robot (:class:`~owmr_gym.params.RowParams`; the same numbers as a stepper per
@@ -49,7 +50,7 @@ from ..contact import friction_forces, normal_loads
 from ..dynamics import forward_dynamics, kinetic_weights
 from ..fullobs import full_obs_dim
 from ..integrate import PlantStepper
-from ..params import RowParams
+from ..params import RobotParams, RowParams
 from ..references import SinusoidalReference
 from ..scenarios import regulation_goal
 from . import _fusedmap, actions, reset
@@ -277,6 +278,19 @@ class EnvCore:
     def xrdd(self) -> np.ndarray:
         """xi_r'' (N, 3) at the current step (a view of ``ref``)."""
         return self.ref[:, 6:9]
+
+    def episode_params(self, row: int = 0) -> RobotParams:
+        """The physical parameters robot ``row`` steps with in its current episode: the
+        ``RobotParams`` that ``randomize`` drew at its last reset (its ``mu``, ``m0``,
+        ``I0``, ...), else the nominal ``cfg.params``. Before the first reset, the
+        nominal ones. A frozen dataclass: reading it changes nothing (the residual
+        controller keeps ``cfg.params`` whatever was drawn). TypeError for a row that
+        is not an integer, IndexError for one outside 0..N-1."""
+        if isinstance(row, bool) or not isinstance(row, int | np.integer):
+            raise TypeError(f"row must be an integer, got {type(row).__name__}")
+        if not 0 <= row < self.N:
+            raise IndexError(f"row {row} out of range 0..{self.N - 1}")
+        return self.row_params[int(row)]
 
     # ------------------------------------------------------------------ step
     def check_action(self, a: object, shape: tuple[int, ...], finite: bool = True) -> np.ndarray:
