@@ -16,6 +16,7 @@ __all__ = [
     "residual_controller",
     "agent_label",
     "agent_configuration",
+    "default_base_label",
 ]
 
 #: version of the agent interface that ``results.json`` records per agent row (bumped when
@@ -91,14 +92,30 @@ def agent_label(pol: AgentPolicy, task: str, env_id: str | None = None) -> str:
     return f"{agent_configuration(pol, task)} (seed {seed}{other})"
 
 
+def default_base_label(task: str) -> str:
+    """How a label names the residual base of an agent whose env was given no
+    ``controller=``: the task's default motion (:attr:`owmr_gym.tasks.TaskSpec.controller`)
+    as the env keyword of v0 / v1 spelled it, its underscore alias in
+    :data:`owmr_gym.controllers.ALIASES` (``inverse_dynamics`` for ``invdyn``), else its
+    canonical name (``pdplus``); :func:`agent_configuration` writes "_" as "-". Derived, so
+    the labels of agents trained with the default (the shipped SAC agents) stay as they
+    were without a second list of names here."""
+    from owmr_gym.controllers import ALIASES
+    from owmr_gym.tasks import check_task
+
+    motion = check_task(task).controller
+    legacy = [old for old, canon in ALIASES.items() if canon == motion and "_" in old]
+    return legacy[0] if legacy else motion
+
+
 def agent_configuration(pol: AgentPolicy, task: str) -> str:
     """An agent configuration's label: algorithm, action mode (residual: its base
-    controller), the stem of the hyperparameter file it was trained with, in brackets."""
+    controller, as the agent's env keyword ``controller`` spells it, or
+    :func:`default_base_label`), the stem of the hyperparameter file it was trained with,
+    in brackets."""
     mode = pol.env_kwargs.get("action_mode", "torque")
     if mode == "residual":  # name the reference controller the residual is added to
-        base = pol.env_kwargs.get("controller") or (
-            "pdplus" if task == "regulation" else "inverse_dynamics"
-        )
+        base = pol.env_kwargs.get("controller") or default_base_label(task)
         ifc = "+ifc" if pol.env_kwargs.get("ifc") else ""
         space = "null-space " if pol.env_kwargs.get("residual_space") == "null" else ""
         scale = pol.env_kwargs.get("residual_scale", 1.0)
