@@ -15,7 +15,9 @@ evaluation, which :func:`agents.evaluate.evaluate` plays with ``seed=10**6``; an
 (after the k-th resume, seed + 100000 k), whose episodes
 :func:`agents.evaluate.evaluate_stream` replays. A line is the mean return over
 every evaluation episode of every run, with the run's env id and keywords (the
-residual interface keywords dropped: a controller acts in torque mode).
+residual interface keywords dropped: a controller acts in torque mode). Each distinct
+evaluation is played once (:mod:`agents.plot_cache`: in the process, and across ``owmr
+plot`` commands into one output directory through ``OUT/.owmr-cache/``).
 """
 
 from __future__ import annotations
@@ -247,13 +249,24 @@ def _segments(run: Run) -> list[tuple[int, int]]:
     return out
 
 
-def reference_lines(runs: Sequence[Run], policies: Sequence[str] | None = None) -> dict[str, float]:
+def reference_lines(
+    runs: Sequence[Run],
+    policies: Sequence[str] | None = None,
+    cache: str | Path | None = None,
+) -> dict[str, float]:
     """Mean return of each reference policy over every evaluation episode the runs'
     callbacks played (:func:`agents.evaluate.evaluate_stream`), on the runs' env id and
     physics keywords. ``policies``: default :func:`agents.compare.reference_policies` of
-    the runs' env (paper gains and tuned, plus field-tuned on a field env)."""
+    the runs' env (paper gains and tuned, plus field-tuned on a field env).
+
+    Each distinct evaluation (policy, task, env id and keywords, episodes, code) is played
+    once per process and remembered (:mod:`agents.plot_cache`: the runs of a ``"fixed"``
+    configuration, and the curves of one section, replay the same episodes); ``cache``:
+    a cache file (:func:`agents.plot_cache.cache_path`) that keeps them across processes
+    (None: the in-process memo only). The lines equal the uncached ones bit for bit."""
     from .compare import reference_policies
     from .evaluate import evaluate, evaluate_stream
+    from .plot_cache import cached_returns
 
     if policies is None:
         policies = reference_policies(runs[0].config.get("env_id"))
@@ -264,23 +277,28 @@ def reference_lines(runs: Sequence[Run], policies: Sequence[str] | None = None) 
         for r in runs:
             kw = {k: v for k, v in (r.config.get("env_kwargs") or {}).items()}
             kw = {k: v for k, v in kw.items() if k not in INTERFACE_KEYS}
+            task, env_id = r.config["task"], r.config["env_id"]
             if r.config.get("eval_protocol", "stream") == "fixed":  # the same episodes each time
                 seeds = eval_seeds(r.config)
-                res = evaluate(name, r.config["task"], len(seeds), seeds[0], env_kwargs=kw,
-                               env_id=r.config["env_id"])  # fmt: skip
-                returns += [e["return"] for e in res.episodes]
+
+                def fixed(name=name, task=task, seeds=seeds, kw=kw, env_id=env_id):
+                    res = evaluate(name, task, len(seeds), seeds[0], env_kwargs=kw,
+                                   env_id=env_id)  # fmt: skip
+                    return [e["return"] for e in res.episodes]
+
+                episodes = {"protocol": "fixed", "seeds": seeds}
+                returns += cached_returns(fixed, name, task, env_id, kw, episodes, cache)
                 continue
             for first, n in _segments(r):
-                blocks = evaluate_stream(
-                    name,
-                    r.config["task"],
-                    first,
-                    n,
-                    r.results.shape[1],
-                    kw,
-                    env_id=r.config["env_id"],
-                )
-                returns += [e["return"] for b in blocks for e in b]
+                per = int(r.results.shape[1])
+
+                def stream(name=name, task=task, first=first, n=n, per=per, kw=kw, env_id=env_id):
+                    blocks = evaluate_stream(name, task, first, n, per, kw, env_id=env_id)
+                    return [e["return"] for b in blocks for e in b]
+
+                episodes = {"protocol": "stream", "first_seed": first, "evaluations": n,
+                            "episodes": per}  # fmt: skip
+                returns += cached_returns(stream, name, task, env_id, kw, episodes, cache)
         out[name] = float(np.mean(returns))
     return out
 
@@ -333,6 +351,7 @@ def plot_learning_curve(curve: LearningCurve, out: str | Path, label: str | None
 def _run(args: argparse.Namespace) -> int:
     from owmr_gym.cli import UsageError
 
+    from .plot_cache import cache_path
     from .runs import check_writable
 
     if not args.runs:
@@ -341,7 +360,8 @@ def _run(args: argparse.Namespace) -> int:
     runs = load_runs(args.runs, args.task)
     curve = learning_curve(runs)
     refs = [] if args.references == ["none"] else args.references  # None: the default set
-    curve.references = reference_lines(runs, refs) if refs != [] else {}
+    cache = None if args.no_cache else cache_path(out)
+    curve.references = reference_lines(runs, refs, cache) if refs != [] else {}
     label = args.label or f"{runs[0].config.get('algo', 'agent')}".upper()
     stem = args.name or f"learning_curve_{curve.task}"
     png = plot_learning_curve(curve, out / f"{stem}.png", label)
@@ -395,6 +415,13 @@ def add_parser(subparsers: Any) -> None:
         metavar="NAME",
         help="reference controllers to draw (default: paper-gain and tuned PD+ and inverse "
         "dynamics, with and without IFC, and field-tuned on a field env; 'none': no lines)",
+    )
+    p.add_argument(
+        "--no-cache",
+        action="store_true",
+        help="score the reference lines afresh, without reading or writing the cache "
+        "OUT/.owmr-cache/reference_lines.json (each evaluation is still played once per "
+        "process); the cache is keyed by the inputs and the code, so it is never stale",
     )
     p.add_argument("--label", default=None, help="legend label of the runs (default: the algo)")
     p.add_argument("--name", default=None, help="file stem (default learning_curve_TASK)")
