@@ -241,17 +241,20 @@ def cached_returns(
 ) -> list[float]:
     """The per-episode returns of ``policy`` on these episodes: from the memo, else from
     the cache file ``path`` (None: memo only), else ``compute()`` (then remembered and,
-    with ``path``, written). A policy that is not a name, or inputs that are not JSON,
-    are computed every time (no key to trust)."""
+    with ``path``, written; a memo hit is written to a ``path`` that lacks it). A policy
+    that is not a name, or inputs that are not JSON, are computed every time (no key to
+    trust)."""
     if not isinstance(policy, str):
         return [float(x) for x in compute()]
     keyed = _key(inputs(policy, task, env_id, env_kwargs, episodes))
     if keyed is None:
         return [float(x) for x in compute()]
     key, inp = keyed
-    if key in _MEMO:
-        return list(_MEMO[key])
     p = None if path is None else Path(path)
+    if key in _MEMO:  # played in this process; another output directory gets it too
+        if p is not None and _valid(_load(p).get(key), inp) is None:
+            _store(p, key, inp, _MEMO[key])
+        return list(_MEMO[key])
     if p is not None:
         entries = _load(p)
         if key in entries:

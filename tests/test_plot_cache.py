@@ -103,6 +103,9 @@ def test_cached_lines_equal_fresh_ones_bit_for_bit(tmp_path, calls, protocol):
     n = len(calls)
     assert reference_lines(runs, REFS, path) == fresh
     assert len(calls) == n
+    other = plot_cache.cache_path(tmp_path / "elsewhere")  # from the memo, written there too
+    assert reference_lines(runs, REFS, other) == fresh and len(calls) == n
+    assert json.loads(other.read_text())["entries"] == json.loads(path.read_text())["entries"]
     data = json.loads(path.read_text())
     assert data["schema"] == plot_cache.CACHE_SCHEMA
     e = next(iter(data["entries"].values()))
