@@ -23,17 +23,30 @@ __all__ = ["OWMREnv", "StepInfo"]
 _ROW0 = np.array([0])
 _ATOMIC = frozenset((float, int, bool, str, type(None)))
 _FLOATS = (np.dtype(np.float32), np.dtype(np.float64))
+_ND = np.ndarray
+_ND_DEEPCOPY = np.ndarray.__deepcopy__
+_DEEPCOPY = copy.deepcopy
 
 
 class StepInfo(dict):
     """The single env's info: a plain ``dict`` whose :func:`copy.deepcopy` is cheap.
 
     Vector-env wrappers such as stable-baselines3's ``DummyVecEnv`` deep-copy the
-    info of every step; the generic deepcopy of our ~18 entries cost about 10 µs a
-    step (more than the plant). This one copies each numpy array with ``.copy()``,
-    shares immutable scalars and strings (as deepcopy does) and falls back to
-    :func:`copy.deepcopy` for anything else (e.g. the ``"episode"`` dict a Monitor
-    adds), so the copy is as deep and independent as the generic one.
+    info of every step; the generic deepcopy of our 20 entries cost about 10 µs a
+    step (more than the plant). This one skips :func:`copy.deepcopy`'s dispatch for
+    the entries it can copy directly: each ``numpy.ndarray`` (exactly that type) is
+    copied by numpy's own ``ndarray.__deepcopy__`` (memory order kept, the elements
+    of an object array deep-copied), the immutable scalars and strings are shared (as
+    deepcopy does), and everything else goes to :func:`copy.deepcopy` with the same
+    memo (array subclasses, the ``"episode"`` dict a Monitor adds, nested
+    containers). So the copy holds equal values of the same types, dtypes and shapes,
+    shares no memory with the original, and mutating either never changes the other.
+    The one way it is shallower than the generic deepcopy is aliasing between arrays:
+    where the original holds the same array object twice (the env never does: each
+    of its entries is its own array), the copy holds two equal, independent arrays.
+    The memo maps the info itself, so ``deepcopy([info, info])`` copies it once.
+    ``copy.copy`` gives a ``StepInfo`` sharing every value (``dict.copy`` gives a
+    plain ``dict``).
     """
 
     __slots__ = ()
@@ -41,14 +54,16 @@ class StepInfo(dict):
     def __deepcopy__(self, memo: dict) -> StepInfo:
         new = StepInfo(self)  # shares every value: immutable ones stay shared
         memo[id(self)] = new
-        nd = np.ndarray
         for k, v in self.items():
             t = type(v)
-            if t is nd:
-                new[k] = v.copy()
+            if t is _ND:
+                new[k] = _ND_DEEPCOPY(v, memo)
             elif t not in _ATOMIC:
-                new[k] = copy.deepcopy(v, memo)
+                new[k] = _DEEPCOPY(v, memo)
         return new
+
+    def __copy__(self) -> StepInfo:
+        return StepInfo(self)
 
 
 class OWMREnv(gym.Env):
