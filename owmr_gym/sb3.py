@@ -42,6 +42,7 @@ from stable_baselines3.common.vec_env import VecEnv
 __all__ = ["OWMRVecEnv", "make_vec_env"]
 
 _MONITOR_KEYS = ("allow_early_resets", "info_keywords", "override_existing")
+_TL = "TimeLimit.truncated"
 
 
 class OWMRVecEnv(VecEnv):
@@ -103,7 +104,12 @@ class OWMRVecEnv(VecEnv):
         #: no info entry kept and the vector env is ours, unwrapped: its step skips
         #: building the batched info (``step(..., infos=False)``), which nobody would read
         self._lean = self.info_keys == () and type(vector_env) is OWMRVectorEnv
+        #: the vector env's observations are fresh arrays it never touches again (ours in
+        #: the default observation mode: the kernel's output; the full observation is
+        #: its state), so step_wait hands them on without a copy
+        self._fresh_obs = type(vector_env) is OWMRVectorEnv and vector_env._core._default_obs
         N = vector_env.num_envs
+        self._envs = range(N)
         self._start = time.time()
         self._ep_return = np.zeros(N)  # float64 sums in step order, as Monitor's sum()
         self._ep_length = np.zeros(N, dtype=np.int64)
@@ -155,10 +161,17 @@ class OWMRVecEnv(VecEnv):
             obs, rew, term, trunc, info = self.vector_env.step(actions, infos=False)
         else:
             obs, rew, term, trunc, info = self.vector_env.step(actions)
-        obs = np.array(obs)
+        if not self._fresh_obs:  # an array the vector env may still hold or write
+            obs = np.array(obs)
         term = np.asarray(term, dtype=bool)
         trunc = np.asarray(trunc, dtype=bool)
         dones = term | trunc
+        if lean and not np.count_nonzero(dones):  # the usual training step: nobody ended
+            rew64 = np.asarray(rew, dtype=np.float64)
+            if self.monitor:
+                self._ep_return += rew64
+                self._ep_length += 1
+            return obs, rew64.astype(np.float32), dones, [{_TL: False} for _ in self._envs]
         done_rows = np.flatnonzero(dones)
         tls = (trunc & ~term).tolist()  # SB3's "TimeLimit.truncated" of every env
         reset_part: dict[int, dict[str, Any]] = {}

@@ -100,10 +100,12 @@ class FusedMap:
         (the same tuple); or None, with the state untouched, if a row fails (a non-finite
         action or controller torque, a numerical error, a reference turning non-finite):
         the caller then runs the general path, which raises or terminates the row."""
-        if not self.active(core):
-            return None
-        x0 = core._true_full_obs()  # before the reference moves
-        if not core._fused_begin():
+        if self.residual and "predict" in getattr(core.ctrl, "__dict__", ()):
+            return None  # not self.active(core), inlined
+        x0 = core._fo  # core._true_full_obs(), inlined: before the reference moves
+        if x0 is None:
+            x0 = core._true_full_obs()
+        if core.tracking and not core._fused_begin():  # (a no-op without a reference)
             return None
         shp = self.shapes
         fo, fcs, res = np.empty(shp[0]), np.empty(shp[1]), np.empty(shp[2])

@@ -161,7 +161,8 @@ class ReferenceCache:
     time). The samples of all rows are one (N, C, 9) array (made on the first fill), so
     a step of many rows gathers them in one indexing (:meth:`write`); each row's chunk
     bounds are kept twice, as Python ints for a step of few rows and as (N,) arrays for
-    many, both written only by :meth:`_fill` and :meth:`clear`."""
+    many (with ``span``, which lets the usual step of many rows check every row in one
+    comparison), both written only by :meth:`_fill` and :meth:`clear`."""
 
     #: from this many rows on, :meth:`write` gathers all rows at once
     GATHER_MIN_ROWS = 16
@@ -175,12 +176,17 @@ class ReferenceCache:
         self.k0 = np.zeros(N, dtype=np.int64)  # chunk start; with k1 = k0, no chunk yet
         self.k1 = np.zeros(N, dtype=np.int64)
         self.kbad = np.zeros(N, dtype=np.int64)
+        #: per row min(k1, kbad) - k0 (0 without a chunk), as uint64: a row's sample k is
+        #: in its chunk and finite iff (k - k0) viewed as uint64 is below it
+        self.span = np.zeros(N, dtype=np.uint64)
         self._all = np.arange(N)
         self._range = range(N)
+        self._offset = self._all * REF_CHUNK  # row i's first sample in vals as (N * C, 9)
 
     def clear(self, i: int) -> None:
         self.entries[i] = None
         self.k1[i] = self.k0[i]
+        self.span[i] = 0
 
     def write(self, refs, steps, rows, ahead, ref) -> list[int] | None:
         """ref[i] = (xi_r, xi_r', xi_r'') (9,) of row i at t = (steps[i] + ahead) * dt for
@@ -202,6 +208,15 @@ class ReferenceCache:
 
     def _write_all(self, refs, steps, ahead, ref) -> list[int] | None:
         """:meth:`write` of every row (rows 0..N-1 in order), by one gather."""
+        j = steps - self.k0  # each row's sample in its chunk
+        if ahead:
+            j += ahead
+        if np.count_nonzero(j.view(np.uint64) < self.span) == self.N:  # the usual step
+            # every row's sample is in its chunk and finite: one take, into ref itself
+            # (a view made here, not kept: a pickled or deep-copied cache stays whole)
+            flat = self.vals.reshape(self.N * REF_CHUNK, 9)
+            np.take(flat, j + self._offset, axis=0, out=ref, mode="clip")
+            return None
         k = steps + ahead
         stale = (k < self.k0) | (k >= self.k1)
         if stale.any():
@@ -229,4 +244,5 @@ class ReferenceCache:
         first_bad = k + int(np.argmin(ok)) if not ok.all() else k + C
         c = self.entries[i] = (k, k + C, first_bad)
         self.k0[i], self.k1[i], self.kbad[i] = k, k + C, first_bad
+        self.span[i] = min(C, first_bad - k)
         return c

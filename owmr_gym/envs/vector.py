@@ -45,6 +45,8 @@ from .reset import check_seeds
 
 __all__ = ["OWMRVectorEnv", "make_regulation_vec", "make_tracking_vec"]
 
+_FLOATS = (np.dtype(np.float32), np.dtype(np.float64))
+
 
 class OWMRVectorEnv(VectorEnv):
     """N OWMRs in one batched plant call; see the module docstring for the semantics.
@@ -104,6 +106,7 @@ class OWMRVectorEnv(VectorEnv):
         self._core = EnvCore(cfg, self.num_envs)
         self._ix = info_index(self._core.lay.fo, batch=True)
         A = self._core.act_dim
+        self._act_shape = (self.num_envs, A)
         self.single_action_space = spaces.Box(-1.0, 1.0, shape=(A,), dtype=np.float32)
         self.single_observation_space = spaces.Box(
             self._core.obs_low, self._core.obs_high, dtype=self._core.obs_dtype
@@ -154,11 +157,11 @@ class OWMRVectorEnv(VectorEnv):
         ``_final_obs`` as with ``infos=True``; everything else is the same."""
         if not self._has_reset:
             raise gym.error.ResetNeeded("call reset() before step()")
+        if self.autoreset_mode is AutoresetMode.SAME_STEP:
+            return self._step_same(actions, infos)
         core = self._core
         N = self.num_envs
         a = core.check_action(actions, (N, core.act_dim))  # before any state changes
-        if self.autoreset_mode is AutoresetMode.SAME_STEP:
-            return self._step_same(a, infos)
         rs = self._autoreset
         if rs.any():  # NEXT_STEP autoreset of the robots whose episode ended last step
             reset_rows = np.flatnonzero(rs)
@@ -172,7 +175,7 @@ class OWMRVectorEnv(VectorEnv):
         else:
             out = core.step_rows(a)
         rew = out["res"][:, 10].copy()
-        term = out["res"][:, 11] != 0.0
+        term = out["res"][:, 11].astype(bool)  # the termination code != 0
         trunc = self._truncated()
         trunc &= ~rs
         self._autoreset = term | trunc
@@ -180,18 +183,24 @@ class OWMRVectorEnv(VectorEnv):
         return self._obs(out), rew, term, trunc, (self._infos(out) if infos else {})
 
     def _step_same(
-        self, a: np.ndarray, infos: bool = True
+        self, actions: object, infos: bool = True
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
         """SAME_STEP: step every robot, then reset the ended ones within this step
         (``infos``: as :meth:`step`'s)."""
         core, N = self._core, self.num_envs
-        out = core.step_rows(a)
+        out = None
+        a = self._kernel_actions(actions)
+        if a is not None:  # the fused kernel checks finiteness itself (None: a bad row)
+            out = core._step_fused(a)
+        if out is None:  # any other input, or the fused step failed (state untouched)
+            a = core.check_action(actions, (N, core.act_dim))  # raises for a bad action
+            out = core.step_rows(a)
         rew = out["res"][:, 10].copy()
-        term = out["res"][:, 11] != 0.0
+        term = out["res"][:, 11].astype(bool)  # the termination code != 0
         trunc = self._truncated()
         ended = term | trunc
-        if not ended.any():
-            self._track(ended)
+        if not np.count_nonzero(ended):  # the usual step: nobody to reset
+            self._track(ended, False)
             return self._obs(out), rew, term, trunc, (self._infos(out) if infos else {})
         rows = np.flatnonzero(ended)
         final_obs = np.full(N, None, dtype=object)
@@ -205,7 +214,7 @@ class OWMRVectorEnv(VectorEnv):
         if live.size:
             parts.append((live, {k: (None if v is None else v[live]) for k, v in out.items()}))
         out = _merge(N, *parts)
-        self._track(ended)
+        self._track(ended, True)
         mask = ended.copy()
         mask.flags.writeable = False
         if not infos:
@@ -214,19 +223,39 @@ class OWMRVectorEnv(VectorEnv):
         info.update(final_obs=final_obs, _final_obs=mask, final_info=final_info, _final_info=mask)
         return self._obs(out), rew, term, trunc, info
 
+    def _kernel_actions(self, actions: object) -> np.ndarray | None:
+        """``actions`` as the fused kernel takes them (C-contiguous; float64, or float32
+        too in torque mode), unchecked for finiteness, when the core steps by one kernel
+        call and they are a float32 / float64 array of the action shape; else None."""
+        core = self._core
+        if (
+            type(actions) is not np.ndarray
+            or actions.shape != self._act_shape
+            or actions.dtype not in _FLOATS
+        ):
+            return None
+        if core._fused:  # torque mode: float32 and float64 both go straight in
+            return np.ascontiguousarray(actions)
+        if core._fused_map is not None:  # residual / wrench mode: float64
+            return np.ascontiguousarray(actions, dtype=np.float64)
+        return None
+
     def _truncated(self) -> np.ndarray:
         if self.max_episode_steps is not None:
             return self._core.steps >= self.max_episode_steps
         return np.zeros(self.num_envs, dtype=bool)
 
-    def _track(self, restarted: np.ndarray) -> None:
+    def _track(self, restarted: np.ndarray, any_restarted: bool | None = None) -> None:
         """The rendered paths: restart those of the ``restarted`` rows, extend the others
-        (one (N, 2) copy per step; the history before every path's start is dropped)."""
+        (one (N, 2) copy per step; the history before every path's start is dropped).
+        ``any_restarted``: whether any row is (None: look)."""
         if self.render_mode is None:
             return
         hist = self._xy
         hist.append(self._core.S[:, :2].copy())
-        if restarted.any():
+        if any_restarted is None:
+            any_restarted = bool(np.count_nonzero(restarted))
+        if any_restarted:
             self._start[restarted] = self._base + len(hist) - 1
             drop = int(self._start.min()) - self._base
             if drop > 0:
