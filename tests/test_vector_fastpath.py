@@ -4,7 +4,8 @@
 - float32 / float64 action arrays go to the fused kernel unchecked (it rejects a
   non-finite row itself and leaves the state untouched): every other input, and a
   rejected row, takes the checked path, with the same ``ValueError`` and no state
-  change; every container of the same numbers gives the same trajectory;
+  change; every container of the same numbers gives the same trajectory, and the
+  kernels only ever see C-contiguous actions (no specialisation compiled at run time);
 - ``OWMRVecEnv`` hands the vector env's observations on without a copy where they are
   fresh arrays the env never touches again (the default observation), and copies the
   full observation (the env's state): no returned array changes afterwards;
@@ -72,7 +73,8 @@ def _same_out(a: tuple, b: tuple, where: str) -> None:
 def test_every_container_of_the_same_actions_gives_the_same_trajectory(mode):
     """float32 and float64 C arrays (the kernel's inputs), an F-ordered and a strided
     float64 array, a list and an int array (the checked path): the same steps, bit for
-    bit, through autoresets, in both autoreset modes."""
+    bit, through autoresets, in both autoreset modes; no kernel sees a non-C array."""
+    odd = _odd_layouts()  # what other tests in this process may have compiled
     for autoreset in (SAME, NEXT):
         envs = [_env(mode, autoreset=autoreset) for _ in range(6)]
         A = envs[0]._core.act_dim
@@ -91,6 +93,20 @@ def test_every_container_of_the_same_actions_gives_the_same_trajectory(mode):
                 _same_out(outs[0], out, f"{mode} {autoreset} step {t} form {j}")
             ended += int(np.sum(outs[0][2] | outs[0][3]))
         assert ended > 0, mode
+    assert _odd_layouts() <= odd, "a kernel was compiled for a non-C action array"
+
+
+def _odd_layouts() -> set:
+    """The kernels' compiled signatures whose action array is not C-contiguous (each
+    such call compiles a specialisation at run time)."""
+    pytest.importorskip("numba")
+    from owmr_gym.envs import _envjit, _mapjit
+
+    kernels = (_envjit.step_torque, _envjit.step_torque_parallel, _envjit.clip_actions,
+               _mapjit.step_mapped, _mapjit.step_mapped_parallel,
+               _mapjit.torques_mapped)  # fmt: skip
+    return {(k.__name__, sig[0].layout) for k in kernels for sig in k.signatures
+            if sig[0].layout != "C"}  # fmt: skip
 
 
 @pytest.mark.parametrize("mode", sorted(MODES))

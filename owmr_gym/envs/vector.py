@@ -162,6 +162,7 @@ class OWMRVectorEnv(VectorEnv):
         core = self._core
         N = self.num_envs
         a = core.check_action(actions, (N, core.act_dim))  # before any state changes
+        a = np.ascontiguousarray(a)  # the kernels' one layout (no copy if it is already)
         rs = self._autoreset
         if rs.any():  # NEXT_STEP autoreset of the robots whose episode ended last step
             reset_rows = np.flatnonzero(rs)
@@ -194,7 +195,7 @@ class OWMRVectorEnv(VectorEnv):
             out = core._step_fused(a)
         if out is None:  # any other input, or the fused step failed (state untouched)
             a = core.check_action(actions, (N, core.act_dim))  # raises for a bad action
-            out = core.step_rows(a)
+            out = core.step_rows(np.ascontiguousarray(a))  # (the kernels' one layout)
         rew = out["res"][:, 10].copy()
         term = out["res"][:, 11].astype(bool)  # the termination code != 0
         trunc = self._truncated()
