@@ -2,9 +2,9 @@
 tuning seeds (what an agent of a structured action space has to beat to have learned
 anything)
 
-    python docs/benchmark/structured.py [--sections tracking-field regulation-field]
+    python docs/benchmark/structured.py [--sections regulation-field tracking-field regulation]
 
-Two agent configurations of the field tasks act through a structure around the best
+Two agent configurations act through a structure around the best
 reference policy A (the section's ``best_reference`` in ``results.json``):
 
 - ``blend`` (``residual_space="blend"``): tau = tau_A + w (tau_B - tau_A) per motor, B the
@@ -43,7 +43,13 @@ from baselines.tuning import TUNE_SEEDS
 from owmr_gym import controllers
 
 ROOT = Path(__file__).resolve().parents[2]
-SECTIONS = {"regulation-field": "regulation", "tracking-field": "tracking"}
+#: the sections with structured agents (Tracking-v2 has none: its constant blends lose, -168.1
+#: at w = 0.5 against inverse-dynamics-tuned's -107.4)
+SECTIONS = {
+    "regulation-field": "regulation",
+    "tracking-field": "tracking",
+    "regulation": "regulation",
+}
 #: structure -> (the constant weights w or caps k of the grid, the reference's own value)
 GRID: dict[str, tuple[tuple[float, ...], float]] = {
     "blend": ((0.0, 0.125, 0.25, 0.375, 0.5, 0.625, 0.75, 0.875, 1.0), 0.0),
