@@ -32,7 +32,7 @@ from owmr_gym.simulate import Measurement
 from .gains import IFCGains
 from .ifc import FORCE_SOURCES, InternalForceFeedback
 
-__all__ = ["Controller", "wrap_angle", "check_fullobs", "reference_callable"]
+__all__ = ["Controller", "wrap_angle", "check_fullobs", "check_torque_cap", "reference_callable"]
 
 Reference = Callable[[float], tuple[np.ndarray, np.ndarray, np.ndarray]]
 
@@ -61,6 +61,26 @@ def check_fullobs(fo: object, p: RobotParams) -> FullObs:
     return FullObs(**{k: np.broadcast_to(a, batch + a.shape[-1:]) for k, a in arrs.items()})
 
 
+def check_torque_cap(cap: object, p: RobotParams) -> np.ndarray | None:
+    """``cap`` as a read-only float array (2n,) [N m] (one bound per motor, in the order of
+    the torques), or None; ``ValueError`` naming what is allowed for anything else (a
+    scalar, another length, a non-number, NaN/inf, a bound <= 0)."""
+    if cap is None:
+        return None
+    n2 = 2 * p.n
+    allowed = f"None or {n2} finite torques > 0 [N m] (one per motor, shape ({n2},))"
+    try:
+        a = np.array(cap, dtype=float)
+    except (TypeError, ValueError):
+        raise ValueError(f"torque_cap must be {allowed}, got {cap!r}") from None
+    if a.shape != (n2,):
+        raise ValueError(f"torque_cap must be {allowed}, got {cap!r} (shape {a.shape})")
+    if not np.all(np.isfinite(a)) or not np.all(a > 0.0):
+        raise ValueError(f"torque_cap must be {allowed}, got {a.tolist()}")
+    a.setflags(write=False)
+    return a
+
+
 def reference_callable(reference: object) -> Reference:
     """A reference t -> (xi_r, xi_r', xi_r'') from a callable or a constant posture (3,)."""
     if callable(reference):
@@ -75,7 +95,9 @@ class Controller:
 
     Subclasses define :attr:`integrator_sizes` (name -> trailing size) and
     :meth:`_motion` (the motion torque tau_m and the updated motion integrators).
-    The optional IFC (eq. 19) is added on top: tau = tau_m + tau_s (eq. 12).
+    The optional IFC (eq. 19) is added on top: tau = tau_m + tau_s (eq. 12), and the
+    optional output cap is the last step: tau = clip(tau, -torque_cap, torque_cap) per motor
+    (a non-finite torque stays non-finite, so the callers still see a controller that blew up).
 
     Args:
         params: the controller's robot model (may differ from the plant's).
@@ -85,6 +107,9 @@ class Controller:
         reference: default reference for :meth:`as_law`: a callable
             t -> (xi_r, xi_r', xi_r'') or a constant posture (3,).
         wrap_angle: wrap the orientation error theta - theta_r to (-pi, pi].
+        torque_cap: None (no cap) or the bound of each motor's output torque, (2n,) [N m],
+            finite and > 0 (:func:`check_torque_cap`). A capped controller has no
+            compiled twin (:meth:`law` is None: the compiled laws do not know the cap).
     """
 
     #: integrator name -> trailing size (filled per instance by subclasses)
@@ -100,11 +125,14 @@ class Controller:
         dt: float = 0.01,
         reference: object = None,
         wrap_angle: bool = True,
+        torque_cap: object = None,
     ) -> None:
         params = RobotParams() if params is None else params
         if not isinstance(params, RobotParams):
             raise ValueError(f"params must be a RobotParams, got {type(params).__name__}")
         self.params = params
+        #: None or the output cap (2n,) [N m], read-only: tau = clip(tau, -cap, cap)
+        self.torque_cap = check_torque_cap(torque_cap, params)
         self.force_source = check_choice(force_source, "force_source", FORCE_SOURCES)
         self.ifc = ifc
         self._ifc = None if ifc is None else InternalForceFeedback(ifc, params, force_source)
@@ -136,9 +164,11 @@ class Controller:
         """This controller's law as data (:class:`owmr_gym.control_law.LawSpec`: law code,
         gains, options, Omega), or None if it has no compiled twin: only the reference
         classes themselves have one (a subclass may change the law, so it keeps the numpy
-        path). A snapshot: later changes to the controller do not reach it."""
+        path), and only without a :attr:`torque_cap` (the compiled laws and the env's fused
+        step do not know the cap, so a capped controller keeps the numpy path). A snapshot:
+        later changes to the controller do not reach it."""
         law = type(self).__dict__.get("_LAW")
-        if law is None:
+        if law is None or self.torque_cap is not None:
             return None
         ifc = self._ifc
         return LawSpec(
@@ -211,6 +241,9 @@ class Controller:
                 fo.xi, fo.zeta, fo.xi_dot, fo.f, fo.tau_prev, ints["f_cs"], dt
             )
             tau = tau + tau_s  # Eq. (12): tau = tau_m + tau_s
+        cap = self.torque_cap
+        if cap is not None:  # the output cap, the last step; NaN/inf stay (callers flag them)
+            tau = np.where(np.isfinite(tau), np.maximum(np.minimum(tau, cap), -cap), tau)
         return tau, new
 
     def __call__(self, fo: FullObs | np.ndarray, dt: float) -> np.ndarray:
@@ -337,4 +370,5 @@ class Controller:
 
     def __repr__(self) -> str:
         ifc = "none" if self.ifc is None else f"{self.ifc!r}, force_source={self.force_source!r}"
-        return f"{type(self).__name__}(ifc={ifc})"
+        cap = "" if self.torque_cap is None else f", torque_cap={self.torque_cap.tolist()}"
+        return f"{type(self).__name__}(ifc={ifc}{cap})"

@@ -41,9 +41,10 @@ def build(
     estimate; ``+ifc-dec`` the same with ``integral_subspace="controllable"`` and
     ``torque_subspace="null"``; ``+nsa`` wraps the motion controller in
     :class:`NullSpaceAllocation` with weight ``lam`` (default :data:`DEFAULT_LAMBDA`).
-    ``kwargs`` go to the motion controller's constructor (e.g. ``gains=``). The gain set
-    ``@tuned`` and ``@field`` take the gains and Omega from
-    :func:`baselines.tuning.tuned_gains`.
+    ``kwargs`` go to the motion controller's constructor (e.g. ``gains=``,
+    ``torque_cap=``). The searched gain sets (``@tuned``, ``@field``, ``@fieldcap``) take the
+    gains and Omega from :func:`baselines.tuning.tuned_gains`, and a capped one
+    (``@fieldcap``) its output cap from :func:`baselines.tuning.tuned_torque_cap`.
     """
     if not isinstance(spec, ControllerSpec):
         spec = controllers.parse(spec, task)
@@ -69,11 +70,16 @@ def build(
                 f"@{spec.gains} gains exist for each motion alone and with '+ifc', "
                 f"not {spec.name!r}"
             )
-        if ifc is not None or "gains" in kwargs:
-            raise ValueError(f"{spec.name!r} has its gains from tuned.json; give no gains/ifc")
-        from .tuning import tuned_gains
+        if ifc is not None or "gains" in kwargs or "torque_cap" in kwargs:
+            raise ValueError(
+                f"{spec.name!r} has its gains (and cap) from tuned.json; give no gains/ifc/"
+                "torque_cap"
+            )
+        from .tuning import tuned_setting
 
-        kwargs["gains"], ifc = tuned_gains(task, spec.motion, spec.ifc, gain_set=spec.gains)
+        kwargs["gains"], ifc, cap = tuned_setting(task, spec.motion, spec.ifc, gain_set=spec.gains)
+        if cap is not None:
+            kwargs["torque_cap"] = cap
     cls = MOTION_CLASSES[spec.motion]
     est = spec.modifier == "ifc-est"
     force_source = kwargs.pop("force_source", "estimated" if est else "measured")

@@ -31,7 +31,7 @@ class InverseDynamics(Controller):
     Args:
         gains: :class:`InverseDynamicsGains` (Section V-B by default).
         reference: default reference of :meth:`as_law` (eq. 22 by default).
-        Others: see :class:`~baselines.base.Controller`.
+        Others (``torque_cap`` included): see :class:`~baselines.base.Controller`.
     """
 
     def __init__(
@@ -43,12 +43,13 @@ class InverseDynamics(Controller):
         dt: float = 0.01,
         reference: object = None,
         wrap_angle: bool = True,
+        torque_cap: object = None,
     ) -> None:
         gains = InverseDynamicsGains() if gains is None else gains
         if not isinstance(gains, InverseDynamicsGains):
             raise ValueError(f"gains must be an InverseDynamicsGains, got {type(gains).__name__}")
         ref = paper_trajectory() if reference is None else reference
-        super().__init__(params, ifc, force_source, dt, ref, wrap_angle)
+        super().__init__(params, ifc, force_source, dt, ref, wrap_angle, torque_cap)
         self.gains = gains
         self._kp = expand_gain(gains.Kp, "Kp", 3)
         self._kd = expand_gain(gains.Kd, "Kd", 3)

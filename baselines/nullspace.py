@@ -105,6 +105,11 @@ class NullSpaceAllocation(Controller):
                 f"motion must be a motion Controller (PDPlus, InverseDynamics), "
                 f"got {type(motion).__name__}"
             )
+        if motion.torque_cap is not None:  # the allocation would move tau past the cap
+            raise ValueError(
+                "motion must be uncapped (torque_cap=None): the allocation changes the torque "
+                "after the motion controller's cap"
+            )
         self.motion = motion
         self.lam = check_lambda(lam)
         self.model_plant = check_choice(model_plant, "model_plant", PLANTS)

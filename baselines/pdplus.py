@@ -27,7 +27,7 @@ class PDPlus(Controller):
     Args:
         gains: :class:`PDPlusGains` (Section V-A by default).
         goal: default constant goal posture (3,) for :meth:`as_law` (Section V-A: 0).
-        Others: see :class:`~baselines.base.Controller`.
+        Others (``torque_cap`` included): see :class:`~baselines.base.Controller`.
     """
 
     def __init__(
@@ -40,12 +40,13 @@ class PDPlus(Controller):
         dt: float = 0.01,
         reference: object = None,
         wrap_angle: bool = True,
+        torque_cap: object = None,
     ) -> None:
         gains = PDPlusGains() if gains is None else gains
         if not isinstance(gains, PDPlusGains):
             raise ValueError(f"gains must be a PDPlusGains, got {type(gains).__name__}")
         super().__init__(params, ifc, force_source, dt, goal if reference is None else reference,
-                         wrap_angle)  # fmt: skip
+                         wrap_angle, torque_cap)  # fmt: skip
         self.gains = gains
         n2 = 2 * self.params.n
         self._kp = expand_gain(gains.Kp, "Kp", 3)

@@ -8,8 +8,9 @@
 - modifier (at most one): see :data:`MODIFIERS` (``ifc``, ``ifc-est``, ``ifc-dec``,
   ``nsa``);
 - gains: the gain set, ``paper`` (the default, Section V's values), ``tuned`` (the
-  same law with gains searched for the ideal env's return) or ``field`` (searched on the
-  task's field-conditions env), see :data:`GAIN_SETS`.
+  same law with gains searched for the ideal env's return), ``field`` (searched on the
+  task's field-conditions env) or ``fieldcap`` (the field search with a constant output
+  torque cap searched too), see :data:`GAIN_SETS`.
 
 ``pdplus+ifc`` is the canonical spelling. The spellings of earlier releases
 (``inverse_dynamics`` of the env keyword, ``pd-plus-ifc`` and ``null-space`` of
@@ -45,10 +46,13 @@ from .tasks import check_task
 
 __all__ = [
     "ALIASES",
+    "CAPPED_GAIN_SETS",
     "ENTRY_POINT_GROUP",
     "GAIN_SETS",
+    "GAIN_SET_SUFFIXES",
     "MODIFIERS",
     "SEARCHED_GAIN_SETS",
+    "SEARCHED_LAWS",
     "MOTIONS",
     "ControllerSpec",
     "Factory",
@@ -79,27 +83,41 @@ GAIN_SETS: dict[str, str] = {
     "baselines/tuned.json)",
     "field": "gains tuned the same way on the task's field-conditions env (owmr tune "
     "--field; baselines/tuned.json)",
+    "fieldcap": "the field search again with a constant output cap k x the torque limit "
+    "searched with the gains, k in [0.3, 1] (owmr tune --field --cap; baselines/tuned.json)",
 }
+#: the capped gain sets -> the gain set each extends (searched on the same env, its gains
+#: the first trials; the controllers also clip their output torque at the searched cap)
+CAPPED_GAIN_SETS: dict[str, str] = {"fieldcap": "field"}
 #: the gain sets that :mod:`baselines.tuning` searched (each motion alone and with +ifc)
-SEARCHED_GAIN_SETS = ("tuned", "field")
-#: old spellings -> canonical grammar ("" motion = the task's default motion controller)
-ALIASES: dict[str, str] = {
-    # env keyword controller= (v0, v1)
-    "inverse_dynamics": "invdyn",
-    # agents' CLI (--policy, owmr evaluate / compare)
+SEARCHED_GAIN_SETS = ("tuned", "field", *CAPPED_GAIN_SETS)
+#: the agents' CLI spelling of each law a searched gain set holds -> its canonical name
+SEARCHED_LAWS: dict[str, str] = {
     "pd-plus": "pdplus",
     "pd-plus-ifc": "pdplus+ifc",
     "inverse-dynamics": "invdyn",
     "inverse-dynamics-ifc": "invdyn+ifc",
+}
+#: the suffix of each searched gain set in the agents' CLI spellings ("pd-plus-field-tuned")
+GAIN_SET_SUFFIXES: dict[str, str] = {
+    "tuned": "-tuned",
+    "field": "-field-tuned",
+    "fieldcap": "-field-capped",
+}
+#: old spellings -> canonical grammar ("" motion = the task's default motion controller)
+ALIASES: dict[str, str] = {
+    # env keyword controller= (v0, v1)
+    "inverse_dynamics": "invdyn",
+    # agents' CLI (--policy, owmr evaluate / compare): the paper's gains, the null-space
+    # allocation, then each searched gain set ("pd-plus-tuned" ... "inverse-dynamics-ifc-
+    # field-capped")
+    **SEARCHED_LAWS,
     "null-space": "+nsa",
-    "pd-plus-tuned": "pdplus@tuned",
-    "pd-plus-ifc-tuned": "pdplus+ifc@tuned",
-    "inverse-dynamics-tuned": "invdyn@tuned",
-    "inverse-dynamics-ifc-tuned": "invdyn+ifc@tuned",
-    "pd-plus-field-tuned": "pdplus@field",
-    "pd-plus-ifc-field-tuned": "pdplus+ifc@field",
-    "inverse-dynamics-field-tuned": "invdyn@field",
-    "inverse-dynamics-ifc-field-tuned": "invdyn+ifc@field",
+    **{
+        f"{alias}{GAIN_SET_SUFFIXES[g]}": f"{law}@{g}"
+        for g in SEARCHED_GAIN_SETS
+        for alias, law in SEARCHED_LAWS.items()
+    },
 }
 ENTRY_POINT_GROUP = "owmr_gym.controllers"
 
@@ -138,13 +156,11 @@ def _motions() -> dict[str, str]:
 def names(gain_sets: bool = False) -> tuple[str, ...]:
     """Every canonical controller name: each motion alone and with each modifier, with
     the paper's gains; with ``gain_sets``, also the searched ones (each motion alone and
-    with ``+ifc``, ``@tuned`` and ``@field``: the combinations :mod:`baselines.tuning`
-    searched)."""
+    with ``+ifc``, each of :data:`SEARCHED_GAIN_SETS`: the combinations
+    :mod:`baselines.tuning` searched)."""
     out = tuple(m + v for m in _motions() for v in ("", *(f"+{k}" for k in MODIFIERS)))
     if gain_sets:
-        out += tuple(
-            f"{m}{v}@{g}" for g in SEARCHED_GAIN_SETS for m in MOTIONS for v in ("", "+ifc")
-        )
+        out += tuple(f"{law}@{g}" for g in SEARCHED_GAIN_SETS for law in SEARCHED_LAWS.values())
     return out
 
 
