@@ -5,8 +5,9 @@ configuration and evaluation seeds 0..K-1:
 
 - the reference controllers, with and without the IFC (eq. 19): ``pd-plus``,
   ``pd-plus-ifc``, ``inverse-dynamics``, ``inverse-dynamics-ifc``, each with the paper's
-  gains and the ``-tuned`` ones, and on a field env also the ``-field-tuned`` ones
-  (:func:`reference_policies`);
+  gains and the ``-tuned`` ones, and on a field env also the ``-field-tuned`` ones and the
+  ``-field-capped`` ones (the field search with a constant output torque cap searched
+  too) (:func:`reference_policies`);
 - the null-space allocation (notes, section 5) of the task's motion controller
   across ``lambdas`` (the internal-force / energy sweep);
 - the trained agents: by default every pretrained model of the task
@@ -44,6 +45,8 @@ from typing import Any
 
 import numpy as np
 
+from owmr_gym.controllers import GAIN_SET_SUFFIXES, SEARCHED_GAIN_SETS, SEARCHED_LAWS
+
 from .compare_agents import (
     CONFIGURATION_FIELDS,
     INTERFACE_SCHEMA,
@@ -79,6 +82,10 @@ __all__ = [
     "PAPER_POLICIES",
     "TUNED_POLICIES",
     "FIELD_TUNED_POLICIES",
+    "FIELD_CAPPED_POLICIES",
+    "FIELD_POLICIES",
+    "GAIN_LABELS",
+    "POLICIES_BY_GAINS",
     "REFERENCE_POLICIES",
     "reference_policies",
     "best_reference",
@@ -98,28 +105,45 @@ __all__ = [
     "summary_table",
 ]
 
-PAPER_POLICIES = ("pd-plus", "pd-plus-ifc", "inverse-dynamics", "inverse-dynamics-ifc")
+#: the control laws with the paper's gains (the CLI spellings of the laws every searched
+#: gain set holds, ``owmr_gym.controllers.SEARCHED_LAWS``)
+PAPER_POLICIES = tuple(SEARCHED_LAWS)
+
+
+def _gain_set(gain_set: str) -> tuple[str, ...]:
+    """The CLI spellings of :data:`PAPER_POLICIES` with the searched ``gain_set``."""
+    return tuple(n + GAIN_SET_SUFFIXES[gain_set] for n in PAPER_POLICIES)
+
+
 #: the same control laws with the gains of ``baselines/tuned.json`` (``owmr tune``)
-TUNED_POLICIES = tuple(f"{n}-tuned" for n in PAPER_POLICIES)
-#: ... and with the gains searched on the task's field env (``owmr tune --field``)
-FIELD_TUNED_POLICIES = tuple(f"{n}-field-tuned" for n in PAPER_POLICIES)
+TUNED_POLICIES = _gain_set("tuned")
+#: ... with the gains searched on the task's field env (``owmr tune --field``)
+FIELD_TUNED_POLICIES = _gain_set("field")
+#: ... and with the gains and a constant output torque cap searched there (``owmr tune
+#: --field --cap``)
+FIELD_CAPPED_POLICIES = _gain_set("fieldcap")
 #: the reference controllers of an ideal env
 REFERENCE_POLICIES = PAPER_POLICIES + TUNED_POLICIES
-#: the gain set each reference policy name has (a row's ``gains``)
-GAIN_LABELS = {
-    **dict.fromkeys(PAPER_POLICIES, "paper gains"),
-    **dict.fromkeys(TUNED_POLICIES, "tuned"),
-    **dict.fromkeys(FIELD_TUNED_POLICIES, "field-tuned"),
+#: those a field-conditions env adds (gain sets searched on the field env)
+FIELD_POLICIES = FIELD_TUNED_POLICIES + FIELD_CAPPED_POLICIES
+#: gain label ("paper gains", or the suffix of a searched set: "tuned", "field-tuned",
+#: "field-capped") -> its reference policies, in the order of :data:`PAPER_POLICIES`
+POLICIES_BY_GAINS: dict[str, tuple[str, ...]] = {
+    "paper gains": PAPER_POLICIES,
+    **{GAIN_SET_SUFFIXES[g][1:]: _gain_set(g) for g in SEARCHED_GAIN_SETS},
 }
+#: the gain label each reference policy name has (a row's ``gains``)
+GAIN_LABELS = {n: label for label, names in POLICIES_BY_GAINS.items() for n in names}
 
 
 def reference_policies(env_id: str | None) -> tuple[str, ...]:
     """The reference controllers scored on ``env_id``: paper gains and tuned, plus the
-    field-tuned gains on a field-conditions env (``owmr_gym.tasks.FIELD_IDS``)."""
+    field-tuned and field-capped ones on a field-conditions env
+    (``owmr_gym.tasks.FIELD_IDS``)."""
     from owmr_gym.tasks import FIELD_IDS
 
     field = env_id is not None and env_id in FIELD_IDS.values()
-    return REFERENCE_POLICIES + (FIELD_TUNED_POLICIES if field else ())
+    return REFERENCE_POLICIES + (FIELD_POLICIES if field else ())
 
 
 #: lambda [(N / (N m))^2] of the null-space sweep: 0 = least ||f_cs||, large = min-norm torque
@@ -137,7 +161,7 @@ class Row:
     ci95: dict[str, tuple[float, float]]
     lam: float | None = None
     detail: str = ""
-    gains: str = ""  # reference controllers: "paper gains", "tuned" or "field-tuned"
+    gains: str = ""  # reference controllers: a value of GAIN_LABELS ("tuned", ...)
     #: paired per-episode difference of the return against the best reference
     #: (:func:`agents.stats.paired_difference`; None for the best reference itself)
     vs_best: dict[str, Any] | None = None

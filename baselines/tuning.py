@@ -17,8 +17,7 @@ comparison can hold the references to gains made for the field, and ``fieldcap``
 parameter, a constant output cap k x the env's torque limit on every motor, k in
 :data:`CAP_RANGE` (the controller clips its torque there, ``Controller.torque_cap``), its
 first trials the ``field`` gains at each k of :data:`CAP_STARTS` (so it can only improve
-on them on the tuning seeds). Slipping wheels make a lower saturation pay: the cap keeps
-the wheels inside the friction cone more often. The records store the cap both as k
+on them on the tuning seeds). The records store the cap both as k
 (``params["cap_fraction"]``) and in N m (``torque_cap``, (2n,)).
 
 A trial is scored through the env itself: the native vector env in residual mode
@@ -31,7 +30,8 @@ Search spaces (log-uniform, x and y tied as the paper does): PD+ (eq. 13) Kp, Kd
 (translation, rotation) and a scalar G; inverse dynamics (eq. 17) Kp, Kd, Ki
 (translation, rotation); the IFC (eq. 19) the translational entries of Omega
 (its moment entries act on nothing, see ``docs/reproduction.md``), jointly with
-the motion gains, the best motion-only gains being the first trial.
+the motion gains, the best motion-only gains being the first trial; a capped set also k
+(uniform in :data:`CAP_RANGE`, one k for every motor).
 """
 
 from __future__ import annotations

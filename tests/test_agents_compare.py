@@ -244,13 +244,20 @@ def test_compare_scores_on_the_latest_version_and_labels_older_agents():
 
 def test_field_env_adds_the_field_tuned_references(tmp_path):
     """On a field env the comparison holds the references to gains searched there too
-    (`-field-tuned`, labelled), and such a row is that controller's own evaluation."""
-    from agents.compare import FIELD_TUNED_POLICIES, TUNED_POLICIES, reference_policies
+    (`-field-tuned` and `-field-capped`, labelled), and such a row is that controller's own
+    evaluation."""
+    from agents.compare import (
+        FIELD_CAPPED_POLICIES,
+        FIELD_POLICIES,
+        FIELD_TUNED_POLICIES,
+        TUNED_POLICIES,
+        reference_policies,
+    )
     from owmr_gym.tasks import FIELD_IDS
 
     assert reference_policies("owmr_gym/Tracking-v2") == REFERENCE_POLICIES
     assert reference_policies(None) == REFERENCE_POLICIES
-    assert reference_policies(FIELD_IDS["tracking"]) == REFERENCE_POLICIES + FIELD_TUNED_POLICIES
+    assert reference_policies(FIELD_IDS["tracking"]) == REFERENCE_POLICIES + FIELD_POLICIES
     eid = FIELD_IDS["tracking"]
     kw = {"max_episode_steps": 15}
     res = compare(
@@ -259,6 +266,7 @@ def test_field_env_adds_the_field_tuned_references(tmp_path):
     )  # fmt: skip
     gains = {r.name: r.gains for r in res.rows if r.kind == "controller"}
     assert {gains[n] for n in FIELD_TUNED_POLICIES} == {"field-tuned"}
+    assert {gains[n] for n in FIELD_CAPPED_POLICIES} == {"field-capped"}
     assert {gains[n] for n in TUNED_POLICIES} == {"tuned"}
     name = "inverse-dynamics-field-tuned"
     one = evaluate("invdyn@field", "tracking", 2, 0, env_kwargs=kw, env_id=eid)

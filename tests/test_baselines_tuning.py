@@ -168,7 +168,8 @@ def test_run_field_keeps_the_ideal_entries_and_starts_from_them(tmp_path, monkey
     calls = []
 
     def fake_tune(task, base, with_ifc, trials, seed, start=None, seeds=None, progress=False,
-                  env_id=None):  # fmt: skip
+                  env_id=None, cap=False):  # fmt: skip
+        assert not cap  # the uncapped field search
         calls.append((task, base, with_ifc, start, env_id))
         return {"params": {"p": len(calls)}, "gains": {}, "ifc_gains": None}
 
