@@ -32,9 +32,6 @@ FIGURES = (
     ("internal_force.png", "internal force over time"),
     ("posture_error.png", "posture error over time"),
 )
-PAPER = ("pd-plus", "pd-plus-ifc", "inverse-dynamics", "inverse-dynamics-ifc")
-
-
 AGENT_KINDS = ("agent", "agent-aggregate")
 
 
@@ -83,6 +80,8 @@ def _iv(d: dict, lo: str, hi: str) -> str:
 
 
 def headline(task: str, js: dict, path: object = "results.json") -> str:
+    from agents.compare import PAPER_POLICIES, POLICIES_BY_GAINS
+
     check_interface(js, path)
     rows = {r["policy"]: r for r in js["rows"]}
     best = js["best_reference"]
@@ -91,27 +90,23 @@ def headline(task: str, js: dict, path: object = "results.json") -> str:
         f"null-space sweep): **{best}**, return {rows[best]['mean']['return']:.1f}.",
         "",
     ]
-    field = any(f"{p}-field-tuned" in rows for p in PAPER)  # a field env's section
-    if field:
+    # a column per gain set the section scores (paper, tuned; on a field env also the
+    # field-searched ones), the last minus the one before it
+    cols = {g: ns for g, ns in POLICIES_BY_GAINS.items() if any(n in rows for n in ns)}
+    labels = list(cols)
+    if len(labels) > 1:
         out += [
-            "| control law | paper gains: return | tuned: return | field-tuned: return "
-            "| field-tuned minus tuned (means) |",
-            "|---|---|---|---|---|",
-        ]
-    else:
-        out += [
-            "| control law | paper gains: return | tuned: return | tuned minus paper (means) |",
-            "|---|---|---|---|",
-        ]
-    for p in PAPER:
-        if p not in rows or f"{p}-tuned" not in rows:
+            "| control law | " + " | ".join(f"{g}: return" for g in labels)
+            + f" | {labels[-1]} minus {labels[-2].removesuffix(' gains')} (means) |",
+            "|---|" + "---|" * (len(labels) + 1),
+        ]  # fmt: skip
+    for i, law in enumerate(PAPER_POLICIES if len(labels) > 1 else ()):
+        names = [ns[i] for ns in cols.values()]
+        if not all(n in rows for n in names):
             continue
-        a, b = rows[p]["mean"]["return"], rows[f"{p}-tuned"]["mean"]["return"]
-        if field and f"{p}-field-tuned" in rows:
-            c = rows[f"{p}-field-tuned"]["mean"]["return"]
-            out.append(f"| {p} | {a:.1f} | {b:.1f} | {c:.1f} | {c - b:+.1f} |")
-        elif not field:
-            out.append(f"| {p} | {a:.1f} | {b:.1f} | {b - a:+.1f} |")
+        ret = [rows[n]["mean"]["return"] for n in names]
+        out.append(f"| {law} | " + " | ".join(f"{v:.1f}" for v in ret)
+                   + f" | {ret[-1] - ret[-2]:+.1f} |")  # fmt: skip
     out += [
         "",
         f"| agent | return | paired difference vs {best} [95% t] [95% bootstrap] | episodes "
