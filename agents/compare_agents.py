@@ -49,8 +49,9 @@ def agent_interface(pol: AgentPolicy, task: str, source: object = None) -> dict[
     """What an agent row of ``results.json`` records about the agent (``interface``):
 
     ``algo``; ``action_mode``; residual mode: ``controller`` (canonical name of the base
-    controller, :func:`residual_controller`), ``residual_space`` (``"full"`` or
-    ``"null"``) and ``residual_scale`` (None in the other modes); ``hyperparams`` (the
+    controller, :func:`residual_controller`), ``residual_space`` (``"full"``,
+    ``"null"``, ``"cap"`` or ``"blend"``) and ``residual_scale`` (None in the other
+    modes); ``hyperparams`` (the
     stem of the hyperparameter file, the ``[...]`` of the label) and ``hyperparams_file``;
     ``frame_stack`` (observations the policy sees side by side, 1: none);
     ``trained_env_id``; the training ``seed``; ``timesteps`` (the run's budget) and

@@ -113,7 +113,7 @@ POLICY_NAMES = CONTROLLER_NAMES + AGENT_NAMES
 #: evaluation's and identical for every policy
 INTERFACE_KEYS = (
     "action_mode",
-    *RESIDUAL_ONLY,  # controller, ifc, controller_kwargs, residual_space
+    *RESIDUAL_ONLY,  # controller, ifc, controller_kwargs, residual_space, blend_controller, ...
     "residual_scale",
     "wrench_limit",
     "null_limit",

@@ -169,8 +169,10 @@ def write_manifest() -> Path:
             base = e["controller"] or (
                 "pdplus" if "Regulation" in e["env_id"] else "inverse_dynamics"
             )
-            space = "null-space " if e.get("residual_space") == "null" else ""
-            mode = f"{space}residual on {base}"
+            space = e.get("residual_space", "full")
+            mode = {"blend": f"blend on {base}", "cap": f"torque cap on {base}"}.get(
+                space, f"{'null-space ' if space == 'null' else ''}residual on {base}"
+            )
         v = e["validation_return"]
         val = "" if v is None else f"{v:.1f}"
         lines.append(

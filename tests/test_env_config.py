@@ -216,6 +216,7 @@ def test_a_reference_that_turns_non_finite_terminates_with_reference_error():
 def test_a_yaml_null_for_a_choice_says_to_quote_it():
     """residual_space: null in a YAML file arrives as None; the error says why."""
 
-    with pytest.raises(ValueError, match=r"unknown residual_space None; allowed: 'full', "
-                       r"'null', 'cap', 'blend' \(a bare null in YAML reads as None: quote it"):  # fmt: skip
+    allowed = r"'full', 'null', 'cap', 'blend'"
+    with pytest.raises(ValueError, match=rf"unknown residual_space None; allowed: {allowed} "
+                       r"\(a bare null in YAML reads as None: quote it"):  # fmt: skip
         gym.make("owmr_gym/Tracking-v2", action_mode="residual", residual_space=None)

@@ -213,10 +213,12 @@ def _structured(js, agents, best_return=None):
         "best_reference_return": float(np.mean(RETURNS["inverse-dynamics-tuned"]))
         if best_return is None else best_return,
         "episodes": E, "seeds": list(range(E)), "tune_seeds": [10000, 10031],
+        "base": js["best_reference"],
         "structures": {"blend": {
             "policy": "blend w=0.75 of invdyn@tuned -> pdplus@tuned", "mean_return": -140.0,
+            "env_kwargs": {"controller": "invdyn@tuned"},
             "vs_best_reference": {k: d[k] for k in keep},
-            "agents_vs_constant": {a: {"mean_return": -130.0, **{k: d[k] for k in keep}}
+            "agents_vs_constant": {a: {"mean_return": -100.0, **{k: d[k] for k in keep}}
                                    for a in agents},
         }},
     }  # fmt: skip
@@ -233,10 +235,21 @@ def test_structured_table_reads_its_file_and_refuses_a_stale_one(mp, tmp_path, m
     text = mp.structured_table("sec", js)
     row = next(line for line in text.splitlines() if line.startswith("| blend"))
     assert _paired(RETURNS["agent A"], "inverse-dynamics-tuned") in row and AGG in row
-    for stale in (_structured(js, ["an agent not on the page"]), _structured(js, [AGG], -1.0)):
+    wrong_mean = _structured(js, [AGG])
+    wrong_mean["structures"]["blend"]["agents_vs_constant"][AGG]["mean_return"] = -99.0
+    no_base = _structured(js, [AGG])
+    no_base.pop("base")
+    for stale in (_structured(js, ["an agent not on the page"]), _structured(js, [AGG], -1.0),
+                  wrong_mean, no_base):  # fmt: skip
         f.write_text(json.dumps(stale))
         with pytest.raises(ValueError, match=r"re-run python docs/benchmark/structured\.py"):
             mp.structured_table("sec", js)
+    # an aggregate of the structure's space and base that the file leaves out: refused
+    f.write_text(json.dumps(_structured(js, [])))
+    assert "(none on the page)" in mp.structured_table("sec", js)
+    js["rows"][-1]["interface"] = {**js["rows"][-1]["interface"], "residual_space": "blend"}
+    with pytest.raises(ValueError, match=r"re-run python docs/benchmark/structured\.py"):
+        mp.structured_table("sec", js)
 
 
 def test_structured_agents_are_the_page_aggregates_of_that_space():
@@ -250,6 +263,8 @@ def test_structured_agents_are_the_page_aggregates_of_that_space():
     assert st._agent_returns(js, "blend") == {}
     got = st._agent_returns(js, "null")
     assert list(got) == [AGG]
+    assert list(st._agent_returns(js, "null", "tracking", "invdyn@tuned")) == [AGG]
+    assert st._agent_returns(js, "null", "tracking", "invdyn@field") == {}  # another base
     np.testing.assert_allclose(got[AGG], (RETURNS["agent A"] + RETURNS["agent B"]) / 2)
     # the constant policies: blend w is (1 + a) / 2 and cap k is 1 + scale * a
     b = st.structure("blend", "invdyn@tuned", "tracking", 0.75)
@@ -257,3 +272,18 @@ def test_structured_agents_are_the_page_aggregates_of_that_space():
     np.testing.assert_allclose((1 + b.action) / 2, 0.75, rtol=1e-6)
     c = st.structure("cap", "invdyn@field", "tracking", 0.6)
     np.testing.assert_allclose(1 + st.CAP_SCALE * np.minimum(c.action, 0), 0.6, rtol=1e-6)
+
+
+def test_structured_base_is_the_best_reference_without_a_cap():
+    """A capped reference is the cap structure itself: the structures' controller A is the
+    best reference of any other gain set, even when a capped one scores better."""
+    path = REPO / "docs/benchmark/structured.py"
+    spec = importlib.util.spec_from_file_location("structured", path)
+    st = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(st)
+    js = synthetic()
+    assert st.best_uncapped(js) == "inverse-dynamics-tuned"
+    capped = _row("inverse-dynamics-field-capped", "controller")
+    capped["gains"], capped["mean"] = "field-capped", {"return": -1.0}
+    js["rows"].append(capped)
+    assert st.best_uncapped(js) == "inverse-dynamics-tuned"

@@ -65,13 +65,8 @@ def test_nonnegative_action_is_the_raw_base(env_id, fused):
         _numpy_path(cap), _numpy_path(raw)
     a = _run(cap, acts, 3)
     b = _run(raw, np.zeros_like(acts), 3)
-    for k, (u, v) in enumerate(zip(a, b, strict=True)):
-        if k % 7 == 0 or np.ndim(u) == 0 or u.dtype != np.int64:
-            np.testing.assert_array_equal(u, v, err_msg=f"entry {k}")
-    # the clipped entries differ (action_clipped), the saturation counts do not
-    sat_a = [x for x in a[1:] if isinstance(x, np.ndarray) and x.dtype == np.int64]
-    sat_b = [x for x in b[1:] if isinstance(x, np.ndarray) and x.dtype == np.int64]
-    np.testing.assert_array_equal(sat_a, sat_b)
+    for k, (u, v) in enumerate(zip(a, b, strict=True)):  # saturation counts included
+        np.testing.assert_array_equal(u, v, err_msg=f"entry {k}")
 
 
 @pytest.mark.parametrize("fused", [True, False])

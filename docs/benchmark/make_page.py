@@ -348,6 +348,17 @@ def headroom_table(section: str, js: dict) -> str | None:
     return "\n".join(out)
 
 
+def _structured_agents(agents: dict, kind: str, s: dict) -> set[str]:
+    """The page's aggregates acting through structure ``kind`` around ``s``'s controller."""
+    out = set()
+    for a, r in agents.items():
+        itf = r.get("interface") or {}
+        base = s["env_kwargs"]["controller"]
+        if itf.get("residual_space") == kind and itf.get("controller") == base:
+            out.add(a)
+    return out
+
+
 def structured_table(section: str, js: dict) -> str | None:
     """The agents' structures with a constant action (``docs/benchmark/structured.py``'s
     ``structured.json``), or None without one. A file for another best reference, other
@@ -358,27 +369,42 @@ def structured_table(section: str, js: dict) -> str | None:
     st = json.loads(f.read_text())
     page = np.array([e["return"] for e in js["episodes"][js["best_reference"]]])
     agents = {r["policy"]: r for r in js["rows"] if r["kind"] == "agent-aggregate"}
+    rows = {r["policy"]: r for r in js["rows"]}
+    base = rows.get(st.get("base"))
+    uncapped = [
+        r for r in js["rows"] if r["kind"] == "controller" and r.get("gains") != "field-capped"
+    ]
     fresh = (
         st["best_reference"] == js["best_reference"]
         and st["env_id"] == js["env_id"]
         and st["episodes"] == len(page)
         and abs(st["best_reference_return"] - float(page.mean())) <= 1e-9 * max(1, abs(page.mean()))
-        and all(a in agents for s in st["structures"].values() for a in s["agents_vs_constant"])
-    )
+        and base is not None
+        and all(r["mean"]["return"] <= base["mean"]["return"] for r in uncapped)
+        and all(
+            a in agents and abs(v["mean_return"] - agents[a]["mean"]["return"]) <= 1e-6
+            for s in st["structures"].values()
+            for a, v in s["agents_vs_constant"].items()
+        )
+        # every aggregate of a structure's space is in the file (none left out silently)
+        and all(set(s["agents_vs_constant"]) >= _structured_agents(agents, k, s)
+                for k, s in st["structures"].items())
+    )  # fmt: skip
     if not fresh:
         raise ValueError(
             f"{f} was computed for another best reference, other episodes or other agents "
             f"than {section}'s results.json; re-run python docs/benchmark/structured.py"
         )
     out = [
-        "The agents' action structures around the best reference with the same action on "
+        f"The agents' action structures around {st['base']} (the best "
+        "reference without an output cap) with the same action on "
         "every motor and step, the constant chosen on the tuning seeds "
         f"{st['tune_seeds'][0]}..{st['tune_seeds'][-1]} (not on these episodes; "
         f"`{st['command']}`). A learned agent of a structure has learned something only "
         "where it beats that structure's constant:",
         "",
         "| structure | constant (chosen) | mean return | vs best reference: mean [95% t] | won "
-        "| agent (5 seeds' mean per episode) | agent vs constant: mean [95% t] | won |",
+        "| agent (its training seeds' mean per episode) | agent vs constant: mean [95% t] | won |",
         "|---|---|---|---|---|---|---|---|",
     ]
     for kind, s in st["structures"].items():

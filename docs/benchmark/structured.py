@@ -4,8 +4,9 @@ anything)
 
     python docs/benchmark/structured.py [--sections regulation-field tracking-field regulation]
 
-Two agent configurations act through a structure around the best
-reference policy A (the section's ``best_reference`` in ``results.json``):
+Two agent configurations act through a structure around a reference policy A, the
+section's best reference without an output cap (``results.json``; a ``-field-capped``
+reference is the cap structure itself):
 
 - ``blend`` (``residual_space="blend"``): tau = tau_A + w (tau_B - tau_A) per motor, B the
   PD+ law (eq. 13) with A's gain set, w = (1 + a) / 2;
@@ -20,7 +21,7 @@ the paired per-episode difference against the best reference and, for every lear
 agent configuration of that structure on the page (the aggregate over its training
 seeds: the per-episode mean return), the paired difference of the agent against the
 constant. Self-check: the constant that is the reference itself (w = 0, k = 1)
-reproduces the page's returns of the best reference. Writes
+reproduces the page's returns of A. Writes
 ``docs/benchmark/SECTION/structured.json``; ``make_page.py`` shows it.
 """
 
@@ -36,6 +37,7 @@ from typing import Any
 import numpy as np
 
 import owmr_gym  # noqa: F401  (registers the envs)
+from agents.compare import FIELD_CAPPED_POLICIES, GAIN_LABELS
 from agents.evaluate import evaluate
 from agents.policies import Policy
 from agents.stats import paired_difference
@@ -88,7 +90,7 @@ def structure(kind: str, ref: str, task: str, value: float) -> ConstantPolicy:
     spec = controllers.parse(ref, task)
     kw: dict[str, Any] = {"action_mode": "residual", "controller": spec.name}
     if kind == "blend":
-        other = controllers.ControllerSpec("pdplus", spec.modifier, spec.gains).name
+        other = _twin(spec.name, task)
         kw.update(residual_space="blend", blend_controller=other)
         a = 2.0 * value - 1.0  # w = (1 + a) / 2
         label = f"blend w={value:g} of {spec.name} -> {other}"
@@ -103,17 +105,49 @@ def _returns(res: Any) -> np.ndarray:
     return np.array([e["return"] for e in res.episodes], dtype=float)
 
 
-def _agent_returns(page: dict, kind: str) -> dict[str, np.ndarray]:
+def best_uncapped(page: dict) -> str:
+    """The page's best reference among those without an output cap (a capped reference
+    is the cap structure itself): the structures' controller A."""
+    capped = GAIN_LABELS[FIELD_CAPPED_POLICIES[0]]
+    refs = [r for r in page["rows"] if r["kind"] == "controller" and r.get("gains") != capped]
+    return max(refs, key=lambda r: r["mean"]["return"])["policy"]
+
+
+def _agent_returns(
+    page: dict, kind: str, task: str | None = None, base: str | None = None
+) -> dict[str, np.ndarray]:
     """{aggregate label: per-episode mean return over its training seeds} of the page's
-    agent configurations acting through ``kind``."""
+    agent configurations acting through ``kind`` around the controller ``base`` (a
+    canonical name; a blend's second controller the PD+ twin of its gain set; None: any)."""
     out = {}
+    members = {r["policy"]: r for r in page["rows"] if r["kind"] == "agent"}
     for row in page["rows"]:
         itf = row.get("interface") or {}
         if row["kind"] != "agent-aggregate" or itf.get("residual_space") != kind:
             continue
+        if base is not None and not all(
+            _same_structure(members[m]["interface"], kind, task, base) for m in row["members"]
+        ):
+            continue
         eps = np.array([[e["return"] for e in page["episodes"][m]] for m in row["members"]])
         out[row["policy"]] = eps.mean(axis=0)
     return out
+
+
+def _same_structure(itf: dict, kind: str, task: str | None, base: str) -> bool:
+    """Whether an agent's interface acts around ``base`` (and, blending, its PD+ twin)."""
+    if itf.get("controller") != base:
+        return False
+    if kind != "blend":
+        return True
+    other = itf.get("env_kwargs", {}).get("blend_controller")
+    return other is not None and controllers.canonical(other, task) == _twin(base, task)
+
+
+def _twin(ref: str, task: str | None) -> str:
+    """The PD+ law with the gain set and modifier of ``ref``: a blend's second controller."""
+    spec = controllers.parse(ref, task)
+    return controllers.ControllerSpec("pdplus", spec.modifier, spec.gains).name
 
 
 def _diff(a: np.ndarray, b: np.ndarray) -> dict[str, Any]:
@@ -125,10 +159,12 @@ def run_section(section: str) -> dict[str, Any]:
     task = SECTIONS[section]
     page = json.loads((ROOT / "docs" / "benchmark" / section / "results.json").read_text())
     env_id, best = page["env_id"], page["best_reference"]
+    base = best_uncapped(page)
     episodes = len(page["episodes"][best])
     first = int(page["episodes"][best][0]["seed"])  # the page's episodes: first .. first+E-1
-    ref_name = controllers.canonical(best, task)
-    page_returns = np.array([e["return"] for e in page["episodes"][best]])
+    ref_name = controllers.canonical(base, task)
+    best_returns = np.array([e["return"] for e in page["episodes"][best]])
+    page_returns = np.array([e["return"] for e in page["episodes"][base]])
     tune0, tune_n = TUNE_SEEDS[0], len(TUNE_SEEDS)
     assert TUNE_SEEDS == tuple(range(tune0, tune0 + tune_n))  # evaluate plays seed0 + i
     out: dict[str, Any] = {}
@@ -149,9 +185,9 @@ def run_section(section: str) -> dict[str, Any]:
         if gap > REPRODUCE_TOL * max(1.0, float(np.max(np.abs(page_returns)))):
             raise SystemExit(
                 f"{section}: {kind} at the reference's own value does not reproduce the "
-                f"page's {best} returns (max difference {gap:.3g}); re-run owmr compare first"
+                f"page's {base} returns (max difference {gap:.3g}); re-run owmr compare first"
             )
-        agents = _agent_returns(page, kind)
+        agents = _agent_returns(page, kind, task, ref_name)
         out[kind] = {
             "policy": structure(kind, ref_name, task, pick).name,
             "env_kwargs": structure(kind, ref_name, task, pick).env_kwargs,
@@ -160,7 +196,8 @@ def run_section(section: str) -> dict[str, Any]:
             "chosen": pick,
             "reproduces_page": {"max_abs_difference": gap},
             "mean_return": float(score[pick].mean()),
-            "vs_best_reference": _diff(score[pick], page_returns),
+            "vs_best_reference": _diff(score[pick], best_returns),
+            "vs_base": _diff(score[pick], page_returns),
             "agents_vs_constant": {
                 label: {"mean_return": float(r.mean()), **_diff(r, score[pick])}
                 for label, r in agents.items()
@@ -172,7 +209,8 @@ def run_section(section: str) -> dict[str, Any]:
         "command": f"python docs/benchmark/structured.py --sections {section}",
         "env_id": env_id,
         "best_reference": best,
-        "best_reference_return": float(page_returns.mean()),
+        "best_reference_return": float(best_returns.mean()),
+        "base": base,
         "episodes": episodes,
         "seeds": list(range(first, first + episodes)),
         "tune_seeds": list(TUNE_SEEDS),
