@@ -89,6 +89,7 @@ __all__ = [
     "REFERENCE_POLICIES",
     "reference_policies",
     "best_reference",
+    "best_uncapped",
     "paired_statistics",
     "seed_statistics",
     "DEFAULT_LAMBDAS",
@@ -241,6 +242,18 @@ def best_reference(rows: Sequence[Row]) -> Row:
     if not refs:
         raise ValueError("no reference policy among the rows: cannot pick the best reference")
     return max(refs, key=lambda r: r.mean["return"])
+
+
+def best_uncapped(page: dict) -> str:
+    """The best reference controller of a ``results.json`` (``page``) among those without
+    an output cap (gain label other than the ``-field-capped`` one's): the base of the
+    structured constants (``docs/benchmark/structured.py``; a capped reference is the cap
+    structure itself) and of the headroom arms (``docs/benchmark/headroom.py``)."""
+    capped = GAIN_LABELS[FIELD_CAPPED_POLICIES[0]]
+    refs = [r for r in page["rows"] if r["kind"] == "controller" and r.get("gains") != capped]
+    if not refs:
+        raise ValueError("no uncapped reference controller among the rows")
+    return max(refs, key=lambda r: r["mean"]["return"])["policy"]
 
 
 def paired_statistics(

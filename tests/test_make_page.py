@@ -274,16 +274,15 @@ def test_structured_agents_are_the_page_aggregates_of_that_space():
     np.testing.assert_allclose(1 + st.CAP_SCALE * np.minimum(c.action, 0), 0.6, rtol=1e-6)
 
 
-def test_structured_base_is_the_best_reference_without_a_cap():
-    """A capped reference is the cap structure itself: the structures' controller A is the
-    best reference of any other gain set, even when a capped one scores better."""
-    path = REPO / "docs/benchmark/structured.py"
-    spec = importlib.util.spec_from_file_location("structured", path)
-    st = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(st)
+def test_structured_base_is_the_best_reference_without_a_cap(mp):
+    """A capped reference is the cap structure itself: the structures' and the headroom's
+    controller is the best reference of any other gain set, even when a capped one scores
+    better (agents.compare.best_uncapped, and make_page's copy of the rule agrees)."""
+    from agents.compare import best_uncapped
+
     js = synthetic()
-    assert st.best_uncapped(js) == "inverse-dynamics-tuned"
+    assert best_uncapped(js) == mp._best_uncapped(js) == "inverse-dynamics-tuned"
     capped = _row("inverse-dynamics-field-capped", "controller")
     capped["gains"], capped["mean"] = "field-capped", {"return": -1.0}
     js["rows"].append(capped)
-    assert st.best_uncapped(js) == "inverse-dynamics-tuned"
+    assert best_uncapped(js) == mp._best_uncapped(js) == "inverse-dynamics-tuned"

@@ -10,8 +10,9 @@ the body's mass matrix M_C at all (only M_zeta, Jbar and its derivative), so an 
 handed them the episode's m0 and I0 would change nothing (checked: identical returns); what
 a better controller could win is what slip and the payload cost this one.
 
-This script scores each field section's best reference policy (read from its
-``results.json``) on the page's episodes (seeds 0..E-1) with one field condition removed at
+This script scores each field section's best reference policy without an output cap
+(``agents.compare.best_uncapped`` of its ``results.json``; the capped arm below would cap a
+capped reference twice) on the page's episodes (seeds 0..E-1) with one field condition removed at
 a time, paired episode by episode with the field env itself:
 
 - ``field``: as on the page (checked to reproduce the page's per-episode returns);
@@ -42,6 +43,7 @@ import gymnasium as gym
 import numpy as np
 
 import owmr_gym  # noqa: F401  (registers the envs)
+from agents.compare import best_uncapped
 from agents.evaluate import evaluate
 from agents.stats import paired_difference
 from baselines.factory import build
@@ -122,7 +124,7 @@ def _returns(res: Any) -> np.ndarray:
 def run_section(section: str, episodes: int) -> dict[str, Any]:
     task = SECTIONS[section]
     page = json.loads((ROOT / "docs" / "benchmark" / section / "results.json").read_text())
-    env_id, best = page["env_id"], page["best_reference"]
+    env_id, best = page["env_id"], best_uncapped(page)  # a capped one would cap twice
     page_returns = np.array([e["return"] for e in page["episodes"][best][:episodes]])
     dt = gym.spec(env_id).kwargs.get("dt", 0.02)
     ctrl = build(best, task=task, params=RobotParams(), dt=dt)

@@ -270,6 +270,13 @@ def base_table(js: dict, path: object = "results.json") -> str | None:
     return "\n".join(head + out)
 
 
+def _best_uncapped(js: dict) -> str:
+    """``agents.compare.best_uncapped`` (the best reference without an output cap), here
+    without importing the agents package."""
+    refs = [r for r in js["rows"] if r["kind"] == "controller" and r.get("gains") != "field-capped"]
+    return max(refs, key=lambda r: r["mean"]["return"])["policy"]
+
+
 def headroom_table(section: str, js: dict) -> str | None:
     """What the field conditions cost the best reference (``docs/benchmark/headroom.py``'s
     ``headroom.json``), or None without one. A file made for another best reference or
@@ -278,10 +285,11 @@ def headroom_table(section: str, js: dict) -> str | None:
     if not f.is_file():
         return None
     hr = json.loads(f.read_text())
-    page = [e["return"] for e in js["episodes"][js["best_reference"]]]
+    base = _best_uncapped(js)
+    page = [e["return"] for e in js["episodes"][base]]
     field = hr["returns"]["field"]
     same = (
-        hr["policy"] == js["best_reference"]
+        hr["policy"] == base
         and hr["env_id"] == js["env_id"]
         and len(field) == len(page)
         and np.allclose(field, page, rtol=1e-9, atol=1e-9)
@@ -289,7 +297,7 @@ def headroom_table(section: str, js: dict) -> str | None:
     if not same:
         raise ValueError(
             f"{f} was computed for {hr['policy']} on other episodes than {section}'s "
-            f"results.json (best reference {js['best_reference']}); re-run "
+            f"results.json (best uncapped reference {base}); re-run "
             "python docs/benchmark/headroom.py"
         )
     out = [
@@ -371,16 +379,13 @@ def structured_table(section: str, js: dict) -> str | None:
     agents = {r["policy"]: r for r in js["rows"] if r["kind"] == "agent-aggregate"}
     rows = {r["policy"]: r for r in js["rows"]}
     base = rows.get(st.get("base"))
-    uncapped = [
-        r for r in js["rows"] if r["kind"] == "controller" and r.get("gains") != "field-capped"
-    ]
     fresh = (
         st["best_reference"] == js["best_reference"]
         and st["env_id"] == js["env_id"]
         and st["episodes"] == len(page)
         and abs(st["best_reference_return"] - float(page.mean())) <= 1e-9 * max(1, abs(page.mean()))
         and base is not None
-        and all(r["mean"]["return"] <= base["mean"]["return"] for r in uncapped)
+        and st["base"] == _best_uncapped(js)
         and all(
             a in agents and abs(v["mean_return"] - agents[a]["mean"]["return"]) <= 1e-6
             for s in st["structures"].values()
@@ -403,13 +408,16 @@ def structured_table(section: str, js: dict) -> str | None:
         f"`{st['command']}`). A learned agent of a structure has learned something only "
         "where it beats that structure's constant:",
         "",
-        "| structure | constant (chosen) | mean return | vs best reference: mean [95% t] | won "
+        "| structure | constant (chosen) | mean return | vs A (the base): mean [95% t] "
+        "| vs best reference: mean [95% t] | won "
         "| agent (its training seeds' mean per episode) | agent vs constant: mean [95% t] | won |",
-        "|---|---|---|---|---|---|---|---|",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
     for kind, s in st["structures"].items():
         d = s["vs_best_reference"]
-        head = (f"| {kind} | `{s['policy']}` | {s['mean_return']:.1f} | {d['mean']:+.1f} "
+        b = s.get("vs_base", d)
+        head = (f"| {kind} | `{s['policy']}` | {s['mean_return']:.1f} | {b['mean']:+.1f} "
+                f"[{b['t_low']:+.1f}, {b['t_high']:+.1f}] | {d['mean']:+.1f} "
                 f"[{d['t_low']:+.1f}, {d['t_high']:+.1f}] | {d['wins']} of {d['n']} ")  # fmt: skip
         if not s["agents_vs_constant"]:
             out.append(head + "| (none on the page) | | |")

@@ -37,7 +37,7 @@ from typing import Any
 import numpy as np
 
 import owmr_gym  # noqa: F401  (registers the envs)
-from agents.compare import FIELD_CAPPED_POLICIES, GAIN_LABELS
+from agents.compare import best_uncapped
 from agents.evaluate import evaluate
 from agents.policies import Policy
 from agents.stats import paired_difference
@@ -103,14 +103,6 @@ def structure(kind: str, ref: str, task: str, value: float) -> ConstantPolicy:
 
 def _returns(res: Any) -> np.ndarray:
     return np.array([e["return"] for e in res.episodes], dtype=float)
-
-
-def best_uncapped(page: dict) -> str:
-    """The page's best reference among those without an output cap (a capped reference
-    is the cap structure itself): the structures' controller A."""
-    capped = GAIN_LABELS[FIELD_CAPPED_POLICIES[0]]
-    refs = [r for r in page["rows"] if r["kind"] == "controller" and r.get("gains") != capped]
-    return max(refs, key=lambda r: r["mean"]["return"])["policy"]
 
 
 def _agent_returns(
