@@ -24,6 +24,7 @@ import copy
 import gymnasium as gym
 import numpy as np
 import pytest
+from _records import run_record as _run
 
 import owmr_gym  # noqa: F401  (registers the ids)
 from owmr_gym import backend as bk
@@ -61,20 +62,6 @@ def _make_vec(env_id, n, fused=True, **kw):
 
 def _fused(env):
     return env.unwrapped._core._fused_map is not None
-
-
-def _run(env, actions, seed):
-    """The whole record of a run: observations, rewards, ends, applied torques, counts,
-    full observations (the single env resets after an end; the vector env autoresets)."""
-    o, _ = env.reset(seed=seed)
-    out = [o]
-    vec = hasattr(env, "num_envs")
-    for a in actions:
-        o, r, t, tr, info = env.step(a)
-        out += [o, r, t, tr, info["tau"], info["saturation_count"], info["full_obs"]]
-        if not vec and (t or tr):
-            out.append(env.reset()[0])
-    return out
 
 
 def _saturations(record):

@@ -17,6 +17,7 @@ import copy
 import gymnasium as gym
 import numpy as np
 import pytest
+from _records import run_record as _run
 
 import owmr_gym  # noqa: F401  (registers the ids)
 from owmr_gym.envs.config import RESIDUAL_ONLY
@@ -27,18 +28,6 @@ RES = {"action_mode": "residual"}
 
 def _blend(a="invdyn+ifc", b="pdplus+ifc", **kw):
     return {**RES, "residual_space": "blend", "controller": a, "blend_controller": b, **kw}
-
-
-def _run(env, actions, seed):
-    o, _ = env.reset(seed=seed)
-    out = [o]
-    vec = hasattr(env, "num_envs")
-    for a in actions:
-        o, r, t, tr, info = env.step(a)
-        out += [o, r, t, tr, info["tau"], info["saturation_count"], info["full_obs"]]
-        if not vec and (t or tr):
-            out.append(env.reset()[0])
-    return out
 
 
 @pytest.mark.parametrize("env_id", [REG, TRK])

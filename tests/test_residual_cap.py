@@ -18,6 +18,7 @@ import copy
 import gymnasium as gym
 import numpy as np
 import pytest
+from _records import run_record as _run
 
 import owmr_gym  # noqa: F401  (registers the ids)
 from owmr_gym.control_law import compiled_available
@@ -29,20 +30,6 @@ RAW = {"action_mode": "residual"}
 RTOL = 1e-12
 
 needs_numba = pytest.mark.skipif(not compiled_available(), reason="the fused path needs numba")
-
-
-def _run(env, actions, seed):
-    """Observations, rewards, ends, torques, saturation counts and full observations of a
-    run (the single env resets after an end; the vector env autoresets)."""
-    o, _ = env.reset(seed=seed)
-    out = [o]
-    vec = hasattr(env, "num_envs")
-    for a in actions:
-        o, r, t, tr, info = env.step(a)
-        out += [o, r, t, tr, info["tau"], info["saturation_count"], info["full_obs"]]
-        if not vec and (t or tr):
-            out.append(env.reset()[0])
-    return out
 
 
 def _numpy_path(env):
