@@ -151,7 +151,7 @@ END = """
     a ``gym.make`` argument).
 """
 
-# ARGS: generated from the options' one declaration (owmr_gym.envs.config.args_table)
+# ARGS: generated from the options' one declaration (owmr_gym.envs.signature.args_table)
 
 VERSIONS = """
     ## Version History

@@ -10,10 +10,9 @@ fields derive
 - the defaults and :func:`valid_kwargs` (``dataclasses.fields``),
 - the validation (:meth:`EnvConfig.__post_init__` runs the checks in field order,
   so a check may use the fields above it, e.g. ``params.n``),
-- the "Arguments" table of the env docstrings (:func:`args_table`),
-- the typed keyword signature of the env classes and the vector entry points
-  (:func:`env_signature`, :func:`vector_signature`), which ``help`` and ``inspect``
-  show instead of ``**kwargs``.
+- and, in :mod:`.signature`, the "Arguments" table of the env docstrings and the typed
+  keyword signatures of the env classes and the vector entry points, which ``help`` and
+  ``inspect`` show instead of ``**kwargs``.
 
 The residual mode's controller options are checked by
 :mod:`owmr_gym.envs.controller` (its ``check_controller``, ``check_controller_kwargs``,
@@ -22,8 +21,6 @@ The residual mode's controller options are checked by
 
 from __future__ import annotations
 
-import functools
-import inspect
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field, fields
@@ -50,12 +47,9 @@ __all__ = [
     "RESIDUAL_ONLY",
     "RESIDUAL_SPACES",
     "EnvConfig",
-    "args_table",
-    "env_signature",
     "make_config",
     "real_array",
     "valid_kwargs",
-    "vector_signature",
 ]
 
 ACTION_MODES = ("torque", "wrench", "residual")
@@ -518,101 +512,3 @@ def make_config(task: str, kwargs: dict[str, Any]) -> EnvConfig:
             f"valid ones: render_mode, {', '.join(allowed)}"
         )
     return EnvConfig(task, **kwargs)
-
-
-# ----------------------------------------------------------------------------- derived
-def _shown(f: Any, task: str) -> str:
-    if f.metadata["shown"] is not None:
-        if f.name == "controller":
-            return f'``"{check_controller(None, task)}"``'
-        return f.metadata["shown"]
-    return _value(f.default)
-
-
-def _value(d: Any) -> str:
-    """A default as the docs table shows it."""
-    if isinstance(d, str):
-        return f'``"{d}"``'
-    if isinstance(d, tuple) and all(isinstance(x, str) for x in d):
-        return "(" + ", ".join(f'"{x}"' for x in d) + ")"
-    return repr(d)
-
-
-def args_table(task: str, defaults: dict[str, Any] | None = None) -> str:
-    """The "Arguments" section of the env docstring: one row per option of ``task``;
-    ``defaults`` {option: value} overrides the shown defaults (the field tasks')."""
-    rows = [
-        "",
-        "    ## Arguments",
-        "",
-        "    ``gym.make(id, **kwargs)``; an unknown keyword raises ``ValueError`` listing the "
-        "valid ones.",
-        "",
-        "    | keyword | default | meaning |",
-        "    |---|---|---|",
-    ]
-    for f in _OPTIONS:
-        if _applies(f.name, task):
-            shown = _shown(f, task) if f.name not in (defaults or {}) else _value(defaults[f.name])
-            rows.append(f"    | ``{f.name}`` | {shown} | {f.metadata['doc']} |")
-    rows.append('    | ``render_mode`` | None | ``"rgb_array"`` or ``"human"`` |')
-    return "\n".join(rows) + "\n\n"
-
-
-def _keyword_params(task: str, defaults: dict[str, Any] | None = None) -> list[inspect.Parameter]:
-    K = inspect.Parameter.KEYWORD_ONLY
-    d = defaults or {}
-    return [
-        inspect.Parameter(f.name, K, default=d.get(f.name, f.default), annotation=f.type)
-        for f in _OPTIONS
-        if _applies(f.name, task)
-    ]
-
-
-def env_signature(
-    task: str, defaults: dict[str, Any] | None = None
-) -> Callable[[Callable], Callable]:
-    """Decorator: give an env ``__init__(self, render_mode=None, **kwargs)`` the explicit
-    signature (self, render_mode, *, every option of ``task`` with its default; ``defaults``
-    {option: value} overrides some, as the field tasks do)."""
-    P = inspect.Parameter
-    sig = inspect.Signature(
-        [
-            P("self", P.POSITIONAL_OR_KEYWORD),
-            P("render_mode", P.POSITIONAL_OR_KEYWORD, default=None, annotation="str | None"),
-            *_keyword_params(task, defaults),
-        ],
-        return_annotation="None",
-    )
-
-    def deco(fn: Callable) -> Callable:
-        fn.__signature__ = sig  # type: ignore[attr-defined]
-        return fn
-
-    return deco
-
-
-def vector_signature(
-    task: str, head: Callable, defaults: dict[str, Any] | None = None
-) -> Callable[[Callable], Callable]:
-    """Decorator: a vector entry point's signature = ``head``'s (minus ``**kwargs``) plus
-    every option of ``task`` as a keyword with its default (``defaults`` overrides some)."""
-    own = [
-        p
-        for p in inspect.signature(head).parameters.values()
-        if p.kind is not inspect.Parameter.VAR_KEYWORD and p.name not in ("self", "task")
-    ]
-    sig = inspect.Signature(
-        [*own, *_keyword_params(task, defaults)],
-        return_annotation=inspect.signature(head).return_annotation,
-    )
-
-    def deco(fn: Callable) -> Callable:
-        @functools.wraps(fn)
-        def wrapper(*a: Any, **kw: Any) -> Any:
-            return fn(*a, **kw)
-
-        wrapper.__signature__ = sig  # type: ignore[attr-defined]
-        return wrapper
-
-    return deco

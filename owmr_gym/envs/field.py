@@ -15,8 +15,8 @@ from __future__ import annotations
 
 from typing import Any
 
-from .config import args_table, env_signature, vector_signature
 from .regulation import RegulationEnv
+from .signature import args_table, env_signature, vector_signature
 from .tracking import TrackingEnv
 from .vector import OWMRVectorEnv
 

@@ -6,7 +6,7 @@ from typing import Any
 
 from . import _docs
 from .base import OWMREnv
-from .config import args_table, env_signature
+from .signature import args_table, env_signature
 
 __all__ = ["RegulationEnv"]
 

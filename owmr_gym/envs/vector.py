@@ -38,10 +38,10 @@ from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
-from .config import vector_signature
 from .core import EnvCore, make_config
 from .info import build_info, info_index
 from .reset import check_seeds
+from .signature import vector_signature
 
 __all__ = ["OWMRVectorEnv", "make_regulation_vec", "make_tracking_vec"]
 
