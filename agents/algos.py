@@ -39,7 +39,8 @@ class Algo:
     rollouts; package: the pip distribution that provides it (in the ``rl`` extra);
     policy_module / marks: how a model file's readable data tells this algorithm
     (the policy class's module starts with ``policy_module``, if given, and the data
-    has every key of ``marks``).
+    has every key of ``marks``); search: a population search (ARS), no rollouts of
+    ``n_steps``: an update per iteration of one episode on each of the ``n_envs``.
     """
 
     name: str
@@ -50,6 +51,7 @@ class Algo:
     package: str
     policy_module: str | None = None
     marks: tuple[str, ...] = ()
+    search: bool = False
 
 
 #: name -> algorithm; the order is the CLI's
@@ -83,6 +85,17 @@ ALGOS: dict[str, Algo] = {
             package="sb3-contrib",
             marks=("top_quantiles_to_drop_per_net",),  # TQC's own
         ),
+        Algo(
+            "ars",
+            "ARS",
+            "agents.ars:PairedARS",  # sb3-contrib's ARS on paired episodes
+            "sb3_contrib.ars.policies:ARSLinearPolicy",
+            off_policy=False,
+            package="sb3-contrib",
+            policy_module="sb3_contrib.ars",
+            marks=("n_delta",),
+            search=True,
+        ),
     )
 }
 NAMES: tuple[str, ...] = tuple(ALGOS)
@@ -105,8 +118,8 @@ def _import(path: str, a: Algo) -> type:
     try:
         mod = importlib.import_module(module)
     except ModuleNotFoundError as exc:
-        top = module.split(".", 1)[0]
-        if exc.name is None or exc.name.split(".", 1)[0] != top:
+        tops = {module.split(".", 1)[0], a.package.replace("-", "_")}
+        if exc.name is None or exc.name.split(".", 1)[0] not in tops:
             raise  # something the package itself imports is missing: keep SB3's own error
         raise MissingAlgorithm(
             f"{a.label} needs the {a.package} package, which is not installed; install the "

@@ -1,4 +1,4 @@
-"""Load a stable-baselines3 / sb3-contrib model (PPO, SAC, TQC: :data:`agents.algos.ALGOS`)
+"""Load a stable-baselines3 / sb3-contrib model (PPO, SAC, TQC, ARS: :data:`agents.algos.ALGOS`)
 for evaluation without unpickling anything.
 
 An SB3 ``model.zip`` holds JSON (``data``), PyTorch tensors (read by SB3 with
@@ -106,6 +106,10 @@ def safe_objects(
             out[key] = ReplayBuffer
         elif key in ("learning_rate", "lr_schedule", "clip_range", "clip_range_vf"):
             out[key] = 0.0  # schedules (e.g. lin_<x>): constants, not used for prediction
+        elif key == "delta_std_schedule":
+            out[key] = 0.0  # ARS's exploration schedule: only training reads it
+        elif key == "weights" and algo == "ars":
+            out[key] = None  # ARS's search centre: PairedARS.set_parameters rebuilds it
         elif key == "action_noise":
             out[key] = None  # exploration noise: not used for deterministic prediction
         elif key == "train_freq" and off_policy:

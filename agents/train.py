@@ -1,4 +1,4 @@
-"""Train PPO, SAC or TQC (:data:`agents.algos.ALGOS`) on an owmr_gym task with
+"""Train PPO, SAC, TQC or ARS (:data:`agents.algos.ALGOS`) on an owmr_gym task with
 stable-baselines3 / sb3-contrib, and the ``owmr train`` command.
 
 Hyperparameters come from ``agents/hyperparams/ALGO.yml``, keyed by env id
@@ -282,9 +282,16 @@ def make_config(
     total = cfg["n_timesteps"]
     # PPO learns once per rollout (n_steps x n_envs env steps): by default, evaluate and
     # checkpoint no more often than that (earlier ones would all score the initial policy)
-    hp_steps = 1 if spec.off_policy else raw.get("n_steps", 2048)
+    # (ARS: one iteration, an episode on every env)
+    if spec.search:
+        probe = make_env(task, ekw, eid)
+        hp_steps = probe.spec.max_episode_steps if probe.spec is not None else None
+        probe.close()
+        hp_steps = hp_steps or 1
+    else:
+        hp_steps = 1 if spec.off_policy else raw.get("n_steps", 2048)
     rollout = _positive_int(hp_steps, "n_steps") * cfg["n_envs"]
-    if total < rollout and not spec.off_policy:  # SB3's PPO collects whole rollouts first
+    if total < rollout and not spec.off_policy and not spec.search:  # whole rollouts first
         import warnings
 
         warnings.warn(

@@ -79,7 +79,7 @@ def test_the_algorithm_table_is_the_one_source():
     from agents import modelfile, policies, sb3load, sweep, train
 
     names = tuple(algos.ALGOS)
-    assert names == algos.NAMES == ("ppo", "sac", "tqc")
+    assert names == algos.NAMES == ("ppo", "sac", "tqc", "ars")
     assert train.ALGOS == modelfile.ALGORITHMS == policies.AGENT_NAMES == names
     assert tuple(sb3load.SAFE_POLICIES) == names
     assert sweep.ALGOS == names
@@ -91,10 +91,15 @@ def test_the_algorithm_table_is_the_one_source():
     for name, a in algos.ALGOS.items():  # every entry names importable classes
         assert a.name == name and a.label == name.upper()
         cls, pol = algos.algo_class(name), algos.policy_class(name)
-        assert cls.__name__ == a.label and pol.__name__ == a.policy.split(":")[1]
-        assert cls.policy_aliases["MlpPolicy"] is pol  # the policy a saved MlpPolicy names
-        assert a.off_policy == (name != "ppo")
-    with pytest.raises(ValueError, match="unknown algo 'td3'; allowed: ppo, sac, tqc"):
+        assert pol.__name__ == a.policy.split(":")[1]
+        # the policy a saved model names: SB3's MlpPolicy; ARS's LinearPolicy (PairedARS
+        # is sb3-contrib's ARS, so its models are ARS models)
+        alias = "LinearPolicy" if a.search else "MlpPolicy"
+        assert cls.policy_aliases[alias] is pol
+        base = cls.__mro__[1] if a.search else cls
+        assert base.__name__ == a.label
+        assert a.off_policy == (name in ("sac", "tqc")) and a.search == (name == "ars")
+    with pytest.raises(ValueError, match="unknown algo 'td3'; allowed: ppo, sac, tqc, ars"):
         make_config("tracking", "td3")
 
 

@@ -96,12 +96,15 @@ class Sensors:
         fo_m[:, L.f] = self._f[rows, self.k]
         fcs_m = self._fcs[rows, self.k].copy()
         n3 = 3 * self.n
-        for j, i in enumerate(rows):
+        e = np.empty((len(rows), n3)) if self.force_std > 0.0 else None
+        for j, i in enumerate(rows.tolist()):  # per robot: its own generator, state noise first
             rng = rngs[i]
             if self.std is not None:
                 fo_m[j, self._state_idx] += rng.normal(size=self.std.size) * self.std
-            if self.force_std > 0.0:
-                e = rng.normal(size=n3) * self.force_std
-                fo_m[j, L.f] += e
-                fcs_m[j] += _internal(e, fo[j, 2], self.p)[2]  # eq. (9-11), linear in f
+            if e is not None:
+                e[j] = rng.normal(size=n3)
+        if e is not None:
+            e *= self.force_std
+            fo_m[:, L.f] += e
+            fcs_m += _internal(e, fo[:, 2], self.p)[2]  # eq. (9-11), linear in f; all rows at once
         return fo_m, fcs_m
