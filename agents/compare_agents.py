@@ -7,6 +7,8 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
+from owmr_gym.controllers import canonical
+
 from .policies import AgentPolicy
 
 __all__ = [
@@ -30,6 +32,8 @@ CONFIGURATION_FIELDS = (
     "controller",
     "residual_space",
     "residual_scale",
+    "residual_base",
+    "blend_controller",
     "hyperparams",
     "frame_stack",
     "trained_env_id",
@@ -50,8 +54,9 @@ def agent_interface(pol: AgentPolicy, task: str, source: object = None) -> dict[
 
     ``algo``; ``action_mode``; residual mode: ``controller`` (canonical name of the base
     controller, :func:`residual_controller`), ``residual_space`` (``"full"``,
-    ``"null"``, ``"cap"`` or ``"blend"``) and ``residual_scale`` (None in the other
-    modes); ``hyperparams`` (the
+    ``"null"``, ``"cap"`` or ``"blend"``), ``residual_scale``, ``residual_base`` (``"raw"``
+    or ``"clipped"``) and ``blend_controller`` (a blend's second controller, canonical; None
+    in the other spaces) (all None in the other modes); ``hyperparams`` (the
     stem of the hyperparameter file, the ``[...]`` of the label) and ``hyperparams_file``;
     ``frame_stack`` (observations the policy sees side by side, 1: none);
     ``trained_env_id``; the training ``seed``; ``timesteps`` (the run's budget) and
@@ -69,6 +74,11 @@ def agent_interface(pol: AgentPolicy, task: str, source: object = None) -> dict[
         "controller": residual_controller(kw, task) if residual else None,
         "residual_space": kw.get("residual_space", "full") if residual else None,
         "residual_scale": float(kw.get("residual_scale", 1.0)) if residual else None,
+        "residual_base": kw.get("residual_base", "raw") if residual else None,
+        "blend_controller": (
+            canonical(kw["blend_controller"], task) if residual and kw.get("blend_controller")
+            else None
+        ),
         "hyperparams": Path(hp).stem if hp else None,
         "hyperparams_file": str(hp) if hp else None,
         "frame_stack": int(getattr(pol, "frame_stack", 1)),

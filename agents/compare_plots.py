@@ -22,7 +22,7 @@ KIND_COLORS = {
     "agent": "tab:red",
     "agent-aggregate": "darkred",
 }
-GAIN_COLORS = {"tuned": "tab:green", "field-tuned": "tab:olive"}
+GAIN_COLORS = {"tuned": "tab:green", "field-tuned": "tab:olive", "field-capped": "tab:cyan"}
 
 
 def _color(r: Row) -> str:

@@ -91,6 +91,8 @@ def test_agent_rows_record_their_interface(scored):
         "controller": "invdyn",  # the canonical name, not the config's "inverse_dynamics"
         "residual_space": "full",
         "residual_scale": 0.2,
+        "residual_base": "raw",
+        "blend_controller": None,
         "hyperparams": "ppo_residual",
         "hyperparams_file": "/hp/ppo_residual.yml",
         "frame_stack": 1,  # recorded by the loader (no key in these configs: none)
@@ -204,3 +206,24 @@ def test_structured_spaces_have_their_own_labels():
         "PPO null-space residual on invdyn@tuned [ppo_x]"
     )
     assert label(residual_scale=0.2) == "PPO residual x0.2 on inverse-dynamics [ppo_x]"
+
+
+def test_the_second_controller_and_the_base_make_a_configuration():
+    """Two blend agents that differ only in their second controller, or two residual agents
+    only in residual_base, are different configurations (their own aggregates)."""
+    from types import SimpleNamespace
+
+    from agents.compare_agents import agent_interface
+
+    def key(**kw):
+        cfg = {"algo": "ppo", "hyperparams_file": "h/ppo_x.yml", "seed": 0}
+        pol = SimpleNamespace(env_kwargs={"action_mode": "residual", "controller": "invdyn@field",
+                                          **kw}, config=cfg, env_id=None, frame_stack=1)  # fmt: skip
+        itf = agent_interface(pol, "tracking")
+        return tuple(itf[k] for k in CONFIGURATION_FIELDS), itf
+
+    a, itf = key(residual_space="blend", blend_controller="pdplus@field")
+    b, _ = key(residual_space="blend", blend_controller="pd-plus@tuned")
+    assert a != b and itf["blend_controller"] == "pdplus@field" and itf["residual_base"] == "raw"
+    assert key(residual_base="clipped")[0] != key()[0]
+    assert key()[1]["blend_controller"] is None
