@@ -76,7 +76,8 @@ def agent_interface(pol: AgentPolicy, task: str, source: object = None) -> dict[
         "residual_scale": float(kw.get("residual_scale", 1.0)) if residual else None,
         "residual_base": kw.get("residual_base", "raw") if residual else None,
         "blend_controller": (
-            canonical(kw["blend_controller"], task) if residual and kw.get("blend_controller")
+            canonical(kw["blend_controller"], task)
+            if residual and kw.get("blend_controller")
             else None
         ),
         "hyperparams": Path(hp).stem if hp else None,

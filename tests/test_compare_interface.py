@@ -217,8 +217,8 @@ def test_the_second_controller_and_the_base_make_a_configuration():
 
     def key(**kw):
         cfg = {"algo": "ppo", "hyperparams_file": "h/ppo_x.yml", "seed": 0}
-        pol = SimpleNamespace(env_kwargs={"action_mode": "residual", "controller": "invdyn@field",
-                                          **kw}, config=cfg, env_id=None, frame_stack=1)  # fmt: skip
+        env = {"action_mode": "residual", "controller": "invdyn@field", **kw}
+        pol = SimpleNamespace(env_kwargs=env, config=cfg, env_id=None, frame_stack=1)
         itf = agent_interface(pol, "tracking")
         return tuple(itf[k] for k in CONFIGURATION_FIELDS), itf
 
