@@ -29,7 +29,11 @@ MODES = [
     (TRK, {"action_mode": "residual", "controller": "pdplus+ifc-dec", "residual_space": "null"}),
     (REG, {"action_mode": "wrench"}),
     (TRK, {"action_mode": "wrench", "null_limit": 2.0}),
-]
+    (REG, {"action_mode": "residual", "controller": "invdyn+ifc", "residual_space": "blend",
+           "blend_controller": "pdplus+ifc"}),
+    (TRK, {"action_mode": "residual", "controller": "invdyn@tuned", "residual_space": "blend",
+           "blend_controller": "pdplus+ifc-est", "residual_base": "clipped"}),
+]  # fmt: skip
 IDS = [f"{e.split('/')[1][:3]}-{'-'.join(map(str, kw.values()))}" for e, kw in MODES]
 RTOL = 1e-12  # one step from the same state
 RTOL_EST = 1e-9  # the eq. (7) estimate: eps * cond(A A^T) (tests/test_ctrl_jit.py)
@@ -59,7 +63,8 @@ def test_one_fused_step_equals_the_numpy_step_from_the_same_state(env_id, kw):
     """Along a fused trajectory (with resets), a copy of the env stepped by the numpy
     path gives the same step to 1e-12: full observation, reward, counts, termination."""
     env = _make(env_id, max_episode_steps=40, **kw)
-    tol = RTOL_EST if "est" in kw.get("controller", "") else RTOL
+    laws = kw.get("controller", "") + kw.get("blend_controller", "")
+    tol = RTOL_EST if "est" in laws else RTOL
     rng = np.random.default_rng(0)
     env.reset(seed=1)
     for k, a in enumerate(_actions(rng, env, 90)):
@@ -75,8 +80,10 @@ def test_one_fused_step_equals_the_numpy_step_from_the_same_state(env_id, kw):
         assert i1["saturation_count"] == i2["saturation_count"], where
         assert i1["action_clipped"] == i2["action_clipped"], where
         core1, core2 = env.unwrapped._core, ref.unwrapped._core
-        if core1._ints is not None and core1._ints.size:
-            _close(core1._ints, core2._ints, tol, f"{where}: integrators")
+        for name in ("_ints", "_ints_b"):  # (a blend's second controller: _ints_b)
+            x, y = getattr(core1, name, None), getattr(core2, name, None)
+            if x is not None and x.size:
+                _close(x, y, tol, f"{where}: integrators {name}")
         if t1 or tr1:
             env.reset()
 
@@ -125,10 +132,13 @@ VEC = [
     ("regulation", {"action_mode": "residual", "controller": "pdplus+ifc-est",
                     "residual_space": "null"}),
     ("regulation", {"action_mode": "wrench", "max_speed": 0.3}),
+    ("tracking", {"action_mode": "residual", "controller": "invdyn+ifc", "residual_space": "blend",
+                  "blend_controller": "pdplus+ifc"}),
 ]  # fmt: skip
 
 
-@pytest.mark.parametrize(("task", "kw"), VEC, ids=["trk-ifc", "reg-est-null", "reg-wrench"])
+@pytest.mark.parametrize(("task", "kw"), VEC, ids=["trk-ifc", "reg-est-null", "reg-wrench",
+                                                   "trk-blend"])  # fmt: skip
 def test_vector_env_fused_equals_numpy_through_autoresets(task, kw):
     """N robots, short episodes: the fused vector env against the numpy one, step by step
     through autoresets (the autoreset steps run the general path: a step of some rows)."""
@@ -218,6 +228,9 @@ def test_where_the_fused_map_runs():
     c = core(REG, action_mode="residual", controller=obj)
     assert c._fused_map is not None and c._law.width == 0  # a reference object: its law
     assert core(REG)._fused_map is None and core(REG)._fused  # torque mode: its own kernel
+    blend = {"action_mode": "residual", "residual_space": "blend", "controller": "invdyn"}
+    assert core(TRK, **blend, blend_controller="pdplus+ifc")._fused_map.split == 3  # two laws
+    assert core(TRK, **blend, blend_controller="pdplus+nsa")._fused_map is None  # B: no law
 
 
 @pytest.mark.parametrize(("env_id", "kw"), MODES[::3], ids=IDS[::3])

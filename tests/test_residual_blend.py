@@ -5,8 +5,10 @@ controllers, tau = tau_A + w (tau_B - tau_A), w = (1 + a) / 2, tau_B from
 (1) a = -1 is the controller alone bit for bit and a = +1 the blend controller alone
 (to round-off), single env and vector env through autoresets, both with integrators;
 (2) the applied torque is exactly the blend of the two controllers replayed on the same
-full observations, clipped to the limits; (3) the blend is on the general path (the
-fused kernel has one law per row) and the option is on the interface the agents record;
+full observations, clipped to the limits; (3) on the ideal envs the blend runs in the
+fused kernel (both laws per row; tests/test_ctrl_jit_env.py checks it against the numpy
+path to 1e-12), on the field envs on the general path, and the option is on the
+interface the agents record;
 (4) bad values are ValueErrors naming what is allowed.
 """
 
@@ -35,7 +37,8 @@ def test_ends_are_the_two_controllers(env_id):
     steps = 200
     blend = gym.make(env_id, **_blend(max_episode_steps=70))
     alone_a = gym.make(env_id, **RES, controller="invdyn+ifc", max_episode_steps=70)
-    alone_a.unwrapped._core._fused_map = None  # the numpy path, as the blend's
+    if blend.unwrapped._core._fused_map is None:  # the blend's path (numba off: numpy)
+        alone_a.unwrapped._core._fused_map = None
     alone_b = gym.make(env_id, **RES, controller="pdplus+ifc", max_episode_steps=70)
     alone_b.unwrapped._core._fused_map = None
     minus, plus = np.full((steps, 6), -1.0), np.full((steps, 6), 1.0)
@@ -86,9 +89,12 @@ def test_torque_is_the_blend_of_the_replayed_controllers():
     assert sat > 0  # the clip was exercised
 
 
-def test_general_path_and_recorded_interface():
+def test_paths_and_recorded_interface():
+    from owmr_gym.backend import get_backend
+
     env = gym.make(TRK, **_blend())
-    assert env.unwrapped._core._fused_map is None
+    assert (env.unwrapped._core._fused_map is None) == (get_backend() == "numpy")
+    assert gym.make(FIELD, **_blend()).unwrapped._core._fused_map is None  # field: general
     assert "blend_controller" in RESIDUAL_ONLY  # the agents' interface keys derive from it
     assert env.unwrapped.cfg.blend_controller == "pdplus+ifc"  # canonical name
 

@@ -30,8 +30,12 @@ class FusedMap:
     """The fixed arguments of the mapped kernel for one core (see :func:`build`)."""
 
     def __init__(self, core: Any, mode: int, lpar: np.ndarray, lipar: np.ndarray,
-                 mpar: np.ndarray, width: int) -> None:  # fmt: skip
+                 mpar: np.ndarray, width: int, split: int | None = None) -> None:  # fmt: skip
         from . import _mapjit
+
+        #: a blend: the kernel's integrators are core._ints (this many columns) then
+        #: core._ints_b side by side; None: core._ints alone
+        self.split = split
 
         self._jit = _mapjit
         cfg, N, n, p = core.cfg, core.N, core.n, core.p
@@ -59,17 +63,31 @@ class FusedMap:
         self._jit = _mapjit
 
     def active(self, core: Any) -> bool:
-        """False if the residual controller's ``predict`` was replaced on the object (then
+        """False if a residual controller's ``predict`` was replaced on the object (then
         the general path calls it, as it calls any controller without a law)."""
-        return not (self.residual and "predict" in getattr(core.ctrl, "__dict__", ()))
+        if not self.residual:
+            return True
+        ctrls = (core.ctrl,) if self.split is None else (core.ctrl, core.ctrl_b)
+        return not any("predict" in getattr(c, "__dict__", ()) for c in ctrls)
 
     def _ints(self, core: Any) -> tuple[np.ndarray, np.ndarray]:
         """(the integrators the kernel reads, the array it writes the new ones into: fresh,
         or the same (N, 0) array when there is nothing to write)."""
+        if self.split is not None:  # a blend: both laws' integrators side by side
+            ints = np.concatenate([core._ints, core._ints_b], axis=1)
+            return ints, (np.empty(self.new_shape) if self.new_shape is not None else ints)
         if self.new_shape is not None:
             return core._ints, np.empty(self.new_shape)
         ints = core._ints if self.residual else self.empty
         return ints, ints
+
+    def _keep(self, core: Any, new: np.ndarray) -> None:
+        """The integrators after a step back into the core."""
+        if self.split is None:
+            core._ints = new
+        else:
+            k = self.split
+            core._ints, core._ints_b = new[:, :k], new[:, k:]
 
     def torques(self, core: Any, a: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(tau (N, 2n), action_clipped (N,), saturation_count (N,)) for finite actions
@@ -86,7 +104,7 @@ class FusedMap:
         self._jit.torques_mapped(a, core._true_full_obs(), ints, self.fp, self.ip,
                                  core.episode_start, tau, cnt, new, status)  # fmt: skip
         if self.residual:
-            core._ints = new
+            self._keep(core, new)
         n_clip, n_sat = cnt[:, 0], cnt[:, 1]
         bad = status != 0
         if bad.any():  # the controller blew up on some robot: zero torque, terminate
@@ -100,8 +118,9 @@ class FusedMap:
         (the same tuple); or None, with the state untouched, if a row fails (a non-finite
         action or controller torque, a numerical error, a reference turning non-finite):
         the caller then runs the general path, which raises or terminates the row."""
-        if self.residual and "predict" in getattr(core.ctrl, "__dict__", ()):
-            return None  # not self.active(core), inlined
+        if self.residual and (self.split is not None or "predict" in core.ctrl.__dict__):
+            if not self.active(core):  # (inlined for one controller)
+                return None
         x0 = core._fo  # core._true_full_obs(), inlined: before the reference moves
         if x0 is None:
             x0 = core._true_full_obs()
@@ -111,7 +130,9 @@ class FusedMap:
         fo, fcs, res = np.empty(shp[0]), np.empty(shp[1]), np.empty(shp[2])
         obs = np.empty(shp[3], np.float32)
         cnt = np.empty((core.N, 2), np.int64)
-        if self.new_shape is not None:  # self._ints(core), inlined
+        if self.split is not None:
+            ints, new = self._ints(core)
+        elif self.new_shape is not None:  # self._ints(core), inlined
             ints, new = core._ints, np.empty(self.new_shape)
         else:
             ints = new = core._ints if self.residual else self.empty
@@ -125,7 +146,10 @@ class FusedMap:
         if not core._fused_end(status, fo, fcs):
             return None
         if self.residual:
-            core._ints = new
+            if self.split is None:
+                core._ints = new
+            else:
+                self._keep(core, new)
         return fo, fcs, obs, res, cnt, ended
 
 
@@ -133,7 +157,7 @@ def build(core: Any) -> FusedMap | None:
     """The :class:`FusedMap` of ``core`` (an EnvCore whose plant the fused kernels can
     step), or None where its mode keeps the general path: the wrench mode's SVD basis
     (v0, v1), a residual controller without a law (or with a per-robot Omega for another
-    batch size), the blend of two controllers."""
+    batch size; a blend: either controller)."""
     cfg = core.cfg
     if cfg.action_mode == "wrench":
         if cfg.null_space == "svd":
@@ -146,9 +170,22 @@ def build(core: Any) -> FusedMap | None:
     law = core._law
     if cfg.action_mode != "residual" or law is None or law.rows not in (0, core.N):
         return None
-    if cfg.residual_space == "blend":  # two laws per row: the general path (not compiled yet)
-        return None
     from . import _mapjit
+
+    if cfg.residual_space == "blend":  # two laws per row, one packed block (see _mapjit)
+        law_b = core._law_b
+        if law_b is None or law_b.rows not in (0, core.N) or core.ctrl_b.dt != core.ctrl.dt:
+            return None
+        lpar_a, lipar_a = law.kernel_args(core.ctrl.dt)
+        lpar_b, lipar_b = law_b.kernel_args(core.ctrl_b.dt)
+        lipar_b = lipar_b.copy()
+        lipar_b[6:10] += len(lpar_a)  # control_law.LIPAR: o_gain, o_mz, o_omega, o_prm
+        mode = _mapjit.RESIDUAL_BLEND
+        if cfg.residual_base == "clipped":
+            mode += _mapjit.CLIPPED_BASE
+        return FusedMap(core, mode, np.concatenate([lpar_a, lpar_b]),
+                        np.concatenate([lipar_a, lipar_b]), np.ones(2 * core.n),
+                        law.width + law_b.width, split=law.width)  # fmt: skip
 
     codes = {"full": _mapjit.RESIDUAL_FULL, "null": _mapjit.RESIDUAL_NULL,
              "cap": _mapjit.RESIDUAL_CAP}  # fmt: skip

@@ -16,6 +16,12 @@ float blocks, the law's lipar ip's extra ints). The modes (``ip[IP_MODE]``):
   whose torque ends at it counts as saturated, as in :func:`.actions.torques`);
 - RESIDUAL_CAP: tau = clip(tau_ref, -c, c), c = max(0, torque_limit + min(0, u)), u as
   above; the saturated count is the motors the cap cuts (abs(tau_ref) > c);
+- RESIDUAL_BLEND: tau = tau_ref + (1 + clip(a)) / 2 (tau_B - tau_ref) per motor, tau_B
+  the second law's torque (``residual_space="blend"``); b = that blend, clipped with
+  CLIPPED_BASE. The packed law block holds both laws: lpar = lpar_A | lpar_B, lipar =
+  lipar_A | lipar_B with B's offsets shifted by len(lpar_A) (B reads the period dt at
+  lpar[0], A's: one env dt), and the integrators are one array per row, A's width
+  lipar_A[4] first, then B's;
 - WRENCH (v2, the projector): tau = J^T w + N u, w the body wrench clip(a[:3]) *
   wrench_limit rotated to the world frame, u = clip(a[3:]) * null_limit (eq. 4).
 
@@ -40,11 +46,13 @@ from ._envjit import unpack as _unpack
 
 __all__ = [
     "step_mapped", "step_mapped_parallel", "torques_mapped", "RESIDUAL_FULL", "RESIDUAL_NULL",
-    "WRENCH", "RESIDUAL_CAP", "CLIPPED_BASE", "BAD_CONTROL",
+    "WRENCH", "RESIDUAL_CAP", "RESIDUAL_BLEND", "CLIPPED_BASE", "BAD_CONTROL", "LAW_INTS",
 ]  # fmt: skip
 
 RESIDUAL_FULL, RESIDUAL_NULL, WRENCH, RESIDUAL_CAP = 0, 1, 2, 3  #: mode codes (ip[IP_MODE])
 CLIPPED_BASE = 4  #: added to a residual mode code: the residual's base is clip(tau_ref)
+RESIDUAL_BLEND = 8  #: a mode code too (CLIPPED_BASE may be added)
+LAW_INTS = 10  #: the length of one law's lipar (control_law.LIPAR)
 BAD_CONTROL = -2  #: status: the controller's torque is not finite (nothing written)
 
 
@@ -54,10 +62,10 @@ def _torque(j, mode, a, x0, s0, ints, zero, starting, lim, pprm, lpar, lipar, mp
     """Row j's torque into t (2n,) (a view of fo's tau slot) and its counts into cnt[j]
     (clipped entries, saturated motors); new[j] the controller's new integrators. x0[j]
     is the row's full observation, s0 its state (2n + 6,). Returns 0, BAD_ACTION or
-    BAD_CONTROL. tb (2n,) scratch: the raw tau_ref of a clipped base."""
+    BAD_CONTROL. tb (2n,) scratch: the raw tau_ref of a clipped base, a blend's tau_B."""
     nq = lim.shape[0]
     n = nq // 2
-    clipped = mode >= CLIPPED_BASE  # residual_base="clipped"
+    clipped = (mode & CLIPPED_BASE) != 0  # residual_base="clipped"
     if clipped:
         mode = mode - CLIPPED_BASE
     c, finite = clip_row(a, j, mpar, buf, 0)  # clip(a) * (scale | wrench and null limits)
@@ -79,6 +87,20 @@ def _torque(j, mode, a, x0, s0, ints, zero, starting, lim, pprm, lpar, lipar, mp
         null_project(Jb, G, buf[3:], v)
         for k in range(nq):  # Eq. (4): tau = J^T w + N u, J^T = Jbar (Jbar^T Jbar)^-1
             t[k] = (Jb[k, 0] * g0 + Jb[k, 1] * g1 + Jb[k, 2] * g2) + v[k]
+    elif mode == RESIDUAL_BLEND:  # actions.ResidualMap: tau_ref + w (tau_B - tau_ref)
+        src = zero if starting[j] else ints[j]
+        ka = lipar[4]
+        nw = new[j]
+        if not law_row(x0[j], src[:ka], nw[:ka], t, j, lpar, lipar):
+            return BAD_CONTROL
+        if not law_row(x0[j], src[ka:], nw[ka:], tb, j, lpar, lipar[LAW_INTS:]):
+            return BAD_CONTROL
+        for k in range(nq):
+            t[k] = t[k] + 0.5 * (1.0 + buf[k]) * (tb[k] - t[k])
+        if clipped:
+            for k in range(nq):
+                tb[k] = t[k]
+                t[k] = max(min(t[k], lim[k]), -lim[k])
     else:
         src = zero if starting[j] else ints[j]
         if not law_row(x0[j], src, new[j], t, j, lpar, lipar):
