@@ -12,6 +12,7 @@ import argparse
 import math
 import re
 
+import gymnasium as gym
 import pytest
 
 import agents.bench as bench
@@ -136,15 +137,23 @@ def _finite_positive(x):
 
 
 def test_modes_cover_issue_10():
-    """Residual: both tasks x PD+ / inverse dynamics x with / without IFC x full / null;
+    """Residual: both tasks x PD+ / inverse dynamics x with / without IFC x full / null,
+    and the cap and blend spaces on each task's own law with the IFC (vector rows too);
     wrench on both tasks; the vector env and PPO rows time residual and wrench per task."""
     res = {(m.env_id, m.kwargs["controller"], m.kwargs["residual_space"]) for m in modes.MODES
            if m.kwargs.get("action_mode") == "residual"}  # fmt: skip
     ids = {envs.TASKS[t].env_id for t in ("regulation", "tracking")}
+    own = {envs.TASKS[t].env_id: envs.TASKS[t].controller + "+ifc" for t in envs.TASKS}
     assert res == {
         (e, c + i, s) for e in ids for c in ("pdplus", "invdyn") for i in ("", "+ifc")
         for s in ("full", "null")
-    }  # fmt: skip
+    } | {(e, own[e], s) for e in ids for s in ("cap", "blend")}  # fmt: skip
+    from owmr_gym.backend import get_backend
+
+    for m in modes.MODES:  # the structured spaces run on the fused kernel, timed vectorised
+        if m.kwargs.get("residual_space") in ("cap", "blend"):
+            fused = gym.make(m.env_id, **m.kwargs).unwrapped._core._fused_map is not None
+            assert m.vector and fused == (get_backend() != "numpy")
     for sel in ("vector", "ppo"):
         picked = [m for m in modes.MODES if getattr(m, sel)]
         for e in ids:

@@ -65,12 +65,21 @@ def _modes() -> tuple[Mode, ...]:
                     own = ctrl == spec.controller and ifc == "+ifc"
                     vec = own or (name == "invdyn+ifc" and space == "full")
                     out.append(Mode(f"residual {name} {space}", spec.env_id, kw, vec, own))
+        own = spec.controller + "+ifc"  # the spaces of issue 11 on the task's own law
+        cap = {"action_mode": "residual", "controller": own, "residual_space": "cap",
+               "residual_scale": 0.7}  # fmt: skip
+        other = "pdplus+ifc" if spec.controller == "invdyn" else "invdyn+ifc"
+        blend = {"action_mode": "residual", "controller": own, "residual_space": "blend",
+                 "blend_controller": other}  # fmt: skip
+        out.append(Mode(f"residual {own} cap", spec.env_id, cap, True))
+        out.append(Mode(f"residual {own} blend {other}", spec.env_id, blend, True))
         out.append(Mode("wrench", spec.env_id, {"action_mode": "wrench"}, True, True))
     return tuple(out)
 
 
 #: the modes timed: residual (both tasks, PD+ and inverse dynamics, with and without
-#: the IFC, full and null residual) and wrench (v2)
+#: the IFC, full and null residual; the cap and blend spaces on the task's own law with
+#: the IFC) and wrench (v2)
 MODES: tuple[Mode, ...] = _modes()
 
 _TORQUE = Mode("torque", TASKS["regulation"].env_id, {}, True, True)
