@@ -43,7 +43,8 @@ AGG = "PPO residual on pdplus [x], 2 training seeds"  # an edited label: says pd
 
 def _iface(ctrl, seed, agg, **kw):
     return {"algo": "ppo", "action_mode": "residual", "controller": ctrl,
-            "residual_space": "null", "residual_scale": 1.0, "hyperparams": "ppo_null",
+            "residual_space": "null", "residual_scale": 1.0, "residual_base": "raw",
+            "blend_controller": None, "hyperparams": "ppo_null",
             "frame_stack": 1,
             "trained_env_id": "owmr_gym/Tracking-v2", "seed": seed,
             "env_kwargs": {"action_mode": "residual", "controller": ctrl, **kw},
@@ -286,3 +287,28 @@ def test_structured_base_is_the_best_reference_without_a_cap(mp):
     capped["gains"], capped["mean"] = "field-capped", {"return": -1.0}
     js["rows"].append(capped)
     assert best_uncapped(js) == mp._best_uncapped(js) == "inverse-dynamics-tuned"
+
+
+def test_sharpness_table_reads_its_file_and_refuses_a_stale_one(mp, tmp_path, monkeypatch):
+    """The rows are the file's steps (cost interval from its mean and se; slope medians and
+    the count of directions over |t| = 2 from its per-direction entries); a file measured
+    around another best reference is refused, naming the script."""
+    js = synthetic()
+    d = tmp_path / "benchmark" / "sec"
+    d.mkdir(parents=True)
+    monkeypatch.setattr(mp, "DOCS", tmp_path)
+    assert mp.sharpness_table("sec", js) is None  # no file: no section
+    slopes = [{"mean": m, "se": 1.0, "t": m} for m in (-3.0, 0.5, 1.0, 2.5)]
+    step = {"nu": 0.005, "zero_return": -150.0, "cost": {"mean": -2.0, "se": 0.5, "t": -4.0},
+            "slopes": slopes, "abs_t_median": 1.75, "abs_t_over_2": 2}  # fmt: skip
+    sh = {"command": "python docs/benchmark/sharpness.py --sections sec", "env_id": js["env_id"],
+          "best_reference": js["best_reference"], "env_kwargs": {"controller": "invdyn@tuned"},
+          "hyperparams": "agents/hyperparams/ars_residual_field.yml", "directions": 4,
+          "episodes": 32, "zero_policy_return": -150.0, "steps": {"0.005": step}}  # fmt: skip
+    f = d / "sharpness.json"
+    f.write_text(json.dumps(sh))
+    row = next(r for r in mp.sharpness_table("sec", js).splitlines() if r.startswith("| 0.005"))
+    assert row == "| 0.005 | -2.00 [-2.98, -1.02] | 1.75 | 1.8 | 2 of 4 |"
+    f.write_text(json.dumps({**sh, "best_reference": "pd-plus-tuned"}))
+    with pytest.raises(ValueError, match=r"re-run python docs/benchmark/sharpness\.py"):
+        mp.sharpness_table("sec", js)

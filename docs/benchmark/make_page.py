@@ -428,6 +428,46 @@ def structured_table(section: str, js: dict) -> str | None:
     return "\n".join(out)
 
 
+def sharpness_table(section: str, js: dict) -> str | None:
+    """What a residual policy search sees around the best reference
+    (``docs/benchmark/sharpness.py``'s ``sharpness.json``), or None without one; a file
+    for another best reference or env is refused (re-run the script)."""
+    f = DOCS / "benchmark" / section / "sharpness.json"
+    if not f.is_file():
+        return None
+    sh = json.loads(f.read_text())
+    if sh["best_reference"] != js["best_reference"] or sh["env_id"] != js["env_id"]:
+        raise ValueError(
+            f"{f} was measured around {sh['best_reference']} on {sh['env_id']}, not "
+            f"{section}'s best reference {js['best_reference']}; re-run "
+            "python docs/benchmark/sharpness.py"
+        )
+    K, M = sh["directions"], sh["episodes"]
+    out = [
+        f"A linear residual policy a = clip(W (o - mu) / sigma + b) on top of "
+        f"**{sh['best_reference']}** (`{sh['env_kwargs']['controller']}`, the ARS agents' "
+        f"interface, `{sh['hyperparams']}`), at W = 0, b = 0 (the reference itself, "
+        f"{sh['zero_policy_return']:.1f} on these {M} episodes): {K} random directions "
+        f"played with both signs at step nu on the same {M} episodes (`{sh['command']}`). "
+        "*cost*: (R+ + R-) / 2 - R0, what exploring at nu costs (negative at a maximum); "
+        "*slope*: per direction (R+ - R-) / 2 and its t over the episodes, what a search "
+        "step can follow:",
+        "",
+        "| nu | cost: mean [95% t] | slope: median abs(mean) | slope: median abs(t) "
+        "| directions with abs(t) > 2 |",
+        "|---|---|---|---|---|",
+    ]
+    for s in sh["steps"].values():
+        c = s["cost"]
+        half = 1.96 * c["se"]  # (M >= 30 episodes: the normal quantile)
+        slope = np.median([abs(x["mean"]) for x in s["slopes"]])
+        out.append(
+            f"| {s['nu']:g} | {c['mean']:+.2f} [{c['mean'] - half:+.2f}, {c['mean'] + half:+.2f}] "
+            f"| {slope:.2f} | {s['abs_t_median']:.1f} | {s['abs_t_over_2']} of {K} |"
+        )
+    return "\n".join(out)
+
+
 def main() -> None:
     parts = [(DOCS / "benchmark" / "intro.md").read_text().rstrip()]
     for section, task in SECTIONS:
@@ -453,6 +493,10 @@ def main() -> None:
         if sb:
             parts.append("### The agents' structures without learning "
                          f"(`docs/benchmark/{section}/structured.json`)\n\n{sb}")  # fmt: skip
+        sp = sharpness_table(section, js)
+        if sp:
+            parts.append("### What a search around the best reference sees "
+                         f"(`docs/benchmark/{section}/sharpness.json`)\n\n{sp}")  # fmt: skip
         lc = curves(section)
         if lc:
             parts.append(f"### Learning curves (`docs/benchmark/{section}/curves/`)\n\n{lc}")
