@@ -22,7 +22,6 @@ Writes ``docs/benchmark/SECTION/sharpness.json``; ``make_page.py`` shows it.
 
 from __future__ import annotations
 
-import argparse
 import json
 import sys
 import time
@@ -30,6 +29,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from _sections import run_sections
 
 import owmr_gym  # noqa: F401  (registers the envs)
 from agents.train import load_hyperparams
@@ -126,22 +126,16 @@ def run_section(section: str) -> dict[str, Any]:
     }
 
 
+def _report(section: str, res: dict[str, Any]) -> None:
+    for nu, s in res["steps"].items():
+        c = s["cost"]
+        print(f"{section} nu={nu}: cost {c['mean']:+.2f} (se {c['se']:.2f}); |t| median "
+              f"{s['abs_t_median']:.1f}, {s['abs_t_over_2']} of {res['directions']} over 2 "
+              f"({res['seconds']} s)")  # fmt: skip
+
+
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--sections", nargs="+", default=list(SECTIONS), choices=list(SECTIONS))
-    args = ap.parse_args(argv)
-    for section in args.sections:
-        res = run_section(section)
-        path = ROOT / "docs" / "benchmark" / section / "sharpness.json"
-        path.write_text(json.dumps(res, indent=1) + "\n")
-        for nu, s in res["steps"].items():
-            c = s["cost"]
-            print(
-                f"{section} nu={nu}: cost {c['mean']:+.2f} (se {c['se']:.2f}); |t| median "
-                f"{s['abs_t_median']:.1f}, {s['abs_t_over_2']} of {res['directions']} over 2"
-            )
-        print(f"wrote {path} in {res['seconds']} s")
-    return 0
+    return run_sections(__doc__, SECTIONS, "sharpness.json", run_section, _report, argv)
 
 
 if __name__ == "__main__":

@@ -27,7 +27,6 @@ reproduces the page's returns of A. Writes
 
 from __future__ import annotations
 
-import argparse
 import json
 import sys
 import time
@@ -35,6 +34,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from _sections import run_sections
 
 import owmr_gym  # noqa: F401  (registers the envs)
 from agents.compare import best_uncapped
@@ -210,21 +210,16 @@ def run_section(section: str) -> dict[str, Any]:
     }
 
 
+def _report(section: str, res: dict[str, Any]) -> None:
+    for kind, s in res["structures"].items():
+        d = s["vs_best_reference"]
+        print(f"{section} {kind}: {s['policy']}: {s['mean_return']:.1f} "
+              f"({d['mean']:+.1f} [{d['t_low']:+.1f}, {d['t_high']:+.1f}] vs "
+              f"{res['best_reference']}) in {s['seconds']} s")  # fmt: skip
+
+
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--sections", nargs="+", default=list(SECTIONS), choices=list(SECTIONS))
-    args = ap.parse_args(argv)
-    for section in args.sections:
-        res = run_section(section)
-        path = ROOT / "docs" / "benchmark" / section / "structured.json"
-        path.write_text(json.dumps(res, indent=1) + "\n")
-        for kind, s in res["structures"].items():
-            d = s["vs_best_reference"]
-            print(f"{section} {kind}: {s['policy']}: {s['mean_return']:.1f} "
-                  f"({d['mean']:+.1f} [{d['t_low']:+.1f}, {d['t_high']:+.1f}] vs "
-                  f"{res['best_reference']}) in {s['seconds']} s")  # fmt: skip
-        print(f"wrote {path}")
-    return 0
+    return run_sections(__doc__, SECTIONS, "structured.json", run_section, _report, argv)
 
 
 if __name__ == "__main__":
