@@ -253,9 +253,10 @@ def test_structured_table_reads_its_file_and_refuses_a_stale_one(mp, tmp_path, m
         mp.structured_table("sec", js)
 
 
-def test_structured_agents_are_the_page_aggregates_of_that_space():
+def test_structured_agents_are_the_page_aggregates_of_that_space(monkeypatch):
     """The agents a structure is compared with are the aggregates whose interface has that
     residual space, their per-episode return the mean over the members."""
+    monkeypatch.syspath_prepend(str(REPO / "docs/benchmark"))  # as when run as a script
     path = REPO / "docs/benchmark/structured.py"
     spec = importlib.util.spec_from_file_location("structured", path)
     st = importlib.util.module_from_spec(spec)
