@@ -220,7 +220,8 @@ def test_a_model_of_another_algorithm_is_a_clear_error(tmp_path):
     from stable_baselines3 import TD3
 
     TD3("MlpPolicy", gym.make("Pendulum-v1"), device="cpu").save(tmp_path / "td3.zip")
-    with pytest.raises(ValueError, match=r"not a PPO, SAC, TQC or ARS model.*td3.*ppo, sac, tqc, ars"):
+    msg = r"not a PPO, SAC, TQC or ARS model.*td3.*ppo, sac, tqc, ars"
+    with pytest.raises(ValueError, match=msg):
         load_agent(tmp_path / "td3.zip")
 
 
