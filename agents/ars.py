@@ -33,7 +33,6 @@ import numpy as np
 import torch as th
 from sb3_contrib import ARS
 from stable_baselines3.common.callbacks import BaseCallback
-from stable_baselines3.common.vec_env import VecNormalize
 
 __all__ = ["PairedARS", "TRAIN_SEED_MIN", "episode_seeds"]
 
@@ -83,11 +82,23 @@ class PairedARS(ARS):
                 f"PairedARS batches linear policies only (policy 'LinearPolicy'); this policy's "
                 f"parameters have shapes {shapes}"
             )
-        venv = self.env
-        if isinstance(venv, VecNormalize) and venv.norm_reward:
+        if getattr(self.policy, "squash_output", False):
+            raise ValueError(
+                "PairedARS searches the linear output itself (clipped to the action space); "
+                "a squashed (tanh) policy would act otherwise than searched: use "
+                "squash_output=False"
+            )
+        vn = self._vec_normalize_env  # also inside a VecFrameStack
+        if vn is not None and vn.norm_reward:
             raise ValueError(
                 "PairedARS ranks candidates by their true returns: use "
                 "normalize: {'norm_obs': True, 'norm_reward': False}"
+            )
+        if self.alive_bonus_offset != 0 or self.n_eval_episodes != 1:
+            raise ValueError(
+                "PairedARS plays one episode per env (M = n_envs / (2 n_delta) per candidate) "
+                "and adds no alive bonus: leave n_eval_episodes=1 and alive_bonus_offset=0, got "
+                f"{self.n_eval_episodes} and {self.alive_bonus_offset}"
             )
 
     def set_parameters(self, load_path_or_dict: Any, exact_match: bool = True,
@@ -126,7 +137,7 @@ class PairedARS(ARS):
         done = np.zeros(N, dtype=bool)
         ret = np.zeros(N)
         length = np.zeros(N, dtype=np.int64)
-        norm = venv if isinstance(venv, VecNormalize) else None
+        norm = self._vec_normalize_env  # (true rewards: norm_reward is off, checked)
         while not done.all():
             o = np.asarray(obs, dtype=np.float32).reshape(P, M, -1)
             a = np.einsum("pad,pmd->pma", W, o) + b[:, None, :]  # robot r: candidate r // M
@@ -177,7 +188,7 @@ class PairedARS(ARS):
         )
         callback.on_training_start(locals(), globals())
         while self.num_timesteps < total and not self._stopped:
-            self._update_current_progress_remaining(self.num_timesteps, total_timesteps)
+            self._update_current_progress_remaining(self.num_timesteps, total)
             self._do_one_update(callback, async_eval)
             if log_interval is not None and self._n_updates % log_interval == 0:
                 self.dump_logs()

@@ -310,6 +310,12 @@ def make_config(
         if checkpoint_freq is not None
         else max(total // 4, rollout)
     )
+    if spec.search and (eval_freq is None or checkpoint_freq is None):
+        # a default period in whole iterations: evaluate and checkpoint between two, where
+        # the search's state is complete (agents.ars)
+        ceil = lambda x: -(-x // rollout) * rollout  # noqa: E731
+        ef = ef if eval_freq is not None else ceil(ef)
+        cf = cf if checkpoint_freq is not None else ceil(cf)
     make_env(task, ekw, eid).close()  # the env keywords, before anything is written
     return {
         "format": CONFIG_FORMAT,

@@ -113,9 +113,55 @@ def test_the_layout_and_the_rewards_are_checked():
         PairedARS("LinearPolicy", _venv(8, norm_reward=True), n_delta=2)
     with pytest.raises(ValueError, match="linear policies only"):
         PairedARS("MlpPolicy", _venv(8), n_delta=2)
+    with pytest.raises(ValueError, match="squash_output=False"):  # same shapes, a tanh after
+        PairedARS("LinearPolicy", _venv(8), n_delta=2, policy_kwargs={"squash_output": True})
+    for kw in ({"alive_bonus_offset": -1.0}, {"n_eval_episodes": 3}):
+        with pytest.raises(ValueError, match="n_eval_episodes=1 and alive_bonus_offset=0"):
+            PairedARS("LinearPolicy", _venv(8), n_delta=2, **kw)
     model = PairedARS("LinearPolicy", _venv(8), n_delta=2)
     with pytest.raises(ValueError, match="async_eval is not supported"):
         model.evaluate_candidates(th.zeros((4, model.n_params)), _Recorder(), object())
+
+
+def test_the_batched_candidates_act_as_the_policy_would():
+    """The actions evaluate_candidates computes for a candidate are the policy's own
+    prediction with that candidate's parameters loaded (the layout of W and b)."""
+    model = _model(seed=2)
+    rng = np.random.default_rng(0)
+    cand = th.as_tensor(rng.normal(0, 0.3, (model.pop_size, model.n_params)), dtype=th.float32)
+    W, b = model._split(cand)
+    obs = rng.normal(size=(model.pop_size, 2, W.shape[2])).astype(np.float32)
+    a = np.clip(np.einsum("pad,pmd->pma", W, obs) + b[:, None, :], -1, 1)
+    for p in range(model.pop_size):
+        model.policy.load_from_vector(cand[p].numpy())
+        want = model.policy.predict(obs[p], deterministic=True)[0]
+        np.testing.assert_allclose(a[p], want, rtol=0, atol=1e-5)
+
+
+def test_a_search_defaults_to_periods_of_whole_iterations(tmp_path):
+    from agents.train import make_config
+
+    hp = tmp_path / "tiny_ars.yml"
+    hp.write_text(TINY)
+    cfg = make_config("tracking", "ars", hyperparams=hp, timesteps=1000)
+    it = 8 * STEPS  # an episode on each of the 8 envs
+    assert cfg["eval_freq"] % it == 0 and cfg["checkpoint_freq"] % it == 0
+    assert cfg["eval_freq"] >= 100 and cfg["checkpoint_freq"] >= 250  # total // 10, // 4
+
+
+def test_a_stop_at_the_last_step_keeps_the_finished_update():
+    """A callback that says stop at an iteration's last step (run after the update) ends
+    learning with that update kept."""
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    class StopAtEnd(BaseCallback):
+        def _on_step(self) -> bool:
+            return self.n_calls < STEPS  # False at the STEPS-th call: the deferred one
+
+    model = _model(seed=4)
+    model.learn(5 * 8 * STEPS, callback=StopAtEnd())
+    assert model._n_updates == 1 and model.weights.abs().sum() > 0
+    assert model.num_timesteps == 8 * STEPS
 
 
 def test_an_interrupted_iteration_does_not_move_theta():

@@ -291,9 +291,10 @@ def test_structured_base_is_the_best_reference_without_a_cap(mp):
 
 
 def test_sharpness_table_reads_its_file_and_refuses_a_stale_one(mp, tmp_path, monkeypatch):
-    """The rows are the file's steps (cost interval from its mean and se; slope medians and
-    the count of directions over |t| = 2 from its per-direction entries); a file measured
-    around another best reference is refused, naming the script."""
+    """The rows are the file's steps (cost interval from its mean and se with the t
+    quantile of its episodes; the per-direction cost range; slope medians and the count of
+    directions over |t| = 2 from its per-direction entries, not from its summary fields);
+    a file measured around another best reference or on another env is refused."""
     js = synthetic()
     d = tmp_path / "benchmark" / "sec"
     d.mkdir(parents=True)
@@ -301,7 +302,8 @@ def test_sharpness_table_reads_its_file_and_refuses_a_stale_one(mp, tmp_path, mo
     assert mp.sharpness_table("sec", js) is None  # no file: no section
     slopes = [{"mean": m, "se": 1.0, "t": m} for m in (-3.0, 0.5, 1.0, 2.5)]
     step = {"nu": 0.005, "zero_return": -150.0, "cost": {"mean": -2.0, "se": 0.5, "t": -4.0},
-            "slopes": slopes, "abs_t_median": 1.75, "abs_t_over_2": 2}  # fmt: skip
+            "cost_by_direction": [-3.5, -1.0, -2.0, -1.5],
+            "slopes": slopes, "abs_t_median": 99.0, "abs_t_over_2": 99}  # fmt: skip
     sh = {"command": "python docs/benchmark/sharpness.py --sections sec", "env_id": js["env_id"],
           "best_reference": js["best_reference"], "env_kwargs": {"controller": "invdyn@tuned"},
           "hyperparams": "agents/hyperparams/ars_residual_field.yml", "directions": 4,
@@ -309,7 +311,8 @@ def test_sharpness_table_reads_its_file_and_refuses_a_stale_one(mp, tmp_path, mo
     f = d / "sharpness.json"
     f.write_text(json.dumps(sh))
     row = next(r for r in mp.sharpness_table("sec", js).splitlines() if r.startswith("| 0.005"))
-    assert row == "| 0.005 | -2.00 [-2.98, -1.02] | 1.75 | 1.8 | 2 of 4 |"
-    f.write_text(json.dumps({**sh, "best_reference": "pd-plus-tuned"}))
-    with pytest.raises(ValueError, match=r"re-run python docs/benchmark/sharpness\.py"):
-        mp.sharpness_table("sec", js)
+    assert row == "| 0.005 | -2.00 [-3.02, -0.98] | -3.50 .. -1.00 | 1.75 | 1.8 | 2 of 4 |"
+    for bad in ({"best_reference": "pd-plus-tuned"}, {"env_id": "owmr_gym/TrackingField-v0"}):
+        f.write_text(json.dumps({**sh, **bad}))
+        with pytest.raises(ValueError, match=r"re-run python docs/benchmark/sharpness\.py"):
+            mp.sharpness_table("sec", js)

@@ -453,17 +453,23 @@ def sharpness_table(section: str, js: dict) -> str | None:
         "*slope*: per direction (R+ - R-) / 2 and its t over the episodes, what a search "
         "step can follow:",
         "",
-        "| nu | cost: mean [95% t] | slope: median abs(mean) | slope: median abs(t) "
-        "| directions with abs(t) > 2 |",
-        "|---|---|---|---|---|",
+        "| nu | cost: mean [95% t] | cost per direction: min .. max "
+        "| slope: median abs(mean) | slope: median abs(t) | directions with abs(t) > 2 |",
+        "|---|---|---|---|---|---|",
     ]
+    from scipy.stats import t as student
+
+    q = float(student.ppf(0.975, M - 1))
     for s in sh["steps"].values():
-        c = s["cost"]
-        half = 1.96 * c["se"]  # (M >= 30 episodes: the normal quantile)
-        slope = np.median([abs(x["mean"]) for x in s["slopes"]])
+        c, by = s["cost"], s["cost_by_direction"]
+        half = q * c["se"]
+        slopes = s["slopes"]
+        ts = [abs(x["t"]) for x in slopes]
         out.append(
             f"| {s['nu']:g} | {c['mean']:+.2f} [{c['mean'] - half:+.2f}, {c['mean'] + half:+.2f}] "
-            f"| {slope:.2f} | {s['abs_t_median']:.1f} | {s['abs_t_over_2']} of {K} |"
+            f"| {min(by):+.2f} .. {max(by):+.2f} "
+            f"| {np.median([abs(x['mean']) for x in slopes]):.2f} | {np.median(ts):.1f} "
+            f"| {sum(v > 2 for v in ts)} of {K} |"
         )
     return "\n".join(out)
 

@@ -7,13 +7,15 @@ from a zero linear policy on top of the section's best reference, in the residua
 that YAML, and move along the paired differences R(theta + nu delta) - R(theta - nu delta)
 of random directions delta. This script measures, at theta = 0 and for each step nu of
 :data:`NUS`, what such a search sees: :data:`DIRECTIONS` random directions (W, b) ~ N(0, I)
-of the policy a = clip(W (o - mu) / sigma + b, -1, 1), mu and sigma the observation
-statistics of the zero policy's own rollouts, each played with both signs on the same
-:data:`EPISODES` episodes (seeds :data:`SEED0` + i, disjoint from every other seed set),
-side by side on one vector env with the zero policy:
+of the policy a = clip(W o~ + b, -1, 1), o~ = clip((o - mu) / sqrt(var + 1e-8), +-10)
+as VecNormalize normalises (mu, var: the zero policy's own rollouts), each played with
+both signs on the same :data:`EPISODES` episodes (seeds :data:`SEED0` + i, disjoint from
+every other seed set, the ARS training seeds included), side by side on one vector env
+with the zero policy:
 
 - ``cost``: (R+ + R-) / 2 - R0 per episode, the mean over directions: what exploring at
-  step nu costs (second order; a negative number at every nu is a maximum);
+  step nu costs (second order; a negative number at every nu is a maximum); also per
+  direction (``cost_by_direction``: the mean over the episodes);
 - ``slope``: per direction the paired difference (R+ - R-) / 2 over the episodes, its mean,
   standard error and t = mean / se: what a search step can follow (first order).
 
@@ -41,7 +43,9 @@ SECTIONS = {"tracking-field": "tracking", "regulation-field": "regulation"}
 NUS = (0.02, 0.005, 0.00125)  #: the search steps (per weight, normalised observations)
 DIRECTIONS = 16
 EPISODES = 32
-SEED0 = 5 * 10**6
+SEED0 = 2 * 10**6  #: below agents.ars.TRAIN_SEED_MIN, above the validation seeds 10**6 + j
+CLIP = 10.0  #: VecNormalize's clip_obs
+EPS = 1e-8  #: VecNormalize's epsilon
 
 
 Norm = tuple[np.ndarray, np.ndarray] | None
@@ -57,7 +61,7 @@ def _rollout(venv: Any, seeds: list[int], W: np.ndarray, b: np.ndarray,
     ret, done, seen = np.zeros(N), np.zeros(N, bool), []
     while not done.all():
         seen.append(obs[~done].copy())
-        o = obs if norm is None else (obs - norm[0]) / norm[1]
+        o = obs if norm is None else np.clip((obs - norm[0]) / norm[1], -CLIP, CLIP)
         a = np.clip(np.einsum("rad,rd->ra", W, o) + b, -1.0, 1.0)
         obs, r, term, trunc, _ = venv.step(a.astype(np.float32))
         ret[~done] += r[~done]
@@ -87,7 +91,7 @@ def run_section(section: str) -> dict[str, Any]:
     z = gym.make_vec(env_id, M, vectorization_mode="vector_entry_point", **kw)
     r0, seen = _rollout(z, seeds, *zeros(M), None)
     z.close()
-    norm = (seen.mean(axis=0), seen.std(axis=0) + 1e-8)
+    norm = (seen.mean(axis=0), np.sqrt(seen.var(axis=0) + EPS))
     rng = np.random.default_rng(0)
     out: dict[str, Any] = {}
     for nu in NUS:
@@ -106,6 +110,7 @@ def run_section(section: str) -> dict[str, Any]:
             "nu": nu,
             "zero_return": float(zero.mean()),
             "cost": _t(cost),
+            "cost_by_direction": ((plus + minus) / 2 - zero).mean(axis=1).tolist(),
             "slopes": slopes,
             "abs_t_median": float(np.median([abs(s["t"]) for s in slopes])),
             "abs_t_over_2": int(sum(abs(s["t"]) > 2 for s in slopes)),

@@ -97,6 +97,8 @@ def _torque(j, mode, a, x0, s0, ints, zero, starting, lim, pprm, lpar, lipar, mp
             return BAD_CONTROL
         for k in range(nq):
             t[k] = t[k] + 0.5 * (1.0 + buf[k]) * (tb[k] - t[k])
+            if not math.isfinite(t[k]):  # two finite laws whose blend overflows, as numpy
+                return BAD_CONTROL
         if clipped:
             for k in range(nq):
                 tb[k] = t[k]
