@@ -444,7 +444,8 @@ def sharpness_table(section: str, js: dict) -> str | None:
         )
     K, M = sh["directions"], sh["episodes"]
     out = [
-        f"A linear residual policy a = clip(W (o - mu) / sigma + b) on top of "
+        f"A linear residual policy a = clip(W o~ + b), o~ the observation normalised as "
+        f"VecNormalize does (the zero policy's statistics, clipped at +-10), on top of "
         f"**{sh['best_reference']}** (`{sh['env_kwargs']['controller']}`, the ARS agents' "
         f"interface, `{sh['hyperparams']}`), at W = 0, b = 0 (the reference itself, "
         f"{sh['zero_policy_return']:.1f} on these {M} episodes): {K} random directions "
