@@ -127,7 +127,11 @@ def load_run(path: str | Path) -> Run:
 
 def load_runs(paths: Sequence[str | Path], task: str | None = None) -> list[Run]:
     """Load runs that can be averaged: at least one, all of ``task`` (when given), the same
-    env id, env keywords and evaluation episodes, and the same evaluation timesteps."""
+    env id, env keywords and evaluation episodes, and the same evaluation timesteps, or the
+    same number of evaluations each less than half the first run's shortest evaluation
+    interval from the first run's (e.g. a run resumed from a checkpoint taken mid-way
+    through an ARS iteration, whose step count includes that iteration's partial steps);
+    :func:`learning_curve` then plots each evaluation at the runs' mean step."""
     if not paths:
         raise ValueError("no runs given: pass one or more owmr train run directories")
     if task is not None and task not in TASKS:
@@ -148,7 +152,7 @@ def load_runs(paths: Sequence[str | Path], task: str | None = None) -> list[Run]
                 f"runs differ in evaluation episodes: {first.path} has "
                 f"{first.results.shape[1]}, {r.path} has {r.results.shape[1]}"
             )
-        if not np.array_equal(r.timesteps, first.timesteps):
+        if not _same_evaluations(r.timesteps, first.timesteps):
             raise ValueError(
                 f"runs have different evaluation timesteps: {first.path} "
                 f"{first.timesteps.tolist()}, {r.path} {r.timesteps.tolist()}; "
@@ -158,6 +162,16 @@ def load_runs(paths: Sequence[str | Path], task: str | None = None) -> list[Run]
     if len(set(seeds)) != len(seeds):
         raise ValueError(f"two runs have the same training seed ({seeds}): pass each run once")
     return runs
+
+
+def _same_evaluations(t: np.ndarray, ref: np.ndarray) -> bool:
+    """The same evaluations: equal steps, or as many, each within half an interval."""
+    if np.array_equal(t, ref):
+        return True
+    if t.shape != ref.shape or len(ref) < 2:
+        return False
+    gap = float(np.min(np.diff(ref)))
+    return bool(np.max(np.abs(t.astype(float) - ref)) < gap / 2)
 
 
 def learning_curve(runs: Sequence[Run]) -> LearningCurve:
@@ -175,9 +189,10 @@ def learning_curve(runs: Sequence[Run]) -> LearningCurve:
     else:
         low = high = np.full_like(mean, np.nan)
     c = runs[0].config
-    return LearningCurve(
-        c["task"], c["env_id"], [r.path for r in runs], runs[0].timesteps, per_run, mean, low, high
-    )
+    steps = np.stack([r.timesteps for r in runs])  # (R, T); equal, or within half an interval
+    t = steps[0] if (steps == steps[0]).all() else np.rint(steps.mean(axis=0)).astype(np.int64)
+    paths = [r.path for r in runs]
+    return LearningCurve(c["task"], c["env_id"], paths, t, per_run, mean, low, high)
 
 
 #: the equivalence margin of the flatness test: a gain within this fraction of the final

@@ -165,6 +165,22 @@ def test_plot_command_writes_png_and_json(tmp_path, capsys):
     assert "pd-plus" in capsys.readouterr().out
 
 
+def test_runs_evaluated_a_few_steps_apart_average_at_the_mean_step(tmp_path):
+    """As many evaluations, each less than half an interval from the first run's (a resume
+    from a mid-iteration checkpoint): averaged, plotted at the mean step; half an interval
+    or more apart, or fewer evaluations: refused."""
+    from agents.plot import learning_curve
+
+    a, ra = fake_run(tmp_path / "s0", 0)
+    b, rb = fake_run(tmp_path / "s1", 1, timesteps=(100, 230, 330))
+    curve = learning_curve(load_runs([a, b]))
+    np.testing.assert_array_equal(curve.timesteps, [100, 215, 315])
+    np.testing.assert_allclose(curve.mean, (ra.mean(axis=1) + rb.mean(axis=1)) / 2)
+    c, _ = fake_run(tmp_path / "s2", 2, timesteps=(100, 200, 350))  # 50: half an interval
+    with pytest.raises(ValueError, match="different evaluation timesteps"):
+        load_runs([a, c])
+
+
 def test_bad_input_gives_clear_errors(tmp_path, capsys):
     a, _ = fake_run(tmp_path / "s0", 0)
     b, _ = fake_run(tmp_path / "s1", 1, timesteps=(100, 250, 300))

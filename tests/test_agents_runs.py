@@ -68,18 +68,21 @@ def interrupted(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("runs")
     notices: list[str] = []
     out = tmp / "run"
+    before = signal.getsignal(signal.SIGINT)  # (SIG_IGN in a job started in the background)
     res = train_run(
         _config(tmp), out, progress_bar=False, log=notices.append, callbacks=[_SigintAt(STOP_AT)]
     )
     snapshot = tmp / "snapshot"  # the interrupted run as it was left
     shutil.copytree(out, snapshot)
     resumed = train_run(None, out, resume=True, progress_bar=False, log=notices.append)
-    return {"res": res, "notices": notices, "snapshot": snapshot, "resumed": resumed}
+    return {"res": res, "notices": notices, "snapshot": snapshot, "resumed": resumed,
+            "handler_before": before}  # fmt: skip
 
 
 def test_sigint_saves_a_checkpoint_and_says_how_to_resume(interrupted):
     res, snap = interrupted["res"], interrupted["snapshot"]
-    assert res.interrupted and signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    # the run's own handler is gone again: SIGINT is handled as before the run
+    assert res.interrupted and signal.getsignal(signal.SIGINT) is interrupted["handler_before"]
     n = res.config["num_timesteps"]
     assert STOP_AT <= n < STOP_AT + 8  # stopped at the next env step (2 envs)
     (notice,) = interrupted["notices"][:1]
