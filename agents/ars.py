@@ -76,7 +76,7 @@ class PairedARS(ARS):
                 f"must be a multiple of 2 n_delta = {self.pop_size}, got {n}"
             )
         shapes = [tuple(p.shape) for p in self.policy.parameters()]
-        A, D = int(np.prod(self.action_space.shape)), int(np.prod(self.observation_space.shape))
+        A, D = self._dims()
         if shapes not in ([(A, D)], [(A, D), (A,)]):
             raise ValueError(
                 f"PairedARS batches linear policies only (policy 'LinearPolicy'); this policy's "
@@ -109,10 +109,14 @@ class PairedARS(ARS):
         super().set_parameters(load_path_or_dict, exact_match=exact_match, device=device)
         self.weights = th.nn.utils.parameters_to_vector(self.policy.parameters()).detach()
 
+    def _dims(self) -> tuple[int, int]:
+        """(A, D): the action and observation sizes of the linear policy."""
+        return int(np.prod(self.action_space.shape)), int(np.prod(self.observation_space.shape))
+
     def _split(self, cand: th.Tensor) -> tuple[np.ndarray, np.ndarray]:
         """(W (P, A, D), b (P, A)) of the candidates' parameter vectors (P, n_params), in
         the order of ``parameters_to_vector`` (weight row-major, then bias)."""
-        A, D = int(np.prod(self.action_space.shape)), int(np.prod(self.observation_space.shape))
+        A, D = self._dims()
         c = cand.detach().cpu().numpy().astype(np.float32)
         W = c[:, : A * D].reshape(-1, A, D)
         b = c[:, A * D :] if c.shape[1] > A * D else np.zeros((len(c), A), np.float32)

@@ -190,7 +190,7 @@ def learning_curve(runs: Sequence[Run]) -> LearningCurve:
         low = high = np.full_like(mean, np.nan)
     c = runs[0].config
     steps = np.stack([r.timesteps for r in runs])  # (R, T); equal, or within half an interval
-    t = steps[0] if (steps == steps[0]).all() else np.rint(steps.mean(axis=0)).astype(np.int64)
+    t = np.rint(steps.mean(axis=0)).astype(np.int64)  # (equal steps: those steps)
     paths = [r.path for r in runs]
     return LearningCurve(c["task"], c["env_id"], paths, t, per_run, mean, low, high)
 

@@ -283,11 +283,11 @@ def make_config(
     # PPO learns once per rollout (n_steps x n_envs env steps): by default, evaluate and
     # checkpoint no more often than that (earlier ones would all score the initial policy)
     # (ARS: one iteration, an episode on every env)
+    probe = make_env(task, ekw, eid)  # the env keywords, checked before anything is written
+    episode = probe.spec.max_episode_steps if probe.spec is not None else None
+    probe.close()
     if spec.search:
-        probe = make_env(task, ekw, eid)
-        hp_steps = probe.spec.max_episode_steps if probe.spec is not None else None
-        probe.close()
-        hp_steps = hp_steps or 1
+        hp_steps = episode or 1
     else:
         hp_steps = 1 if spec.off_policy else raw.get("n_steps", 2048)
     rollout = _positive_int(hp_steps, "n_steps") * cfg["n_envs"]
@@ -300,23 +300,20 @@ def make_config(
             UserWarning,
             stacklevel=2,
         )
+
+    def default(x: int) -> int:  # a search's default periods: whole iterations (agents.ars)
+        return -(-x // rollout) * rollout if spec.search else x
+
     ef = (
         _positive_int(eval_freq, "eval_freq")
         if eval_freq is not None
-        else max(total // 10, rollout)
+        else default(max(total // 10, rollout))
     )
     cf = (
         _positive_int(checkpoint_freq, "checkpoint_freq")
         if checkpoint_freq is not None
-        else max(total // 4, rollout)
+        else default(max(total // 4, rollout))
     )
-    if spec.search and (eval_freq is None or checkpoint_freq is None):
-        # a default period in whole iterations: evaluate and checkpoint between two, where
-        # the search's state is complete (agents.ars)
-        ceil = lambda x: -(-x // rollout) * rollout  # noqa: E731
-        ef = ef if eval_freq is not None else ceil(ef)
-        cf = cf if checkpoint_freq is not None else ceil(cf)
-    make_env(task, ekw, eid).close()  # the env keywords, before anything is written
     return {
         "format": CONFIG_FORMAT,
         "task": task,

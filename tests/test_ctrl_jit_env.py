@@ -196,15 +196,21 @@ def test_integrators_restart_exactly_at_episode_starts(kw):
     assert checked > 30 and v._core._ints.shape == (N, ref.state_size)
 
 
-def test_a_non_finite_controller_torque_terminates_the_row_on_both_paths():
-    """Integrators made infinite: the fused step hands over to the general path, which
-    gives the row zero torque and terminates it with numerical_error, as the numpy path."""
+BLEND = {"residual_space": "blend", "blend_controller": "pdplus+ifc"}
+
+
+@pytest.mark.parametrize("kw", [{}, BLEND], ids=["residual", "blend"])
+def test_a_non_finite_controller_torque_terminates_the_row_on_both_paths(kw):
+    """Integrators made infinite (a blend: the second controller's): the fused step hands
+    over to the general path, which gives the row zero torque and terminates it with
+    numerical_error, as the numpy path."""
     out = []
     for fused in (True, False):
-        env = _make(TRK, fused=fused, action_mode="residual", controller="invdyn+ifc")
+        env = _make(TRK, fused=fused, action_mode="residual", controller="invdyn+ifc", **kw)
         env.reset(seed=0)
         env.step(np.zeros(6))
-        env.unwrapped._core._ints[:] = np.inf
+        core = env.unwrapped._core
+        (core._ints_b if kw else core._ints)[:] = np.inf
         _, r, term, _, info = env.step(np.zeros(6))
         assert term and info["termination_reason"] == "numerical_error"
         np.testing.assert_array_equal(info["tau"], 0.0)

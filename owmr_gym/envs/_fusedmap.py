@@ -146,10 +146,7 @@ class FusedMap:
         if not core._fused_end(status, fo, fcs):
             return None
         if self.residual:
-            if self.split is None:
-                core._ints = new
-            else:
-                self._keep(core, new)
+            self._keep(core, new)
         return fo, fcs, obs, res, cnt, ended
 
 
