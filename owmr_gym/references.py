@@ -14,7 +14,12 @@ import numpy as np
 
 from .checks import as_array
 
-__all__ = ["SinusoidalReference", "paper_trajectory", "constant_reference"]
+__all__ = ["KERNEL_MAX_TERMS", "SinusoidalReference", "paper_trajectory", "constant_reference"]
+
+#: the most sinusoids per axis whose samples the compiled twin of ``__call__``
+#: (:mod:`owmr_gym._jit_reference`) gives bit for bit: ``numpy.sum`` adds fewer than 8
+#: terms in order from +0.0, 8 or more pairwise
+KERNEL_MAX_TERMS = 7
 
 
 @dataclass(frozen=True)
@@ -48,6 +53,16 @@ class SinusoidalReference:
         object.__setattr__(self, "amp", amp)
         object.__setattr__(self, "freq", freq)
         object.__setattr__(self, "phase", phase)
+
+    @classmethod
+    def _unchecked(cls, offset: np.ndarray, amp: np.ndarray, freq: np.ndarray,
+                   phase: np.ndarray) -> SinusoidalReference:  # fmt: skip
+        """The reference of float64 arrays offset (3,), amp, freq, phase (3, K) that the
+        caller made (the envs' random draws), without the checks of ``__init__``."""
+        r = object.__new__(cls)
+        for name, a in (("offset", offset), ("amp", amp), ("freq", freq), ("phase", phase)):
+            object.__setattr__(r, name, a)
+        return r
 
     def __call__(self, t: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(xi_r, xi_r', xi_r'') at time t [s], each shape (3,)."""

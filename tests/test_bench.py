@@ -11,6 +11,7 @@ from __future__ import annotations
 import argparse
 import math
 import re
+import statistics
 
 import gymnasium as gym
 import pytest
@@ -198,3 +199,22 @@ def test_mode_ppo_and_sb3_rows_run_with_a_tiny_budget():
         assert "step_wait + reset" in r.note  # how it is measured
         fps_ratio = float(r.note.split(" = ")[1].split("x Pendulum")[0])
         assert _finite_positive(fps_ratio)
+
+
+def test_paired_ratio_compares_each_run_with_the_pendulum_run_beside_it():
+    """A run as fast as 0.9x the Pendulum-v1 run of its own repeat is 0.9x, however the
+    load moved between repeats (the ratio of the two medians would not be)."""
+    pend = [10.0, 4.0, 7.0]
+    runs = [(0.9 * p, 0.1) for p in pend]
+    assert modes.paired_ratio(runs, pend) == pytest.approx(0.9, rel=1e-12)
+    runs = [(9.0, 0.1), (3.0, 0.1), (7.7, 0.1)]  # 0.9, 0.75, 1.1 -> median 0.9
+    assert modes.paired_ratio(runs, pend) == pytest.approx(0.9, rel=1e-12)
+    assert statistics.median(f for f, _ in runs) / statistics.median(pend) != pytest.approx(0.9)
+
+
+def test_episode_rollouts_cover_one_whole_episode_and_its_autoreset():
+    ids = [envs.ENV_ID, "owmr_gym/Tracking-v2"]
+    T = max(gym.spec(e).max_episode_steps for e in ids)
+    for n_steps in (1, 7, 64, T, T + 1, 4 * T):
+        k = modes.episode_rollouts(n_steps, ids)
+        assert k * n_steps >= T + 1 > (k - 1) * n_steps, n_steps

@@ -79,8 +79,8 @@ def run(args: argparse.Namespace) -> tuple[float, list[Row]]:
         ("accuracy", lambda: accuracy_rows(dt, substeps, args.accuracy_seconds, method)),
         ("modes", lambda: mode_single_rows(pend, args.repeats, args.min_time)
          + mode_vector_rows(pend, args.vec_envs, args.repeats, args.min_time)),
-        ("modes-ppo", lambda: mode_ppo_rows(args.ppo_mode_envs, args.ppo_steps, args.ppo_frames,
-                                            args.ppo_repeats)),
+        ("modes-ppo", lambda: mode_ppo_rows(args.ppo_mode_envs, args.ppo_steps,
+                                            args.ppo_mode_frames, args.ppo_repeats)),
         ("sb3", lambda: sb3_share_rows(args.sb3_envs, args.sb3_steps, args.sb3_rollouts,
                                        args.ppo_repeats, args.sb3_threads)),
         ("evaluate", lambda: evaluate_rows(args.eval_episodes, args.eval_steps, args.eval_repeats)),
@@ -102,7 +102,7 @@ def main(args: argparse.Namespace) -> int:
         args.repeats, args.min_time = min(args.repeats, 3), min(args.min_time, 0.02)
         args.ppo_steps, args.ppo_frames, args.ppo_repeats = 64, 128, 1
         args.accuracy_seconds = min(args.accuracy_seconds, 0.1)
-        args.ppo_mode_envs = min(args.ppo_mode_envs, 2)
+        args.ppo_mode_envs, args.ppo_mode_frames = min(args.ppo_mode_envs, 2), 128
         args.sb3_envs, args.sb3_steps, args.sb3_rollouts = min(args.sb3_envs, 4), 16, 1
         args.eval_episodes, args.eval_steps, args.eval_repeats = 3, 10, 1
     import platform
@@ -146,13 +146,21 @@ def build(p: argparse.ArgumentParser) -> None:
         default=8,
         help="n_envs of the residual/wrench PPO fps rows (DummyVecEnv)",
     )
+    p.add_argument(
+        "--ppo-mode-frames",
+        type=_pos_int,
+        default=16384,
+        help="PPO total timesteps of the residual/wrench PPO fps rows (4 rollouts of "
+        "8 x 512 by default)",
+    )
     p.add_argument("--sb3-envs", type=_pos_int, default=64, help="n_envs of the owmr_gym.sb3 rows")
     p.add_argument("--sb3-steps", type=_pos_int, default=64, help="PPO n_steps, owmr_gym.sb3 rows")
     p.add_argument(
         "--sb3-rollouts",
         type=_pos_int,
-        default=3,
-        help="PPO rollouts per learn(), owmr_gym.sb3 rows",
+        default=None,
+        help="PPO rollouts per learn(), owmr_gym.sb3 rows (default: enough for one whole "
+        "episode of every env, its time-limit autoreset included: ceil(1001 / --sb3-steps))",
     )
     p.add_argument(
         "--sb3-threads",

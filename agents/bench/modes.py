@@ -145,21 +145,43 @@ def mode_ppo_rows(n_envs: int, n_steps: int, total: int, repeats: int) -> list[R
         fo = statistics.median(f for f, _ in runs)
         share = statistics.median(s for _, s in runs)
         rows.append(
-            Row("PPO fps, residual/wrench", f"{m.config}; {cfg}", fo, "frames/s", fo / fp, goal,
-                note=f"Pendulum-v1 {fp:.0f} frames/s; env.step {100 * share:.1f}% of learn()")
+            Row("PPO fps, residual/wrench", f"{m.config}; {cfg}", fo, "frames/s",
+                paired_ratio(runs, pend), goal,
+                note=f"Pendulum-v1 {fp:.0f} frames/s; env.step {100 * share:.1f}% of learn(); "
+                f"{_RATIO_NOTE}")
         )  # fmt: skip
     return rows
 
 
+_RATIO_NOTE = "ratio: median over repeats of this run's fps / the Pendulum-v1 run's beside it"
+
+
+def paired_ratio(runs: list[tuple[float, float]], pend: list[float]) -> float:
+    """The median over repeats r of fps(runs[r]) / pend[r]: each run against the Pendulum-v1
+    run of its own repeat (interleaved, so they shared the machine's load)."""
+    return statistics.median(f / p for (f, _), p in zip(runs, pend, strict=True))
+
+
+def episode_rollouts(n_steps: int, env_ids: list[str]) -> int:
+    """PPO rollouts of ``n_steps`` that hold one whole episode of every env and the step
+    after it (the time-limit autoreset): ceil((T + 1) / n_steps), T the longest
+    registered time limit of ``env_ids``."""
+    T = max(gym.spec(e).max_episode_steps for e in env_ids)
+    return -(-(T + 1) // n_steps)
+
+
 def sb3_share_rows(
-    n_envs: int, n_steps: int, rollouts: int, repeats: int, threads: bool = False
+    n_envs: int, n_steps: int, rollouts: int | None, repeats: int, threads: bool = False
 ) -> list[Row]:
     """The env's share of PPO ``learn()`` through ``owmr_gym.sb3.make_vec_env`` (SB3
     VecEnv over the native vector env) at ``n_envs``, ``rollouts`` rollouts of
-    ``n_steps``, in torque mode and the modes marked ``ppo``; medians of ``repeats``
+    ``n_steps`` (None: :func:`episode_rollouts`, one whole episode of every env), in
+    torque mode and the modes marked ``ppo``; medians of ``repeats``
     interleaved runs. The PPO fps is given against Pendulum-v1 (SB3's DummyVecEnv) with
     the same n_envs, n_steps, batch and epochs. ``threads``: the same rows again with
     the env's rows on numba's threads (``set_parallel(True, min_batch=n_envs)``)."""
+    if rollouts is None:
+        rollouts = episode_rollouts(n_steps, [m.env_id for m in [_TORQUE, *_ppo_modes()]])
     rows = _sb3_share(n_envs, n_steps, rollouts, repeats, False)
     if threads:
         from owmr_gym import backend as bk
@@ -189,7 +211,6 @@ def _sb3_share(n_envs: int, n_steps: int, rollouts: int, repeats: int, threads: 
         pend.append(ppo_fps("Pendulum-v1", n_envs, n_steps, total)[0])
         for m, runs in zip(modes, ours, strict=True):
             runs.append(ppo_fps(m.env_id, n_envs, n_steps, total, m.kwargs, vec="owmr"))
-    fp = statistics.median(pend)
     rows = []
     for m, runs in zip(modes, ours, strict=True):
         fo = statistics.median(f for f, _ in runs)
@@ -198,7 +219,8 @@ def _sb3_share(n_envs: int, n_steps: int, rollouts: int, repeats: int, threads: 
             Row(what, f"{m.config}; {cfg}, median of {repeats}",
                 100 * share, "% of learn()", None, goal,
                 note=f"OWMRVecEnv step_wait + reset, timed by a VecEnvWrapper, / learn() wall "
-                f"time; PPO {fo:.0f} frames/s = {fo / fp:.3g}x Pendulum-v1 PPO (DummyVecEnv, "
-                "same n_envs, n_steps, batch, epochs)")
+                f"time; PPO {fo:.0f} frames/s = {paired_ratio(runs, pend):.3g}x Pendulum-v1 "
+                "PPO (DummyVecEnv, same n_envs, n_steps, batch, epochs; median of the paired "
+                "ratios)")
         )  # fmt: skip
     return rows

@@ -69,9 +69,9 @@ def draw_reference(rng: np.random.Generator, kinds: tuple[str, ...]) -> Sinusoid
         amp = [list(a[0]), list(a[1]), [tha, 0.0]]
         freq = [list(f[0]), list(f[1]), [thw, 0.0]]
         phase = [list(ph[0]), list(ph[1]), [thp, 0.0]]
-    return SinusoidalReference(
-        offset=np.array([cx, cy, th0]),
-        amp=np.array(amp, dtype=float),
-        freq=np.array(freq, dtype=float),
-        phase=np.array(phase, dtype=float),
+    return SinusoidalReference._unchecked(  # well formed by construction
+        np.array([cx, cy, th0]),
+        np.array(amp, dtype=float),
+        np.array(freq, dtype=float),
+        np.array(phase, dtype=float),
     )

@@ -171,7 +171,7 @@ class EnvCore:
         self.zd = np.zeros((N, 2 * n))
         self.slip = np.zeros((N, n))
         self.refs: list[SinusoidalReference] = [regulation_goal()] * N
-        self._refcache = reset.ReferenceCache(N, cfg.dt)
+        self._refcache = reset.ReferenceCache(N, cfg.dt, self._kernel is not None)
         self._rows = range(N)
         self._ref_bad: list[int] | None = None  # rows whose reference just turned non-finite
         #: (xi_r, xi_r', xi_r'') (N, 9) at the current step (only ever written in place)
@@ -214,7 +214,7 @@ class EnvCore:
         self._own()  # copy on write: earlier infos hold views of these arrays
         for i, rng in zip(rows, rngs, strict=True):
             self._rngs[i] = rng
-            s0, ref = reset.draw(rng, opts, self.cfg)
+            s0, ref = reset.draw(rng, opts, self.cfg, self._refcache.start)
             self.S[i] = s0
             self.refs[i] = ref
             self._refcache.clear(i)

@@ -8,12 +8,13 @@ Everything here is checked before the caller touches an RNG or a state row
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 
 import numpy as np
 
 from ..checks import check_choice
-from ..dynamics import make_state, split_state
-from ..references import SinusoidalReference
+from ..dynamics import split_state
+from ..references import KERNEL_MAX_TERMS, SinusoidalReference
 from ..scenarios import regulation_goal, regulation_start, tracking_reference, tracking_start
 from ._refgen import draw_reference
 from .config import EnvConfig, real_array
@@ -121,14 +122,19 @@ def check_options(options: object, cfg: EnvConfig) -> dict:
 
 
 def draw(
-    rng: np.random.Generator, o: dict, cfg: EnvConfig
+    rng: np.random.Generator,
+    o: dict,
+    cfg: EnvConfig,
+    start: Callable[[SinusoidalReference], np.ndarray] | None = None,
 ) -> tuple[np.ndarray, SinusoidalReference]:
-    """Initial state (2n+6,) and reference; every random draw happens, then options override."""
+    """Initial state (2n+6,) and reference; every random draw happens, then options override.
+    ``start(ref)``: xi_r(0) (3,) of a drawn reference (default ``ref(0.0)[0]``;
+    :meth:`ReferenceCache.start` gives the same bits)."""
     p, n = cfg.params, cfg.params.n
     tracking = cfg.task == "tracking"
     if tracking:
         ref = draw_reference(rng, cfg.reference_kinds)
-        xr0 = ref(0.0)[0]
+        xr0 = ref(0.0)[0] if start is None else start(ref)
         rad = cfg.start_offset * math.sqrt(rng.random())
         ang = rng.uniform(-math.pi, math.pi)
         xi = xr0 + np.array([rad * math.cos(ang), rad * math.sin(ang), 0.0])
@@ -150,13 +156,29 @@ def draw(
     xi = o.get("xi", xi)
     zeta = o.get("zeta", zeta)
     xi_dot = o.get("xi_dot", xi_dot)
-    return make_state(xi, zeta, xi_dot, p), ref
+    # make_state without its checks: every part is a float vector of its size (drawn
+    # here, split from a state, or checked by check_options)
+    return np.concatenate([xi, zeta, xi_dot]), ref
+
+
+def _sinusoid_kernel() -> Callable:
+    from .._jit_reference import sinusoid_samples  # imports numba
+
+    return sinusoid_samples
+
+
+def _kernel_takes(r: object) -> bool:
+    """True if :func:`owmr_gym._jit_reference.sinusoid_samples` computes what ``r(ts)``
+    does: a SinusoidalReference itself (a subclass may override ``__call__``) with at
+    most KERNEL_MAX_TERMS sinusoids per axis."""
+    return type(r) is SinusoidalReference and r.amp.shape[1] <= KERNEL_MAX_TERMS
 
 
 class ReferenceCache:
     """Per row: :data:`REF_CHUNK` samples of (xi_r, xi_r', xi_r'') (C, 9) from the control
-    period k0 on, evaluated in one vectorised call (``ref(t)`` with t of shape (C, 1, 1):
-    the same elementwise arithmetic as a scalar call, so the values are identical), and
+    period k0 on, evaluated in one call (``ref(t)`` with t of shape (C, 1, 1): the same
+    elementwise arithmetic as a scalar call, so the values are identical; or its compiled
+    twin, ``kernel``, which gives the same bits), and
     the first sample that is not finite (a reference can turn NaN or overflow later in
     time). The samples of all rows are one (N, C, 9) array (made on the first fill), so
     a step of many rows gathers them in one indexing (:meth:`write`); each row's chunk
@@ -167,9 +189,13 @@ class ReferenceCache:
     #: from this many rows on, :meth:`write` gathers all rows at once
     GATHER_MIN_ROWS = 16
 
-    def __init__(self, N: int, dt: float) -> None:
+    def __init__(self, N: int, dt: float, compiled: bool = False) -> None:
         self.dt = dt
         self.N = N
+        #: ``compiled`` (the numba backend): :func:`owmr_gym._jit_reference.sinusoid_samples`,
+        #: which evaluates a chunk of a SinusoidalReference (exactly that type) with at most
+        #: ``KERNEL_MAX_TERMS`` sinusoids per axis; every other chunk is ``ref(ts)``
+        self.kernel = _sinusoid_kernel() if compiled else None
         #: per row (k0, k0 + C, first non-finite k) of its chunk in vals[i], or None
         self.entries: list[tuple | None] = [None] * N
         self.vals: np.ndarray | None = None  # (N, C, 9)
@@ -182,6 +208,23 @@ class ReferenceCache:
         self._all = np.arange(N)
         self._range = range(N)
         self._offset = self._all * REF_CHUNK  # row i's first sample in vals as (N * C, 9)
+
+    def __getstate__(self) -> dict:
+        d = dict(self.__dict__)
+        d["kernel"] = self.kernel is not None  # a compiled function: imported again
+        return d
+
+    def __setstate__(self, d: dict) -> None:
+        self.__dict__.update(d)
+        self.kernel = _sinusoid_kernel() if d["kernel"] else None
+
+    def start(self, r: SinusoidalReference) -> np.ndarray:
+        """xi_r(0) (3,) of reference r: ``r(0.0)[0]``, by the kernel where it takes r."""
+        if self.kernel is None or not _kernel_takes(r):
+            return r(0.0)[0]
+        out = np.empty((1, 9))
+        self.kernel(r.offset, r.amp, r.freq, r.phase, 0, self.dt, out)
+        return out[0, :3]
 
     def clear(self, i: int) -> None:
         self.entries[i] = None
@@ -234,14 +277,17 @@ class ReferenceCache:
     def _fill(self, i: int, r, k: int) -> tuple:
         """Row i's chunk of reference r from the control period k on; its entry."""
         C = REF_CHUNK
-        ts = (np.arange(k, k + C) * self.dt)[:, None, None]
         if self.vals is None:
             self.vals = np.empty((self.N, C, 9))
         vals = self.vals[i]
-        for q, v in enumerate(r(ts)):
-            vals[:, 3 * q : 3 * q + 3] = np.reshape(v, (C, 3))
-        ok = np.isfinite(vals).all(axis=1)
-        first_bad = k + int(np.argmin(ok)) if not ok.all() else k + C
+        if self.kernel is not None and _kernel_takes(r):  # the same bits, ~5x faster
+            first_bad = k + self.kernel(r.offset, r.amp, r.freq, r.phase, k, self.dt, vals)
+        else:
+            ts = (np.arange(k, k + C) * self.dt)[:, None, None]
+            for q, v in enumerate(r(ts)):
+                vals[:, 3 * q : 3 * q + 3] = np.reshape(v, (C, 3))
+            ok = np.isfinite(vals).all(axis=1)
+            first_bad = k + int(np.argmin(ok)) if not ok.all() else k + C
         c = self.entries[i] = (k, k + C, first_bad)
         self.k0[i], self.k1[i], self.kbad[i] = k, k + C, first_bad
         self.span[i] = min(C, first_bad - k)
