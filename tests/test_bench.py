@@ -218,3 +218,16 @@ def test_episode_rollouts_cover_one_whole_episode_and_its_autoreset():
     for n_steps in (1, 7, 64, T, T + 1, 4 * T):
         k = modes.episode_rollouts(n_steps, ids)
         assert k * n_steps >= T + 1 > (k - 1) * n_steps, n_steps
+
+
+def test_interleaved_runs_every_job_once_per_round_in_a_shuffled_order():
+    calls = []
+    jobs = [lambda j=j: calls.append(j) or j * 10 for j in range(5)]
+    out = modes.interleaved(jobs, 4)
+    assert out == [[j * 10] * 4 for j in range(5)]  # per job, its results
+    rounds = [calls[5 * r : 5 * r + 5] for r in range(4)]
+    assert all(sorted(r) == list(range(5)) for r in rounds)  # each job once per round
+    assert len({tuple(r) for r in rounds}) > 1  # not one fixed order
+    calls.clear()
+    modes.interleaved(jobs, 4)
+    assert [calls[5 * r : 5 * r + 5] for r in range(4)] == rounds  # seeded: the same orders

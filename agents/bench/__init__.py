@@ -80,9 +80,9 @@ def run(args: argparse.Namespace) -> tuple[float, list[Row]]:
         ("modes", lambda: mode_single_rows(pend, args.repeats, args.min_time)
          + mode_vector_rows(pend, args.vec_envs, args.repeats, args.min_time)),
         ("modes-ppo", lambda: mode_ppo_rows(args.ppo_mode_envs, args.ppo_steps,
-                                            args.ppo_mode_frames, args.ppo_repeats)),
+                                            args.ppo_mode_frames, args.ppo_mode_repeats)),
         ("sb3", lambda: sb3_share_rows(args.sb3_envs, args.sb3_steps, args.sb3_rollouts,
-                                       args.ppo_repeats, args.sb3_threads)),
+                                       args.sb3_repeats, args.sb3_threads)),
         ("evaluate", lambda: evaluate_rows(args.eval_episodes, args.eval_steps, args.eval_repeats)),
     ]  # fmt: skip
     for name, fn in parts:
@@ -103,6 +103,7 @@ def main(args: argparse.Namespace) -> int:
         args.ppo_steps, args.ppo_frames, args.ppo_repeats = 64, 128, 1
         args.accuracy_seconds = min(args.accuracy_seconds, 0.1)
         args.ppo_mode_envs, args.ppo_mode_frames = min(args.ppo_mode_envs, 2), 128
+        args.ppo_mode_repeats = args.sb3_repeats = 1
         args.sb3_envs, args.sb3_steps, args.sb3_rollouts = min(args.sb3_envs, 4), 16, 1
         args.eval_episodes, args.eval_steps, args.eval_repeats = 3, 10, 1
     import platform
@@ -153,7 +154,16 @@ def build(p: argparse.ArgumentParser) -> None:
         help="PPO total timesteps of the residual/wrench PPO fps rows (4 rollouts of "
         "8 x 512 by default)",
     )
+    p.add_argument(
+        "--ppo-mode-repeats",
+        type=_pos_int,
+        default=5,
+        help="interleaved repeats of the residual/wrench PPO fps rows (median)",
+    )
     p.add_argument("--sb3-envs", type=_pos_int, default=64, help="n_envs of the owmr_gym.sb3 rows")
+    p.add_argument(
+        "--sb3-repeats", type=_pos_int, default=5, help="interleaved repeats of the sb3 rows"
+    )
     p.add_argument("--sb3-steps", type=_pos_int, default=64, help="PPO n_steps, owmr_gym.sb3 rows")
     p.add_argument(
         "--sb3-rollouts",

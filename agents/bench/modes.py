@@ -134,11 +134,10 @@ def mode_ppo_rows(n_envs: int, n_steps: int, total: int, repeats: int) -> list[R
     for m in modes:  # warm-up: imports, torch, kernels
         ppo_fps(m.env_id, n_envs, 16, 16 * n_envs, m.kwargs)
     ppo_fps("Pendulum-v1", n_envs, 16, 16 * n_envs)
-    pend, ours = [], [[] for _ in modes]
-    for _ in range(repeats):  # interleaved, so load changes hit all alike
-        pend.append(ppo_fps("Pendulum-v1", n_envs, n_steps, total)[0])
-        for m, runs in zip(modes, ours, strict=True):
-            runs.append(ppo_fps(m.env_id, n_envs, n_steps, total, m.kwargs))
+    jobs = [lambda: ppo_fps("Pendulum-v1", n_envs, n_steps, total)]
+    jobs += [lambda m=m: ppo_fps(m.env_id, n_envs, n_steps, total, m.kwargs) for m in modes]
+    pend, *ours = interleaved(jobs, repeats)
+    pend = [f for f, _ in pend]
     fp = statistics.median(pend)
     rows = []
     for m, runs in zip(modes, ours, strict=True):
@@ -148,12 +147,29 @@ def mode_ppo_rows(n_envs: int, n_steps: int, total: int, repeats: int) -> list[R
             Row("PPO fps, residual/wrench", f"{m.config}; {cfg}", fo, "frames/s",
                 paired_ratio(runs, pend), goal,
                 note=f"Pendulum-v1 {fp:.0f} frames/s; env.step {100 * share:.1f}% of learn(); "
-                f"{_RATIO_NOTE}")
+                f"{_RATIO_NOTE} (single repeats {_spread(runs, pend)})")
         )  # fmt: skip
     return rows
 
 
 _RATIO_NOTE = "ratio: median over repeats of this run's fps / the Pendulum-v1 run's beside it"
+
+
+def interleaved(jobs: list, repeats: int) -> list[list]:
+    """Each of ``jobs`` (callables) run ``repeats`` times, one round per repeat with the
+    jobs in a shuffled order (seeded by the round), so neither a load change nor the
+    position in a round favours one job; per job its results in round order."""
+    out: list[list] = [[] for _ in jobs]
+    for r in range(repeats):
+        for j in np.random.default_rng(r).permutation(len(jobs)).tolist():
+            out[j].append(jobs[j]())
+    return out
+
+
+def _spread(runs: list[tuple[float, float]], pend: list[float]) -> str:
+    """'min-max' of the paired ratios."""
+    q = [f / p for (f, _), p in zip(runs, pend, strict=True)]
+    return f"{min(q):.3g}x-{max(q):.3g}x"
 
 
 def paired_ratio(runs: list[tuple[float, float]], pend: list[float]) -> float:
@@ -206,21 +222,22 @@ def _sb3_share(n_envs: int, n_steps: int, rollouts: int, repeats: int, threads: 
     for m in modes:  # warm-up
         ppo_fps(m.env_id, n_envs, 8, 8 * n_envs, m.kwargs, vec="owmr")
     ppo_fps("Pendulum-v1", n_envs, 8, 8 * n_envs)
-    pend, ours = [], [[] for _ in modes]
-    for _ in range(repeats):
-        pend.append(ppo_fps("Pendulum-v1", n_envs, n_steps, total)[0])
-        for m, runs in zip(modes, ours, strict=True):
-            runs.append(ppo_fps(m.env_id, n_envs, n_steps, total, m.kwargs, vec="owmr"))
+    jobs = [lambda: ppo_fps("Pendulum-v1", n_envs, n_steps, total)]
+    jobs += [
+        lambda m=m: ppo_fps(m.env_id, n_envs, n_steps, total, m.kwargs, vec="owmr") for m in modes
+    ]
+    pend, *ours = interleaved(jobs, repeats)
+    pend = [f for f, _ in pend]
     rows = []
     for m, runs in zip(modes, ours, strict=True):
         fo = statistics.median(f for f, _ in runs)
-        share = statistics.median(s for _, s in runs)
+        shares = [100 * s for _, s in runs]
         rows.append(
             Row(what, f"{m.config}; {cfg}, median of {repeats}",
-                100 * share, "% of learn()", None, goal,
+                statistics.median(shares), "% of learn()", None, goal,
                 note=f"OWMRVecEnv step_wait + reset, timed by a VecEnvWrapper, / learn() wall "
-                f"time; PPO {fo:.0f} frames/s = {paired_ratio(runs, pend):.3g}x Pendulum-v1 "
-                "PPO (DummyVecEnv, same n_envs, n_steps, batch, epochs; median of the paired "
-                "ratios)")
+                f"time (single repeats {min(shares):.3g}-{max(shares):.3g} %); PPO {fo:.0f} "
+                f"frames/s = {paired_ratio(runs, pend):.3g}x Pendulum-v1 PPO (DummyVecEnv, "
+                "same n_envs, n_steps, batch, epochs; median of the paired ratios)")
         )  # fmt: skip
     return rows
