@@ -104,10 +104,10 @@ class OWMRVecEnv(VecEnv):
         #: no info entry kept and the vector env is ours, unwrapped: its step skips
         #: building the batched info (``step(..., infos=False)``), which nobody would read
         self._lean = self.info_keys == () and type(vector_env) is OWMRVectorEnv
-        #: the vector env's observations are fresh arrays it never touches again (ours in
-        #: the default observation mode: the kernel's output; the full observation is
-        #: its state), so step_wait hands them on without a copy
-        self._fresh_obs = type(vector_env) is OWMRVectorEnv and vector_env._core._default_obs
+        #: the vector env's observations are fresh arrays it never touches again (ours:
+        #: the kernel's output, or in the full observation mode a copy of the state's),
+        #: so step_wait hands them on without a copy
+        self._fresh_obs = type(vector_env) is OWMRVectorEnv
         N = vector_env.num_envs
         self._envs = range(N)
         self._start = time.time()

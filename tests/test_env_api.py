@@ -247,7 +247,9 @@ def test_nan_action_names_the_entry_in_the_action_shape():
 
 def test_info_deepcopy_is_deep_and_independent():
     """The info's cheap deepcopy (StepInfo, for DummyVecEnv) must be as deep as the
-    generic one: equal values, no shared array memory, nested containers copied."""
+    generic one: equal values, no shared writeable array memory (the env's own arrays
+    are read-only views of its state: shared, and a write into them raises), nested
+    containers copied."""
     import copy
 
     from owmr_gym.envs.base import StepInfo
@@ -262,13 +264,17 @@ def test_info_deepcopy_is_deep_and_independent():
     for k, v in info.items():
         if isinstance(v, np.ndarray):
             np.testing.assert_array_equal(c[k], v)
-            assert c[k].dtype == v.dtype and not np.shares_memory(c[k], v), k
+            assert c[k].dtype == v.dtype, k
+            assert c[k] is v if not v.flags.writeable else not np.shares_memory(c[k], v), k
         else:
             assert c[k] == v, k
+    assert not info["tau"].flags.writeable and info["slip_speed"].flags.writeable
     c["episode"]["r"].append(3.0)
-    c["tau"][:] = 99.0
+    c["slip_speed"][:] = 99.0
+    with pytest.raises(ValueError, match="read-only"):
+        c["tau"][:] = 99.0
     assert info["episode"]["r"] == [1.0, 2.0]
-    assert not np.any(info["tau"] == 99.0) and not np.any(info["full_obs"] == 99.0)
+    assert not np.any(info["slip_speed"] == 99.0) and not np.any(info["tau"] == 99.0)
     # a list holding the same info twice keeps the aliasing (memo), as the generic deepcopy
     pair = copy.deepcopy([info, info])
     assert pair[0] is pair[1]

@@ -134,3 +134,32 @@ def test_unsupported_autoreset_modes_are_rejected(mode):
 def test_autoreset_mode_accepts_the_string_values():
     assert _vec(REG, 2, "SameStep").metadata["autoreset_mode"] is AutoresetMode.SAME_STEP
     assert _vec(REG, 2).metadata["autoreset_mode"] is AutoresetMode.NEXT_STEP
+
+
+@pytest.mark.parametrize("mode", [AutoresetMode.NEXT_STEP, AutoresetMode.SAME_STEP])
+@pytest.mark.parametrize("obs_mode", ["default", "full"])
+def test_writing_into_observations_or_infos_never_changes_the_next_step(mode, obs_mode):
+    """The observations are the caller's (writeable, fresh; in the full mode a copy of the
+    state's full observation); the info's state arrays are read-only views (a write raises).
+    Attempting both changes nothing of what follows, through autoresets."""
+    kw = {"observation_mode": obs_mode, "max_episode_steps": 4}
+    runs = []
+    for attempt in (False, True):
+        v = _vec("owmr_gym/Tracking-v2", 3, mode, **kw)
+        v.reset(seed=2)
+        out = []
+        for k in range(9):
+            obs, rew, term, trunc, info = v.step(np.full((3, 6), 0.2 * (k % 3), np.float32))
+            out.append((obs.copy(), rew, term, trunc))
+            assert obs.flags.writeable
+            for key in ("xi", "zeta", "xi_dot", "tau", "f_cs", "full_obs", "posture_error"):
+                assert not info[key].flags.writeable, key
+                if attempt:
+                    with pytest.raises(ValueError, match="read-only"):
+                        info[key][...] = 9.0
+            if attempt:
+                obs[...] = -3.0
+        runs.append(out)
+    for k, (a, b) in enumerate(zip(*runs, strict=True)):
+        for x, y in zip(a, b, strict=True):
+            np.testing.assert_array_equal(x, y, err_msg=f"step {k}")

@@ -2,8 +2,10 @@
 
 What a deep copy of the info must be, checked against Python's generic deepcopy of the
 same entries (a plain ``dict``): equal values of the same types, dtypes, shapes and
-memory order; no memory shared with the original; mutating either never changes the
-other; the memo honoured (the info itself, nested containers). Plus ``copy.copy``,
+memory order; no writeable memory shared with the original (the env's own arrays are
+read-only views of its state, immutable, and shared as deepcopy shares a tuple);
+mutating either never changes the other; the memo honoured (the info itself, nested
+containers). Plus ``copy.copy``,
 pickling, and what stable-baselines3's ``DummyVecEnv`` (which deep-copies every step's
 infos) returns through autoresets: the same as with the generic deepcopy.
 """
@@ -91,9 +93,18 @@ def _same(a, b, where: str, layout: bool = True) -> None:
         assert a == b, (where, a, b)
 
 
+def _immutable(a: np.ndarray) -> bool:
+    """Read-only, and so is the array owning its memory (numpy refuses to make it writeable)."""
+    b = a.base
+    return not a.flags.writeable and (b is None or not b.flags.writeable)
+
+
 def _mutables(x, path=""):
-    """(path, object) of every mutable object reachable from x (arrays, lists, dicts)."""
+    """(path, object) of every mutable object reachable from x (arrays that are not
+    immutable, lists, dicts)."""
     if isinstance(x, np.ndarray):
+        if _immutable(x):
+            return
         yield path, x
         if x.dtype == object:
             for i, e in enumerate(x.flat):
@@ -162,11 +173,45 @@ def test_deepcopy_honours_the_memo():
     pair = copy.deepcopy([info, info, shared])
     assert pair[0] is pair[1] and pair[0]["me"] is pair[0]
     assert pair[0]["shared"] is pair[2] and pair[2] is not shared
-    # the same array object under two keys: two equal, independent arrays in the copy
-    info["alias"] = info["tau"]
+    # the same (writeable) array object under two keys: two equal, independent arrays
+    info["alias"] = info["mine"] = np.arange(3.0)
     c = copy.deepcopy(info)
-    np.testing.assert_array_equal(c["alias"], c["tau"])
-    assert c["alias"] is not c["tau"] and not np.shares_memory(c["alias"], c["tau"])
+    np.testing.assert_array_equal(c["alias"], c["mine"])
+    assert c["alias"] is not c["mine"] and not np.shares_memory(c["alias"], c["mine"])
+
+
+ENV_ARRAYS = ("posture_error", "f_cs", "tau", "xi", "zeta", "xi_dot", "zeta_dot", "full_obs",
+              "friction_utilisation")  # fmt: skip
+
+
+@pytest.mark.parametrize("mode", sorted(MODES))
+def test_the_envs_info_arrays_are_immutable_so_the_state_cannot_be_changed_through_them(mode):
+    """The info's arrays are views of the env's state (full observation, f_cs) and of the
+    step's record: writing into one raises, numpy refuses to make it writeable again,
+    the next step is the same as without the attempt, and a deep copy shares them (the
+    fresh slip_speed copy is the env's one writeable array, and it is copied)."""
+    env_id, kw = MODES[mode]
+    runs = []
+    for attempt in (False, True):
+        env = gym.make(env_id, **kw)
+        env.reset(seed=3)
+        a = np.full(env.action_space.shape, 0.3, np.float32)
+        obs, _, _, _, info = env.step(a)
+        for k in ENV_ARRAYS:
+            assert _immutable(info[k]), k
+            if attempt:
+                with pytest.raises(ValueError, match="read-only"):
+                    info[k][...] = 7.0
+                with pytest.raises(ValueError):
+                    info[k].flags.writeable = True
+        assert obs.flags.writeable and info["slip_speed"].flags.writeable
+        if attempt:
+            obs[...] = 5.0  # the observation is the caller's to write
+        c = copy.deepcopy(info)
+        assert all(c[k] is info[k] for k in ENV_ARRAYS)
+        assert c["slip_speed"] is not info["slip_speed"]
+        runs.append(env.step(a)[0])
+    np.testing.assert_array_equal(runs[0], runs[1])
 
 
 @given(

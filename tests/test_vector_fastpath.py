@@ -158,7 +158,7 @@ def test_sb3_returns_arrays_that_never_change_afterwards(mode):
 
     ve = _env(mode, n=5)
     venv = OWMRVecEnv(ve, info_keys=())
-    assert venv._fresh_obs == (mode != "full-obs")
+    assert venv._fresh_obs  # the full mode too: the vector env hands out a copy of its state
     venv.seed(2)
     kept = [(venv.reset(),)]
     rng = np.random.default_rng(3)

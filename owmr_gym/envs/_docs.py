@@ -132,7 +132,11 @@ INFO = """
     | ``friction_utilisation`` | (n,) | |(f_ix, f_iy)| / (mu N_i) per wheel at the end of the step, nominal mu and N_i (``owmr_gym.contact.friction_utilisation``); above 1 on ``contact="rigid"`` means the no-slip constraint needs more than the floor gives; below 1 on ``"friction"`` |
     | ``slip_speed`` | (n,) | slip speed |v_i| [m/s] at the end of the step on ``contact="friction"``; zeros on ``"rigid"`` (no slip by construction) |
 
-    After ``reset`` the same keys are present (tau = 0, rewards 0).
+    After ``reset`` the same keys are present (tau = 0, rewards 0). The arrays are
+    read-only views of the env's state and of the step's record (a write raises
+    ``ValueError: assignment destination is read-only``; ``np.array(info[k])`` gives a
+    writeable copy), except ``slip_speed``, a fresh copy. The observation is always the
+    caller's to write.
 """
 
 END = """

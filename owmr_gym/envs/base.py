@@ -16,7 +16,7 @@ from gymnasium import spaces
 
 from ..params import RobotParams
 from .core import EnvCore, make_config
-from .info import build_info, info_index
+from .info import build_info, freeze, info_index
 from .reset import check_seed
 
 __all__ = ["OWMREnv", "StepInfo"]
@@ -27,6 +27,12 @@ _FLOATS = (np.dtype(np.float32), np.dtype(np.float64))
 _ND = np.ndarray
 _ND_DEEPCOPY = np.ndarray.__deepcopy__
 _DEEPCOPY = copy.deepcopy
+
+
+def _read_only_owner(v: np.ndarray) -> bool:
+    """True if the array owning v's memory (v itself or its base) is a read-only ndarray."""
+    b = v.base
+    return b is None or (type(b) is _ND and not b.flags.writeable)
 
 
 class StepInfo(dict):
@@ -40,8 +46,11 @@ class StepInfo(dict):
     of an object array deep-copied), the immutable scalars and strings are shared (as
     deepcopy does), and everything else goes to :func:`copy.deepcopy` with the same
     memo (array subclasses, the ``"episode"`` dict a Monitor adds, nested
-    containers). So the copy holds equal values of the same types, dtypes and shapes,
-    shares no memory with the original, and mutating either never changes the other.
+    containers). A read-only array whose memory's owner is read-only too (the env's own
+    entries: views of its state, :func:`owmr_gym.envs.info.freeze`) is immutable and
+    shared, as deepcopy shares a tuple. So the copy holds equal values of the same types,
+    dtypes and shapes, shares no writeable memory with the original, and mutating either
+    never changes the other.
     The one way it is shallower than the generic deepcopy is aliasing between arrays:
     where the original holds the same array object twice (the env never does: each
     of its entries is its own array), the copy holds two equal, independent arrays.
@@ -58,7 +67,8 @@ class StepInfo(dict):
         for k, v in self.items():
             t = type(v)
             if t is _ND:
-                new[k] = _ND_DEEPCOPY(v, memo)
+                if v.flags.writeable or not _read_only_owner(v):
+                    new[k] = _ND_DEEPCOPY(v, memo)
             elif t not in _ATOMIC:
                 new[k] = _DEEPCOPY(v, memo)
         return new
@@ -176,6 +186,7 @@ class OWMREnv(gym.Env):
         observation (fo itself unless a sensor option is on); sets the step's (reward,
         terminated). The info arrays are views of the step's fresh arrays."""
         core = self._core
+        freeze(fo, f_cs, res, measured)  # the info's arrays: read-only views of the state
         r = res.tolist()
         info = build_info(
             StepInfo, self._ix, fo, f_cs, res, r, saturated, clipped, reason,

@@ -22,7 +22,7 @@ from ._kernels import (
     RES_REWARD_POSTURE,
 )
 
-__all__ = ["INFO_KEYS", "InfoIndex", "build_info", "info_index"]
+__all__ = ["INFO_KEYS", "InfoIndex", "build_info", "freeze", "info_index"]
 
 INFO_KEYS = ("posture_error", "f_cs", "f_cs_norm", "tau", "energy_index", "kinetic_energy",
              "saturation_count", "action_clipped", "reward_posture", "reward_force",
@@ -48,6 +48,20 @@ def info_index(L: FullObsLayout, batch: bool) -> InfoIndex:
     fu = slice(RES_FRICTION, RES_FRICTION + (L.f.stop - L.f.start) // 3)  # n columns
     keys = (RES_POSTURE_ERROR, L.tau_prev, L.xi, L.zeta, L.xi_dot, L.zeta_dot, fu)
     return InfoIndex(*((slice(None), k) if batch else k for k in keys))
+
+
+def freeze(*arrays: np.ndarray) -> None:
+    """Make each array and the array owning its memory read-only, before views of them
+    are handed out: the step's full observation, f_cs and measurement record are the env's
+    state (or views of it), so a write into an info entry or a full-mode observation would
+    change the next step. A write into them now raises ``ValueError: assignment
+    destination is read-only``; the env itself never writes into an array it has handed
+    out (it copies first), so nothing of its own is affected."""
+    for a in arrays:
+        a.flags.writeable = False
+        b = a.base
+        if type(b) is np.ndarray:
+            b.flags.writeable = False
 
 
 def build_info(

@@ -39,7 +39,7 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from .core import EnvCore, make_config
-from .info import build_info, info_index
+from .info import build_info, freeze, info_index
 from .reset import check_seeds
 from .signature import vector_signature
 
@@ -268,13 +268,16 @@ class OWMRVectorEnv(VectorEnv):
         return [tuple(xy[i].tolist()) for xy in self._xy[self._start[i] - self._base :]]
 
     def _obs(self, out: dict[str, np.ndarray]) -> np.ndarray:
+        """The observations (N, D): the kernel's fresh output, or in full mode a copy of
+        the measured full observation (the state's own array: never handed out to write)."""
         if out["obs"] is not None:
             return out["obs"]
-        return out["measured"]
+        return out["measured"].copy()
 
     def _infos(self, out: dict[str, Any], masks: bool = True) -> dict[str, Any]:
         core = self._core
         res, reason = out["res"], out["reason"]
+        freeze(out["full_obs"], out["f_cs"], res, out["measured"])  # views of the state
         info = build_info(
             dict, self._ix, out["full_obs"], out["f_cs"], res, res.T,
             out["saturation_count"], out["action_clipped"],
