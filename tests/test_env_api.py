@@ -268,13 +268,15 @@ def test_info_deepcopy_is_deep_and_independent():
             assert c[k] is v if not v.flags.writeable else not np.shares_memory(c[k], v), k
         else:
             assert c[k] == v, k
-    assert not info["tau"].flags.writeable and info["slip_speed"].flags.writeable
+    assert not info["tau"].flags.writeable and not info["slip_speed"].flags.writeable
+    info["mine"] = np.zeros(3)  # a writeable entry a wrapper adds: copied
+    c = copy.deepcopy(info)
     c["episode"]["r"].append(3.0)
-    c["slip_speed"][:] = 99.0
+    c["mine"][:] = 99.0
     with pytest.raises(ValueError, match="read-only"):
         c["tau"][:] = 99.0
     assert info["episode"]["r"] == [1.0, 2.0]
-    assert not np.any(info["slip_speed"] == 99.0) and not np.any(info["tau"] == 99.0)
+    assert not np.any(info["mine"] == 99.0) and not np.any(info["tau"] == 99.0)
     # a list holding the same info twice keeps the aliasing (memo), as the generic deepcopy
     pair = copy.deepcopy([info, info])
     assert pair[0] is pair[1]

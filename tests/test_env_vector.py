@@ -152,7 +152,16 @@ def test_writing_into_observations_or_infos_never_changes_the_next_step(mode, ob
             obs, rew, term, trunc, info = v.step(np.full((3, 6), 0.2 * (k % 3), np.float32))
             out.append((obs.copy(), rew, term, trunc))
             assert obs.flags.writeable
-            for key in ("xi", "zeta", "xi_dot", "tau", "f_cs", "full_obs", "posture_error"):
+            for key in (
+                "xi",
+                "zeta",
+                "xi_dot",
+                "tau",
+                "f_cs",
+                "full_obs",
+                "posture_error",
+                "slip_speed",
+            ):
                 assert not info[key].flags.writeable, key
                 if attempt:
                     with pytest.raises(ValueError, match="read-only"):

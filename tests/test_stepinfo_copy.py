@@ -181,15 +181,14 @@ def test_deepcopy_honours_the_memo():
 
 
 ENV_ARRAYS = ("posture_error", "f_cs", "tau", "xi", "zeta", "xi_dot", "zeta_dot", "full_obs",
-              "friction_utilisation")  # fmt: skip
+              "friction_utilisation", "slip_speed")  # fmt: skip
 
 
 @pytest.mark.parametrize("mode", sorted(MODES))
 def test_the_envs_info_arrays_are_immutable_so_the_state_cannot_be_changed_through_them(mode):
     """The info's arrays are views of the env's state (full observation, f_cs) and of the
-    step's record: writing into one raises, numpy refuses to make it writeable again,
-    the next step is the same as without the attempt, and a deep copy shares them (the
-    fresh slip_speed copy is the env's one writeable array, and it is copied)."""
+    step's record: writing into one raises, numpy refuses to make a view writeable again,
+    the next step is the same as without the attempt, and a deep copy shares them."""
     env_id, kw = MODES[mode]
     runs = []
     for attempt in (False, True):
@@ -202,14 +201,14 @@ def test_the_envs_info_arrays_are_immutable_so_the_state_cannot_be_changed_throu
             if attempt:
                 with pytest.raises(ValueError, match="read-only"):
                     info[k][...] = 7.0
-                with pytest.raises(ValueError):
-                    info[k].flags.writeable = True
-        assert obs.flags.writeable and info["slip_speed"].flags.writeable
+                if info[k].base is not None:  # a view of the state: no way back
+                    with pytest.raises(ValueError):
+                        info[k].flags.writeable = True
+        assert obs.flags.writeable
         if attempt:
             obs[...] = 5.0  # the observation is the caller's to write
         c = copy.deepcopy(info)
         assert all(c[k] is info[k] for k in ENV_ARRAYS)
-        assert c["slip_speed"] is not info["slip_speed"]
         runs.append(env.step(a)[0])
     np.testing.assert_array_equal(runs[0], runs[1])
 

@@ -135,8 +135,7 @@ INFO = """
     After ``reset`` the same keys are present (tau = 0, rewards 0). The arrays are
     read-only views of the env's state and of the step's record (a write raises
     ``ValueError: assignment destination is read-only``; ``np.array(info[k])`` gives a
-    writeable copy), except ``slip_speed``, a fresh copy. The observation is always the
-    caller's to write.
+    writeable copy). The observation is always the caller's to write.
 """
 
 END = """

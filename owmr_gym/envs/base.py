@@ -186,11 +186,12 @@ class OWMREnv(gym.Env):
         observation (fo itself unless a sensor option is on); sets the step's (reward,
         terminated). The info arrays are views of the step's fresh arrays."""
         core = self._core
-        freeze(fo, f_cs, res, measured)  # the info's arrays: read-only views of the state
+        slip = core.slip[0].copy()  # fresh: the rigid plant's slip stays the same array
+        freeze(fo, f_cs, res, measured, slip)  # the info's arrays: read-only views of the state
         r = res.tolist()
         info = build_info(
             StepInfo, self._ix, fo, f_cs, res, r, saturated, clipped, reason,
-            core.steps.item(0) * self.dt, core.slip[0].copy(), measured,
+            core.steps.item(0) * self.dt, slip, measured,
         )  # fmt: skip
         self._last = (r[10], r[11] != 0.0)
         return (obs if obs is not None else measured.copy()), info

@@ -85,8 +85,8 @@ def build_info(
     :mod:`owmr_gym.envs._kernels`, with the friction utilisations) and ``cols`` its
     columns (``res.tolist()`` for one robot: Python floats; ``res.T`` for a batch: (N,)
     views); saturated, clipped, reason and t as the info holds them (int / str / float
-    for one robot, (N,) arrays for a batch); slip_speed (..., n) a fresh array
-    (``EnvCore.slip``); ``measured``
+    for one robot, (N,) arrays for a batch); slip_speed (..., n) a fresh copy of
+    ``EnvCore.slip``; ``measured``
     the measured full observation (``info["full_obs"]``: fo itself unless a sensor
     option is on, :mod:`owmr_gym.envs.sensors`). The arrays
     are views of the step's fresh arrays (the env core never

@@ -277,7 +277,7 @@ class OWMRVectorEnv(VectorEnv):
     def _infos(self, out: dict[str, Any], masks: bool = True) -> dict[str, Any]:
         core = self._core
         res, reason = out["res"], out["reason"]
-        freeze(out["full_obs"], out["f_cs"], res, out["measured"])  # views of the state
+        freeze(out["full_obs"], out["f_cs"], res, out["measured"], out["slip"])  # the state
         info = build_info(
             dict, self._ix, out["full_obs"], out["f_cs"], res, res.T,
             out["saturation_count"], out["action_clipped"],
