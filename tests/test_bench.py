@@ -187,7 +187,7 @@ def test_mode_ppo_and_sb3_rows_run_with_a_tiny_budget():
     for r in rows:
         assert r.name == "PPO fps, residual/wrench" and r.goal.startswith(">= 0.9x")
         assert _finite_positive(r.value) and _finite_positive(r.ratio)
-        assert "Pendulum-v1" in r.note and "env.step" in r.note
+        assert "Pendulum-v1" in r.note and "env.step" in r.note and "per CPU second" in r.note
     rows = modes.sb3_share_rows(n_envs=3, n_steps=8, rollouts=1, repeats=1)
     assert [r.config.split(";")[0] for r in rows] == [
         f"{envs.ENV_ID}, torque",
@@ -205,11 +205,10 @@ def test_paired_ratio_compares_each_run_with_the_pendulum_run_beside_it():
     """A run as fast as 0.9x the Pendulum-v1 run of its own repeat is 0.9x, however the
     load moved between repeats (the ratio of the two medians would not be)."""
     pend = [10.0, 4.0, 7.0]
-    runs = [(0.9 * p, 0.1) for p in pend]
-    assert modes.paired_ratio(runs, pend) == pytest.approx(0.9, rel=1e-12)
-    runs = [(9.0, 0.1), (3.0, 0.1), (7.7, 0.1)]  # 0.9, 0.75, 1.1 -> median 0.9
-    assert modes.paired_ratio(runs, pend) == pytest.approx(0.9, rel=1e-12)
-    assert statistics.median(f for f, _ in runs) / statistics.median(pend) != pytest.approx(0.9)
+    assert modes.paired_ratio([0.9 * p for p in pend], pend) == pytest.approx(0.9, rel=1e-12)
+    ours = [9.0, 3.0, 7.7]  # 0.9, 0.75, 1.1 -> median 0.9
+    assert modes.paired_ratio(ours, pend) == pytest.approx(0.9, rel=1e-12)
+    assert statistics.median(ours) / statistics.median(pend) != pytest.approx(0.9)
 
 
 def test_episode_rollouts_cover_one_whole_episode_and_its_autoreset():

@@ -9,6 +9,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from typing import NamedTuple
 
 import numpy as np
 
@@ -75,6 +76,17 @@ def _NullEnv(**kw):  # entry point: builds the class lazily (gymnasium imported)
     return _null_env_class()(**kw)
 
 
+class PPORun(NamedTuple):
+    """One timed PPO ``learn()``: frames per second of wall time, the fraction of the wall
+    time spent in the env, and frames per second of the process's CPU time (torch and
+    the env on one thread each, in turn: on a shared machine this leaves out the time
+    the process was not running at all)."""
+
+    fps: float
+    env_share: float
+    cpu_fps: float
+
+
 def ppo_fps(
     env_id: str,
     n_envs: int,
@@ -82,8 +94,9 @@ def ppo_fps(
     total: int,
     env_kwargs: dict | None = None,
     vec: str = "dummy",
-) -> tuple[float, float]:
-    """(frames per second of PPO.learn, fraction of learn() spent in the env).
+) -> PPORun:
+    """(frames per second of PPO.learn, fraction of learn() spent in the env, frames per
+    CPU second) as a :class:`PPORun`.
 
     The project's PPO configuration (agents/hyperparams/ppo.yml: batch 256,
     10 epochs, 64x64 MLP; torch on one thread as agents/_torch.py) with
@@ -121,14 +134,14 @@ def ppo_fps(
             n_epochs=10, seed=0, device="cpu", verbose=0,
             policy_kwargs={"net_arch": {"pi": [64, 64], "vf": [64, 64]}},
         )  # fmt: skip
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         model.learn(total_timesteps=total)
-        wall = time.perf_counter() - t0
+        wall, cpu = time.perf_counter() - t0, time.process_time() - c0
         env_time = venv.total if vec == "owmr" else _TimedStep.total
         venv.close()
     finally:
         torch.set_num_threads(threads)
-    return model.num_timesteps / wall, env_time / wall
+    return PPORun(model.num_timesteps / wall, env_time / wall, model.num_timesteps / cpu)
 
 
 class _TimedVecEnv:
@@ -176,9 +189,9 @@ def ppo_rows(n_envs_list, n_steps: int, total: int, repeats: int = 2) -> list[Ro
             ppo_fps(env_id, ne, 64, 64 * ne)
         for _ in range(repeats):  # interleaved, so load changes hit all alike
             pend.append(ppo_fps("Pendulum-v1", ne, n_steps, total)[0])
-            fo, share = ppo_fps(ENV_ID, ne, n_steps, total)
-            ours.append(fo)
-            shares.append(share)
+            run = ppo_fps(ENV_ID, ne, n_steps, total)
+            ours.append(run.fps)
+            shares.append(run.env_share)
             null.append(ppo_fps(null_id, ne, n_steps, total)[0])
         fp, fo = statistics.median(pend), statistics.median(ours)
         fn = statistics.median(null)

@@ -137,17 +137,19 @@ def mode_ppo_rows(n_envs: int, n_steps: int, total: int, repeats: int) -> list[R
     jobs = [lambda: ppo_fps("Pendulum-v1", n_envs, n_steps, total)]
     jobs += [lambda m=m: ppo_fps(m.env_id, n_envs, n_steps, total, m.kwargs) for m in modes]
     pend, *ours = interleaved(jobs, repeats)
-    pend = [f for f, _ in pend]
-    fp = statistics.median(pend)
+    fp = statistics.median(r.fps for r in pend)
     rows = []
     for m, runs in zip(modes, ours, strict=True):
-        fo = statistics.median(f for f, _ in runs)
-        share = statistics.median(s for _, s in runs)
+        fo = statistics.median(r.fps for r in runs)
+        share = statistics.median(r.env_share for r in runs)
+        wall = [r.fps for r in runs], [r.fps for r in pend]
+        cpu = [r.cpu_fps for r in runs], [r.cpu_fps for r in pend]
         rows.append(
             Row("PPO fps, residual/wrench", f"{m.config}; {cfg}", fo, "frames/s",
-                paired_ratio(runs, pend), goal,
+                paired_ratio(*wall), goal,
                 note=f"Pendulum-v1 {fp:.0f} frames/s; env.step {100 * share:.1f}% of learn(); "
-                f"{_RATIO_NOTE} (single repeats {_spread(runs, pend)})")
+                f"{_RATIO_NOTE} (single repeats {_spread(*wall)}); per CPU second "
+                f"{paired_ratio(*cpu):.3g}x ({_spread(*cpu)})")
         )  # fmt: skip
     return rows
 
@@ -166,16 +168,16 @@ def interleaved(jobs: list, repeats: int) -> list[list]:
     return out
 
 
-def _spread(runs: list[tuple[float, float]], pend: list[float]) -> str:
+def _spread(ours: list[float], pend: list[float]) -> str:
     """'min-max' of the paired ratios."""
-    q = [f / p for (f, _), p in zip(runs, pend, strict=True)]
+    q = [f / p for f, p in zip(ours, pend, strict=True)]
     return f"{min(q):.3g}x-{max(q):.3g}x"
 
 
-def paired_ratio(runs: list[tuple[float, float]], pend: list[float]) -> float:
-    """The median over repeats r of fps(runs[r]) / pend[r]: each run against the Pendulum-v1
-    run of its own repeat (interleaved, so they shared the machine's load)."""
-    return statistics.median(f / p for (f, _), p in zip(runs, pend, strict=True))
+def paired_ratio(ours: list[float], pend: list[float]) -> float:
+    """The median over repeats r of ours[r] / pend[r]: each run's fps against the
+    Pendulum-v1 run's of its own repeat (interleaved, so they shared the machine's load)."""
+    return statistics.median(f / p for f, p in zip(ours, pend, strict=True))
 
 
 def episode_rollouts(n_steps: int, env_ids: list[str]) -> int:
@@ -227,17 +229,17 @@ def _sb3_share(n_envs: int, n_steps: int, rollouts: int, repeats: int, threads: 
         lambda m=m: ppo_fps(m.env_id, n_envs, n_steps, total, m.kwargs, vec="owmr") for m in modes
     ]
     pend, *ours = interleaved(jobs, repeats)
-    pend = [f for f, _ in pend]
     rows = []
     for m, runs in zip(modes, ours, strict=True):
-        fo = statistics.median(f for f, _ in runs)
-        shares = [100 * s for _, s in runs]
+        fo = statistics.median(r.fps for r in runs)
+        shares = [100 * r.env_share for r in runs]
+        ratio = paired_ratio([r.fps for r in runs], [r.fps for r in pend])
         rows.append(
             Row(what, f"{m.config}; {cfg}, median of {repeats}",
                 statistics.median(shares), "% of learn()", None, goal,
                 note=f"OWMRVecEnv step_wait + reset, timed by a VecEnvWrapper, / learn() wall "
                 f"time (single repeats {min(shares):.3g}-{max(shares):.3g} %); PPO {fo:.0f} "
-                f"frames/s = {paired_ratio(runs, pend):.3g}x Pendulum-v1 PPO (DummyVecEnv, "
-                "same n_envs, n_steps, batch, epochs; median of the paired ratios)")
+                f"frames/s = {ratio:.3g}x Pendulum-v1 PPO (DummyVecEnv, same n_envs, "
+                "n_steps, batch, epochs; median of the paired ratios)")
         )  # fmt: skip
     return rows
