@@ -150,15 +150,15 @@ def build(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--ppo-mode-frames",
         type=_pos_int,
-        default=16384,
-        help="PPO total timesteps of the residual/wrench PPO fps rows (4 rollouts of "
-        "8 x 512 by default)",
+        default=4096,
+        help="frames each model trains per round in the residual/wrench PPO fps rows (one "
+        "rollout of 8 x 512 by default)",
     )
     p.add_argument(
         "--ppo-mode-repeats",
         type=_pos_int,
-        default=5,
-        help="interleaved repeats of the residual/wrench PPO fps rows (median)",
+        default=12,
+        help="rounds of the residual/wrench PPO fps rows (the models take turns; median)",
     )
     p.add_argument("--sb3-envs", type=_pos_int, default=64, help="n_envs of the owmr_gym.sb3 rows")
     p.add_argument(

@@ -20,19 +20,22 @@ __all__ = ["ppo_fps", "ppo_rows", "reproduce_rows"]
 
 
 class _TimedStep:
-    """gym.Wrapper factory that accumulates wall time spent in env.step."""
+    """gym.Wrapper factory: the wrapped envs add their wall time in env.step to ``total``
+    (one counter per vector env)."""
 
-    total = 0.0
+    def __init__(self) -> None:
+        self.total = 0.0
 
-    @classmethod
-    def wrap(cls, env):
+    def wrap(self, env):
         import gymnasium as gym
+
+        counter = self
 
         class Timed(gym.Wrapper):
             def step(self, action):
                 t0 = time.perf_counter()
                 out = self.env.step(action)
-                cls.total += time.perf_counter() - t0
+                counter.total += time.perf_counter() - t0
                 return out
 
         return Timed(env)
@@ -87,6 +90,81 @@ class PPORun(NamedTuple):
     cpu_fps: float
 
 
+class PPOTimer:
+    """One PPO model on one vector env, trained in timed pieces: :meth:`run` continues
+    ``learn()`` for some frames (``reset_num_timesteps=False``: the env is reset once, on
+    the first piece) and adds up the wall time, the CPU time and the time in the env.
+    So several timers can take turns, rollout by rollout, on a machine whose speed
+    drifts (:func:`agents.bench.modes.mode_ppo_rows`).
+
+    The project's PPO configuration (agents/hyperparams/ppo.yml: batch 256,
+    10 epochs, 64x64 MLP; torch on one thread as agents/_torch.py) with
+    ``n_steps`` per env and ``env_kwargs`` (the env's defaults if None).
+    ``vec="dummy"``: SB3's make_vec_env (DummyVecEnv of ``n_envs`` single envs), the env
+    time is the time in the single envs' ``env.step``; ``vec="owmr"``:
+    ``owmr_gym.sb3.make_vec_env`` (one native vector env, ``info_keys=()`` as ``owmr
+    train`` makes it), the env time is the time in the VecEnv's ``step_wait`` and
+    ``reset`` (a timing VecEnvWrapper)."""
+
+    def __init__(self, env_id: str, n_envs: int, n_steps: int,
+                 env_kwargs: dict | None = None, vec: str = "dummy") -> None:  # fmt: skip
+        import gymnasium as gym
+        from stable_baselines3 import PPO
+        from stable_baselines3.common.env_util import make_vec_env
+
+        kw = dict(env_kwargs or {})
+        if vec == "owmr":
+            from owmr_gym import sb3
+
+            self.venv = _TimedVecEnv.wrap(  # as owmr train builds it: no per-env info entries
+                sb3.make_vec_env(env_id, n_envs=n_envs, seed=0, env_kwargs=kw,
+                                 vec_env_kwargs={"info_keys": ()})
+            )  # fmt: skip
+        elif vec == "dummy":
+            counter = _TimedStep()
+            self.venv = make_vec_env(
+                lambda: counter.wrap(gym.make(env_id, **kw)), n_envs=n_envs, seed=0
+            )
+            self.venv.total_of = counter
+        else:
+            raise ValueError(f"vec must be 'dummy' or 'owmr', got {vec!r}")
+        self.model = PPO(
+            "MlpPolicy", self.venv, n_steps=n_steps, batch_size=min(256, n_steps * n_envs),
+            n_epochs=10, seed=0, device="cpu", verbose=0,
+            policy_kwargs={"net_arch": {"pi": [64, 64], "vf": [64, 64]}},
+        )  # fmt: skip
+        self.frames = 0
+        self.wall = self.cpu = 0.0
+        self._first = True
+
+    def _env_time(self) -> float:
+        v = self.venv
+        return v.total_of.total if hasattr(v, "total_of") else v.total
+
+    def run(self, frames: int) -> PPORun:
+        """Train on for ``frames`` more env steps (whole rollouts); this piece's PPORun."""
+        import torch
+
+        threads = torch.get_num_threads()
+        torch.set_num_threads(1)
+        try:
+            e0, n0 = self._env_time(), self.model.num_timesteps
+            t0, c0 = time.perf_counter(), time.process_time()
+            self.model.learn(total_timesteps=frames, reset_num_timesteps=self._first)
+            wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+        finally:
+            torch.set_num_threads(threads)
+        self._first = False
+        n = self.model.num_timesteps - n0
+        self.frames += n
+        self.wall += wall
+        self.cpu += cpu
+        return PPORun(n / wall, (self._env_time() - e0) / wall, n / cpu)
+
+    def close(self) -> None:
+        self.venv.close()
+
+
 def ppo_fps(
     env_id: str,
     n_envs: int,
@@ -95,53 +173,13 @@ def ppo_fps(
     env_kwargs: dict | None = None,
     vec: str = "dummy",
 ) -> PPORun:
-    """(frames per second of PPO.learn, fraction of learn() spent in the env, frames per
-    CPU second) as a :class:`PPORun`.
-
-    The project's PPO configuration (agents/hyperparams/ppo.yml: batch 256,
-    10 epochs, 64x64 MLP; torch on one thread as agents/_torch.py) with
-    ``n_steps`` per env and ``env_kwargs`` (the env's defaults if None).
-    ``vec="dummy"``: SB3's make_vec_env (DummyVecEnv of ``n_envs`` single envs), the
-    fraction is the time in the single envs' ``env.step``; ``vec="owmr"``:
-    ``owmr_gym.sb3.make_vec_env`` (one native vector env, ``info_keys=()`` as ``owmr
-    train`` makes it), the fraction is the time
-    in the VecEnv's ``step_wait`` and ``reset`` (a timing VecEnvWrapper)."""
-    import gymnasium as gym
-    import torch
-    from stable_baselines3 import PPO
-    from stable_baselines3.common.env_util import make_vec_env
-
-    kw = dict(env_kwargs or {})
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
+    """One fresh PPO ``learn()`` of ``total`` frames (:class:`PPOTimer`): (frames per
+    second, fraction of learn() in the env, frames per CPU second)."""
+    timer = PPOTimer(env_id, n_envs, n_steps, env_kwargs, vec)
     try:
-        _TimedStep.total = 0.0
-        if vec == "owmr":
-            from owmr_gym import sb3
-
-            venv = _TimedVecEnv.wrap(  # as owmr train builds it: no per-env info entries
-                sb3.make_vec_env(env_id, n_envs=n_envs, seed=0, env_kwargs=kw,
-                                 vec_env_kwargs={"info_keys": ()})
-            )  # fmt: skip
-        elif vec == "dummy":
-            venv = make_vec_env(
-                lambda: _TimedStep.wrap(gym.make(env_id, **kw)), n_envs=n_envs, seed=0
-            )
-        else:
-            raise ValueError(f"vec must be 'dummy' or 'owmr', got {vec!r}")
-        model = PPO(
-            "MlpPolicy", venv, n_steps=n_steps, batch_size=min(256, n_steps * n_envs),
-            n_epochs=10, seed=0, device="cpu", verbose=0,
-            policy_kwargs={"net_arch": {"pi": [64, 64], "vf": [64, 64]}},
-        )  # fmt: skip
-        t0, c0 = time.perf_counter(), time.process_time()
-        model.learn(total_timesteps=total)
-        wall, cpu = time.perf_counter() - t0, time.process_time() - c0
-        env_time = venv.total if vec == "owmr" else _TimedStep.total
-        venv.close()
+        return timer.run(total)
     finally:
-        torch.set_num_threads(threads)
-    return PPORun(model.num_timesteps / wall, env_time / wall, model.num_timesteps / cpu)
+        timer.close()
 
 
 class _TimedVecEnv:

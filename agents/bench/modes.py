@@ -20,7 +20,7 @@ import numpy as np
 import owmr_gym  # noqa: F401  (registers the ids)
 from owmr_gym.tasks import TASKS
 
-from .apps import ppo_fps
+from .apps import PPOTimer, ppo_fps
 from .envs import make_vector_env, vector_rate
 from .timing import Row, median_rate, run_env
 
@@ -124,37 +124,47 @@ def _ppo_modes() -> list[Mode]:
 
 
 def mode_ppo_rows(n_envs: int, n_steps: int, total: int, repeats: int) -> list[Row]:
-    """PPO frames/s (apps.ppo_fps: DummyVecEnv of ``n_envs`` single envs, batch 256,
-    10 epochs) in the residual and wrench modes marked ``ppo``, against PPO on
-    Pendulum-v1 with the same configuration; runs interleaved, medians of ``repeats``,
-    after one short warm-up run of each."""
+    """PPO frames/s (DummyVecEnv of ``n_envs`` single envs, batch 256, 10 epochs) in the
+    residual and wrench modes marked ``ppo``, against PPO on Pendulum-v1 with the same
+    configuration. One model per env (:class:`.apps.PPOTimer`), trained in turns:
+    ``repeats`` rounds, in each every model trains ``total`` more frames (whole rollouts),
+    in a shuffled order; a round's models ran seconds apart, so a drift of the machine's
+    speed hits them alike. The ratio is the median over rounds of a model's fps over
+    Pendulum-v1's in the same round; the fps, all its frames over all its time. Before the
+    rounds, each model's first rollout (the env's reset, the first call's setup) is run
+    and left out."""
     goal = ">= 0.9x Pendulum PPO fps"
-    cfg = f"DummyVecEnv n_envs={n_envs}, n_steps={n_steps}, {total} frames, median of {repeats}"
+    cfg = (f"DummyVecEnv n_envs={n_envs}, n_steps={n_steps}, {repeats} rounds of {total} "
+           "frames, taking turns")  # fmt: skip
     modes = _ppo_modes()
-    for m in modes:  # warm-up: imports, torch, kernels
-        ppo_fps(m.env_id, n_envs, 16, 16 * n_envs, m.kwargs)
-    ppo_fps("Pendulum-v1", n_envs, 16, 16 * n_envs)
-    jobs = [lambda: ppo_fps("Pendulum-v1", n_envs, n_steps, total)]
-    jobs += [lambda m=m: ppo_fps(m.env_id, n_envs, n_steps, total, m.kwargs) for m in modes]
-    pend, *ours = interleaved(jobs, repeats)
-    fp = statistics.median(r.fps for r in pend)
+    timers = [PPOTimer("Pendulum-v1", n_envs, n_steps)]
+    timers += [PPOTimer(m.env_id, n_envs, n_steps, m.kwargs) for m in modes]
+    try:
+        for t in timers:  # the first rollout: reset, setup, warm caches (not timed)
+            t.run(n_steps * n_envs)
+        for t in timers:
+            t.frames, t.wall, t.cpu = 0, 0.0, 0.0
+        pend, *ours = interleaved([lambda t=t: t.run(total) for t in timers], repeats)
+    finally:
+        for t in timers:
+            t.close()
+    fp = timers[0].frames / timers[0].wall
     rows = []
-    for m, runs in zip(modes, ours, strict=True):
-        fo = statistics.median(r.fps for r in runs)
+    for m, t, runs in zip(modes, timers[1:], ours, strict=True):
         share = statistics.median(r.env_share for r in runs)
         wall = [r.fps for r in runs], [r.fps for r in pend]
         cpu = [r.cpu_fps for r in runs], [r.cpu_fps for r in pend]
         rows.append(
-            Row("PPO fps, residual/wrench", f"{m.config}; {cfg}", fo, "frames/s",
-                paired_ratio(*wall), goal,
+            Row("PPO fps, residual/wrench", f"{m.config}; {cfg}", t.frames / t.wall,
+                "frames/s", paired_ratio(*wall), goal,
                 note=f"Pendulum-v1 {fp:.0f} frames/s; env.step {100 * share:.1f}% of learn(); "
-                f"{_RATIO_NOTE} (single repeats {_spread(*wall)}); per CPU second "
+                f"{_RATIO_NOTE} (single rounds {_spread(*wall)}); per CPU second "
                 f"{paired_ratio(*cpu):.3g}x ({_spread(*cpu)})")
         )  # fmt: skip
     return rows
 
 
-_RATIO_NOTE = "ratio: median over repeats of this run's fps / the Pendulum-v1 run's beside it"
+_RATIO_NOTE = "ratio: median over rounds of this model's fps / Pendulum-v1's in the same round"
 
 
 def interleaved(jobs: list, repeats: int) -> list[list]:
