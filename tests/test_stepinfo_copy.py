@@ -303,3 +303,25 @@ def test_dummy_vec_env_infos_through_autoresets_are_those_of_the_generic_deepcop
                 assert "terminal_observation" in x and "episode" in x
     assert ends[False] > 0 and ends[True] > 0, ends  # terminations and truncations
     fast.close(), plain.close()
+
+
+def test_deepcopy_shares_only_what_cannot_change():
+    """Shared: views of the env's read-only arrays. Copied: a read-only view of writeable
+    memory a wrapper adds (np.broadcast_to), and the env's views once their owner has
+    been made writeable again (numpy allows it for the owner itself)."""
+    info = _info("residual")
+    src = np.arange(3.0)
+    info["broadcast"] = np.broadcast_to(src, (2, 3))  # read-only, its memory is not
+    c = copy.deepcopy(info)
+    assert c["xi"] is info["xi"] and c["full_obs"] is info["full_obs"]
+    assert not np.shares_memory(c["broadcast"], src)
+    src[:] = 7.0
+    np.testing.assert_array_equal(c["broadcast"], np.broadcast_to(np.arange(3.0), (2, 3)))
+    owner = info["full_obs"].base
+    before = np.array(info["full_obs"])
+    owner.setflags(write=True)  # deliberately: the earlier copy c shares what changes now
+    c2 = copy.deepcopy(info)
+    for k in ("xi", "zeta", "tau", "full_obs"):
+        assert not np.shares_memory(c2[k], info[k]), k
+    owner[...] = -1.0
+    np.testing.assert_array_equal(c2["full_obs"], before)  # the copy kept its values

@@ -59,19 +59,28 @@ class StepInfo(dict):
     plain ``dict``).
     """
 
-    __slots__ = ()
+    #: the read-only arrays whose views the env put in this info (set by the env; a view
+    #: of a read-only array cannot be made writeable), checked once per deepcopy
+    __slots__ = ("_owners",)
 
     def __deepcopy__(self, memo: dict) -> StepInfo:
         new = StepInfo(self)  # shares every value: immutable ones stay shared
         memo[id(self)] = new
+        owners = [o for o in getattr(self, "_owners", ()) if not o.flags.writeable]
+        o0, o1, o2, o3 = (*owners, None, None, None, None)[:4]  # (the env gives at most 4)
         for k, v in self.items():
             t = type(v)
             if t is _ND:
-                if v.flags.writeable or not _read_only_owner(v):
-                    new[k] = _ND_DEEPCOPY(v, memo)
+                b = v.base
+                if b is None or not (b is o0 or b is o1 or b is o2 or b is o3):
+                    if v.flags.writeable or not _read_only_owner(v):
+                        new[k] = _ND_DEEPCOPY(v, memo)
             elif t not in _ATOMIC:
                 new[k] = _DEEPCOPY(v, memo)
         return new
+
+    def __reduce__(self) -> tuple:
+        return StepInfo, (dict(self),)  # the items (unpickled arrays are writeable copies)
 
     def __copy__(self) -> StepInfo:
         return StepInfo(self)
@@ -153,10 +162,11 @@ class OWMREnv(gym.Env):
                 r = core._fused_map.step(core, a64)
         if r is not None:
             fo, fcs, obs, res, cnt, ended = r
+            res.setflags(write=False)  # fo, fcs are read-only already (EnvCore._fused_end)
             fo0 = fo[0]
             obs, info = self._finish(
                 fo0, fcs[0], res[0], obs[0] if core._default_obs else None, cnt.item(1),
-                cnt.item(0), core.reasons(res)[0] if ended else "", fo0,
+                cnt.item(0), core.reasons(res)[0] if ended else "", fo0, (fo, fcs, res),
             )  # fmt: skip
         else:  # any other input, or the fused step failed (state untouched)
             a = core.check_action(action, self._act_shape, not core.checks_finite_in_torques)
@@ -179,20 +189,26 @@ class OWMREnv(gym.Env):
             out["measured"][0],
         )  # fmt: skip
 
-    def _finish(self, fo, f_cs, res, obs, saturated, clipped, reason, measured):
+    def _finish(self, fo, f_cs, res, obs, saturated, clipped, reason, measured, owners=None):
         """(observation, info) of robot 0 from its full observation fo (15+9n,), f_cs
         (3n,), measurement row res (12 + n,) (EnvCore.RES), observation (D,) or None (full
         mode: the measured fo), counts, termination reason and the measured full
         observation (fo itself unless a sensor option is on); sets the step's (reward,
-        terminated). The info arrays are views of the step's fresh arrays."""
+        terminated). The info arrays are read-only views of the step's fresh arrays:
+        ``owners``, the read-only arrays fo, f_cs and res are views of (the fused step),
+        or None (they are frozen here)."""
         core = self._core
         slip = core.slip[0].copy()  # fresh: the rigid plant's slip stays the same array
-        freeze(fo, f_cs, res, measured, slip)  # the info's arrays: read-only views of the state
+        slip.setflags(write=False)
+        if owners is None:
+            freeze(fo, f_cs, res, measured)  # the info's arrays: read-only views of the state
+            owners = tuple(a.base for a in (fo, f_cs, res, measured) if type(a.base) is _ND)
         r = res.tolist()
         info = build_info(
             StepInfo, self._ix, fo, f_cs, res, r, saturated, clipped, reason,
             core.steps.item(0) * self.dt, slip, measured,
         )  # fmt: skip
+        info._owners = owners
         self._last = (r[10], r[11] != 0.0)
         return (obs if obs is not None else measured.copy()), info
 

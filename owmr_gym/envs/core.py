@@ -493,6 +493,8 @@ class EnvCore:
         if status:
             self._eval_ref()
             return False
+        fo.setflags(write=False)  # handed out (info, state views): read-only from here on
+        fcs.setflags(write=False)
         d = self.__dict__  # S, zeta', f, tau_prev: views of fo, made when read (_FoView)
         d["_S"] = d["_zd"] = d["_f"] = d["_tau_prev"] = None
         self.f_cs = fcs
