@@ -188,6 +188,7 @@ def test_mode_ppo_and_sb3_rows_run_with_a_tiny_budget():
         assert r.name == "PPO fps, residual/wrench" and r.goal.startswith(">= 0.9x")
         assert _finite_positive(r.value) and _finite_positive(r.ratio)
         assert "Pendulum-v1" in r.note and "env.step" in r.note and "per CPU second" in r.note
+        assert "a do-nothing env with these spaces" in r.note
     rows = modes.sb3_share_rows(n_envs=3, n_steps=8, rollouts=1, repeats=1)
     assert [r.config.split(";")[0] for r in rows] == [
         f"{envs.ENV_ID}, torque",

@@ -41,17 +41,17 @@ class _TimedStep:
         return Timed(env)
 
 
-_NULL_ENV_ID = "owmr_bench/NullEnv-v0"
+NULL_ENV_ID = "owmr_bench/NullEnv-v0"
 
 
-def _register_null_env() -> str:
+def register_null_env() -> str:
     """A do-nothing env with our env's spaces (19-d float32 observation, 6-d action,
     empty info): the PPO fps an env with these spaces could reach at best."""
     import gymnasium as gym
 
-    if _NULL_ENV_ID not in gym.registry:
-        gym.register(_NULL_ENV_ID, entry_point=_NullEnv, max_episode_steps=1000)
-    return _NULL_ENV_ID
+    if NULL_ENV_ID not in gym.registry:
+        gym.register(NULL_ENV_ID, entry_point=_NullEnv, max_episode_steps=1000)
+    return NULL_ENV_ID
 
 
 @functools.cache
@@ -222,7 +222,7 @@ def ppo_rows(n_envs_list, n_steps: int, total: int, repeats: int = 2) -> list[Ro
             rows.append(Row("PPO fps", cfg, goal=goal, note="n/a (stable-baselines3 missing)"))
             continue
         pend, ours, shares, null = [], [], [], []
-        null_id = _register_null_env()
+        null_id = register_null_env()
         for env_id in ("Pendulum-v1", ENV_ID, null_id):  # warm-up: imports, torch, kernels
             ppo_fps(env_id, ne, 64, 64 * ne)
         for _ in range(repeats):  # interleaved, so load changes hit all alike

@@ -20,7 +20,7 @@ import numpy as np
 import owmr_gym  # noqa: F401  (registers the ids)
 from owmr_gym.tasks import TASKS
 
-from .apps import PPOTimer, ppo_fps
+from .apps import PPOTimer, ppo_fps, register_null_env
 from .envs import make_vector_env, vector_rate
 from .timing import Row, median_rate, run_env
 
@@ -137,31 +137,48 @@ def mode_ppo_rows(n_envs: int, n_steps: int, total: int, repeats: int) -> list[R
     cfg = (f"DummyVecEnv n_envs={n_envs}, n_steps={n_steps}, {repeats} rounds of {total} "
            "frames, taking turns")  # fmt: skip
     modes = _ppo_modes()
+    dims = [_space_dims(m) for m in modes]
+    null_id = register_null_env()
+    nulls = sorted(set(dims))  # a do-nothing env with each mode's spaces
     timers = [PPOTimer("Pendulum-v1", n_envs, n_steps)]
     timers += [PPOTimer(m.env_id, n_envs, n_steps, m.kwargs) for m in modes]
+    timers += [PPOTimer(null_id, n_envs, n_steps, {"obs_dim": o, "act_dim": a}) for o, a in nulls]
     try:
         for t in timers:  # the first rollout: reset, setup, warm caches (not timed)
             t.run(n_steps * n_envs)
         for t in timers:
             t.frames, t.wall, t.cpu = 0, 0.0, 0.0
-        pend, *ours = interleaved([lambda t=t: t.run(total) for t in timers], repeats)
+        results = interleaved([lambda t=t: t.run(total) for t in timers], repeats)
     finally:
         for t in timers:
             t.close()
+    pend, ours, null = results[0], results[1 : 1 + len(modes)], results[1 + len(modes) :]
     fp = timers[0].frames / timers[0].wall
+    pw = [r.fps for r in pend]
     rows = []
-    for m, t, runs in zip(modes, timers[1:], ours, strict=True):
+    for m, d, t, runs in zip(modes, dims, timers[1 : 1 + len(modes)], ours, strict=True):
         share = statistics.median(r.env_share for r in runs)
-        wall = [r.fps for r in runs], [r.fps for r in pend]
+        wall = [r.fps for r in runs], pw
         cpu = [r.cpu_fps for r in runs], [r.cpu_fps for r in pend]
+        ceiling = paired_ratio([r.fps for r in null[nulls.index(d)]], pw)
         rows.append(
             Row("PPO fps, residual/wrench", f"{m.config}; {cfg}", t.frames / t.wall,
                 "frames/s", paired_ratio(*wall), goal,
                 note=f"Pendulum-v1 {fp:.0f} frames/s; env.step {100 * share:.1f}% of learn(); "
                 f"{_RATIO_NOTE} (single rounds {_spread(*wall)}); per CPU second "
-                f"{paired_ratio(*cpu):.3g}x ({_spread(*cpu)})")
+                f"{paired_ratio(*cpu):.3g}x ({_spread(*cpu)}); a do-nothing env with these "
+                f"spaces ({d[0]} observations, {d[1]} actions) {ceiling:.3g}x")
         )  # fmt: skip
     return rows
+
+
+def _space_dims(m: Mode) -> tuple[int, int]:
+    """(observation size, action size) of mode m's env."""
+    env = gym.make(m.env_id, **m.kwargs)
+    try:
+        return env.observation_space.shape[0], env.action_space.shape[0]
+    finally:
+        env.close()
 
 
 _RATIO_NOTE = "ratio: median over rounds of this model's fps / Pendulum-v1's in the same round"
