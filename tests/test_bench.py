@@ -164,7 +164,7 @@ def test_modes_cover_issue_10():
 
 
 def test_mode_rows_only_filter_and_structure():
-    pend, rows = bench.run(_args(["--only", "modes"]))
+    _, rows = bench.run(_args(["--only", "modes"]))
     assert [r.name for r in rows[:1]] == ["Pendulum-v1 (anchor)"]
     single = [r for r in rows if r.name == "single env, residual/wrench"]
     vec = [r for r in rows if r.name == "native vector env, residual/wrench"]
@@ -173,8 +173,10 @@ def test_mode_rows_only_filter_and_structure():
     assert [r.config for r in vec] == [f"N=4, {m.config}" for m in modes.MODES if m.vector]
     for r in single + vec:
         assert _finite_positive(r.value) and _finite_positive(r.ratio), r
-        assert math.isclose(r.ratio, r.value / pend, rel_tol=1e-12)
-        assert r.goal and not r.note
+        anchor = float(r.note.split(": ")[1].split(" steps/s")[0].replace(",", ""))
+        assert r.note.startswith("ratio to Pendulum-v1 measured right after this row")
+        assert math.isclose(r.ratio, r.value / anchor, rel_tol=2e-3)  # (the note rounds)
+        assert r.goal
     assert {r.goal for r in single} == {">= 0.5x (aim 0.8x)"}
     assert {r.goal for r in vec} == {">= 1x (aim 2x)"}
 

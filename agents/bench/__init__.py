@@ -77,8 +77,8 @@ def run(args: argparse.Namespace) -> tuple[float, list[Row]]:
         ("ppo", lambda: ppo_rows([1, 4], args.ppo_steps, args.ppo_frames, args.ppo_repeats)),
         ("reproduce", lambda: reproduce_rows()),
         ("accuracy", lambda: accuracy_rows(dt, substeps, args.accuracy_seconds, method)),
-        ("modes", lambda: mode_single_rows(pend, args.repeats, args.min_time)
-         + mode_vector_rows(pend, args.vec_envs, args.repeats, args.min_time)),
+        ("modes", lambda: mode_single_rows(args.repeats, args.min_time)
+         + mode_vector_rows(args.vec_envs, args.repeats, args.min_time)),
         ("modes-ppo", lambda: mode_ppo_rows(args.ppo_mode_envs, args.ppo_steps,
                                             args.ppo_mode_frames, args.ppo_mode_repeats)),
         ("sb3", lambda: sb3_share_rows(args.sb3_envs, args.sb3_steps, args.sb3_rollouts,

@@ -22,7 +22,7 @@ from owmr_gym.tasks import TASKS
 
 from .apps import PPOTimer, ppo_fps, register_null_env
 from .envs import make_vector_env, vector_rate
-from .timing import Row, median_rate, run_env
+from .timing import Row, median_rate, pendulum_rate, run_env
 
 __all__ = [
     "MODES",
@@ -85,8 +85,10 @@ MODES: tuple[Mode, ...] = _modes()
 _TORQUE = Mode("torque", TASKS["regulation"].env_id, {}, True, True)
 
 
-def mode_single_rows(pend: float, repeats: int, min_time: float, steps: int = 1000) -> list[Row]:
-    """Single env steps/s (gym.make, actions drawn beforehand) in every mode of MODES."""
+def mode_single_rows(repeats: int, min_time: float, steps: int = 1000) -> list[Row]:
+    """Single env steps/s (gym.make, actions drawn beforehand) in every mode of MODES, each
+    as a ratio to Pendulum-v1 measured right after it (the machine's speed drifts over a
+    run: the run's one anchor would be minutes away)."""
     rows = []
     for m in MODES:
         env = gym.make(m.env_id, **m.kwargs)
@@ -95,16 +97,18 @@ def mode_single_rows(pend: float, repeats: int, min_time: float, steps: int = 10
         acts = np.stack([env.action_space.sample() for _ in range(steps)])
         r = median_rate(lambda env=env, acts=acts: run_env(env, acts), steps, repeats, min_time)
         env.close()
+        p = pendulum_rate(repeats, min_time)
         rows.append(
-            Row("single env, residual/wrench", m.config, r, "steps/s", r / pend,
-                ">= 0.5x (aim 0.8x)")
+            Row("single env, residual/wrench", m.config, r, "steps/s", r / p,
+                ">= 0.5x (aim 0.8x)", note=_anchor_note(p))
         )  # fmt: skip
     return rows
 
 
-def mode_vector_rows(pend: float, n_envs: int, repeats: int, min_time: float) -> list[Row]:
+def mode_vector_rows(n_envs: int, repeats: int, min_time: float) -> list[Row]:
     """Native vector env (gym.make_vec, vector entry point) robot-steps/s at N = n_envs in
-    the modes of MODES marked ``vector``, as a ratio to Pendulum-v1 single-env steps/s."""
+    the modes of MODES marked ``vector``, as a ratio to Pendulum-v1 single-env steps/s
+    measured right after each row."""
     rows = []
     for m in MODES:
         if not m.vector:
@@ -112,11 +116,16 @@ def mode_vector_rows(pend: float, n_envs: int, repeats: int, min_time: float) ->
         venv = make_vector_env(n_envs, m.env_id, m.kwargs)
         r = vector_rate(venv, n_envs, repeats, min_time)
         venv.close()
+        p = pendulum_rate(repeats, min_time)
         rows.append(
             Row("native vector env, residual/wrench", f"N={n_envs}, {m.config}", r,
-                "robot-steps/s", r / pend, ">= 1x (aim 2x)")
+                "robot-steps/s", r / p, ">= 1x (aim 2x)", note=_anchor_note(p))
         )  # fmt: skip
     return rows
+
+
+def _anchor_note(p: float) -> str:
+    return f"ratio to Pendulum-v1 measured right after this row: {p:,.0f} steps/s"
 
 
 def _ppo_modes() -> list[Mode]:
