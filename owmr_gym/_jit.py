@@ -18,7 +18,10 @@ importing only the ones above it in this list:
   steps call it) and its work space ``scratch``;
 - :mod:`owmr_gym._jit_batch`: the entry points :mod:`owmr_gym.backend` calls (one robot,
   a batch with one parameter row for all or one per robot, serial or on numba's
-  threads, the plant evaluation), by plant code.
+  threads, the plant evaluation), by plant code;
+- :mod:`owmr_gym._jit_reference` (beside them, importing only ``_jit_cache``): the
+  samples of a sinusoidal reference, the compiled twin of
+  ``SinusoidalReference.__call__`` (the envs' reference cache).
 
 This module gathers their names, so ``owmr_gym._jit.X`` keeps meaning what it always
 did; new code imports from the room that defines a name. Importing it imports numba
