@@ -120,12 +120,12 @@ class PPOTimer:
                 sb3.make_vec_env(env_id, n_envs=n_envs, seed=0, env_kwargs=kw,
                                  vec_env_kwargs={"info_keys": ()})
             )  # fmt: skip
+            self._clock = self.venv  # its .total: the time in step_wait and reset
         elif vec == "dummy":
-            counter = _TimedStep()
+            self._clock = _TimedStep()  # .total: the time in the single envs' env.step
             self.venv = make_vec_env(
-                lambda: counter.wrap(gym.make(env_id, **kw)), n_envs=n_envs, seed=0
+                lambda: self._clock.wrap(gym.make(env_id, **kw)), n_envs=n_envs, seed=0
             )
-            self.venv.total_of = counter
         else:
             raise ValueError(f"vec must be 'dummy' or 'owmr', got {vec!r}")
         self.model = PPO(
@@ -137,10 +137,6 @@ class PPOTimer:
         self.wall = self.cpu = 0.0
         self._first = True
 
-    def _env_time(self) -> float:
-        v = self.venv
-        return v.total_of.total if hasattr(v, "total_of") else v.total
-
     def run(self, frames: int) -> PPORun:
         """Train on for ``frames`` more env steps (whole rollouts); this piece's PPORun."""
         import torch
@@ -148,7 +144,7 @@ class PPOTimer:
         threads = torch.get_num_threads()
         torch.set_num_threads(1)
         try:
-            e0, n0 = self._env_time(), self.model.num_timesteps
+            e0, n0 = self._clock.total, self.model.num_timesteps
             t0, c0 = time.perf_counter(), time.process_time()
             self.model.learn(total_timesteps=frames, reset_num_timesteps=self._first)
             wall, cpu = time.perf_counter() - t0, time.process_time() - c0
@@ -159,7 +155,7 @@ class PPOTimer:
         self.frames += n
         self.wall += wall
         self.cpu += cpu
-        return PPORun(n / wall, (self._env_time() - e0) / wall, n / cpu)
+        return PPORun(n / wall, (self._clock.total - e0) / wall, n / cpu)
 
     def close(self) -> None:
         self.venv.close()

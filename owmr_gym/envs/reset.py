@@ -125,16 +125,15 @@ def draw(
     rng: np.random.Generator,
     o: dict,
     cfg: EnvConfig,
-    start: Callable[[SinusoidalReference], np.ndarray] | None = None,
+    start: Callable[[SinusoidalReference], np.ndarray],
 ) -> tuple[np.ndarray, SinusoidalReference]:
     """Initial state (2n+6,) and reference; every random draw happens, then options override.
-    ``start(ref)``: xi_r(0) (3,) of a drawn reference (default ``ref(0.0)[0]``;
-    :meth:`ReferenceCache.start` gives the same bits)."""
+    ``start(ref)``: xi_r(0) (3,) of a drawn reference (:meth:`ReferenceCache.start`)."""
     p, n = cfg.params, cfg.params.n
     tracking = cfg.task == "tracking"
     if tracking:
         ref = draw_reference(rng, cfg.reference_kinds)
-        xr0 = ref(0.0)[0] if start is None else start(ref)
+        xr0 = start(ref)
         rad = cfg.start_offset * math.sqrt(rng.random())
         ang = rng.uniform(-math.pi, math.pi)
         xi = xr0 + np.array([rad * math.cos(ang), rad * math.sin(ang), 0.0])
@@ -219,12 +218,23 @@ class ReferenceCache:
         self.kernel = _sinusoid_kernel() if d["kernel"] else None
 
     def start(self, r: SinusoidalReference) -> np.ndarray:
-        """xi_r(0) (3,) of reference r: ``r(0.0)[0]``, by the kernel where it takes r."""
-        if self.kernel is None or not _kernel_takes(r):
-            return r(0.0)[0]
+        """xi_r(0) (3,) of reference r (``r(0.0)[0]``, the same bits)."""
         out = np.empty((1, 9))
-        self.kernel(r.offset, r.amp, r.freq, r.phase, 0, self.dt, out)
+        self._samples(r, 0, out)
         return out[0, :3]
+
+    def _samples(self, r, k: int, out: np.ndarray) -> int:
+        """out (C, 9) = (xi_r, xi_r', xi_r'') at t = (k + c) dt, c < C, by the kernel where it
+        takes r (the same bits, ~3.5x faster), else by ``r(ts)``; the first c whose sample
+        is not finite, or C."""
+        if self.kernel is not None and _kernel_takes(r):
+            return self.kernel(r.offset, r.amp, r.freq, r.phase, k, self.dt, out)
+        C = len(out)
+        ts = (np.arange(k, k + C) * self.dt)[:, None, None]
+        for q, v in enumerate(r(ts)):
+            out[:, 3 * q : 3 * q + 3] = np.reshape(v, (C, 3))
+        ok = np.isfinite(out).all(axis=1)
+        return int(np.argmin(ok)) if not ok.all() else C
 
     def clear(self, i: int) -> None:
         self.entries[i] = None
@@ -279,15 +289,7 @@ class ReferenceCache:
         C = REF_CHUNK
         if self.vals is None:
             self.vals = np.empty((self.N, C, 9))
-        vals = self.vals[i]
-        if self.kernel is not None and _kernel_takes(r):  # the same bits, ~5x faster
-            first_bad = k + self.kernel(r.offset, r.amp, r.freq, r.phase, k, self.dt, vals)
-        else:
-            ts = (np.arange(k, k + C) * self.dt)[:, None, None]
-            for q, v in enumerate(r(ts)):
-                vals[:, 3 * q : 3 * q + 3] = np.reshape(v, (C, 3))
-            ok = np.isfinite(vals).all(axis=1)
-            first_bad = k + int(np.argmin(ok)) if not ok.all() else k + C
+        first_bad = k + self._samples(r, k, self.vals[i])
         c = self.entries[i] = (k, k + C, first_bad)
         self.k0[i], self.k1[i], self.kbad[i] = k, k + C, first_bad
         self.span[i] = min(C, first_bad - k)
