@@ -23,7 +23,7 @@ import numpy as np
 from numba import njit
 
 from ._jit_cache import NJIT_OPTS
-from ._jit_integrate import dop853_error, dop853_factor, dop853_solution, dop853_stage_input
+from ._jit_dop853 import dop853_error, dop853_factor, dop853_solution, dop853_stage_input
 from ._jit_plant import _blown, _finite, _net_torque, pack_params
 from ._spec import (
     BLOWUP_MESSAGE,

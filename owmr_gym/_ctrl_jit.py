@@ -45,7 +45,7 @@ def jbar_rows(s, prm, n, Jb, a, cb, sb):
     m = 3 + 2 * n
     ct, st = math.cos(s[2]), math.sin(s[2])
     for i in range(n):
-        c, s_, _pd, _ed, a_phi, a_eta, p0, p1, p2, b0, b1, b2 = _wheel(
+        c, s_, _pd, _ed, a_phi, a_eta, p0, p1, p2, b0, b1, b2, _ce, _se = _wheel(
             s, i, prm, n, ct, st, s[m], s[m + 1], s[m + 2], 1.0 / r, 1.0 / d, D, D / r,
             D / d, False,
         )  # fmt: skip

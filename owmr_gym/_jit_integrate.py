@@ -30,6 +30,7 @@ import numpy as np
 from numba import njit
 
 from ._jit_cache import NJIT_OPTS
+from ._jit_dop853 import dop853_error, dop853_factor, dop853_solution, dop853_stage_input
 from ._jit_plant import (
     BAD_ACCEL,
     BAD_FORCE,
@@ -49,26 +50,11 @@ from ._jit_plant import (
     _net_torque,
     _step_offsets,
 )
-from ._spec import (
-    ERR_EXP,
-    LAST_STRETCH,
-    MAX_FACTOR,
-    MIN_FACTOR,
-    MIN_STEP_FRACTION,
-    SAFETY,
-    dop853_tableau,
-)
+from ._spec import LAST_STRETCH, MIN_STEP_FRACTION
 
-__all__ = [
-    "step_dispatch", "scratch", "dop853_stage_input", "dop853_solution", "dop853_error",
-    "dop853_factor",
-]  # fmt: skip
+__all__ = ["step_dispatch", "scratch"]
 
 _opts = NJIT_OPTS
-
-# DOP853 tableau and step control: the ONE definition is in owmr_gym._spec
-# (scipy.integrate.DOP853's public attributes); numba freezes them as constants.
-_DA, _DB, _DC, _DE3, _DE5 = dop853_tableau()
 
 
 @njit(**_opts)
@@ -145,81 +131,6 @@ def _step1(s0, tau, prm, h, substeps, dist, forces, plant, deriv, out, sc, wk, c
     if not (math.isfinite(k1[m]) and math.isfinite(k1[m + 1]) and math.isfinite(k1[m + 2])):
         return BAD_ACCEL
     return _end_forces(s, u, prm, n, k1, wk, out, plant)
-
-
-@njit(inline="always", **_opts)
-def dop853_stage_input(y, h, sc, st, tmp):
-    """tmp = y + h sum_q a[st, q] sc[q] (q < st): the input of DOP853 stage st + 1."""
-    S = y.shape[0]
-    for j in range(S):
-        tmp[j] = 0.0
-    for q in range(st):
-        a = _DA[st, q]
-        if a != 0.0:
-            for j in range(S):
-                tmp[j] = tmp[j] + a * sc[q, j]
-    for j in range(S):
-        tmp[j] = y[j] + h * tmp[j]
-
-
-@njit(inline="always", **_opts)
-def dop853_solution(y, h, sc, tmp, yn):
-    """tmp = sum_q b_q sc[q] (the B-weighted slope), yn = y + h tmp: the 8th-order step."""
-    S = y.shape[0]
-    for j in range(S):
-        tmp[j] = 0.0
-    for q in range(12):
-        b = _DB[q]
-        if b != 0.0:
-            for j in range(S):
-                tmp[j] = tmp[j] + b * sc[q, j]
-    for j in range(S):
-        yn[j] = y[j] + h * tmp[j]
-
-
-@njit(inline="always", **_opts)
-def dop853_error(y, yn, sc, h, rtol, atol):
-    """Hairer's combined 5th/3rd-order error estimate of the step y -> yn (RMS norm scaled
-    by atol + rtol max(|y|, |yn|)); NaN if yn or the FSAL slope sc[12] is not finite."""
-    S = y.shape[0]
-    n5 = 0.0
-    n3 = 0.0
-    finite = True
-    for j in range(S):
-        e5 = 0.0
-        e3 = 0.0
-        for q in range(13):
-            c5 = _DE5[q]
-            if c5 != 0.0:
-                e5 = e5 + c5 * sc[q, j]
-            c3 = _DE3[q]
-            if c3 != 0.0:
-                e3 = e3 + c3 * sc[q, j]
-        ay = abs(y[j])
-        ayn = abs(yn[j])
-        scale = atol + rtol * (ay if ay >= ayn else ayn)
-        a5 = e5 / scale
-        a3 = e3 / scale
-        n5 = n5 + a5 * a5
-        n3 = n3 + a3 * a3
-        finite = finite and math.isfinite(yn[j]) and math.isfinite(sc[12, j])
-    den = n5 + 0.01 * n3
-    err = 0.0 if den == 0.0 else h * n5 / math.sqrt(den * S)
-    return err if finite else math.nan
-
-
-@njit(inline="always", **_opts)
-def dop853_factor(err, rejected):
-    """Step-size factor after a step with error ``err``: growth capped (none right after a
-    rejection) when accepted (err < 1), shrink floored otherwise (NaN -> the floor)."""
-    if err < 1.0:
-        g = math.inf if err == 0.0 else SAFETY * err**ERR_EXP
-        fac = g if g < MAX_FACTOR else MAX_FACTOR
-        if rejected and fac > 1.0:
-            fac = 1.0
-        return fac
-    g = SAFETY * err**ERR_EXP
-    return g if g > MIN_FACTOR else MIN_FACTOR
 
 
 @njit(inline="always", **_opts)

@@ -80,13 +80,15 @@ def _net_torque(tau, prm, n, dist, u, tau_d):
 
 @njit(inline="always", **_opts)
 def _wheel(s, i, prm, n, ct, st, xd, yd, td, ir, id_, D, Dr, Dd, div):
-    """Wheel i at state s: (cb, sb, phi_d, eta_d, a_phi, a_eta, p0, p1, p2, b0, b1, b2).
+    """Wheel i at state s: (cb, sb, phi_d, eta_d, a_phi, a_eta, p0, p1, p2, b0, b1, b2, ce,
+    se).
 
     cos/sin of beta_i = alpha_i + eta_i + theta by the addition formulas (cos/sin
     alpha_i are in prm; ct, st = cos/sin theta): 2n + 2 trig calls instead of 4n.
     phi_i', eta_i' (eq. 3) and a = Jbar' xi' (its time derivative), as
     kinematics._zeta_dot_and_a; (p0, p1, p2) = j_phi_i and (b0, b1, b2) = j_beta_i =
-    j_eta_i + e_3, the rows of Jbar (eq. 2-3, kinematics._wheel_rows). ir, id_ = 1/r,
+    j_eta_i + e_3, the rows of Jbar (eq. 2-3, kinematics._wheel_rows); ce, se = cos/sin
+    eta_i. ir, id_ = 1/r,
     1/d, Dr, Dd = D/r, D/d: reciprocals, since multiplications are cheaper (the full
     plant, ``div`` False); ``div`` True divides by r and d instead, the rounding the
     compact plant's kernel has always had (owmr reproduce's compact rows are pinned to
@@ -110,7 +112,7 @@ def _wheel(s, i, prm, n, ct, st, xd, yd, td, ir, id_, D, Dr, Dd, div):
         a_phi = (u_perp * beta_d - D * ce * eta_d * td) / r
         a_eta = (u_par * beta_d + D * se * eta_d * td) / d
         return (cb, sb, phi_d, eta_d, a_phi, a_eta, -cb / r, -sb / r, -D / r * se, sb / d,
-                -cb / d, -D / d * ce)  # fmt: skip
+                -cb / d, -D / d * ce, ce, se)  # fmt: skip
     phi_d = -(u_par + D * se * td) * ir
     beta_d = (u_perp - D * ce * td) * id_
     eta_d = beta_d - td
@@ -122,15 +124,15 @@ def _wheel(s, i, prm, n, ct, st, xd, yd, td, ir, id_, D, Dr, Dd, div):
     b0 = sb * id_
     b1 = -cb * id_
     b2 = -Dd * ce
-    return cb, sb, phi_d, eta_d, a_phi, a_eta, p0, p1, p2, b0, b1, b2
+    return cb, sb, phi_d, eta_d, a_phi, a_eta, p0, p1, p2, b0, b1, b2, ce, se
 
 
-@njit(**_opts)
+@njit(inline="always", **_opts)
 def _accel(s, u, prm, n, ds, wk, cw):
     """Full plant (eq. 5, all three rows): ds = (xi', zeta', xi'') into ``ds``.
 
-    Also leaves per wheel in ``wk`` (n, 6): cos b, sin b, a_phi, a_eta, and
-    returns nothing; xi'' is ds[S-3:]. ``cw`` is unused: the signature of
+    Also leaves per wheel in ``wk`` (n, 7): cos b, sin b, a_phi, a_eta, cos eta, sin eta
+    (what :func:`_forces` reads), and returns nothing; xi'' is ds[S-3:]. ``cw`` is unused: the signature of
     :func:`_accel_compact`, so that either can be the ``deriv`` of the integrators.
     """
     r, d, D = prm[0], prm[1], prm[2]
@@ -154,7 +156,7 @@ def _accel(s, u, prm, n, ds, wk, cw):
     r1 = 0.0
     r2 = 0.0
     for i in range(n):
-        cb, sb, phi_d, eta_d, a_phi, a_eta, p0, p1, p2, b0, b1, b2 = _wheel(
+        cb, sb, phi_d, eta_d, a_phi, a_eta, p0, p1, p2, b0, b1, b2, ce, se = _wheel(
             s, i, prm, n, ct, st, xd, yd, td, ir, id_, D, Dr, Dd, False
         )
         ds[3 + 2 * i] = phi_d
@@ -163,6 +165,8 @@ def _accel(s, u, prm, n, ds, wk, cw):
         wk[i, 1] = sb
         wk[i, 2] = a_phi
         wk[i, 3] = a_eta
+        wk[i, 4] = ce
+        wk[i, 5] = se
         M00 += I_wb * (p0 * p0) + I_bw * (b0 * b0)
         M01 += I_wb * (p0 * p1) + I_bw * (b0 * b1)
         M02 += I_wb * (p0 * p2) + I_bw * (b0 * b2)
@@ -221,7 +225,7 @@ def _accel_compact(s, u, prm, n, ds, wk, cw):
         for k in range(nf):
             cw[j, k] = 0.0
     for i in range(n):
-        cb, sb, phi_d, eta_d, a_phi, a_eta, j0, j1, j2, k0, k1, k2 = _wheel(
+        cb, sb, phi_d, eta_d, a_phi, a_eta, j0, j1, j2, k0, k1, k2, _ce, _se = _wheel(
             s, i, prm, n, ct, st, xd, yd, td, ir, id_, D, Dr, Dd, True
         )
         ds[3 + 2 * i] = phi_d
@@ -323,8 +327,9 @@ def _accel_compact(s, u, prm, n, ds, wk, cw):
 
 @njit(**_opts)
 def _forces(s, u, prm, n, ds, wk, f, fcs, fc, zdd, fcm, plant):
-    """After the plant evaluation (_accel or _accel_compact) at (s, u): f (full: eq. 5
-    per wheel, closed-form P_i^-T; compact: the eq. (7) solution left in wk[:, 4:7]),
+    """After the plant evaluation (_accel or _accel_compact) at (s, u), with the ``wk`` it
+    left: f (full: eq. 5 per wheel, closed-form P_i^-T; compact: the eq. (7) solution
+    left in wk[:, 4:7]),
     f_c = Q_hat^T f, f_cs = Pr_s f_c (eq. 9-11), zeta'' = Jbar xi'' + a; all into outputs.
     ``fc``, ``zdd`` and ``fcm`` (f_cm = Pr_m f_c) may be length-0 arrays (not wanted).
     Returns False if not finite."""
@@ -338,10 +343,13 @@ def _forces(s, u, prm, n, ds, wk, f, fcs, fc, zdd, fcm, plant):
     my = 0.0
     mt = 0.0
     for i in range(n):
-        eta = s[4 + 2 * i]
         cb, sb, a_phi, a_eta = wk[i, 0], wk[i, 1], wk[i, 2], wk[i, 3]
-        ce = math.cos(eta)
-        se = math.sin(eta)
+        if plant == FULL:  # cos/sin eta_i as _accel left them (the same calls at s)
+            ce, se = wk[i, 4], wk[i, 5]
+        else:
+            eta = s[4 + 2 * i]
+            ce = math.cos(eta)
+            se = math.sin(eta)
         phi_dd = (-cb / r) * x0 + (-sb / r) * x1 + (-D / r * se) * x2 + a_phi
         beta_dd = (sb / d) * x0 + (-cb / d) * x1 + (-D / d * ce) * x2 + a_eta
         if plant == FULL:

@@ -1,0 +1,119 @@
+"""numba kernels of DOP853's stage arithmetic, generated from the tableau (issue 10).
+
+The building blocks of the adaptive DOP853 periods (:mod:`owmr_gym._jit_integrate` for
+the rigid plant, :mod:`owmr_gym._contact_jit` for the friction plant):
+:func:`dop853_stage_input`, :func:`dop853_solution`, :func:`dop853_error` and the
+step-size rule :func:`dop853_factor`.
+
+The tableau has ONE definition (:func:`owmr_gym._spec.dop853_tableau`, scipy's public
+attributes); the three weighted sums are written out from it when this module is
+imported: every nonzero coefficient becomes a literal in a sum that the compiler sees
+whole (a loop over the tableau with a test per coefficient was about a third of a
+control period's time). The sums add the same terms in the same order as
+``integrate._dop853`` does (0.0 first, then the nonzero coefficients by stage index), so
+the results are the same bits as the loops they replace.
+
+The generated functions are inlined into their (cached) callers and are not cached
+themselves (their source is this module's text, not a file numba can stamp).
+"""
+
+from __future__ import annotations
+
+import math
+
+from numba import njit
+
+from ._jit_cache import NJIT_OPTS
+from ._spec import ERR_EXP, MAX_FACTOR, MIN_FACTOR, SAFETY, dop853_tableau
+
+__all__ = ["dop853_stage_input", "dop853_solution", "dop853_error", "dop853_factor"]
+
+_A, _B, _C, _E3, _E5 = dop853_tableau()
+_INLINE = {**NJIT_OPTS, "cache": False, "inline": "always"}
+
+
+def _weighted(coefs, term: str) -> str:
+    """``(((0.0 + c_0 * X_0) + c_q * X_q) ...)`` over the nonzero coefficients, in order;
+    ``term`` names X_q with ``{q}`` for the stage index. Literals by ``repr`` (exact)."""
+    expr = "0.0"
+    for q, c in enumerate(coefs):
+        if c != 0.0:
+            expr = f"({expr} + ({float(c)!r}) * {term.format(q=q)})"
+    return expr
+
+
+def _source() -> str:
+    """Python source of the three weighted sums of the tableau (see the module docstring)."""
+    lines = [
+        "def dop853_stage_input(y, h, sc, st, tmp):",
+        "    S = y.shape[0]",
+    ]
+    for st in range(1, 12):
+        kw = "if" if st == 1 else "elif"
+        lines += [
+            f"    {kw} st == {st}:",
+            "        for j in range(S):",
+            f"            tmp[j] = y[j] + h * {_weighted(_A[st, :st], 'sc[{q}, j]')}",
+        ]
+    lines += [
+        "",
+        "def dop853_solution(y, h, sc, tmp, yn):",
+        "    for j in range(y.shape[0]):",
+        f"        b = {_weighted(_B, 'sc[{q}, j]')}",
+        "        tmp[j] = b",
+        "        yn[j] = y[j] + h * b",
+        "",
+        "def dop853_error(y, yn, sc, h, rtol, atol):",
+        "    S = y.shape[0]",
+        "    n5 = 0.0",
+        "    n3 = 0.0",
+        "    bad = 0.0",
+        "    for j in range(S):",
+        f"        e5 = {_weighted(_E5, 'sc[{q}, j]')}",
+        f"        e3 = {_weighted(_E3, 'sc[{q}, j]')}",
+        "        ay = abs(y[j])",
+        "        ayn = abs(yn[j])",
+        "        scale = atol + rtol * (ay if ay >= ayn else ayn)",
+        "        a5 = e5 / scale",
+        "        a3 = e3 / scale",
+        "        n5 = n5 + a5 * a5",
+        "        n3 = n3 + a3 * a3",
+        "        bad = bad + (yn[j] * 0.0 + sc[12, j] * 0.0)",  # NaN iff one is not finite
+        "    den = n5 + 0.01 * n3",
+        "    err = 0.0 if den == 0.0 else h * n5 / math.sqrt(den * S)",
+        "    return err if bad == 0.0 else math.nan",
+    ]
+    return "\n".join(lines) + "\n"
+
+
+def _compile() -> dict:
+    ns: dict = {"math": math}
+    exec(compile(_source(), f"{__name__} (generated from the tableau)", "exec"), ns)
+    return {k: njit(**_INLINE)(ns[k]) for k in ("dop853_stage_input", "dop853_solution",
+                                                "dop853_error")}  # fmt: skip
+
+
+_gen = _compile()
+
+#: tmp = y + h sum_q a[st, q] sc[q] (q < st): the input of DOP853 stage st + 1 (st 1-11);
+#: y, tmp (S,), sc (>= 12, S) the stages' slopes.
+dop853_stage_input = _gen["dop853_stage_input"]
+#: tmp = sum_q b_q sc[q] (the B-weighted slope), yn = y + h tmp: the 8th-order step.
+dop853_solution = _gen["dop853_solution"]
+#: Hairer's combined 5th/3rd-order error estimate of the step y -> yn (RMS norm scaled by
+#: atol + rtol max(|y|, |yn|)); NaN if yn or the FSAL slope sc[12] is not finite.
+dop853_error = _gen["dop853_error"]
+
+
+@njit(inline="always", **NJIT_OPTS)
+def dop853_factor(err, rejected):
+    """Step-size factor after a step with error ``err``: growth capped (none right after a
+    rejection) when accepted (err < 1), shrink floored otherwise (NaN -> the floor)."""
+    if err < 1.0:
+        g = math.inf if err == 0.0 else SAFETY * err**ERR_EXP
+        fac = g if g < MAX_FACTOR else MAX_FACTOR
+        if rejected and fac > 1.0:
+            fac = 1.0
+        return fac
+    g = SAFETY * err**ERR_EXP
+    return g if g > MIN_FACTOR else MIN_FACTOR
