@@ -25,7 +25,7 @@ from ._jit import NJIT_OPTS, _wheel, eval_batch_compact
 from ._spec import Disturbance, eval_row_offsets
 from .control_law import Law, LawFlag
 
-__all__ = ["law_row", "law_batch", "null_project"]
+__all__ = ["law_row", "law_batch", "law_scratch", "null_project"]
 
 PDPLUS, INVDYN = int(Law.PDPLUS), int(Law.INVDYN)
 WRAP, IFC, ESTIMATED = int(LawFlag.WRAP), int(LawFlag.IFC), int(LawFlag.ESTIMATED)
@@ -155,11 +155,22 @@ def _controllable(fcs, th, prm, n, Jb, G, cb, sb):
         fcs[k] = proj[k]
 
 
-@njit(**NJIT_OPTS)
-def law_row(fo, ints, new, tau, j, lpar, lipar):
+@njit(inline="always", **NJIT_OPTS)
+def law_scratch(n):
+    """:func:`law_row`'s work space for n wheels (allocated once per batch, not per row):
+    Jb (2n, 3), a (2n,), cos / sin beta (n,), G (3, 3), f and f_cs (3n,), the internal
+    force torque and its null-space projection (2n,)."""
+    nq = 2 * n
+    return (np.empty((nq, 3)), np.empty(nq), np.empty(n), np.empty(n), np.empty((3, 3)),
+            np.empty(3 * n), np.empty(3 * n), np.empty(nq), np.empty(nq))  # fmt: skip
+
+
+@njit(inline="always", **NJIT_OPTS)
+def law_row(fo, ints, new, tau, j, lpar, lipar, w):
     """One robot's torque tau (2n,) [N m] and new integrators new (k,) from its full
     observation fo (15+9n,) and integrators ints (k,) (read only), row j of its batch
-    (for a per-robot Omega). Returns True if tau and new are finite."""
+    (for a per-robot Omega); w the work space (:func:`law_scratch`). Returns True if tau
+    and new are finite."""
     law, n, flags, rows = lipar[0], lipar[1], lipar[2], lipar[3]
     km, og, omz, oom, oprm = lipar[5], lipar[6], lipar[7], lipar[8], lipar[9]
     dt = lpar[0]
@@ -170,11 +181,7 @@ def law_row(fo, ints, new, tau, j, lpar, lipar):
     ozd, of = S, S + nq
     otau = of + 3 * n
     oxr = otau + nq
-    Jb = np.empty((nq, 3))
-    a = np.empty(nq)
-    cb = np.empty(n)
-    sb = np.empty(n)
-    G = np.empty((3, 3))
+    Jb, a, cb, sb, G, f, fcs, ts, tn = w
     jbar_rows(fo, prm, n, Jb, a, cb, sb)
     inv_gram(Jb, G)
     e0, e1, e2 = fo[0] - fo[oxr], fo[1] - fo[oxr + 1], fo[2] - fo[oxr + 2]
@@ -201,7 +208,6 @@ def law_row(fo, ints, new, tau, j, lpar, lipar):
         for k in range(nq):
             tau[k] = lpar[omz + k] * (Jb[k, 0] * c0 + Jb[k, 1] * c1 + Jb[k, 2] * c2 + a[k])
     if flags & IFC:
-        f = np.empty(3 * n)
         if flags & ESTIMATED:  # Eq. (7): the compact model at (s_k, tau_{k-1}), no disturbance
             s2 = np.empty((1, S))
             t2 = np.empty((1, nq))
@@ -217,13 +223,11 @@ def law_row(fo, ints, new, tau, j, lpar, lipar):
         else:
             for k in range(3 * n):
                 f[k] = fo[of + k]
-        fcs = np.empty(3 * n)
         _internal(f, fo[2], prm, n, fcs)  # Eq. (11): f_cs = Pr_s Qhat^T f
         if flags & CONTROLLABLE:
             _controllable(fcs, fo[2], prm, n, Jb, G, cb, sb)
         r, d = prm[0], prm[1]
         oo = oom + (j * 3 * n if rows > 0 else 0)
-        ts = np.empty(nq)
         for i in range(n):
             # Eq. (19): F_cs = -Omega int f_cs; tau_s = P^T Qhat^-T F_cs per wheel (Q_i^-T
             # keeps the x, y parts, P_i^T(1:2, :) has a zero third column)
@@ -234,9 +238,9 @@ def law_row(fo, ints, new, tau, j, lpar, lipar):
             ts[2 * i] = -r * cb[i] * q0 - r * sb[i] * q1
             ts[2 * i + 1] = d * sb[i] * q0 - d * cb[i] * q1
         if flags & NULL_TORQUE:
-            tn = np.empty(nq)
             null_project(Jb, G, ts, tn)
-            ts = tn
+            for k in range(nq):
+                ts[k] = tn[k]
         for k in range(nq):
             tau[k] += ts[k]  # Eq. (12): tau = tau_m + tau_s
     ok = True
@@ -254,9 +258,10 @@ def law_batch(fo, ints, starting, tau, new, lpar, lipar):
     Returns the number of rows whose result is not finite."""
     N, k = ints.shape
     zero = np.zeros(k)
+    w = law_scratch(lipar[1])
     bad = 0
     for j in range(N):
         src = zero if starting[j] else ints[j]
-        if not law_row(fo[j], src, new[j], tau[j], j, lpar, lipar):
+        if not law_row(fo[j], src, new[j], tau[j], j, lpar, lipar, w):
             bad += 1
     return bad

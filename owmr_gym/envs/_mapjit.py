@@ -38,7 +38,7 @@ import math
 import numpy as np
 from numba import njit, prange
 
-from .._ctrl_jit import inv_gram, jbar_rows, law_row, null_project
+from .._ctrl_jit import inv_gram, jbar_rows, law_row, law_scratch, null_project
 from .._jit_cache import CACHE
 from .._jit_integrate import scratch
 from ._envjit import BAD_ACTION, IP_HEAD, IP_MEND, IP_MODE, IP_XTRA, clip_row, close, plant_row
@@ -58,11 +58,12 @@ BAD_CONTROL = -2  #: status: the controller's torque is not finite (nothing writ
 
 @njit(cache=CACHE, nogil=True, inline="always")
 def _torque(j, mode, a, x0, s0, ints, zero, starting, lim, pprm, lpar, lipar, mpar, t, new,
-            cnt, buf, v, Jb, G, za, cb, sb, tb):  # fmt: skip
+            cnt, buf, v, Jb, G, za, cb, sb, tb, lw):  # fmt: skip
     """Row j's torque into t (2n,) (a view of fo's tau slot) and its counts into cnt[j]
     (clipped entries, saturated motors); new[j] the controller's new integrators. x0[j]
     is the row's full observation, s0 its state (2n + 6,). Returns 0, BAD_ACTION or
-    BAD_CONTROL. tb (2n,) scratch: the raw tau_ref of a clipped base, a blend's tau_B."""
+    BAD_CONTROL. tb (2n,) scratch: the raw tau_ref of a clipped base, a blend's tau_B; lw
+    the law's work space."""
     nq = lim.shape[0]
     n = nq // 2
     clipped = (mode & CLIPPED_BASE) != 0  # residual_base="clipped"
@@ -91,9 +92,9 @@ def _torque(j, mode, a, x0, s0, ints, zero, starting, lim, pprm, lpar, lipar, mp
         src = zero if starting[j] else ints[j]
         ka = lipar[4]
         nw = new[j]
-        if not law_row(x0[j], src[:ka], nw[:ka], t, j, lpar, lipar):
+        if not law_row(x0[j], src[:ka], nw[:ka], t, j, lpar, lipar, lw):
             return BAD_CONTROL
-        if not law_row(x0[j], src[ka:], nw[ka:], tb, j, lpar, lipar[LAW_INTS:]):
+        if not law_row(x0[j], src[ka:], nw[ka:], tb, j, lpar, lipar[LAW_INTS:], lw):
             return BAD_CONTROL
         for k in range(nq):
             t[k] = t[k] + 0.5 * (1.0 + buf[k]) * (tb[k] - t[k])
@@ -105,7 +106,7 @@ def _torque(j, mode, a, x0, s0, ints, zero, starting, lim, pprm, lpar, lipar, mp
                 t[k] = max(min(t[k], lim[k]), -lim[k])
     else:
         src = zero if starting[j] else ints[j]
-        if not law_row(x0[j], src, new[j], t, j, lpar, lipar):
+        if not law_row(x0[j], src, new[j], t, j, lpar, lipar, lw):
             return BAD_CONTROL
         if mode == RESIDUAL_CAP:  # actions.ResidualMap._capped: tau_ref within the cap
             s = 0
@@ -151,10 +152,10 @@ def _torque(j, mode, a, x0, s0, ints, zero, starting, lim, pprm, lpar, lipar, mp
 @njit(cache=CACHE, nogil=True, inline="always")
 def _work(Sd, n, width, na):
     """Per-thread scratch of one row: zeros (k,), buf (A,), v (2n,), Jb (2n, 3), G (3, 3),
-    a (2n,), cos / sin beta (n,), tb (2n,)."""
+    a (2n,), cos / sin beta (n,), tb (2n,), the law's work space (law_scratch)."""
     nq = 2 * n
     return (np.zeros(width), np.empty(na), np.empty(nq), np.empty((nq, 3)), np.empty((3, 3)),
-            np.empty(nq), np.empty(n), np.empty(n), np.empty(nq))  # fmt: skip
+            np.empty(nq), np.empty(n), np.empty(n), np.empty(nq), law_scratch(n))  # fmt: skip
 
 
 @njit(cache=CACHE, nogil=True, inline="always")
@@ -188,12 +189,12 @@ def step_mapped(a, x0, ints, fp, ip, ref, fo, fcs, obs, res, cnt, new, steps, st
     otau = Sd + 5 * n
     lim, pprm, mprm, lpar, lipar, mpar = _unpack_mapped(fp, ip)
     row, sc, wk, cw, nst = scratch(Sd, n)
-    zero, buf, v, Jb, G, za, cb, sb, tb = _work(Sd, n, ints.shape[1], a.shape[1])
+    zero, buf, v, Jb, G, za, cb, sb, tb, lw = _work(Sd, n, ints.shape[1], a.shape[1])
     for j in range(N):
         s0 = x0[j, :Sd]
         st = _torque(j, mode, a, x0, s0, ints, zero, starting, lim, pprm, lpar, lipar, mpar,
                      fo[j, otau : otau + 2 * n], new, cnt, buf, v, Jb, G, za, cb, sb,
-                     tb)  # fmt: skip
+                     tb, lw)  # fmt: skip
         if st == 0:
             st = plant_row(j, s0, pprm, fp, ip, ref, fo, fcs, row, sc, wk, cw, nst)
         if st != 0:
@@ -216,11 +217,11 @@ def step_mapped_parallel(a, x0, ints, fp, ip, ref, fo, fcs, obs, res, cnt, new, 
     status = np.zeros(N, dtype=np.int64)
     for j in prange(N):
         row, sc, wk, cw, nst = scratch(Sd, n)
-        zero, buf, v, Jb, G, za, cb, sb, tb = _work(Sd, n, ints.shape[1], a.shape[1])
+        zero, buf, v, Jb, G, za, cb, sb, tb, lw = _work(Sd, n, ints.shape[1], a.shape[1])
         s0 = x0[j, :Sd]
         st = _torque(j, mode, a, x0, s0, ints, zero, starting, lim, pprm, lpar, lipar, mpar,
                      fo[j, otau : otau + 2 * n], new, cnt, buf, v, Jb, G, za, cb, sb,
-                     tb)  # fmt: skip
+                     tb, lw)  # fmt: skip
         if st == 0:
             st = plant_row(j, s0, pprm, fp, ip, ref, fo, fcs, row, sc, wk, cw, nst)
         status[j] = st
@@ -241,8 +242,8 @@ def torques_mapped(a, x0, ints, fp, ip, starting, tau, cnt, new, status):
     Sd = 2 * n + 6
     mode = ip[IP_MODE]
     lim, pprm, _mprm, lpar, lipar, mpar = _unpack_mapped(fp, ip)
-    zero, buf, v, Jb, G, za, cb, sb, tb = _work(Sd, n, ints.shape[1], a.shape[1])
+    zero, buf, v, Jb, G, za, cb, sb, tb, lw = _work(Sd, n, ints.shape[1], a.shape[1])
     for j in range(N):
         status[j] = _torque(j, mode, a, x0, x0[j, :Sd], ints, zero, starting, lim, pprm, lpar,
                             lipar, mpar, tau[j], new, cnt, buf, v, Jb, G, za, cb,
-                            sb, tb)  # fmt: skip
+                            sb, tb, lw)  # fmt: skip
