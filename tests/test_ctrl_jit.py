@@ -215,3 +215,26 @@ def test_as_law_runs_the_compiled_law_in_simulate(name):
     _close(runs[0].tau, runs[1].tau, RTOL_EST, "tau")
     with pytest.raises(ValueError, match="no compiled law"):
         type("Sub", (PDPlus,), {})().as_law(compiled=True)
+
+
+@pytest.mark.parametrize("case", [c for c in CASES if c != "row_scale"])
+def test_a_row_of_a_batch_is_the_row_alone_bit_for_bit(case):
+    """The law's work space is reused from row to row (law_scratch, once per batch): every
+    row of a batch, computed after the others, is the same bits as that row computed
+    alone, and a batch in reverse order gives the reversed results."""
+    N = 9
+    ctrl = CASES[case](N)
+    spec = ctrl.law()
+    rng = np.random.default_rng(7)
+    fo = _fo(rng, N, ctrl.params)
+    state = rng.normal(0, 0.5, (N, spec.width))
+    es = np.arange(N) % 4 == 1
+    tau, new = evaluate(spec, fo, state, ctrl.dt, es)
+    assert np.isfinite(tau).all() and np.abs(tau).max() > 0.0
+    for j in range(N):
+        t1, n1 = evaluate(spec, fo[j : j + 1], state[j : j + 1], ctrl.dt, es[j : j + 1])
+        np.testing.assert_array_equal(t1[0], tau[j], err_msg=f"{case} row {j}: tau")
+        np.testing.assert_array_equal(n1[0], new[j], err_msg=f"{case} row {j}: integrators")
+    tr, nr = evaluate(spec, fo[::-1], state[::-1], ctrl.dt, es[::-1])
+    np.testing.assert_array_equal(tr, tau[::-1])
+    np.testing.assert_array_equal(nr, new[::-1])
