@@ -8,11 +8,14 @@ numpy code stays the reference and the documentation of the equations. The rooms
 importing only the ones above it in this list:
 
 - :mod:`owmr_gym._jit_cache`: where the compiled kernels are cached (``CACHE``), the one
-  line said while they compile, the njit options (``NJIT_OPTS``);
+  line said while they compile, the njit options (``NJIT_OPTS``), the sources stamp that
+  drops caches compiled from other sources (``drop_stale``);
 - :mod:`owmr_gym._jit_plant`: the plant's equations, one function each (``_wheel``:
   eq. 3, ``_accel``: eq. 5, ``_accel_compact``: eq. 6-7, ``_forces``: eq. 5 per wheel
   and eq. 9-11, ``_net_torque``: eq. 20), the packed parameters (``pack_params``) and
   the integer codes of :mod:`owmr_gym._spec`;
+- :mod:`owmr_gym._jit_dop853`: DOP853's weighted sums (stage inputs, solution, error
+  estimate) written out from the tableau, and the step-size factor;
 - :mod:`owmr_gym._jit_integrate`: one control period of one robot (RK4 ``_step1``,
   adaptive DOP853 ``_step1_dop853``), ``step_dispatch`` by method code (the envs' fused
   steps call it) and its work space ``scratch``;
@@ -58,6 +61,7 @@ from ._jit_batch import (
     step_one_dop853_compact,
 )
 from ._jit_cache import CACHE, NJIT_OPTS
+from ._jit_dop853 import dop853_error, dop853_factor, dop853_solution, dop853_stage_input
 from ._jit_integrate import (
     _begin,
     _dispatch,
@@ -65,10 +69,6 @@ from ._jit_integrate import (
     _step1,
     _step1_dop853,
     _step_dispatch_compact,
-    dop853_error,
-    dop853_factor,
-    dop853_solution,
-    dop853_stage_input,
     scratch,
     step_dispatch,
 )

@@ -10,7 +10,7 @@ and is the documented layering (owmr_gym/_spec.py, owmr_gym/backend.py)::
 
 with the kernels' rooms below ``_jit`` (which gathers them)::
 
-    _jit_cache, _spec  <-  _jit_plant  <-  _jit_integrate  <-  _jit_batch  <-  _jit
+    _jit_cache, _spec  <-  _jit_plant, _jit_dop853  <-  _jit_integrate  <-  _jit_batch  <-  _jit
 """
 
 from __future__ import annotations
@@ -21,7 +21,7 @@ from pathlib import Path
 import pytest
 
 PKG = Path(__file__).resolve().parents[1] / "owmr_gym"
-JIT_ROOMS = ("_jit_cache", "_jit_plant", "_jit_integrate", "_jit_batch")
+JIT_ROOMS = ("_jit_cache", "_jit_plant", "_jit_dop853", "_jit_integrate", "_jit_batch")
 PLANT = ("_spec", "kinematics", "dynamics", "_jit", *JIT_ROOMS, "backend", "integrate",
          "simulate", "contact", "_contact_jit", "contact_step")  # fmt: skip
 #: what each plant module may import from owmr_gym (the layering)
@@ -31,7 +31,8 @@ ALLOWED = {
     "_jit": {"_spec", *JIT_ROOMS},
     "_jit_cache": set(),
     "_jit_plant": {"_spec", "_jit_cache"},
-    "_jit_integrate": {"_spec", "_jit_cache", "_jit_plant"},
+    "_jit_dop853": {"_spec", "_jit_cache"},
+    "_jit_integrate": {"_spec", "_jit_cache", "_jit_plant", "_jit_dop853"},
     "_jit_batch": {"_spec", "_jit_cache", "_jit_plant", "_jit_integrate"},
     "backend": {"_spec", "checks", "_jit"},
     "dynamics": {"_spec", "checks", "kinematics", "params", "backend"},
@@ -39,7 +40,7 @@ ALLOWED = {
     "simulate": {"_spec", "checks", "dynamics", "integrate", "params", "contact"},
     # the friction plant (issue 14): numpy reference, its kernels, its control period
     "contact": {"_spec", "checks", "dynamics", "kinematics", "params"},
-    "_contact_jit": {"_spec", "checks", "_jit_cache", "_jit_plant", "_jit_integrate", "contact"},
+    "_contact_jit": {"_spec", "checks", "_jit_cache", "_jit_plant", "_jit_dop853", "contact"},
     "contact_step": {
         "_spec",
         "checks",
