@@ -165,7 +165,7 @@ def law_scratch(n):
             np.empty(3 * n), np.empty(3 * n), np.empty(nq), np.empty(nq))  # fmt: skip
 
 
-@njit(inline="always", **NJIT_OPTS)
+@njit(**NJIT_OPTS)
 def law_row(fo, ints, new, tau, j, lpar, lipar, w):
     """One robot's torque tau (2n,) [N m] and new integrators new (k,) from its full
     observation fo (15+9n,) and integrators ints (k,) (read only), row j of its batch

@@ -127,15 +127,15 @@ def _wheel(s, i, prm, n, ct, st, xd, yd, td, ir, id_, D, Dr, Dd, div):
     return cb, sb, phi_d, eta_d, a_phi, a_eta, p0, p1, p2, b0, b1, b2, ce, se
 
 
-@njit(inline="always", **_opts)
+@njit(**_opts)
 def _accel(s, u, prm, n, ds, wk, cw):
     """Full plant (eq. 5, all three rows): ds = (xi', zeta', xi'') into ``ds``.
 
     Also leaves per wheel in ``wk`` (n, 7): cos b, sin b, a_phi, a_eta, cos eta, sin eta
     (what :func:`_forces` reads), and returns nothing; xi'' is ds[S-3:]. ``cw`` is
     unused: the signature of :func:`_accel_compact`, so that either can be the ``deriv``
-    of the integrators. Inlined into its callers (the integrators call it 13 times a
-    period; a call costs about a tenth of an evaluation).
+    of the integrators. (Not inlined into the integrators: 5-7 % faster periods, but the
+    13 copies nearly doubled the kernels' compile time.)
     """
     r, d, D = prm[0], prm[1], prm[2]
     I_wb, I_bw = prm[5], prm[6]
