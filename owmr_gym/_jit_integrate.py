@@ -4,8 +4,8 @@ The scalar twins of :mod:`owmr_gym.integrate`'s ``_rk4`` and ``_dop853`` (the nu
 references: the zero-order hold on the net torque, the work quadrature, the adaptive
 step control), over the plant evaluations of :mod:`owmr_gym._jit_plant`: :func:`_step1`
 (RK4), :func:`_step1_dop853` (adaptive DOP853, the same operations in the same order as
-``integrate._dop853``) and their building blocks ``dop853_*``, shared with the friction
-plant's kernels (:mod:`owmr_gym._contact_jit`). :func:`step_dispatch` runs either on the
+``integrate._dop853``, its weighted sums from :mod:`owmr_gym._jit_dop853`, which the
+friction plant's kernels share). :func:`step_dispatch` runs either on the
 full plant by a method code (the envs' fused steps call it), and :func:`scratch` makes
 its work space.
 
