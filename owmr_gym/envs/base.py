@@ -66,15 +66,12 @@ class StepInfo(dict):
     def __deepcopy__(self, memo: dict) -> StepInfo:
         new = StepInfo(self)  # shares every value: immutable ones stay shared
         memo[id(self)] = new
-        owners = [o for o in getattr(self, "_owners", ()) if not o.flags.writeable]
-        o0, o1, o2, o3 = (*owners, None, None, None, None)[:4]  # (the env gives at most 4)
+        frozen = {id(o) for o in getattr(self, "_owners", ()) if not o.flags.writeable}
         for k, v in self.items():
             t = type(v)
             if t is _ND:
-                b = v.base
-                if b is None or not (b is o0 or b is o1 or b is o2 or b is o3):
-                    if v.flags.writeable or not _read_only_owner(v):
-                        new[k] = _ND_DEEPCOPY(v, memo)
+                if id(v.base) not in frozen and (v.flags.writeable or not _read_only_owner(v)):
+                    new[k] = _ND_DEEPCOPY(v, memo)
             elif t not in _ATOMIC:
                 new[k] = _DEEPCOPY(v, memo)
         return new
