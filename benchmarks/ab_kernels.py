@@ -111,12 +111,18 @@ def main(argv: list[str] | None = None) -> int:
     if args.repeats < 1:
         ap.error(f"--repeats must be >= 1, got {args.repeats}")
     warnings.filterwarnings("ignore")
-    tmp = tempfile.mkdtemp(prefix="owmr-ab-")
-    try:
-        _base_package(args.base, tmp)
-    except subprocess.CalledProcessError as e:
-        ap.error(f"--base {args.base!r}: git archive failed: {e.stderr.decode().strip()}")
-    sys.path.insert(0, tmp)
+    with tempfile.TemporaryDirectory(prefix="owmr-ab-") as tmp:
+        try:
+            _base_package(args.base, tmp)
+        except subprocess.CalledProcessError as e:
+            ap.error(f"--base {args.base!r}: git archive failed: {e.stderr.decode().strip()}")
+        sys.path.insert(0, tmp)
+        _compare(args.repeats)
+    return 0
+
+
+def _compare(repeats: int) -> None:
+    """The three A/B measurements (module docstring), base package importable."""
     import owmr_gym_base._ctrl_jit as base_ctrl
     import owmr_gym_base._jit_integrate as base_int
     import owmr_gym_base.envs.vector as base_vec
@@ -141,7 +147,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"{k}: {cnt[0] / len(S):.3f} accepted + {cnt[1] / len(S):.3f} rejected steps "
               f"per period over {len(S)} periods")  # fmt: skip
     print("DOP853 period outputs bit-equal:", np.array_equal(outs["base"], outs["new"]))
-    _paired("DOP853 period, per robot", runs, args.repeats, "us", 3 * len(S))
+    _paired("DOP853 period, per robot", runs, repeats, "us", 3 * len(S))
 
     N = 64
     for task, ctrl in (("tracking", "invdyn+ifc"), ("regulation", "pdplus+ifc")):
@@ -166,7 +172,7 @@ def main(argv: list[str] | None = None) -> int:
             fns[k] = fn
         same = all(np.array_equal(x, y) for x, y in zip(res["base"], res["new"], strict=True))
         print(f"law {ctrl} bit-equal: {same}")
-        _paired(f"law {ctrl}, per robot", fns, args.repeats, "us", 200 * N)
+        _paired(f"law {ctrl}, per robot", fns, repeats, "us", 200 * N)
 
     for kw in ({}, {"action_mode": "wrench"}):
         fns = {}
@@ -184,8 +190,7 @@ def main(argv: list[str] | None = None) -> int:
 
             fns[k] = fn
         _paired(f"vector env N={N}, {kw.get('action_mode', 'torque')}, per step", fns,
-                args.repeats, "us", 200)  # fmt: skip
-    return 0
+                repeats, "us", 200)  # fmt: skip
 
 
 if __name__ == "__main__":
