@@ -325,3 +325,84 @@ def test_deepcopy_shares_only_what_cannot_change():
         assert not np.shares_memory(c2[k], info[k]), k
     owner[...] = -1.0
     np.testing.assert_array_equal(c2["full_obs"], before)  # the copy kept its values
+
+
+SEALED_CASES = {
+    **{m: (*MODES[m], "array") for m in MODES},
+    "general-path": (TRK, {"action_mode": "residual", "controller": "invdyn+ifc"}, "list"),
+    "sensors": (REG, {"obs_noise": 0.01, "force_noise": 0.5}, "array"),
+    "field": ("owmr_gym/TrackingField-v0", {}, "array"),
+}
+
+
+def _case_info(case: str) -> StepInfo:
+    env_id, kw, kind = SEALED_CASES[case]
+    env = gym.make(env_id, **kw)
+    env.reset(seed=2)
+    a = np.random.default_rng(2).uniform(-1, 1, env.action_space.shape).astype(np.float32)
+    info = env.step(a.tolist() if kind == "list" else a)[4]
+    assert type(info) is StepInfo
+    return info
+
+
+@pytest.mark.parametrize("case", sorted(SEALED_CASES))
+def test_the_envs_info_records_its_values_and_their_owners(case):
+    """The contract of StepInfo's fast deepcopy: the env records the values it put in the
+    info, in order, and every array among them is one of the recorded read-only owners
+    or a view of one (so checking the owners' flags shows that all of them are
+    immutable), on the fused and the general path, with sensors and on a field env."""
+    info = _case_info(case)
+    assert all(x is y for x, y in zip(info._values, info.values(), strict=True))
+    owners = info._owners
+    for k, v in info.items():
+        if isinstance(v, np.ndarray):
+            assert any(v is o or v.base is o for o in owners), k
+            assert not v.flags.writeable, k
+        else:
+            assert type(v) in (float, int, bool, str), (k, type(v))
+    assert not any(o.flags.writeable for o in owners)
+
+
+def _slow(info: StepInfo) -> StepInfo:
+    """The same info without its record of values: its deepcopy takes the item loop."""
+    plain = StepInfo(info)
+    plain._owners = info._owners
+    return plain
+
+
+@pytest.mark.parametrize(
+    "change", ["none", "added", "replaced", "deleted", "reinserted", "owner-writeable"]
+)
+def test_the_fast_deepcopy_is_the_item_loops_copy(change):
+    """Whatever a wrapper did to the info, the fast path shares and copies exactly what
+    the item loop does (and so, by the tests above, what the generic deepcopy would
+    need): untouched, an entry added (DummyVecEnv's TimeLimit.truncated, an array), an
+    env entry replaced by a writeable array, deleted, deleted and put back at the end,
+    or an owner made writeable again (then nothing of the env's may be shared)."""
+    info = _info("residual")
+    if change == "added":
+        info["TimeLimit.truncated"] = False
+        info["terminal_observation"] = np.zeros(25, np.float32)
+    elif change == "replaced":
+        info["xi"] = np.arange(3.0)
+    elif change == "deleted":
+        del info["f_cs"]
+    elif change == "reinserted":
+        info["f_cs"] = info.pop("f_cs")
+    elif change == "owner-writeable":
+        info["full_obs"].base.setflags(write=True)
+    fast, slow = copy.deepcopy(info), copy.deepcopy(_slow(info))
+    assert list(fast) == list(slow) == list(info)
+    for k, v in info.items():
+        assert (fast[k] is v) == (slow[k] is v), k
+        _same(fast[k], slow[k], k)
+        if isinstance(v, np.ndarray) and fast[k] is not v:
+            assert not np.shares_memory(fast[k], v), k
+    if change == "owner-writeable":
+        assert fast["xi"] is not info["xi"] and fast["full_obs"] is not info["full_obs"]
+    elif change == "replaced":
+        assert fast["xi"] is not info["xi"] and fast["zeta"] is info["zeta"]
+    else:
+        assert all(fast[k] is info[k] for k in ENV_ARRAYS if k in info)
+    _mutate_all(fast)  # and the copy stays independent
+    _same(dict(slow), dict(copy.deepcopy(_slow(info))), "original after mutating the copy")

@@ -8,6 +8,8 @@ The physics, observation, reward and safe set live in :class:`~owmr_gym.envs.cor
 from __future__ import annotations
 
 import copy
+import operator
+from itertools import islice as _islice
 from typing import Any, ClassVar
 
 import gymnasium as gym
@@ -27,6 +29,7 @@ _FLOATS = (np.dtype(np.float32), np.dtype(np.float64))
 _ND = np.ndarray
 _ND_DEEPCOPY = np.ndarray.__deepcopy__
 _DEEPCOPY = copy.deepcopy
+_IS = operator.is_
 
 
 def _read_only_owner(v: np.ndarray) -> bool:
@@ -55,21 +58,43 @@ class StepInfo(dict):
     where the original holds the same array object twice (the env never does: each
     of its entries is its own array), the copy holds two equal, independent arrays.
     The memo maps the info itself, so ``deepcopy([info, info])`` copies it once.
+    The env records the values it put in (``_values``) and the read-only arrays owning
+    their memory (``_owners``); while those values are all still in place, in order, and
+    the owners still read-only, the copy shares them without looking at each (0.3 us
+    for the 20 entries instead of 3-5 us: DummyVecEnv copies 8-64 infos a step) and
+    treats only the entries added after them as above (e.g. DummyVecEnv's
+    ``TimeLimit.truncated``).
     ``copy.copy`` gives a ``StepInfo`` sharing every value (``dict.copy`` gives a
     plain ``dict``).
     """
 
     #: the read-only arrays whose views the env put in this info (set by the env; a view
-    #: of a read-only array cannot be made writeable), checked once per deepcopy
-    __slots__ = ("_owners",)
+    #: of a read-only array cannot be made writeable), checked once per deepcopy; and the
+    #: values the env put in it, in order (its arrays all views of those owners or owners
+    #: themselves, the rest immutable scalars and strings)
+    __slots__ = ("_owners", "_values")
 
     def __deepcopy__(self, memo: dict) -> StepInfo:
         new = StepInfo(self)  # shares every value: immutable ones stay shared
         memo[id(self)] = new
-        frozen = {id(o) for o in getattr(self, "_owners", ()) if not o.flags.writeable}
-        for k, v in self.items():
+        owners = getattr(self, "_owners", ())
+        items = self.items()
+        vals = getattr(self, "_values", None)
+        if vals is not None and all(map(_IS, self.values(), vals)):
+            for o in owners:
+                if o.flags.writeable:
+                    break
+            else:  # the env's entries as it made them, immutable: shared
+                new._owners, new._values = owners, vals
+                if len(self) == len(vals):
+                    return new
+                items = _islice(items, len(vals), None)  # only what a wrapper added
+        frozen = None
+        for k, v in items:
             t = type(v)
             if t is _ND:
+                if frozen is None:
+                    frozen = {id(o) for o in owners if not o.flags.writeable}
                 if id(v.base) not in frozen and (v.flags.writeable or not _read_only_owner(v)):
                     new[k] = _ND_DEEPCOPY(v, memo)
             elif t not in _ATOMIC:
@@ -197,15 +222,20 @@ class OWMREnv(gym.Env):
         core = self._core
         slip = core.slip[0].copy()  # fresh: the rigid plant's slip stays the same array
         slip.setflags(write=False)
+        sealed = True  # every array of the info is slip or a view of an owner
         if owners is None:
             freeze(fo, f_cs, res, measured)  # the info's arrays: read-only views of the state
-            owners = tuple(a.base for a in (fo, f_cs, res, measured) if type(a.base) is _ND)
+            arrays = (fo, f_cs, res, measured)
+            owners = tuple(a if a.base is None else a.base for a in arrays)
+            sealed = all(type(o) is _ND for o in owners)
         r = res.tolist()
         info = build_info(
             StepInfo, self._ix, fo, f_cs, res, r, saturated, clipped, reason,
             core.steps.item(0) * self.dt, slip, measured,
         )  # fmt: skip
-        info._owners = owners
+        info._owners = (*owners, slip)
+        if sealed:  # StepInfo.__deepcopy__ shares these while they are in place
+            info._values = tuple(info.values())
         self._last = (r[10], r[11] != 0.0)
         return (obs if obs is not None else measured.copy()), info
 
