@@ -14,7 +14,8 @@ compile in this process, and each measurement alternates the two, 7 repeats by d
 - the compiled control law (``_ctrl_jit.law_batch``) of the residual mode's reference
   controllers on 64 robots, per robot (the packed law of this tree's env, which both
   versions read; same bits checked);
-- the native vector env's step at N = 64 (torque and wrench mode), per step.
+- the native vector env's step at N = 64 (torque and wrench modes), per step,
+  and whether its first 20 steps' observations and rewards are the same bits.
 
 It prints the medians of the per-repeat times and the median of the paired ratios
 new / base. Timings on a shared machine drift; the paired ratio is what to compare.
@@ -69,6 +70,15 @@ def _pairs(n_eps: int, steps: int) -> tuple[np.ndarray, np.ndarray]:
             if term or trunc:
                 break
     return np.array(S), np.array(U)
+
+
+#: the vector env rows: (task, env options); no residual mode (the reference controllers
+#: register with this tree's package only, so the base's env could not build them)
+VECTOR_CASES = (
+    ("regulation", {}),
+    ("regulation", {"action_mode": "wrench"}),
+    ("tracking", {"action_mode": "wrench"}),
+)
 
 
 def _period_runner(mod):
@@ -174,23 +184,24 @@ def _compare(repeats: int) -> None:
         print(f"law {ctrl} bit-equal: {same}")
         _paired(f"law {ctrl}, per robot", fns, repeats, "us", 200 * N)
 
-    for kw in ({}, {"action_mode": "wrench"}):
-        fns = {}
+    for task, kw in VECTOR_CASES:
+        fns, seen = {}, {}
         for k, mod in (("base", base_vec), ("new", new_vec)):
-            env = mod.OWMRVectorEnv("regulation", N, **kw)
+            env = mod.OWMRVectorEnv(task, N, **kw)
             env.reset(seed=0)
             rng = np.random.default_rng(0)
             acts = [rng.uniform(-0.3, 0.3, env.action_space.shape) for _ in range(200)]
-            for x in acts[:20]:
-                env.step(x)
+            seen[k] = [np.concatenate([o.ravel(), r]) for o, r, *_ in map(env.step, acts[:20])]
 
             def fn(env=env, acts=acts):
                 for x in acts:
                     env.step(x)
 
             fns[k] = fn
-        _paired(f"vector env N={N}, {kw.get('action_mode', 'torque')}, per step", fns,
-                repeats, "us", 200)  # fmt: skip
+        same = all(np.array_equal(x, y) for x, y in zip(seen["base"], seen["new"], strict=True))
+        what = f"vector env N={N}, {task} {' '.join(map(str, kw.values())) or 'torque'}"
+        print(f"{what}: 20 steps' observations and rewards bit-equal: {same}")
+        _paired(f"{what}, per step", fns, repeats, "us", 200)
 
 
 if __name__ == "__main__":

@@ -26,9 +26,19 @@ from numba import njit
 from ._jit_cache import NJIT_OPTS
 from ._spec import ERR_EXP, MAX_FACTOR, MIN_FACTOR, SAFETY, dop853_tableau
 
-__all__ = ["dop853_stage_input", "dop853_solution", "dop853_error", "dop853_factor"]
+__all__ = [
+    "dop853_stage_input", "dop853_solution", "dop853_error", "dop853_factor", "LANES", "SLOPES",
+    "stage_input_block", "solution_block", "error_block",
+]  # fmt: skip
 
 _A, _B, _C, _E3, _E5 = dop853_tableau()
+
+#: the rows-side-by-side layout (:mod:`owmr_gym._jit_lockstep`): up to LANES robots per
+#: block, component k of robot l at [k * LANES + l]; the SLOPES slopes of a step (12
+#: stages and the FSAL one) at [(k * SLOPES + q) * LANES + l]. Literals in the generated
+#: loops, so every access is a constant offset from one base and the loops vectorise.
+LANES = 64
+SLOPES = 13
 _INLINE = {**NJIT_OPTS, "cache": False, "inline": "always"}
 
 
@@ -86,11 +96,79 @@ def _source() -> str:
     return "\n".join(lines) + "\n"
 
 
+def _block_source() -> str:
+    """The same three sums for a block of robots side by side (:data:`LANES`): per
+    component k, a loop over the robots l (the same expression per robot as
+    :func:`_source`'s, so the same bits)."""
+    P, Q = LANES, SLOPES
+    k_term = "K[o + {off} + l]"
+
+    def w(coefs) -> str:  # _weighted with the block's slope addresses
+        expr = "0.0"
+        for q, c in enumerate(coefs):
+            if c != 0.0:
+                expr = f"({expr} + ({float(c)!r}) * {k_term.format(off=q * P)})"
+        return expr
+
+    lines = [
+        "def stage_input_block(y, h, K, st, x, S, nb):",
+    ]
+    for st in range(1, 12):
+        kw = "if" if st == 1 else "elif"
+        lines += [
+            f"    {kw} st == {st}:",
+            "        for k in range(S):",
+            f"            o = k * {Q * P}",
+            "            for l in range(nb):",
+            f"                x[k * {P} + l] = y[k * {P} + l] + h * {w(_A[st, :st])}",
+        ]
+    lines += [
+        "",
+        "def solution_block(y, h, K, bs, yn, S, nb):",
+        "    for k in range(S):",
+        f"        o = k * {Q * P}",
+        "        for l in range(nb):",
+        f"            b = {w(_B)}",
+        f"            bs[k * {P} + l] = b",
+        f"            yn[k * {P} + l] = y[k * {P} + l] + h * b",
+        "",
+        "def error_block(y, yn, K, h, rtol, atol, S, nb, err, acc):",
+        "    for l in range(nb):",
+        "        acc[l] = 0.0",
+        f"        acc[{P} + l] = 0.0",
+        f"        acc[{2 * P} + l] = 0.0",
+        "    for k in range(S):",
+        f"        o = k * {Q * P}",
+        "        for l in range(nb):",
+        f"            e5 = {w(_E5)}",
+        f"            e3 = {w(_E3)}",
+        f"            ay = abs(y[k * {P} + l])",
+        f"            ayn = abs(yn[k * {P} + l])",
+        "            scale = atol + rtol * (ay if ay >= ayn else ayn)",
+        "            a5 = e5 / scale",
+        "            a3 = e3 / scale",
+        "            acc[l] = acc[l] + a5 * a5",
+        f"            acc[{P} + l] = acc[{P} + l] + a3 * a3",
+        f"            acc[{2 * P} + l] = acc[{2 * P} + l] + (yn[k * {P} + l] * 0.0 + "
+        f"K[o + {12 * P} + l] * 0.0)",
+        "    for l in range(nb):",
+        "        n5 = acc[l]",
+        f"        den = n5 + 0.01 * acc[{P} + l]",
+        "        e = 0.0 if den == 0.0 else h * n5 / math.sqrt(den * S)",
+        f"        err[l] = e if acc[{2 * P} + l] == 0.0 else math.nan",
+    ]
+    return "\n".join(lines) + "\n"
+
+
+_NAMES = ("dop853_stage_input", "dop853_solution", "dop853_error", "stage_input_block",
+          "solution_block", "error_block")  # fmt: skip
+
+
 def _compile() -> dict:
     ns: dict = {"math": math}
-    exec(compile(_source(), f"{__name__} (generated from the tableau)", "exec"), ns)
-    return {k: njit(**_INLINE)(ns[k]) for k in ("dop853_stage_input", "dop853_solution",
-                                                "dop853_error")}  # fmt: skip
+    src = _source() + "\n" + _block_source()
+    exec(compile(src, f"{__name__} (generated from the tableau)", "exec"), ns)
+    return {k: njit(**_INLINE)(ns[k]) for k in _NAMES}
 
 
 _gen = _compile()
@@ -103,6 +181,14 @@ dop853_solution = _gen["dop853_solution"]
 #: Hairer's combined 5th/3rd-order error estimate of the step y -> yn (RMS norm scaled by
 #: atol + rtol max(|y|, |yn|)); NaN if yn or the FSAL slope sc[12] is not finite.
 dop853_error = _gen["dop853_error"]
+#: dop853_stage_input for nb robots side by side: x[k, l] (S rows of LANES) from the
+#: start states y and the slopes K (module layout); S the state size.
+stage_input_block = _gen["stage_input_block"]
+#: dop853_solution side by side: bs the B-weighted slopes, yn the 8th-order step.
+solution_block = _gen["solution_block"]
+#: dop853_error side by side: err[l] per robot (NaN where yn or the FSAL slope is not
+#: finite); acc (3 LANES,) scratch.
+error_block = _gen["error_block"]
 
 
 @njit(inline="always", **NJIT_OPTS)

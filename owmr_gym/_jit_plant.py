@@ -81,23 +81,29 @@ def _net_torque(tau, prm, n, dist, u, tau_d):
 @njit(inline="always", **_opts)
 def _wheel(s, i, prm, n, ct, st, xd, yd, td, ir, id_, D, Dr, Dd, div):
     """Wheel i at state s: (cb, sb, phi_d, eta_d, a_phi, a_eta, p0, p1, p2, b0, b1, b2, ce,
-    se).
+    se): :func:`_wheel_at` with cos/sin eta_i of s and cos/sin alpha_i of prm."""
+    eta = s[4 + 2 * i]
+    return _wheel_at(math.cos(eta), math.sin(eta), prm[7 + 3 * n + i], prm[7 + 4 * n + i], ct,
+                     st, xd, yd, td, ir, id_, D, Dr, Dd, prm[0], prm[1], div)  # fmt: skip
 
-    cos/sin of beta_i = alpha_i + eta_i + theta by the addition formulas (cos/sin
-    alpha_i are in prm; ct, st = cos/sin theta): 2n + 2 trig calls instead of 4n.
+
+@njit(inline="always", **_opts)
+def _wheel_at(ce, se, ca, sa, ct, st, xd, yd, td, ir, id_, D, Dr, Dd, r, d, div):
+    """Wheel i from ce, se = cos/sin eta_i, ca, sa = cos/sin alpha_i, ct, st = cos/sin
+    theta and xi' = (xd, yd, td): (cb, sb, phi_d, eta_d, a_phi, a_eta, p0, p1, p2, b0, b1,
+    b2, ce, se).
+
+    cos/sin of beta_i = alpha_i + eta_i + theta by the addition formulas: 2n + 2 trig
+    calls instead of 4n.
     phi_i', eta_i' (eq. 3) and a = Jbar' xi' (its time derivative), as
     kinematics._zeta_dot_and_a; (p0, p1, p2) = j_phi_i and (b0, b1, b2) = j_beta_i =
-    j_eta_i + e_3, the rows of Jbar (eq. 2-3, kinematics._wheel_rows); ce, se = cos/sin
-    eta_i. ir, id_ = 1/r,
+    j_eta_i + e_3, the rows of Jbar (eq. 2-3, kinematics._wheel_rows). ir, id_ = 1/r,
     1/d, Dr, Dd = D/r, D/d: reciprocals, since multiplications are cheaper (the full
     plant, ``div`` False); ``div`` True divides by r and d instead, the rounding the
     compact plant's kernel has always had (owmr reproduce's compact rows are pinned to
-    it to 1e-12). The same equations either way; the branch folds away when inlined."""
-    eta = s[4 + 2 * i]
-    ce = math.cos(eta)
-    se = math.sin(eta)
-    ca = prm[7 + 3 * n + i]
-    sa = prm[7 + 4 * n + i]
+    it to 1e-12). The same equations either way; the branch folds away when inlined.
+    No array and no call: the rows-side-by-side evaluation (:mod:`._jit_lockstep`) runs
+    it for many robots in one vectorised loop."""
     cat = ca * ct - sa * st
     sat = sa * ct + ca * st
     cb = cat * ce - sat * se
@@ -105,7 +111,6 @@ def _wheel(s, i, prm, n, ct, st, xd, yd, td, ir, id_, D, Dr, Dd, div):
     u_par = cb * xd + sb * yd
     u_perp = sb * xd - cb * yd
     if div:
-        r, d = prm[0], prm[1]
         phi_d = -(u_par + D * se * td) / r
         beta_d = (u_perp - D * ce * td) / d
         eta_d = beta_d - td
@@ -127,6 +132,48 @@ def _wheel(s, i, prm, n, ct, st, xd, yd, td, ir, id_, D, Dr, Dd, div):
     return cb, sb, phi_d, eta_d, a_phi, a_eta, p0, p1, p2, b0, b1, b2, ce, se
 
 
+@njit(inline="always", **_opts)
+def _add_wheel(acc, p0, p1, p2, b0, b1, b2, a_phi, a_eta, u_phi, u_eta, I_wb, I_bw):
+    """Eq. (5) reduced to xi'': wheel i's terms added to acc = (M00, M01, M02, M11, M12,
+    M22, r0, r1, r2), the reduced mass matrix Jbar^T M_zeta Jbar (upper triangle) and the
+    right-hand side; u_phi, u_eta the wheel's net torques. Returns the new acc."""
+    M00, M01, M02, M11, M12, M22, r0, r1, r2 = acc
+    M00 += I_wb * (p0 * p0) + I_bw * (b0 * b0)
+    M01 += I_wb * (p0 * p1) + I_bw * (b0 * b1)
+    M02 += I_wb * (p0 * p2) + I_bw * (b0 * b2)
+    M11 += I_wb * (p1 * p1) + I_bw * (b1 * b1)
+    M12 += I_wb * (p1 * p2) + I_bw * (b1 * b2)
+    M22 += I_wb * (p2 * p2) + I_bw * (b2 * b2)
+    cr = u_phi - I_wb * a_phi
+    ia = I_bw * a_eta
+    r0 += p0 * cr + b0 * u_eta - b0 * ia
+    r1 += p1 * cr + b1 * u_eta - b1 * ia
+    r2 += p2 * cr + (b2 - 1.0) * u_eta - b2 * ia
+    return M00, M01, M02, M11, M12, M22, r0, r1, r2
+
+
+@njit(inline="always", **_opts)
+def _xi_ddot(acc, m0, I0):
+    """xi'' = M_red^-1 rhs from the summed wheel terms acc (:func:`_add_wheel`) and the
+    body's m0, I0: the closed-form symmetric 3x3 inverse (kinematics._inv3_sym)."""
+    M00, M01, M02, M11, M12, M22, r0, r1, r2 = acc
+    M00 += m0
+    M11 += m0
+    M22 += I0
+    c00 = M11 * M22 - M12 * M12
+    c01 = M02 * M12 - M01 * M22
+    c02 = M01 * M12 - M02 * M11
+    c11 = M00 * M22 - M02 * M02
+    c12 = M01 * M02 - M00 * M12
+    c22 = M00 * M11 - M01 * M01
+    idet = 1.0 / (M00 * c00 + M01 * c01 + M02 * c02)
+    return (
+        (c00 * r0 + c01 * r1 + c02 * r2) * idet,
+        (c01 * r0 + c11 * r1 + c12 * r2) * idet,
+        (c02 * r0 + c12 * r1 + c22 * r2) * idet,
+    )
+
+
 @njit(**_opts)
 def _accel(s, u, prm, n, ds, wk, cw):
     """Full plant (eq. 5, all three rows): ds = (xi', zeta', xi'') into ``ds``.
@@ -135,7 +182,9 @@ def _accel(s, u, prm, n, ds, wk, cw):
     (what :func:`_forces` reads), and returns nothing; xi'' is ds[S-3:]. ``cw`` is
     unused: the signature of :func:`_accel_compact`, so that either can be the ``deriv``
     of the integrators. (Not inlined into the integrators: 5-7 % faster periods, but the
-    13 copies nearly doubled the kernels' compile time.)
+    13 copies nearly doubled the kernels' compile time.) The equations are
+    :func:`_wheel_at`, :func:`_add_wheel` and :func:`_xi_ddot`, which
+    :func:`owmr_gym._jit_lockstep.accel_block` runs for many robots at once.
     """
     r, d, D = prm[0], prm[1], prm[2]
     I_wb, I_bw = prm[5], prm[6]
@@ -148,15 +197,7 @@ def _accel(s, u, prm, n, ds, wk, cw):
     xd, yd, td = s[m], s[m + 1], s[m + 2]
     ct = math.cos(theta)
     st = math.sin(theta)
-    M00 = 0.0
-    M01 = 0.0
-    M02 = 0.0
-    M11 = 0.0
-    M12 = 0.0
-    M22 = 0.0
-    r0 = 0.0
-    r1 = 0.0
-    r2 = 0.0
+    acc = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
     for i in range(n):
         cb, sb, phi_d, eta_d, a_phi, a_eta, p0, p1, p2, b0, b1, b2, ce, se = _wheel(
             s, i, prm, n, ct, st, xd, yd, td, ir, id_, D, Dr, Dd, False
@@ -169,35 +210,15 @@ def _accel(s, u, prm, n, ds, wk, cw):
         wk[i, 3] = a_eta
         wk[i, 4] = ce
         wk[i, 5] = se
-        M00 += I_wb * (p0 * p0) + I_bw * (b0 * b0)
-        M01 += I_wb * (p0 * p1) + I_bw * (b0 * b1)
-        M02 += I_wb * (p0 * p2) + I_bw * (b0 * b2)
-        M11 += I_wb * (p1 * p1) + I_bw * (b1 * b1)
-        M12 += I_wb * (p1 * p2) + I_bw * (b1 * b2)
-        M22 += I_wb * (p2 * p2) + I_bw * (b2 * b2)
-        cr = u[2 * i] - I_wb * a_phi
-        us = u[2 * i + 1]
-        ia = I_bw * a_eta
-        r0 += p0 * cr + b0 * us - b0 * ia
-        r1 += p1 * cr + b1 * us - b1 * ia
-        r2 += p2 * cr + (b2 - 1.0) * us - b2 * ia
-    M00 += prm[3]
-    M11 += prm[3]
-    M22 += prm[4]
-    # M_red xi'' = rhs, closed-form symmetric 3x3 inverse (kinematics._inv3_sym)
-    c00 = M11 * M22 - M12 * M12
-    c01 = M02 * M12 - M01 * M22
-    c02 = M01 * M12 - M02 * M11
-    c11 = M00 * M22 - M02 * M02
-    c12 = M01 * M02 - M00 * M12
-    c22 = M00 * M11 - M01 * M01
-    idet = 1.0 / (M00 * c00 + M01 * c01 + M02 * c02)
+        acc = _add_wheel(acc, p0, p1, p2, b0, b1, b2, a_phi, a_eta, u[2 * i], u[2 * i + 1],
+                         I_wb, I_bw)  # fmt: skip
+    xdd, ydd, tdd = _xi_ddot(acc, prm[3], prm[4])
     ds[0] = xd
     ds[1] = yd
     ds[2] = td
-    ds[m] = (c00 * r0 + c01 * r1 + c02 * r2) * idet
-    ds[m + 1] = (c01 * r0 + c11 * r1 + c12 * r2) * idet
-    ds[m + 2] = (c02 * r0 + c12 * r1 + c22 * r2) * idet
+    ds[m] = xdd
+    ds[m + 1] = ydd
+    ds[m + 2] = tdd
 
 
 @njit(**_opts)

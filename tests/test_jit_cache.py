@@ -133,8 +133,8 @@ def test_a_change_in_a_called_kernels_module_is_compiled_not_loaded_stale(tmp_pa
         pytest.skip("the copy's kernels did not cache here")
     plant = pkg / "_jit_plant.py"
     src = plant.read_text()
-    assert src.count("    M00 += prm[3]\n") == 1
-    plant.write_text(src.replace("    M00 += prm[3]\n", "    M00 += 2.0 * prm[3]\n"))
+    assert src.count("    M00 += m0\n") == 1  # _xi_ddot: the body's mass in M_red
+    plant.write_text(src.replace("    M00 += m0\n", "    M00 += 2.0 * m0\n"))
     second = _run_copy(tmp_path)
     assert second.returncode == 0, second.stderr
     assert float(second.stdout) != float(first.stdout)  # the doubled mass m0 in x

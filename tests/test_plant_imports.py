@@ -11,6 +11,9 @@ and is the documented layering (owmr_gym/_spec.py, owmr_gym/backend.py)::
 with the kernels' rooms below ``_jit`` (which gathers them)::
 
     _jit_cache, _spec  <-  _jit_plant, _jit_dop853  <-  _jit_integrate  <-  _jit_batch  <-  _jit
+                                                      _jit_integrate  <-  _jit_lockstep
+
+(``_jit_lockstep``, the rows side by side, is imported by the env's fused kernels only.)
 """
 
 from __future__ import annotations
@@ -21,7 +24,8 @@ from pathlib import Path
 import pytest
 
 PKG = Path(__file__).resolve().parents[1] / "owmr_gym"
-JIT_ROOMS = ("_jit_cache", "_jit_plant", "_jit_dop853", "_jit_integrate", "_jit_batch")
+JIT_ROOMS = ("_jit_cache", "_jit_plant", "_jit_dop853", "_jit_integrate", "_jit_batch",
+             "_jit_lockstep")  # fmt: skip
 PLANT = ("_spec", "kinematics", "dynamics", "_jit", *JIT_ROOMS, "backend", "integrate",
          "simulate", "contact", "_contact_jit", "contact_step")  # fmt: skip
 #: what each plant module may import from owmr_gym (the layering)
@@ -34,6 +38,7 @@ ALLOWED = {
     "_jit_dop853": {"_spec", "_jit_cache"},
     "_jit_integrate": {"_spec", "_jit_cache", "_jit_plant", "_jit_dop853"},
     "_jit_batch": {"_spec", "_jit_cache", "_jit_plant", "_jit_integrate"},
+    "_jit_lockstep": {"_spec", "_jit_cache", "_jit_plant", "_jit_dop853", "_jit_integrate"},
     "backend": {"_spec", "checks", "_jit"},
     "dynamics": {"_spec", "checks", "kinematics", "params", "backend"},
     "integrate": {"_spec", "checks", "dynamics", "params", "backend", "contact_step"},

@@ -19,6 +19,8 @@ from numba import njit, prange
 
 from .._jit_cache import CACHE
 from .._jit_integrate import scratch, step_dispatch
+from .._jit_lockstep import step_rows
+from .._jit_plant import _step_offsets
 from ._kernels import (
     RES_ENERGY_INDEX,
     RES_ETHETA,
@@ -38,7 +40,7 @@ from ._kernels import (
 __all__ = [
     "measure", "clip_actions", "clip_row", "step_torque", "step_torque_parallel", "plant_row",
     "close", "BAD_ACTION", "pack_args", "unpack", "FP_HEAD", "IP_MODE", "IP_MEND", "IP_XTRA",
-    "IP_HEAD",
+    "IP_HEAD", "plant_rows", "first_failure", "SIDE_BY_SIDE_MIN",
 ]  # fmt: skip
 
 BAD_ACTION = -1  #: status of step_torque: a non-finite action (nothing computed)
@@ -221,14 +223,23 @@ def _row(j, a, x0, lim, pprm, fp, ip, ref, fo, fcs, cnt, row, sc, wk, cw, nst):
     """Row j of :func:`step_torque`: clip its action into fo's tau, then
     :func:`plant_row`. Returns the status (0, BAD_ACTION or the plant kernel's)."""
     n = ip[5]
-    Sd = 2 * n + 6
-    otau = Sd + 5 * n  # after state, zeta' (2n), f (3n)
+    st = _clip_tau(j, a, lim, fo, cnt, n)
+    if st != 0:
+        return st
+    return plant_row(j, x0[j, : 2 * n + 6], pprm, fp, ip, ref, fo, fcs, row, sc, wk, cw, nst)
+
+
+@njit(cache=CACHE, nogil=True, inline="always")
+def _clip_tau(j, a, lim, fo, cnt, n):
+    """Row j's clipped action into fo[j]'s tau slot and its counts into cnt[j] (the
+    clipped entries are the saturated motors); 0 or BAD_ACTION."""
+    otau = 2 * n + 6 + 5 * n  # after state, zeta' (2n), f (3n)
     c, finite = clip_row(a, j, lim, fo[j], otau)
     if not finite:
         return BAD_ACTION
     cnt[j, 0] = c
-    cnt[j, 1] = c  # torque mode: the clipped entries are the saturated motors
-    return plant_row(j, x0[j, :Sd], pprm, fp, ip, ref, fo, fcs, row, sc, wk, cw, nst)
+    cnt[j, 1] = c
+    return 0
 
 
 @njit(cache=CACHE, nogil=True, inline="always")
@@ -236,31 +247,75 @@ def plant_row(j, s0, pprm, fp, ip, ref, fo, fcs, row, sc, wk, cw, nst):
     """Step row j's plant from the state s0 (2n+6,) under the torque already in fo[j]'s
     tau slot (scratch row, sc, wk, cw, nst), then copy state, zeta', f, f_cs and the
     reference ref[j] (9,) into fo / fcs. Returns the status (0 or the plant kernel's).
-    Shared by every fused step."""
+    Shared by every fused step (:func:`plant_rows` for many rows)."""
     h, dt, rtol, atol = fp[0], fp[1], fp[2], fp[3]
     substeps, dist, method = ip[0], ip[1], ip[3]  # ip[2], the plant, is FULL
     max_steps, n = ip[4], ip[5]
     Sd = s0.shape[0]
-    nq = 2 * n
-    ozd, of = Sd, Sd + nq
-    otau = of + 3 * n
-    oxr = otau + nq
+    otau = Sd + 5 * n
     st = step_dispatch(
-        s0, fo[j, otau : otau + nq], pprm, h, substeps, dist, True, method, dt, rtol,
+        s0, fo[j, otau : otau + 2 * n], pprm, h, substeps, dist, True, method, dt, rtol,
         atol, max_steps, row, sc, wk, cw, nst,
     )  # fmt: skip
     if st != 0:
         return st
+    _store_row(j, row, n, ref, fo, fcs)
+    return 0
+
+
+@njit(cache=CACHE, nogil=True, inline="always")
+def _store_row(j, row, n, ref, fo, fcs):
+    """The plant's out row of row j (state, f, f_cs, zeta') and ref[j] into fo / fcs."""
+    Sd = 2 * n + 6
+    nq = 2 * n
+    of = Sd + nq
+    oxr = of + 3 * n + nq
     for i in range(Sd):
         fo[j, i] = row[i]
     for i in range(3 * n):
         fo[j, of + i] = row[Sd + i]
         fcs[j, i] = row[Sd + 3 * n + i]
     for i in range(nq):
-        fo[j, ozd + i] = row[Sd + 6 * n + i]
+        fo[j, Sd + i] = row[Sd + 6 * n + i]
     for i in range(9):
         fo[j, oxr + i] = ref[j, i]
-    return 0
+
+
+#: the fewest rows a serial fused step takes side by side (:func:`plant_rows`); fewer
+#: (the single env) step one at a time
+SIDE_BY_SIDE_MIN = 4
+
+
+@njit(cache=CACHE, nogil=True)
+def plant_rows(status, x0, pprm, fp, ip, ref, fo, fcs):
+    """:func:`plant_row` for every row j with status[j] == 0, the rows side by side
+    (:func:`owmr_gym._jit_lockstep.step_rows`: the same bits); status[j] becomes the
+    plant's status, and the rows that succeed are copied into fo / fcs."""
+    N = x0.shape[0]
+    n = ip[5]
+    rows = np.empty(N, np.int64)
+    m = 0
+    for j in range(N):
+        if status[j] == 0:
+            rows[m] = j
+            m += 1
+    out = np.empty((N, _step_offsets(n)[5]))
+    st = step_rows(x0, fo, 2 * n + 6 + 5 * n, rows, m, pprm, fp[0], ip[0], ip[1], ip[3],
+                   fp[1], fp[2], fp[3], ip[4], out)  # fmt: skip
+    for t in range(m):
+        j = rows[t]
+        status[j] = st[t]
+        if st[t] == 0:
+            _store_row(j, out[j], n, ref, fo, fcs)
+
+
+@njit(cache=CACHE, nogil=True, inline="always")
+def first_failure(status):
+    """(status, j) of the first row j whose status is not 0, or (0, -1)."""
+    for j in range(status.shape[0]):
+        if status[j] != 0:
+            return status[j], j
+    return 0, -1
 
 
 @njit(cache=CACHE, nogil=True, inline="always")
@@ -301,10 +356,20 @@ def step_torque(a, x0, fp, ip, ref, fo, fcs, obs, res, cnt, steps, starting):
     state is untouched.
     """
     n = ip[5]
+    N = x0.shape[0]
     lim, pprm, mprm = unpack(fp, ip)
-    row, sc, wk, cw, nst = scratch(2 * n + 6, n)
-    for j in range(x0.shape[0]):
-        st = _row(j, a, x0, lim, pprm, fp, ip, ref, fo, fcs, cnt, row, sc, wk, cw, nst)
+    if N < SIDE_BY_SIDE_MIN:
+        row, sc, wk, cw, nst = scratch(2 * n + 6, n)
+        for j in range(N):
+            st = _row(j, a, x0, lim, pprm, fp, ip, ref, fo, fcs, cnt, row, sc, wk, cw, nst)
+            if st != 0:
+                return st, j
+    else:  # the actions first, then the plant of all rows side by side
+        status = np.empty(N, np.int64)
+        for j in range(N):
+            status[j] = _clip_tau(j, a, lim, fo, cnt, n)
+        plant_rows(status, x0, pprm, fp, ip, ref, fo, fcs)
+        st, j = first_failure(status)
         if st != 0:
             return st, j
     return 0, close(n, ip[6], mprm, fo, fcs, obs, res, steps, starting)

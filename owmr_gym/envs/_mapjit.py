@@ -41,7 +41,19 @@ from numba import njit, prange
 from .._ctrl_jit import inv_gram, jbar_rows, law_row, law_scratch, null_project
 from .._jit_cache import CACHE
 from .._jit_integrate import scratch
-from ._envjit import BAD_ACTION, IP_HEAD, IP_MEND, IP_MODE, IP_XTRA, clip_row, close, plant_row
+from ._envjit import (
+    BAD_ACTION,
+    IP_HEAD,
+    IP_MEND,
+    IP_MODE,
+    IP_XTRA,
+    SIDE_BY_SIDE_MIN,
+    clip_row,
+    close,
+    first_failure,
+    plant_row,
+    plant_rows,
+)
 from ._envjit import unpack as _unpack
 
 __all__ = [
@@ -188,15 +200,26 @@ def step_mapped(a, x0, ints, fp, ip, ref, fo, fcs, obs, res, cnt, new, steps, st
     mode = ip[IP_MODE]
     otau = Sd + 5 * n
     lim, pprm, mprm, lpar, lipar, mpar = _unpack_mapped(fp, ip)
-    row, sc, wk, cw, nst = scratch(Sd, n)
     zero, buf, v, Jb, G, za, cb, sb, tb, lw = _work(Sd, n, ints.shape[1], a.shape[1])
-    for j in range(N):
-        s0 = x0[j, :Sd]
-        st = _torque(j, mode, a, x0, s0, ints, zero, starting, lim, pprm, lpar, lipar, mpar,
-                     fo[j, otau : otau + 2 * n], new, cnt, buf, v, Jb, G, za, cb, sb,
-                     tb, lw)  # fmt: skip
-        if st == 0:
-            st = plant_row(j, s0, pprm, fp, ip, ref, fo, fcs, row, sc, wk, cw, nst)
+    if N < SIDE_BY_SIDE_MIN:
+        row, sc, wk, cw, nst = scratch(Sd, n)
+        for j in range(N):
+            s0 = x0[j, :Sd]
+            st = _torque(j, mode, a, x0, s0, ints, zero, starting, lim, pprm, lpar, lipar,
+                         mpar, fo[j, otau : otau + 2 * n], new, cnt, buf, v, Jb, G, za, cb,
+                         sb, tb, lw)  # fmt: skip
+            if st == 0:
+                st = plant_row(j, s0, pprm, fp, ip, ref, fo, fcs, row, sc, wk, cw, nst)
+            if st != 0:
+                return st, j
+    else:  # the torques first, then the plant of all rows side by side
+        status = np.empty(N, np.int64)
+        for j in range(N):
+            status[j] = _torque(j, mode, a, x0, x0[j, :Sd], ints, zero, starting, lim, pprm,
+                                lpar, lipar, mpar, fo[j, otau : otau + 2 * n], new, cnt, buf,
+                                v, Jb, G, za, cb, sb, tb, lw)  # fmt: skip
+        plant_rows(status, x0, pprm, fp, ip, ref, fo, fcs)
+        st, j = first_failure(status)
         if st != 0:
             return st, j
     return 0, close(n, ip[6], mprm, fo, fcs, obs, res, steps, starting)
