@@ -14,8 +14,9 @@ compile in this process, and each measurement alternates the two, 7 repeats by d
 - the compiled control law (``_ctrl_jit.law_batch``) of the residual mode's reference
   controllers on 64 robots, per robot (the packed law of this tree's env, which both
   versions read; same bits checked);
-- the native vector env's step at N = 64 (torque and wrench modes), per step,
-  and whether its first 20 steps' observations and rewards are the same bits.
+- the single env's step and the native vector env's at N = 64 (torque and wrench
+  modes), per step,
+  and whether their first steps' observations and rewards are the same bits.
 
 It prints the medians of the per-repeat times and the median of the paired ratios
 new / base. Timings on a shared machine drift; the paired ratio is what to compare.
@@ -184,6 +185,33 @@ def _compare(repeats: int) -> None:
         print(f"law {ctrl} bit-equal: {same}")
         _paired(f"law {ctrl}, per robot", fns, repeats, "us", 200 * N)
 
+    import owmr_gym_base.envs.regulation as base_reg
+    import owmr_gym_base.envs.tracking as base_trk
+
+    import owmr_gym.envs.regulation as new_reg
+    import owmr_gym.envs.tracking as new_trk
+
+    classes = {"base": (base_reg.RegulationEnv, base_trk.TrackingEnv),
+               "new": (new_reg.RegulationEnv, new_trk.TrackingEnv)}  # fmt: skip
+    for task, kw in VECTOR_CASES:  # the single env (one robot: the row-by-row kernels)
+        fns, seen = {}, {}
+        for k in ("base", "new"):
+            env = classes[k][task == "tracking"](**kw)
+            env.reset(seed=0)
+            rng = np.random.default_rng(0)
+            acts = [rng.uniform(-0.3, 0.3, env.action_space.shape) for _ in range(2000)]
+            seen[k] = [np.append(o, r) for o, r, *_ in map(env.step, acts[:50])]
+
+            def fn(env=env, acts=acts):
+                env.reset(seed=1)
+                for x in acts:
+                    env.step(x)
+
+            fns[k] = fn
+        same = all(np.array_equal(x, y) for x, y in zip(seen["base"], seen["new"], strict=True))
+        what = f"single env, {task} {' '.join(map(str, kw.values())) or 'torque'}"
+        print(f"{what}: 50 steps' observations and rewards bit-equal: {same}")
+        _paired(f"{what}, per step", fns, repeats, "us", 2000)
     for task, kw in VECTOR_CASES:
         fns, seen = {}, {}
         for k, mod in (("base", base_vec), ("new", new_vec)):

@@ -353,6 +353,7 @@ def test_the_envs_info_records_its_values_and_their_owners(case):
     immutable), on the fused and the general path, with sensors and on a field env."""
     info = _case_info(case)
     assert all(x is y for x, y in zip(info._values, info.values(), strict=True))
+    assert len(info._values) == len(info)
     owners = info._owners
     for k, v in info.items():
         if isinstance(v, np.ndarray):

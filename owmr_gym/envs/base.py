@@ -235,7 +235,7 @@ class OWMREnv(gym.Env):
         )  # fmt: skip
         info._owners = (*owners, slip)
         if sealed:  # StepInfo.__deepcopy__ shares these while they are in place
-            info._values = tuple(info.values())
+            info._values = [*info.values()]  # (a list: built at half the cost of a tuple)
         self._last = (r[10], r[11] != 0.0)
         return (obs if obs is not None else measured.copy()), info
 
