@@ -96,78 +96,12 @@ def _source() -> str:
     return "\n".join(lines) + "\n"
 
 
-def _block_source() -> str:
-    """The same three sums for a block of robots side by side (:data:`LANES`): per
-    component k, a loop over the robots l (the same expression per robot as
-    :func:`_source`'s, so the same bits)."""
-    P, Q = LANES, SLOPES
-    k_term = "K[o + {off} + l]"
-
-    def w(coefs) -> str:  # _weighted with the block's slope addresses
-        expr = "0.0"
-        for q, c in enumerate(coefs):
-            if c != 0.0:
-                expr = f"({expr} + ({float(c)!r}) * {k_term.format(off=q * P)})"
-        return expr
-
-    lines = [
-        "def stage_input_block(y, h, K, st, x, S, nb):",
-    ]
-    for st in range(1, 12):
-        kw = "if" if st == 1 else "elif"
-        lines += [
-            f"    {kw} st == {st}:",
-            "        for k in range(S):",
-            f"            o = k * {Q * P}",
-            "            for l in range(nb):",
-            f"                x[k * {P} + l] = y[k * {P} + l] + h * {w(_A[st, :st])}",
-        ]
-    lines += [
-        "",
-        "def solution_block(y, h, K, bs, yn, S, nb):",
-        "    for k in range(S):",
-        f"        o = k * {Q * P}",
-        "        for l in range(nb):",
-        f"            b = {w(_B)}",
-        f"            bs[k * {P} + l] = b",
-        f"            yn[k * {P} + l] = y[k * {P} + l] + h * b",
-        "",
-        "def error_block(y, yn, K, h, rtol, atol, S, nb, err, acc):",
-        "    for l in range(nb):",
-        "        acc[l] = 0.0",
-        f"        acc[{P} + l] = 0.0",
-        f"        acc[{2 * P} + l] = 0.0",
-        "    for k in range(S):",
-        f"        o = k * {Q * P}",
-        "        for l in range(nb):",
-        f"            e5 = {w(_E5)}",
-        f"            e3 = {w(_E3)}",
-        f"            ay = abs(y[k * {P} + l])",
-        f"            ayn = abs(yn[k * {P} + l])",
-        "            scale = atol + rtol * (ay if ay >= ayn else ayn)",
-        "            a5 = e5 / scale",
-        "            a3 = e3 / scale",
-        "            acc[l] = acc[l] + a5 * a5",
-        f"            acc[{P} + l] = acc[{P} + l] + a3 * a3",
-        f"            acc[{2 * P} + l] = acc[{2 * P} + l] + (yn[k * {P} + l] * 0.0 + "
-        f"K[o + {12 * P} + l] * 0.0)",
-        "    for l in range(nb):",
-        "        n5 = acc[l]",
-        f"        den = n5 + 0.01 * acc[{P} + l]",
-        "        e = 0.0 if den == 0.0 else h * n5 / math.sqrt(den * S)",
-        f"        err[l] = e if acc[{2 * P} + l] == 0.0 else math.nan",
-    ]
-    return "\n".join(lines) + "\n"
-
-
-_NAMES = ("dop853_stage_input", "dop853_solution", "dop853_error", "stage_input_block",
-          "solution_block", "error_block")  # fmt: skip
+_NAMES = ("dop853_stage_input", "dop853_solution", "dop853_error")
 
 
 def _compile() -> dict:
     ns: dict = {"math": math}
-    src = _source() + "\n" + _block_source()
-    exec(compile(src, f"{__name__} (generated from the tableau)", "exec"), ns)
+    exec(compile(_source(), f"{__name__} (generated from the tableau)", "exec"), ns)
     return {k: njit(**_INLINE)(ns[k]) for k in _NAMES}
 
 
@@ -181,14 +115,86 @@ dop853_solution = _gen["dop853_solution"]
 #: Hairer's combined 5th/3rd-order error estimate of the step y -> yn (RMS norm scaled by
 #: atol + rtol max(|y|, |yn|)); NaN if yn or the FSAL slope sc[12] is not finite.
 dop853_error = _gen["dop853_error"]
-#: dop853_stage_input for nb robots side by side: x[k, l] (S rows of LANES) from the
-#: start states y and the slopes K (module layout); S the state size.
-stage_input_block = _gen["stage_input_block"]
-#: dop853_solution side by side: bs the B-weighted slopes, yn the 8th-order step.
-solution_block = _gen["solution_block"]
-#: dop853_error side by side: err[l] per robot (NaN where yn or the FSAL slope is not
-#: finite); acc (3 LANES,) scratch.
-error_block = _gen["error_block"]
+
+
+# --- the same sums for a block of robots side by side (LANES, SLOPES layout) -----------
+# Loops over the tableau's nonzero coefficients (the module's arrays, constants to the
+# compiler), each a vectorised pass over the robots that adds one term: per robot the
+# same terms in the same order as the written-out sums above, so the same bits; loops,
+# not written out, since every pass runs 64 robots and written-out block sums cost
+# seconds of compile time.
+_P, _PQ = LANES, LANES * SLOPES
+
+
+@njit(**NJIT_OPTS)
+def stage_input_block(y, h, K, st, x, S, nb):
+    """:func:`dop853_stage_input` for robots 0..nb-1 side by side: x[k LANES + l] from the
+    start states y (S LANES,) and the slopes K (module layout); S the state size."""
+    for k in range(S):
+        o, r = k * _PQ, k * _P
+        for l in range(nb):
+            x[r + l] = 0.0
+        for q in range(st):
+            c = _A[st, q]
+            if c != 0.0:
+                for l in range(nb):
+                    x[r + l] = x[r + l] + c * K[o + q * _P + l]
+        for l in range(nb):
+            x[r + l] = y[r + l] + h * x[r + l]
+
+
+@njit(**NJIT_OPTS)
+def solution_block(y, h, K, bs, yn, S, nb):
+    """:func:`dop853_solution` side by side: bs the B-weighted slopes, yn the 8th-order
+    step (S LANES,) each."""
+    for k in range(S):
+        o, r = k * _PQ, k * _P
+        for l in range(nb):
+            bs[r + l] = 0.0
+        for q in range(12):
+            c = _B[q]
+            if c != 0.0:
+                for l in range(nb):
+                    bs[r + l] = bs[r + l] + c * K[o + q * _P + l]
+        for l in range(nb):
+            yn[r + l] = y[r + l] + h * bs[r + l]
+
+
+@njit(**NJIT_OPTS)
+def error_block(y, yn, K, h, rtol, atol, S, nb, err, acc):
+    """:func:`dop853_error` side by side: err[l] per robot (NaN where yn or the FSAL slope
+    is not finite); acc (5 LANES,) scratch."""
+    for l in range(nb):
+        acc[l] = 0.0  # n5
+        acc[_P + l] = 0.0  # n3
+        acc[2 * _P + l] = 0.0  # the finiteness test
+    for k in range(S):
+        o, r = k * _PQ, k * _P
+        for l in range(nb):
+            acc[3 * _P + l] = 0.0  # e5
+            acc[4 * _P + l] = 0.0  # e3
+        for q in range(SLOPES):
+            c5, c3 = _E5[q], _E3[q]
+            if c5 != 0.0:
+                for l in range(nb):
+                    acc[3 * _P + l] = acc[3 * _P + l] + c5 * K[o + q * _P + l]
+            if c3 != 0.0:
+                for l in range(nb):
+                    acc[4 * _P + l] = acc[4 * _P + l] + c3 * K[o + q * _P + l]
+        for l in range(nb):
+            ay = abs(y[r + l])
+            ayn = abs(yn[r + l])
+            scale = atol + rtol * (ay if ay >= ayn else ayn)
+            a5 = acc[3 * _P + l] / scale
+            a3 = acc[4 * _P + l] / scale
+            acc[l] = acc[l] + a5 * a5
+            acc[_P + l] = acc[_P + l] + a3 * a3
+            acc[2 * _P + l] = acc[2 * _P + l] + (yn[r + l] * 0.0 + K[o + 12 * _P + l] * 0.0)
+    for l in range(nb):
+        n5 = acc[l]
+        den = n5 + 0.01 * acc[_P + l]
+        e = 0.0 if den == 0.0 else h * n5 / math.sqrt(den * S)
+        err[l] = e if acc[2 * _P + l] == 0.0 else math.nan
 
 
 @njit(inline="always", **NJIT_OPTS)

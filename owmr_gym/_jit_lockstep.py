@@ -142,12 +142,12 @@ def lockstep_ok(n, method, h, dt, max_steps):
 @njit(inline="always", **_opts)
 def block_scratch():
     """The work space of :func:`step_rows` (one block): y0, x, yn, bs (S LANES,), u (2n
-    LANES,), K (S SLOPES LANES,), WK ((6n + 2) LANES,), err (LANES,), acc (3 LANES,),
+    LANES,), K (S SLOPES LANES,), WK ((6n + 2) LANES,), err (LANES,), acc (5 LANES,),
     lanes (LANES,) int64, and the gathered row of one robot: u (2n,), ds (S,), wk (n, 7)."""
     S, P = _S, _P
     return (np.empty(S * P), np.empty(S * P), np.empty(S * P), np.empty(S * P),
             np.empty(2 * NW * P), np.empty(S * _Q * P), np.empty((_TR + 2) * P), np.empty(P),
-            np.empty(3 * P), np.empty(P, np.int64), np.empty(2 * NW), np.empty(S),
+            np.empty(5 * P), np.empty(P, np.int64), np.empty(2 * NW), np.empty(S),
             np.empty((NW, 7)))  # fmt: skip
 
 

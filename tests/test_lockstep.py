@@ -79,7 +79,7 @@ def test_block_sums_are_the_scalar_sums_bit_for_bit():
     yb = _soa(y)
     h, rtol, atol = 0.02, 1e-7, 1e-10
     x, bs, yn = np.empty(S * P), np.empty(S * P), np.empty(S * P)
-    err, acc = np.empty(P), np.empty(3 * P)
+    err, acc = np.empty(P), np.empty(5 * P)
     D.solution_block(yb, h, Kb, bs, yn, S, nb)
     D.error_block(yb, yn, Kb, h, rtol, atol, S, nb, err, acc)
     tmp, ynr = np.empty(S), np.empty(S)
@@ -182,3 +182,54 @@ def test_lockstep_ok_names_the_settings_it_takes():
     assert not L.lockstep_ok(N_W, RK4, dt, dt, 1)
     assert not L.lockstep_ok(4, DOP, dt, dt, 1)
     assert not L.lockstep_ok(N_W, DOP, dt, dt, 0)
+
+
+ENV_MODES = {
+    "torque": ("regulation", {}),
+    "residual": ("tracking", {"action_mode": "residual", "controller": "invdyn+ifc"}),
+    "residual-null": ("regulation", {"action_mode": "residual", "residual_space": "null"}),
+    "wrench": ("tracking", {"action_mode": "wrench"}),
+}
+
+
+def _run_vector(task, kw, steps=40):
+    from owmr_gym.envs.vector import OWMRVectorEnv
+
+    env = OWMRVectorEnv(task, 8, max_episode_steps=15, **kw)  # autoresets on the way
+    env.reset(seed=3)
+    rng = np.random.default_rng(5)
+    out = []
+    for _ in range(steps):
+        o, r, term, trunc, _info = env.step(rng.uniform(-1, 1, env.action_space.shape))
+        out.append((o.copy(), r.copy(), term.copy(), trunc.copy()))
+    return out
+
+
+@pytest.mark.parametrize("mode", sorted(ENV_MODES))
+def test_the_vector_env_side_by_side_is_its_row_by_row_step(mode, monkeypatch):
+    """The native vector env of 8 robots through the side-by-side kernels (``*_rows``,
+    counted) and, with the threshold raised, through the row-by-row ones: the same
+    observations, rewards and ends bit for bit, through autoresets."""
+    from owmr_gym.envs import _envjit, _mapjit
+
+    task, kw = ENV_MODES[mode]
+    calls = {"rows": 0}
+
+    def counted(f):
+        def g(*a):
+            calls["rows"] += 1
+            return f(*a)
+
+        return g
+
+    monkeypatch.setattr(_envjit, "step_torque_rows", counted(_envjit.step_torque_rows))
+    monkeypatch.setattr(_mapjit, "step_mapped_rows", counted(_mapjit.step_mapped_rows))
+    side = _run_vector(task, kw)
+    assert calls["rows"] >= 35, calls  # (a step that fails a check reruns the general path)
+    monkeypatch.setattr(_envjit, "SIDE_BY_SIDE_MIN", 10**9)
+    calls["rows"] = 0
+    row = _run_vector(task, kw)
+    assert calls["rows"] == 0
+    for t, (a, b) in enumerate(zip(side, row, strict=True)):
+        for x, y in zip(a, b, strict=True):
+            np.testing.assert_array_equal(x, y, err_msg=f"step {t}")

@@ -102,9 +102,9 @@ def _odd_layouts() -> set:
     pytest.importorskip("numba")
     from owmr_gym.envs import _envjit, _mapjit
 
-    kernels = (_envjit.step_torque, _envjit.step_torque_parallel, _envjit.clip_actions,
-               _mapjit.step_mapped, _mapjit.step_mapped_parallel,
-               _mapjit.torques_mapped)  # fmt: skip
+    kernels = (_envjit.step_torque, _envjit.step_torque_rows, _envjit.step_torque_parallel,
+               _envjit.clip_actions, _mapjit.step_mapped, _mapjit.step_mapped_rows,
+               _mapjit.step_mapped_parallel, _mapjit.torques_mapped)  # fmt: skip
     return {(k.__name__, sig[0].layout) for k in kernels for sig in k.signatures
             if sig[0].layout != "C"}  # fmt: skip
 

@@ -40,7 +40,7 @@ from ._kernels import (
 __all__ = [
     "measure", "clip_actions", "clip_row", "step_torque", "step_torque_parallel", "plant_row",
     "close", "BAD_ACTION", "pack_args", "unpack", "FP_HEAD", "IP_MODE", "IP_MEND", "IP_XTRA",
-    "IP_HEAD", "plant_rows", "first_failure", "SIDE_BY_SIDE_MIN",
+    "IP_HEAD", "plant_rows", "first_failure", "SIDE_BY_SIDE_MIN", "step_torque_rows",
 ]  # fmt: skip
 
 BAD_ACTION = -1  #: status of step_torque: a non-finite action (nothing computed)
@@ -281,8 +281,8 @@ def _store_row(j, row, n, ref, fo, fcs):
         fo[j, oxr + i] = ref[j, i]
 
 
-#: the fewest rows a serial fused step takes side by side (:func:`plant_rows`); fewer
-#: (the single env) step one at a time
+#: the fewest rows the env steps side by side (the ``*_rows`` kernels, :func:`plant_rows`);
+#: fewer (the single env) step one at a time
 SIDE_BY_SIDE_MIN = 4
 
 
@@ -356,22 +356,31 @@ def step_torque(a, x0, fp, ip, ref, fo, fcs, obs, res, cnt, steps, starting):
     state is untouched.
     """
     n = ip[5]
-    N = x0.shape[0]
     lim, pprm, mprm = unpack(fp, ip)
-    if N < SIDE_BY_SIDE_MIN:
-        row, sc, wk, cw, nst = scratch(2 * n + 6, n)
-        for j in range(N):
-            st = _row(j, a, x0, lim, pprm, fp, ip, ref, fo, fcs, cnt, row, sc, wk, cw, nst)
-            if st != 0:
-                return st, j
-    else:  # the actions first, then the plant of all rows side by side
-        status = np.empty(N, np.int64)
-        for j in range(N):
-            status[j] = _clip_tau(j, a, lim, fo, cnt, n)
-        plant_rows(status, x0, pprm, fp, ip, ref, fo, fcs)
-        st, j = first_failure(status)
+    row, sc, wk, cw, nst = scratch(2 * n + 6, n)
+    for j in range(x0.shape[0]):
+        st = _row(j, a, x0, lim, pprm, fp, ip, ref, fo, fcs, cnt, row, sc, wk, cw, nst)
         if st != 0:
             return st, j
+    return 0, close(n, ip[6], mprm, fo, fcs, obs, res, steps, starting)
+
+
+@njit(cache=CACHE, nogil=True)
+def step_torque_rows(a, x0, fp, ip, ref, fo, fcs, obs, res, cnt, steps, starting):
+    """:func:`step_torque` with the plant of all rows side by side (:func:`plant_rows`):
+    the same results and status (the first failing row's), the actions clipped first.
+    For SIDE_BY_SIDE_MIN rows or more (a kernel of its own, so that the single env
+    does not compile it)."""
+    n = ip[5]
+    N = x0.shape[0]
+    lim, pprm, mprm = unpack(fp, ip)
+    status = np.empty(N, np.int64)
+    for j in range(N):
+        status[j] = _clip_tau(j, a, lim, fo, cnt, n)
+    plant_rows(status, x0, pprm, fp, ip, ref, fo, fcs)
+    st, j = first_failure(status)
+    if st != 0:
+        return st, j
     return 0, close(n, ip[6], mprm, fo, fcs, obs, res, steps, starting)
 
 

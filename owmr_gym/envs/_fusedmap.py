@@ -1,8 +1,9 @@
 """The residual and wrench action modes through one kernel call per step.
 
 :class:`FusedMap` is what :meth:`EnvCore.fused_step` is for the torque mode: it holds
-the fixed arguments of :func:`owmr_gym.envs._mapjit.step_mapped` and runs one env step
-of all rows through it, with the state update. It exists only where the kernel
+the fixed arguments of :func:`owmr_gym.envs._mapjit.step_mapped` (``step_mapped_rows``
+from ``SIDE_BY_SIDE_MIN`` rows on) and runs one env step of all rows through it, with
+the state update. It exists only where the kernel
 computes what the general path (:mod:`.actions`, the numpy controller, the plant
 stepper) computes, to 1e-12: the numba plant (full, rigid, no sensor option, no
 ``randomize``), the wrench mode with the projector (v2), and the residual mode with a
@@ -50,6 +51,8 @@ class FusedMap:
             fpar, cfg.torque_limit, prm, core._prm, ipar, n, core._flags, mode, lpar, mpar, lipar
         )
         self.empty = np.zeros((N, 0))
+        #: the fewest rows stepped side by side (:func:`._mapjit.step_mapped_rows`)
+        self.side_by_side = core._kernel.SIDE_BY_SIDE_MIN
 
     def __getstate__(self) -> dict:
         d = dict(self.__dict__)
@@ -139,6 +142,8 @@ class FusedMap:
         kernel = self._jit.step_mapped
         if use_threads(core.N):  # the rows on numba's threads
             kernel = self._jit.step_mapped_parallel
+        elif core.N >= self.side_by_side:  # the rows' plant side by side
+            kernel = self._jit.step_mapped_rows
         status, ended = kernel(
             a, x0, ints, self.fp, self.ip, core.ref, fo, fcs, obs, res, cnt, new, core.steps,
             core.episode_start,

@@ -47,7 +47,6 @@ from ._envjit import (
     IP_MEND,
     IP_MODE,
     IP_XTRA,
-    SIDE_BY_SIDE_MIN,
     clip_row,
     close,
     first_failure,
@@ -57,8 +56,9 @@ from ._envjit import (
 from ._envjit import unpack as _unpack
 
 __all__ = [
-    "step_mapped", "step_mapped_parallel", "torques_mapped", "RESIDUAL_FULL", "RESIDUAL_NULL",
-    "WRENCH", "RESIDUAL_CAP", "RESIDUAL_BLEND", "CLIPPED_BASE", "BAD_CONTROL", "LAW_INTS",
+    "step_mapped", "step_mapped_rows", "step_mapped_parallel", "torques_mapped",
+    "RESIDUAL_FULL", "RESIDUAL_NULL", "WRENCH", "RESIDUAL_CAP", "RESIDUAL_BLEND", "CLIPPED_BASE",
+    "BAD_CONTROL", "LAW_INTS",
 ]  # fmt: skip
 
 RESIDUAL_FULL, RESIDUAL_NULL, WRENCH, RESIDUAL_CAP = 0, 1, 2, 3  #: mode codes (ip[IP_MODE])
@@ -200,28 +200,42 @@ def step_mapped(a, x0, ints, fp, ip, ref, fo, fcs, obs, res, cnt, new, steps, st
     mode = ip[IP_MODE]
     otau = Sd + 5 * n
     lim, pprm, mprm, lpar, lipar, mpar = _unpack_mapped(fp, ip)
+    row, sc, wk, cw, nst = scratch(Sd, n)
     zero, buf, v, Jb, G, za, cb, sb, tb, lw = _work(Sd, n, ints.shape[1], a.shape[1])
-    if N < SIDE_BY_SIDE_MIN:
-        row, sc, wk, cw, nst = scratch(Sd, n)
-        for j in range(N):
-            s0 = x0[j, :Sd]
-            st = _torque(j, mode, a, x0, s0, ints, zero, starting, lim, pprm, lpar, lipar,
-                         mpar, fo[j, otau : otau + 2 * n], new, cnt, buf, v, Jb, G, za, cb,
-                         sb, tb, lw)  # fmt: skip
-            if st == 0:
-                st = plant_row(j, s0, pprm, fp, ip, ref, fo, fcs, row, sc, wk, cw, nst)
-            if st != 0:
-                return st, j
-    else:  # the torques first, then the plant of all rows side by side
-        status = np.empty(N, np.int64)
-        for j in range(N):
-            status[j] = _torque(j, mode, a, x0, x0[j, :Sd], ints, zero, starting, lim, pprm,
-                                lpar, lipar, mpar, fo[j, otau : otau + 2 * n], new, cnt, buf,
-                                v, Jb, G, za, cb, sb, tb, lw)  # fmt: skip
-        plant_rows(status, x0, pprm, fp, ip, ref, fo, fcs)
-        st, j = first_failure(status)
+    for j in range(N):
+        s0 = x0[j, :Sd]
+        st = _torque(j, mode, a, x0, s0, ints, zero, starting, lim, pprm, lpar, lipar, mpar,
+                     fo[j, otau : otau + 2 * n], new, cnt, buf, v, Jb, G, za, cb, sb,
+                     tb, lw)  # fmt: skip
+        if st == 0:
+            st = plant_row(j, s0, pprm, fp, ip, ref, fo, fcs, row, sc, wk, cw, nst)
         if st != 0:
             return st, j
+    return 0, close(n, ip[6], mprm, fo, fcs, obs, res, steps, starting)
+
+
+@njit(cache=CACHE, nogil=True)
+def step_mapped_rows(a, x0, ints, fp, ip, ref, fo, fcs, obs, res, cnt, new, steps, starting):
+    """:func:`step_mapped` with the plant of all rows side by side
+    (:func:`._envjit.plant_rows`): the same results and status (the first failing row's),
+    every row's torque first. For SIDE_BY_SIDE_MIN rows or more (a kernel of its own, so
+    that the single env does not compile it)."""
+    N = x0.shape[0]
+    n = ip[5]
+    Sd = 2 * n + 6
+    mode = ip[IP_MODE]
+    otau = Sd + 5 * n
+    lim, pprm, mprm, lpar, lipar, mpar = _unpack_mapped(fp, ip)
+    zero, buf, v, Jb, G, za, cb, sb, tb, lw = _work(Sd, n, ints.shape[1], a.shape[1])
+    status = np.empty(N, np.int64)
+    for j in range(N):
+        status[j] = _torque(j, mode, a, x0, x0[j, :Sd], ints, zero, starting, lim, pprm, lpar,
+                            lipar, mpar, fo[j, otau : otau + 2 * n], new, cnt, buf, v, Jb, G,
+                            za, cb, sb, tb, lw)  # fmt: skip
+    plant_rows(status, x0, pprm, fp, ip, ref, fo, fcs)
+    st, j = first_failure(status)
+    if st != 0:
+        return st, j
     return 0, close(n, ip[6], mprm, fo, fcs, obs, res, steps, starting)
 
 

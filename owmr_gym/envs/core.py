@@ -464,6 +464,8 @@ class EnvCore:
         kernel = self._kernel.step_torque
         if use_threads(self.N):  # the rows on numba's threads
             kernel = self._kernel.step_torque_parallel
+        elif self.N >= self._kernel.SIDE_BY_SIDE_MIN:  # the rows' plant side by side
+            kernel = self._kernel.step_torque_rows
         fp, ip = self._fused_args
         status, ended = kernel(
             a, x0, fp, ip, self.ref, fo, fcs, obs, res, cnt, self.steps, self.episode_start
