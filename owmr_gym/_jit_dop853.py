@@ -15,6 +15,11 @@ the results are the same bits as the loops they replace.
 
 The generated functions are inlined into their (cached) callers and are not cached
 themselves (their source is this module's text, not a file numba can stamp).
+
+For robots side by side (:mod:`owmr_gym._jit_lockstep`), :func:`stage_input_block`,
+:func:`solution_block` and :func:`error_block` are the same sums over a block
+(:data:`LANES` robots), as vectorised loops over the tableau's nonzero coefficients:
+per robot the same terms in the same order, so the same bits (tests/test_lockstep.py).
 """
 
 from __future__ import annotations

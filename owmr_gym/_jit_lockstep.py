@@ -7,7 +7,7 @@ block (:data:`~owmr_gym._jit_dop853.LANES`) advance together, stage by stage, in
 structure-of-arrays layout of :mod:`owmr_gym._jit_dop853`: the libm calls (cos/sin of
 theta and the steering angles) run in one loop, then eq. (5)'s arithmetic in another
 that the compiler vectorises over the robots (:func:`accel_block`), then DOP853's
-weighted sums (generated from the tableau, vectorised too).
+weighted sums (:mod:`owmr_gym._jit_dop853`'s block sums, vectorised too).
 
 It relies on what every env period shows: the first trial step is the whole period
 (``substeps`` 1) and is accepted. Each robot's result is checked exactly as the scalar
@@ -17,10 +17,13 @@ state, which gives the same bits and the same status as it always did. Robots of
 wheel counts than :data:`NW`, RK4, or a first step shorter than the period take the
 scalar kernel throughout.
 
-The arithmetic per robot is the scalar kernel's own (:func:`._jit_plant._wheel_at`,
-:func:`._jit_plant._add_wheel`, :func:`._jit_plant._xi_ddot`, the generated sums), in
-the same order, and vectorised lanes round as scalars do (no fast-math, no
-contraction), so nothing here is a second copy of an equation.
+The plant's arithmetic per robot is the scalar kernel's own
+(:func:`._jit_plant._wheel_at`, :func:`._jit_plant._add_wheel`,
+:func:`._jit_plant._xi_ddot`), in the same order, and vectorised lanes round as scalars
+do (no fast-math, no contraction): eq. (5) has no second copy here. DOP853's sums for a
+block are loops over the same tableau with the same terms in the same order as the
+scalar ones (and the error norm's few lines are written for the block again);
+tests/test_lockstep.py holds both to the same bits.
 """
 
 from __future__ import annotations
