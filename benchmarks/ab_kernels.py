@@ -193,43 +193,39 @@ def _compare(repeats: int) -> None:
 
     classes = {"base": (base_reg.RegulationEnv, base_trk.TrackingEnv),
                "new": (new_reg.RegulationEnv, new_trk.TrackingEnv)}  # fmt: skip
+    vectors = {"base": base_vec.OWMRVectorEnv, "new": new_vec.OWMRVectorEnv}
     for task, kw in VECTOR_CASES:  # the single env (one robot: the row-by-row kernels)
-        fns, seen = {}, {}
-        for k in ("base", "new"):
-            env = classes[k][task == "tracking"](**kw)
-            env.reset(seed=0)
-            rng = np.random.default_rng(0)
-            acts = [rng.uniform(-0.3, 0.3, env.action_space.shape) for _ in range(2000)]
-            seen[k] = [np.append(o, r) for o, r, *_ in map(env.step, acts[:50])]
-
-            def fn(env=env, acts=acts):
-                env.reset(seed=1)
-                for x in acts:
-                    env.step(x)
-
-            fns[k] = fn
-        same = all(np.array_equal(x, y) for x, y in zip(seen["base"], seen["new"], strict=True))
         what = f"single env, {task} {' '.join(map(str, kw.values())) or 'torque'}"
-        print(f"{what}: 50 steps' observations and rewards bit-equal: {same}")
-        _paired(f"{what}, per step", fns, repeats, "us", 2000)
+        make = lambda k, t=task, kw=kw: classes[k][t == "tracking"](**kw)  # noqa: E731
+        _env_ab(what, make, 2000, 50, repeats, reset=True)
     for task, kw in VECTOR_CASES:
-        fns, seen = {}, {}
-        for k, mod in (("base", base_vec), ("new", new_vec)):
-            env = mod.OWMRVectorEnv(task, N, **kw)
-            env.reset(seed=0)
-            rng = np.random.default_rng(0)
-            acts = [rng.uniform(-0.3, 0.3, env.action_space.shape) for _ in range(200)]
-            seen[k] = [np.concatenate([o.ravel(), r]) for o, r, *_ in map(env.step, acts[:20])]
-
-            def fn(env=env, acts=acts):
-                for x in acts:
-                    env.step(x)
-
-            fns[k] = fn
-        same = all(np.array_equal(x, y) for x, y in zip(seen["base"], seen["new"], strict=True))
         what = f"vector env N={N}, {task} {' '.join(map(str, kw.values())) or 'torque'}"
-        print(f"{what}: 20 steps' observations and rewards bit-equal: {same}")
-        _paired(f"{what}, per step", fns, repeats, "us", 200)
+        make = lambda k, t=task, kw=kw: vectors[k](t, N, **kw)  # noqa: E731
+        _env_ab(what, make, 200, 20, repeats, reset=False)  # (it resets rows itself)
+
+
+def _env_ab(what: str, make, steps: int, check: int, repeats: int, reset: bool) -> None:
+    """The paired A/B of ``steps`` env steps per repeat (after a reset if ``reset``),
+    base vs new (``make(k)`` builds either env, single or vector), after comparing their
+    first ``check`` steps' observations and rewards bit for bit."""
+    fns, seen = {}, {}
+    for k in ("base", "new"):
+        env = make(k)
+        env.reset(seed=0)
+        rng = np.random.default_rng(0)
+        acts = [rng.uniform(-0.3, 0.3, env.action_space.shape) for _ in range(steps)]
+        seen[k] = [np.append(o, r) for o, r, *_ in map(env.step, acts[:check])]
+
+        def fn(env=env, acts=acts):
+            if reset:
+                env.reset(seed=1)
+            for x in acts:
+                env.step(x)
+
+        fns[k] = fn
+    same = all(np.array_equal(x, y) for x, y in zip(seen["base"], seen["new"], strict=True))
+    print(f"{what}: {check} steps' observations and rewards bit-equal: {same}")
+    _paired(f"{what}, per step", fns, repeats, "us", steps)
 
 
 if __name__ == "__main__":

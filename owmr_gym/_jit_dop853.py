@@ -131,19 +131,26 @@ dop853_error = _gen["dop853_error"]
 _P, _PQ = LANES, LANES * SLOPES
 
 
+@njit(inline="always", **NJIT_OPTS)
+def _sum_block(coefs, K, o, out, r, nb):
+    """out[r + l] = sum_q coefs[q] K[o + q LANES + l] for robots l < nb: 0.0 first, then
+    one vectorised pass per nonzero coefficient in q's order (the scalar sums' order)."""
+    for l in range(nb):
+        out[r + l] = 0.0
+    for q in range(coefs.shape[0]):
+        c = coefs[q]
+        if c != 0.0:
+            for l in range(nb):
+                out[r + l] = out[r + l] + c * K[o + q * _P + l]
+
+
 @njit(**NJIT_OPTS)
 def stage_input_block(y, h, K, st, x, S, nb):
     """:func:`dop853_stage_input` for robots 0..nb-1 side by side: x[k LANES + l] from the
     start states y (S LANES,) and the slopes K (module layout); S the state size."""
     for k in range(S):
-        o, r = k * _PQ, k * _P
-        for l in range(nb):
-            x[r + l] = 0.0
-        for q in range(st):
-            c = _A[st, q]
-            if c != 0.0:
-                for l in range(nb):
-                    x[r + l] = x[r + l] + c * K[o + q * _P + l]
+        r = k * _P
+        _sum_block(_A[st, :st], K, k * _PQ, x, r, nb)
         for l in range(nb):
             x[r + l] = y[r + l] + h * x[r + l]
 
@@ -153,14 +160,8 @@ def solution_block(y, h, K, bs, yn, S, nb):
     """:func:`dop853_solution` side by side: bs the B-weighted slopes, yn the 8th-order
     step (S LANES,) each."""
     for k in range(S):
-        o, r = k * _PQ, k * _P
-        for l in range(nb):
-            bs[r + l] = 0.0
-        for q in range(12):
-            c = _B[q]
-            if c != 0.0:
-                for l in range(nb):
-                    bs[r + l] = bs[r + l] + c * K[o + q * _P + l]
+        r = k * _P
+        _sum_block(_B, K, k * _PQ, bs, r, nb)
         for l in range(nb):
             yn[r + l] = y[r + l] + h * bs[r + l]
 
@@ -175,17 +176,8 @@ def error_block(y, yn, K, h, rtol, atol, S, nb, err, acc):
         acc[2 * _P + l] = 0.0  # the finiteness test
     for k in range(S):
         o, r = k * _PQ, k * _P
-        for l in range(nb):
-            acc[3 * _P + l] = 0.0  # e5
-            acc[4 * _P + l] = 0.0  # e3
-        for q in range(SLOPES):
-            c5, c3 = _E5[q], _E3[q]
-            if c5 != 0.0:
-                for l in range(nb):
-                    acc[3 * _P + l] = acc[3 * _P + l] + c5 * K[o + q * _P + l]
-            if c3 != 0.0:
-                for l in range(nb):
-                    acc[4 * _P + l] = acc[4 * _P + l] + c3 * K[o + q * _P + l]
+        _sum_block(_E5, K, o, acc, 3 * _P, nb)  # e5
+        _sum_block(_E3, K, o, acc, 4 * _P, nb)  # e3
         for l in range(nb):
             ay = abs(y[r + l])
             ayn = abs(yn[r + l])

@@ -171,6 +171,14 @@ def _work(Sd, n, width, na):
 
 
 @njit(cache=CACHE, nogil=True, inline="always")
+def _dims(x0, ip):
+    """(N rows, n wheels, state size 2n + 6, mode code, the tau column in fo)."""
+    n = ip[5]
+    Sd = 2 * n + 6
+    return x0.shape[0], n, Sd, ip[IP_MODE], Sd + 5 * n
+
+
+@njit(cache=CACHE, nogil=True, inline="always")
 def _unpack_mapped(fp, ip):
     """(lim, pprm, mprm, lpar, lipar, mpar) of the packed arguments (views)."""
     lim, pprm, mprm = _unpack(fp, ip)
@@ -194,11 +202,7 @@ def step_mapped(a, x0, ints, fp, ip, ref, fo, fcs, obs, res, cnt, new, steps, st
     1 to steps and clears starting. Returns (status, value): (0, rows that left the safe
     set), or (BAD_ACTION / BAD_CONTROL / the plant's status, j) for the first failing
     row j; then the caller's state is untouched (it reruns the general path)."""
-    N = x0.shape[0]
-    n = ip[5]
-    Sd = 2 * n + 6
-    mode = ip[IP_MODE]
-    otau = Sd + 5 * n
+    N, n, Sd, mode, otau = _dims(x0, ip)
     lim, pprm, mprm, lpar, lipar, mpar = _unpack_mapped(fp, ip)
     row, sc, wk, cw, nst = scratch(Sd, n)
     zero, buf, v, Jb, G, za, cb, sb, tb, lw = _work(Sd, n, ints.shape[1], a.shape[1])
@@ -220,11 +224,7 @@ def step_mapped_rows(a, x0, ints, fp, ip, ref, fo, fcs, obs, res, cnt, new, step
     (:func:`._envjit.plant_rows`): the same results and status (the first failing row's),
     every row's torque first. For SIDE_BY_SIDE_MIN rows or more (a kernel of its own, so
     that the single env does not compile it)."""
-    N = x0.shape[0]
-    n = ip[5]
-    Sd = 2 * n + 6
-    mode = ip[IP_MODE]
-    otau = Sd + 5 * n
+    N, n, Sd, mode, otau = _dims(x0, ip)
     lim, pprm, mprm, lpar, lipar, mpar = _unpack_mapped(fp, ip)
     zero, buf, v, Jb, G, za, cb, sb, tb, lw = _work(Sd, n, ints.shape[1], a.shape[1])
     status = np.empty(N, np.int64)
@@ -245,11 +245,7 @@ def step_mapped_parallel(a, x0, ints, fp, ip, ref, fo, fcs, obs, res, cnt, new, 
     """:func:`step_mapped` with the rows on numba's threads (prange): the same results,
     every row computed; the status of the first failing row, if any (then nothing else
     is written: no measure, steps or flags)."""
-    N = x0.shape[0]
-    n = ip[5]
-    Sd = 2 * n + 6
-    mode = ip[IP_MODE]
-    otau = Sd + 5 * n
+    N, n, Sd, mode, otau = _dims(x0, ip)
     lim, pprm, mprm, lpar, lipar, mpar = _unpack_mapped(fp, ip)
     status = np.zeros(N, dtype=np.int64)
     for j in prange(N):
