@@ -154,6 +154,16 @@ def block_scratch():
             np.empty((NW, 7)))  # fmt: skip
 
 
+@njit(inline="always", **_opts)
+def _one(j, X0, T, ot, prm, h, substeps, dist, method, dt, rtol, atol, max_steps, out, sc, wk,
+         cw, nst):  # fmt: skip
+    """Row j by the scalar kernel (step_dispatch, with forces) into out[j]; its status."""
+    n = (prm.shape[0] - 7) // 5
+    return step_dispatch(X0[j, : 2 * n + 6], T[j, ot : ot + 2 * n], prm, h, substeps, dist,
+                         True, method, dt, rtol, atol, max_steps, out[j], sc, wk, cw,
+                         nst)  # fmt: skip
+
+
 @njit(**_opts)
 def step_rows(X0, T, ot, rows, m, prm, h, substeps, dist, method, dt, rtol, atol, max_steps,
               out):  # fmt: skip
@@ -170,9 +180,8 @@ def step_rows(X0, T, ot, rows, m, prm, h, substeps, dist, method, dt, rtol, atol
     if not lockstep_ok(n, method, h, dt, max_steps):
         for t in range(m):
             j = rows[t]
-            status[t] = step_dispatch(X0[j, :S], T[j, ot : ot + nq], prm, h, substeps, dist,
-                                      True, method, dt, rtol, atol, max_steps, out[j], sc, wk,
-                                      cw, nst)  # fmt: skip
+            status[t] = _one(j, X0, T, ot, prm, h, substeps, dist, method, dt, rtol, atol,
+                             max_steps, out, sc, wk, cw, nst)  # fmt: skip
         return status
     y0, x, yn, bs, u, K, WK, err, acc, lanes, ur, ds, wr = block_scratch()
     hh = dt - 0.0  # the first step, the last: h = dt - t at t = 0
@@ -206,9 +215,8 @@ def step_rows(X0, T, ot, rows, m, prm, h, substeps, dist, method, dt, rtol, atol
             for k in range(S):  # _step1_dop853's check of stage 1
                 ok = ok and math.isfinite(K[(k * _Q) * _P + l])
             if not ok:  # rejected, or a check fails: the scalar kernel, from the start
-                status[t] = step_dispatch(X0[j, :S], T[j, ot : ot + nq], prm, h, substeps,
-                                          dist, True, method, dt, rtol, atol, max_steps,
-                                          out[j], sc, wk, cw, nst)  # fmt: skip
+                status[t] = _one(j, X0, T, ot, prm, h, substeps, dist, method, dt, rtol,
+                                 atol, max_steps, out, sc, wk, cw, nst)  # fmt: skip
                 continue
             pw = 0.0
             for k in range(nq):

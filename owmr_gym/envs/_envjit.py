@@ -396,7 +396,7 @@ def step_torque_parallel(a, x0, fp, ip, ref, fo, fcs, obs, res, cnt, steps, star
     for j in prange(N):
         row, sc, wk, cw, nst = scratch(2 * n + 6, n)
         status[j] = _row(j, a, x0, lim, pprm, fp, ip, ref, fo, fcs, cnt, row, sc, wk, cw, nst)
-    for j in range(N):
-        if status[j] != 0:
-            return status[j], j
+    st, j = first_failure(status)
+    if st != 0:
+        return st, j
     return 0, close(n, ip[6], mprm, fo, fcs, obs, res, steps, starting)

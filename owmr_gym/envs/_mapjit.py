@@ -258,9 +258,9 @@ def step_mapped_parallel(a, x0, ints, fp, ip, ref, fo, fcs, obs, res, cnt, new, 
         if st == 0:
             st = plant_row(j, s0, pprm, fp, ip, ref, fo, fcs, row, sc, wk, cw, nst)
         status[j] = st
-    for j in range(N):
-        if status[j] != 0:
-            return status[j], j
+    st, j = first_failure(status)
+    if st != 0:
+        return st, j
     return 0, close(n, ip[6], mprm, fo, fcs, obs, res, steps, starting)
 
 
