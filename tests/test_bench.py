@@ -185,11 +185,18 @@ def test_mode_ppo_and_sb3_rows_run_with_a_tiny_budget():
     pytest.importorskip("stable_baselines3")
     picked = [m for m in modes.MODES if m.ppo]
     rows = modes.mode_ppo_rows(n_envs=2, n_steps=16, total=32, repeats=1)
-    assert [r.config.split(";")[0] for r in rows] == [m.config for m in picked]
+    # every mode over a DummyVecEnv of single envs, then over owmr_gym.sb3
+    assert [r.config.split(";")[0] for r in rows] == [m.config for m in picked] * 2
+    half = len(picked)
+    assert {r.name for r in rows[:half]} == {"PPO fps, residual/wrench"}
+    assert {r.name for r in rows[half:]} == {"PPO fps, residual/wrench, owmr_gym.sb3"}
+    assert all("DummyVecEnv n_envs=2, n_steps=16" in r.config for r in rows[:half])
+    assert all("owmr_gym.sb3 n_envs=2, n_steps=16" in r.config for r in rows[half:])
     for r in rows:
-        assert r.name == "PPO fps, residual/wrench" and r.goal.startswith(">= 0.9x")
+        assert r.goal.startswith(">= 0.9x")
         assert _finite_positive(r.value) and _finite_positive(r.ratio)
-        assert "Pendulum-v1" in r.note and "env.step" in r.note and "per CPU second" in r.note
+        assert "Pendulum-v1" in r.note and "per CPU second" in r.note
+        assert ("env.step" if "DummyVecEnv n_envs" in r.config else "step_wait") in r.note
         assert "a do-nothing env with these spaces" in r.note
     rows = modes.sb3_share_rows(n_envs=3, n_steps=8, rollouts=1, repeats=1)
     assert [r.config.split(";")[0] for r in rows] == [

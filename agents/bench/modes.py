@@ -4,7 +4,8 @@ modes against PPO on Pendulum-v1, and the env's share of PPO ``learn()`` through
 :mod:`owmr_gym.sb3`.
 
 Parts (``--skip`` / ``--only`` names): ``modes`` (single env, native vector env),
-``modes-ppo`` (PPO fps, DummyVecEnv of single envs as for Pendulum-v1) and ``sb3``
+``modes-ppo`` (PPO fps over a DummyVecEnv of single envs, as for Pendulum-v1, and
+over ``owmr_gym.sb3`` with the same n_envs, n_steps, batch and epochs) and ``sb3``
 (PPO through ``owmr_gym.sb3.make_vec_env``, the env's share of ``learn()``).
 """
 
@@ -133,9 +134,12 @@ def _ppo_modes() -> list[Mode]:
 
 
 def mode_ppo_rows(n_envs: int, n_steps: int, total: int, repeats: int) -> list[Row]:
-    """PPO frames/s (DummyVecEnv of ``n_envs`` single envs, batch 256, 10 epochs) in the
-    residual and wrench modes marked ``ppo``, against PPO on Pendulum-v1 with the same
-    configuration. One model per env (:class:`.apps.PPOTimer`), trained in turns:
+    """PPO frames/s (batch 256, 10 epochs) in the residual and wrench modes marked
+    ``ppo``, against PPO on Pendulum-v1 (SB3's DummyVecEnv of ``n_envs`` single envs) with
+    the same n_envs, n_steps, batch and epochs; each mode twice: over a DummyVecEnv of
+    ``n_envs`` single envs, as for Pendulum-v1, and over ``owmr_gym.sb3.make_vec_env``
+    (one native vector env of ``n_envs`` robots, as ``owmr train`` builds it).
+    One model per env (:class:`.apps.PPOTimer`), trained in turns:
     ``repeats`` rounds, in each every model trains ``total`` more frames (whole rollouts),
     in a shuffled order; a round's models ran seconds apart, so a drift of the machine's
     speed hits them alike. The ratio is the median over rounds of a model's fps over
@@ -143,14 +147,19 @@ def mode_ppo_rows(n_envs: int, n_steps: int, total: int, repeats: int) -> list[R
     rounds, each model's first rollout (the env's reset, the first call's setup) is run
     and left out."""
     goal = ">= 0.9x Pendulum PPO fps"
-    cfg = (f"DummyVecEnv n_envs={n_envs}, n_steps={n_steps}, {repeats} rounds of {total} "
-           "frames, taking turns")  # fmt: skip
+    turns = f"{repeats} rounds of {total} frames, taking turns"
+    cfgs = {
+        "dummy": f"DummyVecEnv n_envs={n_envs}, n_steps={n_steps}, {turns}",
+        "owmr": f"owmr_gym.sb3 n_envs={n_envs}, n_steps={n_steps}, {turns}",
+    }
+    names = {"dummy": "PPO fps, residual/wrench", "owmr": "PPO fps, residual/wrench, owmr_gym.sb3"}
     modes = _ppo_modes()
     dims = [_space_dims(m) for m in modes]
     null_id = register_null_env()
     nulls = sorted(set(dims))  # a do-nothing env with each mode's spaces
+    runs = [(vec, m, d) for vec in cfgs for m, d in zip(modes, dims, strict=True)]
     timers = [PPOTimer("Pendulum-v1", n_envs, n_steps)]
-    timers += [PPOTimer(m.env_id, n_envs, n_steps, m.kwargs) for m in modes]
+    timers += [PPOTimer(m.env_id, n_envs, n_steps, m.kwargs, vec) for vec, m, _ in runs]
     timers += [PPOTimer(null_id, n_envs, n_steps, {"obs_dim": o, "act_dim": a}) for o, a in nulls]
     try:
         for t in timers:  # the first rollout: reset, setup, warm caches (not timed)
@@ -161,22 +170,24 @@ def mode_ppo_rows(n_envs: int, n_steps: int, total: int, repeats: int) -> list[R
     finally:
         for t in timers:
             t.close()
-    pend, ours, null = results[0], results[1 : 1 + len(modes)], results[1 + len(modes) :]
+    pend, ours, null = results[0], results[1 : 1 + len(runs)], results[1 + len(runs) :]
     fp = timers[0].frames / timers[0].wall
     pw = [r.fps for r in pend]
     rows = []
-    for m, d, t, runs in zip(modes, dims, timers[1 : 1 + len(modes)], ours, strict=True):
-        share = statistics.median(r.env_share for r in runs)
-        wall = [r.fps for r in runs], pw
-        cpu = [r.cpu_fps for r in runs], [r.cpu_fps for r in pend]
+    for (vec, m, d), t, got in zip(runs, timers[1 : 1 + len(runs)], ours, strict=True):
+        share = statistics.median(r.env_share for r in got)
+        wall = [r.fps for r in got], pw
+        cpu = [r.cpu_fps for r in got], [r.cpu_fps for r in pend]
         ceiling = paired_ratio([r.fps for r in null[nulls.index(d)]], pw)
+        where = "env.step" if vec == "dummy" else "the VecEnv's step_wait + reset"
         rows.append(
-            Row("PPO fps, residual/wrench", f"{m.config}; {cfg}", t.frames / t.wall,
+            Row(names[vec], f"{m.config}; {cfgs[vec]}", t.frames / t.wall,
                 "frames/s", paired_ratio(*wall), goal,
-                note=f"Pendulum-v1 {fp:.0f} frames/s; env.step {100 * share:.1f}% of learn(); "
+                note=f"Pendulum-v1 (DummyVecEnv, same n_envs, n_steps, batch, epochs) "
+                f"{fp:.0f} frames/s; {where} {100 * share:.1f}% of learn(); "
                 f"{_RATIO_NOTE} (single rounds {_spread(*wall)}); per CPU second "
                 f"{paired_ratio(*cpu):.3g}x ({_spread(*cpu)}); a do-nothing env with these "
-                f"spaces ({d[0]} observations, {d[1]} actions) {ceiling:.3g}x")
+                f"spaces ({d[0]} observations, {d[1]} actions, DummyVecEnv) {ceiling:.3g}x")
         )  # fmt: skip
     return rows
 
