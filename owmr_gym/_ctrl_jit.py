@@ -217,7 +217,8 @@ def law_row(fo, ints, new, tau, j, lpar, lipar, w):
                 t2[0, k] = fo[otau + k]
             offs = _eval_offsets(n)
             out = np.empty((1, offs[6]))
-            st, _b = eval_batch_compact(s2, t2, prm, NO_DIST, True, out)
+            # an int64, not the literal: the plant's eq. (5) kernels compile once, not twice
+            st, _b = eval_batch_compact(s2, t2, prm, np.int64(NO_DIST), True, out)
             for k in range(3 * n):
                 f[k] = out[0, offs[1] + k] if st == 0 else np.nan
         else:

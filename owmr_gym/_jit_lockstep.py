@@ -187,7 +187,7 @@ def step_rows(X0, T, ot, rows, m, prm, h, substeps, dist, method, dt, rtol, atol
     hh = dt - 0.0  # the first step, the last: h = dt - t at t = 0
     o_w = _step_offsets(n)[4]
     for b in range(0, m, _P):
-        nb = 0
+        nb = np.int64(0)  # not a literal 0: numba would compile the callees twice
         for t in range(b, min(b + _P, m)):
             j = rows[t]
             if not _begin(X0[j, :S], T[j, ot : ot + nq], prm, n, dist, out[j], ur):

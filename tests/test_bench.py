@@ -173,12 +173,59 @@ def test_mode_rows_only_filter_and_structure():
     assert [r.config for r in vec] == [f"N=4, {m.config}" for m in modes.MODES if m.vector]
     for r in single + vec:
         assert _finite_positive(r.value) and _finite_positive(r.ratio), r
-        anchor = float(r.note.split(": ")[1].split(" steps/s")[0].replace(",", ""))
-        assert r.note.startswith("ratio to Pendulum-v1 measured right after this row")
-        assert math.isclose(r.ratio, r.value / anchor, rel_tol=2e-3)  # (the note rounds)
+        # the ratio: the median of the rounds' paired ratios, inside their spread
+        assert r.note.startswith("ratio: median over 2 rounds of this row's rate")
+        spread = r.note.split("single rounds ")[1].split(")")[0]  # "0.81x-0.93x"
+        lo, hi = (float(x.rstrip("x")) for x in spread.split("x-"))
+        assert lo * (1 - 2e-3) <= r.ratio <= hi * (1 + 2e-3)
+        anchor = float(r.note.split("Pendulum-v1 ")[-1].split(" steps/s")[0].replace(",", ""))
+        assert _finite_positive(anchor)
         assert r.goal
     assert {r.goal for r in single} == {">= 0.5x (aim 0.8x)"}
     assert {r.goal for r in vec} == {">= 1x (aim 2x)"}
+
+
+def test_paired_rates_run_the_chunks_in_rounds_of_alternating_order(monkeypatch):
+    """On a fake clock: each chunk's call count is set once (to last min_time), every
+    round runs each chunk once with that count, the order reversed every other round,
+    and a rate is calls x units over that run's time, so a slowdown of the machine in one
+    round hits both rates of the round and cancels in their ratio."""
+    from agents.bench import timing
+
+    now, log = [0.0], []
+    slow = {1, 2}  # the rounds in which the machine runs at half speed
+    calib = [0]  # calls before the rounds (the calibration), counted below
+    per_round = [0]
+
+    def chunk(name, cost):  # costs and times powers of 2: exact float sums
+        def run():
+            log.append(name)
+            k = len(log) - 1 - calib[0]
+            r = k // per_round[0] if k >= 0 and per_round[0] else -1
+            now[0] += cost * (2.0 if r in slow else 1.0)
+
+        return run
+
+    monkeypatch.setattr(timing.time, "perf_counter", lambda: now[0])
+    a, b = chunk("a", 2.0**-6), chunk("b", 2.0**-4)
+    na, nb = timing._calls_for(a, 0.125)[0], timing._calls_for(b, 0.125)[0]
+    calib[0], per_round[0] = len(log), na + nb
+    assert na * 2.0**-6 >= 0.125 and nb * 2.0**-4 >= 0.125  # each run long enough
+    log.clear()
+    rates = timing.paired_rates([a, b], [10.0, 20.0], repeats=4, min_time=0.125)
+    assert len(log) == calib[0] + 4 * (na + nb)
+    blocks = [log[calib[0] + i * (na + nb) :][: na + nb] for i in range(4)]
+    assert blocks[0] == ["a"] * na + ["b"] * nb == blocks[2]
+    assert blocks[1] == ["b"] * nb + ["a"] * na == blocks[3]
+    fast_a, fast_b = 10.0 / 2.0**-6, 20.0 / 2.0**-4
+    assert rates == [
+        [fast_a, fast_a / 2, fast_a / 2, fast_a],  # the slow rounds show in the rates...
+        [fast_b, fast_b / 2, fast_b / 2, fast_b],
+    ]
+    q, lo, hi = timing.paired_median(*rates)  # ...and cancel in the paired ratios
+    assert q == lo == hi == fast_a / fast_b
+    q, lo, hi = timing.paired_median([2.0, 4.0, 9.0], [1.0, 2.0, 3.0])
+    assert (q, lo, hi) == (2.0, 2.0, 3.0)
 
 
 def test_mode_ppo_and_sb3_rows_run_with_a_tiny_budget():

@@ -23,8 +23,8 @@ __all__ = [
     "memory_rows",
     "single_env_rows",
     "subprocess_env",
+    "vector_chunk",
     "vector_env_rows",
-    "vector_rate",
 ]
 
 #: the env the rows time: the latest regulation env with its defaults
@@ -61,7 +61,9 @@ def make_vector_env(num_envs: int, env_id: str = ENV_ID, env_kwargs: dict | None
     )
 
 
-def _vector_chunk(venv, steps: int = 20):
+def vector_chunk(venv, steps: int = 20):
+    """A callable doing ``steps`` steps of ``venv`` (reset and seeded here) with actions
+    drawn beforehand (autoresets included)."""
     venv.reset(seed=0)
     venv.action_space.seed(0)
     acts = [venv.action_space.sample() for _ in range(steps)]
@@ -73,16 +75,10 @@ def _vector_chunk(venv, steps: int = 20):
     return chunk
 
 
-def vector_rate(venv, n_envs: int, repeats: int, min_time: float, steps: int = 20) -> float:
-    """Robot-steps/s of ``venv`` (N = ``n_envs``): median of ``repeats`` timed chunks of
-    ``steps`` steps with actions drawn beforehand (autoresets included)."""
-    return median_rate(_vector_chunk(venv, steps), steps * n_envs, repeats, min_time)
-
-
 def vector_env_rows(pend: float, n_envs: int, repeats: int, min_time: float) -> list[Row]:
     goal = ">= 2x (aim 10x)"
     venv = make_vector_env(n_envs)
-    chunk = _vector_chunk(venv)
+    chunk = vector_chunk(venv)
     r = median_rate(chunk, 20 * n_envs, repeats, min_time)
     rows = [Row("native vector env", f"N={n_envs}", r, "robot-steps/s", r / pend, goal)]
 

@@ -22,8 +22,8 @@ import owmr_gym  # noqa: F401  (registers the ids)
 from owmr_gym.tasks import TASKS
 
 from .apps import PPOTimer, ppo_fps, register_null_env
-from .envs import make_vector_env, vector_rate
-from .timing import Row, median_rate, pendulum_rate, run_env
+from .envs import make_vector_env, vector_chunk
+from .timing import Row, paired_median, paired_rates, pendulum_chunk, run_env
 
 __all__ = [
     "MODES",
@@ -88,20 +88,24 @@ _TORQUE = Mode("torque", TASKS["regulation"].env_id, {}, True, True)
 
 def mode_single_rows(repeats: int, min_time: float, steps: int = 1000) -> list[Row]:
     """Single env steps/s (gym.make, actions drawn beforehand) in every mode of MODES, each
-    as a ratio to Pendulum-v1 measured right after it (the machine's speed drifts over a
-    run: the run's one anchor would be minutes away)."""
+    as a ratio to Pendulum-v1 timed in the same rounds (:func:`.timing.paired_rates`:
+    the mode and Pendulum-v1 back to back, ``repeats`` rounds; the ratio is the median of
+    the rounds' ratios, so a slow moment of the machine hits both sides of a ratio)."""
     rows = []
+    pend = pendulum_chunk(steps)
     for m in MODES:
         env = gym.make(m.env_id, **m.kwargs)
         env.reset(seed=0)
         env.action_space.seed(0)
         acts = np.stack([env.action_space.sample() for _ in range(steps)])
-        r = median_rate(lambda env=env, acts=acts: run_env(env, acts), steps, repeats, min_time)
+        ours, p = paired_rates(
+            [lambda env=env, acts=acts: run_env(env, acts), pend], [steps, steps],
+            repeats, min_time,
+        )  # fmt: skip
         env.close()
-        p = pendulum_rate(repeats, min_time)
         rows.append(
-            Row("single env, residual/wrench", m.config, r, "steps/s", r / p,
-                ">= 0.5x (aim 0.8x)", note=_anchor_note(p))
+            Row("single env, residual/wrench", m.config, statistics.median(ours), "steps/s",
+                paired_median(ours, p)[0], ">= 0.5x (aim 0.8x)", note=_anchor_note(ours, p))
         )  # fmt: skip
     return rows
 
@@ -109,24 +113,31 @@ def mode_single_rows(repeats: int, min_time: float, steps: int = 1000) -> list[R
 def mode_vector_rows(n_envs: int, repeats: int, min_time: float) -> list[Row]:
     """Native vector env (gym.make_vec, vector entry point) robot-steps/s at N = n_envs in
     the modes of MODES marked ``vector``, as a ratio to Pendulum-v1 single-env steps/s
-    measured right after each row."""
+    timed in the same rounds (as :func:`mode_single_rows`)."""
     rows = []
+    steps = 20
+    pend = pendulum_chunk()
     for m in MODES:
         if not m.vector:
             continue
         venv = make_vector_env(n_envs, m.env_id, m.kwargs)
-        r = vector_rate(venv, n_envs, repeats, min_time)
+        ours, p = paired_rates(
+            [vector_chunk(venv, steps), pend], [steps * n_envs, 1000], repeats, min_time
+        )
         venv.close()
-        p = pendulum_rate(repeats, min_time)
         rows.append(
-            Row("native vector env, residual/wrench", f"N={n_envs}, {m.config}", r,
-                "robot-steps/s", r / p, ">= 1x (aim 2x)", note=_anchor_note(p))
+            Row("native vector env, residual/wrench", f"N={n_envs}, {m.config}",
+                statistics.median(ours), "robot-steps/s", paired_median(ours, p)[0],
+                ">= 1x (aim 2x)", note=_anchor_note(ours, p))
         )  # fmt: skip
     return rows
 
 
-def _anchor_note(p: float) -> str:
-    return f"ratio to Pendulum-v1 measured right after this row: {p:,.0f} steps/s"
+def _anchor_note(ours: list[float], pend: list[float]) -> str:
+    _, lo, hi = paired_median(ours, pend)
+    return (f"ratio: median over {len(ours)} rounds of this row's rate / Pendulum-v1's in "
+            f"the same round (single rounds {lo:.3g}x-{hi:.3g}x); Pendulum-v1 "
+            f"{statistics.median(pend):,.0f} steps/s")  # fmt: skip
 
 
 def _ppo_modes() -> list[Mode]:
@@ -217,14 +228,14 @@ def interleaved(jobs: list, repeats: int) -> list[list]:
 
 def _spread(ours: list[float], pend: list[float]) -> str:
     """'min-max' of the paired ratios."""
-    q = [f / p for f, p in zip(ours, pend, strict=True)]
-    return f"{min(q):.3g}x-{max(q):.3g}x"
+    _, lo, hi = paired_median(ours, pend)
+    return f"{lo:.3g}x-{hi:.3g}x"
 
 
 def paired_ratio(ours: list[float], pend: list[float]) -> float:
     """The median over repeats r of ours[r] / pend[r]: each run's fps against the
     Pendulum-v1 run's of its own repeat (interleaved, so they shared the machine's load)."""
-    return statistics.median(f / p for f, p in zip(ours, pend, strict=True))
+    return paired_median(ours, pend)[0]
 
 
 def episode_rollouts(n_steps: int, env_ids: list[str]) -> int:

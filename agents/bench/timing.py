@@ -11,7 +11,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["Row", "median_rate", "pendulum_rate", "run_env", "table"]
+__all__ = [
+    "Row", "median_rate", "paired_median", "paired_rates", "pendulum_chunk", "pendulum_rate",
+    "run_env", "table",
+]  # fmt: skip
 
 
 @dataclass
@@ -44,36 +47,73 @@ def _fmt(x: float) -> str:
     return f"{x:.3g}"
 
 
-def median_rate(chunk: Callable[[], object], units: float, repeats: int, min_time: float) -> float:
-    """Median of ``repeats`` rates (units per second) of ``chunk`` (which does ``units``
-    of work per call), each repeat calling it enough times to last ``min_time`` s."""
-    chunk()  # warm-up (JIT, caches)
-    calls, t = 1, 0.0
+def _calls_for(chunk: Callable[[], object], min_time: float) -> tuple[int, float]:
+    """How many calls of ``chunk`` last ``min_time`` s, and the time they took (after
+    one warm-up call: JIT, caches)."""
+    chunk()
+    calls = 1
     while True:
         t0 = time.perf_counter()
         for _ in range(calls):
             chunk()
         t = time.perf_counter() - t0
         if t >= min_time or calls >= 1 << 20:
-            break
+            return calls, t
         calls = max(calls * 2, int(calls * min_time / max(t, 1e-9)))
+
+
+def _rate(chunk: Callable[[], object], calls: int, units: float) -> float:
+    t0 = time.perf_counter()
+    for _ in range(calls):
+        chunk()
+    return calls * units / (time.perf_counter() - t0)
+
+
+def median_rate(chunk: Callable[[], object], units: float, repeats: int, min_time: float) -> float:
+    """Median of ``repeats`` rates (units per second) of ``chunk`` (which does ``units``
+    of work per call), each repeat calling it enough times to last ``min_time`` s."""
+    calls, t = _calls_for(chunk, min_time)
     rates = [calls * units / t]
-    for _ in range(repeats - 1):
-        t0 = time.perf_counter()
-        for _ in range(calls):
-            chunk()
-        rates.append(calls * units / (time.perf_counter() - t0))
+    rates += [_rate(chunk, calls, units) for _ in range(repeats - 1)]
     return statistics.median(rates)
+
+
+def paired_rates(
+    chunks: list[Callable[[], object]], units: list[float], repeats: int, min_time: float
+) -> list[list[float]]:
+    """Per chunk its ``repeats`` rates (units per second), measured in rounds: in each
+    round every chunk runs once (enough calls to last ``min_time`` s, counted before the
+    rounds), the chunks in turn, in an order reversed every other round; so the rates of
+    one round shared the machine's speed and a ratio of two chunks' rates in the same
+    round is not hit by its drift (:func:`paired_median`)."""
+    calls = [_calls_for(c, min_time)[0] for c in chunks]
+    out: list[list[float]] = [[] for _ in chunks]
+    order = list(range(len(chunks)))
+    for r in range(repeats):
+        for i in order if r % 2 == 0 else order[::-1]:
+            out[i].append(_rate(chunks[i], calls[i], units[i]))
+    return out
+
+
+def paired_median(ours: list[float], anchor: list[float]) -> tuple[float, float, float]:
+    """(median, min, max) over rounds r of ours[r] / anchor[r]."""
+    q = [a / b for a, b in zip(ours, anchor, strict=True)]
+    return statistics.median(q), min(q), max(q)
 
 
 def pendulum_rate(repeats: int, min_time: float, steps: int = 1000) -> float:
     """Pendulum-v1 steps/s through gym.make, actions drawn beforehand."""
+    return median_rate(pendulum_chunk(steps), steps, repeats, min_time)
+
+
+def pendulum_chunk(steps: int = 1000) -> Callable[[], None]:
+    """``steps`` Pendulum-v1 steps through gym.make, actions drawn beforehand."""
     import gymnasium as gym
 
     env = gym.make("Pendulum-v1")
     env.reset(seed=0)
     acts = np.random.default_rng(0).uniform(-2.0, 2.0, size=(steps, 1)).astype(np.float32)
-    return median_rate(lambda: run_env(env, acts), steps, repeats, min_time)
+    return lambda: run_env(env, acts)
 
 
 def run_env(env, acts) -> None:

@@ -294,7 +294,7 @@ def plant_rows(status, x0, pprm, fp, ip, ref, fo, fcs):
     N = x0.shape[0]
     n = ip[5]
     rows = np.empty(N, np.int64)
-    m = 0
+    m = np.int64(0)  # not a literal 0: numba would compile step_rows twice
     for j in range(N):
         if status[j] == 0:
             rows[m] = j
