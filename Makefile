@@ -22,11 +22,13 @@ reproduce: install
 
 # Whole test suite on a fresh machine: install everything the tests need, then run them.
 # The plant tests run a second time on the numpy reference path (the default is numba).
+# Two pytest-xdist workers, each taking whole test files (the kernels cache on disk, so a
+# kernel one worker compiled the other loads).
 test:
 	$(PIP_INSTALL) -e ".[dev,rl,plot,fast,zoo,distributed]"
 	lint-imports
-	$(PY) -m pytest -q
-	OWMR_BACKEND=numpy $(PY) -m pytest -q tests/test_dynamics.py tests/test_integrate.py \
+	$(PY) -m pytest -q -n 2 --dist loadfile
+	OWMR_BACKEND=numpy $(PY) -m pytest -q -n 2 --dist loadfile tests/test_dynamics.py tests/test_integrate.py \
 		tests/test_simulate.py tests/test_env_physics.py tests/test_row_params.py
 
 lint:
