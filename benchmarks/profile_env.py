@@ -9,7 +9,8 @@ Each line is the minimum over 7 repeats of the mean time per call (timeit), next
 to Pendulum-v1's step in the same run. The pieces are the env's own layers: the
 Gymnasium wrappers, the env's step, the fused kernel call (action map + plant +
 observation/reward), the allocation of the step's fresh output arrays and the
-info dict (``_finish``). Times differ from run to run on a shared machine; the
+info dict (``_finish``), and the deep copy of the info SB3's DummyVecEnv makes every
+step. Times differ from run to run on a shared machine; the
 ratios are what to compare.
 """
 
@@ -19,6 +20,7 @@ import argparse
 import os
 import sys
 import timeit
+from copy import deepcopy
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
@@ -32,6 +34,24 @@ def per_call(fn, number: int = 20000) -> float:
     """[us] min over 7 repeats of the mean per call."""
     fn()
     return min(timeit.repeat(fn, number=number, repeat=7)) / number * 1e6
+
+
+def within_episode(env, step, a, length: int = 1000):
+    """A call of ``step(a)`` that resets ``env`` (the unwrapped env's ``reset``) every
+    ``length`` calls: timed for 140k calls, the steps must stay inside an episode (the
+    unwrapped env has no time limit, and the tracking reference ends; past it a state can
+    run far away and the integrator slow down, which no episode would see)."""
+    u = env.unwrapped
+    count = [0]
+
+    def call():
+        count[0] += 1
+        if count[0] == length:
+            count[0] = 0
+            u.reset(seed=0)
+        return step(a)
+
+    return call
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -50,8 +70,8 @@ def main(argv: list[str] | None = None) -> int:
     A = core.act_dim
     a = np.zeros(A, np.float32)
     a2 = a.reshape(1, A).astype(np.float64)
-    rows = [("gym.make(...).step (all wrappers)", per_call(lambda: env.step(a)))]
-    rows.append(("env.unwrapped.step", per_call(lambda: u.step(a))))
+    rows = [("gym.make(...).step (all wrappers)", per_call(within_episode(env, env.step, a)))]
+    rows.append(("env.unwrapped.step", per_call(within_episode(u, u.step, a))))
     fm = core._fused_map
     if (core._fused or fm is not None) and core._kernel is not None:
         if fm is None:
@@ -61,7 +81,8 @@ def main(argv: list[str] | None = None) -> int:
         else:
             step = lambda a: fm.step(core, a)  # noqa: E731
             kernel, fp, ip, shp = fm._jit.step_mapped, fm.fp, fm.ip, fm.shapes
-        rows.append(("  the fused step (kernel + outputs)", per_call(lambda: step(a2))))
+        rows.append(("  the fused step (kernel + outputs)", per_call(within_episode(u, step, a2))))
+        u.reset(seed=0)  # the kernel call below: from a start state, as in an episode
         fo, fcs, res = np.empty(shp[0]), np.empty(shp[1]), np.empty(shp[2])
         obs, cnt = np.empty(shp[3], dtype=np.float32), np.empty((1, 2), dtype=np.int64)
         steps, start = core.steps.copy(), core.episode_start.copy()
@@ -91,13 +112,18 @@ def main(argv: list[str] | None = None) -> int:
                 per_call(lambda: u._finish(fo[0], fcs[0], res[0], o0, 0, 0, "", fo[0])),
             )
         )
+    info = env.step(a)[4]
+    copy_row = "deepcopy(info) (SB3's DummyVecEnv, every step)"
+    rows.append((copy_row, per_call(lambda: deepcopy(info))))
     pend = gym.make("Pendulum-v1")
     pend.reset(seed=0)
     pa = np.zeros(1, np.float32)
-    rows.append(("Pendulum-v1 gym.make(...).step", per_call(lambda: pend.step(pa))))
+    rows.append(
+        ("Pendulum-v1 gym.make(...).step", per_call(within_episode(pend, pend.step, pa, 200)))
+    )
     print(f"{args.id}: integrator {u.integrator}, substeps {u.substeps}, dt {u.dt} s")
     for name, t in rows:
-        print(f"  {name:<40s} {t:7.2f} us")
+        print(f"  {name:<48s} {t:7.2f} us")
     return 0
 
 
