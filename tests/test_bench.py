@@ -110,6 +110,10 @@ def test_ppo_rows_run_with_a_tiny_budget():
     assert null.name.startswith("PPO fps, null env") and null.value > 0
     share = float(r.note.split("env.step ")[1].split("%")[0])
     assert 0.0 < share < 100.0  # a fraction of learn(), not a timing artefact
+    # one repeat: the paired ratio is that repeat's ours / Pendulum-v1's, its own spread
+    pend = float(r.note.split("Pendulum-v1 ")[1].split(" frames/s")[0])
+    assert r.ratio == pytest.approx(r.value / pend, rel=1e-2)  # (the note rounds pend)
+    assert f"({r.ratio:.3g}x-{r.ratio:.3g}x)" in r.note
 
 
 @pytest.mark.parametrize(

@@ -14,7 +14,7 @@ from typing import NamedTuple
 import numpy as np
 
 from .envs import ENV_ID, subprocess_env
-from .timing import Row
+from .timing import Row, paired_median
 
 __all__ = ["ppo_fps", "ppo_rows", "reproduce_rows"]
 
@@ -207,7 +207,8 @@ class _TimedVecEnv:
 def ppo_rows(n_envs_list, n_steps: int, total: int, repeats: int = 2) -> list[Row]:
     """PPO fps on our env, on Pendulum-v1 and on a null env with our spaces, runs
     interleaved, medians of ``repeats``, after one short warm-up run of each (so that
-    one-time costs, such as loading the numba kernels, count for none of them)."""
+    one-time costs, such as loading the numba kernels, count for none of them); the ratio
+    is the median over repeats of a run's fps over the Pendulum-v1 run's of its repeat."""
     rows = []
     goal = ">= 0.9x Pendulum PPO fps; env.step < 10%"
     for ne in n_envs_list:
@@ -230,15 +231,19 @@ def ppo_rows(n_envs_list, n_steps: int, total: int, repeats: int = 2) -> list[Ro
         fp, fo = statistics.median(pend), statistics.median(ours)
         fn = statistics.median(null)
         share = statistics.median(shares)
+        q, lo, hi = paired_median(ours, pend)  # each repeat against its own Pendulum-v1 run
         rows.append(
             Row(
-                "PPO fps", cfg, fo, "frames/s", fo / fp, goal,
-                note=f"Pendulum-v1 {fp:.0f} frames/s; env.step {100 * share:.1f}% of learn()",
+                "PPO fps", cfg, fo, "frames/s", q, goal,
+                note=f"Pendulum-v1 {fp:.0f} frames/s; env.step {100 * share:.1f}% of learn(); "
+                f"ratio: median over repeats of ours / Pendulum-v1's in the same repeat "
+                f"({lo:.3g}x-{hi:.3g}x)",
             )
         )  # fmt: skip
         rows.append(
             Row(
-                "PPO fps, null env (same spaces)", cfg, fn, "frames/s", fn / fp, "reference",
+                "PPO fps, null env (same spaces)", cfg, fn, "frames/s",
+                paired_median(null, pend)[0], "reference",
                 note="a do-nothing env with a 19-d observation, 6-d action, empty info",
             )
         )  # fmt: skip
