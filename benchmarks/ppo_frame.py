@@ -7,7 +7,8 @@ spaces and our env in the given modes, over a DummyVecEnv of single envs and ove
         [--mode 'owmr_gym/Tracking-v2 {"action_mode": "wrench"}' ...]
 
 The models are the bench's (:class:`agents.bench.apps.PPOTimer`: the project's PPO
-configuration, n_steps 512, batch 256, 10 epochs, torch on one thread). Each round runs
+configuration, n_steps 512, batch 256, 10 epochs; torch on one thread, as
+``agents._torch.setup_torch`` sets it for training). Each round runs
 one rollout and one update of every model, in a shuffled order; the figures are the
 medians over rounds. ``step_wait`` is timed around the VecEnv's own method (for the
 DummyVecEnv: the single envs' steps, their wrappers, DummyVecEnv's copy of the infos);
@@ -75,7 +76,10 @@ def main(argv: list[str] | None = None) -> int:
     import gymnasium as gym
     from stable_baselines3.common.callbacks import BaseCallback
 
+    from agents._torch import setup_torch
     from agents.bench.apps import PPOTimer, register_null_env
+
+    setup_torch()  # torch on one thread, as PPOTimer.run and training set it
 
     class _Go(BaseCallback):
         def _on_step(self) -> bool:
@@ -114,9 +118,14 @@ def main(argv: list[str] | None = None) -> int:
     print(f"n_envs {args.n_envs}, n_steps {args.n_steps}, {args.rounds} rounds; us per frame")
     print(f"{'env':<58} {'vec':<6} {'frame':>7} {'step_wait':>9} {'rest':>7} {'update':>7}")
     for (env_id, kw, vec), rows in zip(cases, got, strict=True):
-        col, upd, sw = (statistics.median(x[k] for x in rows) * 1e6 / frames for k in range(3))
+        per = [  # per round: frame, step_wait, rest of collect, update [us per frame]
+            [(c + u) * 1e6 / frames, w * 1e6 / frames, (c - w) * 1e6 / frames, u * 1e6 / frames]
+            for c, u, w in rows
+        ]
+        frame, sw, rest, upd = (statistics.median(r[k] for r in per) for k in range(4))
         name = f"{env_id} {json.dumps(kw)}" if kw else env_id
-        print(f"{name[:58]:<58} {vec:<6} {col + upd:7.1f} {sw:9.1f} {col - sw:7.1f} {upd:7.1f}")
+        print(f"{name[:58]:<58} {vec:<6} {frame:7.1f} {sw:9.1f} {rest:7.1f} {upd:7.1f}")
+    print("(each column the median over rounds of that quantity: the columns need not add up)")
     return 0
 
 

@@ -40,7 +40,10 @@ def within_episode(env, step, a, length: int = 1000):
     """A call of ``step(a)`` that resets ``env`` (the unwrapped env's ``reset``) every
     ``length`` calls: timed for 140k calls, the steps must stay inside an episode (the
     unwrapped env has no time limit, and the tracking reference ends; past it a state can
-    run far away and the integrator slow down, which no episode would see)."""
+    run far away and the integrator slow down, which no episode would see). The reset is
+    timed with the calls: 1/length of one reset per call (about 0.06-0.08 us at 1000).
+    For a gym.make env this resets the unwrapped env under the wrappers, so TimeLimit
+    reports truncation on every step after the first ``length``; it costs the same."""
     u = env.unwrapped
     count = [0]
 

@@ -1,7 +1,8 @@
 """The benchmark harness (owmr bench) runs on a tiny size and prints its table.
 
 No timing is asserted anywhere: only that every measurement is produced, that
-ratios are what they claim to be (value / Pendulum-v1 rate), that a part that fails
+ratios are what they claim to be (value / Pendulum-v1 rate, or the median of the
+rounds' paired ratios where a row is timed in rounds beside Pendulum-v1), that a part that fails
 is reported in its row while the others still run, and that bad options are clean
 errors.
 """
@@ -183,7 +184,9 @@ def test_mode_rows_only_filter_and_structure():
         lo, hi = (float(x.rstrip("x")) for x in spread.split("x-"))
         assert lo * (1 - 2e-3) <= r.ratio <= hi * (1 + 2e-3)
         anchor = float(r.note.split("Pendulum-v1 ")[-1].split(" steps/s")[0].replace(",", ""))
-        assert _finite_positive(anchor)
+        # the value and the anchor are the medians of the rounds' rates, so their ratio
+        # lies within the rounds' ratios too (order statistics of dominated lists)
+        assert lo * (1 - 2e-3) <= r.value / anchor <= hi * (1 + 2e-3)
         assert r.goal
     assert {r.goal for r in single} == {">= 0.5x (aim 0.8x)"}
     assert {r.goal for r in vec} == {">= 1x (aim 2x)"}
@@ -230,6 +233,8 @@ def test_paired_rates_run_the_chunks_in_rounds_of_alternating_order(monkeypatch)
     assert q == lo == hi == fast_a / fast_b
     q, lo, hi = timing.paired_median([2.0, 4.0, 9.0], [1.0, 2.0, 3.0])
     assert (q, lo, hi) == (2.0, 2.0, 3.0)
+    # the median of the ratios (1, 10, 1.5 -> 1.5), not the ratio of the medians (3 / 1)
+    assert timing.paired_median([1.0, 10.0, 3.0], [1.0, 1.0, 2.0]) == (1.5, 1.0, 10.0)
 
 
 def test_mode_ppo_and_sb3_rows_run_with_a_tiny_budget():
