@@ -296,3 +296,30 @@ def test_interleaved_runs_every_job_once_per_round_in_a_shuffled_order():
     calls.clear()
     modes.interleaved(jobs, 4)
     assert [calls[5 * r : 5 * r + 5] for r in range(4)] == rounds  # seeded: the same orders
+
+
+def test_the_vector_rows_warm_up_runs_past_the_first_autoreset(monkeypatch):
+    """Before a vector row's timed rounds, a small vector env of the same mode steps past
+    its time limit and the autoreset after it (so no kernel compiles inside a round)."""
+    m = next(m for m in modes.MODES if m.vector)
+    seen = {"truncated": 0, "after": 0}
+    real = modes.make_vector_env
+
+    def counting(n, env_id, kwargs):
+        venv = real(n, env_id, kwargs)
+        step = venv.step
+
+        def counted(a):
+            out = step(a)
+            if seen["truncated"]:
+                seen["after"] += 1  # the autoreset step (NEXT_STEP) and later
+            seen["truncated"] += int(out[3].all())
+            return out
+
+        venv.step = counted
+        return venv
+
+    monkeypatch.setattr(modes, "make_vector_env", counting)
+    steps = modes.warm_up_autoreset(m)
+    assert steps == gym.spec(m.env_id).max_episode_steps + 2
+    assert seen["truncated"] == 1 and seen["after"] >= 1

@@ -32,6 +32,7 @@ __all__ = [
     "mode_single_rows",
     "mode_vector_rows",
     "sb3_share_rows",
+    "warm_up_autoreset",
 ]
 
 
@@ -120,6 +121,7 @@ def mode_vector_rows(n_envs: int, repeats: int, min_time: float) -> list[Row]:
     for m in MODES:
         if not m.vector:
             continue
+        warm_up_autoreset(m)
         venv = make_vector_env(n_envs, m.env_id, m.kwargs)
         ours, p = paired_rates(
             [vector_chunk(venv, steps), pend], [steps * n_envs, 1000], repeats, min_time
@@ -131,6 +133,25 @@ def mode_vector_rows(n_envs: int, repeats: int, min_time: float) -> list[Row]:
                 ">= 1x (aim 2x)", note=_anchor_note(ours, p))
         )  # fmt: skip
     return rows
+
+
+def warm_up_autoreset(m: Mode, n_envs: int = 4) -> int:
+    """Step a small native vector env of mode m (the side-by-side kernels from 4 robots
+    on, as the timed one) past its first time-limit autoreset, so every kernel the timed
+    rounds reach (the autoreset's too) is compiled or loaded before them: the rounds'
+    warm-up call covers 20 steps only, and after a cache drop a compile inside a timed
+    round made one round 130x slower. Returns the steps taken."""
+    venv = make_vector_env(n_envs, m.env_id, m.kwargs)
+    try:
+        venv.reset(seed=0)
+        venv.action_space.seed(0)
+        steps = gym.spec(m.env_id).max_episode_steps + 2  # the autoreset step included
+        a = venv.action_space.sample()
+        for _ in range(steps):
+            venv.step(a)
+        return steps
+    finally:
+        venv.close()
 
 
 def _anchor_note(ours: list[float], pend: list[float]) -> str:
