@@ -97,6 +97,10 @@ class OWMRVecEnv(VecEnv):
         self.vector_env = vector_env
         self.autoreset_mode = mode
         self.monitor = bool(monitor)
+        if isinstance(info_keywords, str):
+            raise ValueError(
+                f"info_keywords must be a sequence of info entry names, got {info_keywords!r}"
+            )
         self.info_keywords = tuple(info_keywords)
         self.info_keys = _check_info_keys(info_keys, vector_env, self.info_keywords)
         from .envs.vector import OWMRVectorEnv
@@ -129,6 +133,7 @@ class OWMRVecEnv(VecEnv):
                 for i in range(N)
             ]
         self._actions: np.ndarray | None = None
+        self._set_by_user: set[str] = set()  # attributes set_attr added (may be set again)
         super().__init__(N, vector_env.single_observation_space, vector_env.single_action_space)
 
     # ------------------------------------------------------------------ stepping
@@ -150,7 +155,21 @@ class OWMRVecEnv(VecEnv):
         return np.array(obs)
 
     def step_async(self, actions: np.ndarray) -> None:
-        self._actions = np.asarray(actions)
+        a = np.asarray(actions)
+        if not self._fresh_obs:  # ours checks shape and finiteness before any row moves
+            shape = (self.num_envs, *self.action_space.shape)
+            if a.shape != shape or a.dtype.kind not in "fiu":
+                raise ValueError(
+                    f"OWMRVecEnv.step_async: actions must be real numbers of shape {shape}, "
+                    f"got {a.dtype} {a.shape}"
+                )
+            bad = np.flatnonzero(~np.isfinite(a).reshape(self.num_envs, -1).all(axis=1))
+            if bad.size:
+                raise ValueError(
+                    f"OWMRVecEnv.step_async: actions must be finite; env(s) {bad.tolist()} "
+                    "have NaN or inf"
+                )
+        self._actions = a
 
     def step_wait(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[dict[str, Any]]]:
         if self._actions is None:
@@ -229,8 +248,25 @@ class OWMRVecEnv(VecEnv):
             w.close()
 
     # ------------------------------------------------------------------ attributes
-    def _all(self, indices: Any, what: str) -> list[int]:
+    def _indices(self, indices: Any, what: str) -> list[int]:
+        """The env indices (SB3's: None all, an int one, else an iterable), each checked:
+        IndexError for one outside 0..N-1 or not an integer."""
+        if isinstance(indices, str):
+            raise IndexError(f"OWMRVecEnv.{what}: indices must be integers, got {indices!r}")
+        if isinstance(indices, np.integer):
+            indices = int(indices)
         idx = list(self._get_indices(indices))
+        for i in idx:
+            if isinstance(i, bool) or not isinstance(i, int | np.integer):
+                raise IndexError(f"OWMRVecEnv.{what}: indices must be integers, got {i!r}")
+            if not 0 <= i < self.num_envs:
+                raise IndexError(
+                    f"OWMRVecEnv.{what}: env index {i} out of range 0..{self.num_envs - 1}"
+                )
+        return [int(i) for i in idx]
+
+    def _all(self, indices: Any, what: str) -> list[int]:
+        idx = self._indices(indices, what)
         if sorted(idx) != list(range(self.num_envs)):
             raise ValueError(
                 f"OWMRVecEnv.{what}: the N robots share one vector env, so it applies to all "
@@ -238,17 +274,52 @@ class OWMRVecEnv(VecEnv):
             )
         return idx
 
+    def seed(self, seed: int | None = None) -> Sequence[int | None]:
+        """SB3's seed (env i gets ``seed + i`` at the next reset), the seed checked first:
+        None or an integer >= 0."""
+        if seed is not None and (
+            isinstance(seed, bool) or not isinstance(seed, int | np.integer) or seed < 0
+        ):
+            raise ValueError(f"seed must be None or an integer >= 0, got {seed!r}")
+        return super().seed(None if seed is None else int(seed))
+
+    def set_options(self, options: list[dict] | dict | None = None) -> None:
+        """SB3's set_options (the options of the next reset), checked first: None, a dict
+        or a list of N dicts (the native vector env takes one dict for all robots)."""
+        if isinstance(options, list | tuple):
+            if len(options) != self.num_envs or not all(isinstance(o, dict) for o in options):
+                raise ValueError(
+                    f"set_options takes None, a dict or a list of {self.num_envs} dicts, "
+                    f"got {options!r}"
+                )
+            options = list(options)
+        elif options is not None and not isinstance(options, dict):
+            raise ValueError(f"set_options takes None, a dict or a list of dicts, got {options!r}")
+        super().set_options(options)
+
     def get_attr(self, attr_name: str, indices: Any = None) -> list[Any]:
         """The vector env's attribute, once per index (per-env spaces for the space names)."""
         name = {"observation_space": "single_observation_space"}.get(attr_name, attr_name)
         name = {"action_space": "single_action_space"}.get(name, name)
+        idx = self._indices(indices, "get_attr")
         value = getattr(self.vector_env, name)
-        return [value for _ in self._get_indices(indices)]
+        return [value for _ in idx]
 
     def set_attr(self, attr_name: str, value: Any, indices: Any = None) -> None:
-        """Set an attribute of the vector env (all indices only)."""
+        """Set a new attribute on the vector env (all indices only). The vector env's own
+        attributes (``dt``, ``num_envs``, ``max_episode_steps``, ``autoreset_mode``, the
+        spaces, ...) are read at construction and shared by its N robots: setting one
+        here would leave the env inconsistent, so it is an AttributeError (make a new env
+        with the value instead)."""
         self._all(indices, "set_attr")
+        if hasattr(self.vector_env, attr_name) and attr_name not in self._set_by_user:
+            raise AttributeError(
+                f"OWMRVecEnv.set_attr: {attr_name!r} is the vector env's own attribute; "
+                f"make a new env with it instead (gym.make_vec(..., {attr_name}=...) or "
+                "owmr_gym.sb3.make_vec_env(..., env_kwargs=...))"
+            )
         setattr(self.vector_env, attr_name, value)
+        self._set_by_user.add(attr_name)
 
     def env_method(
         self, method_name: str, *method_args: Any, indices: Any = None, **method_kwargs: Any
@@ -261,7 +332,7 @@ class OWMRVecEnv(VecEnv):
     def env_is_wrapped(self, wrapper_class: type[gym.Wrapper], indices: Any = None) -> list[bool]:
         """True for ``Monitor`` when the built-in monitor is on (it writes the same infos)."""
         wrapped = self.monitor and issubclass(Monitor, wrapper_class)
-        return [wrapped for _ in self._get_indices(indices)]
+        return [wrapped for _ in self._indices(indices, "env_is_wrapped")]
 
     def get_images(self) -> Sequence[np.ndarray | None]:
         frames = self.vector_env.render()
@@ -274,17 +345,24 @@ def _check_info_keys(
     keys: Sequence[str] | None, venv: gym.vector.VectorEnv, keywords: tuple[str, ...]
 ) -> tuple[str, ...] | None:
     """``info_keys`` as a tuple (None: every entry); ValueError for a string, an entry the
-    env does not have (the OWMR envs' entries: ``owmr_gym.envs.info.INFO_KEYS``) or an
-    ``info_keywords`` entry that would be dropped."""
+    env does not have (the OWMR envs' entries: ``owmr_gym.envs.info.INFO_KEYS``; also for
+    ``info_keywords``, which Monitor reads at each episode's end) or an ``info_keywords``
+    entry that would be dropped."""
+    from .envs.info import INFO_KEYS
+    from .envs.vector import OWMRVectorEnv
+
+    ours = isinstance(getattr(venv, "unwrapped", venv), OWMRVectorEnv)
+    unknown = [k for k in keywords if k not in INFO_KEYS]
+    if ours and unknown:  # checked here: at an episode's end it would be too late
+        raise ValueError(
+            f"unknown info_keywords {unknown}; the env's info entries: {', '.join(INFO_KEYS)}"
+        )
     if keys is None:
         return None
     if isinstance(keys, str):
         raise ValueError(f"info_keys must be a sequence of info entry names, got {keys!r}")
     keys = tuple(keys)
-    from .envs.info import INFO_KEYS
-    from .envs.vector import OWMRVectorEnv
-
-    if isinstance(getattr(venv, "unwrapped", venv), OWMRVectorEnv):
+    if ours:
         bad = [k for k in keys if k not in INFO_KEYS]
         if bad:
             raise ValueError(f"unknown info_keys {bad}; the env's entries: {', '.join(INFO_KEYS)}")
@@ -359,8 +437,15 @@ def make_vec_env(
             f"(e.g. 'owmr_gym/Regulation-v1'), got {env_id!r}; for a callable use SB3's "
             "make_vec_env"
         )
-    if isinstance(n_envs, bool) or not isinstance(n_envs, int) or n_envs < 1:
+    if isinstance(n_envs, bool) or not isinstance(n_envs, int | np.integer) or n_envs < 1:
         raise ValueError(f"n_envs must be an integer >= 1, got {n_envs!r}")
+    n_envs = int(n_envs)
+    if seed is not None and (
+        isinstance(seed, bool) or not isinstance(seed, int | np.integer) or seed < 0
+    ):
+        raise ValueError(f"seed must be None or an integer >= 0, got {seed!r}")
+    if isinstance(start_index, bool) or not isinstance(start_index, int) or start_index < 0:
+        raise ValueError(f"start_index must be an integer >= 0, got {start_index!r}")
     if wrapper_class is not None or wrapper_kwargs:
         raise ValueError(
             "wrapper_class / wrapper_kwargs wrap single envs; the native vector env has none "

@@ -101,6 +101,26 @@ def test_unknown_or_bad_reset_options_raise_and_keep_state(env_id):
             env.reset(options={"reference": None})
 
 
+@pytest.mark.parametrize("vector", [False, True])
+def test_a_start_state_the_plant_cannot_evaluate_is_a_value_error_needing_a_reset(vector):
+    """Finite reset options can still be absurd (a speed of 1e200 m/s): the plant's
+    first evaluation blows up. That is a ValueError naming the option, and the env needs
+    a new reset (stepping raises ResetNeeded; it does not run on a half-reset state)."""
+    if vector:
+        env = gym.make_vec(IDS[1], num_envs=3, vectorization_mode="vector_entry_point")
+    else:
+        env = gym.make(IDS[1])
+    env.reset(seed=0)
+    env.step(env.action_space.sample() * 0)
+    with pytest.raises(ValueError, match=r"cannot evaluate the start state.*given: xi_dot"):
+        env.reset(options={"xi_dot": [1e200, 0.0, 0.0]})
+    with pytest.raises(gym.error.ResetNeeded):
+        env.step(env.action_space.sample() * 0)
+    obs, _ = env.reset(seed=0, options={"xi_dot": [0.1, 0.0, 0.0]})  # a sound one works
+    assert np.all(np.isfinite(obs))
+    assert np.all(np.isfinite(env.step(env.action_space.sample() * 0)[0]))
+
+
 @pytest.mark.parametrize("mode", MODES)
 def test_bad_actions_raise_and_leave_state_unchanged(mode):
     env = gym.make(IDS[1], action_mode=mode)

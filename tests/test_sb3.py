@@ -241,6 +241,68 @@ def test_attributes_and_bad_input():
         OWMRVecEnv(gym.make_vec(REG, 2, vectorization_mode="vector_entry_point"))  # NEXT_STEP
 
 
+def test_bad_arguments_are_clear_errors_before_anything_moves():
+    """info_keywords, indices, set_attr, seed, options and a wrapped env's actions are
+    checked when given: a clear error, and the env's state (steps, episode counters)
+    as it was."""
+    with pytest.raises(ValueError, match=r"unknown info_keywords \['nope'\]"):
+        make_vec_env(REG, n_envs=2, monitor_kwargs={"info_keywords": ("nope",)})
+    with pytest.raises(ValueError, match="sequence of info entry names"):
+        make_vec_env(REG, n_envs=2, monitor_kwargs={"info_keywords": "f_cs_norm"})
+    env = make_vec_env(
+        REG, n_envs=2, seed=0, env_kwargs={"max_episode_steps": 2},
+        monitor_kwargs={"info_keywords": ("f_cs_norm",)},
+    )  # fmt: skip
+    env.reset()
+    a = np.zeros((2, 6), np.float32)
+    env.step(a)
+    infos = env.step(a)[3]  # the episodes end: the keyword is copied into the episode info
+    assert [i["episode"]["f_cs_norm"] for i in infos] == [i["f_cs_norm"] for i in infos]
+    assert env._ep_length.tolist() == [0, 0]
+    for bad in (7, [0, 9], -1, "ab", [0.5]):
+        with pytest.raises(IndexError, match=r"OWMRVecEnv\.get_attr"):
+            env.get_attr("dt", indices=bad)
+    assert env.get_attr("dt", indices=np.int64(1)) == [0.02]
+    core = env.vector_env._core
+    for name, value in (("dt", float("nan")), ("num_envs", 7), ("max_episode_steps", -5)):
+        with pytest.raises(AttributeError, match=f"'{name}' is the vector env's own"):
+            env.set_attr(name, value)
+    assert env.vector_env.num_envs == 2 and env.get_attr("dt") == [0.02, 0.02]
+    env.set_attr("note", 1)
+    env.set_attr("note", 2)  # an attribute the user added may be set again
+    assert env.vector_env.note == 2
+    for bad in (-1, 1.5, "3", True):
+        with pytest.raises(ValueError, match="seed must be None or an integer >= 0"):
+            env.seed(bad)
+    assert env.seed(np.int64(3)) == [3, 4]
+    for bad in ([{}], 5, [{}, 1]):
+        with pytest.raises(ValueError, match="set_options takes"):
+            env.set_options(bad)
+    with pytest.raises(ValueError, match="seed must be"):
+        make_vec_env(REG, seed="1")
+    with pytest.raises(ValueError, match="start_index"):
+        make_vec_env(REG, start_index=2.5)
+    assert make_vec_env(REG, n_envs=np.int64(2)).num_envs == 2
+    steps = core.steps.copy()
+    env.step(a)
+    assert core.steps.tolist() == (steps + 1).tolist()  # nothing above moved the env
+
+    # a Gymnasium SyncVectorEnv underneath: its envs step one by one, so the actions are
+    # checked before any of them does
+    same_step = {"autoreset_mode": gym.vector.AutoresetMode.SAME_STEP}
+    sync = gym.make_vec(REG, num_envs=3, vectorization_mode="sync", vector_kwargs=same_step)
+    wrapped = OWMRVecEnv(sync)
+    wrapped.reset()
+    before = [e.unwrapped._core.steps.copy() for e in sync.envs]
+    bad = np.zeros((3, 6), np.float32)
+    bad[2, 0] = np.nan
+    with pytest.raises(ValueError, match=r"must be finite; env\(s\) \[2\]"):
+        wrapped.step(bad)
+    with pytest.raises(ValueError, match=r"shape \(3, 6\)"):
+        wrapped.step(np.zeros((2, 6), np.float32))
+    assert [e.unwrapped._core.steps.tolist() for e in sync.envs] == [b.tolist() for b in before]
+
+
 def test_owmr_gym_does_not_import_sb3():
     code = (
         "import sys, gymnasium as gym, owmr_gym; "

@@ -157,6 +157,7 @@ class OWMREnv(gym.Env):
             raise
         super().reset(seed=seed)
         core = self._core
+        self._has_reset = False  # until the rows are reset (a start state may not evaluate)
         core.reset_rows(_ROW0, [self.np_random], opts)
         out = core.reset_measure()
         self._has_reset = True

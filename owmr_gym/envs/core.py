@@ -209,7 +209,9 @@ class EnvCore:
         """Reset the robots ``rows`` (index array), drawing from ``rngs`` (one per row).
 
         ``opts``: reset options as returned by :meth:`check_options` (callers validate
-        them first, before touching any RNG or state)."""
+        them first, before touching any RNG or state). ValueError if the plant cannot
+        evaluate a start state (e.g. an option's speed of 1e200): the rows are then half
+        reset and the caller must require a new reset."""
         p = self.p
         self._own()  # copy on write: earlier infos hold views of these arrays
         for i, rng in zip(rows, rngs, strict=True):
@@ -224,12 +226,20 @@ class EnvCore:
         self.tau_prev[rows] = 0.0
         self.episode_start[rows] = True
         self.slip[rows] = 0.0
-        if self._rowp is None:
-            self._reset_forces(rows, p)
-        else:
-            self._rowp = self._rowp.with_rows(rows, [self.row_params[i] for i in rows])
-            for i in rows:
-                self._reset_forces(np.array([i]), self.row_params[i])
+        try:
+            if self._rowp is None:
+                self._reset_forces(rows, p)
+            else:
+                self._rowp = self._rowp.with_rows(rows, [self.row_params[i] for i in rows])
+                for i in rows:
+                    self._reset_forces(np.array([i]), self.row_params[i])
+        except NumericalError as e:  # a start state the plant cannot evaluate
+            given = ", ".join(k for k in ("xi", "zeta", "xi_dot") if k in opts) or "none"
+            raise ValueError(
+                f"reset: the plant cannot evaluate the start state ({e}); the state options "
+                f"given: {given} (xi_dot in m/s and rad/s, zeta in rad: give physical "
+                "values); the env needs a new reset"
+            ) from e
         self._eval_ref(rows)
 
     def _draw_params(self, i: int, rng: np.random.Generator) -> None:

@@ -140,6 +140,7 @@ class OWMRVectorEnv(VectorEnv):
             if sd is not None:
                 self._rngs[i] = seeding.np_random(sd)[0]
         rows = np.arange(N)
+        self._has_reset = False  # until the rows are reset (a start state may not evaluate)
         core.reset_rows(rows, self._rngs, opts)
         self._autoreset[:] = False
         self._has_reset = True
