@@ -39,11 +39,19 @@ DEFAULT_MODES = [
 
 
 def _mode(text: str) -> tuple[str, dict]:
+    """--mode: an env id, then optionally its options as a JSON object."""
     env_id, _, kw = text.partition(" ")
-    kwargs = json.loads(kw) if kw.strip() else {}
+    try:
+        kwargs = json.loads(kw, parse_constant=_no_constant) if kw.strip() else {}
+    except ValueError as e:
+        raise argparse.ArgumentTypeError(f"the options are not JSON ({e}): {text!r}") from None
     if not isinstance(kwargs, dict):
-        raise argparse.ArgumentTypeError(f"--mode: the options must be a JSON object: {text!r}")
+        raise argparse.ArgumentTypeError(f"the options must be a JSON object: {text!r}")
     return env_id, kwargs
+
+
+def _no_constant(name: str):
+    raise ValueError(f"{name} is not allowed")
 
 
 def _timed_step_wait(venv) -> list[float]:
