@@ -132,10 +132,31 @@ def test_bad_options_exit_2(extra, capsys):
     assert "owmr bench: error" in capsys.readouterr().err
 
 
-def test_median_rate_counts_units():
-    calls = []
-    rate = timing.median_rate(lambda: calls.append(1), units=7, repeats=3, min_time=1e-4)
-    assert rate > 0 and len(calls) >= 1 + 3  # warm-up plus three timed repeats
+def test_median_rate_is_the_median_of_calls_times_units_over_time(monkeypatch):
+    """On a fake clock whose calls cost 1/64 s, then 1/32 s, then 1/16 s per repeat:
+    the rate is calls x units / time of the middle repeat (the median, not the best)."""
+    now, cost = [0.0], [2.0**-6]
+    monkeypatch.setattr(timing.time, "perf_counter", lambda: now[0])
+
+    def chunk():
+        now[0] += cost[0]
+
+    calls, t = timing._calls_for(chunk, 0.125)  # the call count the repeats use
+    assert t == calls * 2.0**-6 >= 0.125
+    now[0] = 0.0
+    seen = []
+    real_rate = timing._rate
+
+    def slower(c, n, u):  # each timed repeat after the calibration twice as slow
+        cost[0] *= 2
+        seen.append(n)
+        return real_rate(c, n, u)
+
+    monkeypatch.setattr(timing, "_rate", slower)
+    rate = timing.median_rate(chunk, units=7, repeats=3, min_time=0.125)
+    assert seen == [calls, calls]  # the calibration's run is the first repeat
+    # repeats at 1/64, 1/32, 1/16 s per call: median 1/32
+    assert rate == calls * 7 / (calls * 2.0**-5)
 
 
 def _finite_positive(x):
@@ -182,11 +203,11 @@ def test_mode_rows_only_filter_and_structure():
         assert r.note.startswith("ratio: median over 2 rounds of this row's rate")
         spread = r.note.split("single rounds ")[1].split(")")[0]  # "0.81x-0.93x"
         lo, hi = (float(x.rstrip("x")) for x in spread.split("x-"))
-        assert lo * (1 - 2e-3) <= r.ratio <= hi * (1 + 2e-3)
+        assert lo * (1 - 6e-3) <= r.ratio <= hi * (1 + 6e-3)  # (the note: 3 digits)
         anchor = float(r.note.split("Pendulum-v1 ")[-1].split(" steps/s")[0].replace(",", ""))
         # the value and the anchor are the medians of the rounds' rates, so their ratio
         # lies within the rounds' ratios too (order statistics of dominated lists)
-        assert lo * (1 - 2e-3) <= r.value / anchor <= hi * (1 + 2e-3)
+        assert lo * (1 - 6e-3) <= r.value / anchor <= hi * (1 + 6e-3)
         assert r.goal
     assert {r.goal for r in single} == {">= 0.5x (aim 0.8x)"}
     assert {r.goal for r in vec} == {">= 1x (aim 2x)"}
@@ -323,3 +344,48 @@ def test_the_vector_rows_warm_up_runs_past_the_first_autoreset(monkeypatch):
     steps = modes.warm_up_autoreset(m)
     assert steps == gym.spec(m.env_id).max_episode_steps + 2
     assert seen["truncated"] == 1 and seen["after"] >= 1
+
+
+def test_mode_rows_take_the_median_of_the_rounds_ratios_and_count_robot_steps(monkeypatch):
+    """With the rounds' rates given: the row's value is the median rate, its ratio the
+    median of the rounds' ratios (here 1.5; the ratio of the medians would be 3), and a
+    vector row counts robot-steps (steps x N per chunk) against Pendulum-v1's 1000 steps."""
+    ours, pend = [1.0, 10.0, 3.0], [1.0, 1.0, 2.0]
+    units = []
+
+    def fixed(chunks, u, repeats, min_time):
+        units.append(list(u))
+        return [list(ours), list(pend)]
+
+    picked = [m for m in modes.MODES if m.vector][:2]
+    monkeypatch.setattr(modes, "MODES", tuple(picked))
+    monkeypatch.setattr(modes, "paired_rates", fixed)
+    monkeypatch.setattr(modes, "warm_up_autoreset", lambda m: 0)
+    for r in modes.mode_single_rows(repeats=3, min_time=0.0, steps=50):
+        assert (r.value, r.ratio) == (3.0, 1.5)
+        assert "single rounds 1x-10x" in r.note
+    assert units == [[50, 50]] * 2
+    units.clear()
+    for r in modes.mode_vector_rows(n_envs=4, repeats=3, min_time=0.0):
+        assert (r.value, r.ratio) == (3.0, 1.5)
+    assert units == [[20 * 4, 1000]] * 2
+
+
+def test_ppo_rows_ratio_is_the_median_of_the_repeats_paired_ratios(monkeypatch):
+    """Three repeats with given fps: ours / Pendulum-v1 per repeat 1, 10, 1.5 -> 1.5 (the
+    ratio of the medians would be 3); the null env's likewise."""
+    pytest.importorskip("stable_baselines3")
+    fps = {"Pendulum-v1": [1.0, 1.0, 2.0], envs.ENV_ID: [1.0, 10.0, 3.0]}
+    fps[apps.register_null_env()] = [2.0, 2.0, 2.0]  # 2, 2, 1 -> 2
+    runs = {k: iter(v) for k, v in fps.items()}
+
+    def fake(env_id, n_envs, n_steps, total, env_kwargs=None, vec="dummy"):
+        if n_steps == 64:  # the warm-up runs
+            return apps.PPORun(1.0, 0.1, 1.0)
+        return apps.PPORun(next(runs[env_id]), 0.1, 1.0)
+
+    monkeypatch.setattr(apps, "ppo_fps", fake)
+    ours, null = apps.ppo_rows([2], n_steps=128, total=256, repeats=3)
+    assert (ours.value, ours.ratio) == (3.0, 1.5)
+    assert "(1x-10x)" in ours.note
+    assert (null.value, null.ratio) == (2.0, 2.0)

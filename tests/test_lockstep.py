@@ -135,6 +135,7 @@ def _case(kind: str):
         T[70, 1] = np.inf  # BAD_INPUT (torque)
         X0[100, 9:12] = 1e200  # blow-up
         X0[130, 10] = 1e150  # blow-up or a non-finite slope
+        X0[50, 0] = 2e12  # a position past the blow-up limit: accepted, then BLOWUP
     elif kind == "subset":
         rows = [149, 3, 77, 64, 65, 0, 128, 12, 13, 140]
     elif kind == "none":
@@ -167,7 +168,9 @@ def test_step_rows_is_step_dispatch_row_by_row_bit_for_bit(kind):
         codes = dict(zip(rows, st_s.tolist(), strict=True))
         assert codes[3] == codes[70] == int(Status.BAD_INPUT)
         assert codes[100] != 0 and codes[130] != 0
-        assert sum(c == 0 for c in codes.values()) == 146
+        assert codes[50] == int(Status.BLOWUP)  # the side-by-side lane's own end check
+        assert cnt[50].tolist() == [1, 0]  # (its one step was accepted, side by side)
+        assert sum(c == 0 for c in codes.values()) == 145
     if kind == "max-steps":
         assert (st_s == int(Status.MAX_STEPS)).any() and (st_s == 0).any()
     if kind in ("gentle", "subset", "no-deadzone"):  # side by side throughout
