@@ -463,6 +463,14 @@ def make_vec_env(
     if env_id not in gym.registry:
         import owmr_gym  # noqa: F401  (registers the ids)
     kwargs = {"render_mode": "rgb_array", **(env_kwargs or {})}
+    spec = gym.spec(env_id)
+    entry = spec.vector_entry_point
+    if entry is None or (isinstance(entry, str) and not entry.startswith("owmr_gym")):
+        raise ValueError(
+            f"owmr_gym.sb3.make_vec_env takes an owmr_gym env id (its native vector env); "
+            f"{env_id!r} has {'no' if entry is None else 'another'} vector entry point "
+            f"({entry!r}): use SB3's make_vec_env for it"
+        )
     venv = gym.make_vec(  # SB3's reset on done is Gymnasium's SAME_STEP autoreset
         env_id,
         num_envs=n_envs,

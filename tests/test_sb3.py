@@ -278,6 +278,9 @@ def test_bad_arguments_are_clear_errors_before_anything_moves():
     for bad in ([{}], 5, [{}, 1]):
         with pytest.raises(ValueError, match="set_options takes"):
             env.set_options(bad)
+    for other in ("CartPole-v1", "Pendulum-v1"):  # another vector entry point, or none
+        with pytest.raises(ValueError, match=f"takes an owmr_gym env id.*{other}"):
+            make_vec_env(other, n_envs=2)
     with pytest.raises(ValueError, match="seed must be"):
         make_vec_env(REG, seed="1")
     with pytest.raises(ValueError, match="start_index"):
