@@ -185,6 +185,25 @@ def _unpack_mapped(fp, ip):
     return lim, pprm, mprm, fp[ip[IP_MEND] : ip[IP_XTRA]], ip[IP_HEAD:], fp[ip[IP_XTRA] :]
 
 
+@njit(cache=CACHE, nogil=True, inline="always")
+def _mapped_row(j, a, x0, ints, starting, fp, ip, ref, fo, fcs, new, cnt, dims, law, w, sr):
+    """Row j of the row-by-row kernels: its torque (:func:`_torque`, into fo's tau
+    columns), then its plant (:func:`._envjit.plant_row`); the status. dims, law, w, sr:
+    (n, Sd, mode, otau), (lim, pprm, lpar, lipar, mpar), :func:`_work`'s and
+    :func:`scratch`'s tuples."""
+    n, Sd, mode, otau = dims
+    lim, pprm, lpar, lipar, mpar = law
+    zero, buf, v, Jb, G, za, cb, sb, tb, lw = w
+    row, sc, wk, cw, nst = sr
+    s0 = x0[j, :Sd]
+    st = _torque(j, mode, a, x0, s0, ints, zero, starting, lim, pprm, lpar, lipar, mpar,
+                 fo[j, otau : otau + 2 * n], new, cnt, buf, v, Jb, G, za, cb, sb, tb,
+                 lw)  # fmt: skip
+    if st == 0:
+        st = plant_row(j, s0, pprm, fp, ip, ref, fo, fcs, row, sc, wk, cw, nst)
+    return st
+
+
 @njit(cache=CACHE, nogil=True)
 def step_mapped(a, x0, ints, fp, ip, ref, fo, fcs, obs, res, cnt, new, steps, starting):
     """One control period of N robots in the residual or wrench mode, into fresh outputs.
@@ -204,15 +223,12 @@ def step_mapped(a, x0, ints, fp, ip, ref, fo, fcs, obs, res, cnt, new, steps, st
     row j; then the caller's state is untouched (it reruns the general path)."""
     N, n, Sd, mode, otau = _dims(x0, ip)
     lim, pprm, mprm, lpar, lipar, mpar = _unpack_mapped(fp, ip)
-    row, sc, wk, cw, nst = scratch(Sd, n)
-    zero, buf, v, Jb, G, za, cb, sb, tb, lw = _work(Sd, n, ints.shape[1], a.shape[1])
+    dims, law = (n, Sd, mode, otau), (lim, pprm, lpar, lipar, mpar)
+    sr = scratch(Sd, n)
+    w = _work(Sd, n, ints.shape[1], a.shape[1])
     for j in range(N):
-        s0 = x0[j, :Sd]
-        st = _torque(j, mode, a, x0, s0, ints, zero, starting, lim, pprm, lpar, lipar, mpar,
-                     fo[j, otau : otau + 2 * n], new, cnt, buf, v, Jb, G, za, cb, sb,
-                     tb, lw)  # fmt: skip
-        if st == 0:
-            st = plant_row(j, s0, pprm, fp, ip, ref, fo, fcs, row, sc, wk, cw, nst)
+        st = _mapped_row(j, a, x0, ints, starting, fp, ip, ref, fo, fcs, new, cnt, dims, law,
+                         w, sr)  # fmt: skip
         if st != 0:
             return st, j
     return 0, close(n, ip[6], mprm, fo, fcs, obs, res, steps, starting)
@@ -247,17 +263,13 @@ def step_mapped_parallel(a, x0, ints, fp, ip, ref, fo, fcs, obs, res, cnt, new, 
     is written: no measure, steps or flags)."""
     N, n, Sd, mode, otau = _dims(x0, ip)
     lim, pprm, mprm, lpar, lipar, mpar = _unpack_mapped(fp, ip)
+    dims, law = (n, Sd, mode, otau), (lim, pprm, lpar, lipar, mpar)
     status = np.zeros(N, dtype=np.int64)
     for j in prange(N):
-        row, sc, wk, cw, nst = scratch(Sd, n)
-        zero, buf, v, Jb, G, za, cb, sb, tb, lw = _work(Sd, n, ints.shape[1], a.shape[1])
-        s0 = x0[j, :Sd]
-        st = _torque(j, mode, a, x0, s0, ints, zero, starting, lim, pprm, lpar, lipar, mpar,
-                     fo[j, otau : otau + 2 * n], new, cnt, buf, v, Jb, G, za, cb, sb,
-                     tb, lw)  # fmt: skip
-        if st == 0:
-            st = plant_row(j, s0, pprm, fp, ip, ref, fo, fcs, row, sc, wk, cw, nst)
-        status[j] = st
+        sr = scratch(Sd, n)  # per row: the threads share nothing
+        w = _work(Sd, n, ints.shape[1], a.shape[1])
+        status[j] = _mapped_row(j, a, x0, ints, starting, fp, ip, ref, fo, fcs, new, cnt,
+                                dims, law, w, sr)  # fmt: skip
     st, j = first_failure(status)
     if st != 0:
         return st, j
